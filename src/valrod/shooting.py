@@ -1,0 +1,265 @@
+"""Multiple-shooting discretisation of the VAL elastica boundary-value problem.
+
+Unknowns ``u``: F(0) and M(0) (6 values; q(0) = identity and r(0) = 0 are given), then
+the full 13-state at each interior node s_1 < ... < s_{N-1}. Residual: continuity
+y(s_j^-) - Y_j at each interior node (13 each) and six end conditions at s = 1
+(DESIGN.md section 3)::
+
+    x - 1, y, z, q2, q3, q1 cos(phi/2) - q0 sin(phi/2).
+
+The rotational symmetry about x makes the square Jacobian singular at every solution
+(null vector: the symmetry generator; left null vector: the Noether quantity of the
+symmetry). The solver borders it with a phase condition and an unfolding parameter
+(``valrod.solver``); this module only evaluates the residual and its exact Jacobian.
+
+Every integration over a segment is recorded (``grids``) so that it can be replayed
+with the same steps: the Jacobian is then the exact derivative of the discrete
+residual, and Newton converges without step-size noise (DESIGN.md section 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _kernels as kern
+from .model import N_STATE, clamp_state, symmetry_generator
+
+N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)
+N_END = 6  # end conditions at s = 1
+
+
+def n_unknowns(segments: int) -> int:
+    """Length of the unknown vector for ``segments`` shooting segments."""
+    return N_CLAMP + N_STATE * (segments - 1)
+
+
+def uniform_nodes(segments: int) -> np.ndarray:
+    """Nodes 0 = s_0 < ... < s_N = 1, equally spaced."""
+    return np.linspace(0.0, 1.0, segments + 1)
+
+
+def segments_for(force_norm: float, st: float, growth_per_segment: float = 3.0) -> int:
+    """Number of segments that keeps the growth exp(st*sqrt(|F|)*ds) per segment moderate.
+
+    Under tension the linearised equations grow like exp(sqrt(T) st s) (DESIGN.md
+    section 3); single shooting loses all digits when that exceeds ~1e8.
+    """
+    rate = st * np.sqrt(max(force_norm, 0.0))
+    return int(min(64, max(1, np.ceil(rate / growth_per_segment))))
+
+
+def node_states(u: np.ndarray, segments: int) -> np.ndarray:
+    """Start state of each segment, (segments, 13)."""
+    Y = np.empty((segments, N_STATE))
+    Y[0] = clamp_state(u[0:3], u[3:6])
+    if segments > 1:
+        Y[1:] = u[N_CLAMP:].reshape(segments - 1, N_STATE)
+    return Y
+
+
+def pack(states: np.ndarray) -> np.ndarray:
+    """Unknown vector from the start states of the segments (segments, 13)."""
+    return np.concatenate((states[0, 0:6], states[1:].ravel()))
+
+
+def phase_direction(u_ref: np.ndarray) -> np.ndarray:
+    """Unit generator of the symmetry orbit through u_ref (the phase-condition row).
+
+    The condition g.(u - u_ref) = 0 fixes the rotation about x. It is regular for every
+    non-straight shape because the interior nodes carry the whole rod, not only the
+    clamp moment (which vanishes on tight loops).
+    """
+    g = np.empty_like(u_ref)
+    g[0:6] = symmetry_generator(np.concatenate((u_ref[0:6], np.zeros(7))))[0:6]
+    if u_ref.size > N_CLAMP:
+        g[N_CLAMP:] = symmetry_generator(u_ref[N_CLAMP:].reshape(-1, N_STATE)).ravel()
+    norm = np.linalg.norm(g)
+    if norm == 0.0:
+        raise ValueError("the reference state is straight: the phase condition is undefined")
+    return g / norm
+
+
+@dataclass
+class Evaluation:
+    """Residual of the shooting system at u, and (optionally) its exact derivatives."""
+
+    residual: np.ndarray
+    ends: np.ndarray  # (segments, 13): state at the end of each segment
+    jac_u: np.ndarray | None = None
+    jac_st: np.ndarray | None = None
+    jac_phi: np.ndarray | None = None
+    grids: list[np.ndarray] = field(default_factory=list)
+    nfev: int = 0
+    ok: bool = True
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class Integration:
+    """Integrator settings: DOP853 tolerances and step budget per segment."""
+
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    max_steps: int = 50_000
+
+
+def end_residual(y1: np.ndarray, phi: float) -> np.ndarray:
+    """The six end conditions at the sleeve (position and three rotation conditions)."""
+    c, s = np.cos(phi / 2), np.sin(phi / 2)
+    return np.array(
+        [y1[10] - 1.0, y1[11], y1[12], y1[8], y1[9], y1[7] * c - y1[6] * s]
+    )
+
+
+def end_residual_jacobian(y1: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
+    """d(end_residual)/dy(1), 6x13, and d/dphi, (6,)."""
+    c, s = np.cos(phi / 2), np.sin(phi / 2)
+    B = np.zeros((N_END, N_STATE))
+    B[0, 10] = B[1, 11] = B[2, 12] = 1.0
+    B[3, 8] = B[4, 9] = 1.0
+    B[5, 6] = -s
+    B[5, 7] = c
+    dphi = np.zeros(N_END)
+    dphi[5] = -0.5 * (y1[7] * s + y1[6] * c)
+    return B, dphi
+
+
+def is_spurious_end(y1: np.ndarray, phi: float) -> bool:
+    """True if q(1) = -(sleeve quaternion): the rotation phi + 2 pi, not phi."""
+    return bool(y1[6] * np.cos(phi / 2) + y1[7] * np.sin(phi / 2) < 0.0)
+
+
+def evaluate(
+    u: np.ndarray,
+    st: float,
+    phi: float,
+    alpha: float,
+    segments: int,
+    integration: Integration,
+    grids: list[np.ndarray] | None = None,
+    jacobian: bool = True,
+) -> Evaluation:
+    """Integrate every segment and assemble the residual (and Jacobian) at u.
+
+    With ``grids`` the recorded steps are replayed; without, DOP853 chooses them and the
+    new grids are returned in the evaluation.
+    """
+    nodes = uniform_nodes(segments)
+    starts = node_states(u, segments)
+    ncol = kern.NCOL if jacobian else 0
+    nz = kern.N + kern.N * ncol
+    n = n_unknowns(segments)
+    ends = np.empty((segments, N_STATE))
+    V = np.empty((segments, N_STATE, kern.NCOL)) if jacobian else None
+    new_grids: list[np.ndarray] = []
+    nfev = 0
+    z0 = np.zeros(nz)
+    if jacobian:
+        for c in range(N_STATE):
+            z0[N_STATE + N_STATE * c + c] = 1.0
+    for j in range(segments):
+        z0[:N_STATE] = starts[j]
+        if grids is not None:
+            g = grids[j]
+            z1, ng, fe, status = kern.integrate(
+                z0, nodes[j], nodes[j + 1], st, alpha, ncol, integration.rtol,
+                integration.atol, g, g.size, integration.max_steps,
+            )
+            new_grids.append(g)
+        else:
+            buf = np.empty(integration.max_steps + 2)
+            z1, ng, fe, status = kern.integrate(
+                z0, nodes[j], nodes[j + 1], st, alpha, ncol, integration.rtol,
+                integration.atol, buf, 0, integration.max_steps,
+            )
+            new_grids.append(buf[:ng].copy())
+        nfev += fe
+        if status != kern.STATUS_OK or not np.all(np.isfinite(z1[:N_STATE])):
+            reason = {
+                kern.STATUS_TOO_MANY_STEPS: "too many integration steps",
+                kern.STATUS_STEP_TOO_SMALL: "integration step size underflow",
+            }.get(status, "non-finite state")
+            return Evaluation(
+                residual=np.full(n, np.nan), ends=ends, grids=new_grids, nfev=nfev,
+                ok=False, message=f"{reason} on segment {j + 1} of {segments}",
+            )
+        ends[j] = z1[:N_STATE]
+        if V is not None:
+            V[j] = z1[N_STATE:].reshape(kern.NCOL, N_STATE).T
+
+    residual = np.empty(n)
+    for j in range(segments - 1):
+        residual[N_STATE * j : N_STATE * (j + 1)] = ends[j] - starts[j + 1]
+    residual[n - N_END :] = end_residual(ends[-1], phi)
+    ev = Evaluation(residual=residual, ends=ends, grids=new_grids, nfev=nfev)
+    if V is None:
+        return ev
+
+    J = np.zeros((n, n))
+    Jst = np.zeros(n)
+    Jphi = np.zeros(n)
+    B, dphi = end_residual_jacobian(ends[-1], phi)
+    for j in range(segments):
+        cols = slice(0, N_CLAMP) if j == 0 else slice(N_CLAMP + N_STATE * (j - 1), N_CLAMP + N_STATE * j)
+        dstart = V[j][:, 0:6] if j == 0 else V[j][:, 0:N_STATE]
+        if j < segments - 1:
+            rows = slice(N_STATE * j, N_STATE * (j + 1))
+            J[rows, cols] = dstart
+            next_cols = slice(N_CLAMP + N_STATE * j, N_CLAMP + N_STATE * (j + 1))
+            J[rows, next_cols] -= np.eye(N_STATE)
+            Jst[rows] = V[j][:, 13]
+        else:
+            rows = slice(n - N_END, n)
+            J[rows, cols] = B @ dstart
+            Jst[rows] = B @ V[j][:, 13]
+    Jphi[n - N_END :] = dphi
+    # Planar states give subnormal entries that slow LAPACK down by orders of magnitude.
+    for arr in (J, Jst):
+        arr[np.abs(arr) < 1e-200] = 0.0
+    ev.jac_u, ev.jac_st, ev.jac_phi = J, Jst, Jphi
+    return ev
+
+
+def scaled_norm(residual: np.ndarray, u: np.ndarray, segments: int) -> float:
+    """Max-norm of the residual, continuity rows of F and M relative to 1 + |F|, |M|.
+
+    End conditions (positions and quaternion components) are O(1) quantities and are
+    not scaled.
+    """
+    r = np.abs(residual).copy()
+    starts = node_states(u, segments)
+    for j in range(segments - 1):
+        Y = starts[j + 1]
+        r[N_STATE * j : N_STATE * j + 6] /= 1.0 + np.max(np.abs(Y[0:6]))
+    return float(np.max(r)) if r.size else 0.0
+
+
+def remesh(u: np.ndarray, st: float, alpha: float, old: int, new: int,
+           integration: Integration) -> np.ndarray:
+    """Unknowns on ``new`` equal segments from a solution on ``old`` segments.
+
+    Each new node state is integrated from the nearest old node on its left, so the
+    growth of errors under tension stays bounded by one old segment.
+    """
+    if new == old:
+        return u.copy()
+    old_nodes = uniform_nodes(old)
+    starts = node_states(u, old)
+    new_nodes = uniform_nodes(new)
+    out = np.empty((new, N_STATE))
+    out[0] = starts[0]
+    for k in range(1, new):
+        s = new_nodes[k]
+        j = int(np.searchsorted(old_nodes, s, side="right") - 1)
+        j = min(max(j, 0), old - 1)
+        if abs(old_nodes[j] - s) < 1e-15:
+            out[k] = starts[j]
+            continue
+        states, status = kern.sample(
+            starts[j], np.array([old_nodes[j], s]), st, alpha, integration.rtol,
+            integration.atol, integration.max_steps,
+        )
+        out[k] = states[-1]
+    return pack(out)

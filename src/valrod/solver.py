@@ -1,0 +1,544 @@
+"""Newton solver for one equilibrium of the VAL elastica, and its result object.
+
+The shooting residual r(u; st, phi) of ``valrod.shooting`` has a singular Jacobian at
+every solution because of the rotational symmetry about x. Newton works on the bordered
+system (DESIGN.md section 3)::
+
+    r(u) + mu * w = 0          (w: left null direction of dr/du)
+    g . (u - u_ref) = 0        (g: symmetry generator at the reference solution)
+
+whose matrix [[J, w], [g^T, 0]] is regular; the unfolding parameter mu must come out
+~0 and is reported with every solution. Continuation appends one more unknown (st or
+phi) and one more row (the pseudo-arclength condition) to the same system.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg as sla
+
+from . import shooting as sh
+from .model import N_STATE, invariants
+
+CONTROLS = ("st", "phi")
+
+
+class Status(enum.Enum):
+    """Outcome of a solve. Only CONVERGED and STRAIGHT are equilibria."""
+
+    CONVERGED = "converged"
+    STRAIGHT = "straight rod: axial force indeterminate"
+    MAX_ITERATIONS = "no convergence within the iteration limit"
+    DIVERGED = "Newton iterates diverged"
+    INTEGRATION_FAILED = "integration of the rod equations failed"
+    SPURIOUS_ROOT = "converged to the sleeve rotation phi + 2 pi (spurious root)"
+    SINGULAR = "singular Newton matrix"
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Newton and integrator settings.
+
+    tol: convergence threshold on the scaled residual max-norm (end conditions
+    absolute; continuity of F and M relative to 1 + |F|, |M|).
+    segments: number of shooting segments, or None to choose it from the growth rate
+    exp(st*sqrt(|F|)) of the guess.
+    """
+
+    tol: float = 1e-10
+    max_iter: int = 40
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    segments: int | None = None
+    max_steps: int = 50_000
+    freeze_below: float = 1e-5  # residual below which the step grid is kept fixed
+
+    def __post_init__(self) -> None:
+        for name in ("tol", "rtol", "atol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
+            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+        if self.segments is not None and not (
+            isinstance(self.segments, int) and 1 <= self.segments <= 256
+        ):
+            raise ValueError(f"segments must be an integer in [1, 256] or None, got {self.segments!r}")
+
+    @property
+    def integration(self) -> sh.Integration:
+        return sh.Integration(rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
+
+
+@dataclass
+class Bordering:
+    """The extra rows and columns that make the shooting system regular.
+
+    u_ref, g: phase condition g.(u - u_ref) = 0; w: unfolding direction.
+    For continuation, ``free`` names the free control ("st" or "phi") and
+    (t_u, t_lam, u_pred, lam_pred) define the pseudo-arclength row
+    t_u.(u - u_pred) + t_lam (lam - lam_pred) = 0.
+    """
+
+    u_ref: np.ndarray
+    g: np.ndarray
+    w: np.ndarray
+    free: str | None = None
+    t_u: np.ndarray | None = None
+    t_lam: float = 0.0
+    u_pred: np.ndarray | None = None
+    lam_pred: float = 0.0
+
+
+@dataclass
+class NewtonResult:
+    """Raw result of a bordered Newton solve (library internal)."""
+
+    u: np.ndarray
+    mu: float
+    st: float
+    phi: float
+    residual: float
+    iterations: int
+    status: Status
+    message: str
+    segments: int
+    nfev: int
+    lu: tuple[np.ndarray, np.ndarray] | None = None
+    ends: np.ndarray | None = None
+    evaluation: sh.Evaluation | None = None
+
+
+def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
+    assert ev.jac_u is not None and ev.jac_st is not None and ev.jac_phi is not None
+    n = ev.jac_u.shape[0]
+    extra = 2 if b.free else 1
+    A = np.zeros((n + extra, n + extra))
+    A[:n, :n] = ev.jac_u
+    A[:n, n] = b.w
+    A[n, :n] = b.g
+    if b.free:
+        assert b.t_u is not None
+        A[:n, n + 1] = ev.jac_st if b.free == "st" else ev.jac_phi
+        A[n + 1, :n] = b.t_u
+        A[n + 1, n + 1] = b.t_lam
+    return A
+
+
+def _bordered_residual(ev: sh.Evaluation, u: np.ndarray, mu: float, lam: float,
+                       b: Bordering) -> np.ndarray:
+    extra = [float(b.g @ (u - b.u_ref))]
+    if b.free:
+        assert b.t_u is not None and b.u_pred is not None
+        extra.append(float(b.t_u @ (u - b.u_pred) + b.t_lam * (lam - b.lam_pred)))
+    return np.concatenate((ev.residual + mu * b.w, extra))
+
+
+def newton(
+    u0: np.ndarray,
+    st: float,
+    phi: float,
+    alpha: float,
+    segments: int,
+    bordering: Bordering,
+    options: SolverOptions,
+) -> NewtonResult:
+    """Bordered Newton iteration from u0 with the exact Jacobian.
+
+    The step grid is chosen by DOP853 while the residual is large and frozen once it
+    is below ``options.freeze_below``; after convergence on a frozen grid the grid is
+    refreshed at the solution and convergence is checked again on it, so the reported
+    residual belongs to a grid adapted to the solution itself.
+    """
+    b = bordering
+    integ = options.integration
+    u = u0.copy()
+    mu = 0.0
+    params = {"st": st, "phi": phi}
+    grids: list[np.ndarray] | None = None
+    nfev = 0
+    last_norm = math.inf
+    frozen = False
+    refreshes = 0
+    it = 0
+    while it <= options.max_iter:
+        ev = sh.evaluate(u, params["st"], params["phi"], alpha, segments, integ,
+                         grids if frozen else None)
+        nfev += ev.nfev
+        if not ev.ok:
+            return NewtonResult(u, mu, params["st"], params["phi"], math.inf, it,
+                                Status.INTEGRATION_FAILED, ev.message, segments, nfev)
+        lam = params[b.free] if b.free else 0.0
+        F = _bordered_residual(ev, u, mu, lam, b)
+        norm = max(sh.scaled_norm(F[: u.size], u, segments), float(np.max(np.abs(F[u.size :]))))
+        if not math.isfinite(norm):
+            return NewtonResult(u, mu, params["st"], params["phi"], math.inf, it,
+                                Status.DIVERGED, "non-finite residual", segments, nfev)
+        if norm <= options.tol:
+            if frozen and refreshes < 3:
+                # converged on a replayed grid: check on a grid adapted to this solution
+                frozen = False
+                refreshes += 1
+                grids = None
+                continue
+            A = _bordered_matrix(ev, b)
+            try:
+                lu = sla.lu_factor(A, check_finite=False)
+            except (ValueError, np.linalg.LinAlgError):
+                lu = None
+            status = Status.CONVERGED
+            message = "converged"
+            if sh.is_spurious_end(ev.ends[-1], params["phi"]):
+                status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
+            return NewtonResult(u, mu, params["st"], params["phi"],
+                                sh.scaled_norm(ev.residual, u, segments), it, status,
+                                message, segments, nfev, lu, ev.ends, ev)
+        if it == options.max_iter:
+            break
+        if norm > 1e3 * max(last_norm, 1.0) and it > 0:
+            return NewtonResult(u, mu, params["st"], params["phi"], norm, it,
+                                Status.DIVERGED, f"residual grew to {norm:.3g}", segments, nfev)
+        A = _bordered_matrix(ev, b)
+        try:
+            dx = np.linalg.solve(A, -F)
+        except np.linalg.LinAlgError:
+            return NewtonResult(u, mu, params["st"], params["phi"], norm, it,
+                                Status.SINGULAR, "singular bordered Jacobian", segments, nfev)
+        if not np.all(np.isfinite(dx)):
+            return NewtonResult(u, mu, params["st"], params["phi"], norm, it,
+                                Status.SINGULAR, "singular bordered Jacobian", segments, nfev)
+        # damp steps that would change the shape far beyond its own size
+        scale = 1.0 + np.max(np.abs(u))
+        step = np.max(np.abs(dx[: u.size]))
+        damp = min(1.0, 0.5 * scale / step) if step > 0 else 1.0
+        u = u + damp * dx[: u.size]
+        mu += damp * dx[u.size]
+        if b.free:
+            params[b.free] += damp * dx[u.size + 1]
+            if b.free == "st" and params["st"] < 1.0:
+                return NewtonResult(u, mu, params["st"], params["phi"], norm, it + 1,
+                                    Status.DIVERGED, "iterate left st >= 1", segments, nfev)
+        if ev.grids:
+            grids = ev.grids
+        frozen = norm < options.freeze_below
+        last_norm = norm
+        it += 1
+    return NewtonResult(u, mu, params["st"], params["phi"], last_norm, it,
+                        Status.MAX_ITERATIONS,
+                        f"no convergence in {options.max_iter} iterations (residual {last_norm:.2e})",
+                        segments, nfev)
+
+
+def left_null_vector(jac_u: np.ndarray) -> np.ndarray:
+    """Unit left singular vector of the smallest singular value of jac_u."""
+    U, _, _ = np.linalg.svd(jac_u)
+    return U[:, -1]
+
+
+@dataclass
+class Shape:
+    """Dense rod state along s in [0, 1]: arrays of shape (n,) or (n, k).
+
+    Coordinates are scaled by the span L, forces by EI/L^2, moments by EI/L; forces and
+    moments in the body frame.
+    """
+
+    s: np.ndarray
+    states: np.ndarray
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.states[:, 10:13]
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return self.states[:, 6:10]
+
+    @property
+    def force(self) -> np.ndarray:
+        return self.states[:, 0:3]
+
+    @property
+    def moment(self) -> np.ndarray:
+        return self.states[:, 3:6]
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.states[:, 10]
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.states[:, 11]
+
+    @property
+    def z(self) -> np.ndarray:
+        return self.states[:, 12]
+
+
+@dataclass
+class Equilibrium:
+    """One equilibrium of the VAL elastica (or the record of a failed attempt).
+
+    st: arc-length ratio s_t/L (>= 1); phi: twist angle of the sleeve (rad);
+    alpha = EI/GJ. Q: torque M1 (scaled by EI/L, paper eq. 12); T: axial force at the
+    sleeve F . e_x (scaled by EI/L^2, tension positive). ``unknowns`` are the shooting
+    unknowns on ``segments`` equal segments; ``unfolding`` is the unfolding parameter
+    of the symmetry (must be ~0).
+    """
+
+    st: float
+    phi: float
+    alpha: float
+    Q: float
+    T: float
+    status: Status
+    message: str
+    residual: float
+    unfolding: float
+    iterations: int
+    segments: int
+    unknowns: np.ndarray
+    nfev: int = 0
+    options: SolverOptions = field(default_factory=SolverOptions)
+    left_null: np.ndarray | None = None
+
+    @property
+    def success(self) -> bool:
+        return self.status in (Status.CONVERGED, Status.STRAIGHT)
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    @property
+    def force0(self) -> np.ndarray:
+        """F(0), body = space frame at the clamp."""
+        return self.unknowns[0:3].copy()
+
+    @property
+    def moment0(self) -> np.ndarray:
+        """M(0), body = space frame at the clamp."""
+        return self.unknowns[3:6].copy()
+
+    def node_states(self) -> np.ndarray:
+        """State at the start of each shooting segment, (segments, 13)."""
+        return sh.node_states(self.unknowns, self.segments)
+
+    def shape(self, s: np.ndarray | int = 201) -> Shape:
+        """Re-integrate the rod state at the arc lengths s (or at n equally spaced s).
+
+        Each point is integrated from the shooting node on its left, so accuracy does not
+        degrade under high tension.
+        """
+        from . import _kernels as kern
+
+        s_arr = np.linspace(0.0, 1.0, s) if isinstance(s, int) else np.asarray(s, float)
+        if s_arr.ndim != 1 or np.any(np.diff(s_arr) < 0) or s_arr.min() < 0 or s_arr.max() > 1:
+            raise ValueError("s must be an increasing array of values in [0, 1]")
+        if self.status is Status.STRAIGHT:
+            return Shape(s_arr, _straight_states(s_arr, self.phi, self.Q, self.alpha))
+        nodes = sh.uniform_nodes(self.segments)
+        starts = self.node_states()
+        out = np.empty((s_arr.size, N_STATE))
+        seg = np.clip(np.searchsorted(nodes, s_arr, side="right") - 1, 0, self.segments - 1)
+        for j in range(self.segments):
+            idx = np.nonzero(seg == j)[0]
+            if idx.size == 0:
+                continue
+            pts = np.concatenate(([nodes[j]], s_arr[idx]))
+            states, status = kern.sample(starts[j], pts, self.st, self.alpha,
+                                         self.options.rtol, self.options.atol,
+                                         self.options.max_steps)
+            out[idx] = states[1:]
+        return Shape(s_arr, out)
+
+    def invariant_drift(self, n: int = 401) -> dict[str, float]:
+        """Largest deviation along s of each conserved quantity from its value at s = 0."""
+        inv = invariants(self.shape(n).states, self.alpha)
+        return {k: float(np.max(np.abs(v - v[0]))) for k, v in inv.items()}
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready summary (T is None where it is indeterminate)."""
+        return {
+            "st": self.st,
+            "phi": self.phi,
+            "alpha": self.alpha,
+            "Q": _finite_or_none(self.Q),
+            "T": _finite_or_none(self.T),
+            "residual": _finite_or_none(self.residual),
+            "converged": self.success,
+            "status": self.status.name.lower(),
+            "message": self.message,
+            "unfolding": _finite_or_none(self.unfolding),
+            "iterations": self.iterations,
+            "segments": self.segments,
+            "force0": [float(v) for v in self.unknowns[0:3]],
+            "moment0": [float(v) for v in self.unknowns[3:6]],
+            "nfev": self.nfev,
+        }
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def _straight_states(s: np.ndarray, phi: float, Q: float, alpha: float) -> np.ndarray:
+    """Straight rod under uniform twist: q = rotation by phi*s about x, r = (s, 0, 0)."""
+    Y = np.zeros((s.size, N_STATE))
+    Y[:, 3] = Q
+    Y[:, 6] = np.cos(phi * s / 2)
+    Y[:, 7] = np.sin(phi * s / 2)
+    Y[:, 10] = s
+    Y[:, 11:13] = 0.0
+    Y[:, 0] = np.nan  # axial force is not determined by the equations
+    return Y
+
+
+def check_number(name: str, value: float, *, minimum: float | None = None,
+                 exclusive: bool = False, meaning: str = "") -> float:
+    """Validate a finite real argument; ValueError names it and the allowed range."""
+    label = f"{name} ({meaning})" if meaning else name
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be a real number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{label} must be finite, got {value!r}")
+    if minimum is not None and (v <= minimum if exclusive else v < minimum):
+        rel = ">" if exclusive else ">="
+        raise ValueError(f"{label} must be {rel} {minimum:g}, got {v:g}")
+    return v
+
+
+def validate_inputs(st: float, phi: float, alpha: float) -> tuple[float, float, float]:
+    """The control parameters and the stiffness ratio, checked."""
+    st = check_number("st", st, minimum=1.0,
+                      meaning="arc-length ratio s_t/L; the rod cannot be shorter than its span")
+    phi = check_number("phi", phi, meaning="twist angle in radians")
+    alpha = check_number("alpha", alpha, minimum=0.0, exclusive=True, meaning="stiffness ratio EI/GJ")
+    return st, phi, alpha
+
+
+def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions) -> Equilibrium:
+    """Package a Newton result as an Equilibrium (Q = M1(0), T = F1(0) = F1(1))."""
+    left = None
+    if res.lu is not None:
+        left = _left_null_from_lu(res.lu, res.u.size)
+    return Equilibrium(
+        st=res.st, phi=res.phi, alpha=alpha, Q=float(res.u[3]), T=float(res.u[0]),
+        status=res.status, message=res.message, residual=res.residual, unfolding=res.mu,
+        iterations=res.iterations, segments=res.segments, unknowns=res.u.copy(),
+        nfev=res.nfev, options=options, left_null=left,
+    )
+
+
+def _left_null_from_lu(lu: tuple[np.ndarray, np.ndarray], n: int) -> np.ndarray:
+    """Left null vector psi of dr/du from the factored bordered matrix.
+
+    Solving A^T (psi, nu) = (0, ..., 0, 1 at the w column) gives psi with psi^T J = 0 and
+    psi^T w = 1 at a regular solution.
+    """
+    m = lu[0].shape[0]
+    rhs = np.zeros(m)
+    rhs[n] = 1.0
+    z = sla.lu_solve(lu, rhs, trans=1, check_finite=False)
+    psi = z[:n]
+    return psi / np.linalg.norm(psi)
+
+
+def solve(
+    st: float,
+    phi: float = 0.0,
+    alpha: float = 1.0,
+    *,
+    guess: Equilibrium | None = None,
+    options: SolverOptions | None = None,
+    raise_on_failure: bool = False,
+) -> Equilibrium:
+    """Equilibrium of the clamped/sleeve VAL elastica at (st, phi) for alpha = EI/GJ.
+
+    Without ``guess`` Newton starts from the planar closed-form shape at st (phi = 0),
+    which reaches twisted states only for moderate phi; farther states need a path
+    (``valrod.continuation``) or a nearby ``guess``. st = 1 exactly gives the straight
+    rod, Q = phi/alpha, with the axial force indeterminate (status STRAIGHT).
+
+    Bad arguments raise ValueError. Non-convergence returns an Equilibrium with
+    ``success`` False (or raises RuntimeError with ``raise_on_failure``).
+    """
+    st, phi, alpha = validate_inputs(st, phi, alpha)
+    options = options or SolverOptions()
+    if st == 1.0:
+        return Equilibrium(
+            st=st, phi=phi, alpha=alpha, Q=phi / alpha, T=math.nan, status=Status.STRAIGHT,
+            message=("st = 1: the rod is straight with uniform twist, Q = phi/alpha; an "
+                     "inextensible straight rod is in equilibrium under any axial force, so T "
+                     "is not determined"),
+            residual=0.0, unfolding=0.0, iterations=0, segments=1,
+            unknowns=np.array([math.nan, 0, 0, phi / alpha, 0, 0]), options=options,
+        )
+    if guess is not None:
+        u0, seg0, w = guess.unknowns, guess.segments, guess.left_null
+        segments = options.segments or max(seg0, sh.segments_for(_force_norm(u0), st))
+        u0 = sh.remesh(u0, guess.st, alpha, seg0, segments, options.integration)
+        if segments != seg0:
+            w = None
+    else:
+        from .closed_form import planar_axial_force
+
+        T0 = planar_axial_force(st)
+        segments = options.segments or sh.segments_for(abs(T0), st)
+        u0 = planar_guess(st, segments)
+        w = None
+    res = _solve_from(u0, st, phi, alpha, segments, w, options)
+    eq = equilibrium_from(res, alpha, options)
+    if not eq.success:
+        eq.message = _failure_advice(eq, guess is not None)
+        if raise_on_failure:
+            raise RuntimeError(eq.message)
+    return eq
+
+
+def _force_norm(u: np.ndarray) -> float:
+    return float(np.linalg.norm(u[0:3]))
+
+
+def planar_guess(st: float, segments: int) -> np.ndarray:
+    """Shooting unknowns of the planar closed-form buckled shape (phi = 0)."""
+    from .closed_form import planar_state
+
+    nodes = sh.uniform_nodes(segments)
+    return sh.pack(planar_state(st, nodes[:-1]))
+
+
+def _solve_from(u0: np.ndarray, st: float, phi: float, alpha: float, segments: int,
+                w: np.ndarray | None, options: SolverOptions) -> NewtonResult:
+    g = sh.phase_direction(u0)
+    if w is None or w.size != u0.size:
+        ev = sh.evaluate(u0, st, phi, alpha, segments, options.integration)
+        if not ev.ok or ev.jac_u is None:
+            return NewtonResult(u0, 0.0, st, phi, math.inf, 0, Status.INTEGRATION_FAILED,
+                                ev.message, segments, ev.nfev)
+        w = left_null_vector(ev.jac_u)
+    return newton(u0, st, phi, alpha, segments, Bordering(u_ref=u0, g=g, w=w), options)
+
+
+def _failure_advice(eq: Equilibrium, had_guess: bool) -> str:
+    base = f"{eq.status.value} at st = {eq.st:g}, phi = {eq.phi:g}"
+    if math.isfinite(eq.residual):
+        base += f" (residual reached {eq.residual:.2e} after {eq.iterations} iterations)"
+    hint = (
+        "try a guess closer to the target"
+        if had_guess
+        else "the target is far from the planar start at phi = 0: reach it along a path "
+        "(valrod twist / valrod.continuation) or pass a nearby solution as guess"
+    )
+    return f"{base}; {hint}"
+
+
+def with_options(eq: Equilibrium, **changes: object) -> SolverOptions:
+    """The equilibrium's solver options with some fields changed."""
+    return replace(eq.options, **changes)  # type: ignore[arg-type]

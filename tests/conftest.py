@@ -1,0 +1,23 @@
+"""Shared fixtures: solved equilibria reused across tests (solving is the slow part)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from valrod.solver import Equilibrium, solve
+
+
+@pytest.fixture(scope="session")
+def spatial_equilibria() -> dict[tuple[float, float], Equilibrium]:
+    """Twisted (non-planar) equilibria reached by small steps in phi from the planar shape."""
+    out: dict[tuple[float, float], Equilibrium] = {}
+    # st = 5 > 3 folds back in phi just below phi = 0.9 (paper Fig. 4b)
+    paths = {1.2: np.linspace(0.5, 3.0, 6), 2.0: np.linspace(0.5, 3.0, 6), 5.0: np.linspace(0.2, 0.8, 4)}
+    for st, phis in paths.items():
+        eq = solve(st, 0.0)
+        for phi in phis:
+            eq = solve(st, float(phi), guess=eq)
+            assert eq.converged, eq.message
+            out[(st, round(float(phi), 6))] = eq
+    return out

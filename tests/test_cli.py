@@ -1,0 +1,93 @@
+"""The command line as a user meets it: output, JSON, files, one-line errors and exit codes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from valrod import closed_form as cf
+from valrod.output import read_shape_csv
+
+
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "valrod.cli", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_solve_prints_torque_and_axial_force() -> None:
+    p = run("solve", "--st", "2", "--phi", "0")
+    assert p.returncode == 0, p.stderr
+    assert "Q (torque" in p.stdout and "T (axial force" in p.stdout
+    T = float(p.stdout.split("T (axial force, F1 L^2/EI) =")[1].split()[0])
+    assert abs(T / cf.planar_axial_force(2.0) - 1) < 1e-9
+
+
+def test_solve_json_has_the_documented_keys() -> None:
+    p = run("solve", "--st", "2", "--phi", "1", "--alpha", "1.2", "--json")
+    assert p.returncode == 0, p.stderr
+    data = json.loads(p.stdout)
+    for key in ("st", "phi", "alpha", "Q", "T", "residual", "converged"):
+        assert key in data
+    assert data["converged"] is True and data["alpha"] == 1.2 and data["residual"] <= 1e-10
+
+
+def test_solve_writes_the_shape(tmp_path: Path) -> None:
+    path = tmp_path / "shape.csv"
+    p = run("solve", "--st", "3", "--shape", str(path), "--points", "51")
+    assert p.returncode == 0, p.stderr
+    s, states = read_shape_csv(path)
+    assert s.size == 51
+    exact = cf.planar_state(3.0, s)
+    np.testing.assert_allclose(states[:, 10:12], exact[:, 10:12], atol=1e-8)
+    assert path.read_text().splitlines()[0] == "s,x,y,z,q0,q1,q2,q3,F1,F2,F3,M1,M2,M3"
+
+
+def test_straight_rod_says_axial_force_is_not_determined() -> None:
+    p = run("solve", "--st", "1", "--phi", "2", "--json")
+    assert p.returncode == 0
+    data = json.loads(p.stdout)
+    assert data["T"] is None and data["Q"] == 2.0 and "not determined" in data["message"]
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (("solve", "--st", "0.5"), "st"),
+        (("solve", "--st", "nan"), "st"),
+        (("solve", "--st", "inf"), "st"),
+        (("solve", "--st", "2", "--phi", "nan"), "phi"),
+        (("solve", "--st", "2", "--alpha", "0"), "alpha"),
+        (("solve", "--st", "2", "--alpha", "-3"), "alpha"),
+        (("solve", "--st", "2", "--frobnicate", "1"), "frobnicate"),
+        (("solve", "--st", "two"), "--st"),
+        (("solve",), "--st"),
+        (("solve", "--st", "2", "--segments", "0"), "segments"),
+        (("explode",), "explode"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_code_2(args: tuple[str, ...], word: str) -> None:
+    p = run(*args)
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, p.stderr
+    assert word in lines[0] and "Traceback" not in p.stderr
+
+
+def test_no_convergence_is_exit_code_1_with_advice() -> None:
+    p = run("solve", "--st", "1.2", "--phi", "9")
+    assert p.returncode == 1
+    assert "residual" in p.stderr and "path" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_help_is_fast_to_import() -> None:
+    """--help must not load numba, scipy or matplotlib."""
+    code = ("import sys; from valrod import cli; "
+            "print(any(m in sys.modules for m in ('numba', 'scipy', 'matplotlib')))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.stdout.strip() == "False"
