@@ -256,12 +256,15 @@ def run_baseline_twist(st: float = 2.0, phi_max: float = 4 * math.pi, h0: float 
 
     # Q_cr: parabola through the 3 points around max Q (in arclength)
     i = int(np.argmax(Q))
-    i = min(max(i, 1), len(Q) - 2)
-    cq = _parabola(s[i - 1:i + 2], Q[i - 1:i + 2])
-    s_star = -cq[1] / (2 * cq[0])
-    q_cr = float(np.polyval(cq, s_star))
-    phi_qcr = float(np.polyval(_parabola(s[i - 1:i + 2], phi[i - 1:i + 2]), s_star))
-    T_qcr = float(np.polyval(_parabola(s[i - 1:i + 2], T[i - 1:i + 2]), s_star))
+    qcr_interior = 0 < i < len(Q) - 1
+    if qcr_interior:
+        cq = _parabola(s[i - 1:i + 2], Q[i - 1:i + 2])
+        s_star = -cq[1] / (2 * cq[0])
+        q_cr = float(np.polyval(cq, s_star))
+        phi_qcr = float(np.polyval(_parabola(s[i - 1:i + 2], phi[i - 1:i + 2]), s_star))
+        T_qcr = float(np.polyval(_parabola(s[i - 1:i + 2], T[i - 1:i + 2]), s_star))
+    else:  # largest Q at an end of the path: no maximum inside, no extrapolation
+        q_cr, phi_qcr, T_qcr = float(Q[i]), float(phi[i]), float(T[i])
 
     # folds in phi: sign change of dphi/ds
     folds = []
@@ -286,9 +289,11 @@ def run_baseline_twist(st: float = 2.0, phi_max: float = 4 * math.pi, h0: float 
         "newton_iterations": n_newton, "failed_steps": n_fail,
         "integrations": sh.n_int, "rhs_evaluations": sh.n_rhs,
         "Q_cr": q_cr, "phi_at_Q_cr": phi_qcr, "T_at_Q_cr": T_qcr,
+        "Q_cr_interior": qcr_interior,
         "folds": folds, "eps_max": float(np.max(np.abs(eps))), "phi_end": float(phi[-1]),
         "Q_end": float(Q[-1]), "T_end": float(T[-1]), "hmax": hmax,
         "phi": phi, "Q": Q, "T": T, "eps": eps, "arclength": s,
+        "X": P, "tangents": D,
     }
 
 
@@ -305,8 +310,10 @@ def report(res: dict) -> str:
         "  end              phi = %.10f  Q = %.3e  T = %.8f"
         % (res["phi_end"], res["Q_end"], res["T_end"]),
         "  max |eps|        %.2e   (unfolding parameter, must be ~0)" % res["eps_max"],
-        "  Q_cr             %.10f at phi = %.8f, T = %.8f   [parabola through 3 points]"
-        % (res["Q_cr"], res["phi_at_Q_cr"], res["T_at_Q_cr"]),
+        "  Q_cr             %.10f at phi = %.8f, T = %.8f   [%s]"
+        % (res["Q_cr"], res["phi_at_Q_cr"], res["T_at_Q_cr"],
+           "parabola through 3 points" if res["Q_cr_interior"]
+           else "NOT a maximum: largest Q is at an end of the path"),
         "  phi-folds        %d" % len(res["folds"]),
     ]
     for k, f in enumerate(res["folds"], 1):

@@ -271,6 +271,7 @@ def run_auto_twist(st: float = 2.0, phi_max: float = 4 * math.pi, ntst: int = 50
         # Q_cr from the points of run 1: parabola through the 3 points around
         # the largest Q, parametrised by chord length in (phi, Q, T)
         i = int(np.argmax(Q))
+        res["Q_cr_interior"] = 0 < i < len(Q) - 1
         i = min(max(i, 1), len(Q) - 2)
         chord = np.concatenate([[0.0], np.cumsum(np.sqrt(np.diff(phi) ** 2 + np.diff(Q) ** 2
                                                           + np.diff(T) ** 2))])
@@ -279,10 +280,22 @@ def run_auto_twist(st: float = 2.0, phi_max: float = 4 * math.pi, ntst: int = 50
         res["Q_cr_parabola"] = float(qv)
         res["phi_at_Q_cr_parabola"] = float(np.polyval(np.polyfit(tt, phi[i - 1:i + 2], 2), ts))
         res["T_at_Q_cr_parabola"] = float(np.polyval(np.polyfit(tt, T[i - 1:i + 2], 2), ts))
+        if not res["Q_cr_interior"]:
+            # the largest Q is an end point of the computed path: no maximum
+            # inside [0, phi_max]; report the end value, do not extrapolate
+            j = int(np.argmax(Q))
+            res["Q_cr_parabola"] = float(Q[j])
+            res["phi_at_Q_cr_parabola"] = float(phi[j])
+            res["T_at_Q_cr_parabola"] = float(T[j])
+            refine_qcr = False
+            res["run2_note"] = ("max Q is at an end of the path (phi = %.6g): Q_cr lies "
+                                "outside phi in [0, phi_max]; run 2 not done" % phi[j])
         res["Q_cr"] = res["Q_cr_parabola"]
         res["phi_at_Q_cr"] = res["phi_at_Q_cr_parabola"]
         res["T_at_Q_cr"] = res["T_at_Q_cr_parabola"]
-        res["Q_cr_method"] = "parabola through the 3 run-1 points around max Q"
+        res["Q_cr_method"] = ("parabola through the 3 run-1 points around max Q"
+                              if res["Q_cr_interior"] else
+                              "NOT a maximum: largest Q is at an end of the path")
 
         # ---- run 2: torque as parameter, Q_cr as its fold -------------------
         if refine_qcr:
@@ -302,7 +315,10 @@ def run_auto_twist(st: float = 2.0, phi_max: float = 4 * math.pi, ntst: int = 50
                 res["run2_wall_time"] = wall2
                 res["run2_points"] = rows2[-1]["PT"] if rows2 else 0
                 res["run2_start_label"] = start["LAB"]
-                if lp:
+                if lp and not (0.0 <= lp[0]["PAR(1)"] <= phi_max):
+                    res["run2_note"] = ("run 2 fold at phi = %.6g is outside the path; "
+                                        "parabola value kept" % lp[0]["PAR(1)"])
+                elif lp:
                     r = lp[0]
                     res["Q_cr"] = r["PAR(7)"]
                     res["phi_at_Q_cr"] = r["PAR(1)"]

@@ -345,7 +345,8 @@ def buckling_torque(T: float) -> float:
         return 0.0
 
     def g(a: ArrayLike) -> NDArray[np.float64]:  # b = sqrt(a^2 - T), d = (a - b)/2 = T/(4p)
-        p = 0.5 * (a + np.sqrt(np.square(a) - T))
+        a = np.asarray(a, dtype=float)
+        p = 0.5 * (a + np.sqrt(a * a - T))
         return _reduced_residual(p, 0.25 * T / p)
 
     b_min = math.sqrt(max(-T, 0.0))  # a = 0 there
