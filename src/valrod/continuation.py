@@ -1,0 +1,607 @@
+"""Pseudo-arclength continuation of equilibria in one control (phi at fixed st, or st at
+fixed phi), through folds, with special points located on the way.
+
+The corrector is the bordered Newton of ``valrod.solver`` with one more unknown (the
+control lambda) and one more row, the pseudo-arclength condition
+t_u.(u - u_pred) + t_lam (lam - lam_pred) = 0 (Keller). Arclength is measured in the
+weighted norm ||(du, dlam)||^2 = |du|^2 / n + dlam^2, n the number of shooting unknowns.
+
+``trace`` is a generator that yields one ``PathPoint`` per accepted step (progress bars,
+live plots, early stops cost nothing); ``continue_path`` runs both directions from a start
+and returns a ``Branch`` (see ``valrod.branch``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg as sla
+
+from . import shooting as sh
+from .solver import (
+    Bordering,
+    Equilibrium,
+    NewtonResult,
+    SolverOptions,
+    Status,
+    equilibrium_from,
+    newton,
+)
+
+
+@dataclass(frozen=True)
+class ContinuationOptions:
+    """Step control and stopping rules; lengths are arclengths in the weighted norm.
+
+    bounds: the interval of the control outside which the path stops (the bound itself is
+    landed on exactly). milestones: control values to land on exactly (e.g. phi = k pi).
+    max_dlam: largest change of the control in one step (resolution of the curves).
+    max_turn: largest angle (rad) between successive tangents before a step is rejected.
+    """
+
+    step: float = 0.05
+    min_step: float = 1e-7
+    max_step: float = 0.5
+    max_dlam: float = 0.1
+    max_turn: float = 0.25
+    target_iterations: int = 4
+    max_points: int = 20_000
+    bounds: tuple[float, float] = (-math.inf, math.inf)
+    milestones: tuple[float, ...] = ()
+    stop_at_planar: tuple[float, ...] = ()
+    max_force: float = math.inf
+    locate: tuple[str, ...] = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point")
+    locate_tol: float = 1e-10
+    solver: SolverOptions = field(default_factory=SolverOptions)
+
+    def __post_init__(self) -> None:
+        for name in ("step", "min_step", "max_step", "max_dlam", "max_turn", "locate_tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        if self.min_step > self.max_step:
+            raise ValueError(f"min_step ({self.min_step}) must not exceed max_step ({self.max_step})")
+        lo, hi = self.bounds
+        if not lo < hi:
+            raise ValueError(f"bounds must be an increasing pair, got {self.bounds!r}")
+        if not (isinstance(self.max_points, int) and self.max_points >= 1):
+            raise ValueError(f"max_points must be a positive integer, got {self.max_points!r}")
+        unknown = set(self.locate) - set(SPECIAL_KINDS)
+        if unknown:
+            raise ValueError(f"unknown special point kind(s) {sorted(unknown)}; known: {SPECIAL_KINDS}")
+
+
+SPECIAL_KINDS = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point", "planar", "endpoint",
+                 "milestone")
+
+
+@dataclass
+class PathPoint:
+    """One computed point of a path: the equilibrium, its tangent, and bookkeeping.
+
+    tangent = (t_u, t_lam) in the weighted norm; det_sign is the sign of the determinant
+    of the extended Jacobian (a change of sign between two points brackets a branch
+    point). ``special`` names the special point that this point is, if any.
+    """
+
+    eq: Equilibrium
+    parameter: str
+    tangent_u: np.ndarray
+    tangent_lam: float
+    step_size: float
+    det_sign: float
+    det_log: float = 0.0
+    special: str = ""
+    special_status: str = ""
+    index: int = 0
+    arclength: float = 0.0
+    bracket: tuple[float, float] | None = None
+
+    @property
+    def lam(self) -> float:
+        return float(getattr(self.eq, self.parameter))
+
+    @property
+    def dQ(self) -> float:
+        """dQ/ds along the path (Q = M1(0) is the unknown u[3])."""
+        return float(self.tangent_u[3])
+
+    @property
+    def dT(self) -> float:
+        """dT/ds along the path (T = F1(0) is the unknown u[0])."""
+        return float(self.tangent_u[0])
+
+
+@dataclass
+class StopReason:
+    """Why a path ended: a bound, the point budget, or a failure (with where)."""
+
+    kind: str  # "bound", "max_points", "step_too_small", "stopped"
+    message: str
+
+
+def _weighted_norm(du: np.ndarray, dlam: float) -> float:
+    return math.sqrt(float(du @ du) / du.size + dlam * dlam)
+
+
+def _normalise(tu: np.ndarray, tl: float) -> tuple[np.ndarray, float]:
+    nrm = _weighted_norm(tu, tl)
+    return tu / nrm, tl / nrm
+
+
+def _det(lu: tuple[np.ndarray, np.ndarray] | None) -> tuple[float, float]:
+    """(sign, log|det|) of a matrix from its LU factors."""
+    if lu is None:
+        return 0.0, -math.inf
+    U, piv = lu
+    d = np.diag(U)
+    swaps = int(np.sum(piv != np.arange(piv.size)))
+    with np.errstate(divide="ignore"):
+        logabs = float(np.sum(np.log(np.abs(d))))
+    return float(np.prod(np.sign(d)) * (-1.0) ** swaps), logabs
+
+
+def _tangent_from_lu(lu: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarray, float]:
+    """Tangent (v_u, v_lam) with the extended matrix: J v = 0, g.v_u = 0, t_old.v = 1."""
+    m = lu[0].shape[0]
+    rhs = np.zeros(m)
+    rhs[-1] = 1.0
+    z = sla.lu_solve(lu, rhs, check_finite=False)
+    return _normalise(z[:n], float(z[n + 1]))
+
+
+def _left_null_from_extended(lu: tuple[np.ndarray, np.ndarray], n: int) -> np.ndarray:
+    """psi with psi^T [J_u, J_lam] = 0, psi.w = 1, from the transposed extended system."""
+    m = lu[0].shape[0]
+    rhs = np.zeros(m)
+    rhs[n] = 1.0
+    z = sla.lu_solve(lu, rhs, trans=1, check_finite=False)
+    psi = z[:n]
+    return psi / np.linalg.norm(psi)
+
+
+def initial_tangent(eq: Equilibrium, parameter: str, direction: int) -> tuple[np.ndarray, float]:
+    """Unit tangent of the solution curve through eq: the null vector of the augmented
+    Jacobian [J_u, w, J_lam; g, 0, 0] (not the unit vector in lambda, which fails at a
+    branch point where the path is vertical in lambda; DESIGN.md section 6).
+
+    ``direction`` +1 means increasing lambda (or, where dlam = 0, increasing Q).
+    """
+    u = eq.unknowns
+    ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+    if not ev.ok or ev.jac_u is None:
+        raise RuntimeError(f"cannot start continuation: {ev.message}")
+    n = u.size
+    w = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
+    g = sh.phase_direction(u)
+    A = np.zeros((n + 1, n + 2))
+    A[:n, :n] = ev.jac_u
+    A[:n, n] = w
+    A[:n, n + 1] = ev.jac_st if parameter == "st" else ev.jac_phi
+    A[n, :n] = g
+    # scale the lambda column like the weighted norm so the null vector is unit in it
+    D = np.ones(n + 2)
+    D[:n] = 1.0 / math.sqrt(n)
+    _, _, Vt = np.linalg.svd(A * (1.0 / D))
+    v = Vt[-1] / D
+    tu, tl = _normalise(v[:n], float(v[n + 1]))
+    sign = math.copysign(1.0, tl) if abs(tl) > 1e-8 else math.copysign(1.0, tu[3] if tu[3] != 0 else 1.0)
+    if sign * direction < 0:
+        tu, tl = -tu, -tl
+    return tu, tl
+
+
+def _svd_left(J: np.ndarray) -> np.ndarray:
+    U, _, _ = np.linalg.svd(J)
+    return U[:, -1]
+
+
+@dataclass
+class _Corrected:
+    res: NewtonResult
+    tangent_u: np.ndarray
+    tangent_lam: float
+    det_sign: float
+    det_log: float
+    w_next: np.ndarray
+
+
+def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOptions,
+             lam_fixed: float | None = None) -> _Corrected | None:
+    """Predict along the tangent by arclength h and correct (or land on lam_fixed)."""
+    eq = prev.eq
+    p = prev.parameter
+    u_pred = eq.unknowns + h * prev.tangent_u
+    lam_pred = prev.lam + h * prev.tangent_lam
+    if lam_fixed is not None:
+        # natural-parameter corrector at lam_fixed: the row is lam - lam_fixed = 0
+        h_lam = (lam_fixed - prev.lam) / prev.tangent_lam
+        u_pred = eq.unknowns + h_lam * prev.tangent_u
+        b = Bordering(u_ref=eq.unknowns, g=sh.phase_direction(eq.unknowns), w=w, free=p,
+                      t_u=np.zeros_like(u_pred), t_lam=1.0, u_pred=u_pred, lam_pred=lam_fixed)
+        lam_pred = lam_fixed
+    else:
+        b = Bordering(u_ref=eq.unknowns, g=sh.phase_direction(eq.unknowns), w=w, free=p,
+                      t_u=prev.tangent_u / u_pred.size, t_lam=prev.tangent_lam,
+                      u_pred=u_pred, lam_pred=lam_pred)
+    st = lam_pred if p == "st" else eq.st
+    phi = lam_pred if p == "phi" else eq.phi
+    if p == "st" and st < 1.0:
+        return None
+    res = newton(u_pred, st, phi, eq.alpha, eq.segments, b, options.solver)
+    if res.status is not Status.CONVERGED or res.lu is None:
+        return None
+    n = res.u.size
+    if lam_fixed is not None:
+        # tangent at the landed point: re-factor with the arclength row of the old tangent
+        assert res.evaluation is not None
+        b2 = replace(b, t_u=prev.tangent_u / n, t_lam=prev.tangent_lam)
+        from .solver import _bordered_matrix
+
+        lu = sla.lu_factor(_bordered_matrix(res.evaluation, b2), check_finite=False)
+    else:
+        lu = res.lu
+    tu, tl = _tangent_from_lu(lu, n)
+    sign, logabs = _det(lu)
+    return _Corrected(res, tu, tl, sign, logabs, _left_null_from_extended(lu, n))
+
+
+def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOptions) -> PathPoint:
+    eq = equilibrium_from(c.res, prev.eq.alpha, options.solver)
+    eq.left_null = c.w_next
+    return PathPoint(eq=eq, parameter=prev.parameter, tangent_u=c.tangent_u,
+                     tangent_lam=c.tangent_lam, step_size=h, det_sign=c.det_sign,
+                     det_log=c.det_log, arclength=prev.arclength + h)
+
+
+def _turn_angle(a: PathPoint, tu: np.ndarray, tl: float) -> float:
+    n = tu.size
+    cos = float(a.tangent_u @ tu) / n + a.tangent_lam * tl
+    return math.acos(max(-1.0, min(1.0, cos)))
+
+
+def start_point(eq: Equilibrium, parameter: str, direction: int) -> PathPoint:
+    """The first point of a path through the converged equilibrium eq."""
+    if parameter not in ("st", "phi"):
+        raise ValueError(f"parameter must be 'st' or 'phi', got {parameter!r}")
+    if direction not in (1, -1):
+        raise ValueError(f"direction must be +1 or -1, got {direction!r}")
+    if not eq.converged:
+        raise ValueError(f"the start of a path must be a converged equilibrium ({eq.message})")
+    tu, tl = initial_tangent(eq, parameter, direction)
+    p = PathPoint(eq=eq, parameter=parameter, tangent_u=tu, tangent_lam=tl, step_size=0.0,
+                  det_sign=0.0, special="endpoint", special_status="converged")
+    if abs(tl) < 1e-6:
+        # vertical start (e.g. phi-path at st = 3, a branch point): the control moves at
+        # second order; orient the tangent by a trial step so that lambda moves as asked
+        w = eq.left_null if eq.left_null is not None else None
+        if w is not None:
+            trial = _correct(p, w, 1e-2, ContinuationOptions(solver=eq.options))
+            if trial is not None and (trial.res.st if parameter == "st" else trial.res.phi) * direction \
+                    < p.lam * direction:
+                p = replace(p, tangent_u=-tu, tangent_lam=-tl)
+    return p
+
+
+def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
+          options: ContinuationOptions | None = None,
+          stop: list[StopReason] | None = None) -> Iterator[PathPoint]:
+    """Yield the points of the path through ``start`` in one direction, one per step.
+
+    The first point yielded is the start (an Equilibrium, or a PathPoint whose tangent is
+    used as given, e.g. for branch switching). Stops at the bounds (landed on exactly), on
+    return to a planar state at one of ``stop_at_planar``, when |F| exceeds max_force,
+    after max_points, or when the step size falls below min_step; the reason is appended
+    to ``stop`` if given. Points keep everything needed to re-solve them or draw them.
+    """
+    opts = options or ContinuationOptions()
+    reason = stop if stop is not None else []
+    if isinstance(start, PathPoint):
+        prev = replace(start, index=0, arclength=0.0)
+    else:
+        prev = start_point(start, parameter, direction)
+    prev.index = 0
+    yield prev
+    w = prev.eq.left_null
+    if w is None:
+        ev = sh.evaluate(prev.eq.unknowns, prev.eq.st, prev.eq.phi, prev.eq.alpha,
+                         prev.eq.segments, prev.eq.options.integration)
+        assert ev.jac_u is not None
+        w = _svd_left(ev.jac_u)
+    h = opts.step
+    lo, hi = opts.bounds
+    if parameter == "st":
+        lo = max(lo, 1.0 + 1e-9)
+    targets = sorted(set(opts.milestones) | set(opts.stop_at_planar)
+                     | {v for v in (lo, hi) if math.isfinite(v)})
+    count = 1
+    while count < opts.max_points:
+        h = min(h, opts.max_step)
+        if abs(prev.tangent_lam) * h > opts.max_dlam:
+            h = opts.max_dlam / abs(prev.tangent_lam)
+        lam_next = prev.lam + h * prev.tangent_lam
+        crossed = [t for t in targets if (prev.lam < t <= lam_next or lam_next <= t < prev.lam)
+                   and abs(t - prev.lam) > 1e-12]
+        landing = None
+        if crossed:
+            landing = min(crossed, key=lambda t: abs(t - prev.lam))
+        c = None
+        if landing is not None:
+            c = _correct(prev, w, h, opts, lam_fixed=landing)
+            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam) > opts.max_turn:
+                c = None
+            if c is None and h > 4 * opts.min_step:
+                h *= 0.5
+                continue
+        if c is None:
+            c = _correct(prev, w, h, opts)
+            landing = None
+            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam) > opts.max_turn:
+                c = None
+            # never step beyond a bound without landing on it
+            if c is not None:
+                lam_new = c.res.st if parameter == "st" else c.res.phi
+                if not lo - 1e-12 <= lam_new <= hi + 1e-12:
+                    c = None
+        if c is None:
+            h *= 0.5
+            if h < opts.min_step:
+                reason.append(StopReason(
+                    "step_too_small",
+                    f"continuation stopped at {parameter} = {prev.lam:.10g} (Q = {prev.eq.Q:.6g}, "
+                    f"T = {prev.eq.T:.6g}): no corrector converged down to step {opts.min_step:g}"))
+                return
+            continue
+        h_eff = _arclength_between(prev, c.res.u, c.res.st if parameter == "st" else c.res.phi)
+        point = _point(c, prev, h_eff, opts)
+        if landing is not None:
+            point.special = "milestone"
+            point.special_status = "converged"
+        for sp in _locate_specials(prev, c, h_eff, w, opts):
+            sp.index = count
+            count += 1
+            yield sp
+        point.index = count
+        w = c.w_next
+        point = _maybe_remesh(point, opts)
+        if point.eq.segments != prev.eq.segments:
+            assert point.eq.left_null is not None
+            w = point.eq.left_null
+        yield point
+        count += 1
+        iters = c.res.iterations
+        if iters <= 2:
+            h *= 1.6
+        elif iters <= opts.target_iterations - 1:
+            h *= 1.25
+        elif iters > opts.target_iterations + 1:
+            h *= 0.6
+        if landing is not None and landing in (lo, hi):
+            reason.append(StopReason("bound", f"reached the bound {parameter} = {landing:g}"))
+            return
+        if float(np.linalg.norm(point.eq.unknowns[0:3])) > opts.max_force:
+            reason.append(StopReason("max_force", f"|F| exceeded max_force = {opts.max_force:g} at "
+                                     f"{parameter} = {point.lam:.10g} (T = {point.eq.T:.6g})"))
+            return
+        if landing is not None and landing in opts.stop_at_planar and is_planar(point.eq):
+            reason.append(StopReason("planar", f"returned to a planar state at {parameter} = {landing:g}"))
+            return
+        prev = point
+    reason.append(StopReason("max_points", f"stopped after {opts.max_points} points (max_points)"))
+
+
+def _arclength_between(prev: PathPoint, u: np.ndarray, lam: float) -> float:
+    """Arclength of a step: the projection of the secant on the previous tangent."""
+    return float(prev.tangent_u @ (u - prev.eq.unknowns)) / u.size + prev.tangent_lam * (lam - prev.lam)
+
+
+_NOISE = 1e-12
+
+_TESTS = {
+    "fold": lambda tu, tl: tl,
+    "Q": lambda tu, tl: float(tu[3]),
+    "T": lambda tu, tl: float(tu[0]),
+}
+
+
+def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
+                     opts: ContinuationOptions) -> list[PathPoint]:
+    """Special points between prev and the corrected point c, located and sorted by arclength.
+
+    A sign change of a test function along the step brackets a special point: the
+    tangent's lambda component (fold of the continued parameter), dQ/ds and dT/ds
+    (extrema of Q and T), the determinant of the extended Jacobian (branch point). Each
+    is located by regula falsi (Illinois) on the arclength from prev.
+    """
+    found: list[PathPoint] = []
+    n = c.res.u.size
+    for name, f in _TESTS.items():
+        a = f(prev.tangent_u, prev.tangent_lam)
+        b = f(c.tangent_u, c.tangent_lam)
+        # test functions that vanish identically (dQ/ds on a planar branch) are noise
+        if abs(a) < _NOISE or abs(b) < _NOISE or (a > 0) == (b > 0):
+            continue
+        if name == "fold":
+            kind = "fold"
+        elif name == "Q":
+            kind = "Q_max" if a > 0 else "Q_min"
+        else:
+            kind = "T_max" if a > 0 else "T_min"
+        if kind not in opts.locate:
+            continue
+
+        def tau(cc: _Corrected, f=f) -> float:
+            return f(cc.tangent_u, cc.tangent_lam)
+
+        sp = _regula_falsi(prev, w, h, a, b, tau, opts, kind)
+        if sp is not None:
+            found.append(sp)
+    if ("branch_point" in opts.locate and prev.det_sign != 0.0 and c.det_sign != 0.0
+            and prev.eq.segments == c.res.segments and prev.det_sign != c.det_sign
+            and prev.tangent_u.size == n):
+        ref = prev.det_log
+
+        def tau_det(cc: _Corrected) -> float:
+            return cc.det_sign * math.exp(max(-700.0, min(700.0, cc.det_log - ref)))
+
+        a = prev.det_sign
+        b = tau_det(c)
+        sp = _regula_falsi(prev, w, h, a, b, tau_det, opts, "branch_point")
+        if sp is not None:
+            found.append(sp)
+    found.sort(key=lambda p: p.arclength)
+    return found
+
+
+def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float,
+                  tau: Callable[[_Corrected], float], opts: ContinuationOptions,
+                  kind: str, max_iter: int = 40) -> PathPoint | None:
+    """Zero of tau(arclength) in (0, h), Illinois variant of regula falsi."""
+    a, b = 0.0, h
+    best: tuple[float, _Corrected] | None = None
+    side = 0
+    status = "bracketed"
+    tol = opts.locate_tol * max(1.0, h)
+    for _ in range(max_iter):
+        x = (a * fb - b * fa) / (fb - fa)
+        if not (a < x < b):
+            x = 0.5 * (a + b)
+        cc = _correct(prev, w, x, opts)
+        if cc is None:
+            x = 0.5 * (a + b)
+            cc = _correct(prev, w, x, opts)
+            if cc is None:
+                break
+        fx = tau(cc)
+        best = (x, cc)
+        if fx == 0.0 or abs(fx) < 1e-13 or (b - a) < tol:
+            status = "converged"
+            break
+        if (fx > 0) == (fa > 0):
+            a, fa = x, fx
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = x, fx
+            if side == +1:
+                fa *= 0.5
+            side = +1
+        if (b - a) < tol:
+            status = "converged"
+            break
+    if best is None:
+        return None
+    x, cc = best
+    h_eff = _arclength_between(prev, cc.res.u, cc.res.st if prev.parameter == "st" else cc.res.phi)
+    p = _point(cc, prev, h_eff, opts)
+    p.special = kind
+    p.special_status = status
+    p.bracket = (prev.arclength, prev.arclength + h)
+    return p
+
+
+def _maybe_remesh(point: PathPoint, opts: ContinuationOptions) -> PathPoint:
+    """Refine the shooting mesh when the tension makes segments too long (never coarsen)."""
+    eq = point.eq
+    if opts.solver.segments is not None:
+        return point
+    want = sh.segments_for(float(np.linalg.norm(eq.unknowns[0:3])), eq.st)
+    if want <= eq.segments:
+        return point
+    want = max(want, eq.segments + 2)
+    integ = opts.solver.integration
+    u_new = sh.remesh(eq.unknowns, eq.st, eq.alpha, eq.segments, want, integ)
+    # polish on the new mesh at the same control, then recompute the tangent there
+    from .solver import _solve_from
+
+    res = _solve_from(u_new, eq.st, eq.phi, eq.alpha, want, None, replace(opts.solver, segments=want))
+    if res.status is not Status.CONVERGED:
+        return point
+    new_eq = equilibrium_from(res, eq.alpha, opts.solver)
+    direction = int(math.copysign(1, point.tangent_lam)) if abs(point.tangent_lam) > 1e-8 else 1
+    tu, tl = initial_tangent(new_eq, point.parameter, direction)
+    # orient like the old tangent (compare the control and the force/moment at the clamp)
+    old_dir = np.concatenate((point.tangent_u[:6], [point.tangent_lam]))
+    new_dir = np.concatenate((tu[:6], [tl]))
+    if float(old_dir @ new_dir) < 0:
+        tu, tl = -tu, -tl
+    return replace(point, eq=new_eq, tangent_u=tu, tangent_lam=tl, det_sign=0.0, det_log=0.0)
+
+
+def is_planar(eq: Equilibrium, tol: float = 1e-7) -> bool:
+    """True if Q = 0 and the centreline lies in one plane through the x axis."""
+    if abs(eq.Q) > tol * (1.0 + abs(eq.T)):
+        return False
+    Y = eq.node_states()
+    # a planar rod bends about the plane normal: the clamp moment (0, M2, M3) is along it
+    m = np.array([0.0, eq.unknowns[4], eq.unknowns[5]])
+    if np.linalg.norm(m) == 0:
+        return False
+    normal = m / np.linalg.norm(m)
+    scale = 1.0 + float(np.max(np.abs(Y[:, 0:3])))
+    out_of_plane = float(np.max(np.abs(Y[:, 10:13] @ normal)))
+    return out_of_plane < tol * scale
+
+
+def run(start: Equilibrium, parameter: str, direction: int = 1,
+        options: ContinuationOptions | None = None) -> tuple[list[PathPoint], StopReason]:
+    """All points of ``trace`` in a list, with the reason it stopped."""
+    stop: list[StopReason] = []
+    pts = list(trace(start, parameter, direction, options, stop))
+    return pts, (stop[0] if stop else StopReason("stopped", "stopped"))
+
+
+def milestones_between(lo: float, hi: float, spacing: float) -> tuple[float, ...]:
+    """Multiples of ``spacing`` inside [lo, hi] (e.g. phi = k pi)."""
+    k0 = math.ceil(lo / spacing - 1e-9)
+    k1 = math.floor(hi / spacing + 1e-9)
+    return tuple(k * spacing for k in range(k0, k1 + 1))
+
+
+def _unused(_: Sequence[float]) -> None:  # pragma: no cover - keeps Sequence import typed
+    return None
+
+
+def switch_branch(bp: PathPoint, direction: int = 1) -> PathPoint:
+    """Start point on the other branch through the branch point bp.
+
+    At a simple branch point the augmented Jacobian [J_u, w, J_lam; g, 0, 0] has a
+    two-dimensional null space holding both branches' tangents; the new branch is taken
+    along the null vector orthogonal (in the weighted norm) to the tangent of the branch
+    that was followed. ``direction`` chooses the sign (+1: increasing Q, or the control
+    where Q does not move).
+    """
+    eq = bp.eq
+    u = eq.unknowns
+    ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+    if not ev.ok or ev.jac_u is None:
+        raise RuntimeError(f"cannot switch branch: {ev.message}")
+    n = u.size
+    w = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
+    A = np.zeros((n + 1, n + 2))
+    A[:n, :n] = ev.jac_u
+    A[:n, n] = w
+    A[:n, n + 1] = ev.jac_st if bp.parameter == "st" else ev.jac_phi
+    A[n, :n] = sh.phase_direction(u)
+    D = np.ones(n + 2)
+    D[:n] = 1.0 / math.sqrt(n)
+    _, sv, Vt = np.linalg.svd(A / D)
+    null = Vt[-2:] / D  # two smallest singular directions (rows), in unscaled coordinates
+    old = np.concatenate((bp.tangent_u, [0.0, bp.tangent_lam]))
+    W = np.ones(n + 2)
+    W[:n] = 1.0 / n
+    W[n] = 0.0
+    # component of the null space orthogonal to the old tangent
+    coeff = np.array([float((v * W) @ old) for v in null])
+    v = coeff[1] * null[0] - coeff[0] * null[1]
+    tu, tl = _normalise(v[:n], float(v[n + 1]))
+    key = tu[3] if abs(tu[3]) > 1e-8 else (tl if abs(tl) > 1e-8 else float(np.max(tu[1:3])))
+    if key * direction < 0:
+        tu, tl = -tu, -tl
+    return replace(bp, tangent_u=tu, tangent_lam=tl, special="branch_switch", det_sign=0.0,
+                   det_log=0.0, index=0, arclength=0.0, bracket=None,
+                   special_status=f"null-space gap {sv[-2] / max(sv[-3], 1e-300):.1e}")

@@ -1,0 +1,354 @@
+"""The paper's loading processes as studies that return branches.
+
+- ``twist_path``: slackening-twist process (paper section 6.1): at fixed st, start at the
+  planar buckled shape (phi = 0) and continue in phi in both directions until the path
+  returns to the planar state at phi_max / phi_min (the paper's point D at +-4 pi).
+- ``slacken_path``: twist-slackening process (section 6.2): at fixed phi, continue in st
+  from just above 1 to st_max or through a fold of st.
+- ``critical``: per st, the critical torque Q_cr (largest Q on the twist path), T_max,
+  and the phi-folds (paper Table 2, DESIGN.md section 4).
+- ``clamped_rod_path``: the fixed-length clamped rod with end-shortening controlled
+  (Fig. 1's comparison), the same boundary-value problem in its own scaling.
+
+Every row of a branch is classified by the direct stability test, and the fold rule is
+applied from the start point's classification as a cross-check (DESIGN.md section 4).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .branch import Branch, SpecialPoint
+from .continuation import (
+    ContinuationOptions,
+    PathPoint,
+    StopReason,
+    is_planar,
+    milestones_between,
+    switch_branch,
+    trace,
+)
+from .solver import Equilibrium, SolverOptions, solve, validate_inputs
+
+Progress = Callable[[PathPoint], None]
+
+TWO_PI = 2.0 * math.pi
+
+
+def _stability_of(eq: Equilibrium) -> bool | None:
+    from .stability import stability
+
+    try:
+        return stability(eq).stable
+    except (ValueError, RuntimeError):
+        return None
+
+
+def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
+            options: ContinuationOptions, progress: Progress | None) -> tuple[list[PathPoint], StopReason]:
+    stop: list[StopReason] = []
+    points: list[PathPoint] = []
+    for p in trace(start, parameter, direction, options, stop):
+        points.append(p)
+        if progress is not None:
+            progress(p)
+    return points, (stop[0] if stop else StopReason("stopped", "stopped"))
+
+
+def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
+             meta: dict[str, Any], classify: bool = True) -> Branch:
+    """Join paths that start at the same point (the first reversed) into one Branch.
+
+    Computes the direct stability of each row, the fold-rule stability propagated from
+    the start, and the special-point list (folds, extrema, branch points, planar states,
+    endpoints).
+    """
+    rows: list[PathPoint] = []
+    sign_of_half: list[int] = []
+    if len(halves) == 2:
+        back = halves[1][1:][::-1]
+        rows = back + halves[0]
+        sign_of_half = [-1] * len(back) + [1] * len(halves[0])
+        start_row = len(back)
+    else:
+        rows = halves[0]
+        sign_of_half = [1] * len(rows)
+        start_row = 0
+    n = len(rows)
+    arclength = np.array([s * p.arclength for s, p in zip(sign_of_half, rows)])
+    stable = np.full(n, np.nan)
+    if classify:
+        for i, p in enumerate(rows):
+            s = _stability_of(p.eq)
+            stable[i] = np.nan if s is None else float(s)
+    fold_rule = _fold_rule(rows, stable, start_row)
+    cols: dict[str, np.ndarray] = {
+        "step": np.arange(n, dtype=float) - start_row,
+        "arclength": arclength,
+        "phi": np.array([p.eq.phi for p in rows]),
+        "st": np.array([p.eq.st for p in rows]),
+        "Q": np.array([p.eq.Q for p in rows]),
+        "T": np.array([p.eq.T for p in rows]),
+        "iterations": np.array([p.eq.iterations for p in rows], dtype=float),
+        "step_size": np.array([p.step_size for p in rows]),
+        "stable": stable,
+        "stable_fold_rule": fold_rule,
+        "special": np.array([_special_name(p, i, n) for i, p in enumerate(rows)], dtype=object),
+        "segments": np.array([p.eq.segments for p in rows], dtype=float),
+    }
+    specials: list[SpecialPoint] = []
+    for i, p in enumerate(rows):
+        kind = cols["special"][i]
+        if not kind:
+            continue
+        st_ = None if math.isnan(stable[i]) else bool(stable[i])
+        info: dict[str, Any] = {}
+        if kind == "planar":
+            info["loop"] = not has_inflection(p.eq)
+        bracket = None
+        if p.bracket is not None:
+            lo, hi = (sign_of_half[i] * b for b in p.bracket)
+            bracket = (min(lo, hi), max(lo, hi))
+        specials.append(SpecialPoint(kind=kind, index=i, st=p.eq.st, phi=p.eq.phi, Q=p.eq.Q, T=p.eq.T,
+                                     stable=st_, status=p.special_status or "converged",
+                                     arclength=float(arclength[i]), bracket=bracket, info=info))
+    disagree = [i for i in range(n) if not math.isnan(stable[i]) and not math.isnan(fold_rule[i])
+                and stable[i] != fold_rule[i] and not cols["special"][i]]
+    meta = {**meta, "stability_disagreements": disagree}
+    return Branch(parameter=parameter, alpha=rows[0].eq.alpha, columns=cols,
+                  unknowns=[p.eq.unknowns.copy() for p in rows], special_points=specials, meta=meta)
+
+
+def _special_name(p: PathPoint, i: int, n: int) -> str:
+    if p.special == "milestone":
+        return "planar" if p.parameter == "phi" and _is_planar_milestone(p) else ""
+    if p.special in ("endpoint", "branch_switch"):
+        return "endpoint" if i in (0, n - 1) else ""
+    if i in (0, n - 1) and not p.special:
+        return "endpoint"
+    return p.special
+
+
+def _is_planar_milestone(p: PathPoint) -> bool:
+    k = p.eq.phi / TWO_PI
+    return abs(k - round(k)) < 1e-12 and is_planar(p.eq)
+
+
+def has_inflection(eq: Equilibrium, n: int = 401) -> bool:
+    """True if the (planar) centreline's curvature changes sign along the rod."""
+    shape = eq.shape(n)
+    M = shape.moment
+    # signed curvature about the plane normal (the bending direction at the clamp)
+    m0 = M[0, 1:3]
+    if np.linalg.norm(m0) == 0:
+        return False
+    from .model import rotation_matrix
+
+    normal = np.array([0.0, m0[0], m0[1]]) / np.linalg.norm(m0)
+    signed = np.array([rotation_matrix(q) @ np.array([0.0, m[1], m[2]]) for q, m in
+                       zip(shape.quaternion, M)]) @ normal
+    big = np.abs(signed) > 1e-6 * np.max(np.abs(signed))
+    s = np.sign(signed[big])
+    return bool(np.any(s[1:] != s[:-1]))
+
+
+def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int) -> np.ndarray:
+    """Stability propagated from the start row, flipped at every fold of the control.
+
+    Nothing is inferred across a branch point (the rule says nothing there): after one,
+    the direct classification of the next row re-seeds it.
+    """
+    n = len(rows)
+    out = np.full(n, np.nan)
+    out[start] = direct[start]
+    for step in (1, -1):
+        state = direct[start]
+        i = start + step
+        while 0 <= i < n:
+            kind = rows[i].special
+            if kind == "fold":
+                state = 1.0 - state if not math.isnan(state) else state
+                out[i] = np.nan
+            elif kind == "branch_point":
+                out[i] = np.nan
+                state = direct[i + step] if 0 <= i + step < n else np.nan
+            else:
+                out[i] = state
+            i += step
+    return out
+
+
+def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
+          stops: list[StopReason], seconds: float) -> dict[str, Any]:
+    return {
+        "study": study,
+        "inputs": inputs,
+        "settings": {"continuation": {k: getattr(options, k) for k in
+                                      ("step", "max_step", "max_dlam", "max_turn", "max_points",
+                                       "bounds", "locate_tol")},
+                     "solver": {k: getattr(options.solver, k) for k in ("tol", "rtol", "atol", "max_iter")}},
+        "stop": [{"kind": s.kind, "message": s.message} for s in stops],
+        "complete": all(s.kind in ("bound", "planar") for s in stops),
+        "seconds": seconds,
+        "valrod_version": __version__,
+    }
+
+
+def twist_path(st: float, alpha: float = 1.0, phi_min: float = -4 * math.pi,
+               phi_max: float = 4 * math.pi, *, phi_limit: float | None = None,
+               both: bool = True, options: ContinuationOptions | None = None,
+               progress: Progress | None = None, classify: bool = True) -> Branch:
+    """Slackening-twist path at fixed st through the planar shape at phi = 0.
+
+    Each direction is followed until the path comes back to the planar state at
+    phi_max (resp. phi_min), through its folds and loops (the fold A may lie beyond
+    phi_max: at st = 1.2 it is near phi = 27); phi_limit (default: 8 pi beyond the
+    window) is a hard stop.
+    """
+    st, _, alpha = validate_inputs(st, 0.0, alpha)
+    if st == 1.0:
+        raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
+    if not phi_min <= 0.0 <= phi_max or phi_min == phi_max:
+        raise ValueError(f"the phi window must contain phi = 0, got [{phi_min:g}, {phi_max:g}]")
+    limit = phi_limit if phi_limit is not None else max(abs(phi_min), abs(phi_max)) + 8 * math.pi
+    base = options or ContinuationOptions()
+    marks = set(base.milestones) | set(milestones_between(-limit, limit, math.pi))
+    opts = replace(base, bounds=(-limit, limit), milestones=tuple(sorted(marks)),
+                   stop_at_planar=tuple(v for v in (phi_min, phi_max) if v != 0.0))
+    t0 = time.perf_counter()
+    start = solve(st, 0.0, alpha, options=opts.solver)
+    if not start.converged:
+        raise RuntimeError(f"no planar start at st = {st:g}: {start.message}")
+    halves, stops = [], []
+    for d in ((1, -1) if both else (1,)):
+        if (d > 0 and phi_max == 0.0) or (d < 0 and phi_min == 0.0):
+            continue
+        pts, stop = _follow(start, "phi", d, opts, progress)
+        halves.append(pts)
+        stops.append(stop)
+    meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": phi_min, "phi_max": phi_max,
+                           "phi_limit": limit}, opts, stops, time.perf_counter() - t0)
+    return assemble("phi", alpha, halves, meta, classify)
+
+
+def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
+                 *, st_min: float = 1.001, max_force: float = 2000.0,
+                 options: ContinuationOptions | None = None, progress: Progress | None = None,
+                 classify: bool = True) -> Branch:
+    """Twist-slackening path at fixed phi: twist the nearly straight rod at st_start to
+    phi, then continue in st up to st_max, through a fold of st if there is one (the
+    path then returns towards smaller st on the upper branch until st_min or |F| >
+    max_force).
+    """
+    st_start, phi, alpha = validate_inputs(st_start, phi, alpha)
+    if not 1.0 < st_min <= st_start < st_max:
+        raise ValueError(f"need 1 < st_min <= st_start < st_max, got {st_min:g}, {st_start:g}, {st_max:g}")
+    base = options or ContinuationOptions()
+    t0 = time.perf_counter()
+    eq = solve(st_start, 0.0, alpha, options=base.solver)
+    if not eq.converged:
+        raise RuntimeError(f"no planar start at st = {st_start:g}: {eq.message}")
+    stops: list[StopReason] = []
+    if phi != 0.0:
+        # twist at fixed st_start up to the first landing on phi
+        tw = replace(base, bounds=(min(0.0, phi), max(0.0, phi)), milestones=(phi,), stop_at_planar=())
+        pts, stop = _follow(eq, "phi", 1 if phi > 0 else -1, tw, None)
+        if stop.kind != "bound" or abs(pts[-1].eq.phi - phi) > 1e-12:
+            raise RuntimeError(f"could not twist the rod at st = {st_start:g} to phi = {phi:g}: "
+                               f"{stop.message}")
+        eq = pts[-1].eq
+    opts = replace(base, bounds=(st_min, st_max), max_force=max_force,
+                   milestones=tuple(sorted(set(base.milestones) | {st_start})))
+    pts, stop = _follow(eq, "st", 1, opts, progress)
+    stops.append(stop)
+    meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
+                             "st_min": st_min, "max_force": max_force}, opts, stops,
+                 time.perf_counter() - t0)
+    return assemble("st", alpha, [pts], meta, classify)
+
+
+def branch_from_point(branch: Branch, index: int, direction: int = 1,
+                      bounds: tuple[float, float] | None = None,
+                      options: ContinuationOptions | None = None, progress: Progress | None = None,
+                      classify: bool = True) -> Branch:
+    """Switch at the branch point in row ``index`` of ``branch`` and follow the other branch."""
+    from .continuation import start_point
+
+    if branch.columns["special"][index] != "branch_point":
+        raise ValueError(f"row {index} is not a branch point (it is {branch.columns['special'][index]!r})")
+    eq = branch.equilibrium(index)
+    base = options or ContinuationOptions()
+    p = start_point(eq, branch.parameter, 1)
+    sw = switch_branch(p, direction)
+    lo_hi = bounds or (1.001, 10.0) if branch.parameter == "st" else bounds or (-8 * math.pi, 8 * math.pi)
+    opts = replace(base, bounds=lo_hi, locate=tuple(k for k in base.locate if k != "branch_point"))
+    t0 = time.perf_counter()
+    pts, stop = _follow(sw, branch.parameter, direction, opts, progress)
+    meta = _meta("branch_switch", {"from": branch.meta.get("inputs"), "row": index,
+                                   "direction": direction}, opts, [stop], time.perf_counter() - t0)
+    return assemble(branch.parameter, branch.alpha, [pts], meta, classify)
+
+
+def critical(st_values: list[float], alpha: float = 1.0, *, options: ContinuationOptions | None = None,
+             progress: Progress | None = None) -> list[dict[str, Any]]:
+    """Q_cr, T_max and the phi-folds of the twist path at each st (paper Table 2).
+
+    The twist path is odd in phi (Q(-phi) = -Q(phi)), so one direction, which runs
+    through the whole period O-A-B-C-D, carries every value.
+    """
+    out = []
+    for st in st_values:
+        br = twist_path(st, alpha, both=False, options=options, progress=progress, classify=False)
+        out.append(critical_values(br))
+    return out
+
+
+def critical_values(br: Branch) -> dict[str, Any]:
+    """Q_cr (largest Q), T_max (largest T) and the folds of a twist branch."""
+    Q, T, phi = br["Q"], br["T"], br["phi"]
+    iq, it = int(np.argmax(Q)), int(np.argmax(T))
+    q_special = {sp.index: sp for sp in br.special_points if sp.kind == "Q_max"}
+    return {
+        "st": float(br["st"][0]),
+        "alpha": br.alpha,
+        "Q_cr": float(Q[iq]),
+        "phi_at_Q_cr": float(phi[iq]),
+        "T_at_Q_cr": float(T[iq]),
+        "Q_cr_status": q_special[iq].status if iq in q_special else "path point (not an interior maximum)",
+        "T_max": float(T[it]),
+        "phi_at_T_max": float(phi[it]),
+        "phi_folds": [{"phi": sp.phi, "Q": sp.Q, "T": sp.T, "status": sp.status}
+                      for sp in br.special_points if sp.kind == "fold"],
+        "points": len(br),
+        "complete": bool(br.meta.get("complete")),
+        "seconds": br.meta.get("seconds"),
+    }
+
+
+def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
+                     options: ContinuationOptions | None = None) -> Branch:
+    """Fixed-length clamped rod (length l) with its end-shortening controlled.
+
+    The same boundary-value problem as the VAL rod, rescaled by the rod's own length:
+    end-shortening d = 1 - 1/st (span = l (1 - d)), axial force T_l = T st^2 (scaled by
+    EI/l^2) and torque Q_l = Q st (scaled by EI/l). Columns ``end_shortening``,
+    ``T_fixed``, ``Q_fixed`` are added to the VAL branch in st.
+    """
+    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options, classify=False)
+    st = br["st"]
+    br.columns["end_shortening"] = 1.0 - 1.0 / st
+    br.columns["T_fixed"] = br["T"] * st**2
+    br.columns["Q_fixed"] = br["Q"] * st
+    br.meta["study"] = "clamped_rod"
+    return br
+
+
+def default_solver_options() -> SolverOptions:
+    return SolverOptions()
