@@ -98,11 +98,12 @@ class Branch:
         """Write PATH.csv and the PATH.json sidecar; returns both paths."""
         path = Path(path)
         width = max((u.size for u in self.unknowns), default=0)
+        names = [*COLUMNS, *(c for c in self.columns if c not in COLUMNS)]
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow([*COLUMNS, *(f"u{k}" for k in range(width))])
+            w.writerow([*names, *(f"u{k}" for k in range(width))])
             for i in range(len(self)):
-                row = [_cell(self.columns[c][i]) for c in COLUMNS]
+                row = [_cell(self.columns[c][i]) for c in names]
                 u = self.unknowns[i]
                 row += [repr(float(v)) for v in u] + [""] * (width - u.size)
                 w.writerow(row)
@@ -132,14 +133,16 @@ class Branch:
             raise ValueError(f"{path} is not a valrod branch file (header must start with "
                              f"{','.join(COLUMNS)})")
         body = rows[1:]
+        header = rows[0]
+        first_u = next((j for j, c in enumerate(header) if c == "u0"), len(header))
         try:
             cols: dict[str, np.ndarray] = {}
-            for j, c in enumerate(COLUMNS):
+            for j, c in enumerate(header[:first_u]):
                 if c == "special":
                     cols[c] = np.array([r[j] for r in body], dtype=object)
                 else:
                     cols[c] = np.array([_parse(r[j]) for r in body], dtype=float)
-            unknowns = [np.array([float(v) for v in r[len(COLUMNS):] if v != ""]) for r in body]
+            unknowns = [np.array([float(v) for v in r[first_u:] if v != ""]) for r in body]
         except (ValueError, IndexError):
             raise ValueError(f"{path}: malformed row (non-numeric value or missing column)") from None
         specials = [

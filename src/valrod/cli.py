@@ -117,5 +117,252 @@ def _describe(eq: Any) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------------------- studies
+def _progress(desc: str) -> Any:
+    """A tqdm bar on stderr when it is a terminal; otherwise nothing is printed."""
+    from tqdm import tqdm
+
+    bar = tqdm(desc=desc, unit=" pts", disable=not sys.stderr.isatty(), leave=False, file=sys.stderr)
+
+    def update(point: Any) -> None:
+        bar.update(1)
+        bar.set_postfix_str(f"{point.parameter}={point.lam:.4f} Q={point.eq.Q:.4g} T={point.eq.T:.4g}",
+                            refresh=False)
+
+    return bar, update
+
+
+def _continuation_options(max_points: int, step: float) -> Any:
+    from .continuation import ContinuationOptions
+
+    return ContinuationOptions(max_points=max_points, step=step)
+
+
+def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float) -> int:
+    from . import output
+
+    if out:
+        try:
+            csv_path, side = br.to_csv(out)
+        except OSError as exc:
+            click.echo(f"valrod: error: cannot write {out}: {exc.strerror}", err=True)
+            return EXIT_USAGE
+    if as_json:
+        click.echo(output.to_json(br.sidecar()))
+    else:
+        click.echo(_branch_summary(br))
+        for s in br.meta.get("stop", []):
+            click.echo(f"  stop: {s['message']}")
+        if out:
+            click.echo(f"  wrote {csv_path} ({len(br)} rows) and {side}")
+        click.echo(f"  {len(br)} points in {seconds:.2f} s")
+    if not br.meta.get("complete", True):
+        click.echo("valrod: the path did not complete; every point computed so far was kept"
+                   + (f" in {out}" if out else ""), err=True)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _branch_summary(br: Any) -> str:
+    inputs = br.meta.get("inputs", {})
+    head = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in inputs.items())
+    lines = [f"{br.meta.get('study', 'path')} path ({head}): special points"]
+    lines.append(f"  {'kind':<13}{'st':>12}{'phi':>14}{'Q':>16}{'T':>16}  {'stable':<8}status")
+    for sp in br.special_points:
+        stable = {True: "yes", False: "no", None: "?"}[sp.stable]
+        extra = " (loop)" if sp.info.get("loop") else ""
+        lines.append(f"  {sp.kind:<13}{sp.st:>12.6f}{sp.phi:>14.8f}{sp.Q:>16.10f}{sp.T:>16.8f}  "
+                     f"{stable:<8}{sp.status}{extra}")
+    dis = br.meta.get("stability_disagreements", [])
+    if dis:
+        lines.append(f"  fold rule and direct stability test disagree at {len(dis)} rows: {dis[:10]}")
+    return "\n".join(lines)
+
+
+_FLOAT = click.FLOAT
+
+
+@main.command()
+@click.option("--st", type=float, required=True, help="Arc-length ratio s_t/L (> 1).")
+@click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
+@click.option("--phi-min", type=float, default=-12.566370614359172, show_default="-4 pi",
+              help="Follow the path until it returns to the planar state here (phi < 0 side).")
+@click.option("--phi-max", type=float, default=12.566370614359172, show_default="4 pi",
+              help="Follow the path until it returns to the planar state here (phi > 0 side).")
+@click.option("--phi-limit", type=float, default=None,
+              help="Hard stop |phi| (default: the window plus 8 pi).")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
+@click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True)
+@click.option("--step", type=float, default=0.05, show_default=True, help="Initial arclength step.")
+def twist(st: float, alpha: float, phi_min: float, phi_max: float, phi_limit: float | None,
+          out: str | None, as_json: bool, max_points: int, step: float) -> int:
+    """Slackening-twist path: twist the planar buckled rod at fixed st, both directions."""
+    import time
+
+    from .studies import twist_path
+
+    t0 = time.perf_counter()
+    bar, update = _progress(f"twist st={st:g}")
+    try:
+        options = _continuation_options(max_points, step)
+        br = twist_path(st, alpha, phi_min, phi_max, phi_limit=phi_limit, options=options, progress=update)
+    except ValueError as exc:
+        bar.close()
+        _fail_usage("twist", str(exc))
+        return EXIT_USAGE
+    except RuntimeError as exc:
+        bar.close()
+        click.echo(f"valrod twist: {exc}", err=True)
+        return EXIT_FAILED
+    bar.close()
+    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+
+
+@main.command()
+@click.option("--phi", type=float, required=True, help="Twist angle held fixed (rad).")
+@click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
+@click.option("--st-start", type=float, default=1.01, show_default=True,
+              help="Nearly straight st at which the rod is twisted to phi first.")
+@click.option("--st-max", type=float, default=10.0, show_default=True, help="Largest st.")
+@click.option("--st-min", type=float, default=1.001, show_default=True,
+              help="Stop when the path returns below this st (upper branch after a fold).")
+@click.option("--max-force", type=float, default=600.0, show_default=True,
+              help="Stop when |F| exceeds this (tight loops).")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
+@click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True)
+@click.option("--step", type=float, default=0.05, show_default=True, help="Initial arclength step.")
+def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
+            out: str | None, as_json: bool, max_points: int, step: float) -> int:
+    """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
+    import time
+
+    from .studies import slacken_path
+
+    t0 = time.perf_counter()
+    bar, update = _progress(f"slacken phi={phi:g}")
+    try:
+        options = _continuation_options(max_points, step)
+        br = slacken_path(phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
+                          options=options, progress=update)
+    except ValueError as exc:
+        bar.close()
+        _fail_usage("slacken", str(exc))
+        return EXIT_USAGE
+    except RuntimeError as exc:
+        bar.close()
+        click.echo(f"valrod slacken: {exc}", err=True)
+        return EXIT_FAILED
+    bar.close()
+    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+
+
+@main.command()
+@click.argument("branch_file", type=click.Path(exists=True, dir_okay=False))
+@click.option("--row", type=int, default=None, help="Row of the branch point (default: the first one).")
+@click.option("--direction", type=click.Choice(["1", "-1"]), default="1", show_default=True,
+              help="Which way to leave the branch point on the new branch.")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
+def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool) -> int:
+    """Switch onto the other branch at a branch point of a written path (e.g. B1 at st = 3)."""
+    import time
+
+    from .branch import Branch
+    from .studies import branch_from_point
+
+    t0 = time.perf_counter()
+    try:
+        br = Branch.read_csv(branch_file)
+        rows = [sp.index for sp in br.special_points if sp.kind == "branch_point"]
+        if row is None:
+            if not rows:
+                raise ValueError(f"{branch_file} has no branch point")
+            row = rows[0]
+        new = branch_from_point(br, row, int(direction))
+    except ValueError as exc:
+        _fail_usage("switch", str(exc))
+        return EXIT_USAGE
+    except RuntimeError as exc:
+        click.echo(f"valrod switch: {exc}", err=True)
+        return EXIT_FAILED
+    return _report_branch(new, out, as_json, time.perf_counter() - t0)
+
+
+TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+
+
+@main.command()
+@click.option("--st", "st_flag", is_flag=True, help="The values that follow are st values (paper Table 2).")
+@click.argument("values", nargs=-1, type=float)
+@click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects.")
+def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bool) -> int:
+    """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2)."""
+    import time
+
+    from . import output
+    from .studies import critical as critical_study
+
+    sts = list(values) or list(TABLE2_ST)
+    t0 = time.perf_counter()
+    bar, update = _progress("critical")
+    try:
+        rows = critical_study(sts, alpha, progress=update)
+    except ValueError as exc:
+        bar.close()
+        _fail_usage("critical", str(exc))
+        return EXIT_USAGE
+    except RuntimeError as exc:
+        bar.close()
+        click.echo(f"valrod critical: {exc}", err=True)
+        return EXIT_FAILED
+    bar.close()
+    if as_json:
+        click.echo(output.to_json(rows))
+    else:
+        click.echo(f"{'st':>6}{'Q_cr':>16}{'phi(Q_cr)':>14}{'T_max':>16}{'phi(T_max)':>13}  phi-folds (phi, Q, T)")
+        for r in rows:
+            folds = "; ".join(f"({f['phi']:.6f}, {f['Q']:.8f}, {f['T']:.6f})" for f in r["phi_folds"])
+            click.echo(f"{r['st']:>6g}{r['Q_cr']:>16.10f}{r['phi_at_Q_cr']:>14.8f}{r['T_max']:>16.8f}"
+                       f"{r['phi_at_T_max']:>13.8f}  {folds or '-'}")
+        click.echo(f"{len(rows)} paths in {time.perf_counter() - t0:.2f} s")
+    return EXIT_OK if all(r["complete"] for r in rows) else EXIT_FAILED
+
+
+@main.command()
+@click.option("--st-max", type=float, default=10.0, show_default=True,
+              help="Largest rod length / span (end-shortening 1 - 1/st).")
+@click.option("--phi", type=float, default=0.0, show_default=True, help="Twist angle held fixed.")
+@click.option("--alpha", type=float, default=1.0, show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--json", "as_json", is_flag=True)
+def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool) -> int:
+    """Fixed-length clamped rod with end-shortening controlled (the paper's Fig. 1 comparison)."""
+    import time
+
+    import numpy as np
+
+    from .studies import clamped_rod_path
+
+    t0 = time.perf_counter()
+    try:
+        br = clamped_rod_path(st_max, phi, alpha)
+    except ValueError as exc:
+        _fail_usage("clamped", str(exc))
+        return EXIT_USAGE
+    except RuntimeError as exc:
+        click.echo(f"valrod clamped: {exc}", err=True)
+        return EXIT_FAILED
+    if not as_json:
+        click.echo(f"{'end-shortening':>15}{'st':>10}{'T_VAL (EI/L^2)':>18}{'T_fixed (EI/l^2)':>18}")
+        idx = np.linspace(0, len(br) - 1, min(12, len(br))).astype(int) if len(br) else []
+        for i in idx:
+            click.echo(f"{br['end_shortening'][i]:>15.6f}{br['st'][i]:>10.5f}{br['T'][i]:>18.8f}"
+                       f"{br['T_fixed'][i]:>18.8f}")
+    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -18,12 +18,12 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.linalg as sla
 
 from . import shooting as sh
 from .solver import (
     Bordering,
     Equilibrium,
+    Factored,
     NewtonResult,
     SolverOptions,
     Status,
@@ -132,34 +132,19 @@ def _normalise(tu: np.ndarray, tl: float) -> tuple[np.ndarray, float]:
     return tu / nrm, tl / nrm
 
 
-def _det(lu: tuple[np.ndarray, np.ndarray] | None) -> tuple[float, float]:
-    """(sign, log|det|) of a matrix from its LU factors."""
-    if lu is None:
-        return 0.0, -math.inf
-    U, piv = lu
-    d = np.diag(U)
-    swaps = int(np.sum(piv != np.arange(piv.size)))
-    with np.errstate(divide="ignore"):
-        logabs = float(np.sum(np.log(np.abs(d))))
-    return float(np.prod(np.sign(d)) * (-1.0) ** swaps), logabs
-
-
-def _tangent_from_lu(lu: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarray, float]:
+def _tangent_from_lu(lu: Factored, n: int) -> tuple[np.ndarray, float]:
     """Tangent (v_u, v_lam) with the extended matrix: J v = 0, g.v_u = 0, t_old.v = 1."""
-    m = lu[0].shape[0]
-    rhs = np.zeros(m)
+    rhs = np.zeros(lu.dr.size)
     rhs[-1] = 1.0
-    z = sla.lu_solve(lu, rhs, check_finite=False)
+    z = lu.solve(rhs)
     return _normalise(z[:n], float(z[n + 1]))
 
 
-def _left_null_from_extended(lu: tuple[np.ndarray, np.ndarray], n: int) -> np.ndarray:
+def _left_null_from_extended(lu: Factored, n: int) -> np.ndarray:
     """psi with psi^T [J_u, J_lam] = 0, psi.w = 1, from the transposed extended system."""
-    m = lu[0].shape[0]
-    rhs = np.zeros(m)
+    rhs = np.zeros(lu.dr.size)
     rhs[n] = 1.0
-    z = sla.lu_solve(lu, rhs, trans=1, check_finite=False)
-    psi = z[:n]
+    psi = lu.solve_transposed(rhs)[:n]
     return psi / np.linalg.norm(psi)
 
 
@@ -241,11 +226,11 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
         b2 = replace(b, t_u=prev.tangent_u / n, t_lam=prev.tangent_lam)
         from .solver import _bordered_matrix
 
-        lu = sla.lu_factor(_bordered_matrix(res.evaluation, b2), check_finite=False)
+        lu = Factored.of(_bordered_matrix(res.evaluation, b2))
     else:
         lu = res.lu
     tu, tl = _tangent_from_lu(lu, n)
-    sign, logabs = _det(lu)
+    sign, logabs = lu.det()
     return _Corrected(res, tu, tl, sign, logabs, _left_null_from_extended(lu, n))
 
 

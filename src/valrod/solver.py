@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -95,6 +97,60 @@ class Bordering:
 
 
 @dataclass
+class Factored:
+    """LU factors of the row- and column-equilibrated matrix D_r A D_c.
+
+    The bordered matrices mix forces of order 1e3 with positions of order 1 and carry
+    rows of very different size (the arclength row, the st column); equilibration keeps
+    the partial-pivoting LU accurate.
+    """
+
+    lu: tuple[np.ndarray, np.ndarray]
+    dr: np.ndarray
+    dc: np.ndarray
+    scaled: np.ndarray
+
+    @classmethod
+    def of(cls, A: np.ndarray) -> Factored:
+        r = np.max(np.abs(A), axis=1)
+        dr = 1.0 / np.where(r > 0, r, 1.0)
+        A1 = A * dr[:, None]
+        c = np.max(np.abs(A1), axis=0)
+        dc = 1.0 / np.where(c > 0, c, 1.0)
+        As = A1 * dc[None, :]
+        return cls(sla.lu_factor(As, check_finite=False), dr, dc, As)
+
+    def solve_truncated(self, b: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
+        """Minimum-norm x with A x = b restricted to singular values >= rcond * max.
+
+        Used when the full Newton step fails: a localized loop under high tension can
+        slide along or turn about the rod at exponentially small cost, which leaves
+        near-null directions whose residual is far below the tolerance anyway.
+        """
+        U, S, Vt = np.linalg.svd(self.scaled)
+        keep = S >= rcond * S[0]
+        y = (Vt[keep].T * (1.0 / S[keep])) @ (U[:, keep].T @ (self.dr * b))
+        return self.dc * y
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """x with A x = b."""
+        return self.dc * sla.lu_solve(self.lu, self.dr * b, check_finite=False)
+
+    def solve_transposed(self, b: np.ndarray) -> np.ndarray:
+        """x with A^T x = b."""
+        return self.dr * sla.lu_solve(self.lu, self.dc * b, trans=1, check_finite=False)
+
+    def det(self) -> tuple[float, float]:
+        """(sign, log|det A|)."""
+        U, piv = self.lu
+        d = np.diag(U)
+        swaps = int(np.sum(piv != np.arange(piv.size)))
+        with np.errstate(divide="ignore"):
+            logabs = float(np.sum(np.log(np.abs(d))) - np.sum(np.log(self.dr)) - np.sum(np.log(self.dc)))
+        return float(np.prod(np.sign(d)) * (-1.0) ** swaps), logabs
+
+
+@dataclass
 class NewtonResult:
     """Raw result of a bordered Newton solve (library internal)."""
 
@@ -108,7 +164,7 @@ class NewtonResult:
     message: str
     segments: int
     nfev: int
-    lu: tuple[np.ndarray, np.ndarray] | None = None
+    lu: Factored | None = None
     ends: np.ndarray | None = None
     evaluation: sh.Evaluation | None = None
 
@@ -159,78 +215,104 @@ def newton(
     u = u0.copy()
     mu = 0.0
     params = {"st": st, "phi": phi}
-    grids: list[np.ndarray] | None = None
     nfev = 0
-    last_norm = math.inf
+
+    def evaluate_at(v: np.ndarray, m: float, p: dict[str, float],
+                    grids: list[np.ndarray] | None) -> tuple[sh.Evaluation, np.ndarray, float]:
+        nonlocal nfev
+        e = sh.evaluate(v, p["st"], p["phi"], alpha, segments, integ, grids)
+        nfev += e.nfev
+        if not e.ok:
+            return e, np.empty(0), math.inf
+        lam = p[b.free] if b.free else 0.0
+        F = _bordered_residual(e, v, m, lam, b)
+        nrm = max(sh.scaled_norm(F[: v.size], v, segments), float(np.max(np.abs(F[v.size :]))))
+        return e, F, nrm if math.isfinite(nrm) else math.inf
+
+    def failure(status: Status, message: str, it: int, nrm: float) -> NewtonResult:
+        return NewtonResult(u, mu, params["st"], params["phi"], nrm, it, status, message,
+                            segments, nfev)
+
+    ev, F, norm = evaluate_at(u, mu, params, None)
+    if not ev.ok:
+        return failure(Status.INTEGRATION_FAILED, ev.message, 0, math.inf)
+    if not math.isfinite(norm):
+        return failure(Status.DIVERGED, "non-finite residual at the initial guess", 0, norm)
     frozen = False
     refreshes = 0
     it = 0
-    while it <= options.max_iter:
-        ev = sh.evaluate(u, params["st"], params["phi"], alpha, segments, integ,
-                         grids if frozen else None)
-        nfev += ev.nfev
-        if not ev.ok:
-            return NewtonResult(u, mu, params["st"], params["phi"], math.inf, it,
-                                Status.INTEGRATION_FAILED, ev.message, segments, nfev)
-        lam = params[b.free] if b.free else 0.0
-        F = _bordered_residual(ev, u, mu, lam, b)
-        norm = max(sh.scaled_norm(F[: u.size], u, segments), float(np.max(np.abs(F[u.size :]))))
-        if not math.isfinite(norm):
-            return NewtonResult(u, mu, params["st"], params["phi"], math.inf, it,
-                                Status.DIVERGED, "non-finite residual", segments, nfev)
+    while True:
         if norm <= options.tol:
             if frozen and refreshes < 3:
-                # converged on a replayed grid: check on a grid adapted to this solution
-                frozen = False
+                # converged on a replayed grid: check again on a grid adapted to this solution
                 refreshes += 1
-                grids = None
+                ev, F, norm = evaluate_at(u, mu, params, None)
+                frozen = False
+                if not ev.ok:
+                    return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
                 continue
-            A = _bordered_matrix(ev, b)
             try:
-                lu = sla.lu_factor(A, check_finite=False)
+                lu: Factored | None = Factored.of(_bordered_matrix(ev, b))
             except (ValueError, np.linalg.LinAlgError):
                 lu = None
-            status = Status.CONVERGED
-            message = "converged"
+            status, message = Status.CONVERGED, "converged"
             if sh.is_spurious_end(ev.ends[-1], params["phi"]):
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
             return NewtonResult(u, mu, params["st"], params["phi"],
                                 sh.scaled_norm(ev.residual, u, segments), it, status,
                                 message, segments, nfev, lu, ev.ends, ev)
-        if it == options.max_iter:
-            break
-        if norm > 1e3 * max(last_norm, 1.0) and it > 0:
-            return NewtonResult(u, mu, params["st"], params["phi"], norm, it,
-                                Status.DIVERGED, f"residual grew to {norm:.3g}", segments, nfev)
-        A = _bordered_matrix(ev, b)
+        if it >= options.max_iter:
+            return failure(Status.MAX_ITERATIONS,
+                           f"no convergence in {options.max_iter} iterations (residual {norm:.2e})",
+                           it, norm)
         try:
-            dx = np.linalg.solve(A, -F)
-        except np.linalg.LinAlgError:
-            return NewtonResult(u, mu, params["st"], params["phi"], norm, it,
-                                Status.SINGULAR, "singular bordered Jacobian", segments, nfev)
+            fac = Factored.of(_bordered_matrix(ev, b))
+            dx = fac.solve(-F)
+        except (np.linalg.LinAlgError, ValueError):
+            return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
         if not np.all(np.isfinite(dx)):
-            return NewtonResult(u, mu, params["st"], params["phi"], norm, it,
-                                Status.SINGULAR, "singular bordered Jacobian", segments, nfev)
-        # damp steps that would change the shape far beyond its own size
-        scale = 1.0 + np.max(np.abs(u))
-        step = np.max(np.abs(dx[: u.size]))
-        damp = min(1.0, 0.5 * scale / step) if step > 0 else 1.0
-        u = u + damp * dx[: u.size]
-        mu += damp * dx[u.size]
-        if b.free:
-            params[b.free] += damp * dx[u.size + 1]
-            if b.free == "st" and params["st"] < 1.0:
-                return NewtonResult(u, mu, params["st"], params["phi"], norm, it + 1,
-                                    Status.DIVERGED, "iterate left st >= 1", segments, nfev)
-        if ev.grids:
-            grids = ev.grids
-        frozen = norm < options.freeze_below
-        last_norm = norm
+            return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
+        freeze = norm < options.freeze_below
+        grids = ev.grids if freeze else None
+        found = None
+        for attempt in range(2):
+            if attempt == 1:
+                # the full step overshoots along near-null directions: drop them
+                dx = fac.solve_truncated(-F)
+            found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at)
+            if found is not None:
+                break
+        if found is None:
+            return failure(Status.MAX_ITERATIONS,
+                           f"Newton stalled at residual {norm:.2e} (no decrease along the step)",
+                           it, norm)
+        u, mu, params, ev, F, norm_t = found
+        norm = norm_t
+        frozen = freeze
         it += 1
-    return NewtonResult(u, mu, params["st"], params["phi"], last_norm, it,
-                        Status.MAX_ITERATIONS,
-                        f"no convergence in {options.max_iter} iterations (residual {last_norm:.2e})",
-                        segments, nfev)
+
+
+def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndarray, norm: float,
+                 b: Bordering, grids: list[np.ndarray] | None, options: SolverOptions,
+                 evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]],
+                 halvings: int = 8) -> tuple[Any, ...] | None:
+    """Backtracking along dx until the residual decreases (steps capped at half the
+    solution's own size)."""
+    scale = 1.0 + np.max(np.abs(u))
+    size = np.max(np.abs(dx[: u.size]))
+    step = min(1.0, 0.5 * scale / size) if size > 0 else 1.0
+    for _ in range(halvings):
+        trial_u = u + step * dx[: u.size]
+        trial_mu = mu + step * dx[u.size]
+        trial_p = dict(params)
+        if b.free:
+            trial_p[b.free] += step * dx[u.size + 1]
+        if trial_p["st"] >= 1.0:
+            ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids)
+            if ev_t.ok and (norm_t < norm or norm_t <= options.tol):
+                return trial_u, trial_mu, trial_p, ev_t, F_t, norm_t
+        step *= 0.5
+    return None
 
 
 def left_null_vector(jac_u: np.ndarray) -> np.ndarray:
@@ -436,17 +518,16 @@ def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions) ->
     )
 
 
-def _left_null_from_lu(lu: tuple[np.ndarray, np.ndarray], n: int) -> np.ndarray:
+def _left_null_from_lu(lu: Factored, n: int) -> np.ndarray:
     """Left null vector psi of dr/du from the factored bordered matrix.
 
     Solving A^T (psi, nu) = (0, ..., 0, 1 at the w column) gives psi with psi^T J = 0 and
     psi^T w = 1 at a regular solution.
     """
-    m = lu[0].shape[0]
+    m = lu.dr.size
     rhs = np.zeros(m)
     rhs[n] = 1.0
-    z = sla.lu_solve(lu, rhs, trans=1, check_finite=False)
-    psi = z[:n]
+    psi = lu.solve_transposed(rhs)[:n]
     return psi / np.linalg.norm(psi)
 
 

@@ -239,7 +239,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float = -4 * math.pi,
 
 
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
-                 *, st_min: float = 1.001, max_force: float = 2000.0,
+                 *, st_min: float = 1.001, max_force: float = 600.0,
                  options: ContinuationOptions | None = None, progress: Progress | None = None,
                  classify: bool = True) -> Branch:
     """Twist-slackening path at fixed phi: twist the nearly straight rod at st_start to

@@ -1,0 +1,183 @@
+"""Direct stability test of one equilibrium: conjugate points of the second variation.
+
+Stability is that of the paper's control: st and phi imposed, i.e. a rod of fixed length
+clamped at s = 0 and clamped (position and rotation) at the sleeve s = 1. An equilibrium is
+a strict local energy minimum, modulo the rotational symmetry about x (DESIGN.md section 3),
+iff the second variation is positive definite on variations orthogonal to the symmetry
+orbit. Its Morse index (number of negative eigenvalues) is the number of conjugate points in
+(0, 1) (Jacobi's test).
+
+Jacobi fields are the solutions of the variational equations of the rod; the six that meet
+the linearised clamp (dq(0) = 0, dr(0) = 0) start from dF(0), dM(0). s is conjugate when a
+combination of them has zero configuration perturbation D = [dtheta; dr] at s (dtheta =
+2 A(q) dq the body-frame small rotation, A of paper eq. (5)): det D(s) = 0.
+
+The symmetry field h (``model.symmetry_generator`` of the state, clamp data
+(e1 x F(0), e1 x M(0))) is one of the six and has D_h(s) = [R^T e_x - e1; e_x x r], zero at
+s = 1 for every equilibrium, so det D(1) = 0 always. It is factored out: with the clamp basis
+[c_h, C_perp] (C_perp an orthonormal complement of c_h in R^6), the reduced determinant
+
+    Delta(s) = det[ D_h(s) / (1 - s), D(s) C_perp ],   Delta(1) with -dD_h/ds(1),
+
+has the sign of det D on (0, 1) and is nonzero at s = 1 at a regular equilibrium. The index
+is the number of sign changes of Delta on (0, 1]; Delta(1) = 0 is a fold or a bifurcation
+point (stability undecided, ``stable=None``).
+
+The five fields C_perp are integrated numerically (``_stability_kernels``) from each
+multiple-shooting node (the base state stays accurate under tension) and re-orthonormalised
+at every accepted step, where the sign of Delta is also evaluated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _kernels as kern
+from . import _stability_kernels as sk
+from . import shooting as sh
+from .model import N_STATE
+from .solver import Equilibrium, Status
+
+__all__ = ["StabilityResult", "stability", "MARGINAL"]
+
+MARGINAL = 1e-9
+"""Margins below this are treated as Delta(1) = 0 (fold or bifurcation point). The margin
+falls linearly to a noise floor of 1e-12..1e-15 at folds located to 1e-10 (st = 1.25,
+T ~ 140); 2e-4 away in phi it is ~1e-5, and at st = 3 +- 1e-3 on the planar branch 4e-5."""
+
+# Largest step as a fraction of the local growth length 1 / (st (sqrt|F| + |M|)) of the
+# Jacobi fields, and in absolute terms, so two close conjugate points are not lost inside
+# one step and the fields (which the step control does not see) stay accurate.
+_GROWTH_STEP = 0.5
+_MAX_STEP = 1.0 / 32.0
+
+
+@dataclass
+class StabilityResult:
+    """Outcome of the conjugate-point test of one equilibrium.
+
+    index: Morse index (number of conjugate points in (0, 1)); stable: True iff index is 0,
+    None if undecided (straight rod, marginal point, numerical failure);
+    conjugate_points: s of each sign change of Delta (located inside its step by the
+    Illinois method, to about the integration accuracy); margin: |Delta(1)| normalised, as
+    the inverse condition number of the reduced 6x6 matrix at s = 1 built with a unit
+    symmetry column and an orthonormal (R^13) basis of the other five fields (in [0, 1],
+    independent of that basis and of the rotation about x, zero at folds and branch
+    points); message: what was found.
+    """
+
+    index: int
+    stable: bool | None
+    conjugate_points: list[float]
+    margin: float
+    message: str
+    trace: tuple[np.ndarray, np.ndarray] = field(
+        default_factory=lambda: (np.empty(0), np.empty(0)), repr=False
+    )
+    """(s, Delta) after every accepted step (Delta up to a positive factor): diagnostics."""
+
+
+def _clamp_basis(eq: Equilibrium) -> tuple[np.ndarray, float]:
+    """(C_perp, |c_h|): an orthonormal complement (6, 5) of c_h = (e1 x F(0), e1 x M(0)).
+
+    C_perp is built in a frame that turns with the equilibrium about x, so rotating the
+    equilibrium rotates C_perp with it (the sweep, and hence the margin, are then invariant
+    under the symmetry, not only the sign of Delta).
+    """
+    F, M = eq.unknowns[0:3], eq.unknowns[3:6]
+    c_h = np.array([0.0, -F[2], F[1], 0.0, -M[2], M[1]])
+    norm = float(np.linalg.norm(c_h))
+    if norm == 0.0:
+        return np.zeros((6, 5)), 0.0
+    f, m = F[1:3], M[1:3]
+    a = m if np.linalg.norm(m) >= np.linalg.norm(f) else f
+    a = a / np.linalg.norm(a)
+    E = np.zeros((6, 6))  # columns: e_F1, e_M1, (a, 0), (Ja, 0), (0, a), (0, Ja)
+    E[0, 0] = 1.0
+    E[3, 1] = 1.0
+    E[1:3, 2] = a
+    E[1:3, 3] = (-a[1], a[0])
+    E[4:6, 4] = a
+    E[4:6, 5] = (-a[1], a[0])
+    coords = E.T @ (c_h / norm)  # invariant under the rotation about x
+    Qc = np.linalg.qr(coords[:, None], mode="complete")[0]
+    return np.ascontiguousarray(E @ Qc[:, 1:]), norm
+
+
+def _max_step(eq: Equilibrium, starts: np.ndarray) -> float:
+    rate = 0.0
+    for y in starts:
+        rate = max(rate, math.sqrt(float(np.linalg.norm(y[0:3]))) + float(np.linalg.norm(y[3:6])))
+    rate *= eq.st
+    return _MAX_STEP if rate == 0.0 else min(_MAX_STEP, _GROWTH_STEP / rate)
+
+
+def _margin(mat: np.ndarray) -> float:
+    """Inverse condition number of [unit symmetry column, D of orthonormal fields] at s = 1.
+
+    Independent of the basis chosen for the five fields and of the rotation about x; zero
+    exactly where Delta(1) = 0.
+    """
+    norm = float(np.linalg.norm(mat[:, 0]))
+    if norm == 0.0 or not np.all(np.isfinite(mat)):
+        return 0.0
+    X = mat.copy()
+    X[:, 0] /= norm
+    sv = np.linalg.svd(X, compute_uv=False)
+    return float(sv[-1] / sv[0])
+
+
+def stability(eq: Equilibrium) -> StabilityResult:
+    """Classify one equilibrium (st and phi imposed) by the conjugate-point test.
+
+    ValueError if ``eq`` is not an equilibrium; a straight rod (status STRAIGHT) returns
+    ``stable=None``.
+    """
+    if eq.status is Status.STRAIGHT:
+        return StabilityResult(0, None, [], 0.0,
+                               "straight rod: the axial force is indeterminate, stability undecided")
+    if not eq.converged:
+        raise ValueError(f"stability needs a converged equilibrium, got status {eq.status.name} "
+                         f"({eq.message})")
+    C_perp, norm_h = _clamp_basis(eq)
+    if norm_h == 0.0:
+        return StabilityResult(0, None, [], 0.0,
+                               "F(0) and M(0) are both along x (straight shape): the symmetry "
+                               "field vanishes, stability undecided")
+    starts = np.ascontiguousarray(eq.node_states())
+    nodes = sh.uniform_nodes(eq.segments)
+    fields0 = np.zeros((N_STATE, sk.NFIELD))
+    fields0[0:6] = C_perp
+    opts = eq.options
+    trace_s = np.empty(opts.max_steps + 1)
+    trace_d = np.empty(opts.max_steps + 1)
+    conj = np.empty(sk.MAX_CONJUGATE)
+    nconj, ntrace, mat, _, _, status = sk.conjugate_sweep(
+        starts, nodes, float(eq.st), float(eq.alpha), fields0, 1.0 / norm_h, opts.rtol,
+        opts.atol, _max_step(eq, starts), opts.max_steps, trace_s, trace_d, conj,
+    )
+    trace = (trace_s[:ntrace].copy(), trace_d[:ntrace].copy())
+    points = [float(v) for v in conj[: min(nconj, sk.MAX_CONJUGATE)]]
+    if status != kern.STATUS_OK:
+        reason = {
+            kern.STATUS_TOO_MANY_STEPS: "too many integration steps",
+            kern.STATUS_STEP_TOO_SMALL: "integration step size underflow",
+        }.get(status, "non-finite Jacobi fields")
+        return StabilityResult(int(nconj), None, points, math.nan,
+                               f"conjugate-point sweep failed: {reason}", trace)
+    margin = _margin(mat)
+    if not math.isfinite(margin) or margin < MARGINAL:
+        return StabilityResult(
+            int(nconj), None, points, margin,
+            f"marginal: Delta(1) ~ 0 (margin {margin:.1e}), a fold or bifurcation point; "
+            f"{nconj} sign change(s) counted", trace,
+        )
+    if nconj == 0:
+        message = "stable: no conjugate point in (0, 1)"
+    else:
+        where = ", ".join(f"{p:.4f}" for p in points)
+        message = f"unstable: Morse index {nconj} (conjugate points at s = {where})"
+    return StabilityResult(int(nconj), nconj == 0, points, margin, message, trace)
