@@ -195,7 +195,7 @@ def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
                                        "bounds", "locate_tol")},
                      "solver": {k: getattr(options.solver, k) for k in ("tol", "rtol", "atol", "max_iter")}},
         "stop": [{"kind": s.kind, "message": s.message} for s in stops],
-        "complete": all(s.kind in ("bound", "planar") for s in stops),
+        "complete": all(s.kind in ("bound", "planar", "max_force") for s in stops),
         "seconds": seconds,
         "valrod_version": __version__,
     }

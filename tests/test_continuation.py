@@ -1,0 +1,195 @@
+"""Paths: continuation through folds, special points, stability, symmetry and files."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from valrod import closed_form as cf
+from valrod.branch import Branch
+from valrod.continuation import ContinuationOptions, run, trace
+from valrod.solver import solve
+from valrod.studies import branch_from_point, critical_values, slacken_path, twist_path
+
+FOUR_PI = 4 * math.pi
+
+
+@pytest.fixture(scope="module")
+def twist2() -> Branch:
+    return twist_path(2.0)
+
+
+@pytest.fixture(scope="module")
+def twist5() -> Branch:
+    return twist_path(5.0)
+
+
+@pytest.fixture(scope="module")
+def planar_st_path() -> Branch:
+    return slacken_path(0.0, st_max=4.0)
+
+
+def test_path_near_st_one_approaches_the_buckling_curve() -> None:
+    """T - T_buckling(Q) -> 0 linearly in st - 1 (corrected eq. 34)."""
+    devs = []
+    for st in (1.004, 1.001):
+        pts, stop = run(solve(st, 0.0), "phi", 1, ContinuationOptions(bounds=(-1.0, 4.0), milestones=(2.0, 4.0)))
+        assert stop.kind == "bound"
+        marks = [p for p in pts if p.special == "milestone"]
+        devs.append(np.array([p.eq.T - cf.buckling_axial_force(p.eq.Q) for p in marks]))
+    ratio = devs[0] / devs[1]
+    np.testing.assert_allclose(ratio, 4.0, rtol=0.02)  # (st - 1) ratio
+    assert np.all(np.abs(devs[1]) < 0.1)
+
+
+def test_first_branch_point_of_the_planar_branch_is_st_3(planar_st_path: Branch) -> None:
+    bps = planar_st_path.specials("branch_point")
+    assert len(bps) == 1
+    assert abs(bps[0].st - 3.0) < 1e-6
+    assert bps[0].status == "converged"
+    # T along the planar branch is the elliptic closed form
+    i = len(planar_st_path) // 2
+    assert abs(planar_st_path["T"][i] / cf.planar_axial_force(planar_st_path["st"][i]) - 1) < 1e-8
+
+
+def test_branch_switching_at_b1_gives_a_stable_spatial_branch(planar_st_path: Branch) -> None:
+    row = planar_st_path.specials("branch_point")[0].index
+    new = branch_from_point(planar_st_path, row, 1, bounds=(1.001, 4.0))
+    assert len(new) > 10
+    Q = new["Q"]
+    assert np.max(np.abs(Q)) > 0.3  # twisted: not the planar branch (Q = 0) again
+    assert np.all(new["st"][5:] > 3.0)
+    inner = new.stable[5:]
+    assert np.all(inner[~np.isnan(inner)] == 1.0)  # paper Fig. 8: the spatial branch is stable
+
+
+def test_twist_path_is_odd_in_phi(twist2: Branch) -> None:
+    qmax = twist2.specials("Q_max")
+    qmin = twist2.specials("Q_min")
+    for p in qmax:
+        mirror = min(qmin, key=lambda m: abs(m.phi + p.phi))
+        assert abs(mirror.phi + p.phi) < 1e-7
+        assert abs(mirror.Q + p.Q) < 1e-9
+        assert abs(mirror.T - p.T) < 1e-8
+
+
+def test_returns_to_the_planar_shape_at_4pi_and_loops_at_2pi(twist2: Branch) -> None:
+    planar = twist2.specials("planar")
+    ends = [p for p in planar if abs(abs(p.phi) - FOUR_PI) < 1e-12]
+    assert len(ends) == 2
+    for p in ends:
+        assert abs(p.Q) < 1e-8
+        assert abs(p.T / cf.planar_axial_force(2.0) - 1) < 1e-9
+        assert p.info["loop"] is False
+    loops = [p for p in planar if abs(abs(p.phi) - 2 * math.pi) < 1e-12]
+    assert loops and all(p.info["loop"] for p in loops)
+    assert all(abs(p.Q) < 1e-8 for p in loops)
+    # T_max of the path is at the loop
+    assert abs(twist2["phi"][np.argmax(twist2["T"])]) == pytest.approx(2 * math.pi)
+
+
+def test_critical_torque_is_a_local_maximum(twist2: Branch) -> None:
+    c = critical_values(twist2)
+    assert c["Q_cr_status"] == "converged"
+    i = int(np.argmax(twist2["Q"]))
+    eq = twist2.equilibrium(i)
+    for d in (-1e-3, 1e-3):
+        nb = solve(2.0, c["phi_at_Q_cr"] + d, guess=eq)
+        assert nb.converged and nb.Q < c["Q_cr"]
+    # the phi-fold is past the maximum: no nearby equilibrium beyond it
+    fold = max(c["phi_folds"], key=lambda f: f["phi"])
+    assert fold["phi"] > c["phi_at_Q_cr"]
+
+
+@pytest.mark.parametrize("name, expected", [("twist2", 1.0), ("twist5", 0.0)])
+def test_stability_leaving_the_planar_start(name: str, expected: float, request) -> None:  # type: ignore[no-untyped-def]
+    """Paper Fig. 4: for st < 3 the path leaving phi = 0 is stable, for st > 3 unstable."""
+    br: Branch = request.getfixturevalue(name)
+    start = int(np.nonzero(br["step"] == 0)[0][0])
+    assert br.stable[start - 2] == expected and br.stable[start + 2] == expected
+
+
+@pytest.mark.parametrize("name", ["twist2", "twist5"])
+def test_fold_rule_and_direct_test_agree(name: str, request) -> None:  # type: ignore[no-untyped-def]
+    br: Branch = request.getfixturevalue(name)
+    assert br.meta["stability_disagreements"] == []
+    known = ~np.isnan(br["stable_fold_rule"])
+    assert known.sum() > 0.9 * len(br)
+
+
+@pytest.mark.parametrize("name", ["twist2", "twist5"])
+def test_branch_invariants(name: str, request, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    br: Branch = request.getfixturevalue(name)
+    assert br.meta["complete"]
+    for sp in br.special_points:
+        if sp.bracket is not None:
+            assert sp.bracket[0] - 1e-12 <= sp.arclength <= sp.bracket[1] + 1e-12
+        assert sp.status in ("converged", "bracketed")
+    folds = br.specials("fold")
+    assert folds
+    for f in folds:
+        assert br.stable[f.index - 1] != br.stable[f.index + 1]  # stability changes at a fold
+    csv_path, side = br.to_csv(tmp_path / "path.csv")
+    back = Branch.read_csv(csv_path)
+    assert len(back) == len(br)
+    for c in ("phi", "st", "Q", "T", "stable", "arclength"):
+        np.testing.assert_array_equal(back[c], br[c])
+    assert list(back["special"]) == list(br["special"])
+    assert [p.to_dict() for p in back.special_points] == [p.to_dict() for p in br.special_points]
+    for a, b in zip(back.unknowns, br.unknowns, strict=True):
+        np.testing.assert_array_equal(a, b)
+    eq = back.equilibrium(len(back) // 3)  # any stored point re-solves in place
+    assert eq.converged and eq.iterations <= 1
+
+
+def test_trace_is_a_generator_that_can_stop_early() -> None:
+    gen = trace(solve(2.0, 0.0), "phi", 1)
+    first = [next(gen) for _ in range(4)]
+    gen.close()
+    assert first[0].lam == 0.0 and first[-1].lam > 0
+
+
+def test_a_path_that_cannot_go_on_stops_cleanly_and_keeps_its_points(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    br = twist_path(2.0, options=ContinuationOptions(max_points=30), both=False, classify=False)
+    assert len(br) == 30
+    assert not br.meta["complete"]
+    assert "max_points" in br.meta["stop"][0]["message"]
+    path, _ = br.to_csv(tmp_path / "partial.csv")
+    assert len(Branch.read_csv(path)) == 30
+
+
+def test_corrupt_branch_file_is_one_clear_error(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="JSON"):
+        Branch.read_csv(bad)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="not a valrod branch"):
+        Branch.read_csv(bad)
+
+
+@pytest.mark.slow
+def test_tight_loop_at_st_1p2_is_followed_through() -> None:
+    """The st = 1.2 path runs through the tight loop at phi = 2 pi (T ~ 400) and back."""
+    br = twist_path(1.2, both=False)
+    assert br.meta["complete"]
+    loop = [p for p in br.specials("planar") if abs(p.phi - 2 * math.pi) < 1e-12]
+    assert loop and loop[0].info["loop"] and loop[0].T > 300
+    # the long-rod localized loop: st - 1 = 4 / sqrt(T) at Q = 0 (Neukirch et al.)
+    assert abs(cf.localized_loop_end_shortening(loop[0].T, 0.0) - 0.2) < 1e-6
+    end = br.specials("planar")[-1]
+    assert abs(end.phi - FOUR_PI) < 1e-12 and abs(end.Q) < 1e-8
+    assert abs(end.T / cf.planar_axial_force(1.2) - 1) < 1e-8
+    assert br.meta["stability_disagreements"] == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("st", [1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0])
+def test_every_table2_path_completes(st: float) -> None:
+    br = twist_path(st, both=False, classify=False)
+    assert br.meta["complete"], br.meta["stop"]
+    c = critical_values(br)
+    assert c["Q_cr"] > 0 and c["T_max"] > c["T_at_Q_cr"] - 1e-9
