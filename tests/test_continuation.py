@@ -35,7 +35,8 @@ def test_path_near_st_one_approaches_the_buckling_curve() -> None:
     """T - T_buckling(Q) -> 0 linearly in st - 1 (corrected eq. 34)."""
     devs = []
     for st in (1.004, 1.001):
-        pts, stop = run(solve(st, 0.0), "phi", 1, ContinuationOptions(bounds=(-1.0, 4.0), milestones=(2.0, 4.0)))
+        opts = ContinuationOptions(bounds=(-1.0, 4.0), milestones=(2.0, 4.0))
+        pts, stop = run(solve(st, 0.0), "phi", 1, opts)
         assert stop.kind == "bound"
         marks = [p for p in pts if p.special == "milestone"]
         devs.append(np.array([p.eq.T - cf.buckling_axial_force(p.eq.Q) for p in marks]))

@@ -298,7 +298,9 @@ TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 @click.argument("values", nargs=-1, type=float)
 @click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects.")
-def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bool) -> int:
+@click.option("--jobs", type=click.IntRange(1, 64), default=None,
+              help="Worker processes (default: the number of cores).")
+def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bool, jobs: int | None) -> int:
     """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2)."""
     import time
 
@@ -307,9 +309,12 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
 
     sts = list(values) or list(TABLE2_ST)
     t0 = time.perf_counter()
-    bar, update = _progress("critical")
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(sts), desc="critical", unit=" paths", disable=not sys.stderr.isatty(),
+               file=sys.stderr)
     try:
-        rows = critical_study(sts, alpha, progress=update)
+        rows = critical_study(sts, alpha, jobs=jobs, done=lambda r: bar.update(1))
     except ValueError as exc:
         bar.close()
         _fail_usage("critical", str(exc))
@@ -322,7 +327,8 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
     if as_json:
         click.echo(output.to_json(rows))
     else:
-        click.echo(f"{'st':>6}{'Q_cr':>16}{'phi(Q_cr)':>14}{'T_max':>16}{'phi(T_max)':>13}  phi-folds (phi, Q, T)")
+        click.echo(f"{'st':>6}{'Q_cr':>16}{'phi(Q_cr)':>14}{'T_max':>16}{'phi(T_max)':>13}  "
+                   "phi-folds (phi, Q, T)")
         for r in rows:
             folds = "; ".join(f"({f['phi']:.6f}, {f['Q']:.8f}, {f['T']:.6f})" for f in r["phi_folds"])
             click.echo(f"{r['st']:>6g}{r['Q_cr']:>16.10f}{r['phi_at_Q_cr']:>14.8f}{r['T_max']:>16.8f}"
@@ -362,6 +368,42 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
             click.echo(f"{br['end_shortening'][i]:>15.6f}{br['st'][i]:>10.5f}{br['T'][i]:>18.8f}"
                        f"{br['T_fixed'][i]:>18.8f}")
     return _report_branch(br, out, as_json, time.perf_counter() - t0)
+
+
+@main.command()
+@click.option("--out", type=click.Path(file_okay=False), default="reproduce", show_default=True,
+              help="Directory for figures, data and report.")
+@click.option("--only", multiple=True, help="Only these figures (repeatable), e.g. --only fig8.")
+@click.option("--jobs", type=click.IntRange(1, 64), default=None,
+              help="Worker processes (default: the number of cores).")
+def reproduce(out: str, only: tuple[str, ...], jobs: int | None) -> int:
+    """Recompute the paper's table and figures (PNG, SVG, CSV data, report.md/html)."""
+    import time
+
+    from tqdm import tqdm
+
+    from . import reproduce as rep
+
+    t0 = time.perf_counter()
+    figs = rep.figures()
+    bad = [f for f in only if f not in figs]
+    if bad:
+        _fail_usage("reproduce", f"unknown figure {bad[0]!r}; choose from {', '.join(figs)}")
+    needed = {n for f in (only or figs) for n in figs[f].needs}
+    bar = tqdm(total=len(needed), desc="reproduce", unit=" datasets", disable=not sys.stderr.isatty(),
+               file=sys.stderr)
+    try:
+        res = rep.run(out, only=list(only) or None, jobs=jobs,
+                      progress=lambda name: (bar.update(1), bar.set_postfix_str(name)))
+    except (RuntimeError, StopIteration) as exc:
+        bar.close()
+        click.echo(f"valrod reproduce: {exc}", err=True)
+        return EXIT_FAILED
+    bar.close()
+    n_fig = sum(1 for p in res.files if p.suffix == ".png")
+    click.echo(f"reproduced {', '.join(res.figures)}: {n_fig} figures, {len(res.files)} files in {res.out}/ "
+               f"(report: {res.out / 'report.html'}) in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -44,8 +44,8 @@ class ContinuationOptions:
 
     step: float = 0.05
     min_step: float = 1e-7
-    max_step: float = 0.5
-    max_dlam: float = 0.1
+    max_step: float = 1.0
+    max_dlam: float = 0.3
     max_turn: float = 0.25
     target_iterations: int = 4
     max_points: int = 20_000

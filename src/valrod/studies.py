@@ -293,21 +293,55 @@ def branch_from_point(branch: Branch, index: int, direction: int = 1,
     pts, stop = _follow(sw, branch.parameter, direction, opts, progress)
     meta = _meta("branch_switch", {"from": branch.meta.get("inputs"), "row": index,
                                    "direction": direction}, opts, [stop], time.perf_counter() - t0)
+    # test functions change sign right at the branch point as the new path leaves it;
+    # what is located there is the branch point itself, already known
+    for p in pts[1:]:
+        if p.special and p.special != "milestone" and _near(p, pts[0]):
+            p.special = ""
     return assemble(branch.parameter, branch.alpha, [pts], meta, classify)
 
 
+def _near(p: PathPoint, q: PathPoint, tol: float = 1e-4) -> bool:
+    return abs(p.eq.st - q.eq.st) < tol and abs(p.eq.phi - q.eq.phi) < tol and abs(p.eq.Q - q.eq.Q) < tol
+
+
 def critical(st_values: list[float], alpha: float = 1.0, *, options: ContinuationOptions | None = None,
-             progress: Progress | None = None) -> list[dict[str, Any]]:
+             jobs: int | None = None, done: Callable[[dict[str, Any]], None] | None = None
+             ) -> list[dict[str, Any]]:
     """Q_cr, T_max and the phi-folds of the twist path at each st (paper Table 2).
 
     The twist path is odd in phi (Q(-phi) = -Q(phi)), so one direction, which runs
-    through the whole period O-A-B-C-D, carries every value.
+    through the whole period O-A-B-C-D, carries every value. Paths run in ``jobs``
+    worker processes (default: the number of cores); ``done`` is called per path.
     """
-    out = []
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
     for st in st_values:
-        br = twist_path(st, alpha, both=False, options=options, progress=progress, classify=False)
-        out.append(critical_values(br))
-    return out
+        validate_inputs(st, 0.0, alpha)
+        if st == 1.0:
+            raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
+    workers = max(1, min(jobs or os.cpu_count() or 1, len(st_values)))
+    args = [(st, alpha, options) for st in st_values]
+    if workers == 1:
+        rows = []
+        for a in args:
+            rows.append(_critical_one(a))
+            if done:
+                done(rows[-1])
+        return rows
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = []
+        for r in pool.map(_critical_one, args):
+            rows.append(r)
+            if done:
+                done(r)
+    return rows
+
+
+def _critical_one(args: tuple[float, float, ContinuationOptions | None]) -> dict[str, Any]:
+    st, alpha, options = args
+    return critical_values(twist_path(st, alpha, both=False, options=options, classify=False))
 
 
 def critical_values(br: Branch) -> dict[str, Any]:

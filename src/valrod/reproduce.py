@@ -1,0 +1,495 @@
+"""Recompute the paper's table and figures: data (CSV), figures (PNG, SVG), report.
+
+Each figure declares the datasets it needs; a dataset is one computed branch (or a
+table), written to ``DIR/data/NAME.csv`` with its JSON sidecar. ``run(only=...)``
+computes only what the chosen figures need, so one figure can be redrawn without
+recomputing the others. Independent datasets are computed in parallel processes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .branch import Branch
+from .continuation import ContinuationOptions
+
+PI = math.pi
+FIG4A_ST = (1.25, 1.5, 2.0, 2.5)
+FIG4B_ST = (3.0, 4.0, 6.0, 9.0)
+TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+FIG7_EXTRA_ST = (1.5, 2.5, 3.5, 4.5, 5.5)
+FIG8_PHI = (0.0, PI, 2 * PI, 3 * PI, 4 * PI)
+FIG8_PHI_NAMES = ("0", "pi", "2pi", "3pi", "4pi")
+
+
+# ------------------------------------------------------------------ dataset recipes
+def _twist(st: float) -> Branch:
+    from .studies import twist_path
+
+    # one direction: the path O-A-B-C-D of the paper (the other is its mirror image)
+    opts = ContinuationOptions(milestones=(12.0,) if st == 1.25 else ())
+    return twist_path(st, both=False, options=opts)
+
+
+def _slacken(phi: float) -> Branch:
+    from .studies import slacken_path
+
+    marks = {PI: (1.5, 4.05, 10.0), 3 * PI: (1.5, 1.275)}.get(phi, ())
+    return slacken_path(phi, options=ContinuationOptions(milestones=marks))
+
+
+def _b1_branch() -> Branch:
+    """The spatial branch leaving the planar branch phi = 0 at B1 (st = 3)."""
+    from .studies import branch_from_point, slacken_path
+
+    planar = slacken_path(0.0, st_max=3.5, classify=False)
+    row = planar.specials("branch_point")[0].index
+    return branch_from_point(planar, row, 1, bounds=(1.001, 10.0))
+
+
+def _loop_branch() -> Branch:
+    """The planar loop branch at phi = 2 pi (no inflection point), through B2 at st = 3."""
+    from .continuation import ContinuationOptions as CO
+    from .studies import _follow, assemble, twist_path
+
+    br = twist_path(4.0, classify=False)  # for st > 3 the loop at +2 pi is on the phi < 0 start
+    loop = next(sp for sp in br.specials("planar") if sp.info.get("loop") and sp.phi > 0)
+    eq = br.equilibrium(loop.index)
+    opts = CO(bounds=(2.0, 10.0), max_force=600.0)
+    halves = [_follow(eq, "st", d, opts, None)[0] for d in (1, -1)]
+    return assemble("st", 1.0, halves, {"study": "planar loop", "inputs": {"phi": 2 * PI},
+                                        "stop": [], "complete": True})
+
+
+def _clamped() -> Branch:
+    from .studies import clamped_rod_path
+
+    return clamped_rod_path(10.0)
+
+
+def _critical_row(st: float) -> dict[str, Any]:
+    from .studies import critical_values, twist_path
+
+    return critical_values(twist_path(st, both=False, classify=False))
+
+
+def dataset_recipes() -> dict[str, Callable[[], Any]]:
+    """Name -> function computing it (top-level callables, so they run in workers)."""
+    r: dict[str, Callable[[], Any]] = {}
+    for st in sorted(set(FIG4A_ST + FIG4B_ST)):
+        r[f"twist_st{st:g}"] = _Call(_twist, st)
+    for phi, name in zip(FIG8_PHI, FIG8_PHI_NAMES):
+        r[f"slacken_phi{name}"] = _Call(_slacken, phi)
+    r["spatial_b1"] = _Call(_b1_branch)
+    r["loop_2pi"] = _Call(_loop_branch)
+    r["clamped"] = _Call(_clamped)
+    for st in sorted(set(TABLE2_ST + FIG7_EXTRA_ST)):
+        r[f"critical_st{st:g}"] = _Call(_critical_row, st)
+    return r
+
+
+@dataclass(frozen=True)
+class _Call:
+    fn: Callable[..., Any]
+    args: tuple[Any, ...] = ()
+
+    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
+        object.__setattr__(self, "fn", fn)
+        object.__setattr__(self, "args", args)
+
+    def __call__(self) -> Any:
+        return self.fn(*self.args)
+
+
+# ------------------------------------------------------------------ figures
+@dataclass
+class Figure:
+    name: str
+    caption: str
+    needs: tuple[str, ...]
+    draw: Callable[[dict[str, Any], Path], dict[str, Any]]  # returns numbers for the report
+    notes: str = ""
+
+
+def _twists(data: dict[str, Any], sts: Sequence[float]) -> list[Branch]:
+    return [data[f"twist_st{st:g}"] for st in sts]
+
+
+def _draw_load(data: dict[str, Any], out: Path, name: str, sts: Sequence[float], y: str) -> dict[str, Any]:
+    import matplotlib.pyplot as plt
+
+    from . import plots
+
+    brs = _twists(data, sts)
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    plots.load_deflection(brs, x="phi", y=y, ax=ax, labels=[rf"$\bar s_t = {st:g}$" for st in sts])
+    _save(fig, out, name)
+    return {f"st={st:g}": _path_numbers(br) for st, br in zip(sts, brs)}
+
+
+def _path_numbers(br: Branch) -> dict[str, Any]:
+    from .studies import critical_values
+
+    c = critical_values(br)
+    return {"Q_cr": c["Q_cr"], "phi_at_Q_cr": c["phi_at_Q_cr"], "T_max": c["T_max"],
+            "phi_folds": [(f["phi"], f["Q"], f["T"]) for f in c["phi_folds"]], "points": len(br)}
+
+
+def _fig5_states(br: Branch) -> list[tuple[str, int]]:
+    """Rows of the st = 1.25 path for the paper's Fig. 5: 0, 12, A, 2 pi, C, 4 pi."""
+    phi = br["phi"]
+    folds = sorted(br.specials("fold"), key=lambda f: f.index)
+    loop = next(sp for sp in br.specials("planar") if sp.info.get("loop"))
+    first12 = next(i for i in range(len(br)) if abs(phi[i] - 12.0) < 1e-9)
+    end = br.specials("planar")[-1]
+    return [("(a) $\\phi = 0$", 0), ("(b) $\\phi = 12$", first12),
+            (f"(c) A: $\\phi = {folds[0].phi:.4f}$", folds[0].index),
+            ("(d) $\\phi = 2\\pi$", loop.index),
+            (f"(e) C: $\\phi = {folds[1].phi:.4f}$", folds[1].index), ("(f) $\\phi = 4\\pi$", end.index)]
+
+
+def _draw_fig5(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    from . import plots
+
+    br = data["twist_st1.25"]
+    picks = _fig5_states(br)
+    eqs = [br.equilibrium(i) for _, i in picks]
+    fig = plots.rod_row(eqs, titles=[t for t, _ in picks])
+    _save(fig, out, "fig5")
+    _write_rows(out / "data" / "fig5_states.csv", br, [i for _, i in picks], [t for t, _ in picks])
+    return {t: {"phi": float(br["phi"][i]), "Q": float(br["Q"][i]), "T": float(br["T"][i])} for t, i in picks}
+
+
+def _draw_fig7(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    import matplotlib.pyplot as plt
+
+    rows = sorted((data[k] for k in data if k.startswith("critical_st")), key=lambda r: r["st"])
+    st = np.array([r["st"] for r in rows])
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.plot(st, [r["Q_cr"] for r in rows], "o-", label=r"$\bar Q_{cr}$")
+    ax.set_xlabel(r"$\bar s_t$")
+    ax.set_ylabel(r"$\bar Q_{cr}$")
+    ax2 = ax.twinx()
+    ax2.plot(st, [r["T_max"] for r in rows], "s--", color="C3", label=r"$\bar T_{max}$")
+    ax2.set_yscale("log")
+    ax2.set_ylabel(r"$\bar T_{max}$ (log scale)")
+    fig.legend(loc="upper right", bbox_to_anchor=(0.88, 0.88))
+    ax.grid(alpha=0.3)
+    _save(fig, out, "fig7")
+    _write_table(out / "data" / "fig7.csv", rows, ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max"))
+    return {f"st={r['st']:g}": {"Q_cr": r["Q_cr"], "T_max": r["T_max"]} for r in rows}
+
+
+def _fig8_branches(data: dict[str, Any]) -> tuple[list[Branch], list[str]]:
+    brs, labels = [], []
+    for phi_name, tex in zip(FIG8_PHI_NAMES, ("0", r"\pi", r"2\pi", r"3\pi", r"4\pi")):
+        brs.append(data[f"slacken_phi{phi_name}"])
+        labels.append(rf"$\phi(1) = {tex}$")
+    brs.append(data["spatial_b1"])
+    labels.append(r"$\phi(1) = 0$, spatial branch from $B_1$")
+    brs.append(data["loop_2pi"])
+    labels.append(r"$\phi(1) = 2\pi$, planar loop")
+    return brs, labels
+
+
+def _draw_fig8(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    import matplotlib.pyplot as plt
+
+    from . import plots
+
+    brs, labels = _fig8_branches(data)
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    plots.load_deflection(brs, x="st", y="T", ax=ax, labels=labels)
+    ax.set_ylim(-45, 60)
+    _save(fig, out, "fig8")
+    nums: dict[str, Any] = {}
+    for lab, br in zip(labels, brs):
+        nums[lab] = {"branch_points": [(sp.st, sp.T) for sp in br.specials("branch_point")],
+                     "st_limits": [(sp.st, sp.T) for sp in br.specials("fold")], "points": len(br)}
+    return nums
+
+
+def _draw_shapes(data: dict[str, Any], out: Path, name: str, key: str,
+                 picks: Callable[[Branch], list[tuple[str, int]]]) -> dict[str, Any]:
+    from . import plots
+
+    br = data[key]
+    chosen = picks(br)
+    fig = plots.rod_row([br.equilibrium(i) for _, i in chosen], titles=[t for t, _ in chosen])
+    _save(fig, out, name)
+    _write_rows(out / "data" / f"{name}_states.csv", br, [i for _, i in chosen], [t for t, _ in chosen])
+    return {t: {"st": float(br["st"][i]), "Q": float(br["Q"][i]), "T": float(br["T"][i])} for t, i in chosen}
+
+
+def _first_row(br: Branch, st: float) -> int:
+    return next(i for i in range(len(br)) if abs(br["st"][i] - st) < 1e-9)
+
+
+def _fig9_picks(br: Branch) -> list[tuple[str, int]]:
+    return [(rf"({c}) $\bar s_t = {st:g}$", _first_row(br, st)) for c, st in zip("abc", (1.5, 4.05, 10.0))]
+
+
+def _fig10_picks(br: Branch) -> list[tuple[str, int]]:
+    fold = br.specials("fold")[0]
+    upper = next(i for i in range(fold.index, len(br)) if abs(br["st"][i] - 1.275) < 1e-9)
+    return [(r"(a) $\bar s_t = 1.5$", _first_row(br, 1.5)),
+            (rf"(b) $\bar s_t = {fold.st:.5f}$ (limit)", fold.index),
+            (r"(c) $\bar s_t = 1.275$, upper branch", upper)]
+
+
+def _draw_fig1(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    import matplotlib.pyplot as plt
+
+    br = data["clamped"]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.plot(br["st"], br["T"], "-", label="VAL elastica: $T L^2/EI$ (softening)")
+    ax.plot(br["st"], br["T_fixed"], "--", label="fixed total arc length: $T l^2/EI$ (hardening)")
+    ax.set_xlabel(r"$\bar s_t$ = arc length / span")
+    ax.set_ylabel(r"axial force $\bar T$")
+    ax.axhline(-4 * PI**2, color="0.6", lw=0.8)
+    ax.annotate(r"$-4\pi^2$", (1.0, -4 * PI**2), xytext=(1.3, -4 * PI**2 + 12), color="0.4")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    ax.set_ylim(max(-400.0, float(np.min(br["T_fixed"]))) * 1.05, 5)
+    _save(fig, out, "fig1")
+    return {"T_VAL(st=10)": float(br["T"][-1]), "T_fixed(st=10)": float(br["T_fixed"][-1])}
+
+
+def figures() -> dict[str, Figure]:
+    f4a = tuple(f"twist_st{st:g}" for st in FIG4A_ST)
+    f4b = tuple(f"twist_st{st:g}" for st in FIG4B_ST)
+    crit = tuple(f"critical_st{st:g}" for st in sorted(set(TABLE2_ST + FIG7_EXTRA_ST)))
+    f8 = tuple(f"slacken_phi{n}" for n in FIG8_PHI_NAMES) + ("spatial_b1", "loop_2pi")
+    return {
+        "fig1": Figure("fig1", "Equilibrium paths for clamped VAL and fixed total arc-length elastica",
+                       ("clamped",), _draw_fig1),
+        "fig4a": Figure("fig4a", "Torque Q against twist angle phi(1), 1 < st < 3: solid stable, dashed "
+                        "unstable", f4a, lambda d, o: _draw_load(d, o, "fig4a", FIG4A_ST, "Q")),
+        "fig4b": Figure("fig4b", "Torque Q against twist angle phi(1), 3 <= st < 10: solid stable, dashed "
+                        "unstable", f4b, lambda d, o: _draw_load(d, o, "fig4b", FIG4B_ST, "Q")),
+        "fig5": Figure("fig5", "Equilibrium configurations for st = 1.25: (a) phi = 0, (b) phi = 12, (c) A, "
+                       "(d) phi = 2 pi, (e) C, (f) phi = 4 pi", ("twist_st1.25",), _draw_fig5),
+        "fig6a": Figure("fig6a", "Axial force T against twist angle phi(1), 1 < st < 3", f4a,
+                        lambda d, o: _draw_load(d, o, "fig6a", FIG4A_ST, "T")),
+        "fig6b": Figure("fig6b", "Axial force T against twist angle phi(1), 3 <= st < 10", f4b,
+                        lambda d, o: _draw_load(d, o, "fig6b", FIG4B_ST, "T")),
+        "fig7": Figure("fig7", "Critical torque Q_cr and maximum axial force T_max against st", crit,
+                       _draw_fig7),
+        "fig8": Figure("fig8", "Axial force T against st at phi(1) = 0, pi, 2 pi, 3 pi, 4 pi: solid stable, "
+                       "dashed unstable", f8, _draw_fig8),
+        "fig9": Figure("fig9", "Configurations in the slackening process, phi(1) = pi: st = 1.5, 4.05, 10",
+                       ("slacken_phipi",),
+                       lambda d, o: _draw_shapes(d, o, "fig9", "slacken_phipi", _fig9_picks)),
+        "fig10": Figure("fig10", "Configurations in the slackening process, phi(1) = 3 pi: st = 1.5, the "
+                        "st-limit, st = 1.275 on the upper branch", ("slacken_phi3pi",),
+                        lambda d, o: _draw_shapes(d, o, "fig10", "slacken_phi3pi", _fig10_picks)),
+        "table2": Figure("table2", "Critical torque Q_cr and maximum axial force T_max",
+                         tuple(f"critical_st{st:g}" for st in TABLE2_ST), _draw_table2),
+    }
+
+
+def _draw_table2(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    rows = [data[f"critical_st{st:g}"] for st in TABLE2_ST]
+    cols = ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max")
+    _write_table(out / "table2.csv", rows, cols)
+    md = ["| Loads | " + " | ".join(f"{r['st']:g}" for r in rows) + " |",
+          "| --- |" + " --- |" * len(rows),
+          "| Q_cr | " + " | ".join(f"{r['Q_cr']:.4f}" for r in rows) + " |",
+          "| T_max | " + " | ".join(f"{r['T_max']:.4f}" for r in rows) + " |"]
+    (out / "table2.md").write_text("\n".join(md) + "\n")
+    return {f"st={r['st']:g}": {"Q_cr": r["Q_cr"], "T_max": r["T_max"]} for r in rows}
+
+
+# ------------------------------------------------------------------ files
+def _save(fig: Any, out: Path, name: str) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    for ext in ("png", "svg"):
+        fig.savefig(out / f"{name}.{ext}", dpi=130)
+    plt.close(fig)
+
+
+def _write_table(path: Path, rows: list[dict[str, Any]], cols: Sequence[str]) -> None:
+    import csv
+
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([repr(float(r[c])) for c in cols])
+
+
+def _write_rows(path: Path, br: Branch, rows: list[int], titles: list[str]) -> None:
+    import csv
+
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(("title", "row", "st", "phi", "Q", "T", "stable"))
+        for t, i in zip(titles, rows):
+            w.writerow((t, i, repr(float(br["st"][i])), repr(float(br["phi"][i])), repr(float(br["Q"][i])),
+                        repr(float(br["T"][i])), br.stable[i]))
+
+
+def _store(out: Path, name: str, value: Any) -> None:
+    from .output import to_json
+
+    if isinstance(value, Branch):
+        value.to_csv(out / "data" / f"{name}.csv")
+    else:
+        (out / "data" / f"{name}.json").write_text(to_json(value))
+
+
+@dataclass
+class Result:
+    out: Path
+    figures: list[str]
+    files: list[Path]
+    seconds: float
+    dataset_seconds: dict[str, float] = field(default_factory=dict)
+    numbers: dict[str, Any] = field(default_factory=dict)
+
+
+def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    v = fn()
+    return v, time.perf_counter() - t0
+
+
+def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: int | None = None,
+        progress: Callable[[str], None] | None = None) -> Result:
+    """Compute the datasets the chosen figures need and write figures, data and report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    figs = figures()
+    chosen = list(only) if only else list(figs)
+    unknown = [f for f in chosen if f not in figs]
+    if unknown:
+        raise ValueError(f"unknown figure(s) {unknown}; choose from {', '.join(figs)}")
+    out = Path(out)
+    (out / "data").mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    recipes = dataset_recipes()
+    needed = sorted({n for f in chosen for n in figs[f].needs})
+    data: dict[str, Any] = {}
+    seconds: dict[str, float] = {}
+    workers = max(1, jobs if jobs is not None else (os.cpu_count() or 1))
+    if workers > 1 and len(needed) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = {pool.submit(_timed, recipes[n]): n for n in _heaviest_first(needed)}
+            for fut in as_completed(futs):
+                name = futs[fut]
+                data[name], seconds[name] = fut.result()
+                if progress:
+                    progress(name)
+    else:
+        for n in needed:
+            data[n], seconds[n] = _timed(recipes[n])
+            if progress:
+                progress(n)
+    for n in needed:
+        _store(out, n, data[n])
+    numbers = {f: figs[f].draw(data, out) for f in chosen}
+    total = time.perf_counter() - t0
+    files = sorted(p for p in out.rglob("*") if p.is_file())
+    result = Result(out, chosen, files, total, seconds, numbers)
+    write_report(result, figs)
+    result.files = sorted(p for p in out.rglob("*") if p.is_file())
+    return result
+
+
+def _heaviest_first(names: list[str]) -> list[str]:
+    weight = {"twist_st1.25": 10, "critical_st1.2": 10, "slacken_phi3pi": 8, "slacken_phi4pi": 8,
+              "critical_st1.5": 6, "twist_st1.5": 6}
+    return sorted(names, key=lambda n: -weight.get(n, 1))
+
+
+def write_report(res: Result, figs: dict[str, Figure]) -> None:
+    """report.md and report.html: each figure beside its caption and computed numbers."""
+    import json
+
+    lines = ["# valrod: the paper reproduced", "",
+             f"valrod {__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
+             f"{platform.machine()}; wall time {res.seconds:.1f} s; figures: {', '.join(res.figures)}.", "",
+             "Quantities are scaled as in the paper (eq. 12): Q = M1 L/EI, T = F1 L^2/EI, st = s_t/L, "
+             "alpha = EI/GJ = 1. Solid: stable, dashed: unstable (direct conjugate-point test).", ""]
+    for name in res.figures:
+        f = figs[name]
+        lines += [f"## {name}", "", f"*{f.caption}*", ""]
+        if name == "table2":
+            lines += [(res.out / "table2.md").read_text(), ""]
+        else:
+            lines += [f"![{name}]({name}.png)", ""]
+        lines += ["Computed:", "", "```", json.dumps(_round(res.numbers.get(name, {})), indent=1), "```", ""]
+    lines += ["## Datasets", "", "| dataset | seconds |", "| --- | --- |"]
+    lines += [f"| {k} | {v:.2f} |" for k, v in sorted(res.dataset_seconds.items())]
+    md = "\n".join(lines) + "\n"
+    (res.out / "report.md").write_text(md)
+    (res.out / "report.html").write_text(_html(md))
+
+
+def _round(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return float(f"{obj:.10g}")
+    if isinstance(obj, dict):
+        return {k: _round(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_round(v) for v in obj]
+    if isinstance(obj, (np.floating,)):
+        return float(f"{float(obj):.10g}")
+    return obj
+
+
+def _html(md: str) -> str:
+    """A small Markdown-to-HTML conversion for the report's own constructs."""
+    import html
+
+    out = ["<!doctype html><html><head><meta charset='utf-8'><title>valrod report</title>",
+           "<style>body{font-family:sans-serif;max-width:60em;margin:auto}img{max-width:100%}"
+           "pre{background:#f4f4f4;padding:.5em}table{border-collapse:collapse}"
+           "td,th{border:1px solid #ccc;padding:.2em .5em}</style></head><body>"]
+    in_code = False
+    table: list[str] = []
+    for line in md.splitlines():
+        if line.startswith("```"):
+            out.append("</pre>" if in_code else "<pre>")
+            in_code = not in_code
+            continue
+        if in_code:
+            out.append(html.escape(line))
+            continue
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if not all(set(c) <= {"-", " "} for c in cells):
+                table.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
+            continue
+        if table:
+            out.append("<table>" + "".join(table) + "</table>")
+            table = []
+        if line.startswith("## "):
+            out.append(f"<h2>{html.escape(line[3:])}</h2>")
+        elif line.startswith("# "):
+            out.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif line.startswith("!["):
+            src = line[line.index("(") + 1 : line.rindex(")")]
+            out.append(f"<p><img src='{html.escape(src)}' alt='{html.escape(src)}'></p>")
+        elif line.startswith("*") and line.endswith("*"):
+            out.append(f"<p><em>{html.escape(line.strip('*'))}</em></p>")
+        elif line:
+            out.append(f"<p>{html.escape(line)}</p>")
+    if table:
+        out.append("<table>" + "".join(table) + "</table>")
+    out.append("</body></html>")
+    return "\n".join(out)
