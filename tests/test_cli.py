@@ -91,3 +91,65 @@ def test_help_is_fast_to_import() -> None:
             "print(any(m in sys.modules for m in ('numba', 'scipy', 'matplotlib')))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.stdout.strip() == "False"
+
+
+def test_twist_writes_branch_and_sidecar(tmp_path: Path) -> None:
+    out = tmp_path / "tw.csv"
+    p = run("twist", "--st", "2", "--out", str(out), "--json")
+    assert p.returncode == 0, p.stderr
+    side = json.loads(p.stdout)
+    assert side == json.loads(out.with_suffix(".json").read_text())
+    kinds = {sp["kind"] for sp in side["special_points"]}
+    assert {"fold", "Q_max", "planar"} <= kinds
+    for sp in side["special_points"]:
+        for key in ("kind", "st", "phi", "Q", "T", "stable", "status"):
+            assert key in sp
+    header = out.read_text().splitlines()[0].split(",")
+    for col in ("step", "phi", "st", "Q", "T", "iterations", "step_size", "stable", "special"):
+        assert col in header
+
+
+def test_slacken_prints_special_points() -> None:
+    p = run("slacken", "--phi", "0", "--st-max", "4")
+    assert p.returncode == 0, p.stderr
+    assert "branch_point" in p.stdout and "3.000000" in p.stdout
+
+
+def test_critical_json_keys() -> None:
+    p = run("critical", "--st", "2", "10", "--json", "--jobs", "2")
+    assert p.returncode == 0, p.stderr
+    rows = json.loads(p.stdout)
+    assert [r["st"] for r in rows] == [2.0, 10.0]
+    for r in rows:
+        for key in ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max", "phi_folds"):
+            assert key in r
+        assert r["Q_cr"] > 0 and len(r["phi_folds"]) == 2
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (("twist", "--st", "0.9"), "st"),
+        (("twist", "--st", "1"), "st"),
+        (("twist", "--st", "2", "--alpha", "nan"), "alpha"),
+        (("twist", "--st", "2", "--phi-min", "1"), "phi"),
+        (("slacken", "--phi", "inf"), "phi"),
+        (("critical", "--st", "0.5"), "st"),
+        (("reproduce", "--only", "fig99"), "fig99"),
+    ],
+)
+def test_study_bad_input_is_one_line(args: tuple[str, ...], word: str) -> None:
+    p = run(*args)
+    assert p.returncode == 2, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and word in lines[0], p.stderr
+
+
+def test_switch_from_a_corrupt_file_is_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "b.csv"
+    bad.write_text("garbage\n")
+    (tmp_path / "b.json").write_text("[1, 2")
+    p = run("switch", str(bad))
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "JSON" in lines[0]
