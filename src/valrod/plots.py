@@ -1,0 +1,468 @@
+"""Plots of branches and rod shapes (matplotlib; only the CLI and users import this module).
+
+Every function draws on an optional ``ax`` (a new figure if None) and returns it, so the
+plots compose in Jupyter:
+
+- ``load_deflection``: any two columns of one or more branches against each other (paper
+  Figs. 4, 6, 8); stable parts solid, unstable dashed, unknown dotted; special points marked
+  and labelled.
+- ``rod_3d``: the centreline of one equilibrium in 3D with the clamp and the sleeve, equal
+  scales, optionally as a tube, with the material frame or a twist stripe (Figs. 5, 9, 10).
+- ``rod_row``: a row of ``rod_3d`` panels titled "(a) phi(1) = 0", ...
+- ``nearest_rows``: the rows where a path passes a given phi (or st); a path passes some
+  values several times, so pick the crossing you mean.
+
+Styling conventions: ``STYLE`` (line styles by stability), ``AXIS_LABELS`` (the paper's
+scaled symbols), ``special_label`` (text of a special point).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from fractions import Fraction
+from typing import Any, cast
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib import colors as mcolors
+from matplotlib import ticker
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.text import Annotation
+from mpl_toolkits.mplot3d import Axes3D
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+from .branch import Branch, SpecialPoint
+from .model import rotation_matrix
+from .solver import Equilibrium, Shape
+
+__all__ = ["STYLE", "AXIS_LABELS", "special_label", "load_deflection", "rod_3d", "rod_row",
+           "nearest_rows", "stability_runs", "PiLocator", "pi_formatter"]
+
+#: Line style by stability state (the paper: solid stable, dashed unstable).
+STYLE: dict[str, dict[str, Any]] = {
+    "stable": {"linestyle": "-"},
+    "unstable": {"linestyle": "--"},
+    "unknown": {"linestyle": ":"},
+}
+
+#: Axis labels with the paper's scaling (eq. 12); other columns are labelled by name.
+AXIS_LABELS: dict[str, str] = {
+    "phi": r"$\phi(1)$ [rad]",
+    "st": r"$\bar s_t$",
+    "Q": r"$\bar Q = QL/EI$",
+    "T": r"$\bar T = TL^2/EI$",
+    "end_shortening": r"end-shortening $d = 1 - L/l$",
+    "T_fixed": r"$\bar T_l = Tl^2/EI$",
+    "Q_fixed": r"$\bar Q_l = Ql/EI$",
+    "arclength": "path arclength",
+}
+
+_LABELS = {
+    "fold": "fold",
+    "branch_point": "B",
+    "Q_max": r"$\bar Q_{\max}$",
+    "Q_min": r"$\bar Q_{\min}$",
+    "T_max": r"$\bar T_{\max}$",
+    "T_min": r"$\bar T_{\min}$",
+    "endpoint": "end",
+}
+Q_CR_LABEL = r"$\bar Q_{cr}$"
+_MARKERS = {"fold": "o", "branch_point": "s", "Q_max": "^", "Q_min": "v", "T_max": "^",
+            "T_min": "v", "planar": "D", "endpoint": "o"}
+_GID = "valrod-branch"
+
+
+def special_label(sp: SpecialPoint) -> str:
+    """Text for a special point: "fold", "B" (branch point), "loop", "planar", extrema."""
+    if sp.kind == "planar":
+        return "loop" if sp.info.get("loop") else "planar"
+    return _LABELS.get(sp.kind, sp.kind)
+
+
+# ----------------------------------------------------------------------------- load-deflection
+def load_deflection(branches: Branch | Sequence[Branch], x: str = "phi", y: str = "Q",
+                    ax: Axes | None = None, labels: Sequence[str] | None = None,
+                    colors: str | Sequence[Any] | None = None, mark_special: bool = True,
+                    annotate: bool = True, **line_kw: Any) -> Axes:
+    """Column y against column x of each branch (paper Figs. 4, 6, 8).
+
+    Stable rows solid, unstable dashed, unknown dotted: an interval between two rows takes
+    the state they share, the known one if the other is unknown, and is split at its
+    midpoint where the state flips between two known rows. Several branches get a legend
+    (default labels from the fixed control); ``line_kw`` goes to ``Axes.plot``.
+    """
+    brs = [branches] if isinstance(branches, Branch) else list(branches)
+    if not brs:
+        raise ValueError("branches is empty: pass a Branch or a list of Branches")
+    for key in ("linestyle", "ls"):
+        if key in line_kw:
+            raise ValueError(f"{key!r} is set by stability; change plots.STYLE instead")
+    if labels is not None and len(labels) != len(brs):
+        raise ValueError(f"labels has {len(labels)} entries for {len(brs)} branches")
+    for br in brs:
+        for col in (x, y):
+            if col not in br.columns:
+                raise ValueError(f"column {col!r} is not in the branch; it has "
+                                 f"{', '.join(br.columns)}")
+    ax = ax if ax is not None else plt.figure().add_subplot()
+    first = _next_branch_id(ax)
+    if labels is None and len(brs) > 1:
+        labels = [_default_label(br) for br in brs]
+    for j, br in enumerate(brs):
+        color = _pick(colors, j, f"C{(first + j) % 10}")
+        label = labels[j] if labels is not None else None
+        _draw_branch(ax, br, x, y, first + j, color, label, line_kw)
+        if mark_special:
+            _draw_specials(ax, br, x, y, color, annotate)
+    ax.set_xlabel(AXIS_LABELS.get(x, x))
+    ax.set_ylabel(AXIS_LABELS.get(y, y))
+    for col, axis in ((x, ax.xaxis), (y, ax.yaxis)):
+        if col == "phi":
+            axis.set_major_locator(PiLocator())
+            axis.set_major_formatter(ticker.FuncFormatter(pi_formatter))
+    if mark_special and annotate:
+        ax.margins(y=0.1)  # room for the labels of extrema
+    _legends(ax)
+    return ax
+
+
+def stability_runs(stable: np.ndarray, x: np.ndarray, y: np.ndarray
+                   ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Split a polyline into runs of one stability state: (state, x, y) per run.
+
+    Consecutive runs share their boundary point, so the curve stays continuous.
+    """
+    s, xs, ys = _split_flips(np.asarray(stable, float), np.asarray(x, float), np.asarray(y, float))
+    if s.size < 2:
+        return [(_state(s[0]), xs, ys)] if s.size else []
+    iv = [_interval_state(a, b) for a, b in zip(s[:-1], s[1:])]
+    runs: list[tuple[str, np.ndarray, np.ndarray]] = []
+    start = 0
+    for k in range(1, len(iv) + 1):
+        if k == len(iv) or iv[k] != iv[start]:
+            runs.append((iv[start], xs[start:k + 1], ys[start:k + 1]))
+            start = k
+    return runs
+
+
+def _split_flips(s: np.ndarray, x: np.ndarray, y: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Insert an unknown midpoint between two rows of opposite known stability."""
+    flip = np.nonzero(~np.isnan(s[:-1]) & ~np.isnan(s[1:]) & (s[:-1] != s[1:]))[0]
+    if flip.size == 0:
+        return s, x, y
+    at = flip + 1
+    return (np.insert(s, at, np.nan), np.insert(x, at, 0.5 * (x[flip] + x[at])),
+            np.insert(y, at, 0.5 * (y[flip] + y[at])))
+
+
+def _state(v: float) -> str:
+    return "unknown" if math.isnan(v) else ("stable" if v == 1.0 else "unstable")
+
+
+def _interval_state(a: float, b: float) -> str:
+    return _state(b) if math.isnan(a) else _state(a)
+
+
+def _draw_branch(ax: Axes, br: Branch, x: str, y: str, bid: int, color: Any, label: str | None,
+                 line_kw: dict[str, Any]) -> None:
+    stable = br.columns.get("stable", np.full(len(br), np.nan))
+    for k, (state, xs, ys) in enumerate(stability_runs(stable, br[x], br[y])):
+        ax.plot(xs, ys, color=color, gid=f"{_GID}{bid}:{state}",
+                label=label if (k == 0 and label) else "_nolegend_",
+                **{"linewidth": 1.4, **line_kw, **STYLE[state]})
+
+
+def _draw_specials(ax: Axes, br: Branch, x: str, y: str, color: Any, annotate: bool) -> None:
+    X, Y = np.asarray(br[x], float), np.asarray(br[y], float)
+    scale = np.array([_span(X), _span(Y)])
+    groups: list[tuple[np.ndarray, list[str], int]] = []
+    for sp in br.special_points:
+        text = _annotation(sp, br, x, y)
+        if sp.kind[:2] in ("Q_", "T_") and sp.kind[0] not in (x, y) and not text:
+            continue  # an extremum of a quantity not on the axes (Q_cr is always shown)
+        small = sp.kind == "endpoint" or (sp.kind == "planar" and not sp.info.get("loop"))
+        ax.plot([X[sp.index]], [Y[sp.index]], linestyle="none",
+                marker="o" if small else _MARKERS.get(sp.kind, "o"),
+                markersize=3 if small else 5, color=color, markeredgecolor=color,
+                markerfacecolor="white" if sp.kind == "branch_point" else color,
+                gid=f"valrod-special:{sp.kind}", label="_nolegend_", zorder=3)
+        if not (annotate and text):
+            continue
+        p = np.array([X[sp.index], Y[sp.index]]) / scale
+        near = next((g for g in groups if np.linalg.norm(g[0] - p) < 0.03), None)
+        if near is None:
+            groups.append((p, [text], sp.index))
+        elif text not in near[1]:
+            near[1].append(text)
+    for _, texts, i in groups:
+        _place_label(ax, ", ".join(texts), X, Y, i, scale, color)
+
+
+def _annotation(sp: SpecialPoint, br: Branch, x: str, y: str) -> str:
+    """Label drawn for a special point ("" for none): Q_cr for the largest torque."""
+    if sp.kind == "Q_max":
+        qmax = float(np.nanmax(br["Q"]))
+        if sp.Q >= qmax - 1e-6 * max(1.0, abs(qmax)):
+            return Q_CR_LABEL
+        return special_label(sp) if "Q" in (x, y) else ""
+    if sp.kind in ("fold", "branch_point") or (sp.kind == "planar" and sp.info.get("loop")):
+        return special_label(sp)
+    if sp.kind == "T_max" and "T" in (x, y):
+        return special_label(sp)
+    return ""
+
+
+def _place_label(ax: Axes, text: str, X: np.ndarray, Y: np.ndarray, i: int, scale: np.ndarray,
+                 color: Any) -> None:
+    """Annotate row i on the convex side of the curve (away from its local turn)."""
+    P = np.column_stack((X, Y)) / scale
+    for t in ax.texts:  # the same label at the same place from another branch (loops at 2 pi)
+        if isinstance(t, Annotation) and t.get_gid() == "valrod-label" and t.get_text() == text \
+                and np.hypot((t.xy[0] - X[i]) / scale[0], (t.xy[1] - Y[i]) / scale[1]) < 0.03:
+            return
+    out = _outward(P, i)
+    ha = "left" if out[0] > 0.35 else ("right" if out[0] < -0.35 else "center")
+    va = "bottom" if out[1] > 0.35 else ("top" if out[1] < -0.35 else "center")
+    ax.annotate(text, (X[i], Y[i]), xytext=tuple(7.0 * out), textcoords="offset points",
+                ha=ha, va=va, fontsize="small", color=color, gid="valrod-label")
+
+
+def _outward(P: np.ndarray, i: int, reach: float = 0.02) -> np.ndarray:
+    """Unit vector away from the centre of curvature of the polyline P at row i."""
+    def neighbour(step: int) -> np.ndarray:
+        j = i
+        while 0 <= j + step < len(P) and np.linalg.norm(P[j] - P[i]) < reach:
+            j += step
+        return P[j]
+
+    a, b = neighbour(-1), neighbour(1)
+    chord = b - a
+    t = chord / np.linalg.norm(chord) if np.linalg.norm(chord) > 0 else np.array([1.0, 0.0])
+    turn = 2.0 * P[i] - a - b
+    turn = turn - (turn @ t) * t  # the part normal to the chord
+    if np.linalg.norm(turn) < 0.05 * reach:  # (nearly) straight: the normal that points up
+        turn = np.array([-t[1], t[0]])
+        turn = turn if turn[1] >= 0 else -turn
+    return turn / np.linalg.norm(turn)
+
+
+def _span(v: np.ndarray) -> float:
+    finite = v[np.isfinite(v)]
+    span = float(np.ptp(finite)) if finite.size else 0.0
+    return span if span > 0 else 1.0
+
+
+def _pick(colors: str | Sequence[Any] | None, j: int, default: Any) -> Any:
+    if colors is None:
+        return default
+    if isinstance(colors, str):
+        return colors
+    return colors[j % len(colors)]
+
+
+def _branch_lines(ax: Axes) -> list[Line2D]:
+    return [ln for ln in ax.get_lines() if str(ln.get_gid() or "").startswith(_GID)]
+
+
+def _next_branch_id(ax: Axes) -> int:
+    ids = [int(str(ln.get_gid())[len(_GID):].split(":")[0]) for ln in _branch_lines(ax)]
+    return max(ids) + 1 if ids else 0
+
+
+def _default_label(br: Branch) -> str:
+    """The control held fixed along the branch, e.g. "$\\bar s_t = 2$" for a twist path."""
+    if br.parameter == "phi":
+        return rf"$\bar s_t = {float(br['st'][0]):.4g}$"
+    return rf"$\phi(1) = {_pi_text(float(br['phi'][0]))}$"
+
+
+def _legends(ax: Axes) -> None:
+    """One legend, rebuilt on every call: labelled branches, then the stability key."""
+    lines = _branch_lines(ax)
+    named = [ln for ln in lines if not str(ln.get_label()).startswith("_")]
+    handles = [Line2D([], [], color=ln.get_color(), linewidth=ln.get_linewidth()) for ln in named]
+    texts = [str(ln.get_label()) for ln in named]
+    for state in STYLE:
+        if any(str(ln.get_gid()).endswith(":" + state) for ln in lines):
+            handles.append(Line2D([], [], color="0.2", linewidth=1.0, **STYLE[state]))
+            texts.append(state)
+    ax.legend(handles, texts, loc="best", fontsize="small", handlelength=2.4)
+
+
+# ----------------------------------------------------------------------------- pi ticks
+class PiLocator(ticker.Locator):
+    """Ticks at multiples of pi (or of pi/2, 2 pi, 4 pi, ... so that at most max_ticks show)."""
+
+    def __init__(self, max_ticks: int = 11) -> None:
+        self.max_ticks = max_ticks
+
+    def __call__(self) -> np.ndarray:  # type: ignore[override]  # as matplotlib's own locators
+        lo, hi = self.axis.get_view_interval() if self.axis is not None else (0.0, 1.0)
+        return self.tick_values(lo, hi)
+
+    def tick_values(self, vmin: float, vmax: float) -> np.ndarray:  # type: ignore[override]
+        lo, hi = min(vmin, vmax), max(vmin, vmax)
+        span = (hi - lo) / math.pi
+        step = 0.25
+        while span / step > self.max_ticks - 1:
+            step *= 2.0
+        k = np.arange(math.ceil(lo / (step * math.pi) - 1e-9), math.floor(hi / (step * math.pi) + 1e-9) + 1)
+        return k * step * math.pi
+
+
+def pi_formatter(value: float, pos: int | None = None) -> str:
+    """Tick text of a multiple of pi: 0, $\\pi/2$, $-2\\pi$, ..."""
+    return f"${_pi_text(value)}$"
+
+
+def _pi_text(value: float) -> str:
+    """value as a mathtext multiple of pi when it is one (denominator <= 4), else %.4g."""
+    f = Fraction(value / math.pi).limit_denominator(4)
+    if abs(float(f) * math.pi - value) > 1e-9 * max(1.0, abs(value)):
+        return f"{value:.4g}"
+    if f == 0:
+        return "0"
+    sign = "-" if f < 0 else ""
+    num = abs(f.numerator)
+    head = r"\pi" if num == 1 else rf"{num}\pi"
+    return sign + head + (f"/{f.denominator}" if f.denominator != 1 else "")
+
+
+def nearest_rows(br: Branch, value: float, column: str = "phi") -> list[int]:
+    """Rows where the path passes column = value (nearest row of each crossing), in path order."""
+    d = np.asarray(br[column], float) - value
+    rows = set(np.nonzero(d == 0)[0].tolist())
+    for i in np.nonzero(d[:-1] * d[1:] < 0)[0]:
+        rows.add(int(i) if abs(d[i]) <= abs(d[i + 1]) else int(i) + 1)
+    return sorted(rows)
+
+
+# ----------------------------------------------------------------------------- 3D shapes
+def rod_3d(eq_or_shape: Equilibrium | Shape, ax: Axes3D | None = None, tube: bool | float = False,
+           frame: bool = False, twist_stripe: bool = False, n: int = 401, color: Any = None,
+           title: str | None = None) -> Axes3D:
+    """Centreline of one equilibrium in 3D, with the clamp (x = 0) and the sleeve (x = 1).
+
+    Equal scales in x, y, z; the view looks along the direction of least spread of the
+    centreline (so loops show). ``tube``: draw a tube (True, or its radius in units of L)
+    built on the material frame; ``frame``: d2 arrows along the rod; ``twist_stripe``: a
+    line along d2 that winds around the centreline with the twist.
+    """
+    shape = eq_or_shape.shape(n) if isinstance(eq_or_shape, Equilibrium) else eq_or_shape
+    if ax is None:
+        ax = cast(Axes3D, plt.figure().add_subplot(projection="3d"))
+    elif not isinstance(ax, Axes3D):
+        raise ValueError("ax must be a 3D axes (add_subplot(projection='3d'))")
+    P = np.asarray(shape.position, float)
+    D = np.array([rotation_matrix(q) for q in shape.quaternion])  # columns d1, d2, d3
+    size = max(float(np.ptp(P, axis=0).max()), 1.0)
+    color = color if color is not None else "C0"
+    radius = (0.012 * size if tube is True else float(tube)) if tube else 0.0
+    if radius > 0:
+        _tube(ax, P, D, radius, color, stripe=twist_stripe)
+    ax.plot(P[:, 0], P[:, 1], P[:, 2], color=color, linewidth=1.0 if radius else 1.8,
+            gid="valrod-centreline")
+    if twist_stripe and radius == 0:
+        off = P + 0.02 * size * D[:, :, 1]
+        ax.plot(off[:, 0], off[:, 1], off[:, 2], color="C3", linewidth=0.8, gid="valrod-stripe")
+    if frame:
+        k = np.linspace(0, len(P) - 1, 21).round().astype(int)
+        u = 0.06 * size * D[k, :, 1]
+        ax.quiver(P[k, 0], P[k, 1], P[k, 2], u[:, 0], u[:, 1], u[:, 2], color="C2",
+                  linewidth=0.8, arrow_length_ratio=0.3, gid="valrod-frame")
+    box = _supports(ax, 0.05 * size)
+    for name, setter in (("x", ax.set_xlabel), ("y", ax.set_ylabel), ("z", ax.set_zlabel)):
+        setter(f"${name}/L$", fontsize="small", labelpad=-4)
+    _equal_box(ax, np.vstack((P, box)))
+    _view(ax, P)
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def _tube(ax: Axes3D, P: np.ndarray, D: np.ndarray, radius: float, color: Any, stripe: bool) -> None:
+    theta = np.linspace(0.0, 2.0 * np.pi, 17)
+    ring = np.cos(theta)[None, :, None] * D[:, None, :, 1] + np.sin(theta)[None, :, None] * D[:, None, :, 2]
+    S = P[:, None, :] + radius * ring
+    rgba = np.broadcast_to(np.array(mcolors.to_rgba(color)), (len(P) - 1, 16, 4)).copy()
+    if stripe:
+        rgba[:, [0, 15]] = mcolors.to_rgba("C3")
+    ax.plot_surface(S[..., 0], S[..., 1], S[..., 2], facecolors=rgba, rcount=len(P), ccount=17,
+                    linewidth=0, antialiased=False, shade=True, gid="valrod-tube")
+
+
+def _supports(ax: Axes3D, a: float) -> np.ndarray:
+    """Clamp plate at x = 0 and sleeve tube along x at x = 1; returns their corner points."""
+    wall = np.array([[0.0, -2 * a, -2 * a], [0.0, 2 * a, -2 * a], [0.0, 2 * a, 2 * a], [0.0, -2 * a, 2 * a]])
+    ax.add_collection3d(Poly3DCollection([wall], facecolor="0.6", edgecolor="0.3", alpha=0.6,
+                                         gid="valrod-clamp"))
+    th = np.linspace(0.0, 2.0 * np.pi, 25)
+    xs = np.array([1.0, 1.0 + 3 * a])
+    X, TH = np.meshgrid(xs, th)
+    ax.plot_surface(X, a * np.cos(TH), a * np.sin(TH), color="0.5", alpha=0.6, linewidth=0,
+                    shade=True, gid="valrod-sleeve")
+    return np.vstack((wall, [[1.0 + 3 * a, 0.0, 0.0]]))
+
+
+def _equal_box(ax: Axes3D, pts: np.ndarray, thinnest: float = 0.35) -> None:
+    """Limits around the points (each side at least ``thinnest`` of the longest), box equal in data units."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    longest = 1.1 * float((hi - lo).max())
+    half = 0.5 * np.maximum(hi - lo + 0.1 * longest / 1.1, thinnest * longest)
+    mid = 0.5 * (lo + hi)
+    lo, hi = mid - half, mid + half
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect((float(hi[0] - lo[0]), float(hi[1] - lo[1]), float(hi[2] - lo[2])))
+    for axis, width in zip((ax.xaxis, ax.yaxis, ax.zaxis), hi - lo):
+        bins = 4 if width > 0.6 * longest else 2
+        axis.set_major_locator(ticker.MaxNLocator(nbins=bins, steps=[1, 2, 2.5, 5, 10]))
+    ax.tick_params(labelsize="x-small", pad=0)
+
+
+def _view(ax: Axes3D, P: np.ndarray, tilt: float = 25.0) -> None:
+    """Look along the axis of least spread, tilted towards the middle one, x to the right."""
+    C = np.cov((P - P.mean(axis=0)).T)
+    _, vecs = np.linalg.eigh(C)  # ascending
+    t = math.radians(tilt)
+    v = math.cos(t) * vecs[:, 0] + math.sin(t) * vecs[:, 1]
+    v = v if v[1] <= 0 else -v  # screen right is (-sin azim, cos azim, 0): x to the right iff v_y < 0
+    ax.view_init(elev=math.degrees(math.asin(max(-1.0, min(1.0, v[2])))),
+                 azim=math.degrees(math.atan2(v[1], v[0])))
+    for axis, along in zip((ax.xaxis, ax.yaxis, ax.zaxis), np.abs(v)):
+        if along > 0.8:  # seen end-on: its ticks would pile up
+            axis.set_major_formatter(ticker.NullFormatter())
+            axis.set_label_text("")
+
+
+def rod_row(items: Sequence[Equilibrium | Shape], titles: Sequence[str] | None = None,
+            fig: Figure | None = None, **kw: Any) -> Figure:
+    """A row of rod_3d panels, titled "(a) phi(1) = 0", ... (or by st if phi is common)."""
+    if titles is not None and len(titles) != len(items):
+        raise ValueError(f"titles has {len(titles)} entries for {len(items)} items")
+    if fig is None:
+        fig = plt.figure(figsize=(3.2 * max(len(items), 1), 2.8))
+        fig.subplots_adjust(left=0.0, right=1.0, bottom=0.06, top=0.9, wspace=0.05)
+    titles = list(titles) if titles is not None else _row_titles(items)
+    for k, (item, title) in enumerate(zip(items, titles)):
+        ax = cast(Axes3D, fig.add_subplot(1, len(items), k + 1, projection="3d"))
+        rod_3d(item, ax=ax, title=title, **kw)
+    return fig
+
+
+def _row_titles(items: Sequence[Equilibrium | Shape]) -> list[str]:
+    """(a), (b), ... with phi(1) of each equilibrium, or st if all share one phi."""
+    eqs = [it for it in items if isinstance(it, Equilibrium)]
+    by_st = len(eqs) > 1 and len({e.phi for e in eqs}) == 1 and len({e.st for e in eqs}) > 1
+    out = []
+    for k, it in enumerate(items):
+        head = f"({chr(ord('a') + k)})"
+        if isinstance(it, Equilibrium):
+            head += rf" $\bar s_t = {it.st:.4g}$" if by_st else rf" $\phi(1) = {_pi_text(it.phi)}$"
+        out.append(head)
+    return out
