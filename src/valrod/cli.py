@@ -402,7 +402,8 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None) -> int:
     bar.close()
     n_fig = sum(1 for p in res.files if p.suffix == ".png")
     click.echo(f"reproduced {', '.join(res.figures)}: {n_fig} figures, {len(res.files)} files in {res.out}/ "
-               f"(report: {res.out / 'report.html'}) in {time.perf_counter() - t0:.1f} s")
+               f"(data in {res.out / 'data'}, report {res.out / 'report.html'}) "
+               f"in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
 
 

@@ -205,6 +205,8 @@ def _draw_specials(ax: Axes, br: Branch, x: str, y: str, color: Any, annotate: b
 def _annotation(sp: SpecialPoint, br: Branch, x: str, y: str) -> str:
     """Label drawn for a special point ("" for none): Q_cr for the largest torque."""
     if sp.kind == "Q_max":
+        if br.parameter != "phi" and "Q" not in (x, y):
+            return ""  # Q_cr belongs to twist paths; on an (st, T) diagram it is noise
         qmax = float(np.nanmax(br["Q"]))
         if sp.Q >= qmax - 1e-6 * max(1.0, abs(qmax)):
             return Q_CR_LABEL

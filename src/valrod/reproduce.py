@@ -26,7 +26,7 @@ from .continuation import ContinuationOptions
 
 PI = math.pi
 FIG4A_ST = (1.25, 1.5, 2.0, 2.5)
-FIG4B_ST = (3.0, 4.0, 6.0, 9.0)
+FIG4B_ST = (3.5, 4.0, 6.0, 9.0)  # st = 3 itself is a branch point at O: no unique path
 TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 FIG7_EXTRA_ST = (1.5, 2.5, 3.5, 4.5, 5.5)
 FIG8_PHI = (0.0, PI, 2 * PI, 3 * PI, 4 * PI)
@@ -37,9 +37,10 @@ FIG8_PHI_NAMES = ("0", "pi", "2pi", "3pi", "4pi")
 def _twist(st: float) -> Branch:
     from .studies import twist_path
 
-    # one direction: the path O-A-B-C-D of the paper (the other is its mirror image)
+    # one direction: the path O-A-B-C-D of the paper (the other is its mirror image);
+    # for st > 3 the paper's A is a minimum of phi, so that path starts towards phi < 0
     opts = ContinuationOptions(milestones=(12.0,) if st == 1.25 else ())
-    return twist_path(st, both=False, options=opts)
+    return twist_path(st, both=False, direction=1 if st < 3 else -1, options=opts)
 
 
 def _slacken(phi: float) -> Branch:
@@ -401,13 +402,25 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
                 progress(n)
     for n in needed:
         _store(out, n, data[n])
-    numbers = {f: figs[f].draw(data, out) for f in chosen}
+    from .output import to_json
+
+    numbers = {}
+    for f in chosen:
+        numbers[f] = figs[f].draw(data, out)
+        (out / "data" / f"numbers_{f}.json").write_text(to_json(numbers[f]))
+    for n in needed:
+        (out / "data" / f"seconds_{n}.json").write_text(to_json(seconds[n]))
     total = time.perf_counter() - t0
-    files = sorted(p for p in out.rglob("*") if p.is_file())
-    result = Result(out, chosen, files, total, seconds, numbers)
+    result = Result(out, chosen, [], total, seconds, numbers)
     write_report(result, figs)
-    result.files = sorted(p for p in out.rglob("*") if p.is_file())
+    result.files = [p for f in chosen for p in _files_of(out, f)]
     return result
+
+
+def _files_of(out: Path, name: str) -> list[Path]:
+    """The files a figure writes (its images or tables, its numbers)."""
+    paths = [out / f"{name}.{ext}" for ext in ("png", "svg", "csv", "md")]
+    return [p for p in paths if p.exists()] + [out / "data" / f"numbers_{name}.json"]
 
 
 def _heaviest_first(names: list[str]) -> list[str]:
@@ -417,24 +430,30 @@ def _heaviest_first(names: list[str]) -> list[str]:
 
 
 def write_report(res: Result, figs: dict[str, Figure]) -> None:
-    """report.md and report.html: each figure beside its caption and computed numbers."""
+    """report.md and report.html: each figure (computed in this run or an earlier one in
+    the same directory) beside its caption and computed numbers."""
     import json
 
+    present = [f for f in figs if (res.out / "data" / f"numbers_{f}.json").exists()]
+    numbers = {f: json.loads((res.out / "data" / f"numbers_{f}.json").read_text()) for f in present}
+    seconds = {p.stem[len("seconds_"):]: float(json.loads(p.read_text()))
+               for p in (res.out / "data").glob("seconds_*.json")}
     lines = ["# valrod: the paper reproduced", "",
              f"valrod {__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
-             f"{platform.machine()}; wall time {res.seconds:.1f} s; figures: {', '.join(res.figures)}.", "",
+             f"{platform.machine()}; last run: {', '.join(res.figures)} in {res.seconds:.1f} s "
+             f"(wall time); datasets total {sum(seconds.values()):.1f} s of compute.", "",
              "Quantities are scaled as in the paper (eq. 12): Q = M1 L/EI, T = F1 L^2/EI, st = s_t/L, "
              "alpha = EI/GJ = 1. Solid: stable, dashed: unstable (direct conjugate-point test).", ""]
-    for name in res.figures:
+    for name in present:
         f = figs[name]
         lines += [f"## {name}", "", f"*{f.caption}*", ""]
         if name == "table2":
             lines += [(res.out / "table2.md").read_text(), ""]
         else:
             lines += [f"![{name}]({name}.png)", ""]
-        lines += ["Computed:", "", "```", json.dumps(_round(res.numbers.get(name, {})), indent=1), "```", ""]
+        lines += ["Computed:", "", "```", json.dumps(_round(numbers[name]), indent=1), "```", ""]
     lines += ["## Datasets", "", "| dataset | seconds |", "| --- | --- |"]
-    lines += [f"| {k} | {v:.2f} |" for k, v in sorted(res.dataset_seconds.items())]
+    lines += [f"| {k} | {v:.2f} |" for k, v in sorted(seconds.items())]
     md = "\n".join(lines) + "\n"
     (res.out / "report.md").write_text(md)
     (res.out / "report.html").write_text(_html(md))

@@ -203,7 +203,7 @@ def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
 
 def twist_path(st: float, alpha: float = 1.0, phi_min: float = -4 * math.pi,
                phi_max: float = 4 * math.pi, *, phi_limit: float | None = None,
-               both: bool = True, options: ContinuationOptions | None = None,
+               both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
                progress: Progress | None = None, classify: bool = True) -> Branch:
     """Slackening-twist path at fixed st through the planar shape at phi = 0.
 
@@ -227,7 +227,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float = -4 * math.pi,
     if not start.converged:
         raise RuntimeError(f"no planar start at st = {st:g}: {start.message}")
     halves, stops = [], []
-    for d in ((1, -1) if both else (1,)):
+    for d in ((1, -1) if both else (direction,)):
         if (d > 0 and phi_max == 0.0) or (d < 0 and phi_min == 0.0):
             continue
         pts, stop = _follow(start, "phi", d, opts, progress)

@@ -1,0 +1,85 @@
+"""`valrod reproduce`: files, the data behind the figures, partial redraws, headless runs."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from valrod import reproduce as rep
+from valrod.branch import Branch
+
+
+def _nonempty(p: Path) -> bool:
+    return p.is_file() and p.stat().st_size > 0
+
+
+def test_only_computes_what_the_figure_needs_and_keeps_the_others(tmp_path: Path) -> None:
+    first = rep.run(tmp_path, only=["fig9"], jobs=1)
+    assert set(first.dataset_seconds) == {"slacken_phipi"}
+    png9 = tmp_path / "fig9.png"
+    before = png9.stat().st_mtime_ns
+    second = rep.run(tmp_path, only=["fig1"], jobs=1)
+    assert set(second.dataset_seconds) == {"clamped"}
+    assert png9.stat().st_mtime_ns == before  # fig9 was not redrawn
+    for name in ("fig1", "fig9"):
+        assert _nonempty(tmp_path / f"{name}.png") and _nonempty(tmp_path / f"{name}.svg")
+    report = (tmp_path / "report.md").read_text()
+    assert "## fig1" in report and "## fig9" in report  # the report keeps both
+    assert "fig9.png" in (tmp_path / "report.html").read_text()
+    # the data behind fig9: the phi = pi slackening path with stability per row
+    br = Branch.read_csv(tmp_path / "data" / "slacken_phipi.csv")
+    assert np.all(np.abs(br["phi"] - math.pi) < 1e-12)
+    assert not np.any(np.isnan(br.stable[1:-1]))
+    states = (tmp_path / "data" / "fig9_states.csv").read_text().splitlines()
+    assert len(states) == 4 and "4.05" in states[2]
+    # fig1: VAL softening, fixed length hardening
+    cl = Branch.read_csv(tmp_path / "data" / "clamped.csv")
+    assert np.all(np.diff(np.abs(cl["T"])) < 0) and np.all(np.diff(np.abs(cl["T_fixed"])) > 0)
+
+
+def test_unknown_figure_is_a_value_error(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="fig99"):
+        rep.run(tmp_path, only=["fig99"])
+
+
+def test_cli_headless_single_figure(tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    env["MPLBACKEND"] = ""  # no backend preference: reproduce must choose a headless one itself
+    p = subprocess.run([sys.executable, "-m", "valrod.cli", "reproduce", "--out", str(tmp_path),
+                        "--only", "fig10", "--jobs", "1"], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "fig10" in p.stdout and "report" in p.stdout
+    assert _nonempty(tmp_path / "fig10.png")
+
+
+@pytest.mark.slow
+def test_full_reproduction(tmp_path: Path) -> None:
+    res = rep.run(tmp_path)
+    for name in rep.figures():
+        if name == "table2":
+            assert _nonempty(tmp_path / "table2.csv") and _nonempty(tmp_path / "table2.md")
+        else:
+            assert _nonempty(tmp_path / f"{name}.png") and _nonempty(tmp_path / f"{name}.svg")
+    assert res.seconds > 0
+    # fig8: five twist angles, with stability per point
+    phis = []
+    for n in rep.FIG8_PHI_NAMES:
+        br = Branch.read_csv(tmp_path / "data" / f"slacken_phi{n}.csv")
+        phis.append(float(br["phi"][0]))
+        assert np.mean(~np.isnan(br.stable)) > 0.9
+    np.testing.assert_allclose(phis, rep.FIG8_PHI)
+    b1 = Branch.read_csv(tmp_path / "data" / "spatial_b1.csv")
+    assert abs(b1["st"][0] - 3.0) < 1e-6
+    # fig4/fig6: the chosen st values
+    for st in rep.FIG4A_ST + rep.FIG4B_ST:
+        br = Branch.read_csv(tmp_path / "data" / f"twist_st{st:g}.csv")
+        assert np.all(br["st"] == st) and br.meta["complete"]
+    table = (tmp_path / "table2.csv").read_text().splitlines()
+    assert len(table) == 11
