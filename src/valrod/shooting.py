@@ -30,6 +30,11 @@ N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)
 N_END = 6  # end conditions at s = 1
 
 
+# Work counters for benchmarks (per process): shooting evaluations and right-hand-side
+# evaluations of the integrator (each counts the state and its sensitivities once).
+counters = {"evaluations": 0, "rhs": 0}
+
+
 def n_unknowns(segments: int) -> int:
     """Length of the unknown vector for ``segments`` shooting segments."""
     return N_CLAMP + N_STATE * (segments - 1)
@@ -189,6 +194,8 @@ def evaluate(
         if V is not None:
             V[j] = z1[N_STATE:].reshape(kern.NCOL, N_STATE).T
 
+    counters["evaluations"] += 1
+    counters["rhs"] += nfev
     residual = np.empty(n)
     for j in range(segments - 1):
         residual[N_STATE * j : N_STATE * (j + 1)] = ends[j] - starts[j + 1]
