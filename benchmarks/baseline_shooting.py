@@ -180,6 +180,29 @@ def _parabola(t, v):
     return np.polyfit(np.asarray(t, float), np.asarray(v, float), 2)
 
 
+def run_baseline_solve(st: float = 2.0, phi: float = 0.0, alpha: float = 1.0,
+                       maxit: int = 20) -> dict:
+    """One equilibrium at (st, phi) by the same plain shooting, from the planar guess.
+
+    Newton at fixed phi (forward-difference Jacobian, 7 extra integrations per
+    iteration) from the planar buckled state of phi = 0; the phase condition is
+    taken at that guess (it fixes M2(0) = 0, fine away from the straight rod)."""
+    t_start = time.perf_counter()
+    sh = Shooter(st, alpha)
+    T0, M30 = planar_start(st)
+    X0 = np.array([T0, 0.0, 0.0, 0.0, 0.0, M30, phi, 0.0])
+    e_phi = np.zeros(8)
+    e_phi[6] = 1.0
+    X, ok, it, _ = newton(sh, X0.copy(), e_phi, phi, X0, maxit=maxit)
+    R = sh.bc(sh.end_state(X[:6], X[7]), phi)
+    wall = time.perf_counter() - t_start
+    return {"tool": "shooting (solve_ivp DOP853, FD Jacobian)", "st": st, "phi": phi,
+            "converged": ok, "wall_time": wall, "newton_iterations": it,
+            "integrations": sh.n_int, "rhs_evaluations": sh.n_rhs,
+            "Q": float(X[3]), "T": float(X[0]), "eps": float(X[7]),
+            "residual": float(np.max(np.abs(R))), "X": X}
+
+
 # ---------------------------------------------------------------------------
 # continuation
 # ---------------------------------------------------------------------------

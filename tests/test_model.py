@@ -47,7 +47,7 @@ def test_compiled_variational_rhs_is_jacobian_times_columns() -> None:
     st, alpha = 3.0, 0.8
     z = np.concatenate((y, rng.normal(size=13 * kern.NCOL)))
     out = np.empty(kern.NZ)
-    kern._aug_rhs(z, st, alpha, kern.NCOL, out)
+    kern._aug_rhs(z, st, alpha, kern.NCOL, out, kern.NCOL - 1)
     V = z[13:].reshape(kern.NCOL, 13).T
     expected = model.rhs_jacobian(y, st, alpha) @ V
     expected[:, 13] += model.rhs(y, st, alpha) / st  # d/dst column
@@ -77,7 +77,8 @@ def test_replayed_sensitivities_are_exact_derivatives_of_the_discrete_flow() -> 
     for c in range(13):
         z0[13 + 13 * c + c] = 1.0
     buf = np.empty(10_001)
-    z1, n, _, _ = kern.integrate(z0, 0.0, 1.0, st, alpha, kern.NCOL, 1e-10, 1e-12, buf, 0, 10_000)
+    z1, n, _, _ = kern.integrate(z0, 0.0, 1.0, st, alpha, kern.NCOL, 1e-10, 1e-12, buf, 0, 10_000,
+                                 kern.NCOL - 1)
     grid = buf[:n].copy()
     V = z1[13:].reshape(kern.NCOL, 13).T
 

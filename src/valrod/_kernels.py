@@ -5,8 +5,10 @@ This is the hot loop of every solve, so it runs in numba (``cache=True``: compil
 per machine, then loaded from disk). The equations are those of ``valrod.model``, which
 is the plain numpy reference the tests compare these kernels with.
 
-Augmented state z (length 13 + 13*14): the state y, then the 13x14 sensitivity matrix V
-stored column by column. Columns 0..12 are d y / d y(s_start); column 13 is d y / d st.
+Augmented state z (length 13 + 13*ncol): the state y, then the 13 x ncol sensitivity
+matrix V stored column by column: directional derivatives d y / d y(s_start) along the
+initial columns, and one column (``stcol``) for d y / d st. The first shooting segment
+needs only the six clamp unknowns and st (ncol = 7), the others all 13 and st (14).
 Integrating V with the same Runge-Kutta steps as y makes V the exact derivative of the
 discrete flow map, so Newton sees the true Jacobian of the residual it reduces (keep the
 step grid fixed within one Newton solve: ``grid`` replay mode).
@@ -34,13 +36,17 @@ _MIN_FACTOR = 0.2
 _MAX_FACTOR = 10.0
 _EXPONENT = -1.0 / 8.0
 
+# Reassociation and contraction (FMA) only: no assumptions about NaN or infinity, so the
+# finiteness checks keep working.
+_FAST = {"reassoc", "contract", "arcp", "nsz"}
+
 STATUS_OK = 0
 STATUS_TOO_MANY_STEPS = 1
 STATUS_STEP_TOO_SMALL = 2
 STATUS_NOT_FINITE = 3
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=_FAST)
 def rhs_into(y, st, alpha, out):
     """dy/ds for the 13-state y, written into out[0:13]."""
     F1, F2, F3 = y[0], y[1], y[2]
@@ -71,11 +77,11 @@ def rhs_into(y, st, alpha, out):
     out[12] = c * 2.0 * (q1 * q3 - q0 * q2)
 
 
-@njit(cache=True, fastmath=False)
-def _aug_rhs(z, st, alpha, ncol, out):
+@njit(cache=True, fastmath=_FAST)
+def _aug_rhs(z, st, alpha, ncol, out, stcol=-1):
     """d z / ds: the state and the first ``ncol`` sensitivity columns.
 
-    Column 13 (d/dst) is always included when ncol == NCOL.
+    Column ``stcol`` (if >= 0) is d/dst; the others are directional derivatives.
     """
     rhs_into(z, st, alpha, out)
     F1, F2, F3 = z[0], z[1], z[2]
@@ -116,7 +122,7 @@ def _aug_rhs(z, st, alpha, ncol, out):
         o[b + 10] = k * (2.0 * (q0 * p0 + q1 * p1 - q2 * p2 - q3 * p3) - d10 * qdq)
         o[b + 11] = k * (2.0 * (q3 * p0 + q2 * p1 + q1 * p2 + q0 * p3) - d11 * qdq)
         o[b + 12] = k * (2.0 * (-q2 * p0 + q3 * p1 - q0 * p2 + q1 * p3) - d12 * qdq)
-        if c == NCOL - 1:
+        if c == stcol:
             # d/dst column: the equations are st * g(y), so add g(y) = rhs / st
             for i in range(N):
                 o[b + i] += out[i] * inv_st
@@ -131,8 +137,8 @@ def _rms_scaled(v, scale):
     return acc
 
 
-@njit(cache=True)
-def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew):
+@njit(cache=True, fastmath=_FAST)
+def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol=-1):
     """One DOP853 step of length hstep; fills K[0.._STAGES] and znew. K[0] = f(z)."""
     for s in range(1, _STAGES):
         for i in range(nz):
@@ -142,7 +148,7 @@ def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew):
                 if a != 0.0:
                     acc += a * K[j, i]
             ztmp[i] = z[i] + hstep * acc
-        _aug_rhs(ztmp, st, alpha, ncol, K[s])
+        _aug_rhs(ztmp, st, alpha, ncol, K[s], stcol)
     for i in range(nz):
         acc = 0.0
         for j in range(_STAGES):
@@ -150,7 +156,7 @@ def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew):
             if b != 0.0:
                 acc += b * K[j, i]
         znew[i] = z[i] + hstep * acc
-    _aug_rhs(znew, st, alpha, ncol, K[_STAGES])
+    _aug_rhs(znew, st, alpha, ncol, K[_STAGES], stcol)
 
 
 @njit(cache=True)
@@ -173,8 +179,9 @@ def _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale):
 
 
 @njit(cache=True)
-def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps):
-    """Integrate the augmented state from s0 to s1.
+def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, stcol=-1):
+    """Integrate the augmented state from s0 to s1 (``ncol`` sensitivity columns, of which
+    column ``stcol`` is d/dst).
 
     Adaptive mode (ngrid == 0): DOP853 error control on the 13 state components; the
     accepted nodes s0 = g_0 < ... < g_n = s1 are written into ``grid`` (capacity
@@ -191,12 +198,12 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps):
     err3 = np.empty(N)
     scale = np.empty(N)
     nfev = 0
-    _aug_rhs(z, st, alpha, ncol, K[0])
+    _aug_rhs(z, st, alpha, ncol, K[0], stcol)
     nfev += 1
     if ngrid > 0:
         for k in range(ngrid - 1):
             hstep = grid[k + 1] - grid[k]
-            _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew)
+            _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
             nfev += _STAGES
             for i in range(nz):
                 z[i] = znew[i]
@@ -252,7 +259,7 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps):
             if snew > s1 or s1 - snew < min_step:
                 snew = s1
             hstep = snew - s
-            _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew)
+            _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
             nfev += _STAGES
             en = _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale)
             if not np.isfinite(en):

@@ -35,12 +35,12 @@ FIG8_PHI_NAMES = ("0", "pi", "2pi", "3pi", "4pi")
 
 # ------------------------------------------------------------------ dataset recipes
 def _twist(st: float) -> Branch:
-    from .studies import twist_path
-
     # one direction: the path O-A-B-C-D of the paper (the other is its mirror image);
     # for st > 3 the paper's A is a minimum of phi, so that path starts towards phi < 0
+    from .studies import paper_direction, twist_path
+
     opts = ContinuationOptions(milestones=(12.0,) if st == 1.25 else ())
-    return twist_path(st, both=False, direction=1 if st < 3 else -1, options=opts)
+    return twist_path(st, both=False, direction=paper_direction(st), options=opts)
 
 
 def _slacken(phi: float) -> Branch:
@@ -80,9 +80,9 @@ def _clamped() -> Branch:
 
 
 def _critical_row(st: float) -> dict[str, Any]:
-    from .studies import critical_values, twist_path
+    from .studies import critical_values, paper_direction, twist_path
 
-    return critical_values(twist_path(st, both=False, classify=False))
+    return critical_values(twist_path(st, both=False, direction=paper_direction(st), classify=False))
 
 
 def dataset_recipes() -> dict[str, Callable[[], Any]]:

@@ -153,31 +153,33 @@ def evaluate(
     """
     nodes = uniform_nodes(segments)
     starts = node_states(u, segments)
-    ncol = kern.NCOL if jacobian else 0
-    nz = kern.N + kern.N * ncol
     n = n_unknowns(segments)
     ends = np.empty((segments, N_STATE))
-    V = np.empty((segments, N_STATE, kern.NCOL)) if jacobian else None
+    V: list[np.ndarray] = []
     new_grids: list[np.ndarray] = []
     nfev = 0
-    z0 = np.zeros(nz)
-    if jacobian:
-        for c in range(N_STATE):
-            z0[N_STATE + N_STATE * c + c] = 1.0
+    buf = np.empty(integration.max_steps + 2) if grids is None else np.empty(0)
     for j in range(segments):
+        # sensitivities: to the 6 clamp unknowns on the first segment, to all 13 start
+        # components elsewhere, and to st (last column)
+        nvar = (N_CLAMP if j == 0 else N_STATE) if jacobian else 0
+        ncol = nvar + 1 if jacobian else 0
+        z0 = np.zeros(N_STATE * (1 + ncol))
         z0[:N_STATE] = starts[j]
+        for c in range(nvar):
+            z0[N_STATE + N_STATE * c + c] = 1.0
+        stcol = ncol - 1
         if grids is not None:
             g = grids[j]
             z1, ng, fe, status = kern.integrate(
                 z0, nodes[j], nodes[j + 1], st, alpha, ncol, integration.rtol,
-                integration.atol, g, g.size, integration.max_steps,
+                integration.atol, g, g.size, integration.max_steps, stcol,
             )
             new_grids.append(g)
         else:
-            buf = np.empty(integration.max_steps + 2)
             z1, ng, fe, status = kern.integrate(
                 z0, nodes[j], nodes[j + 1], st, alpha, ncol, integration.rtol,
-                integration.atol, buf, 0, integration.max_steps,
+                integration.atol, buf, 0, integration.max_steps, stcol,
             )
             new_grids.append(buf[:ng].copy())
         nfev += fe
@@ -191,8 +193,8 @@ def evaluate(
                 ok=False, message=f"{reason} on segment {j + 1} of {segments}",
             )
         ends[j] = z1[:N_STATE]
-        if V is not None:
-            V[j] = z1[N_STATE:].reshape(kern.NCOL, N_STATE).T
+        if jacobian:
+            V.append(z1[N_STATE:].reshape(ncol, N_STATE).T)
 
     counters["evaluations"] += 1
     counters["rhs"] += nfev
@@ -201,7 +203,7 @@ def evaluate(
         residual[N_STATE * j : N_STATE * (j + 1)] = ends[j] - starts[j + 1]
     residual[n - N_END :] = end_residual(ends[-1], phi)
     ev = Evaluation(residual=residual, ends=ends, grids=new_grids, nfev=nfev)
-    if V is None:
+    if not jacobian:
         return ev
 
     J = np.zeros((n, n))
@@ -210,17 +212,17 @@ def evaluate(
     B, dphi = end_residual_jacobian(ends[-1], phi)
     for j in range(segments):
         cols = slice(0, N_CLAMP) if j == 0 else slice(N_CLAMP + N_STATE * (j - 1), N_CLAMP + N_STATE * j)
-        dstart = V[j][:, 0:6] if j == 0 else V[j][:, 0:N_STATE]
+        dstart = V[j][:, :-1]
         if j < segments - 1:
             rows = slice(N_STATE * j, N_STATE * (j + 1))
             J[rows, cols] = dstart
             next_cols = slice(N_CLAMP + N_STATE * j, N_CLAMP + N_STATE * (j + 1))
             J[rows, next_cols] -= np.eye(N_STATE)
-            Jst[rows] = V[j][:, 13]
+            Jst[rows] = V[j][:, -1]
         else:
             rows = slice(n - N_END, n)
             J[rows, cols] = B @ dstart
-            Jst[rows] = B @ V[j][:, 13]
+            Jst[rows] = B @ V[j][:, -1]
     Jphi[n - N_END :] = dphi
     # Planar states give subnormal entries that slow LAPACK down by orders of magnitude.
     for arr in (J, Jst):

@@ -194,6 +194,11 @@ def _bordered_residual(ev: sh.Evaluation, u: np.ndarray, mu: float, lam: float,
     return np.concatenate((ev.residual + mu * b.w, extra))
 
 
+# A step grid chosen by DOP853 for one trajectory serves any trajectory within this
+# relative distance of it (its local error estimates change by about as much).
+_GRID_REUSE = 1e-2
+
+
 def newton(
     u0: np.ndarray,
     st: float,
@@ -206,9 +211,9 @@ def newton(
     """Bordered Newton iteration from u0 with the exact Jacobian.
 
     The step grid is chosen by DOP853 while the residual is large and frozen once it
-    is below ``options.freeze_below``; after convergence on a frozen grid the grid is
-    refreshed at the solution and convergence is checked again on it, so the reported
-    residual belongs to a grid adapted to the solution itself.
+    is below ``options.freeze_below``; if Newton then moved the solution by more than 1%
+    of its size, the grid is refreshed at the solution and convergence is checked again
+    on it, so the reported residual belongs to a grid adapted to the solution.
     """
     b = bordering
     integ = options.integration
@@ -241,13 +246,16 @@ def newton(
     frozen = False
     refreshes = 0
     it = 0
+    grid_u = u.copy()  # the iterate whose adaptive integration chose the current grid
     while True:
         if norm <= options.tol:
-            if frozen and refreshes < 3:
+            moved = float(np.max(np.abs(u - grid_u))) > _GRID_REUSE * (1.0 + float(np.max(np.abs(u))))
+            if frozen and moved and refreshes < 3:
                 # converged on a replayed grid: check again on a grid adapted to this solution
                 refreshes += 1
                 ev, F, norm = evaluate_at(u, mu, params, None)
                 frozen = False
+                grid_u = u.copy()
                 if not ev.ok:
                     return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
                 continue
@@ -274,6 +282,8 @@ def newton(
             return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
         freeze = norm < options.freeze_below
         grids = ev.grids if freeze else None
+        if freeze and not frozen:
+            grid_u = u.copy()
         found = None
         for attempt in range(2):
             if attempt == 1:

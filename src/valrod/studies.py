@@ -311,7 +311,9 @@ def critical(st_values: list[float], alpha: float = 1.0, *, options: Continuatio
     """Q_cr, T_max and the phi-folds of the twist path at each st (paper Table 2).
 
     The twist path is odd in phi (Q(-phi) = -Q(phi)), so one direction, which runs
-    through the whole period O-A-B-C-D, carries every value. Paths run in ``jobs``
+    through the whole period O-A-B-C-D, carries every value; the paper's direction is
+    taken (``paper_direction``). phi is not reduced, but equilibria at phi and phi + 4 pi
+    are the same configurations, so each fold also carries phi mod 4 pi. Paths run in ``jobs``
     worker processes (default: the number of cores); ``done`` is called per path.
     """
     import os
@@ -339,9 +341,19 @@ def critical(st_values: list[float], alpha: float = 1.0, *, options: Continuatio
     return rows
 
 
+def paper_direction(st: float) -> int:
+    """Direction of the paper's path O-A-B-C-D from phi = 0 to the planar return at 4 pi.
+
+    For st < 3 the fold A is a maximum of phi (the path first twists forward); for
+    st > 3 it is a minimum (paper section 6.1), so the path starts towards phi < 0.
+    """
+    return 1 if st <= 3.0 else -1
+
+
 def _critical_one(args: tuple[float, float, ContinuationOptions | None]) -> dict[str, Any]:
     st, alpha, options = args
-    return critical_values(twist_path(st, alpha, both=False, options=options, classify=False))
+    return critical_values(twist_path(st, alpha, both=False, direction=paper_direction(st),
+                                      options=options, classify=False))
 
 
 def critical_values(br: Branch) -> dict[str, Any]:
@@ -358,8 +370,8 @@ def critical_values(br: Branch) -> dict[str, Any]:
         "Q_cr_status": q_special[iq].status if iq in q_special else "path point (not an interior maximum)",
         "T_max": float(T[it]),
         "phi_at_T_max": float(phi[it]),
-        "phi_folds": [{"phi": sp.phi, "Q": sp.Q, "T": sp.T, "status": sp.status}
-                      for sp in br.special_points if sp.kind == "fold"],
+        "phi_folds": [{"phi": sp.phi, "phi_mod_4pi": sp.phi % (4 * math.pi), "Q": sp.Q, "T": sp.T,
+                       "status": sp.status} for sp in br.special_points if sp.kind == "fold"],
         "points": len(br),
         "complete": bool(br.meta.get("complete")),
         "seconds": br.meta.get("seconds"),

@@ -1,0 +1,545 @@
+"""valrod benchmark suite (issue 5): valrod side by side with its baselines, in one run.
+
+    python -m benchmarks                       # all cases, AUTO-07p and the shooting baseline
+    python -m benchmarks --cases a,b --no-baseline --json bench.json
+
+Cases: (a) one solve at st = 2 and st = 1.2 (phi = 1 from the planar guess, and phi = 0);
+(b) the twist path at st = 2, phi 0 -> 4 pi, with Q_cr and the phi-folds located;
+(c) ``critical`` for the ten st of Table 2; (d) ``valrod reproduce`` (wall time, peak memory);
+plus the import time of ``import valrod`` and ``valrod --help``.
+
+Baselines measured in the same run: the plain scipy shooting code
+(benchmarks/baseline_shooting.py) and AUTO-07p (benchmarks/auto/, skipped with one line when
+not installed). Accuracy is measured against a tight-tolerance valrod run. Every ratio is
+valrod / baseline (wall < 1 means valrod is faster). Numba is warmed up before timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import glob
+import io
+import json
+import math
+import os
+import platform
+import pstats
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import Any, Callable
+
+FOUR_PI = 4 * math.pi
+TABLE2_ST = [1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]
+A_POINTS = [(2.0, 1.0), (2.0, 0.0), (1.2, 1.0), (1.2, 0.0)]
+ACC_LABELS = {"a": ("|dQ|", "|dT|"), "b": ("rel dQ_cr", "|d phi_fold|"),
+              "c": ("max rel dQ_cr", "max |d phi_fold|"), "d": ("-", "-")}
+NAN = float("nan")
+
+
+# ---------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------
+def row(case: str, group: str, tool: str, wall: float, points: float = NAN, newton: float = NAN,
+        rhs: float = NAN, err1: float = NAN, err2: float = NAN, baseline: bool = False,
+        note: str = "", **extra: Any) -> dict[str, Any]:
+    pps = points / wall if wall and wall > 0 and math.isfinite(points) else NAN
+    return dict(case=case, group=group, tool=tool, wall=wall, points=points, pps=pps,
+                newton=newton, rhs=rhs, err1=err1, err2=err2, baseline=baseline, note=note, **extra)
+
+
+def reset_counters() -> None:
+    from valrod import shooting
+    for k in shooting.counters:
+        shooting.counters[k] = 0
+
+
+def counters() -> dict[str, int]:
+    from valrod import shooting
+    return dict(shooting.counters)
+
+
+def timed(fn: Callable[[], Any], repeat: int) -> tuple[float, Any, dict[str, int]]:
+    """Median wall time of `repeat` calls; result and work counters of the last call."""
+    walls, res, cnt = [], None, {}
+    for _ in range(max(1, repeat)):
+        reset_counters()
+        t0 = time.perf_counter()
+        res = fn()
+        walls.append(time.perf_counter() - t0)
+        cnt = counters()
+    return statistics.median(walls), res, cnt
+
+
+def fold_error(folds: list[float], ref: list[float]) -> float:
+    """Largest |phi - phi_ref| over the folds paired in order of phi (inf if counts differ)."""
+    if len(folds) != len(ref):
+        return math.inf
+    if not ref:
+        return 0.0
+    return max(abs(a - b) for a, b in zip(sorted(folds), sorted(ref)))
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a - b) / abs(b)
+
+
+def tight_options():
+    from valrod.continuation import ContinuationOptions
+    from valrod.solver import SolverOptions
+    return ContinuationOptions(solver=SolverOptions(rtol=1e-12, atol=1e-14, tol=1e-11),
+                               locate_tol=1e-12)
+
+
+def warm_up() -> float:
+    """Load (or compile) the numba kernels: one small solve and one short path."""
+    from valrod.solver import solve
+    from valrod.studies import twist_path
+    t0 = time.perf_counter()
+    solve(2.0, 0.5)
+    twist_path(2.0, phi_max=1.0, phi_limit=1.0, both=False, classify=True)
+    return time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------------------
+# case (a): one solve
+# ---------------------------------------------------------------------------
+def case_a(args) -> list[dict]:
+    from valrod.solver import SolverOptions, solve
+    tight = SolverOptions(rtol=1e-12, atol=1e-14, tol=1e-11)
+    rows = []
+    for st, phi in A_POINTS:
+        g = "a st=%g phi=%g" % (st, phi)
+        ref = solve(st, phi, options=tight)
+        wall, eq, cnt = timed(lambda: solve(st, phi), args.repeat)
+        rows.append(row("a", g, "valrod solve", wall, 1, eq.iterations, cnt["rhs"],
+                        abs(eq.Q - ref.Q), abs(eq.T - ref.T),
+                        note="residual %.1e, converged %s" % (eq.residual, eq.converged)))
+        if args.baseline:
+            from benchmarks.baseline_shooting import run_baseline_solve
+            wall, b, _ = timed(lambda: run_baseline_solve(st, phi), args.repeat)
+            rows.append(row("a", g, "baseline shooting", wall, 1, b["newton_iterations"],
+                            b["rhs_evaluations"], abs(b["Q"] - ref.Q), abs(b["T"] - ref.T),
+                            baseline=True, note="residual %.1e, converged %s"
+                            % (b["residual"], b["converged"])))
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# case (b): the twist path at st = 2
+# ---------------------------------------------------------------------------
+def _ref_b(state: dict) -> dict:
+    if "ref_b" not in state:
+        from valrod.studies import critical_values, twist_path
+        wall, br, cnt = timed(lambda: twist_path(2.0, both=False, classify=False,
+                                                 options=tight_options()), 1)
+        cv = critical_values(br)
+        state["ref_b"] = dict(Q_cr=cv["Q_cr"], folds=[f["phi"] for f in cv["phi_folds"]],
+                              wall=wall, points=len(br), newton=float(sum(br["iterations"])),
+                              rhs=cnt["rhs"])
+    return state["ref_b"]
+
+
+def _auto_iterations(workdir: str, run2: bool) -> float:
+    """Newton iterations of the accepted AUTO steps ('Iterations :' lines of the d-files)."""
+    files = [os.path.join(workdir, "d.run1")] + ([os.path.join(workdir, "fort.9")] if run2 else [])
+    total = 0
+    for f in files:
+        if not os.path.exists(f):
+            return NAN
+        total += sum(int(m) for m in re.findall(r"Iterations\s*:\s*(\d+)", open(f).read()))
+    return float(total)
+
+
+def case_b(args, state: dict) -> list[dict]:
+    from valrod.studies import critical_values, twist_path
+    ref = _ref_b(state)
+    rows = []
+    for classify in (False, True):
+        wall, br, cnt = timed(lambda: twist_path(2.0, both=False, classify=classify), args.repeat)
+        cv = critical_values(br)
+        rows.append(row("b", "b", "valrod classify=%s" % classify, wall, len(br),
+                        float(sum(br["iterations"])), cnt["rhs"], rel(cv["Q_cr"], ref["Q_cr"]),
+                        fold_error([f["phi"] for f in cv["phi_folds"]], ref["folds"]),
+                        note="Q_cr %.10f, %d folds, %d shooting evaluations"
+                        % (cv["Q_cr"], len(cv["phi_folds"]), cnt["evaluations"])))
+    rows.append(row("b", "b", "valrod tight (reference)", ref["wall"], ref["points"], ref["newton"],
+                    ref["rhs"], 0.0, 0.0, reference=True,
+                    note="Q_cr %.12f; rtol 1e-12, atol 1e-14, tol 1e-11, locate_tol 1e-12"
+                    % ref["Q_cr"]))
+    if args.auto:
+        rows += _auto_b(args, ref)
+    if args.baseline:
+        from benchmarks.baseline_shooting import run_baseline_twist
+        try:
+            b = run_baseline_twist(2.0, FOUR_PI, hmax=args.baseline_hmax,
+                                   max_points=args.baseline_max_points)
+            rows.append(row("b", "b", "baseline shooting", b["wall_time"], b["points"],
+                            b["newton_iterations"], b["rhs_evaluations"],
+                            rel(b["Q_cr"], ref["Q_cr"]),
+                            fold_error([f["phi"] for f in b["folds"]], ref["folds"]), baseline=True,
+                            note="hmax %g, Q_cr %.10f (parabola), %d folds, run once"
+                            % (args.baseline_hmax, b["Q_cr"], len(b["folds"]))))
+        except RuntimeError as exc:
+            print("baseline shooting (b) failed: %s" % exc)
+    return rows
+
+
+def _auto_b(args, ref: dict) -> list[dict]:
+    from benchmarks.auto.run_auto import report, run_auto_twist
+    walls, res = [], None
+    for _ in range(max(1, args.repeat)):
+        workdir = tempfile.mkdtemp(prefix="valrod_bench_auto_")
+        try:
+            res = run_auto_twist(st=2.0, phi_max=FOUR_PI, ntst=50, ncol=4, keep_dir=workdir)
+            if res.get("skipped"):
+                print(report(res))
+                return []
+            run2 = "run2_wall_time" in res
+            walls.append(res["wall_time"] + res.get("run2_wall_time", 0.0))
+            newton = _auto_iterations(workdir, run2)
+        finally:
+            shutil.rmtree(workdir, ignore_errors=True)
+    points = res["points"] + res.get("run2_points", 0)
+    return [row("b", "b", "AUTO-07p", statistics.median(walls), points, newton, NAN,
+                rel(res["Q_cr"], ref["Q_cr"]),
+                fold_error([f["phi"] for f in res["folds"]], ref["folds"]), baseline=True,
+                note="NTST 50 NCOL 4, 1 thread; run 1 (path, %d pts) + run 2 (Q_cr fold, %d pts); "
+                     "compile not timed; rhs n/a" % (res["points"], res.get("run2_points", 0)))]
+
+
+# ---------------------------------------------------------------------------
+# case (c): critical for the ten st of Table 2
+# ---------------------------------------------------------------------------
+def case_c(args, state: dict) -> list[dict]:
+    from valrod.studies import critical
+    t0 = time.perf_counter()
+    ref = {r["st"]: r for r in critical(TABLE2_ST, options=tight_options())}
+    t_ref = time.perf_counter() - t0
+    rows = []
+    for jobs in (None, 1):
+        wall, res, cnt = timed(lambda: critical(TABLE2_ST, jobs=jobs), 1)
+        e1 = max(rel(r["Q_cr"], ref[r["st"]]["Q_cr"]) for r in res)
+        e2 = max(fold_error([f["phi"] for f in r["phi_folds"]],
+                            [f["phi"] for f in ref[r["st"]]["phi_folds"]]) for r in res)
+        slow = max(res, key=lambda r: r.get("seconds") or 0.0)
+        label = "jobs=default (%d)" % min(os.cpu_count() or 1, len(TABLE2_ST)) if jobs is None \
+            else "jobs=1"
+        note = "slowest path st=%g %.2f s" % (slow["st"], slow.get("seconds") or NAN)
+        if jobs == 1:
+            note += ", %d shooting evaluations" % cnt["evaluations"]
+        rows.append(row("c", "c", "valrod critical " + label, wall,
+                        float(sum(r["points"] for r in res)), NAN,
+                        cnt["rhs"] if jobs == 1 else NAN, e1, e2, note=note))
+    rows.append(row("c", "c", "valrod tight (reference)", t_ref,
+                    float(sum(r["points"] for r in ref.values())), reference=True,
+                    err1=0.0, err2=0.0, note="same tight options as (b), default jobs"))
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# case (d): valrod reproduce in a child process
+# ---------------------------------------------------------------------------
+def _tree_rss(root: int) -> int:
+    """Summed RSS (bytes) of `root` and all its descendants, from /proc."""
+    parent: dict[int, int] = {}
+    for d in glob.glob("/proc/[0-9]*/stat"):
+        try:
+            txt = open(d).read()
+            parent[int(d.split("/")[2])] = int(txt[txt.rindex(")") + 2:].split()[1])
+        except (OSError, ValueError):
+            pass
+    tree, todo = set(), [root]
+    while todo:
+        p = todo.pop()
+        tree.add(p)
+        todo += [c for c, pp in parent.items() if pp == p and c not in tree]
+    page, total = os.sysconf("SC_PAGE_SIZE"), 0
+    for p in tree:
+        try:
+            total += int(open("/proc/%d/statm" % p).read().split()[1]) * page
+        except (OSError, ValueError, IndexError):
+            pass
+    return total
+
+
+def case_d(args) -> list[dict]:
+    out = tempfile.mkdtemp(prefix="valrod_bench_reproduce_")
+    cmd = [sys.executable, "-m", "valrod.cli", "reproduce", "--out", out]
+    peak = [0]
+    try:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        done = threading.Event()
+
+        def sample() -> None:
+            while not done.is_set():
+                if os.path.isdir("/proc/%d" % proc.pid):
+                    peak[0] = max(peak[0], _tree_rss(proc.pid))
+                done.wait(0.2)
+
+        th = threading.Thread(target=sample, daemon=True)
+        th.start()
+        output = proc.stdout.read().decode(errors="replace")  # type: ignore[union-attr]
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        done.set()
+        th.join()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    maxrss_mb = usage.ru_maxrss / 1024.0  # kB on Linux
+    note = "exit %d; peak RSS largest process %.0f MB (wait4 ru_maxrss), whole process tree " \
+           "%.0f MB (sampled 5/s)" % (proc.returncode, maxrss_mb, peak[0] / 2**20)
+    if proc.returncode != 0:
+        note += "; output: " + output.strip()[-300:]
+    return [row("d", "d", "valrod reproduce", wall, note=note, maxrss_mb=maxrss_mb,
+                tree_peak_mb=peak[0] / 2**20, exit=proc.returncode)]
+
+
+# ---------------------------------------------------------------------------
+# import time
+# ---------------------------------------------------------------------------
+def valrod_script() -> list[str]:
+    exe = os.path.join(os.path.dirname(sys.executable), "valrod")
+    if os.path.exists(exe):
+        return [exe]
+    return [shutil.which("valrod") or "valrod"]
+
+
+def case_import(args) -> list[dict]:
+    rows = []
+    cmds = [("python -c pass", [sys.executable, "-c", "pass"]),
+            ("import valrod", [sys.executable, "-c", "import valrod"]),
+            ("valrod --help", valrod_script() + ["--help"])]
+    for name, cmd in cmds:
+        walls = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            walls.append(time.perf_counter() - t0)
+        rows.append(row("import", "import", name, statistics.median(walls),
+                        note="fresh subprocess, median of 5: " + " ".join(cmd)))
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# output: table, ratios, targets
+# ---------------------------------------------------------------------------
+def fmt(v: Any, spec: str) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    if isinstance(v, float) and math.isinf(v):
+        return "mismatch"
+    return format(v, spec)
+
+
+def print_table(rows: list[dict]) -> None:
+    head = "%-16s %-34s %9s %7s %9s %8s %11s  %-24s" % (
+        "case", "tool", "wall s", "points", "points/s", "Newton", "rhs evals", "accuracy")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        l1, l2 = ACC_LABELS.get(r["case"], ("-", "-"))
+        acc = "-" if l1 == "-" else "%s %s, %s %s" % (l1, fmt(r["err1"], ".1e"), l2,
+                                                    fmt(r["err2"], ".1e"))
+        print("%-16s %-34s %9s %7s %9s %8s %11s  %s" % (
+            r["group"], r["tool"], fmt(r["wall"], ".3f"), fmt(r["points"], ".0f"),
+            fmt(r["pps"], ".1f"), fmt(r["newton"], ".0f"), fmt(r["rhs"], ".0f"), acc))
+        if r["note"]:
+            print("%-16s   %s" % ("", r["note"]))
+
+
+def ratio(a: float, b: float) -> float:
+    if not (math.isfinite(a) and math.isfinite(b)) or b == 0:
+        return NAN
+    return a / b
+
+
+def print_ratios(rows: list[dict]) -> None:
+    pairs = [(v, b) for v in rows for b in rows
+             if v["group"] == b["group"] and b["baseline"] and not v["baseline"]
+             and not v.get("reference")]
+    if not pairs:
+        return
+    print("\nRatios valrod / baseline (same run; wall < 1 and points/s > 1 mean valrod is faster)")
+    head = "%-16s %-22s %-18s %8s %7s %9s %7s %7s %9s %9s" % (
+        "case", "valrod", "vs", "wall", "points", "points/s", "Newton", "rhs", "err1", "err2")
+    print(head)
+    print("-" * len(head))
+    for v, b in pairs:
+        print("%-16s %-22s %-18s %8s %7s %9s %7s %7s %9s %9s" % (
+            v["group"], v["tool"].replace("valrod ", ""), b["tool"],
+            fmt(ratio(v["wall"], b["wall"]), ".3f"), fmt(ratio(v["points"], b["points"]), ".2f"),
+            fmt(ratio(v["pps"], b["pps"]), ".2f"), fmt(ratio(v["newton"], b["newton"]), ".2f"),
+            fmt(ratio(v["rhs"], b["rhs"]), ".3f"), fmt(ratio(v["err1"], b["err1"]), ".1e"),
+            fmt(ratio(v["err2"], b["err2"]), ".1e")))
+
+
+def targets(rows: list[dict]) -> list[tuple[str, str, str]]:
+    def find(case: str, tool: str) -> dict | None:
+        return next((r for r in rows if r["case"] == case and r["tool"].startswith(tool)), None)
+
+    out = []
+    v, a = find("b", "valrod classify=False"), find("b", "AUTO")
+    if v and a:
+        sp = a["wall"] / v["wall"]
+        ok = sp >= 5 and v["err1"] <= 1e-6 and v["err1"] <= max(a["err1"], 1e-10)
+        vt = find("b", "valrod classify=True")
+        out.append(("(b) >= 5x less wall time than AUTO-07p, Q_cr error <= 1e-6 and <= AUTO's",
+                    "PASS" if ok else "FAIL",
+                    "speedup %.1fx (with classify=True %.1fx); Q_cr rel error valrod %.1e, AUTO %.1e"
+                    % (sp, a["wall"] / vt["wall"] if vt else NAN, v["err1"], a["err1"])))
+    elif v:
+        out.append(("(b) >= 5x less wall time than AUTO-07p", "SKIP", "AUTO-07p not measured"))
+    c = find("c", "valrod critical jobs=default")
+    if c:
+        out.append(("(c) critical, ten st of Table 2, < 10 s", "PASS" if c["wall"] < 10 else "FAIL",
+                    "%.2f s (default jobs)" % c["wall"]))
+    d = find("d", "valrod reproduce")
+    if d:
+        mem = max(d["tree_peak_mb"], d["maxrss_mb"])
+        out.append(("(d) reproduce < 60 s", "PASS" if d["wall"] < 60 and d["exit"] == 0 else "FAIL",
+                    "%.1f s, exit %d" % (d["wall"], d["exit"])))
+        out.append(("(d) reproduce peak memory < 1 GB", "PASS" if mem < 1024 else "FAIL",
+                    "%.0f MB (process tree), %.0f MB (largest process)"
+                    % (d["tree_peak_mb"], d["maxrss_mb"])))
+    for name in ("import valrod", "valrod --help"):
+        r = find("import", name)  # "python -c pass" is shown for scale only
+        if r:
+            out.append(("%s < 0.5 s" % name, "PASS" if r["wall"] < 0.5 else "FAIL",
+                        "%.3f s" % r["wall"]))
+    return out
+
+
+def profile(args) -> None:
+    """cProfile of one run of (b) (classify=False) and of (c) single-process: top 10 by tottime."""
+    from valrod.studies import critical, twist_path
+    for name, fn in [("(b) twist_path(2.0, both=False, classify=False)",
+                      lambda: twist_path(2.0, both=False, classify=False)),
+                     ("(c) critical(Table 2 st, jobs=1)", lambda: critical(TABLE2_ST, jobs=1))]:
+        pr = cProfile.Profile()
+        pr.enable()
+        fn()
+        pr.disable()
+        s = io.StringIO()
+        pstats.Stats(pr, stream=s).sort_stats("tottime").print_stats(10)
+        print("\nprofile %s, top 10 by tottime" % name)
+        print("\n".join(line for line in s.getvalue().splitlines()[4:] if line.strip()))
+
+
+# ---------------------------------------------------------------------------
+def environment() -> dict[str, Any]:
+    import numba
+    import numpy
+    import scipy
+
+    import valrod
+    env = {"python": platform.python_version(), "machine": platform.machine(),
+           "cpus": os.cpu_count(), "valrod": valrod.__version__, "numpy": numpy.__version__,
+           "scipy": scipy.__version__, "numba": numba.__version__}
+    try:  # read-only
+        here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env["commit"] = subprocess.run(["git", "-C", here, "rev-parse", "--short", "HEAD"],
+                                       capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--", "src"],
+                               capture_output=True, text=True).stdout.strip()
+        env["src_modified"] = bool(dirty)
+    except OSError:
+        pass
+    try:
+        env["cpu"] = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
+                          if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return env
+
+
+def clean(o: Any) -> Any:
+    """JSON-safe copy: nan/inf -> None, numpy scalars -> Python numbers."""
+    if isinstance(o, dict):
+        return {k: clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [clean(v) for v in o]
+    if hasattr(o, "item"):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default="a,b,c,d,import",
+                    help="comma-separated subset of a,b,c,d,import (default: all)")
+    ap.add_argument("--no-auto", dest="auto", action="store_false", help="skip AUTO-07p")
+    ap.add_argument("--no-baseline", dest="baseline", action="store_false",
+                    help="skip the scipy shooting baseline")
+    ap.add_argument("--baseline-hmax", type=float, default=0.5,
+                    help="largest step of the shooting baseline in case b (default 0.5)")
+    ap.add_argument("--baseline-max-points", type=int, default=400,
+                    help="bound on the points of the shooting baseline in case b (default 400)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="median of N runs for the short cases a, b (default 3)")
+    ap.add_argument("--json", metavar="FILE", help="write all rows, targets and environment")
+    ap.add_argument("--profile", action="store_true",
+                    help="also print cProfile top 10 (tottime) of one run of b and c (jobs=1)")
+    args = ap.parse_args(argv)
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import")]
+    if bad:
+        ap.error("unknown case %r" % bad[0])
+
+    env = environment()
+    print("valrod benchmarks: valrod %s (commit %s%s), Python %s, numba %s, %s, %d cores"
+          % (env["valrod"], env.get("commit", "?"), ", src modified" if env.get("src_modified")
+             else "", env["python"], env["numba"], env.get("cpu", env["machine"]), env["cpus"]))
+    t_warm = warm_up()
+    print("numba warm-up before timing (not timed in any case): solve(2, 0.5) and a short path "
+          "with classify=True took %.2f s" % t_warm)
+    print("repeat: median of %d for case a, b (valrod and AUTO); baseline b, c, d once\n"
+          % args.repeat)
+
+    state: dict = {}
+    rows: list[dict] = []
+    t0 = time.perf_counter()
+    for c in cases:
+        t_case = time.perf_counter()
+        if c == "a":
+            rows += case_a(args)
+        elif c == "b":
+            rows += case_b(args, state)
+        elif c == "c":
+            rows += case_c(args, state)
+        elif c == "d":
+            rows += case_d(args)
+        elif c == "import":
+            rows += case_import(args)
+        print("case %s done in %.1f s" % (c, time.perf_counter() - t_case), flush=True)
+    print("\nall cases in %.1f s\n" % (time.perf_counter() - t0))
+    print_table(rows)
+    print_ratios(rows)
+    tg = targets(rows)
+    if tg:
+        print("\nTargets (issue 5)")
+        for name, verdict, detail in tg:
+            print("  %-4s %-72s %s" % (verdict, name, detail))
+    if args.profile:
+        profile(args)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(clean({"environment": env, "rows": rows,
+                             "targets": [dict(target=n, verdict=v, detail=d) for n, v, d in tg]}),
+                      f, indent=1)
+        print("\nwrote %s" % args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
