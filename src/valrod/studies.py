@@ -168,11 +168,14 @@ def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int) -> np.ndar
     n = len(rows)
     out = np.full(n, np.nan)
     out[start] = direct[start]
+    bps = [i for i, r in enumerate(rows) if r.special == "branch_point"]
     for step in (1, -1):
         state = direct[start]
         i = start + step
         while 0 <= i < n:
             kind = rows[i].special
+            if kind == "fold" and any(abs(i - b) <= 2 for b in bps):
+                kind = "branch_point"  # a fold at a branch point (pitchfork): the rule is silent
             if kind == "fold":
                 state = 1.0 - state if not math.isnan(state) else state
                 out[i] = np.nan
