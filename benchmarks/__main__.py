@@ -226,14 +226,20 @@ def case_c(args, state: dict) -> list[dict]:
     for jobs in (None, 1):
         wall, res, cnt = timed(lambda: critical(TABLE2_ST, jobs=jobs), 1)
         e1 = max(rel(r["Q_cr"], ref[r["st"]]["Q_cr"]) for r in res)
-        e2 = max(fold_error([f["phi"] for f in r["phi_folds"]],
-                            [f["phi"] for f in ref[r["st"]]["phi_folds"]]) for r in res)
-        slow = max(res, key=lambda r: r.get("seconds") or 0.0)
+        fe = {r["st"]: fold_error([f["phi"] for f in r["phi_folds"]],
+                                  [f["phi"] for f in ref[r["st"]]["phi_folds"]]) for r in res}
+        e2 = max([e for e in fe.values() if math.isfinite(e)], default=NAN)
         label = "jobs=default (%d)" % min(os.cpu_count() or 1, len(TABLE2_ST)) if jobs is None \
             else "jobs=1"
-        note = "slowest path st=%g %.2f s" % (slow["st"], slow.get("seconds") or NAN)
+        note = "per path s: " + ", ".join("%g: %.2f" % (r["st"], r.get("seconds") or NAN)
+                                          for r in res)
+        bad = ["st=%g (%d vs %d in the reference)" % (r["st"], len(r["phi_folds"]),
+                                                       len(ref[r["st"]]["phi_folds"]))
+               for r in res if not math.isfinite(fe[r["st"]])]
+        if bad:
+            note += "; fold count differs at " + ", ".join(bad) + " (fold error over the others)"
         if jobs == 1:
-            note += ", %d shooting evaluations" % cnt["evaluations"]
+            note += "; %d shooting evaluations" % cnt["evaluations"]
         rows.append(row("c", "c", "valrod critical " + label, wall,
                         float(sum(r["points"] for r in res)), NAN,
                         cnt["rhs"] if jobs == 1 else NAN, e1, e2, note=note))
