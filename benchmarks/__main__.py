@@ -33,7 +33,8 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 FOUR_PI = 4 * math.pi
 TABLE2_ST = [1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]
@@ -117,13 +118,13 @@ def case_a(args) -> list[dict]:
     for st, phi in A_POINTS:
         g = "a st=%g phi=%g" % (st, phi)
         ref = solve(st, phi, options=tight)
-        wall, eq, cnt = timed(lambda: solve(st, phi), args.repeat)
+        wall, eq, cnt = timed(lambda st=st, phi=phi: solve(st, phi), args.repeat)
         rows.append(row("a", g, "valrod solve", wall, 1, eq.iterations, cnt["rhs"],
                         abs(eq.Q - ref.Q), abs(eq.T - ref.T),
                         note="residual %.1e, converged %s" % (eq.residual, eq.converged)))
         if args.baseline:
             from benchmarks.baseline_shooting import run_baseline_solve
-            wall, b, _ = timed(lambda: run_baseline_solve(st, phi), args.repeat)
+            wall, b, _ = timed(lambda st=st, phi=phi: run_baseline_solve(st, phi), args.repeat)
             rows.append(row("a", g, "baseline shooting", wall, 1, b["newton_iterations"],
                             b["rhs_evaluations"], abs(b["Q"] - ref.Q), abs(b["T"] - ref.T),
                             baseline=True, note="residual %.1e, converged %s"
@@ -162,7 +163,7 @@ def case_b(args, state: dict) -> list[dict]:
     ref = _ref_b(state)
     rows = []
     for classify in (False, True):
-        wall, br, cnt = timed(lambda: twist_path(2.0, both=False, classify=classify), args.repeat)
+        wall, br, cnt = timed(lambda c=classify: twist_path(2.0, both=False, classify=c), args.repeat)
         cv = critical_values(br)
         rows.append(row("b", "b", "valrod classify=%s" % classify, wall, len(br),
                         float(sum(br["iterations"])), cnt["rhs"], rel(cv["Q_cr"], ref["Q_cr"]),
@@ -224,7 +225,7 @@ def case_c(args, state: dict) -> list[dict]:
     t_ref = time.perf_counter() - t0
     rows = []
     for jobs in (None, 1):
-        wall, res, cnt = timed(lambda: critical(TABLE2_ST, jobs=jobs), 1)
+        wall, res, cnt = timed(lambda j=jobs: critical(TABLE2_ST, jobs=j), 1)
         e1 = max(rel(r["Q_cr"], ref[r["st"]]["Q_cr"]) for r in res)
         fe = {r["st"]: fold_error([f["phi"] for f in r["phi_folds"]],
                                   [f["phi"] for f in ref[r["st"]]["phi_folds"]]) for r in res}

@@ -179,6 +179,74 @@ def _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale):
 
 
 @njit(cache=True)
+def initial_step(z, K0, length, st, alpha, rtol, atol, ztmp):
+    """Hairer's initial step estimate on the 13 state components; returns (h, rhs evals)."""
+    d0 = 0.0
+    d1 = 0.0
+    for i in range(N):
+        sc = atol + abs(z[i]) * rtol
+        d0 += (z[i] / sc) ** 2
+        d1 += (K0[i] / sc) ** 2
+    d0 = np.sqrt(d0 / N)
+    d1 = np.sqrt(d1 / N)
+    if d0 < 1e-5 or d1 < 1e-5:
+        h0 = 1e-6
+    else:
+        h0 = 0.01 * d0 / d1
+    h0 = min(h0, length)
+    for i in range(N):
+        ztmp[i] = z[i] + h0 * K0[i]
+    y1f = np.empty(N)
+    rhs_into(ztmp, st, alpha, y1f)
+    d2 = 0.0
+    for i in range(N):
+        sc = atol + abs(z[i]) * rtol
+        d2 += ((y1f[i] - K0[i]) / sc) ** 2
+    d2 = np.sqrt(d2 / N) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
+    return min(100.0 * h0, h1, length), 1
+
+
+@njit(cache=True)
+def accepted_step(z, s, s1, hcur, st, alpha, ncol, nz, K, ztmp, znew, rtol, atol, err5, err3,
+                  scale, min_step, stcol=-1):
+    """Try steps from s (shrinking on rejection) until one passes the DOP853 error test.
+
+    On return znew and K hold the accepted step. Returns (s_new, next step size, rhs
+    evaluations, status).
+    """
+    nfev = 0
+    rejected = False
+    while True:
+        if hcur < min_step:
+            return s, hcur, nfev, STATUS_STEP_TOO_SMALL
+        snew = s + hcur
+        if snew > s1 or s1 - snew < min_step:
+            snew = s1
+        hstep = snew - s
+        _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
+        nfev += _STAGES
+        en = _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale)
+        if not np.isfinite(en):
+            hcur = hstep * _MIN_FACTOR
+            rejected = True
+            continue
+        if en < 1.0:
+            if en == 0.0:
+                factor = _MAX_FACTOR
+            else:
+                factor = min(_MAX_FACTOR, _SAFETY * en**_EXPONENT)
+            if rejected:
+                factor = min(1.0, factor)
+            return snew, hstep * factor, nfev, STATUS_OK
+        hcur = hstep * max(_MIN_FACTOR, _SAFETY * en**_EXPONENT)
+        rejected = True
+
+
+@njit(cache=True)
 def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, stcol=-1):
     """Integrate the augmented state from s0 to s1 (``ncol`` sensitivity columns, of which
     column ``stcol`` is d/dst).
@@ -213,37 +281,8 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
                 return z, ngrid, nfev, STATUS_NOT_FINITE
         return z, ngrid, nfev, STATUS_OK
 
-    length = s1 - s0
-    # Hairer's initial step estimate on the state components
-    d0 = 0.0
-    d1 = 0.0
-    for i in range(N):
-        sc = atol + abs(z[i]) * rtol
-        d0 += (z[i] / sc) ** 2
-        d1 += (K[0, i] / sc) ** 2
-    d0 = np.sqrt(d0 / N)
-    d1 = np.sqrt(d1 / N)
-    if d0 < 1e-5 or d1 < 1e-5:
-        hcur = 1e-6
-    else:
-        hcur = 0.01 * d0 / d1
-    hcur = min(hcur, length)
-    for i in range(N):
-        ztmp[i] = z[i] + hcur * K[0, i]
-    y1f = np.empty(N)
-    rhs_into(ztmp, st, alpha, y1f)
-    nfev += 1
-    d2 = 0.0
-    for i in range(N):
-        sc = atol + abs(z[i]) * rtol
-        d2 += ((y1f[i] - K[0, i]) / sc) ** 2
-    d2 = np.sqrt(d2 / N) / hcur
-    if d1 <= 1e-15 and d2 <= 1e-15:
-        h1 = max(1e-6, hcur * 1e-3)
-    else:
-        h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
-    hcur = min(100.0 * hcur, h1, length)
-
+    hcur, fe = initial_step(z, K[0], s1 - s0, st, alpha, rtol, atol, ztmp)
+    nfev += fe
     s = s0
     grid[0] = s0
     n = 1
@@ -251,33 +290,11 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
     while s < s1:
         if n > max_steps:
             return z, n, nfev, STATUS_TOO_MANY_STEPS
-        rejected = False
-        while True:
-            if hcur < min_step:
-                return z, n, nfev, STATUS_STEP_TOO_SMALL
-            snew = s + hcur
-            if snew > s1 or s1 - snew < min_step:
-                snew = s1
-            hstep = snew - s
-            _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
-            nfev += _STAGES
-            en = _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale)
-            if not np.isfinite(en):
-                hcur = hstep * _MIN_FACTOR
-                rejected = True
-                continue
-            if en < 1.0:
-                if en == 0.0:
-                    factor = _MAX_FACTOR
-                else:
-                    factor = min(_MAX_FACTOR, _SAFETY * en**_EXPONENT)
-                if rejected:
-                    factor = min(1.0, factor)
-                hcur = hstep * factor
-                break
-            hcur = hstep * max(_MIN_FACTOR, _SAFETY * en**_EXPONENT)
-            rejected = True
-        s = snew
+        s, hcur, fe, status = accepted_step(z, s, s1, hcur, st, alpha, ncol, nz, K, ztmp, znew, rtol,
+                                            atol, err5, err3, scale, min_step, stcol)
+        nfev += fe
+        if status != STATUS_OK:
+            return z, n, nfev, status
         grid[n] = s
         n += 1
         for i in range(nz):

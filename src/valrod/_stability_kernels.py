@@ -26,20 +26,15 @@ import numpy as np
 from numba import njit
 
 from ._kernels import (
-    _EXPONENT,
-    _MAX_FACTOR,
-    _MIN_FACTOR,
-    _SAFETY,
     _STAGES,
     STATUS_NOT_FINITE,
     STATUS_OK,
-    STATUS_STEP_TOO_SMALL,
     STATUS_TOO_MANY_STEPS,
     N,
     _aug_rhs,
     _dop853_step,
-    _error_norm,
-    rhs_into,
+    accepted_step,
+    initial_step,
 )
 
 NFIELD = 5  # propagated Jacobi fields (the sixth, the symmetry field, is analytic)
@@ -264,35 +259,8 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
                 prev = dn
             prev_s = s0
         if j == 0:
-            # Hairer's initial step estimate on the state components
-            d0 = 0.0
-            d1 = 0.0
-            for i in range(N):
-                sc = atol + abs(z[i]) * rtol
-                d0 += (z[i] / sc) ** 2
-                d1 += (K[0, i] / sc) ** 2
-            d0 = np.sqrt(d0 / N)
-            d1 = np.sqrt(d1 / N)
-            if d0 < 1e-5 or d1 < 1e-5:
-                h0 = 1e-6
-            else:
-                h0 = 0.01 * d0 / d1
-            h0 = min(h0, s1 - s0)
-            for i in range(N):
-                ztmp[i] = z[i] + h0 * K[0, i]
-            y1f = np.empty(N)
-            rhs_into(ztmp, st, alpha, y1f)
-            nfev += 1
-            d2 = 0.0
-            for i in range(N):
-                sc = atol + abs(z[i]) * rtol
-                d2 += ((y1f[i] - K[0, i]) / sc) ** 2
-            d2 = np.sqrt(d2 / N) / h0
-            if d1 <= 1e-15 and d2 <= 1e-15:
-                h1 = max(1e-6, h0 * 1e-3)
-            else:
-                h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
-            hcur = min(100.0 * h0, h1)
+            hcur, fe = initial_step(z, K[0], s1 - s0, st, alpha, rtol, atol, ztmp)
+            nfev += fe
         s = s0
         min_step = 1e-14
         while s < s1:
@@ -301,32 +269,11 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
             hcur = min(hcur, hmax)
             for i in range(NZ):
                 zsave[i] = z[i]
-            rejected = False
-            while True:
-                if hcur < min_step:
-                    return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_STEP_TOO_SMALL
-                snew = s + hcur
-                if snew > s1 or s1 - snew < min_step:
-                    snew = s1
-                hstep = snew - s
-                _dop853_step(z, hstep, st, alpha, NFIELD, NZ, K, ztmp, znew)
-                nfev += _STAGES
-                en = _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale)
-                if not np.isfinite(en):
-                    hcur = hstep * _MIN_FACTOR
-                    rejected = True
-                    continue
-                if en < 1.0:
-                    if en == 0.0:
-                        factor = _MAX_FACTOR
-                    else:
-                        factor = min(_MAX_FACTOR, _SAFETY * en**_EXPONENT)
-                    if rejected:
-                        factor = min(1.0, factor)
-                    hcur = hstep * factor
-                    break
-                hcur = hstep * max(_MIN_FACTOR, _SAFETY * en**_EXPONENT)
-                rejected = True
+            snew, hcur, fe, status = accepted_step(z, s, s1, hcur, st, alpha, NFIELD, NZ, K, ztmp, znew,
+                                                   rtol, atol, err5, err3, scale, min_step)
+            nfev += fe
+            if status != STATUS_OK:
+                return nconj, ntrace, mat, z[:N].copy(), nfev, status
             s = snew
             total += 1
             for i in range(NZ):

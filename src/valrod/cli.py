@@ -132,6 +132,26 @@ def _progress(desc: str) -> Any:
     return bar, update
 
 
+def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_json: bool) -> int:
+    """Run compute(progress) under a progress bar; one-line errors; report the branch."""
+    import time
+
+    t0 = time.perf_counter()
+    bar, update = _progress(desc)
+    try:
+        br = compute(update)
+    except ValueError as exc:
+        bar.close()
+        _fail_usage(name, str(exc))
+        return EXIT_USAGE
+    except RuntimeError as exc:
+        bar.close()
+        click.echo(f"valrod {name}: {exc}", err=True)
+        return EXIT_FAILED
+    bar.close()
+    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+
+
 def _continuation_options(max_points: int, step: float) -> Any:
     from .continuation import ContinuationOptions
 
@@ -198,25 +218,11 @@ _FLOAT = click.FLOAT
 def twist(st: float, alpha: float, phi_min: float, phi_max: float, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float) -> int:
     """Slackening-twist path: twist the planar buckled rod at fixed st, both directions."""
-    import time
-
     from .studies import twist_path
 
-    t0 = time.perf_counter()
-    bar, update = _progress(f"twist st={st:g}")
-    try:
-        options = _continuation_options(max_points, step)
-        br = twist_path(st, alpha, phi_min, phi_max, phi_limit=phi_limit, options=options, progress=update)
-    except ValueError as exc:
-        bar.close()
-        _fail_usage("twist", str(exc))
-        return EXIT_USAGE
-    except RuntimeError as exc:
-        bar.close()
-        click.echo(f"valrod twist: {exc}", err=True)
-        return EXIT_FAILED
-    bar.close()
-    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+    return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
+        st, alpha, phi_min, phi_max, phi_limit=phi_limit,
+        options=_continuation_options(max_points, step), progress=update), out, as_json)
 
 
 @main.command()
@@ -236,26 +242,11 @@ def twist(st: float, alpha: float, phi_min: float, phi_max: float, phi_limit: fl
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
             out: str | None, as_json: bool, max_points: int, step: float) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
-    import time
-
     from .studies import slacken_path
 
-    t0 = time.perf_counter()
-    bar, update = _progress(f"slacken phi={phi:g}")
-    try:
-        options = _continuation_options(max_points, step)
-        br = slacken_path(phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
-                          options=options, progress=update)
-    except ValueError as exc:
-        bar.close()
-        _fail_usage("slacken", str(exc))
-        return EXIT_USAGE
-    except RuntimeError as exc:
-        bar.close()
-        click.echo(f"valrod slacken: {exc}", err=True)
-        return EXIT_FAILED
-    bar.close()
-    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+    return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
+        phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
+        options=_continuation_options(max_points, step), progress=update), out, as_json)
 
 
 @main.command()

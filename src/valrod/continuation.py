@@ -155,28 +155,33 @@ def initial_tangent(eq: Equilibrium, parameter: str, direction: int) -> tuple[np
 
     ``direction`` +1 means increasing lambda (or, where dlam = 0, increasing Q).
     """
-    u = eq.unknowns
-    ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
-    if not ev.ok or ev.jac_u is None:
-        raise RuntimeError(f"cannot start continuation: {ev.message}")
-    n = u.size
-    w = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
-    g = sh.phase_direction(u)
-    A = np.zeros((n + 1, n + 2))
-    A[:n, :n] = ev.jac_u
-    A[:n, n] = w
-    A[:n, n + 1] = ev.jac_st if parameter == "st" else ev.jac_phi
-    A[n, :n] = g
-    # scale the lambda column like the weighted norm so the null vector is unit in it
-    D = np.ones(n + 2)
-    D[:n] = 1.0 / math.sqrt(n)
-    _, _, Vt = np.linalg.svd(A * (1.0 / D))
-    v = Vt[-1] / D
+    n = eq.unknowns.size
+    _, Vt = _augmented_null_space(eq, parameter, "cannot start continuation")
+    v = Vt[-1]
     tu, tl = _normalise(v[:n], float(v[n + 1]))
     sign = math.copysign(1.0, tl) if abs(tl) > 1e-8 else math.copysign(1.0, tu[3] if tu[3] != 0 else 1.0)
     if sign * direction < 0:
         tu, tl = -tu, -tl
     return tu, tl
+
+
+def _augmented_null_space(eq: Equilibrium, parameter: str, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Singular values and right singular vectors (rows, unscaled) of the augmented
+    Jacobian [J_u, w, J_lam; g, 0, 0] at eq, with u scaled as in the weighted norm."""
+    u = eq.unknowns
+    ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+    if not ev.ok or ev.jac_u is None:
+        raise RuntimeError(f"{what}: {ev.message}")
+    n = u.size
+    A = np.zeros((n + 1, n + 2))
+    A[:n, :n] = ev.jac_u
+    A[:n, n] = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
+    A[:n, n + 1] = ev.jac_st if parameter == "st" else ev.jac_phi
+    A[n, :n] = sh.phase_direction(u)
+    D = np.ones(n + 2)
+    D[:n] = 1.0 / math.sqrt(n)
+    _, sv, Vt = np.linalg.svd(A / D)
+    return sv, Vt / D
 
 
 def _svd_left(J: np.ndarray) -> np.ndarray:
@@ -561,21 +566,9 @@ def switch_branch(bp: PathPoint, direction: int = 1) -> PathPoint:
     where Q does not move).
     """
     eq = bp.eq
-    u = eq.unknowns
-    ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
-    if not ev.ok or ev.jac_u is None:
-        raise RuntimeError(f"cannot switch branch: {ev.message}")
-    n = u.size
-    w = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
-    A = np.zeros((n + 1, n + 2))
-    A[:n, :n] = ev.jac_u
-    A[:n, n] = w
-    A[:n, n + 1] = ev.jac_st if bp.parameter == "st" else ev.jac_phi
-    A[n, :n] = sh.phase_direction(u)
-    D = np.ones(n + 2)
-    D[:n] = 1.0 / math.sqrt(n)
-    _, sv, Vt = np.linalg.svd(A / D)
-    null = Vt[-2:] / D  # two smallest singular directions (rows), in unscaled coordinates
+    n = eq.unknowns.size
+    sv, Vt = _augmented_null_space(eq, bp.parameter, "cannot switch branch")
+    null = Vt[-2:]  # the two smallest singular directions
     old = np.concatenate((bp.tangent_u, [0.0, bp.tangent_lam]))
     W = np.ones(n + 2)
     W[:n] = 1.0 / n
