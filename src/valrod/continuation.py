@@ -354,6 +354,14 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             sp.index = count
             count += 1
             yield sp
+            # where the return to the planar state is itself degenerate (at st = 3 the
+            # path meets phi = 4 pi with a vertical tangent), it is found as a located
+            # extremum next to the milestone rather than on it
+            target = next((t for t in opts.stop_at_planar if abs(sp.lam - t) < 1e-6), None)
+            if target is not None and is_planar(sp.eq):
+                reason.append(StopReason("planar", f"returned to a planar state at {parameter} = "
+                                                   f"{target:g}"))
+                return
         point.index = count
         w = c.w_next
         point = _maybe_remesh(point, opts)
@@ -522,8 +530,13 @@ def _maybe_remesh(point: PathPoint, opts: ContinuationOptions) -> PathPoint:
     return replace(point, eq=new_eq, tangent_u=tu, tangent_lam=tl, det_sign=0.0, det_log=0.0)
 
 
-def is_planar(eq: Equilibrium, tol: float = 1e-7) -> bool:
-    """True if Q = 0 and the centreline lies in one plane through the x axis."""
+def is_planar(eq: Equilibrium, tol: float = 1e-5) -> bool:
+    """True if Q = 0 and the centreline lies in one plane through the x axis.
+
+    The tolerance is loose enough for planar states that are also branch points (at
+    st = 3 the start O and the return D are), where the solution is determined only to
+    ~1e-6; a genuine non-planar crossing of phi = 2 k pi has |Q| of order one.
+    """
     if abs(eq.Q) > tol * (1.0 + abs(eq.T)):
         return False
     Y = eq.node_states()

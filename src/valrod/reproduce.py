@@ -47,7 +47,10 @@ def _slacken(phi: float) -> Branch:
     from .studies import slacken_path
 
     marks = {PI: (1.5, 4.05, 10.0), 3 * PI: (1.5, 1.275)}.get(phi, ())
-    return slacken_path(phi, options=ContinuationOptions(milestones=marks))
+    # the upper branches only as far as the figures need: Fig. 8 shows T < 60, Fig. 10 the
+    # tight loop at st = 1.275 (T ~ 200)
+    force = {3 * PI: 300.0, 4 * PI: 100.0}.get(phi, 600.0)
+    return slacken_path(phi, max_force=force, options=ContinuationOptions(milestones=marks))
 
 
 def _b1_branch() -> Branch:

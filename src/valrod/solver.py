@@ -289,7 +289,10 @@ def newton(
             if attempt == 1:
                 # the full step overshoots along near-null directions: drop them
                 dx = fac.solve_truncated(-F)
-            found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at)
+            # a full step that fails twice over is the near-null overshoot, not a matter
+            # of length: go to the truncated step rather than halving on
+            found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at,
+                                 halvings=3 if attempt == 0 else 8)
             if found is not None:
                 break
         if found is None:
