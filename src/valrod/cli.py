@@ -354,8 +354,7 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
         return EXIT_FAILED
     if not as_json:
         click.echo(f"{'end-shortening':>15}{'st':>10}{'T_VAL (EI/L^2)':>18}{'T_fixed (EI/l^2)':>18}")
-        idx = np.linspace(0, len(br) - 1, min(12, len(br))).astype(int) if len(br) else []
-        for i in idx:
+        for i in np.linspace(0, len(br) - 1, min(12, len(br))).astype(int):
             click.echo(f"{br['end_shortening'][i]:>15.6f}{br['st'][i]:>10.5f}{br['T'][i]:>18.8f}"
                        f"{br['T_fixed'][i]:>18.8f}")
     return _report_branch(br, out, as_json, time.perf_counter() - t0)
@@ -383,9 +382,12 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None) -> int:
     needed = {n for f in (only or figs) for n in figs[f].needs}
     bar = tqdm(total=len(needed), desc="reproduce", unit=" datasets", disable=not sys.stderr.isatty(),
                file=sys.stderr)
+    def advance(name: str) -> None:
+        bar.update(1)
+        bar.set_postfix_str(name)
+
     try:
-        res = rep.run(out, only=list(only) or None, jobs=jobs,
-                      progress=lambda name: (bar.update(1), bar.set_postfix_str(name)))
+        res = rep.run(out, only=list(only) or None, jobs=jobs, progress=advance)
     except (RuntimeError, StopIteration) as exc:
         bar.close()
         click.echo(f"valrod reproduce: {exc}", err=True)

@@ -450,6 +450,14 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
         sp = _regula_falsi(prev, w, h, a, b, tau_det, opts, "branch_point")
         if sp is not None:
             found.append(sp)
+    bp = next((p for p in found if p.special == "branch_point"), None)
+    fold = next((p for p in found if p.special == "fold"), None)
+    if bp is not None and fold is not None and bp.special_status != "converged":
+        # a pitchfork met along its bifurcating branch: that branch folds exactly at the
+        # branch point, and the fold is located far better than the sign of a determinant
+        # whose corrector lands on the other branch past the corner
+        found[found.index(bp)] = replace(fold, special="branch_point",
+                                         special_status="bracketed")
     found.sort(key=lambda p: p.arclength)
     return found
 
