@@ -14,7 +14,7 @@ and returns a ``Branch`` (see ``valrod.branch``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -571,10 +571,6 @@ def milestones_between(lo: float, hi: float, spacing: float) -> tuple[float, ...
     k0 = math.ceil(lo / spacing - 1e-9)
     k1 = math.floor(hi / spacing + 1e-9)
     return tuple(k * spacing for k in range(k0, k1 + 1))
-
-
-def _unused(_: Sequence[float]) -> None:  # pragma: no cover - keeps Sequence import typed
-    return None
 
 
 def switch_branch(bp: PathPoint, direction: int = 1) -> PathPoint:

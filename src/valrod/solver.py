@@ -17,7 +17,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -632,7 +632,3 @@ def _failure_advice(eq: Equilibrium, had_guess: bool) -> str:
     )
     return f"{base}; {hint}"
 
-
-def with_options(eq: Equilibrium, **changes: object) -> SolverOptions:
-    """The equilibrium's solver options with some fields changed."""
-    return replace(eq.options, **changes)  # type: ignore[arg-type]

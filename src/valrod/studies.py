@@ -35,7 +35,7 @@ from .continuation import (
     switch_branch,
     trace,
 )
-from .solver import Equilibrium, SolverOptions, solve, validate_inputs
+from .solver import Equilibrium, solve, validate_inputs
 
 Progress = Callable[[PathPoint], None]
 
@@ -397,7 +397,3 @@ def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
     br.columns["Q_fixed"] = br["Q"] * st
     br.meta["study"] = "clamped_rod"
     return br
-
-
-def default_solver_options() -> SolverOptions:
-    return SolverOptions()
