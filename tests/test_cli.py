@@ -153,3 +153,10 @@ def test_switch_from_a_corrupt_file_is_one_line(tmp_path: Path) -> None:
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "JSON" in lines[0]
+
+
+def test_solve_along_the_path_reaches_far_twist() -> None:
+    p = run("solve", "--st", "1.2", "--phi", "9", "--path", "--json")
+    assert p.returncode == 0, p.stderr
+    data = json.loads(p.stdout)
+    assert data["converged"] and data["phi"] == 9.0 and data["residual"] <= 1e-10

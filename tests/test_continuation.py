@@ -194,3 +194,18 @@ def test_every_table2_path_completes(st: float) -> None:
     assert br.meta["complete"], br.meta["stop"]
     c = critical_values(br)
     assert c["Q_cr"] > 0 and c["T_max"] > c["T_at_Q_cr"] - 1e-9
+
+
+def test_far_targets_are_reached_along_the_twist_path() -> None:
+    from valrod.studies import on_twist_path
+
+    assert not solve(1.2, 9.0).success  # the planar start is no guess for phi = 9
+    eq = on_twist_path(1.2, 9.0)
+    assert eq.converged and eq.phi == 9.0
+    # it is a genuine equilibrium there: Newton from it at the same phi stays put
+    again = solve(1.2, 9.0, guess=eq)
+    assert again.converged and abs(again.Q - eq.Q) < 1e-9
+    # and it lies on the path: between the milestone neighbours of the computed branch
+    br = twist_path(1.2, both=False, classify=False, phi_max=4 * math.pi)
+    first = next(i for i in range(1, len(br)) if br["phi"][i] >= 9.0)
+    assert min(br["Q"][first - 1], br["Q"][first]) <= eq.Q <= max(br["Q"][first - 1], br["Q"][first])

@@ -74,18 +74,29 @@ def _solver_options(segments: int | None, tol: float, rtol: float) -> Any:
               help="Shooting segments (default: chosen from the tension).")
 @click.option("--tol", type=float, default=1e-10, show_default=True, help="Residual tolerance.")
 @click.option("--rtol", type=float, default=1e-10, show_default=True, help="Integrator relative tolerance.")
+@click.option("--path", "along_path", is_flag=True,
+              help="Reach phi along the slackening-twist path from phi = 0 (for far targets).")
 def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | None, points: int,
-          segments: int | None, tol: float, rtol: float) -> int:
+          segments: int | None, tol: float, rtol: float, along_path: bool) -> int:
     """One equilibrium at (st, phi): prints the torque Q and the axial force T."""
     from . import output
     from .solver import solve as solve_equilibrium
 
     try:
         options = _solver_options(segments, tol, rtol)
-        eq = solve_equilibrium(st, phi, alpha, options=options)
+        if along_path:
+            from .continuation import ContinuationOptions
+            from .studies import on_twist_path
+
+            eq = on_twist_path(st, phi, alpha, options=ContinuationOptions(solver=options))
+        else:
+            eq = solve_equilibrium(st, phi, alpha, options=options)
     except ValueError as exc:
         _fail_usage("solve", str(exc))
         return EXIT_USAGE
+    except RuntimeError as exc:
+        click.echo(f"valrod solve: {exc}", err=True)
+        return EXIT_FAILED
     if eq.success and shape_path:
         shape = eq.shape(points)
         try:

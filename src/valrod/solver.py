@@ -627,8 +627,8 @@ def _failure_advice(eq: Equilibrium, had_guess: bool) -> str:
     hint = (
         "try a guess closer to the target"
         if had_guess
-        else "the target is far from the planar start at phi = 0: reach it along a path "
-        "(valrod twist / valrod.continuation) or pass a nearby solution as guess"
+        else "the target is far from the planar start at phi = 0: reach it along the twist path "
+        "(valrod solve --path, valrod.studies.on_twist_path) or pass a nearby solution as guess"
     )
     return f"{base}; {hint}"
 
