@@ -209,3 +209,15 @@ def test_far_targets_are_reached_along_the_twist_path() -> None:
     br = twist_path(1.2, both=False, classify=False, phi_max=4 * math.pi)
     first = next(i for i in range(1, len(br)) if br["phi"][i] >= 9.0)
     assert min(br["Q"][first - 1], br["Q"][first]) <= eq.Q <= max(br["Q"][first - 1], br["Q"][first])
+
+
+def test_torsional_stiffness_only_shifts_the_twist() -> None:
+    """Isotropic rod: the centreline and (Q, T) do not depend on alpha = EI/GJ; only the
+    material twist does, so the state at Q_cr reappears at phi + (alpha - 1) Q_cr st."""
+    one = critical_values(twist_path(2.0, 1.0, both=False, classify=False))
+    soft = critical_values(twist_path(2.0, 0.7, both=False, classify=False))
+    assert abs(soft["Q_cr"] - one["Q_cr"]) < 1e-9
+    assert abs(soft["T_at_Q_cr"] - one["T_at_Q_cr"]) < 1e-8
+    shift = (0.7 - 1.0) * one["Q_cr"] * 2.0
+    assert abs(soft["phi_at_Q_cr"] - one["phi_at_Q_cr"] - shift) < 1e-8
+    assert abs(soft["T_max"] - one["T_max"]) < 1e-8  # the loop (Q = 0) is not shifted
