@@ -221,3 +221,15 @@ def test_torsional_stiffness_only_shifts_the_twist() -> None:
     shift = (0.7 - 1.0) * one["Q_cr"] * 2.0
     assert abs(soft["phi_at_Q_cr"] - one["phi_at_Q_cr"] - shift) < 1e-8
     assert abs(soft["T_max"] - one["T_max"]) < 1e-8  # the loop (Q = 0) is not shifted
+
+
+def test_path_work_is_bounded() -> None:
+    """The st = 2 path O-A-B-C-D with its special points: a bound on the work, not on time
+    (measured 114 points, 564 shooting evaluations, 3.1e5 rhs evaluations)."""
+    from valrod import shooting
+
+    shooting.counters.update(evaluations=0, rhs=0)
+    br = twist_path(2.0, both=False, classify=False)
+    assert len(br) < 200
+    assert shooting.counters["evaluations"] < 900
+    assert shooting.counters["rhs"] < 600_000
