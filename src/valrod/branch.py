@@ -68,6 +68,15 @@ class Branch:
     def __len__(self) -> int:
         return int(self.columns["phi"].size)
 
+    def __repr__(self) -> str:
+        from collections import Counter
+
+        kinds = Counter(p.kind for p in self.special_points)
+        specials = ", ".join(f"{k} x{n}" if n > 1 else k for k, n in kinds.items())
+        study = self.meta.get("study", "path")
+        return (f"Branch({study}, parameter={self.parameter!r}, alpha={self.alpha:g}, {len(self)} points, "
+                f"special points: {specials or 'none'})")
+
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
 

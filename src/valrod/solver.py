@@ -401,6 +401,11 @@ class Equilibrium:
     options: SolverOptions = field(default_factory=SolverOptions)
     left_null: np.ndarray | None = None
 
+    def __repr__(self) -> str:
+        return (f"Equilibrium(st={self.st:g}, phi={self.phi:g}, alpha={self.alpha:g}, Q={self.Q:.10g}, "
+                f"T={self.T:.10g}, status={self.status.name}, residual={self.residual:.1e}, "
+                f"segments={self.segments})")
+
     @property
     def success(self) -> bool:
         return self.status in (Status.CONVERGED, Status.STRAIGHT)
