@@ -233,3 +233,17 @@ def test_path_work_is_bounded() -> None:
     assert len(br) < 200
     assert shooting.counters["evaluations"] < 900
     assert shooting.counters["rhs"] < 600_000
+
+
+def test_fixed_length_clamped_rod_is_the_rescaled_planar_elastica() -> None:
+    """Fixed length l, end-shortening d = 1 - 1/st: T l^2/EI = -16 K(m)^2 (hardening)."""
+    from scipy.special import ellipk
+
+    from valrod.studies import clamped_rod_path
+
+    br = clamped_rod_path(4.0)
+    d = br["end_shortening"]
+    assert np.all(np.diff(d) > 0) and abs(d[0] - (1 - 1 / 1.01)) < 1e-12
+    exact = np.array([-16 * ellipk(cf.planar_parameter(st)) ** 2 for st in br["st"]])
+    np.testing.assert_allclose(br["T_fixed"], exact, rtol=1e-8)
+    assert np.all(np.diff(br["T_fixed"]) < 0)  # |T| grows with end-shortening

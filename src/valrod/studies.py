@@ -413,9 +413,10 @@ def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
     The same boundary-value problem as the VAL rod, rescaled by the rod's own length:
     end-shortening d = 1 - 1/st (span = l (1 - d)), axial force T_l = T st^2 (scaled by
     EI/l^2) and torque Q_l = Q st (scaled by EI/l). Columns ``end_shortening``,
-    ``T_fixed``, ``Q_fixed`` are added to the VAL branch in st.
+    ``T_fixed``, ``Q_fixed`` are added to the VAL branch in st. With both ends fixed and
+    the length imposed the two problems coincide, so so does the stability of each row.
     """
-    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options, classify=False)
+    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options)
     st = br["st"]
     br.columns["end_shortening"] = 1.0 - 1.0 / st
     br.columns["T_fixed"] = br["T"] * st**2
