@@ -149,18 +149,25 @@ def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_js
 
     t0 = time.perf_counter()
     bar, update = _progress(desc)
-    try:
-        br = compute(update)
-    except ValueError as exc:
-        bar.close()
-        _fail_usage(name, str(exc))
-        return EXIT_USAGE
-    except RuntimeError as exc:
-        bar.close()
-        click.echo(f"valrod {name}: {exc}", err=True)
-        return EXIT_FAILED
-    bar.close()
+    br, code = _guarded(name, bar, lambda: compute(update))
+    if br is None:
+        return code
     return _report_branch(br, out, as_json, time.perf_counter() - t0)
+
+
+def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
+    """(result, EXIT_OK), or (None, exit code) after one error line: ValueError is bad
+    input (2), RuntimeError a computation that could not go on (1). Closes the bar."""
+    try:
+        return compute(), EXIT_OK
+    except ValueError as exc:
+        _fail_usage(name, str(exc))
+        return None, EXIT_USAGE
+    except RuntimeError as exc:
+        click.echo(f"valrod {name}: {exc}", err=True)
+        return None, EXIT_FAILED
+    finally:
+        bar.close()
 
 
 def _continuation_options(max_points: int, step: float) -> Any:
@@ -315,17 +322,10 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
 
     bar = tqdm(total=len(sts), desc="critical", unit=" paths", disable=not sys.stderr.isatty(),
                file=sys.stderr)
-    try:
-        rows = critical_study(sts, alpha, jobs=jobs, done=lambda r: bar.update(1))
-    except ValueError as exc:
-        bar.close()
-        _fail_usage("critical", str(exc))
-        return EXIT_USAGE
-    except RuntimeError as exc:
-        bar.close()
-        click.echo(f"valrod critical: {exc}", err=True)
-        return EXIT_FAILED
-    bar.close()
+    rows, code = _guarded("critical", bar, lambda: critical_study(sts, alpha, jobs=jobs,
+                                                                  done=lambda r: bar.update(1)))
+    if rows is None:
+        return code
     if as_json:
         click.echo(output.to_json(rows))
     else:
