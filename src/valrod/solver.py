@@ -28,6 +28,10 @@ from .model import N_STATE, invariants
 
 CONTROLS = ("st", "phi")
 
+# Residual and integrator tolerances above this do not give an equilibrium to plotting
+# accuracy: they are refused as bad input.
+MAX_TOLERANCE = 1e-4
+
 
 class Status(enum.Enum):
     """Outcome of a solve. Only CONVERGED and STRAIGHT are equilibria."""
@@ -39,6 +43,8 @@ class Status(enum.Enum):
     INTEGRATION_FAILED = "integration of the rod equations failed"
     SPURIOUS_ROOT = "converged to the sleeve rotation phi + 2 pi (spurious root)"
     SINGULAR = "singular Newton matrix"
+    STALLED = "Newton stalled: no decrease of the residual along the Newton direction"
+    NOT_EQUILIBRIUM = "the bordered system converged to a point that is not an equilibrium"
 
 
 @dataclass(frozen=True)
@@ -62,8 +68,13 @@ class SolverOptions:
     def __post_init__(self) -> None:
         for name in ("tol", "rtol", "atol"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        for name in ("tol", "rtol"):
+            v = getattr(self, name)
+            if v > MAX_TOLERANCE:
+                raise ValueError(f"{name} = {v:g} is too loose to give an equilibrium to plotting "
+                                 f"accuracy; use a value <= {MAX_TOLERANCE:g}")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
         if self.segments is not None and not (
@@ -263,11 +274,17 @@ def newton(
                 lu: Factored | None = Factored.of(_bordered_matrix(ev, b))
             except (ValueError, np.linalg.LinAlgError):
                 lu = None
+            # the bordered residual r + mu w is small; the equilibrium is r = 0 with mu = 0,
+            # checked on the plain residual of the returned unknowns
+            plain = sh.scaled_norm(ev.residual, u, segments)
             status, message = Status.CONVERGED, "converged"
-            if sh.is_spurious_end(ev.ends[-1], params["phi"]):
+            if not (plain <= options.tol and abs(mu) <= options.tol):
+                status = Status.NOT_EQUILIBRIUM
+                message = (f"{Status.NOT_EQUILIBRIUM.value}: end-condition residual {plain:.2e}, "
+                           f"unfolding parameter {mu:.2e} (tolerance {options.tol:.0e})")
+            elif sh.is_spurious_end(ev.ends[-1], params["phi"]):
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
-            return NewtonResult(u, mu, params["st"], params["phi"],
-                                sh.scaled_norm(ev.residual, u, segments), it, status,
+            return NewtonResult(u, mu, params["st"], params["phi"], plain, it, status,
                                 message, segments, nfev, lu, ev.ends, ev)
         if it >= options.max_iter:
             return failure(Status.MAX_ITERATIONS,
@@ -296,9 +313,9 @@ def newton(
             if found is not None:
                 break
         if found is None:
-            return failure(Status.MAX_ITERATIONS,
-                           f"Newton stalled at residual {norm:.2e} (no decrease along the step)",
-                           it, norm)
+            return failure(Status.STALLED,
+                           f"Newton stalled at residual {norm:.2e} after {it} iterations "
+                           "(no decrease along the Newton direction)", it, norm)
         u, mu, params, ev, F, norm_t = found
         norm = norm_t
         frozen = freeze
