@@ -78,11 +78,28 @@ def test_bad_input_is_one_line_and_exit_code_2(args: tuple[str, ...], word: str)
     assert word in lines[0] and "Traceback" not in p.stderr
 
 
-def test_no_convergence_is_exit_code_1_with_advice() -> None:
-    p = run("solve", "--st", "1.2", "--phi", "9")
+def test_no_convergence_is_exit_code_1_with_the_cause() -> None:
+    # forced: a tolerance below round-off is reached neither from the planar shape nor on
+    # the path, and the message names that cause
+    p = run("solve", "--st", "1.2", "--phi", "9", "--tol", "1e-30")
     assert p.returncode == 1
-    assert "residual" in p.stderr and "path" in p.stderr
-    assert "Traceback" not in p.stderr
+    assert "residual" in p.stderr and "round-off" in p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_far_target_is_reached_along_the_twist_path_and_says_so() -> None:
+    p = run("solve", "--st", "1.2", "--phi", "9", "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["converged"] and d["status"] == "converged" and d["stable"] is True
+    assert "twist path" in d["message"]
+    assert d["residual"] <= 1e-10 and abs(d["unfolding"]) <= 1e-10
+
+
+def test_solve_reports_an_unstable_state_as_unstable() -> None:
+    p = run("solve", "--st", "4", "--phi", "0.3")
+    assert p.returncode == 0, p.stderr
+    assert "unstable (st and phi imposed)" in p.stdout
 
 
 def test_help_is_fast_to_import() -> None:

@@ -199,7 +199,7 @@ def test_every_table2_path_completes(st: float) -> None:
 def test_far_targets_are_reached_along_the_twist_path() -> None:
     from valrod.studies import on_twist_path
 
-    assert not solve(1.2, 9.0).success  # the planar start is no guess for phi = 9
+    assert not solve(1.2, 9.0, fallback=False).success  # the planar start is no guess for phi = 9
     eq = on_twist_path(1.2, 9.0)
     assert eq.converged and eq.phi == 9.0
     # it is a genuine equilibrium there: Newton from it at the same phi stays put

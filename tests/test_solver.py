@@ -222,9 +222,15 @@ def test_straight_rod_at_st_one() -> None:
 
 def test_spurious_root_is_rejected() -> None:
     """From the phi = 0 shape, phi = 2 pi + 0.1 is reached by the rotation 0.1: -q, rejected."""
-    eq = solve(2.0, 2 * math.pi + 0.1)
+    eq = solve(2.0, 2 * math.pi + 0.1, fallback=False)
     assert not eq.success
     assert eq.status is Status.SPURIOUS_ROOT
+    # with the fallback, the twist path reaches the genuine rotation phi
+    eq = solve(2.0, 2 * math.pi + 0.1)
+    assert eq.converged and "twist path" in eq.message
+    assert not sh.is_spurious_end(eq.node_states()[-1] if eq.segments == 1 else
+                                  sh.evaluate(eq.unknowns, eq.st, eq.phi, 1.0, eq.segments,
+                                              eq.options.integration, jacobian=False).ends[-1], eq.phi)
 
 
 @pytest.mark.parametrize(
@@ -250,8 +256,9 @@ def test_bad_options_raise_value_error(kwargs: dict) -> None:
 
 
 def test_failure_is_a_status_or_raises_on_request() -> None:
-    eq = solve(1.2, 9.0)  # far from the planar start: no convergence from it
-    assert not eq.success
-    assert "path" in eq.message and "residual" in eq.message
+    one = SolverOptions(max_iter=1)  # forced: one Newton iteration cannot converge
+    eq = solve(1.2, 9.0, options=one, fallback=False)
+    assert not eq.success and eq.status is Status.MAX_ITERATIONS
+    assert "residual" in eq.message and "more Newton iterations" in eq.message
     with pytest.raises(RuntimeError):
-        solve(1.2, 9.0, raise_on_failure=True)
+        solve(1.2, 9.0, options=one, fallback=False, raise_on_failure=True)

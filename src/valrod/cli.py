@@ -55,10 +55,10 @@ def main() -> None:
     """
 
 
-def _solver_options(segments: int | None, tol: float, rtol: float) -> Any:
+def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int = 40) -> Any:
     from .solver import SolverOptions
 
-    return SolverOptions(segments=segments, tol=tol, rtol=rtol)
+    return SolverOptions(segments=segments, tol=tol, rtol=rtol, max_iter=max_iter)
 
 
 @main.command()
@@ -72,23 +72,41 @@ def _solver_options(segments: int | None, tol: float, rtol: float) -> Any:
               help="Number of points along the rod in --shape.")
 @click.option("--segments", type=click.IntRange(1, 256), default=None,
               help="Shooting segments (default: chosen from the tension).")
-@click.option("--tol", type=float, default=1e-10, show_default=True, help="Residual tolerance.")
-@click.option("--rtol", type=float, default=1e-10, show_default=True, help="Integrator relative tolerance.")
+@click.option("--tol", type=float, default=1e-10, show_default=True,
+              help="Residual tolerance (scaled max-norm of the end conditions; <= 1e-4).")
+@click.option("--rtol", type=float, default=1e-10, show_default=True,
+              help="Integrator relative tolerance (<= 1e-4).")
+@click.option("--max-iter", type=click.IntRange(1, 1000), default=40, show_default=True,
+              help="Newton iterations per solve.")
 @click.option("--path", "along_path", is_flag=True,
-              help="Reach phi along the slackening-twist path from phi = 0 (for far targets).")
+              help="Reach phi along the slackening-twist path from phi = 0 directly (solve falls "
+                   "back on it anyway when Newton from the planar shape fails).")
+@click.option("--all", "list_all", is_flag=True,
+              help="List every equilibrium at (st, phi) on the whole twist path (one 4 pi period of "
+                   "configurations), each with its stability and where the path meets it.")
 def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | None, points: int,
-          segments: int | None, tol: float, rtol: float, along_path: bool) -> int:
-    """One equilibrium at (st, phi): prints the torque Q and the axial force T."""
+          segments: int | None, tol: float, rtol: float, max_iter: int, along_path: bool,
+          list_all: bool) -> int:
+    """One equilibrium at (st, phi): prints the torque Q, the axial force T and its stability.
+
+    Newton starts from the planar buckled shape; if that fails, the equilibrium that a
+    quasi-static twist from phi = 0 reaches first is found along the twist path (the
+    output says so)."""
     from . import output
     from .solver import solve as solve_equilibrium
 
     try:
-        options = _solver_options(segments, tol, rtol)
-        if along_path:
-            from .continuation import ContinuationOptions
-            from .studies import on_twist_path
+        options = _solver_options(segments, tol, rtol, max_iter)
+        if list_all:
+            from .equilibria import solve_all
 
-            eq = on_twist_path(st, phi, alpha, options=ContinuationOptions(solver=options))
+            found = solve_all(st, phi, alpha, options=options)
+            if shape_path:
+                raise ValueError("--shape writes one state; it cannot be combined with --all")
+        elif along_path:
+            from .equilibria import first_on_twist_path
+
+            eq = first_on_twist_path(st, phi, alpha, options=options).eq
         else:
             eq = solve_equilibrium(st, phi, alpha, options=options)
     except ValueError as exc:
@@ -97,6 +115,13 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     except RuntimeError as exc:
         click.echo(f"valrod solve: {exc}", err=True)
         return EXIT_FAILED
+    if list_all:
+        if as_json:
+            click.echo(output.to_json({"st": st, "phi": phi, "alpha": alpha,
+                                       "equilibria": [pe.to_dict() for pe in found]}))
+        else:
+            click.echo(_describe_all(st, phi, alpha, found))
+        return EXIT_OK
     if eq.success and shape_path:
         shape = eq.shape(points)
         try:
@@ -120,11 +145,31 @@ def _describe(eq: Any) -> str:
     lines.append(f"  Q (torque, M1 L/EI)        = {eq.Q:.12g}")
     if eq.T == eq.T:
         lines.append(f"  T (axial force, F1 L^2/EI) = {eq.T:.12g}")
+        lines.append(f"  {_stable_word(eq.stable)} (st and phi imposed): {eq.stability().message}")
         lines.append(f"  residual {eq.residual:.1e}, unfolding {eq.unfolding:.1e}, "
                      f"{eq.iterations} Newton iterations, {eq.segments} segments")
+        if eq.message != "converged":
+            lines.append(f"  note: {eq.message}")
     else:
         lines.append("  T (axial force)            = not determined")
         lines.append(f"  {eq.message}")
+    return "\n".join(lines)
+
+
+def _stable_word(stable: bool | None) -> str:
+    return {True: "stable", False: "unstable", None: "stability undecided"}[stable]
+
+
+def _describe_all(st: float, phi: float, alpha: float, found: list[Any]) -> str:
+    lines = [f"VAL elastica at st = {st:g}, phi = {phi:g} rad, alpha = {alpha:g}: {len(found)} "
+             f"equilibri{'um' if len(found) == 1 else 'a'} on the twist path (one 4 pi period, "
+             "in path order)"]
+    lines.append(f"  {'Q':>18}{'T':>18}  {'stability':<12}{'path phi':>12}{'arclength':>11}")
+    for pe in found:
+        lines.append(f"  {pe.eq.Q:>18.12g}{pe.eq.T:>18.12g}  {_stable_word(pe.stable):<12}"
+                     f"{pe.path_phi:>12.6f}{pe.arclength:>11.4f}")
+    lines.append("  path phi: the twist (phi + 4 pi k) at which the path from the planar shape "
+                 "meets the state")
     return "\n".join(lines)
 
 

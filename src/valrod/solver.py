@@ -178,6 +178,7 @@ class NewtonResult:
     lu: Factored | None = None
     ends: np.ndarray | None = None
     evaluation: sh.Evaluation | None = None
+    unfolding: float = math.nan  # mu w in the scaled residual norm (signed like mu)
 
 
 def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
@@ -276,16 +277,20 @@ def newton(
                 lu = None
             # the bordered residual r + mu w is small; the equilibrium is r = 0 with mu = 0,
             # checked on the plain residual of the returned unknowns
+            # the unfolding term mu w measured in the residual's own scaled norm: the
+            # discrete flow breaks the symmetry at the level of the integration error,
+            # which grows with the loads as the continuity rows do
             plain = sh.scaled_norm(ev.residual, u, segments)
+            unfold = mu * sh.scaled_norm(b.w, u, segments)
             status, message = Status.CONVERGED, "converged"
-            if not (plain <= options.tol and abs(mu) <= options.tol):
+            if not (plain <= options.tol and abs(unfold) <= options.tol):
                 status = Status.NOT_EQUILIBRIUM
                 message = (f"{Status.NOT_EQUILIBRIUM.value}: end-condition residual {plain:.2e}, "
-                           f"unfolding parameter {mu:.2e} (tolerance {options.tol:.0e})")
+                           f"unfolding {unfold:.2e} (tolerance {options.tol:.0e})")
             elif sh.is_spurious_end(ev.ends[-1], params["phi"]):
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
             return NewtonResult(u, mu, params["st"], params["phi"], plain, it, status,
-                                message, segments, nfev, lu, ev.ends, ev)
+                                message, segments, nfev, lu, ev.ends, ev, unfold)
         if it >= options.max_iter:
             return failure(Status.MAX_ITERATIONS,
                            f"no convergence in {options.max_iter} iterations (residual {norm:.2e})",
@@ -398,8 +403,9 @@ class Equilibrium:
     st: arc-length ratio s_t/L (>= 1); phi: twist angle of the sleeve (rad);
     alpha = EI/GJ. Q: torque M1 (scaled by EI/L, paper eq. 12); T: axial force at the
     sleeve F . e_x (scaled by EI/L^2, tension positive). ``unknowns`` are the shooting
-    unknowns on ``segments`` equal segments; ``unfolding`` is the unfolding parameter
-    of the symmetry (must be ~0).
+    unknowns on ``segments`` equal segments; ``unfolding`` is the unfolding term of the
+    symmetry, mu w, in the residual's scaled norm: a converged state has both
+    ``residual`` and ``|unfolding|`` within the tolerance.
     """
 
     st: float
@@ -417,6 +423,25 @@ class Equilibrium:
     nfev: int = 0
     options: SolverOptions = field(default_factory=SolverOptions)
     left_null: np.ndarray | None = None
+    _stability: Any = field(default=None, repr=False, compare=False)
+
+    def stability(self) -> Any:
+        """The direct stability test of this state (``valrod.stability.StabilityResult``),
+        computed once. A state that is not an equilibrium has none (stable None)."""
+        if self._stability is None:
+            from .stability import StabilityResult, stability
+
+            if self.success:
+                self._stability = stability(self)
+            else:
+                self._stability = StabilityResult(0, None, [], math.nan,
+                                                  f"not an equilibrium: {self.status.value}")
+        return self._stability
+
+    @property
+    def stable(self) -> bool | None:
+        """True if stable with st and phi imposed, False if unstable, None if undecided."""
+        return self.stability().stable
 
     def __repr__(self) -> str:
         return (f"Equilibrium(st={self.st:g}, phi={self.phi:g}, alpha={self.alpha:g}, Q={self.Q:.10g}, "
@@ -496,6 +521,8 @@ class Equilibrium:
             "force0": [float(v) for v in self.unknowns[0:3]],
             "moment0": [float(v) for v in self.unknowns[3:6]],
             "nfev": self.nfev,
+            "stable": self.stable,
+            "stability": self.stability().message,
         }
 
 
@@ -547,7 +574,8 @@ def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions) ->
         left = _left_null_from_lu(res.lu, res.u.size)
     return Equilibrium(
         st=res.st, phi=res.phi, alpha=alpha, Q=float(res.u[3]), T=float(res.u[0]),
-        status=res.status, message=res.message, residual=res.residual, unfolding=res.mu,
+        status=res.status, message=res.message, residual=res.residual,
+        unfolding=res.unfolding if math.isfinite(res.unfolding) else res.mu,
         iterations=res.iterations, segments=res.segments, unknowns=res.u.copy(),
         nfev=res.nfev, options=options, left_null=left,
     )
@@ -574,13 +602,17 @@ def solve(
     guess: Equilibrium | None = None,
     options: SolverOptions | None = None,
     raise_on_failure: bool = False,
+    fallback: bool = True,
 ) -> Equilibrium:
     """Equilibrium of the clamped/sleeve VAL elastica at (st, phi) for alpha = EI/GJ.
 
-    Without ``guess`` Newton starts from the planar closed-form shape at st (phi = 0),
-    which reaches twisted states only for moderate phi; farther states need a path
-    (``valrod.continuation``) or a nearby ``guess``. st = 1 exactly gives the straight
-    rod, Q = phi/alpha, with the axial force indeterminate (status STRAIGHT).
+    Without ``guess`` Newton starts from the planar closed-form shape at st (phi = 0).
+    If that fails (far targets) or lands on the spurious root, and ``fallback`` is set,
+    the slackening-twist path is followed from phi = 0 and the first equilibrium at phi on
+    it is returned (the one a quasi-static twist reaches; ``message`` says so). With a
+    ``guess`` there is no fallback. st = 1 exactly gives the straight rod, Q = phi/alpha,
+    with the axial force indeterminate (status STRAIGHT). ``eq.stable`` tells whether
+    the state is stable (it may be an unstable one).
 
     Bad arguments raise ValueError. Non-convergence returns an Equilibrium with
     ``success`` False (or raises RuntimeError with ``raise_on_failure``).
@@ -612,10 +644,31 @@ def solve(
     res = _solve_from(u0, st, phi, alpha, segments, w, options)
     eq = equilibrium_from(res, alpha, options)
     if not eq.success:
-        eq.message = _failure_advice(eq, guess is not None)
-        if raise_on_failure:
-            raise RuntimeError(eq.message)
+        cause = _tolerance_cause(eq)
+        eq.message = _failure_advice(eq, guess is not None, fallback)
+        if guess is None and fallback and cause is None:
+            eq = _along_twist_path(eq, options)
+    if not eq.success and raise_on_failure:
+        raise RuntimeError(eq.message)
     return eq
+
+
+def _along_twist_path(failed: Equilibrium, options: SolverOptions) -> Equilibrium:
+    """The first equilibrium at (st, phi) on the twist path, after Newton from the planar
+    shape failed; the failed attempt (saying why the path did not help) otherwise."""
+    from .equilibria import first_on_twist_path, reached_message
+
+    why = f"Newton from the planar shape: {failed.status.value} (residual {failed.residual:.1e})"
+    try:
+        pe = first_on_twist_path(failed.st, failed.phi, failed.alpha, options=options)
+    except RuntimeError as exc:
+        failed.message = f"{failed.message}; {exc}"
+        return failed
+    if not pe.eq.success:
+        failed.message = f"{failed.message}; the twist path could not start either ({pe.eq.status.value})"
+        return failed
+    pe.eq.message = reached_message(pe, why)
+    return pe.eq
 
 
 def _force_norm(u: np.ndarray) -> float:
@@ -642,15 +695,32 @@ def _solve_from(u0: np.ndarray, st: float, phi: float, alpha: float, segments: i
     return newton(u0, st, phi, alpha, segments, Bordering(u_ref=u0, g=g, w=w), options)
 
 
-def _failure_advice(eq: Equilibrium, had_guess: bool) -> str:
+def _failure_advice(eq: Equilibrium, had_guess: bool, fallback: bool = False) -> str:
+    """What failed, where, and advice only where it applies."""
     base = f"{eq.status.value} at st = {eq.st:g}, phi = {eq.phi:g}"
     if math.isfinite(eq.residual):
-        base += f" (residual reached {eq.residual:.2e} after {eq.iterations} iterations)"
-    hint = (
-        "try a guess closer to the target"
-        if had_guess
-        else "the target is far from the planar start at phi = 0: reach it along the twist path "
-        "(valrod solve --path, valrod.studies.on_twist_path) or pass a nearby solution as guess"
-    )
-    return f"{base}; {hint}"
+        it = "iteration" if eq.iterations == 1 else "iterations"
+        base += f" (residual reached {eq.residual:.2e} after {eq.iterations} {it})"
+    cause = _tolerance_cause(eq)
+    if cause is not None:
+        return f"{base}; {cause}"
+    if had_guess:
+        return f"{base}; try a guess closer to the target"
+    if eq.status is Status.MAX_ITERATIONS and eq.iterations <= 3:
+        return f"{base}; allow more Newton iterations"
+    if fallback:
+        return base
+    return (f"{base}; reach it along the twist path (valrod solve --path, "
+            "valrod.equilibria.first_on_twist_path) or pass a nearby solution as guess")
 
+
+def _tolerance_cause(eq: Equilibrium) -> str | None:
+    """The tolerances, not the guess, as the cause of a failure (no path can help)."""
+    tol = eq.options.tol
+    if eq.status is Status.STALLED and eq.residual < 1e-11:
+        return (f"the tolerance {tol:.0e} is below the round-off level of this problem: use a "
+                "tolerance of 1e-12 or more")
+    if eq.status is Status.NOT_EQUILIBRIUM and eq.residual < 1e3 * eq.options.rtol:
+        return (f"the integrator tolerance rtol = {eq.options.rtol:.0e} breaks the rotational symmetry "
+                f"by more than the tolerance {tol:.0e}: tighten rtol or loosen tol")
+    return None

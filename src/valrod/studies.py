@@ -280,26 +280,14 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
 def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
                   options: ContinuationOptions | None = None) -> Equilibrium:
     """The first equilibrium at twist phi reached along the slackening-twist path at st
-    (from the planar shape at phi = 0, twisting in the sense of phi).
+    (from the planar shape at phi = 0; see ``valrod.equilibria.first_on_twist_path``).
 
-    This is how a far target is reached: the planar start alone is a Newton guess only
-    for moderate phi. If the path folds back before reaching phi (the torque is past
-    its limit), RuntimeError says where.
+    RuntimeError if the path meets phi in neither direction.
     """
-    st, phi, alpha = validate_inputs(st, phi, alpha)
+    from .equilibria import first_on_twist_path
+
     base = options or ContinuationOptions()
-    start = solve(st, 0.0, alpha, options=base.solver)
-    if phi == 0.0 or not start.success:
-        return start
-    limit = abs(phi) + 8 * math.pi
-    opts = replace(base, bounds=(-limit, limit), milestones=(phi,), stop_at_planar=())
-    last = None
-    for p in trace(start, "phi", 1 if phi > 0 else -1, opts):
-        last = p
-        if p.special == "milestone" and p.eq.phi == phi:
-            return p.eq
-    where = f" (last point phi = {last.lam:.6g})" if last is not None else ""
-    raise RuntimeError(f"the twist path at st = {st:g} did not reach phi = {phi:g}{where}")
+    return first_on_twist_path(st, phi, alpha, options=base.solver).eq
 
 
 def branch_from_point(branch: Branch, index: int, direction: int = 1,
