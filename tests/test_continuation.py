@@ -63,7 +63,9 @@ def test_branch_switching_at_b1_gives_a_stable_spatial_branch(planar_st_path: Br
     assert np.max(np.abs(Q)) > 0.3  # twisted: not the planar branch (Q = 0) again
     assert np.all(new["st"][5:] > 3.0)
     inner = new.stable[5:]
-    assert np.all(inner[~np.isnan(inner)] == 1.0)  # paper Fig. 8: the spatial branch is stable
+    decided = inner[~np.isnan(inner)]
+    assert decided.size > 0.9 * inner.size
+    assert np.all(decided == 1.0)  # paper Fig. 8: the spatial branch is stable
 
 
 def test_twist_path_is_odd_in_phi(twist2: Branch) -> None:
@@ -131,7 +133,9 @@ def test_branch_invariants(name: str, request, tmp_path) -> None:  # type: ignor
     folds = br.specials("fold")
     assert folds
     for f in folds:
-        assert br.stable[f.index - 1] != br.stable[f.index + 1]  # stability changes at a fold
+        before, after = br.stable[f.index - 1], br.stable[f.index + 1]
+        assert not (np.isnan(before) or np.isnan(after)), "stability undecided next to a fold"
+        assert before != after  # stability changes at a fold
     csv_path, side = br.to_csv(tmp_path / "path.csv")
     back = Branch.read_csv(csv_path)
     assert len(back) == len(br)
