@@ -177,3 +177,16 @@ def test_solve_along_the_path_reaches_far_twist() -> None:
     assert p.returncode == 0, p.stderr
     data = json.loads(p.stdout)
     assert data["converged"] and data["phi"] == 9.0 and data["residual"] <= 1e-10
+
+
+def test_angles_accept_multiples_of_pi() -> None:
+    import math
+
+    from valrod.cli import ANGLE
+
+    assert ANGLE.convert("4pi", None, None) == 4 * math.pi
+    assert ANGLE.convert("-2.5pi", None, None) == -2.5 * math.pi
+    assert ANGLE.convert("pi/2", None, None) == math.pi / 2
+    assert ANGLE.convert("1.25", None, None) == 1.25
+    p = run("solve", "--st", "2", "--phi", "2xpi")
+    assert p.returncode == 2 and "is not an angle" in p.stderr and len(p.stderr.splitlines()) == 1

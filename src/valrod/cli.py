@@ -39,6 +39,35 @@ class _OneLineErrors(click.Group):
         sys.exit(rv if isinstance(rv, int) else EXIT_OK)
 
 
+class Angle(click.ParamType):
+    """A twist angle in radians: a number, or a multiple of pi written as 4pi, -2.5pi, pi/2."""
+
+    name = "angle"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> float:
+        if isinstance(value, float):
+            return value
+        text = str(value).strip().lower().replace(" ", "").replace("*", "")
+        try:
+            if "pi" not in text:
+                return float(text)
+            head, _, tail = text.partition("pi")
+            factor = 1.0 if head in ("", "+") else -1.0 if head == "-" else float(head)
+            if tail.startswith("/"):
+                factor /= float(tail[1:])
+            elif tail:
+                raise ValueError(tail)
+            import math
+
+            return factor * math.pi
+        except ValueError:
+            self.fail(f"{value!r} is not an angle (a number of radians, or e.g. 4pi, -2pi, pi/2)",
+                      param, ctx)
+
+
+ANGLE = Angle()
+
+
 def _fail_usage(command: str, message: str) -> None:
     click.echo(f"valrod {command}: error: {message}", err=True)
     sys.exit(EXIT_USAGE)
@@ -63,7 +92,8 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 
 @main.command()
 @click.option("--st", type=float, required=True, help="Arc-length ratio s_t/L (>= 1).")
-@click.option("--phi", type=float, default=0.0, show_default=True, help="Twist angle of the sleeve (rad).")
+@click.option("--phi", type=ANGLE, default=0.0, show_default=True,
+              help="Twist angle of the sleeve (rad; 2pi, pi/2 also accepted).")
 @click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ (> 0).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
 @click.option("--shape", "shape_path", type=click.Path(dir_okay=False, writable=True),
@@ -268,11 +298,11 @@ _FLOAT = click.FLOAT
 @main.command()
 @click.option("--st", type=float, required=True, help="Arc-length ratio s_t/L (> 1).")
 @click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
-@click.option("--phi-min", type=float, default=-12.566370614359172, show_default="-4 pi",
+@click.option("--phi-min", type=ANGLE, default=-12.566370614359172, show_default="-4 pi",
               help="Follow the path until it returns to the planar state here (phi < 0 side).")
-@click.option("--phi-max", type=float, default=12.566370614359172, show_default="4 pi",
+@click.option("--phi-max", type=ANGLE, default=12.566370614359172, show_default="4 pi",
               help="Follow the path until it returns to the planar state here (phi > 0 side).")
-@click.option("--phi-limit", type=float, default=None,
+@click.option("--phi-limit", type=ANGLE, default=None,
               help="Hard stop |phi| (default: the window plus 8 pi).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
@@ -289,7 +319,7 @@ def twist(st: float, alpha: float, phi_min: float, phi_max: float, phi_limit: fl
 
 
 @main.command()
-@click.option("--phi", type=float, required=True, help="Twist angle held fixed (rad).")
+@click.option("--phi", type=ANGLE, required=True, help="Twist angle held fixed (rad; 2pi also accepted).")
 @click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
 @click.option("--st-start", type=float, default=1.01, show_default=True,
               help="Nearly straight st at which the rod is twisted to phi first.")
@@ -387,7 +417,8 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
 @main.command()
 @click.option("--st-max", type=float, default=10.0, show_default=True,
               help="Largest rod length / span (end-shortening 1 - 1/st).")
-@click.option("--phi", type=float, default=0.0, show_default=True, help="Twist angle held fixed.")
+@click.option("--phi", type=ANGLE, default=0.0, show_default=True,
+              help="Twist angle held fixed (rad; 2pi also accepted).")
 @click.option("--alpha", type=float, default=1.0, show_default=True)
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
 @click.option("--json", "as_json", is_flag=True)

@@ -51,14 +51,15 @@ class PathEquilibrium:
 
 
 def _crossing_rows(phi: np.ndarray, t: float) -> list[int]:
-    """Rows i at which the path meets phi = t: phi[i] == t, or t strictly between rows i
-    and i + 1 (in path order)."""
+    """Rows i at which the path meets phi = t: phi[i] == t (to 1e-9 relative), or t
+    strictly between rows i and i + 1 (in path order)."""
     f = phi - t
+    at = np.abs(f) <= 1e-9 * (1.0 + abs(t))
     hits = []
     for i in range(f.size):
-        if f[i] == 0.0:
+        if at[i]:
             hits.append(i)
-        elif i + 1 < f.size and f[i] * f[i + 1] < 0.0:
+        elif i + 1 < f.size and not at[i + 1] and f[i] * f[i + 1] < 0.0:
             hits.append(i)
     return hits
 
@@ -87,8 +88,10 @@ def _land_from(start: Equilibrium, ahead: float, t: float, phi: float,
     exactly (natural-parameter corrector), so that a nearby second crossing (next to a
     fold) is not mistaken for this one; the result is returned at twist phi (= t - 4 pi k,
     the same configuration)."""
-    if start.phi == t:
-        eq = start
+    if abs(start.phi - t) <= 1e-9 * (1.0 + abs(t)):
+        # too close for a continuation step: Newton at t from the path point
+        eq = start if start.phi == t else solve(start.st, t, start.alpha, guess=start, fallback=False,
+                                                options=replace(options, segments=start.segments))
     else:
         direction = 1 if ahead > start.phi else -1
         lo, hi = sorted((start.phi, t))
