@@ -170,6 +170,7 @@ def case_b(args, state: dict) -> list[dict]:
                         fold_error([f["phi"] for f in cv["phi_folds"]], ref["folds"]),
                         note="Q_cr %.10f, %d folds, %d shooting evaluations"
                         % (cv["Q_cr"], len(cv["phi_folds"]), cnt["evaluations"])))
+    rows.append(_twist_process(args, ref))
     rows.append(row("b", "b", "valrod tight (reference)", ref["wall"], ref["points"], ref["newton"],
                     ref["rhs"], 0.0, 0.0, reference=True,
                     note="Q_cr %.12f; rtol 1e-12, atol 1e-14, tol 1e-11, locate_tol 1e-12"
@@ -190,6 +191,28 @@ def case_b(args, state: dict) -> list[dict]:
         except RuntimeError as exc:
             print("baseline shooting (b) failed: %s" % exc)
     return rows
+
+
+TWIST_CLI = ["twist", "--st", "2", "--phi-min", "0", "--phi-max", "4pi", "--json"]
+
+
+def _twist_process(args, ref: dict) -> dict:
+    """The whole `valrod twist --st 2 --phi-min 0 --phi-max 4pi --json` process as a user runs
+    it (imports, kernel cache load, path, stability of every row, JSON), median of repeat."""
+    cmd = valrod_script() + TWIST_CLI
+    walls, out = [], ""
+    for _ in range(max(1, args.repeat)):
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        walls.append(time.perf_counter() - t0)
+        out = p.stdout
+    side = json.loads(out)
+    q = max((sp for sp in side["special_points"] if sp["kind"] == "Q_max"), key=lambda sp: sp["Q"])
+    folds = [sp["phi"] for sp in side["special_points"] if sp["kind"] == "fold"]
+    return row("b", "b", "valrod twist process", statistics.median(walls), side["points"],
+               err1=rel(q["Q"], ref["Q_cr"]), err2=fold_error(folds, ref["folds"]),
+               note="fresh process, median of %d: valrod %s (with stability of every row)"
+               % (max(1, args.repeat), " ".join(TWIST_CLI)))
 
 
 def _auto_b(args, ref: dict) -> list[dict]:
@@ -405,6 +428,12 @@ def targets(rows: list[dict]) -> list[tuple[str, str, str]]:
                     % (sp, a["wall"] / vt["wall"] if vt else NAN, v["err1"], a["err1"])))
     elif v:
         out.append(("(b) >= 5x less wall time than AUTO-07p", "SKIP", "AUTO-07p not measured"))
+    vp = find("b", "valrod twist process")
+    if vp and a:
+        sp = a["wall"] / vp["wall"]
+        out.append(("(b) whole `valrod twist` process >= 5x less wall time than AUTO-07p",
+                    "PASS" if sp >= 5 else "FAIL", "speedup %.1fx (%.3f s vs %.3f s)"
+                    % (sp, vp["wall"], a["wall"])))
     c = find("c", "valrod critical jobs=default")
     if c:
         out.append(("(c) critical, ten st of Table 2, < 10 s", "PASS" if c["wall"] < 10 else "FAIL",
