@@ -1,5 +1,5 @@
 """Compiled kernels: the rod equations with their variational equations, integrated by
-an 8th-order Dormand-Prince pair (DOP853, Hairer's coefficients as shipped by scipy).
+an 8th-order Dormand-Prince pair (DOP853, Hairer's coefficients: ``_dop853_tableau``).
 
 This is the hot loop of every solve, so it runs in numba (``cache=True``: compiled once
 per machine, then loaded from disk). The equations are those of ``valrod.model``, which
@@ -18,16 +18,17 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.integrate._ivp import dop853_coefficients as _dop
+
+from . import _dop853_tableau as _dop
 
 N = 13
 NCOL = 14
 NZ = N + N * NCOL
 
 _STAGES = _dop.N_STAGES  # 12
-_A = np.ascontiguousarray(_dop.A[:_STAGES, :_STAGES])
+_A = np.ascontiguousarray(_dop.A)
 _B = np.ascontiguousarray(_dop.B)
-_C = np.ascontiguousarray(_dop.C[:_STAGES])
+_C = np.ascontiguousarray(_dop.C)
 _E3 = np.ascontiguousarray(_dop.E3)
 _E5 = np.ascontiguousarray(_dop.E5)
 
