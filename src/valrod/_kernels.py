@@ -41,13 +41,41 @@ _EXPONENT = -1.0 / 8.0
 # finiteness checks keep working.
 _FAST = {"reassoc", "contract", "arcp", "nsz"}
 
+# Every kernel returns one of these statuses; STATUS_MESSAGES is the one table of what
+# they mean (shooting, stability and Equilibrium.shape report through status_message).
 STATUS_OK = 0
 STATUS_TOO_MANY_STEPS = 1
 STATUS_STEP_TOO_SMALL = 2
 STATUS_NOT_FINITE = 3
+STATUS_BAD_INPUT = 4
+STATUS_BAD_STEP = 5
+
+STATUS_MESSAGES = {
+    STATUS_OK: "integration completed",
+    STATUS_TOO_MANY_STEPS: "too many integration steps (the step budget max_steps is exhausted)",
+    STATUS_STEP_TOO_SMALL: ("integration step size underflow (the solution varies too fast to be "
+                            "resolved in double precision)"),
+    STATUS_NOT_FINITE: "the rod state overflowed to a non-finite value during integration",
+    STATUS_BAD_INPUT: ("non-finite or invalid input to the integrator (start state, st, alpha, "
+                       "interval, tolerances, or a zero or overflowing quaternion)"),
+    STATUS_BAD_STEP: "the integrator's step size became non-finite",
+}
 
 
-@njit(cache=True, fastmath=_FAST)
+def status_message(status: int) -> str:
+    """What a kernel status means (one line, for error messages)."""
+    return STATUS_MESSAGES.get(int(status), f"unknown integrator status {int(status)}")
+
+
+# Consecutive rejections of a non-finite error estimate after which the step is given up
+# as an overflow (0.2**40 ~ 1e-28: far below any step that could cure it).
+_MAX_NONFINITE = 40
+
+# Every kernel is compiled with error_model="numpy": a float division by zero gives inf or
+# nan (then reported as a status) instead of a ZeroDivisionError raised out of compiled code.
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def rhs_into(y, st, alpha, out):
     """dy/ds for the 13-state y, written into out[0:13]."""
     F1, F2, F3 = y[0], y[1], y[2]
@@ -78,7 +106,7 @@ def rhs_into(y, st, alpha, out):
     out[12] = c * 2.0 * (q1 * q3 - q0 * q2)
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _aug_rhs(z, st, alpha, ncol, out, stcol=-1):
     """d z / ds: the state and the first ``ncol`` sensitivity columns.
 
@@ -129,7 +157,7 @@ def _aug_rhs(z, st, alpha, ncol, out, stcol=-1):
                 o[b + i] += out[i] * inv_st
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rms_scaled(v, scale):
     acc = 0.0
     for i in range(N):
@@ -138,7 +166,7 @@ def _rms_scaled(v, scale):
     return acc
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol=-1):
     """One DOP853 step of length hstep; fills K[0.._STAGES] and znew. K[0] = f(z)."""
     for s in range(1, _STAGES):
@@ -160,7 +188,7 @@ def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol=-1):
     _aug_rhs(znew, st, alpha, ncol, K[_STAGES], stcol)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale):
     for i in range(N):
         scale[i] = atol + max(abs(z[i]), abs(znew[i])) * rtol
@@ -179,7 +207,27 @@ def _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale):
     return abs(hstep) * n5 / np.sqrt(denom * N)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def valid_input(z, nz, s0, s1, st, alpha, rtol, atol, max_steps):
+    """True if an integration from z over [s0, s1] can start: everything finite, s0 <= s1,
+    positive tolerances and step budget, and a quaternion whose squared norm is a normal
+    positive number (the rod equations divide by it)."""
+    if not (np.isfinite(s0) and np.isfinite(s1) and s0 <= s1):
+        return False
+    if not (np.isfinite(st) and np.isfinite(alpha)):
+        return False
+    if not (rtol > 0.0 and np.isfinite(rtol) and atol > 0.0 and np.isfinite(atol)):
+        return False
+    if max_steps < 1 or z.shape[0] < nz or nz < N:
+        return False
+    for i in range(nz):
+        if not np.isfinite(z[i]):
+            return False
+    n2 = z[6] * z[6] + z[7] * z[7] + z[8] * z[8] + z[9] * z[9]
+    return np.isfinite(n2) and n2 >= 1e-290
+
+
+@njit(cache=True, error_model="numpy")
 def initial_step(z, K0, length, st, alpha, rtol, atol, ztmp):
     """Hairer's initial step estimate on the 13 state components; returns (h, rhs evals)."""
     d0 = 0.0
@@ -203,15 +251,19 @@ def initial_step(z, K0, length, st, alpha, rtol, atol, ztmp):
     for i in range(N):
         sc = atol + abs(z[i]) * rtol
         d2 += ((y1f[i] - K0[i]) / sc) ** 2
+    if not (h0 > 0.0 and np.isfinite(h0)):
+        return h0, 1  # d0 or d1 overflowed: the caller reports the bad step
     d2 = np.sqrt(d2 / N) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
         h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
+    if not np.isfinite(h1):
+        return h1, 1
     return min(100.0 * h0, h1, length), 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accepted_step(z, s, s1, hcur, st, alpha, ncol, nz, K, ztmp, znew, rtol, atol, err5, err3,
                   scale, min_step, stcol=-1):
     """Try steps from s (shrinking on rejection) until one passes the DOP853 error test.
@@ -221,8 +273,15 @@ def accepted_step(z, s, s1, hcur, st, alpha, ncol, nz, K, ztmp, znew, rtol, atol
     """
     nfev = 0
     rejected = False
+    nonfinite = 0
     while True:
-        if hcur < min_step:
+        # every pass either returns or shrinks hcur by a factor <= 0.9, so the loop ends;
+        # a NaN step would compare false everywhere and loop for ever: refused first
+        if not np.isfinite(hcur):
+            return s, hcur, nfev, STATUS_BAD_STEP
+        if not hcur >= min_step:  # also zero, negative and subnormal steps
+            if nonfinite > 0:
+                return s, hcur, nfev, STATUS_NOT_FINITE
             return s, hcur, nfev, STATUS_STEP_TOO_SMALL
         snew = s + hcur
         if snew > s1 or s1 - snew < min_step:
@@ -232,9 +291,13 @@ def accepted_step(z, s, s1, hcur, st, alpha, ncol, nz, K, ztmp, znew, rtol, atol
         nfev += _STAGES
         en = _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale)
         if not np.isfinite(en):
+            nonfinite += 1
+            if nonfinite >= _MAX_NONFINITE:
+                return s, hcur, nfev, STATUS_NOT_FINITE
             hcur = hstep * _MIN_FACTOR
             rejected = True
             continue
+        nonfinite = 0
         if en < 1.0:
             if en == 0.0:
                 factor = _MAX_FACTOR
@@ -247,7 +310,7 @@ def accepted_step(z, s, s1, hcur, st, alpha, ncol, nz, K, ztmp, znew, rtol, atol
         rejected = True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, stcol=-1):
     """Integrate the augmented state from s0 to s1 (``ncol`` sensitivity columns, of which
     column ``stcol`` is d/dst).
@@ -259,16 +322,23 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
     Returns (z1, number of grid nodes, rhs evaluations, status).
     """
     nz = N + N * ncol
+    z = z0[:nz].copy()
+    if not valid_input(z, nz, s0, s1, st, alpha, rtol, atol, max_steps):
+        return z, 0, 0, STATUS_BAD_INPUT
+    if ngrid == 0 and grid.shape[0] < max_steps + 1:
+        return z, 0, 0, STATUS_BAD_INPUT
     K = np.empty((_STAGES + 1, nz))
     ztmp = np.empty(nz)
     znew = np.empty(nz)
-    z = z0[:nz].copy()
     err5 = np.empty(N)
     err3 = np.empty(N)
     scale = np.empty(N)
     nfev = 0
     _aug_rhs(z, st, alpha, ncol, K[0], stcol)
     nfev += 1
+    for i in range(nz):
+        if not np.isfinite(K[0, i]):
+            return z, 0, nfev, STATUS_NOT_FINITE  # the derivatives overflow at the start
     if ngrid > 0:
         for k in range(ngrid - 1):
             hstep = grid[k + 1] - grid[k]
@@ -287,7 +357,7 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
     s = s0
     grid[0] = s0
     n = 1
-    min_step = 1e-14 * max(1.0, abs(s1))
+    min_step = 1e-14 * max(1.0, abs(s0), abs(s1))
     while s < s1:
         if n > max_steps:
             return z, n, nfev, STATUS_TOO_MANY_STEPS
@@ -304,7 +374,7 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
     return z, n, nfev, STATUS_OK
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sample(y0, s_out, st, alpha, rtol, atol, max_steps):
     """States at the increasing arc lengths s_out (s_out[0] is the start of y0).
 
@@ -312,8 +382,17 @@ def sample(y0, s_out, st, alpha, rtol, atol, max_steps):
     Returns (states (len(s_out), 13), status).
     """
     m = s_out.shape[0]
-    out = np.empty((m, N))
+    out = np.full((m, N), np.nan)
+    if y0.shape[0] < N:
+        return out, STATUS_BAD_INPUT
+    if m == 0:
+        return out, STATUS_OK
     z = y0[:N].copy()
+    for k in range(m):
+        if not np.isfinite(s_out[k]):
+            return out, STATUS_BAD_INPUT
+    if not valid_input(z, N, s_out[0], s_out[0], st, alpha, rtol, atol, max_steps):
+        return out, STATUS_BAD_INPUT
     for i in range(N):
         out[0, i] = z[i]
     grid = np.empty(max_steps + 1)

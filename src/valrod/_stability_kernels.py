@@ -27,6 +27,8 @@ from numba import njit
 
 from ._kernels import (
     _STAGES,
+    STATUS_BAD_INPUT,
+    STATUS_BAD_STEP,
     STATUS_NOT_FINITE,
     STATUS_OK,
     STATUS_TOO_MANY_STEPS,
@@ -35,6 +37,7 @@ from ._kernels import (
     _dop853_step,
     accepted_step,
     initial_step,
+    valid_input,
 )
 
 NFIELD = 5  # propagated Jacobi fields (the sixth, the symmetry field, is analytic)
@@ -46,7 +49,7 @@ MAX_CONJUGATE = 256
 _NEAR_END = 1e-4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _det6(a):
     """Determinant of a 6x6 matrix (LU with partial pivoting on a copy)."""
     m = a.copy()
@@ -77,7 +80,7 @@ def _det6(a):
     return det
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _symmetry_column(z, s, st, alpha, scale, out):
     """D_h(s) / (1 - s) (or its limit -dD_h/ds near s = 1), times ``scale``, into out[0:6]."""
     q0, q1, q2, q3 = z[6], z[7], z[8], z[9]
@@ -112,7 +115,7 @@ def _symmetry_column(z, s, st, alpha, scale, out):
     out[5] = -c * d11
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _field_column(z, col, out):
     """Configuration perturbation [dtheta; dr] of field ``col`` into out[0:6]."""
     q0, q1, q2, q3 = z[6], z[7], z[8], z[9]
@@ -128,7 +131,7 @@ def _field_column(z, col, out):
     out[5] = z[b + 12]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _reduced_matrix(z, s, st, alpha, hscale, mat, col):
     _symmetry_column(z, s, st, alpha, hscale, col)
     for i in range(6):
@@ -139,7 +142,7 @@ def _reduced_matrix(z, s, st, alpha, hscale, mat, col):
             mat[i, c + 1] = col[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _orthonormalise(z):
     """Modified Gram-Schmidt on the five fields in place; returns prod of the R diagonal."""
     prod = 1.0
@@ -166,7 +169,7 @@ def _orthonormalise(z):
     return prod
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _delta_within(za, sa, sig, st, alpha, hscale, Kr, ztmp, zr, mat, col):
     """Delta at sig inside the step that starts at (sa, za); Kr[0] must hold f(za)."""
     _dop853_step(za, sig - sa, st, alpha, NFIELD, NZ, Kr, ztmp, zr)
@@ -174,7 +177,7 @@ def _delta_within(za, sa, sig, st, alpha, hscale, Kr, ztmp, zr, mat, col):
     return _det6(mat)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _locate(za, sa, da, sb, db, st, alpha, hscale, Kr, ztmp, zr, mat, col):
     """Zero of Delta in (sa, sb] by the Illinois method, Delta(sa) = da, Delta(sb) = db."""
     _aug_rhs(za, st, alpha, NFIELD, Kr[0])
@@ -182,11 +185,12 @@ def _locate(za, sa, da, sb, db, st, alpha, hscale, Kr, ztmp, zr, mat, col):
     c = b
     side = 0
     for _ in range(60):
-        c = (a * fb - b * fa) / (fb - fa)
-        if not (a < c < b):
+        den = fb - fa
+        c = (a * fb - b * fa) / den if den != 0.0 else 0.5 * (a + b)
+        if not (a < c < b):  # also catches a non-finite c
             c = 0.5 * (a + b)
         fc = _delta_within(za, sa, c, st, alpha, hscale, Kr, ztmp, zr, mat, col)
-        if fc == 0.0:
+        if fc == 0.0 or not np.isfinite(fc):
             return c
         if (fc > 0.0) == (fb > 0.0):
             b, fb = c, fc
@@ -203,7 +207,7 @@ def _locate(za, sa, da, sb, db, st, alpha, hscale, Kr, ztmp, zr, mat, col):
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax, max_steps,
                     trace_s, trace_delta, conj):
     """Integrate state and five Jacobi fields over [0, 1], counting sign changes of Delta.
@@ -219,6 +223,24 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
     """
     segments = starts.shape[0]
     z = np.zeros(NZ)
+    mat = np.empty((6, 6))
+    bad = (segments < 1 or nodes.shape[0] != segments + 1 or fields0.shape[0] < N
+           or fields0.shape[1] < NFIELD or trace_s.shape[0] != trace_delta.shape[0])
+    if not bad:
+        bad = not (np.isfinite(hscale) and np.isfinite(hmax) and hmax > 0.0)
+    if not bad:
+        for c in range(NFIELD):
+            for i in range(N):
+                if not np.isfinite(fields0[i, c]):
+                    bad = True
+    if not bad:
+        for j in range(segments):
+            if not valid_input(starts[j], N, nodes[j], nodes[j + 1], st, alpha, rtol, atol,
+                               max_steps):
+                bad = True
+    if bad:
+        mat[:, :] = np.nan
+        return 0, 0, mat, z[:N].copy(), 0, STATUS_BAD_INPUT
     for c in range(NFIELD):
         for i in range(N):
             z[N + N * c + i] = fields0[i, c]
@@ -228,7 +250,6 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
     err5 = np.empty(N)
     err3 = np.empty(N)
     scale = np.empty(N)
-    mat = np.empty((6, 6))
     col = np.empty(6)
     zsave = np.empty(NZ)
     Kr = np.empty((_STAGES + 1, NZ))
@@ -258,9 +279,14 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
             if dn != 0.0 and (dn > 0.0) == (prev > 0.0):
                 prev = dn
             prev_s = s0
+        for i in range(NZ):
+            if not np.isfinite(K[0, i]):
+                return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
         if j == 0:
             hcur, fe = initial_step(z, K[0], s1 - s0, st, alpha, rtol, atol, ztmp)
             nfev += fe
+            if not np.isfinite(hcur):
+                return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_BAD_STEP
         s = s0
         min_step = 1e-14
         while s < s1:
@@ -284,6 +310,8 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
                     return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
             _reduced_matrix(z, s, st, alpha, hscale, mat, col)
             d = _det6(mat)
+            if not np.isfinite(d):
+                return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
             if have_prev and d != 0.0 and prev != 0.0 and (d > 0.0) != (prev > 0.0):
                 if nconj < conj.shape[0]:
                     conj[nconj] = _locate(zsave, prev_s, prev, s, d, st, alpha, hscale, Kr,

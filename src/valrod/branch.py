@@ -22,6 +22,12 @@ from .output import to_json
 COLUMNS = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size", "stable",
            "stable_fold_rule", "special", "segments")
 
+# Written right after COLUMNS; files from before they existed load with them blank.
+# stability_status: why a row is stable, unstable or unknown ("stable", "unstable",
+# "marginal", "undecided", "not classified", or "failed: <reason>").
+OPTIONAL_COLUMNS = ("stability_status",)
+TEXT_COLUMNS = ("special", "stability_status")
+
 
 @dataclass
 class SpecialPoint:
@@ -82,17 +88,42 @@ class Branch:
 
     @property
     def stable(self) -> np.ndarray:
-        """Per row: 1.0 stable, 0.0 unstable, nan unknown."""
+        """Per row: 1.0 stable, 0.0 unstable, nan unknown (``stability_status`` says why)."""
         return self.columns["stable"]
+
+    @property
+    def stability_status(self) -> np.ndarray:
+        """Per row: the outcome of the stability test in words (blank if not recorded)."""
+        if "stability_status" not in self.columns:
+            return np.full(len(self), "", dtype=object)
+        return self.columns["stability_status"]
 
     def specials(self, kind: str) -> list[SpecialPoint]:
         return [p for p in self.special_points if p.kind == kind]
 
     def equilibrium(self, i: int) -> Any:
-        """Re-solve row i (from its stored unknowns) and return the Equilibrium."""
+        """Re-solve row i (from its stored unknowns) and return the Equilibrium.
+
+        ValueError for a row index out of range or a row whose st, phi or segment count is
+        not usable; a row with non-finite unknowns gives a failed Equilibrium (BAD_GUESS).
+        """
         from .solver import Equilibrium, SolverOptions, Status, solve
 
-        seg = int(self.columns["segments"][i])
+        n = len(self)
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not -n <= i < n:
+            raise ValueError(f"row must be an integer in [{-n}, {n}), got {i!r}")
+        i = int(i) % n
+        for name in ("st", "phi", "segments"):
+            v = float(self.columns[name][i])
+            if not math.isfinite(v):
+                raise ValueError(f"row {i} of the branch has a non-finite {name} ({v!r}): it cannot "
+                                 "be re-solved")
+        seg_f = float(self.columns["segments"][i])
+        if seg_f != int(seg_f) or not 1 <= seg_f <= 256:
+            raise ValueError(f"row {i} of the branch has segments = {seg_f!r}, not an integer in "
+                             "[1, 256]")
+        seg = int(seg_f)
+        # non-finite unknowns are caught by solve: a failed Equilibrium that says so
         guess = Equilibrium(
             st=float(self.columns["st"][i]), phi=float(self.columns["phi"][i]), alpha=self.alpha,
             Q=float(self.columns["Q"][i]), T=float(self.columns["T"][i]), status=Status.CONVERGED,
@@ -107,12 +138,13 @@ class Branch:
         """Write PATH.csv and the PATH.json sidecar; returns both paths."""
         path = Path(path)
         width = max((u.size for u in self.unknowns), default=0)
-        names = [*COLUMNS, *(c for c in self.columns if c not in COLUMNS)]
+        fixed = (*COLUMNS, *OPTIONAL_COLUMNS)
+        names = [*fixed, *(c for c in self.columns if c not in fixed)]
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow([*names, *(f"u{k}" for k in range(width))])
             for i in range(len(self)):
-                row = [_cell(self.columns[c][i]) for c in names]
+                row = [_cell(self.columns[c][i]) if c in self.columns else "" for c in names]
                 u = self.unknowns[i]
                 row += [repr(float(v)) for v in u] + [""] * (width - u.size)
                 w.writerow(row)
@@ -147,13 +179,16 @@ class Branch:
         try:
             cols: dict[str, np.ndarray] = {}
             for j, c in enumerate(header[:first_u]):
-                if c == "special":
+                if c in TEXT_COLUMNS:
                     cols[c] = np.array([r[j] for r in body], dtype=object)
                 else:
                     cols[c] = np.array([_parse(r[j]) for r in body], dtype=float)
             unknowns = [np.array([float(v) for v in r[first_u:] if v != ""]) for r in body]
         except (ValueError, IndexError):
             raise ValueError(f"{path}: malformed row (non-numeric value or missing column)") from None
+        for c in OPTIONAL_COLUMNS:
+            if c not in cols:
+                cols[c] = np.full(len(body), "", dtype=object)
         specials = [
             SpecialPoint(kind=d["kind"], index=int(d["index"]), st=_f(d["st"]), phi=_f(d["phi"]),
                          Q=_f(d["Q"]), T=_f(d["T"]), stable=d.get("stable"), status=d["status"],

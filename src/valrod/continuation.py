@@ -27,8 +27,11 @@ from .solver import (
     NewtonResult,
     SolverOptions,
     Status,
+    _set,
     equilibrium_from,
+    integer,
     newton,
+    positive_real,
 )
 
 
@@ -59,19 +62,42 @@ class ContinuationOptions:
 
     def __post_init__(self) -> None:
         for name in ("step", "min_step", "max_step", "max_dlam", "max_turn", "locate_tol"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+            _set(self, name, positive_real(name, getattr(self, name)))
+        _set(self, "max_force", positive_real("max_force", self.max_force, allow_inf=True))
         if self.min_step > self.max_step:
             raise ValueError(f"min_step ({self.min_step}) must not exceed max_step ({self.max_step})")
-        lo, hi = self.bounds
-        if not lo < hi:
+        if not self.min_step <= self.step <= self.max_step:
+            raise ValueError(f"step ({self.step:g}) must lie in [min_step, max_step] = "
+                             f"[{self.min_step:g}, {self.max_step:g}]")
+        try:
+            lo, hi = (float(b) for b in self.bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"bounds must be a pair of numbers, got {self.bounds!r}") from None
+        if not lo < hi:  # also refuses NaN
             raise ValueError(f"bounds must be an increasing pair, got {self.bounds!r}")
-        if not (isinstance(self.max_points, int) and self.max_points >= 1):
-            raise ValueError(f"max_points must be a positive integer, got {self.max_points!r}")
+        _set(self, "bounds", (lo, hi))
+        for name in ("milestones", "stop_at_planar"):
+            _set(self, name, _finite_tuple(name, getattr(self, name)))
+        _set(self, "max_points", integer("max_points", self.max_points, 1, 10**9))
+        _set(self, "target_iterations",
+             integer("target_iterations", self.target_iterations, 1, self.solver.max_iter))
+        if not isinstance(self.solver, SolverOptions):
+            raise ValueError(f"solver must be a SolverOptions, got {self.solver!r}")
         unknown = set(self.locate) - set(SPECIAL_KINDS)
         if unknown:
             raise ValueError(f"unknown special point kind(s) {sorted(unknown)}; known: {SPECIAL_KINDS}")
+
+
+def _finite_tuple(name: str, values: object) -> tuple[float, ...]:
+    """A tuple of finite floats, or ValueError naming ``name``."""
+    try:
+        out = tuple(float(v) for v in values)  # type: ignore[attr-defined]
+        ok = all(not isinstance(v, (bool, np.bool_)) for v in values)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        out, ok = (), False
+    if not ok or not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{name} must be a sequence of finite numbers, got {values!r}")
+    return out
 
 
 SPECIAL_KINDS = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point", "planar", "endpoint",
@@ -520,7 +546,10 @@ def _maybe_remesh(point: PathPoint, opts: ContinuationOptions) -> PathPoint:
         return point
     want = max(want, eq.segments + 2)
     integ = opts.solver.integration
-    u_new = sh.remesh(eq.unknowns, eq.st, eq.alpha, eq.segments, want, integ)
+    try:
+        u_new = sh.remesh(eq.unknowns, eq.st, eq.alpha, eq.segments, want, integ)
+    except sh.IntegrationError:
+        return point  # keep the point on its old mesh: it is a converged equilibrium there
     # polish on the new mesh at the same control, then recompute the tangent there
     from .solver import _solve_from
 

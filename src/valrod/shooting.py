@@ -81,9 +81,19 @@ def phase_direction(u_ref: np.ndarray) -> np.ndarray:
     if u_ref.size > N_CLAMP:
         g[N_CLAMP:] = symmetry_generator(u_ref[N_CLAMP:].reshape(-1, N_STATE)).ravel()
     norm = np.linalg.norm(g)
+    if not np.isfinite(norm):
+        raise ValueError("the reference state is not finite: the phase condition is undefined")
     if norm == 0.0:
         raise ValueError("the reference state is straight: the phase condition is undefined")
     return g / norm
+
+
+class IntegrationError(RuntimeError):
+    """An integration of the rod equations failed; ``status`` is the kernel status."""
+
+    def __init__(self, message: str, status: int) -> None:
+        super().__init__(message)
+        self.status = status
 
 
 @dataclass
@@ -183,11 +193,10 @@ def evaluate(
             )
             new_grids.append(buf[:ng].copy())
         nfev += fe
-        if status != kern.STATUS_OK or not np.all(np.isfinite(z1[:N_STATE])):
-            reason = {
-                kern.STATUS_TOO_MANY_STEPS: "too many integration steps",
-                kern.STATUS_STEP_TOO_SMALL: "integration step size underflow",
-            }.get(status, "non-finite state")
+        if status == kern.STATUS_OK and not np.all(np.isfinite(z1)):
+            status = kern.STATUS_NOT_FINITE
+        if status != kern.STATUS_OK:
+            reason = kern.status_message(status)
             return Evaluation(
                 residual=np.full(n, np.nan), ends=ends, grids=new_grids, nfev=nfev,
                 ok=False, message=f"{reason} on segment {j + 1} of {segments}",
@@ -250,7 +259,8 @@ def remesh(u: np.ndarray, st: float, alpha: float, old: int, new: int,
     """Unknowns on ``new`` equal segments from a solution on ``old`` segments.
 
     Each new node state is integrated from the nearest old node on its left, so the
-    growth of errors under tension stays bounded by one old segment.
+    growth of errors under tension stays bounded by one old segment. IntegrationError if
+    one of those integrations fails (non-finite unknowns, overflow, step budget).
     """
     if new == old:
         return u.copy()
@@ -270,5 +280,11 @@ def remesh(u: np.ndarray, st: float, alpha: float, old: int, new: int,
             starts[j], np.array([old_nodes[j], s]), st, alpha, integration.rtol,
             integration.atol, integration.max_steps,
         )
+        if status == kern.STATUS_OK and not np.all(np.isfinite(states[-1])):
+            status = kern.STATUS_NOT_FINITE
+        if status != kern.STATUS_OK:
+            raise IntegrationError(
+                f"cannot move the solution from {old} to {new} segments: "
+                f"{kern.status_message(status)} (from s = {old_nodes[j]:.6g} to {s:.6g})", status)
         out[k] = states[-1]
     return pack(out)

@@ -32,6 +32,24 @@ CONTROLS = ("st", "phi")
 # accuracy: they are refused as bad input.
 MAX_TOLERANCE = 1e-4
 
+# Below these no solve can succeed in double precision: the end conditions are O(1)
+# quantities resolved to about eps = 2.2e-16 at best (tol), and DOP853 cannot control its
+# local error below about 100 eps (rtol, as scipy's solve_ivp).
+MIN_TOL = 1e-15
+MIN_RTOL = 100 * 2.220446049250313e-16
+
+# Largest arc-length ratio: beyond it the forces (~1/st^2) and moments (~1/st) of the
+# buckled rod fall to the round-off of the end conditions (at st = 1e6 Newton stalls at a
+# residual of 1e-7), and st -> 1e300 makes the planar start numerically straight.
+ST_MAX = 1e4
+
+# Largest |phi|: the sleeve rotation is phi modulo 4 pi, and beyond ~1e4 rad the spacing of
+# doubles (1.8e-12 at 1e4, 2e134 at 1e150) no longer resolves it to the solver's accuracy.
+PHI_MAX = 1e4
+
+# Largest integration step budget per segment (the kernels allocate max_steps + 2 nodes).
+MAX_STEPS_LIMIT = 10_000_000
+
 
 class Status(enum.Enum):
     """Outcome of a solve. Only CONVERGED and STRAIGHT are equilibria."""
@@ -43,6 +61,7 @@ class Status(enum.Enum):
     INTEGRATION_FAILED = "integration of the rod equations failed"
     SPURIOUS_ROOT = "converged to the sleeve rotation phi + 2 pi (spurious root)"
     SINGULAR = "singular Newton matrix"
+    BAD_GUESS = "the guess is not a usable state (non-finite, or unknowns that do not fit its segments)"
     STALLED = "Newton stalled: no decrease of the residual along the Newton direction"
     NOT_EQUILIBRIUM = "the bordered system converged to a point that is not an equilibrium"
 
@@ -66,25 +85,53 @@ class SolverOptions:
     freeze_below: float = 1e-5  # residual below which the step grid is kept fixed
 
     def __post_init__(self) -> None:
+        for name in ("tol", "rtol", "atol", "freeze_below"):
+            _set(self, name, positive_real(name, getattr(self, name)))
         for name in ("tol", "rtol", "atol"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
-        for name in ("tol", "rtol"):
             v = getattr(self, name)
             if v > MAX_TOLERANCE:
                 raise ValueError(f"{name} = {v:g} is too loose to give an equilibrium to plotting "
                                  f"accuracy; use a value <= {MAX_TOLERANCE:g}")
-        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
-        if self.segments is not None and not (
-            isinstance(self.segments, int) and 1 <= self.segments <= 256
-        ):
-            raise ValueError(f"segments must be an integer in [1, 256] or None, got {self.segments!r}")
+        if self.tol < MIN_TOL:
+            raise ValueError(f"tol = {self.tol:g} is below the round-off of double precision: the "
+                             f"residual (end conditions of order 1) cannot get below ~1e-16; use "
+                             f"tol >= {MIN_TOL:g} (1e-12 is reachable at most states)")
+        if self.rtol < MIN_RTOL:
+            raise ValueError(f"rtol = {self.rtol:g} is below the round-off of double precision: the "
+                             f"integrator cannot control its error below {MIN_RTOL:.1e}; use "
+                             f"rtol >= {MIN_RTOL:.1e}")
+        _set(self, "max_iter", integer("max_iter", self.max_iter, 1, 100_000))
+        _set(self, "max_steps", integer("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT))
+        if self.segments is not None:
+            _set(self, "segments", integer("segments", self.segments, 1, 256, "or None"))
 
     @property
     def integration(self) -> sh.Integration:
         return sh.Integration(rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)  # normalise a field of a frozen dataclass
+
+
+def positive_real(name: str, value: object, allow_inf: bool = False) -> float:
+    """``value`` as a float if it is a real number > 0 (finite unless ``allow_inf``);
+    ValueError naming ``name`` otherwise (bools, strings, NaN are refused)."""
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    v = float(value) if ok else math.nan  # type: ignore[arg-type]
+    if not (ok and v > 0 and (allow_inf or math.isfinite(v))):
+        kind = "positive number" if allow_inf else "positive finite number"
+        raise ValueError(f"{name} must be a {kind}, got {value!r}")
+    return v
+
+
+def integer(name: str, value: object, lo: int, hi: int, extra: str = "") -> int:
+    """``value`` as an int if it is an integer (Python or numpy, not bool) in [lo, hi]."""
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not (ok and lo <= int(value) <= hi):  # type: ignore[call-overload]
+        rng = f">= {lo}" if hi >= 10**6 else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name} must be an integer {rng}{' ' + extra if extra else ''}, got {value!r}")
+    return int(value)  # type: ignore[call-overload]
 
 
 @dataclass
@@ -449,7 +496,8 @@ class Equilibrium:
         """Re-integrate the rod state at the arc lengths s (or at n equally spaced s).
 
         Each point is integrated from the shooting node on its left, so accuracy does not
-        degrade under high tension.
+        degrade under high tension. ``shooting.IntegrationError`` (a RuntimeError) if the
+        integration fails, e.g. for non-finite unknowns: never a shape with holes.
         """
         from . import _kernels as kern
 
@@ -458,6 +506,10 @@ class Equilibrium:
             raise ValueError("s must be an increasing array of values in [0, 1]")
         if self.status is Status.STRAIGHT:
             return Shape(s_arr, _straight_states(s_arr, self.phi, self.Q, self.alpha))
+        what = f"cannot compute the shape of {self!r}"
+        if not (np.all(np.isfinite(self.unknowns)) and self.unknowns.size == sh.n_unknowns(self.segments)):
+            raise sh.IntegrationError(f"{what}: its unknowns are not finite or do not fit its "
+                                      f"{self.segments} segments", kern.STATUS_BAD_INPUT)
         nodes = sh.uniform_nodes(self.segments)
         starts = self.node_states()
         out = np.empty((s_arr.size, N_STATE))
@@ -470,6 +522,11 @@ class Equilibrium:
             states, status = kern.sample(starts[j], pts, self.st, self.alpha,
                                          self.options.rtol, self.options.atol,
                                          self.options.max_steps)
+            if status == kern.STATUS_OK and not np.all(np.isfinite(states)):
+                status = kern.STATUS_NOT_FINITE
+            if status != kern.STATUS_OK:
+                raise sh.IntegrationError(f"{what}: {kern.status_message(status)} on segment "
+                                          f"{j + 1} of {self.segments}", status)
             out[idx] = states[1:]
         return Shape(s_arr, out)
 
@@ -535,7 +592,13 @@ def validate_inputs(st: float, phi: float, alpha: float) -> tuple[float, float, 
     """The control parameters and the stiffness ratio, checked."""
     st = check_number("st", st, minimum=1.0,
                       meaning="arc-length ratio s_t/L; the rod cannot be shorter than its span")
+    if st > ST_MAX:
+        raise ValueError(f"st (arc-length ratio s_t/L) must be <= {ST_MAX:g}, got {st:g}: beyond "
+                         "it the forces (~1/st^2) fall to round-off and no equilibrium can be resolved")
     phi = check_number("phi", phi, meaning="twist angle in radians")
+    if abs(phi) > PHI_MAX:
+        raise ValueError(f"phi (twist angle in radians) must lie in [-{PHI_MAX:g}, {PHI_MAX:g}], got "
+                         f"{phi:g}: beyond it double precision does not resolve phi modulo 4 pi")
     alpha = check_number("alpha", alpha, minimum=0.0, exclusive=True, meaning="stiffness ratio EI/GJ")
     return st, phi, alpha
 
@@ -597,10 +660,20 @@ def solve(
             unknowns=np.array([math.nan, 0, 0, phi / alpha, 0, 0]), options=options,
         )
     if guess is not None:
-        u0, seg0, w = guess.unknowns, guess.segments, guess.left_null
-        segments = options.segments or max(seg0, sh.segments_for(_force_norm(u0), st))
-        u0 = sh.remesh(u0, guess.st, alpha, seg0, segments, options.integration)
-        if segments != seg0:
+        bad = _guess_problem(guess)
+        if bad:
+            return _failed(st, phi, alpha, options, Status.BAD_GUESS, f"{bad}: {Status.BAD_GUESS.value}",
+                           raise_on_failure)
+        u0, seg0, w = np.asarray(guess.unknowns, dtype=float), int(guess.segments), guess.left_null
+        with np.errstate(over="ignore"):
+            segments = options.segments or max(seg0, sh.segments_for(_force_norm(u0), st))
+        try:
+            u0 = sh.remesh(u0, float(guess.st), alpha, seg0, segments, options.integration)
+        except sh.IntegrationError as exc:
+            return _failed(st, phi, alpha, options, Status.INTEGRATION_FAILED,
+                           f"{Status.INTEGRATION_FAILED.value} on the guess: {exc}"
+                           + _size_hint(u0), raise_on_failure)
+        if segments != seg0 or w is None or not np.all(np.isfinite(w)):
             w = None
     else:
         from .closed_form import planar_axial_force
@@ -609,13 +682,79 @@ def solve(
         segments = options.segments or sh.segments_for(abs(T0), st)
         u0 = planar_guess(st, segments)
         w = None
-    res = _solve_from(u0, st, phi, alpha, segments, w, options)
+    try:
+        res = _solve_from(u0, st, phi, alpha, segments, w, options)
+    except ValueError as exc:  # the phase condition of a straight guess
+        if guess is None:
+            raise
+        return _failed(st, phi, alpha, options, Status.BAD_GUESS,
+                       f"the guess cannot start Newton ({exc}): {Status.BAD_GUESS.value}",
+                       raise_on_failure)
     eq = equilibrium_from(res, alpha, options)
     if not eq.success:
         eq.message = _failure_advice(eq, guess is not None)
+        if guess is not None and res.iterations == 0 and res.status is Status.INTEGRATION_FAILED:
+            eq.message += _size_hint(u0)
         if raise_on_failure:
             raise RuntimeError(eq.message)
     return eq
+
+
+def _guess_problem(guess: Equilibrium) -> str:
+    """Why ``guess`` cannot start Newton ("" if it can): checked before any kernel runs."""
+    try:
+        u = np.asarray(guess.unknowns, dtype=float)
+        seg = guess.segments
+        gst = float(guess.st)
+    except (AttributeError, TypeError, ValueError) as exc:
+        return f"the guess is not an Equilibrium ({exc})"
+    if isinstance(seg, bool) or not isinstance(seg, (int, np.integer)) or not 1 <= seg <= 256:
+        return f"the guess has an invalid segment count {seg!r}"
+    if u.ndim != 1 or u.size != sh.n_unknowns(int(seg)):
+        return (f"the guess has {u.size} unknowns, but {sh.n_unknowns(int(seg))} fit its {seg} "
+                "segments")
+    bad = ~np.isfinite(u)
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        return (f"the guess has {int(bad.sum())} non-finite unknown(s) (the first, u[{k}] = "
+                f"{float(u[k])!r}, is {_unknown_name(k)})")
+    if not (math.isfinite(gst) and 1.0 <= gst <= ST_MAX):
+        return f"the guess has st = {gst!r}, outside [1, {ST_MAX:g}]"
+    if seg > 1:
+        with np.errstate(over="ignore"):
+            q2 = np.sum(u[sh.N_CLAMP:].reshape(-1, N_STATE)[:, 6:10] ** 2, axis=1)
+        if np.any(q2 < 1e-290) or not np.all(np.isfinite(q2)):
+            j = int(np.argmax((q2 < 1e-290) | ~np.isfinite(q2)))
+            return (f"the guess has a zero or overflowing quaternion (|q|^2 = {q2[j]:.3g}) at the "
+                    f"start of segment {j + 2}")
+    return ""
+
+
+def _unknown_name(k: int) -> str:
+    names = ("F1", "F2", "F3", "M1", "M2", "M3", "q0", "q1", "q2", "q3", "x", "y", "z")
+    if k < sh.N_CLAMP:
+        return f"{names[k]}(0) at the clamp"
+    j, c = divmod(k - sh.N_CLAMP, N_STATE)
+    return f"{names[c]} at the start of segment {j + 2}"
+
+
+def _size_hint(u: np.ndarray) -> str:
+    big = float(np.max(np.abs(u))) if u.size else 0.0
+    if big > 1e6:
+        return f" (it has entries up to {big:.1e}, far outside the range of any equilibrium)"
+    return ""
+
+
+def _failed(st: float, phi: float, alpha: float, options: SolverOptions, status: Status,
+            message: str, raise_on_failure: bool) -> Equilibrium:
+    """The record of a solve refused before Newton (a bad guess)."""
+    if raise_on_failure:
+        raise RuntimeError(message)
+    return Equilibrium(
+        st=st, phi=phi, alpha=alpha, Q=math.nan, T=math.nan, status=status, message=message,
+        residual=math.inf, unfolding=math.nan, iterations=0, segments=1,
+        unknowns=np.full(sh.n_unknowns(1), math.nan), options=options,
+    )
 
 
 def _force_norm(u: np.ndarray) -> float:
@@ -642,10 +781,30 @@ def _solve_from(u0: np.ndarray, st: float, phi: float, alpha: float, segments: i
     return newton(u0, st, phi, alpha, segments, Bordering(u_ref=u0, g=g, w=w), options)
 
 
+# A residual that stops decreasing below this is at the round-off of the shooting
+# residual (the end conditions are O(1), amplified by the conditioning of the segments).
+_ROUNDOFF_RESIDUAL = 1e-11
+
+
 def _failure_advice(eq: Equilibrium, had_guess: bool) -> str:
+    """The failure message: what happened (the real cause), then advice only where it applies."""
     base = f"{eq.status.value} at st = {eq.st:g}, phi = {eq.phi:g}"
+    detail = eq.message if eq.message and eq.message != eq.status.value else ""
+    if eq.status is Status.INTEGRATION_FAILED and detail:
+        base += f": {detail}"
     if math.isfinite(eq.residual):
         base += f" (residual reached {eq.residual:.2e} after {eq.iterations} iterations)"
+    stuck = eq.status in (Status.MAX_ITERATIONS, Status.STALLED, Status.NOT_EQUILIBRIUM)
+    if stuck and math.isfinite(eq.residual) and eq.residual <= _ROUNDOFF_RESIDUAL:
+        return (f"{base}; the residual is at the round-off level of this state, so tol = "
+                f"{eq.options.tol:g} cannot be reached here: use a larger tol (e.g. "
+                f"{max(10 * eq.residual, 1e-12):.0e})")
+    if eq.status is Status.INTEGRATION_FAILED:
+        where = "the guess" if eq.iterations == 0 and had_guess else "a Newton iterate"
+        hint = (f"{where} cannot be integrated by the rod equations; "
+                + ("try a guess closer to the target" if had_guess
+                   else "reach the target along the twist path (valrod solve --path)"))
+        return f"{base}; {hint}"
     hint = (
         "try a guess closer to the target"
         if had_guess

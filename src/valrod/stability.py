@@ -66,7 +66,9 @@ class StabilityResult:
     the inverse condition number of the reduced 6x6 matrix at s = 1 built with a unit
     symmetry column and an orthonormal (R^13) basis of the other five fields (in [0, 1],
     independent of that basis and of the rotation about x, zero at folds and branch
-    points); message: what was found.
+    points); message: what was found; status: one word for it, "stable", "unstable",
+    "marginal" (Delta(1) ~ 0), "undecided" (straight rod, no symmetry field) or "failed"
+    (the sweep could not be completed: ``message`` says why).
     """
 
     index: int
@@ -78,6 +80,12 @@ class StabilityResult:
         default_factory=lambda: (np.empty(0), np.empty(0)), repr=False
     )
     """(s, Delta) after every accepted step (Delta up to a positive factor): diagnostics."""
+    status: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.status:
+            self.status = ("undecided" if self.stable is None
+                           else "stable" if self.stable else "unstable")
 
 
 def _clamp_basis(eq: Equilibrium) -> tuple[np.ndarray, float]:
@@ -142,6 +150,10 @@ def stability(eq: Equilibrium) -> StabilityResult:
     if not eq.converged:
         raise ValueError(f"stability needs a converged equilibrium, got status {eq.status.name} "
                          f"({eq.message})")
+    if not (np.all(np.isfinite(eq.unknowns)) and math.isfinite(eq.st) and math.isfinite(eq.alpha)):
+        return StabilityResult(0, None, [], math.nan,
+                               "the equilibrium is not finite (NaN or infinite unknowns, st or "
+                               "alpha): stability cannot be tested", status="failed")
     C_perp, norm_h = _clamp_basis(eq)
     if norm_h == 0.0:
         return StabilityResult(0, None, [], 0.0,
@@ -162,18 +174,15 @@ def stability(eq: Equilibrium) -> StabilityResult:
     trace = (trace_s[:ntrace].copy(), trace_d[:ntrace].copy())
     points = [float(v) for v in conj[: min(nconj, sk.MAX_CONJUGATE)]]
     if status != kern.STATUS_OK:
-        reason = {
-            kern.STATUS_TOO_MANY_STEPS: "too many integration steps",
-            kern.STATUS_STEP_TOO_SMALL: "integration step size underflow",
-        }.get(status, "non-finite Jacobi fields")
         return StabilityResult(int(nconj), None, points, math.nan,
-                               f"conjugate-point sweep failed: {reason}", trace)
+                               f"conjugate-point sweep failed: {kern.status_message(status)}",
+                               trace, status="failed")
     margin = _margin(mat)
     if not math.isfinite(margin) or margin < MARGINAL:
         return StabilityResult(
             int(nconj), None, points, margin,
             f"marginal: Delta(1) ~ 0 (margin {margin:.1e}), a fold or bifurcation point; "
-            f"{nconj} sign change(s) counted", trace,
+            f"{nconj} sign change(s) counted", trace, status="marginal",
         )
     if nconj == 0:
         message = "stable: no conjugate point in (0, 1)"

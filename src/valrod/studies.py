@@ -42,13 +42,20 @@ Progress = Callable[[PathPoint], None]
 TWO_PI = 2.0 * math.pi
 
 
-def _stability_of(eq: Equilibrium) -> bool | None:
+def _stability_of(eq: Equilibrium) -> tuple[float, str]:
+    """(1.0 stable, 0.0 unstable or nan, and the reason): the ``stable`` and
+    ``stability_status`` cells of a branch row. A test that cannot be made says why
+    ("failed: ..."), never an anonymous unknown."""
     from .stability import stability
 
     try:
-        return stability(eq).stable
-    except (ValueError, RuntimeError):
-        return None
+        res = stability(eq)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return math.nan, f"failed: {exc}"
+    value = math.nan if res.stable is None else float(res.stable)
+    if res.status == "failed":
+        return value, f"failed: {res.message}"
+    return value, res.status
 
 
 def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
@@ -84,10 +91,10 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     n = len(rows)
     arclength = np.array([s * p.arclength for s, p in zip(sign_of_half, rows)])
     stable = np.full(n, np.nan)
+    stability_status = np.full(n, "not classified", dtype=object)
     if classify:
         for i, p in enumerate(rows):
-            s = _stability_of(p.eq)
-            stable[i] = np.nan if s is None else float(s)
+            stable[i], stability_status[i] = _stability_of(p.eq)
     fold_rule = _fold_rule(rows, stable, start_row)
     cols: dict[str, np.ndarray] = {
         "step": np.arange(n, dtype=float) - start_row,
@@ -99,6 +106,7 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         "iterations": np.array([p.eq.iterations for p in rows], dtype=float),
         "step_size": np.array([p.step_size for p in rows]),
         "stable": stable,
+        "stability_status": stability_status,
         "stable_fold_rule": fold_rule,
         "special": np.array([_special_name(p, i, n) for i, p in enumerate(rows)], dtype=object),
         "segments": np.array([p.eq.segments for p in rows], dtype=float),
