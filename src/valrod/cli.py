@@ -55,6 +55,32 @@ def main() -> None:
     """
 
 
+_BLAS_PROBE = "scipy.linalg.cython_blas"
+
+
+def _start_numba_without_blas_probe() -> None:
+    """Load numba's array library without its scipy BLAS probe: ~0.15-0.25 s of ``valrod solve``.
+
+    When numba first compiles or loads a function it imports ``numba.np.arraymath``, which
+    imports ``scipy.linalg.cython_blas`` (all of scipy.linalg, and with it numpy.f2py) only to
+    decide whether np.correlate / np.convolve in compiled code may call BLAS. valrod's kernels
+    use neither, so in this process (the CLI's own, no user code runs in it) the probe is
+    answered "no BLAS" and those two fall back to numba's plain loop. Any other BLAS or LAPACK
+    use in compiled code checks again when it is compiled and finds the real scipy, since the
+    stand-in is removed at once. If anything goes wrong the normal import runs.
+    """
+    if "numba.np.arraymath" in sys.modules or _BLAS_PROBE in sys.modules:
+        return
+    sys.modules[_BLAS_PROBE] = None  # type: ignore[assignment]  # import -> ImportError
+    try:
+        import numba.np.arraymath  # noqa: F401
+    except Exception:  # noqa: BLE001 - a different numba: let it import normally below
+        pass
+    finally:
+        if sys.modules.get(_BLAS_PROBE, 0) is None:
+            del sys.modules[_BLAS_PROBE]
+
+
 def _solver_options(segments: int | None, tol: float, rtol: float) -> Any:
     from .solver import SolverOptions
 
@@ -79,6 +105,7 @@ def _solver_options(segments: int | None, tol: float, rtol: float) -> Any:
 def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | None, points: int,
           segments: int | None, tol: float, rtol: float, along_path: bool) -> int:
     """One equilibrium at (st, phi): prints the torque Q and the axial force T."""
+    _start_numba_without_blas_probe()
     from . import output
     from .solver import solve as solve_equilibrium
 

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 
 from . import shooting as sh
 from .model import N_STATE, invariants
@@ -154,6 +153,11 @@ class Bordering:
     lam_pred: float = 0.0
 
 
+# Bordered systems up to this size are solved by numpy (no scipy import), larger ones by
+# scipy's reusable LU factors (see Factored).
+LAPACK_FACTOR_SIZE = 6 + 13 * 39 + 2
+
+
 @dataclass
 class Factored:
     """LU factors of the row- and column-equilibrated matrix D_r A D_c.
@@ -161,9 +165,14 @@ class Factored:
     The bordered matrices mix forces of order 1e3 with positions of order 1 and carry
     rows of very different size (the arclength row, the st column); equilibration keeps
     the partial-pivoting LU accurate.
+
+    Up to ``LAPACK_FACTOR_SIZE`` unknowns (40 segments) each solve is one numpy LAPACK
+    gesv (LU with partial pivoting, then the triangular solves): at these sizes the
+    refactorisation costs microseconds, and ``valrod solve`` need not import scipy.linalg
+    (~0.2 s). Larger systems keep scipy's LU factors (``lu``) and reuse them.
     """
 
-    lu: tuple[np.ndarray, np.ndarray]
+    lu: tuple[np.ndarray, np.ndarray] | None
     dr: np.ndarray
     dc: np.ndarray
     scaled: np.ndarray
@@ -176,7 +185,23 @@ class Factored:
         c = np.max(np.abs(A1), axis=0)
         dc = 1.0 / np.where(c > 0, c, 1.0)
         As = A1 * dc[None, :]
+        if As.shape[0] <= LAPACK_FACTOR_SIZE:
+            if not np.all(np.isfinite(As)):
+                raise ValueError("non-finite entries in the Newton matrix")
+            return cls(None, dr, dc, As)
+        import scipy.linalg as sla
+
         return cls(sla.lu_factor(As, check_finite=False), dr, dc, As)
+
+    def _solve_scaled(self, b: np.ndarray, trans: int) -> np.ndarray:
+        if self.lu is not None:
+            import scipy.linalg as sla
+
+            return sla.lu_solve(self.lu, b, trans=trans, check_finite=False)
+        try:
+            return np.linalg.solve(self.scaled.T if trans else self.scaled, b)
+        except np.linalg.LinAlgError:  # an exactly zero pivot: as scipy's LU, no solution
+            return np.full_like(b, np.nan)
 
     def solve_truncated(self, b: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
         """Minimum-norm x with A x = b restricted to singular values >= rcond * max.
@@ -191,20 +216,24 @@ class Factored:
         return self.dc * y
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        """x with A x = b."""
-        return self.dc * sla.lu_solve(self.lu, self.dr * b, check_finite=False)
+        """x with A x = b (NaN if A is exactly singular)."""
+        return self.dc * self._solve_scaled(self.dr * b, 0)
 
     def solve_transposed(self, b: np.ndarray) -> np.ndarray:
-        """x with A^T x = b."""
-        return self.dr * sla.lu_solve(self.lu, self.dc * b, trans=1, check_finite=False)
+        """x with A^T x = b (NaN if A is exactly singular)."""
+        return self.dr * self._solve_scaled(self.dc * b, 1)
 
     def det(self) -> tuple[float, float]:
         """(sign, log|det A|)."""
+        scale = float(np.sum(np.log(self.dr)) + np.sum(np.log(self.dc)))
+        if self.lu is None:
+            sign, logabs = np.linalg.slogdet(self.scaled)
+            return float(sign), float(logabs) - scale
         U, piv = self.lu
         d = np.diag(U)
         swaps = int(np.sum(piv != np.arange(piv.size)))
         with np.errstate(divide="ignore"):
-            logabs = float(np.sum(np.log(np.abs(d))) - np.sum(np.log(self.dr)) - np.sum(np.log(self.dc)))
+            logabs = float(np.sum(np.log(np.abs(d))) - scale)
         return float(np.prod(np.sign(d)) * (-1.0) ** swaps), logabs
 
 
@@ -676,11 +705,15 @@ def solve(
         if segments != seg0 or w is None or not np.all(np.isfinite(w)):
             w = None
     else:
-        from .closed_form import planar_axial_force
+        from ._planar import planar_clamp
 
-        T0 = planar_axial_force(st)
+        T0, _ = planar_clamp(st)
         segments = options.segments or sh.segments_for(abs(T0), st)
-        u0 = planar_guess(st, segments)
+        try:
+            u0 = planar_guess(st, segments, options.integration)
+        except sh.IntegrationError as exc:
+            return _failed(st, phi, alpha, options, Status.INTEGRATION_FAILED,
+                           f"{Status.INTEGRATION_FAILED.value}: {exc}", raise_on_failure)
         w = None
     try:
         res = _solve_from(u0, st, phi, alpha, segments, w, options)
@@ -761,12 +794,12 @@ def _force_norm(u: np.ndarray) -> float:
     return float(np.linalg.norm(u[0:3]))
 
 
-def planar_guess(st: float, segments: int) -> np.ndarray:
-    """Shooting unknowns of the planar closed-form buckled shape (phi = 0)."""
-    from .closed_form import planar_state
+def planar_guess(st: float, segments: int, integration: sh.Integration | None = None) -> np.ndarray:
+    """Shooting unknowns of the planar buckled shape (phi = 0): the closed-form clamp values
+    of ``closed_form`` (computed without scipy, ``valrod._planar``), integrated to the nodes."""
+    from . import _planar
 
-    nodes = sh.uniform_nodes(segments)
-    return sh.pack(planar_state(st, nodes[:-1]))
+    return _planar.planar_guess(st, segments, integration or sh.Integration())
 
 
 def _solve_from(u0: np.ndarray, st: float, phi: float, alpha: float, segments: int,
