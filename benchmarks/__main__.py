@@ -6,7 +6,8 @@
 Cases: (a) one solve at st = 2 and st = 1.2 (phi = 1 from the planar guess, and phi = 0);
 (b) the twist path at st = 2, phi 0 -> 4 pi, with Q_cr and the phi-folds located;
 (c) ``critical`` for the ten st of Table 2; (d) ``valrod reproduce`` (wall time, peak memory);
-plus the import time of ``import valrod`` and ``valrod --help``.
+plus the import time of ``import valrod`` and ``valrod --help``, and (solve-cmd) the whole-process
+wall time of ``valrod solve --st 2 --phi 1`` against its 0.4 s target.
 
 Baselines measured in the same run: the plain scipy shooting code
 (benchmarks/baseline_shooting.py) and AUTO-07p (benchmarks/auto/, skipped with one line when
@@ -336,6 +337,30 @@ def case_import(args) -> list[dict]:
     return rows
 
 
+SOLVE_CMD_TARGET = 0.4  # seconds, whole process, warm numba cache (issue 8)
+
+
+def case_solve_cmd(args) -> list[dict]:
+    """Whole-process wall time of `valrod solve --st 2 --phi 1` (warm numba cache)."""
+    cmd = valrod_script() + ["solve", "--st", "2", "--phi", "1"]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # warm
+    n = max(5, args.repeat)
+    walls, cpus = [], []
+    for _ in range(n):
+        before = os.times()
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        walls.append(time.perf_counter() - t0)
+        after = os.times()
+        cpus.append(after.children_user - before.children_user
+                    + after.children_system - before.children_system)
+    wall = statistics.median(walls)
+    return [row("solve-cmd", "solve-cmd", "valrod solve --st 2 --phi 1", wall,
+                note="fresh process, median of %d (min %.3f s), CPU median %.3f s; target %.1f s"
+                % (n, min(walls), statistics.median(cpus), SOLVE_CMD_TARGET),
+                cpu=statistics.median(cpus), min_wall=min(walls))]
+
+
 # ---------------------------------------------------------------------------
 # output: table, ratios, targets
 # ---------------------------------------------------------------------------
@@ -417,6 +442,11 @@ def targets(rows: list[dict]) -> list[tuple[str, str, str]]:
         out.append(("(d) reproduce peak memory < 1 GB", "PASS" if mem < 1024 else "FAIL",
                     "%.0f MB (process tree), %.0f MB (largest process)"
                     % (d["tree_peak_mb"], d["maxrss_mb"])))
+    r = find("solve-cmd", "valrod solve")
+    if r:
+        out.append(("valrod solve --st 2 --phi 1 (whole process) < %.1f s" % SOLVE_CMD_TARGET,
+                    "PASS" if r["wall"] < SOLVE_CMD_TARGET else "FAIL",
+                    "%.3f s median wall (min %.3f s, CPU %.3f s)" % (r["wall"], r["min_wall"], r["cpu"])))
     for name in ("import valrod", "valrod --help"):
         r = find("import", name)  # "python -c pass" is shown for scale only
         if r:
@@ -483,8 +513,8 @@ def clean(o: Any) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="a,b,c,d,import",
-                    help="comma-separated subset of a,b,c,d,import (default: all)")
+    ap.add_argument("--cases", default="a,b,c,d,import,solve-cmd",
+                    help="comma-separated subset of a,b,c,d,import,solve-cmd (default: all)")
     ap.add_argument("--no-auto", dest="auto", action="store_false", help="skip AUTO-07p")
     ap.add_argument("--no-baseline", dest="baseline", action="store_false",
                     help="skip the scipy shooting baseline")
@@ -499,7 +529,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also print cProfile top 10 (tottime) of one run of b and c (jobs=1)")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
-    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import")]
+    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import", "solve-cmd")]
     if bad:
         ap.error("unknown case %r" % bad[0])
 
@@ -528,6 +558,8 @@ def main(argv: list[str] | None = None) -> int:
             rows += case_d(args)
         elif c == "import":
             rows += case_import(args)
+        elif c == "solve-cmd":
+            rows += case_solve_cmd(args)
         print("case %s done in %.1f s" % (c, time.perf_counter() - t_case), flush=True)
     print("\nall cases in %.1f s\n" % (time.perf_counter() - t0))
     print_table(rows)
