@@ -81,9 +81,9 @@ def test_bad_input_is_one_line_and_exit_code_2(args: tuple[str, ...], word: str)
 def test_no_convergence_is_exit_code_1_with_the_cause() -> None:
     # forced: a tolerance below round-off is reached neither from the planar shape nor on
     # the path, and the message names that cause
-    p = run("solve", "--st", "1.2", "--phi", "9", "--tol", "1e-30")
+    p = run("solve", "--st", "1.2", "--phi", "9", "--tol", "1e-15")
     assert p.returncode == 1
-    assert "residual" in p.stderr and "round-off" in p.stderr
+    assert "residual" in p.stderr and "loosen tol" in p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
