@@ -9,14 +9,15 @@ per point) and a ``PATH.json`` sidecar (inputs, settings, special points, stop r
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
+from . import __version__
+from .files import SIDECAR_SUFFIX, csv_lines, read_json, show, sidecar_of, write_files
 from .output import to_json
 
 COLUMNS = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size", "stable",
@@ -104,11 +105,18 @@ class Branch:
 
     # ------------------------------------------------------------------ files
     def to_csv(self, path: str | Path) -> tuple[Path, Path]:
-        """Write PATH.csv and the PATH.json sidecar; returns both paths."""
+        """Write PATH.csv and the PATH.json sidecar; returns both paths.
+
+        Both files are staged complete and fsync'ed before either replaces an earlier
+        file, the sidecar last (valrod.files.write_files): a failure (disk full, ...)
+        raises WriteError naming the file and leaves the earlier pair byte-identical.
+        """
         path = Path(path)
         width = max((u.size for u in self.unknowns), default=0)
         names = [*COLUMNS, *(c for c in self.columns if c not in COLUMNS)]
-        with path.open("w", newline="") as fh:
+        side_text = to_json(self.sidecar())
+
+        def write_rows(fh: IO[str]) -> None:
             w = csv.writer(fh)
             w.writerow([*names, *(f"u{k}" for k in range(width))])
             for i in range(len(self)):
@@ -116,8 +124,9 @@ class Branch:
                 u = self.unknowns[i]
                 row += [repr(float(v)) for v in u] + [""] * (width - u.size)
                 w.writerow(row)
-        side = path.with_suffix(".json")
-        side.write_text(to_json(self.sidecar()))
+
+        side = sidecar_of(path)
+        write_files([(path, write_rows), (side, lambda fh: fh.write(side_text))])
         return path, side
 
     def sidecar(self) -> dict[str, Any]:
@@ -127,41 +136,28 @@ class Branch:
 
     @classmethod
     def read_csv(cls, path: str | Path) -> Branch:
-        """Read a branch written by to_csv (the sidecar must be next to it)."""
+        """Read a branch written by to_csv (the sidecar must be next to it).
+
+        The pair is checked as a whole (see _read_sidecar, _read_rows, _check_pair); any
+        problem is a ValueError of one line naming the file, the line and the problem.
+        """
         path = Path(path)
-        side = path.with_suffix(".json")
-        try:
-            meta = json.loads(side.read_text())
-            with path.open(newline="") as fh:
-                rows = list(csv.reader(fh))
-        except OSError as exc:
-            raise ValueError(f"cannot read branch {path}: {exc.strerror}") from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{side} is not valid JSON: {exc.msg} (line {exc.lineno})") from None
-        if not rows or tuple(rows[0][: len(COLUMNS)]) != COLUMNS:
-            raise ValueError(f"{path} is not a valrod branch file (header must start with "
-                             f"{','.join(COLUMNS)})")
-        body = rows[1:]
-        header = rows[0]
-        first_u = next((j for j, c in enumerate(header) if c == "u0"), len(header))
-        try:
-            cols: dict[str, np.ndarray] = {}
-            for j, c in enumerate(header[:first_u]):
-                if c == "special":
-                    cols[c] = np.array([r[j] for r in body], dtype=object)
-                else:
-                    cols[c] = np.array([_parse(r[j]) for r in body], dtype=float)
-            unknowns = [np.array([float(v) for v in r[first_u:] if v != ""]) for r in body]
-        except (ValueError, IndexError):
-            raise ValueError(f"{path}: malformed row (non-numeric value or missing column)") from None
-        specials = [
-            SpecialPoint(kind=d["kind"], index=int(d["index"]), st=_f(d["st"]), phi=_f(d["phi"]),
-                         Q=_f(d["Q"]), T=_f(d["T"]), stable=d.get("stable"), status=d["status"],
-                         arclength=_f(d["arclength"]),
-                         bracket=tuple(d["bracket"]) if d.get("bracket") else None,  # type: ignore[arg-type]
-                         info={k: v for k, v in d.items() if k not in _SP_KEYS})
-            for d in meta.get("special_points", [])
-        ]
+        side = sidecar_of(path)
+        if path.suffix.lower() == SIDECAR_SUFFIX:
+            raise ValueError(f"{path} is a sidecar; give the branch CSV beside it "
+                             f"({path.with_suffix('.csv').name})")
+        if path.is_dir():
+            raise ValueError(f"{path} is a directory, not a branch CSV")
+        if not path.exists() and not side.exists():
+            raise ValueError(f"cannot read branch {path}: no such file")
+        if not side.exists():
+            raise ValueError(f"{path}: its sidecar {side} is missing (a branch is written as "
+                             f"PATH.csv with PATH.json beside it)")
+        if not path.exists():
+            raise ValueError(f"{path} is missing (its sidecar {side} is there)")
+        meta = _read_sidecar(side)
+        cols, unknowns = _read_rows(path, side, meta["points"])
+        specials = _check_pair(path, side, meta, cols)
         extra = {k: v for k, v in meta.items() if k not in ("parameter", "alpha", "points", "special_points")}
         return cls(parameter=meta["parameter"], alpha=float(meta["alpha"]), columns=cols,
                    unknowns=unknowns, special_points=specials, meta=extra)
@@ -184,3 +180,254 @@ def _cell(v: Any) -> str:
 
 def _parse(v: str) -> float:
     return math.nan if v == "" else float(v)
+
+
+# ------------------------------------------------------------------ reading, checked
+_FINITE = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size", "segments")
+_FLAGS = ("stable", "stable_fold_rule")  # 1, 0 or empty (unknown)
+_KINDS = {"fold", "branch_point", "Q_max", "Q_min", "T_max", "T_min", "planar", "endpoint"}
+_STUDY_PARAMETER = {"twist": "phi", "slacken": "st", "clamped_rod": "st"}
+MAX_SEGMENTS = 256
+
+
+def unknowns_for(segments: int) -> int:
+    """Shooting unknowns of a row with this many segments: 6 + 13 (segments - 1)."""
+    return 6 + 13 * (segments - 1)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _major(version: str) -> int:
+    head = version.split(".")[0]
+    if not head.isdigit():
+        raise ValueError(version)
+    return int(head)
+
+
+def _read_sidecar(side: Path) -> dict[str, Any]:
+    """The sidecar as a dict with the required keys and types, or ValueError."""
+    meta = read_json(side)
+    bad = f"{side}: not a valrod branch sidecar:"
+    if not isinstance(meta, dict):
+        raise ValueError(f"{bad} a JSON object is expected, found {type(meta).__name__}")
+    for key in ("parameter", "alpha", "points", "special_points"):
+        if key not in meta:
+            raise ValueError(f"{bad} key {key!r} is missing")
+    if meta["parameter"] not in ("phi", "st"):
+        raise ValueError(f"{side}: parameter must be 'phi' or 'st', not {show(meta['parameter'])}")
+    a = meta["alpha"]
+    if not (_is_num(a) and math.isfinite(a) and a > 0):
+        raise ValueError(f"{side}: alpha must be a positive number, not {show(a)}")
+    n = meta["points"]
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 0):
+        raise ValueError(f"{side}: points must be a whole number >= 0, not {show(n)}")
+    if not isinstance(meta["special_points"], list):
+        raise ValueError(f"{side}: special_points must be a list, not {show(meta['special_points'])}")
+    for key, typ in (("study", str), ("valrod_version", str), ("inputs", dict), ("complete", bool),
+                     ("stop", list)):
+        if key in meta and not isinstance(meta[key], typ):
+            raise ValueError(f"{side}: {key} must be a {typ.__name__}, not {show(meta[key])}")
+    if "valrod_version" in meta:
+        try:
+            theirs = _major(meta["valrod_version"])
+        except ValueError:
+            raise ValueError(f"{side}: valrod_version {show(meta['valrod_version'])} is not a "
+                             "version number") from None
+        if theirs > _major(__version__):
+            raise ValueError(f"{side}: written by valrod {meta['valrod_version']}, a newer major version "
+                             f"than this valrod {__version__}; upgrade valrod to read it")
+    study = meta.get("study")
+    if study in _STUDY_PARAMETER and meta["parameter"] != _STUDY_PARAMETER[study]:
+        raise ValueError(f"{side}: a {study} path is continued in {_STUDY_PARAMETER[study]}, "
+                         f"not {meta['parameter']}")
+    inputs = meta.get("inputs", {})
+    if "alpha" in inputs and inputs["alpha"] != a:
+        raise ValueError(f"{side}: alpha = {show(a)} but inputs.alpha = {show(inputs['alpha'])}")
+    for k, sp in enumerate(meta["special_points"]):
+        _check_special(side, k, sp, n)
+    return meta
+
+
+def _check_special(side: Path, k: int, sp: Any, points: int) -> None:
+    where = f"{side}: special point {k}"
+    if not isinstance(sp, dict):
+        raise ValueError(f"{where} must be an object, not {show(sp)}")
+    for key in ("kind", "index", "status"):
+        if key not in sp:
+            raise ValueError(f"{where} has no {key!r}")
+    if sp["kind"] not in _KINDS:
+        raise ValueError(f"{where}: unknown kind {show(sp['kind'])}")
+    where += f" ({sp['kind']})"
+    i = sp["index"]
+    if not (isinstance(i, int) and not isinstance(i, bool)):
+        raise ValueError(f"{where}: index must be a whole number, not {show(i)}")
+    if not 0 <= i < points:
+        raise ValueError(f"{where}: index {i} is out of range 0..{points - 1} (points = {points})")
+    for key in ("st", "phi", "Q", "T", "arclength"):
+        v = sp.get(key)
+        if v is not None and not _is_num(v):
+            raise ValueError(f"{where}: {key} must be a number or null, not {show(v)}")
+    if sp.get("stable") not in (True, False, None):
+        raise ValueError(f"{where}: stable must be true, false or null, not {show(sp.get('stable'))}")
+    if sp["status"] not in ("converged", "bracketed"):
+        raise ValueError(f"{where}: status must be 'converged' or 'bracketed', not {show(sp['status'])}")
+    b = sp.get("bracket")
+    if b is not None and not (isinstance(b, list) and len(b) == 2 and all(_is_num(x) for x in b)):
+        raise ValueError(f"{where}: bracket must be null or two numbers, not {show(b)}")
+
+
+def _read_rows(path: Path, side: Path, points: int) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
+    """Columns and unknowns of the CSV, streamed row by row, each row checked."""
+    from array import array
+
+    try:
+        fh = path.open(encoding="utf-8", newline="")
+    except OSError as exc:
+        raise ValueError(f"cannot read branch {path}: {exc.strerror}") from None
+    with fh:
+        reader = csv.reader(csv_lines(fh, path))
+        try:
+            try:
+                header = next(reader)
+            except StopIteration:
+                raise ValueError(f"{path} line 1: empty file, not a valrod branch file") from None
+            names, width = _check_header(path, header)
+            store = {c: array("d") for c in names if c != "special"}
+            special: list[str] = []
+            unknowns: list[np.ndarray] = []
+            for fields in reader:
+                line = reader.line_num
+                if len(unknowns) == points:
+                    raise ValueError(f"{path} line {line}: more rows than the {points} points of {side.name}")
+                if len(fields) != len(header):
+                    raise ValueError(f"{path} line {line}: {len(fields)} fields, the header has "
+                                     f"{len(header)}")
+                row = _parse_row(path, line, names, fields)
+                for c, v in row.items():
+                    store[c].append(v)
+                special.append(fields[names.index("special")])
+                unknowns.append(_parse_unknowns(path, line, fields[len(names):], int(row["segments"]), width))
+        except csv.Error as exc:
+            raise ValueError(f"{path} line {reader.line_num}: {exc}") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"{path}: not UTF-8 text, not a valrod branch file") from None
+    if len(unknowns) < points:
+        raise ValueError(f"{path} line {reader.line_num + 1}: the file ends after {len(unknowns)} rows, "
+                         f"{side.name} says points = {points} (cut short?)")
+    cols: dict[str, np.ndarray] = {}
+    for c in names:
+        cols[c] = np.array(special, dtype=object) if c == "special" else np.frombuffer(store.pop(c), float)
+    return cols, unknowns
+
+
+def _check_header(path: Path, header: list[str]) -> tuple[list[str], int]:
+    if tuple(header[: len(COLUMNS)]) != COLUMNS:
+        raise ValueError(f"{path} line 1: not a valrod branch file (header must start with "
+                         f"{','.join(COLUMNS)})")
+    first_u = next((j for j, c in enumerate(header) if c == "u0"), len(header))
+    names = header[:first_u]
+    if len(set(names)) != len(names):
+        dup = next(c for c in names if names.count(c) > 1)
+        raise ValueError(f"{path} line 1: column {show(dup)} appears twice")
+    for c in names:
+        if not c or (c[:1] == "u" and c[1:].isdigit()):
+            raise ValueError(f"{path} line 1: column {show(c)} is out of place")
+    width = len(header) - first_u
+    for k, c in enumerate(header[first_u:]):
+        if c != f"u{k}":
+            raise ValueError(f"{path} line 1: column {first_u + k + 1} is {show(c)}, expected u{k}")
+    return names, width
+
+
+def _parse_row(path: Path, line: int, names: list[str], fields: list[str]) -> dict[str, float]:
+    row: dict[str, float] = {}
+    for c, v in zip(names, fields):
+        if c == "special":
+            if v and v not in _KINDS:
+                raise ValueError(f"{path} line {line}: special is {show(v)}, not a kind of special point")
+            continue
+        try:
+            x = math.nan if v == "" else float(v)
+        except ValueError:
+            raise ValueError(f"{path} line {line}: {c} = {show(v)} is not a number") from None
+        if c in _FINITE and not math.isfinite(x):
+            raise ValueError(f"{path} line {line}: {c} = {show(v)} must be a finite number")
+        if c in _FLAGS and not (math.isnan(x) or x in (0.0, 1.0)):
+            raise ValueError(f"{path} line {line}: {c} = {show(v)} must be 1, 0 or empty")
+        row[c] = x
+    seg = row["segments"]
+    if seg != int(seg) or not 1 <= seg <= MAX_SEGMENTS:
+        raise ValueError(f"{path} line {line}: segments = {show(fields[names.index('segments')])} "
+                         f"must be a whole number in 1..{MAX_SEGMENTS}")
+    if row["iterations"] != int(row["iterations"]) or row["iterations"] < 0:
+        raise ValueError(f"{path} line {line}: iterations must be a whole number >= 0")
+    return row
+
+
+def _parse_unknowns(path: Path, line: int, fields: list[str], segments: int, width: int) -> np.ndarray:
+    n = unknowns_for(segments)
+    if n > width:
+        raise ValueError(f"{path} line {line}: {segments} segments need {n} unknowns, the header has "
+                         f"u0..u{width - 1}")
+    if any(fields[n:]):
+        raise ValueError(f"{path} line {line}: more than the {n} unknowns of {segments} segments")
+    try:
+        u = np.array([float(v) for v in fields[:n]], dtype=float)
+    except ValueError:
+        k = next(k for k, v in enumerate(fields[:n]) if not _parses(v))
+        what = "missing" if fields[k] == "" else f"{show(fields[k])} is not a number"
+        raise ValueError(f"{path} line {line}: unknown u{k} {what} ({segments} segments need {n})") from None
+    if not np.isfinite(u).all():
+        k = int(np.flatnonzero(~np.isfinite(u))[0])
+        raise ValueError(f"{path} line {line}: unknown u{k} = {fields[k]} must be finite")
+    return u
+
+
+def _parses(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True
+
+
+def _same(a: Any, b: float) -> bool:
+    if a is None:
+        return math.isnan(b)
+    return bool(a == b or abs(a - b) <= 1e-9 * max(1.0, abs(b)))
+
+
+def _check_pair(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np.ndarray]
+                ) -> list[SpecialPoint]:
+    """CSV and sidecar describe the same path; returns the special points."""
+    fixed = "st" if meta["parameter"] == "phi" else "phi"
+    col = cols[fixed]
+    if col.size:
+        off = np.flatnonzero(col != col[0])
+        if off.size:
+            i = int(off[0])
+            raise ValueError(f"{path} line {i + 2}: {fixed} = {float(col[i])!r} differs from {fixed} = "
+                             f"{float(col[0])!r} "
+                             f"of line 2; a path in {meta['parameter']} ({side.name}) keeps {fixed} fixed")
+        given = meta.get("inputs", {}).get(fixed)
+        if _is_num(given) and not _same(given, float(col[0])):
+            raise ValueError(f"{path} line 2: {fixed} = {float(col[0])!r}, but {side.name} has "
+                             f"inputs.{fixed} = {show(given)}")
+    specials = []
+    for k, d in enumerate(meta["special_points"]):
+        i = d["index"]
+        if cols["special"][i] != d["kind"]:
+            raise ValueError(f"{path} line {i + 2}: row {i} is marked {show(cols['special'][i])}, but "
+                             f"{side.name} has special point {k} ({d['kind']}) there")
+        for key in ("st", "phi", "Q", "T", "arclength"):
+            if not _same(d.get(key), float(cols[key][i])):
+                raise ValueError(f"{path} line {i + 2}: {key} = {float(cols[key][i])!r}, but {side.name} "
+                                 f"has {key} = {show(d.get(key))} for special point {k} ({d['kind']})")
+        specials.append(SpecialPoint(
+            kind=d["kind"], index=i, st=_f(d.get("st")), phi=_f(d.get("phi")), Q=_f(d.get("Q")),
+            T=_f(d.get("T")), stable=d.get("stable"), status=d["status"], arclength=_f(d.get("arclength")),
+            bracket=(float(d["bracket"][0]), float(d["bracket"][1])) if d.get("bracket") else None,
+            info={k2: v for k2, v in d.items() if k2 not in _SP_KEYS}))
+    return specials

@@ -26,37 +26,86 @@ def shape_table(s: np.ndarray, states: np.ndarray) -> np.ndarray:
 
 
 def write_shape_csv(path: str | Path, s: np.ndarray, states: np.ndarray) -> Path:
-    """Write a shape as CSV with a header row; returns the path."""
+    """Write a shape as CSV with a header row, atomically (valrod.files); returns the path."""
+    from .files import write_files
+
     path = Path(path)
     table = shape_table(s, states)
-    with path.open("w", newline="") as fh:
+
+    def rows(fh: Any) -> None:
         w = csv.writer(fh)
         w.writerow(SHAPE_COLUMNS)
         for row in table:
             w.writerow([_fmt(v) for v in row])
+
+    write_files([(path, rows)])
     return path
 
 
 def read_shape_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a shape CSV written by write_shape_csv: (s, states (n, 13))."""
+    """Read a shape CSV written by write_shape_csv: (s, states (n, 13)).
+
+    Checked line by line: the header, 14 finite numbers per row, s non-decreasing, unit
+    quaternions, at least one row, complete last line; ValueError naming file and line.
+    """
+    from array import array
+
+    from .files import csv_lines, show
+
     path = Path(path)
     try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
+        fh = path.open(encoding="utf-8", newline="")
     except OSError as exc:
         raise ValueError(f"cannot read shape file {path}: {exc.strerror}") from None
-    if not rows or tuple(rows[0]) != SHAPE_COLUMNS:
-        raise ValueError(f"{path} is not a valrod shape file: expected header {','.join(SHAPE_COLUMNS)}")
-    try:
-        table = np.array([[float(v) for v in r] for r in rows[1:]], dtype=float)
-    except ValueError:
-        raise ValueError(f"{path}: non-numeric entry in the shape table") from None
-    if table.ndim != 2 or table.shape[1] != len(SHAPE_COLUMNS):
-        raise ValueError(f"{path}: every row must have {len(SHAPE_COLUMNS)} columns")
+    values = array("d")
+    with fh:
+        reader = csv.reader(csv_lines(fh, path))
+        try:
+            header = next(reader, None)
+            if header is None or tuple(header) != SHAPE_COLUMNS:
+                raise ValueError(f"{path} line 1: not a valrod shape file: expected header "
+                                 f"{','.join(SHAPE_COLUMNS)}")
+            last_s = -math.inf
+            for fields in reader:
+                line = reader.line_num
+                if len(fields) != len(SHAPE_COLUMNS):
+                    raise ValueError(f"{path} line {line}: {len(fields)} fields, every row must have "
+                                     f"{len(SHAPE_COLUMNS)}")
+                try:
+                    row = [float(v) for v in fields]
+                except ValueError:
+                    j = next(j for j, v in enumerate(fields) if not _parses(v))
+                    raise ValueError(f"{path} line {line}: {SHAPE_COLUMNS[j]} = {show(fields[j])} is not "
+                                     "a number") from None
+                bad = [c for c, v in zip(SHAPE_COLUMNS, row) if not math.isfinite(v)]
+                if bad:
+                    raise ValueError(f"{path} line {line}: {bad[0]} must be a finite number")
+                if row[0] < last_s:
+                    raise ValueError(f"{path} line {line}: s = {row[0]!r} decreases (previous {last_s!r})")
+                last_s = row[0]
+                qn = math.sqrt(sum(v * v for v in row[4:8]))
+                if abs(qn - 1.0) > 1e-6:
+                    raise ValueError(f"{path} line {line}: |q| = {qn:.9g}, the quaternion must be a unit one")
+                values.extend(row)
+        except csv.Error as exc:
+            raise ValueError(f"{path} line {reader.line_num}: {exc}") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"{path}: not UTF-8 text, not a valrod shape file") from None
+    if not values:
+        raise ValueError(f"{path} line 2: no rows after the header")
+    table = np.frombuffer(values, dtype=float).reshape(-1, len(SHAPE_COLUMNS))
     states = np.empty((table.shape[0], 13))
     for j, c in enumerate(SHAPE_COLUMNS[1:], start=1):
         states[:, _STATE_INDEX[c]] = table[:, j]
-    return table[:, 0], states
+    return table[:, 0].copy(), states
+
+
+def _parses(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True
 
 
 def _fmt(v: float) -> str:

@@ -1,0 +1,231 @@
+"""Files that are written whole or not at all, and read line by line with limits.
+
+Every writer in valrod goes through :func:`write_files`: each file is written to a
+temporary file in the target's directory, flushed and fsync'ed, and only then moved onto
+the target with ``os.replace`` (which replaces a symlink at the target, never the file it
+points to). Several files (a branch CSV and its JSON sidecar) are staged together and
+replaced in order, so a failure while writing any of them leaves every earlier file
+byte-identical and no temporary file behind. A failure raises :class:`WriteError`, whose
+message names the file that could not be written.
+
+Readers use :func:`csv_lines` (lines of bounded length, a last line without its line end
+is reported as cut off) and :func:`read_json` (bounded size, one-line errors).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import stat
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+SIDECAR_SUFFIX = ".json"
+MAX_LINE = 1 << 20  # characters per CSV line; a branch row of 256 segments is ~85 000
+MAX_JSON = 64 << 20  # bytes of a sidecar
+
+
+class WriteError(OSError):
+    """A file could not be written; whatever was at that path before is unchanged."""
+
+    def __str__(self) -> str:
+        return f"cannot write {self.filename}: {self.strerror}"
+
+
+def sidecar_of(csv_path: str | Path) -> Path:
+    """The JSON sidecar written beside a branch CSV: PATH.csv -> PATH.json."""
+    p = Path(csv_path)
+    return p.with_suffix(SIDECAR_SUFFIX) if p.suffix else p.with_name(p.name + SIDECAR_SUFFIX)
+
+
+Writer = Callable[[IO[Any]], Any]
+
+
+def write_files(items: Sequence[tuple[str | Path, Writer]], binary: bool = False) -> list[Path]:
+    """Write each (path, writer) atomically, all staged before any is replaced, in order.
+
+    writer(fh) writes the content to an open file (text, utf-8, newline="" unless binary).
+    On failure: WriteError naming the path, no file replaced (unless the failure is in
+    the final renames, then the files before it are new and the rest unchanged), and no
+    temporary file left.
+    """
+    paths = [Path(p) for p, _ in items]
+    staged: list[str] = []
+    try:
+        for path, (_, writer) in zip(paths, items):
+            staged.append(_stage(path, writer, binary))
+        for i, (path, tmp) in enumerate(zip(paths, staged)):
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise WriteError(exc.errno, exc.strerror, str(path)) from None
+            staged[i] = ""
+    finally:
+        for tmp in staged:
+            if tmp:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+    for d in {p.parent for p in paths}:
+        _fsync_dir(d)
+    return paths
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write text to path atomically (see write_files)."""
+    return write_files([(path, lambda fh: fh.write(text))])[0]
+
+
+def _open_tmp(fd: int, binary: bool) -> IO[Any]:
+    if binary:
+        return os.fdopen(fd, "wb")
+    return os.fdopen(fd, "w", encoding="utf-8", newline="")
+
+
+def _stage(path: Path, writer: Writer, binary: bool) -> str:
+    """Write a complete, fsync'ed temporary file beside path; return its name."""
+    tmp = ""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            os.fchmod(fd, _mode_for(path))
+            fh = _open_tmp(fd, binary)
+        except BaseException:
+            os.close(fd)
+            raise
+        with fh:
+            writer(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        if tmp:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise WriteError(exc.errno, exc.strerror or str(exc), str(path)) from None
+    except BaseException:
+        if tmp:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+    return tmp
+
+
+def _mode_for(path: Path) -> int:
+    """The mode of the regular file being replaced, else 0o666 less the umask."""
+    try:
+        st = os.lstat(path)
+        if stat.S_ISREG(st.st_mode):
+            return stat.S_IMODE(st.st_mode)
+    except OSError:
+        pass
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def _fsync_dir(d: Path) -> None:
+    try:
+        fd = os.open(d, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# ------------------------------------------------------------------ output paths
+def check_output(path: str, default_name: str, sidecar: bool) -> Path:
+    """Resolve an --out/--shape path by valrod's rules, or raise ValueError (bad input).
+
+    The path names the CSV (its sidecar, if any, is PATH.json beside it); a path ending
+    in "/" or naming an existing directory is a directory and gets ``default_name``
+    (created if missing); ".json" and empty paths are refused, and so are targets that
+    exist but are neither regular files nor symlinks (devices, fifos, sockets), and
+    directories that cannot be written.
+    """
+    if not path.strip():
+        raise ValueError("the output path is empty")
+    p = Path(path)
+    if path.endswith(("/", os.sep)) or p.is_dir():
+        p = p / default_name
+    if p.suffix.lower() == SIDECAR_SUFFIX:
+        what = f"the sidecar is written beside it as {p.name}" if sidecar else "shape files are CSV"
+        raise ValueError(f"{path}: name the CSV file, not .json ({what})")
+    targets = [p, sidecar_of(p)] if sidecar else [p]
+    for t in targets:
+        try:
+            st = os.lstat(t)
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise ValueError(f"cannot use {t}: {exc.strerror}") from None
+        if stat.S_ISDIR(st.st_mode):
+            raise ValueError(f"{t} is a directory")
+        if stat.S_ISLNK(st.st_mode):
+            with contextlib.suppress(OSError):
+                st = os.stat(t)  # a link is replaced, but one to a device is a mistake
+        if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
+            raise ValueError(f"{t} is a device or special file, not a file valrod can replace")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        if parent.is_symlink():  # dangling link
+            raise ValueError(f"{parent} is a broken symlink")
+        parent = parent.parent
+    if parent.resolve() == Path("/dev"):
+        raise ValueError(f"{p} is in /dev: device files are not output files")
+    if not parent.is_dir():
+        raise ValueError(f"{parent} is not a directory")
+    if parent != p.parent and not path.endswith(("/", os.sep)):
+        raise ValueError(f"directory {p.parent} does not exist (a path ending in / is created)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write in directory {parent}: permission denied")
+    return p
+
+
+# ------------------------------------------------------------------ reading
+def csv_lines(fh: IO[str], path: Path) -> Iterator[str]:
+    """Lines of a text file of at most MAX_LINE characters, each with its line end;
+    ValueError naming the line for a longer line or a last line without line end."""
+    n = 0
+    while True:
+        line = fh.readline(MAX_LINE + 1)
+        if not line:
+            return
+        n += 1
+        if not line.endswith("\n"):
+            if len(line) > MAX_LINE:
+                raise ValueError(f"{path} line {n}: longer than {MAX_LINE} characters")
+            raise ValueError(f"{path} line {n}: cut off (the last line has no line end)")
+        yield line
+
+
+def read_json(path: Path) -> Any:
+    """The JSON value in path; ValueError (one line, naming the file) if it is not JSON."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_JSON:
+            raise ValueError(f"{path}: {size} bytes is too large for a valrod sidecar")
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"cannot read {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not valid JSON: not UTF-8 text") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not valid JSON: {exc.msg} (line {exc.lineno})") from None
+    except RecursionError:
+        raise ValueError(f"{path} is not valid JSON: nested too deeply") from None
+
+
+def show(value: Any, width: int = 40) -> str:
+    """repr of a value for an error line, cut to width characters."""
+    r = repr(value)
+    if len(r) <= width:
+        return r
+    return r[: width - 4] + "..." + (r[0] if r[0] in "'\"" else "")
