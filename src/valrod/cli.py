@@ -7,7 +7,10 @@ input, 1 for a computation that did not converge.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
+from pathlib import Path
 from typing import Any
 
 import click
@@ -36,12 +39,80 @@ class _OneLineErrors(click.Group):
         except click.exceptions.Abort:
             click.echo("valrod: aborted", err=True)
             sys.exit(130)
+        except OSError as exc:  # --help or --version into a full disk (commands: invoke)
+            if not _stdout_failure(exc):
+                raise
+            _fail_stdout(exc)
         sys.exit(rv if isinstance(rv, int) else EXIT_OK)
+
+    def invoke(self, ctx: click.Context) -> Any:
+        """Run the command; a failure to write standard output (a full disk behind
+        ``> FILE``, a closed pipe as in ``| head``) is one line on stderr and exit 1."""
+        try:
+            rv = super().invoke(ctx)
+        except OSError as exc:
+            if not _stdout_failure(exc):
+                raise
+            _fail_stdout(exc)
+        try:
+            sys.stdout.flush()
+        except OSError as exc:
+            _fail_stdout(exc)
+        return rv
+
+
+def _stdout_failure(exc: OSError) -> bool:
+    """True if exc was raised writing the output (a broken pipe, or inside click.echo)."""
+    if isinstance(exc, BrokenPipeError):
+        return True
+    tb = exc.__traceback__
+    while tb is not None:
+        code = tb.tb_frame.f_code
+        if code.co_name == "echo" and "click" in code.co_filename:
+            return True
+        tb = tb.tb_next
+    return False
+
+
+def _fail_stdout(exc: OSError) -> None:
+    _quiet_stdout()
+    with contextlib.suppress(OSError):
+        click.echo(f"valrod: error: cannot write to standard output: {exc.strerror or exc}", err=True)
+    sys.exit(EXIT_FAILED)
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's last flush cannot fail again."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
 
 
 def _fail_usage(command: str, message: str) -> None:
     click.echo(f"valrod {command}: error: {message}", err=True)
     sys.exit(EXIT_USAGE)
+
+
+_OUT_HELP = ("Write the path to this CSV file (one row per point) and its sidecar beside it with "
+             ".json (inputs, settings, special points). A directory (existing, or a path ending "
+             "in /) gets branch.csv and branch.json. Not .json, not a device; checked before "
+             "computing; files are replaced whole or not at all.")
+
+
+def _out_path(command: str, out: str | None, default_name: str = "branch.csv", sidecar: bool = True
+              ) -> str | None:
+    """--out / --shape by valrod's rules (valrod.files.check_output), before any computation;
+    bad input is one error line and exit 2."""
+    if out is None:
+        return None
+    from .files import check_output
+
+    try:
+        return str(check_output(out, default_name, sidecar))
+    except ValueError as exc:
+        _fail_usage(command, f"--{'out' if sidecar else 'shape'}: {exc}")
+        raise AssertionError("unreachable") from None
 
 
 @click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
@@ -66,8 +137,10 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 @click.option("--phi", type=float, default=0.0, show_default=True, help="Twist angle of the sleeve (rad).")
 @click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ (> 0).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
-@click.option("--shape", "shape_path", type=click.Path(dir_okay=False, writable=True),
-              help="Write the shape (s, x, y, z, q0..q3, F1..F3, M1..M3) to this CSV file.")
+@click.option("--shape", "shape_path", type=str, default=None,
+              help="Write the shape (s, x, y, z, q0..q3, F1..F3, M1..M3) to this CSV file (a "
+                   "directory, existing or ending in /, gets shape.csv; not .json, not a device; "
+                   "checked before solving; replaced whole or not at all).")
 @click.option("--points", type=click.IntRange(2, 1_000_000), default=201, show_default=True,
               help="Number of points along the rod in --shape.")
 @click.option("--segments", type=click.IntRange(1, 256), default=None,
@@ -95,6 +168,7 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     from . import output
     from .solver import solve as solve_equilibrium
 
+    shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
     try:
         options = _solver_options(segments, tol, rtol, max_iter)
         if list_all:
@@ -125,9 +199,11 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     if eq.success and shape_path:
         shape = eq.shape(points)
         try:
+            Path(shape_path).parent.mkdir(parents=True, exist_ok=True)
             output.write_shape_csv(shape_path, shape.s, shape.states)
-        except OSError as exc:
-            _fail_usage("solve", f"cannot write {shape_path}: {exc.strerror}")
+        except OSError as exc:  # the disk, not the input: exit 1, earlier file unchanged
+            click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
+            return EXIT_FAILED
     if as_json:
         click.echo(output.to_json(eq.to_dict()))
     elif eq.success:
@@ -226,10 +302,11 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float) -> i
 
     if out:
         try:
+            Path(out).parent.mkdir(parents=True, exist_ok=True)
             csv_path, side = br.to_csv(out)
-        except OSError as exc:
-            click.echo(f"valrod: error: cannot write {out}: {exc.strerror}", err=True)
-            return EXIT_USAGE
+        except OSError as exc:  # the disk, not the input: exit 1, earlier files unchanged
+            click.echo(f"valrod: error: {_write_error(exc, out)}", err=True)
+            return EXIT_FAILED
     if as_json:
         click.echo(output.to_json(br.sidecar()))
     else:
@@ -244,6 +321,11 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float) -> i
                    + (f" in {out}" if out else ""), err=True)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _write_error(exc: OSError, path: str) -> str:
+    """'cannot write FILE: reason', naming the file that failed (a sidecar, a directory)."""
+    return f"cannot write {exc.filename or path}: {exc.strerror or exc}"
 
 
 def _branch_summary(br: Any) -> str:
@@ -274,13 +356,14 @@ _FLOAT = click.FLOAT
               help="Follow the path until it returns to the planar state here (phi > 0 side).")
 @click.option("--phi-limit", type=float, default=None,
               help="Hard stop |phi| (default: the window plus 8 pi).")
-@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--out", type=str, default=None, help=_OUT_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
 @click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True)
 @click.option("--step", type=float, default=0.05, show_default=True, help="Initial arclength step.")
 def twist(st: float, alpha: float, phi_min: float, phi_max: float, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float) -> int:
     """Slackening-twist path: twist the planar buckled rod at fixed st, both directions."""
+    out = _out_path("twist", out)
     from .studies import twist_path
 
     return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
@@ -298,13 +381,14 @@ def twist(st: float, alpha: float, phi_min: float, phi_max: float, phi_limit: fl
               help="Stop when the path returns below this st (upper branch after a fold).")
 @click.option("--max-force", type=float, default=600.0, show_default=True,
               help="Stop when |F| exceeds this (tight loops).")
-@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--out", type=str, default=None, help=_OUT_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
 @click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True)
 @click.option("--step", type=float, default=0.05, show_default=True, help="Initial arclength step.")
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
             out: str | None, as_json: bool, max_points: int, step: float) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
+    out = _out_path("slacken", out)
     from .studies import slacken_path
 
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
@@ -313,14 +397,15 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
 
 
 @main.command()
-@click.argument("branch_file", type=click.Path(exists=True, dir_okay=False))
+@click.argument("branch_file", type=str)
 @click.option("--row", type=int, default=None, help="Row of the branch point (default: the first one).")
 @click.option("--direction", type=click.Choice(["1", "-1"]), default="1", show_default=True,
               help="Which way to leave the branch point on the new branch.")
-@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--out", type=str, default=None, help=_OUT_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
 def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool) -> int:
     """Switch onto the other branch at a branch point of a written path (e.g. B1 at st = 3)."""
+    out = _out_path("switch", out)
     import time
 
     from .branch import Branch
@@ -334,6 +419,13 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
             if not rows:
                 raise ValueError(f"{branch_file} has no branch point")
             row = rows[0]
+        elif not 0 <= row < len(br):
+            raise ValueError(f"--row {row} is out of range: {branch_file} has rows 0..{len(br) - 1}"
+                             f" (branch points at rows {', '.join(map(str, rows)) or 'none'})")
+        elif row not in rows:
+            raise ValueError(f"--row {row} of {branch_file} is not a branch point (it is "
+                             f"{br['special'][row] or 'a regular point'}); branch points at rows "
+                             f"{', '.join(map(str, rows)) or 'none'}")
         new = branch_from_point(br, row, int(direction))
     except ValueError as exc:
         _fail_usage("switch", str(exc))
@@ -389,10 +481,11 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
               help="Largest rod length / span (end-shortening 1 - 1/st).")
 @click.option("--phi", type=float, default=0.0, show_default=True, help="Twist angle held fixed.")
 @click.option("--alpha", type=float, default=1.0, show_default=True)
-@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
+@click.option("--out", type=str, default=None, help=_OUT_HELP)
 @click.option("--json", "as_json", is_flag=True)
 def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool) -> int:
     """Fixed-length clamped rod with end-shortening controlled (the paper's Fig. 1 comparison)."""
+    out = _out_path("clamped", out)
     import time
 
     import numpy as np
