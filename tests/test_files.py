@@ -562,3 +562,15 @@ def test_broken_shape_files_are_one_error_line(shape: Path, edit: Any, word: str
 def test_shape_round_trip(shape: Path) -> None:
     s, states = read_shape_csv(shape)
     assert s.size == 11 and states[-1, 10] == 2.0 and s.flags.writeable
+
+
+def test_reproduce_writers_are_atomic_too(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from valrod import reproduce
+
+    path = tmp_path / "table2.csv"
+    reproduce._write_table(path, [{"st": 2.0, "Q_cr": 1.5}], ("st", "Q_cr"))
+    before = _snapshot(tmp_path)
+    _Disk(monkeypatch, 1, after=10)
+    with pytest.raises(WriteError, match="table2.csv: No space"):
+        reproduce._write_table(path, [{"st": 3.0, "Q_cr": 2.5}] * 10, ("st", "Q_cr"))
+    assert _snapshot(tmp_path) == before

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ import numpy as np
 from . import __version__
 from .branch import Branch
 from .continuation import ContinuationOptions
+from .files import write_files, write_text
 
 PI = math.pi
 FIG4A_ST = (1.25, 1.5, 2.0, 2.5)
@@ -311,7 +313,7 @@ def _draw_table2(data: dict[str, Any], out: Path) -> dict[str, Any]:
           "| --- |" + " --- |" * len(rows),
           "| Q_cr | " + " | ".join(f"{r['Q_cr']:.4f}" for r in rows) + " |",
           "| T_max | " + " | ".join(f"{r['T_max']:.4f}" for r in rows) + " |"]
-    (out / "table2.md").write_text("\n".join(md) + "\n")
+    write_text(out / "table2.md", "\n".join(md) + "\n")
     return {f"st={r['st']:g}": {"Q_cr": r["Q_cr"], "T_max": r["T_max"]} for r in rows}
 
 
@@ -321,29 +323,33 @@ def _save(fig: Any, out: Path, name: str) -> None:
 
     fig.tight_layout()
     for ext in ("png", "svg"):
-        fig.savefig(out / f"{name}.{ext}", dpi=130)
+        write_files([(out / f"{name}.{ext}", partial(fig.savefig, format=ext, dpi=130))], binary=True)
     plt.close(fig)
 
 
 def _write_table(path: Path, rows: list[dict[str, Any]], cols: Sequence[str]) -> None:
     import csv
 
-    with path.open("w", newline="") as fh:
+    def write(fh: Any) -> None:
         w = csv.writer(fh)
         w.writerow(cols)
         for r in rows:
             w.writerow([repr(float(r[c])) for c in cols])
 
+    write_files([(path, write)])
+
 
 def _write_rows(path: Path, br: Branch, rows: list[int], titles: list[str]) -> None:
     import csv
 
-    with path.open("w", newline="") as fh:
+    def write(fh: Any) -> None:
         w = csv.writer(fh)
         w.writerow(("title", "row", "st", "phi", "Q", "T", "stable"))
         for t, i in zip(titles, rows):
             w.writerow((t, i, repr(float(br["st"][i])), repr(float(br["phi"][i])), repr(float(br["Q"][i])),
                         repr(float(br["T"][i])), br.stable[i]))
+
+    write_files([(path, write)])
 
 
 def _store(out: Path, name: str, value: Any) -> None:
@@ -352,7 +358,7 @@ def _store(out: Path, name: str, value: Any) -> None:
     if isinstance(value, Branch):
         value.to_csv(out / "data" / f"{name}.csv")
     else:
-        (out / "data" / f"{name}.json").write_text(to_json(value))
+        write_text(out / "data" / f"{name}.json", to_json(value))
 
 
 @dataclass
@@ -410,9 +416,9 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
     numbers = {}
     for f in chosen:
         numbers[f] = figs[f].draw(data, out)
-        (out / "data" / f"numbers_{f}.json").write_text(to_json(numbers[f]))
+        write_text(out / "data" / f"numbers_{f}.json", to_json(numbers[f]))
     for n in needed:
-        (out / "data" / f"seconds_{n}.json").write_text(to_json(seconds[n]))
+        write_text(out / "data" / f"seconds_{n}.json", to_json(seconds[n]))
     total = time.perf_counter() - t0
     result = Result(out, chosen, [], total, seconds, numbers)
     write_report(result, figs)
@@ -458,8 +464,8 @@ def write_report(res: Result, figs: dict[str, Figure]) -> None:
     lines += ["## Datasets", "", "| dataset | seconds |", "| --- | --- |"]
     lines += [f"| {k} | {v:.2f} |" for k, v in sorted(seconds.items())]
     md = "\n".join(lines) + "\n"
-    (res.out / "report.md").write_text(md)
-    (res.out / "report.html").write_text(_html(md))
+    write_text(res.out / "report.md", md)
+    write_text(res.out / "report.html", _html(md))
 
 
 def _round(obj: Any) -> Any:
