@@ -21,8 +21,22 @@ class _OneLineErrors(click.Group):
     """A click group whose usage errors are a single line, never a traceback."""
 
     def main(self, args: Any = None, prog_name: str | None = None, **extra: Any) -> Any:  # type: ignore[override]
+        from . import interrupts
+
         try:
-            rv = super().main(args=args, prog_name=prog_name or "valrod", standalone_mode=False, **extra)
+            # SIGINT/SIGTERM/SIGHUP only set a flag; studies stop at the next safe point
+            with interrupts.handling():
+                rv = super().main(args=args, prog_name=prog_name or "valrod", standalone_mode=False,
+                                  **extra)
+                sig = interrupts.pending()
+            if sig is not None and rv in (None, EXIT_OK, EXIT_FAILED):
+                # a command that finished without reaching a safe point after the signal
+                click.echo(f"valrod: interrupted by {interrupts.signal_name(sig)} as the command "
+                           "finished; its output above is complete", err=True)
+                rv = 128 + sig
+        except interrupts.Interrupted as exc:
+            click.echo(f"valrod: {exc}; nothing was written", err=True)
+            sys.exit(exc.exit_code)
         except click.exceptions.NoArgsIsHelpError as exc:
             click.echo(exc.ctx.get_help() if exc.ctx is not None else "valrod --help")
             sys.exit(EXIT_OK)
@@ -203,8 +217,13 @@ def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_js
 def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
     """(result, EXIT_OK), or (None, exit code) after one error line: ValueError is bad
     input (2), RuntimeError a computation that could not go on (1). Closes the bar."""
+    from . import interrupts
+
     try:
         return compute(), EXIT_OK
+    except interrupts.Interrupted as exc:
+        click.echo(f"valrod {name}: {exc} before any point was computed; nothing was written", err=True)
+        return None, exc.exit_code
     except ValueError as exc:
         _fail_usage(name, str(exc))
         return None, EXIT_USAGE
@@ -239,6 +258,14 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float) -> i
         if out:
             click.echo(f"  wrote {csv_path} ({len(br)} rows) and {side}")
         click.echo(f"  {len(br)} points in {seconds:.2f} s")
+    from . import interrupts
+
+    sig = interrupts.pending()
+    if sig is not None:
+        click.echo(f"valrod {br.meta.get('study', '')}: interrupted by {interrupts.signal_name(sig)}; "
+                   f"{len(br)} points computed so far" + (f" kept in {out} (complete: false)" if out else ""),
+                   err=True)
+        return 128 + sig
     if not br.meta.get("complete", True):
         click.echo("valrod: the path did not complete; every point computed so far was kept"
                    + (f" in {out}" if out else ""), err=True)
@@ -367,20 +394,45 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
 
     bar = tqdm(total=len(sts), desc="critical", unit=" paths", disable=not sys.stderr.isatty(),
                file=sys.stderr)
-    rows, code = _guarded("critical", bar, lambda: critical_study(sts, alpha, jobs=jobs,
-                                                                  done=lambda r: bar.update(1)))
+    from .interrupts import Interrupted, signal_name
+
+    stopped: Interrupted | None = None
+
+    def compute() -> Any:
+        nonlocal stopped
+        try:
+            return critical_study(sts, alpha, jobs=jobs, done=lambda r: bar.update(1))
+        except Interrupted as exc:  # keep the rows that finished
+            if not exc.partial:
+                raise
+            stopped = exc
+            return exc.partial
+
+    rows, code = _guarded("critical", bar, compute)
     if rows is None:
         return code
+    failed = [r for r in rows if "error" in r]
+    ok_rows = [r for r in rows if "error" not in r]
     if as_json:
         click.echo(output.to_json(rows))
     else:
         click.echo(f"{'st':>6}{'Q_cr':>16}{'phi(Q_cr)':>14}{'T_max':>16}{'phi(T_max)':>13}  "
                    "phi-folds (phi, Q, T)")
-        for r in rows:
+        for r in ok_rows:
             folds = "; ".join(f"({f['phi']:.6f}, {f['Q']:.8f}, {f['T']:.6f})" for f in r["phi_folds"])
             click.echo(f"{r['st']:>6g}{r['Q_cr']:>16.10f}{r['phi_at_Q_cr']:>14.8f}{r['T_max']:>16.8f}"
                        f"{r['phi_at_T_max']:>13.8f}  {folds or '-'}")
+        for r in failed:
+            click.echo(f"{r['st']:>6g}  failed: {r['error']}")
         click.echo(f"{len(rows)} paths in {time.perf_counter() - t0:.2f} s")
+    if stopped is not None:
+        click.echo(f"valrod critical: interrupted by {signal_name(stopped.signum)}; kept the "
+                   f"{len(rows)} of {len(sts)} rows that finished", err=True)
+        return stopped.exit_code
+    if failed:
+        click.echo(f"valrod critical: {len(failed)} of {len(rows)} paths failed: "
+                   + "; ".join(f"st = {r['st']:g}: {r['error']}" for r in failed), err=True)
+        return EXIT_FAILED
     return EXIT_OK if all(r["complete"] for r in rows) else EXIT_FAILED
 
 
@@ -442,8 +494,16 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None) -> int:
         bar.update(1)
         bar.set_postfix_str(name)
 
+    from .interrupts import Interrupted
+
     try:
         res = rep.run(out, only=list(only) or None, jobs=jobs, progress=advance)
+    except Interrupted as exc:
+        bar.close()
+        kept = exc.partial or []
+        click.echo(f"valrod reproduce: {exc}; kept the {len(kept)} of {len(needed)} datasets that "
+                   f"finished in {out}/data, no figures drawn", err=True)
+        return exc.exit_code
     except (RuntimeError, StopIteration) as exc:
         bar.close()
         click.echo(f"valrod reproduce: {exc}", err=True)

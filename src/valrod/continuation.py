@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import interrupts
 from . import shooting as sh
 from .solver import (
     Bordering,
@@ -309,6 +310,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
                      | {v for v in (lo, hi) if math.isfinite(v)})
     count = 1
     while count < opts.max_points:
+        interrupts.check()  # a stop signal ends the path here (see valrod.interrupts)
         h = min(h, opts.max_step)
         if abs(prev.tangent_lam) * h > opts.max_dlam:
             h = opts.max_dlam / abs(prev.tangent_lam)

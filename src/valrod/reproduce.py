@@ -13,14 +13,13 @@ import os
 import platform
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import __version__
+from . import __version__, interrupts
 from .branch import Branch
 from .continuation import ContinuationOptions
 
@@ -390,19 +389,15 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
     data: dict[str, Any] = {}
     seconds: dict[str, float] = {}
     workers = max(1, jobs if jobs is not None else (os.cpu_count() or 1))
-    if workers > 1 and len(needed) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(_timed, recipes[n]): n for n in _heaviest_first(needed)}
-            for fut in as_completed(futs):
-                name = futs[fut]
-                data[name], seconds[name] = fut.result()
-                if progress:
-                    progress(name)
-    else:
+    try:
+        _compute(recipes, needed, workers, data, seconds, progress)
+    except interrupts.Interrupted as exc:
+        # keep the datasets that finished; the rest is not computed
         for n in needed:
-            data[n], seconds[n] = _timed(recipes[n])
-            if progress:
-                progress(n)
+            if n in data:
+                _store(out, n, data[n])
+        exc.partial = sorted(data)
+        raise
     for n in needed:
         _store(out, n, data[n])
     from .output import to_json
@@ -418,6 +413,31 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
     write_report(result, figs)
     result.files = [p for f in chosen for p in _files_of(out, f)]
     return result
+
+
+def _compute(recipes: dict[str, Callable[[], Any]], needed: list[str], workers: int, data: dict[str, Any],
+             seconds: dict[str, float], progress: Callable[[str], None] | None) -> None:
+    """Fill data/seconds with the needed datasets; Interrupted on a stop signal (what
+    finished stays in data)."""
+    if workers > 1 and len(needed) > 1:
+        order = _heaviest_first(needed)
+
+        def done(i: int, r: Any) -> None:
+            if isinstance(r, BaseException):
+                raise r
+            data[order[i]], seconds[order[i]] = r
+            if progress:
+                progress(order[i])
+
+        interrupts.parallel_map(_timed, [recipes[n] for n in order], workers, done=done)
+    else:
+        for n in needed:
+            interrupts.check()
+            value, t = _timed(recipes[n])
+            interrupts.check()  # a dataset cut short by a signal is not a finished one
+            data[n], seconds[n] = value, t
+            if progress:
+                progress(n)
 
 
 def _files_of(out: Path, name: str) -> list[Path]:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from . import interrupts
 from . import shooting as sh
 from .model import N_STATE, invariants
 
@@ -291,6 +292,7 @@ def newton(
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
             return NewtonResult(u, mu, params["st"], params["phi"], plain, it, status,
                                 message, segments, nfev, lu, ev.ends, ev, unfold)
+        interrupts.check()  # a safe point: between iterations, outside the kernels
         if it >= options.max_iter:
             return failure(Status.MAX_ITERATIONS,
                            f"no convergence in {options.max_iter} iterations (residual {norm:.2e})",

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from . import __version__, interrupts
 from .branch import Branch, SpecialPoint
 from .continuation import (
     ContinuationOptions,
@@ -55,10 +55,16 @@ def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
             options: ContinuationOptions, progress: Progress | None) -> tuple[list[PathPoint], StopReason]:
     stop: list[StopReason] = []
     points: list[PathPoint] = []
-    for p in trace(start, parameter, direction, options, stop):
-        points.append(p)
-        if progress is not None:
-            progress(p)
+    sig = interrupts.pending()
+    if sig is not None:  # the other half of a path was interrupted
+        return points, interrupts.stop_reason(sig, parameter, None, started=False)
+    try:
+        for p in trace(start, parameter, direction, options, stop):
+            points.append(p)
+            if progress is not None:
+                progress(p)
+    except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
+        return points, interrupts.stop_reason(exc.signum, parameter, points[-1] if points else None)
     return points, (stop[0] if stop else StopReason("stopped", "stopped"))
 
 
@@ -84,7 +90,7 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     n = len(rows)
     arclength = np.array([s * p.arclength for s, p in zip(sign_of_half, rows)])
     stable = np.full(n, np.nan)
-    if classify:
+    if classify and interrupts.pending() is None:  # an interrupted study stops promptly
         for i, p in enumerate(rows):
             s = _stability_of(p.eq)
             stable[i] = np.nan if s is None else float(s)
@@ -263,6 +269,7 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
         # twist at fixed st_start up to the first landing on phi
         tw = replace(base, bounds=(min(0.0, phi), max(0.0, phi)), milestones=(phi,), stop_at_planar=())
         pts, stop = _follow(eq, "phi", 1 if phi > 0 else -1, tw, None)
+        interrupts.check()  # interrupted before the path proper began: nothing to keep
         if stop.kind != "bound" or abs(pts[-1].eq.phi - phi) > 1e-12:
             raise RuntimeError(f"could not twist the rod at st = {st_start:g} to phi = {phi:g}: "
                                f"{stop.message}")
@@ -333,7 +340,6 @@ def critical(st_values: list[float], alpha: float = 1.0, *, options: Continuatio
     worker processes (default: the number of cores); ``done`` is called per path.
     """
     import os
-    from concurrent.futures import ProcessPoolExecutor
 
     for st in st_values:
         validate_inputs(st, 0.0, alpha)
@@ -342,19 +348,39 @@ def critical(st_values: list[float], alpha: float = 1.0, *, options: Continuatio
     workers = max(1, min(jobs or os.cpu_count() or 1, len(st_values)))
     args = [(st, alpha, options) for st in st_values]
     if workers == 1:
-        rows = []
+        rows: list[dict[str, Any]] = []
         for a in args:
-            rows.append(_critical_one(a))
+            sig = interrupts.pending()
+            if sig is not None:
+                raise interrupts.Interrupted(sig, partial=rows)
+            rows.append(_critical_row(a))
             if done:
                 done(rows[-1])
         return rows
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = []
-        for r in pool.map(_critical_one, args):
-            rows.append(r)
-            if done:
-                done(r)
-    return rows
+    # a row that failed is reported as failed; the rows that finished are kept, also when
+    # the study is interrupted (Interrupted.partial: the finished rows in st order)
+    try:
+        out = interrupts.parallel_map(_critical_one, args, workers,
+                                      done=lambda i, r: done(_failed_row(args[i], r)) if done else None)
+    except interrupts.Interrupted as exc:
+        exc.partial = [_failed_row(args[i], r) for i, r in sorted(exc.partial.items())]
+        raise
+    return [_failed_row(a, r) for a, r in zip(args, out)]
+
+
+def _critical_row(args: tuple[float, float, ContinuationOptions | None]) -> dict[str, Any]:
+    try:
+        return _critical_one(args)
+    except (RuntimeError, ValueError, ArithmeticError) as exc:
+        return _failed_row(args, exc)
+
+
+def _failed_row(args: tuple[float, float, ContinuationOptions | None], r: Any) -> dict[str, Any]:
+    """The row itself, or for an exception a row that says the path failed and why."""
+    if not isinstance(r, BaseException):
+        return r
+    return {"st": float(args[0]), "alpha": float(args[1]), "complete": False,
+            "error": f"{type(r).__name__}: {r}" if not isinstance(r, RuntimeError) else str(r)}
 
 
 def paper_direction(st: float) -> int:

@@ -1,0 +1,229 @@
+"""Interrupts that keep data: SIGINT, SIGTERM and SIGHUP stop a study at a safe point.
+
+The signal handlers installed by ``handling()`` only record the signal; ``check()`` is
+called between Newton iterations and continuation steps (in Python, never inside a
+compiled kernel) and raises ``Interrupted`` there. Studies catch it, keep the points
+computed so far and report a stop of kind "interrupted"; the CLI writes them and exits
+with 128 + the signal number (130, 143, 129).
+
+``Interrupted`` is a BaseException (like KeyboardInterrupt), so the ``except Exception``
+of a solver fallback never swallows it.
+
+Worker processes (``parallel_map``) ignore SIGINT themselves, die with their parent
+(PR_SET_PDEATHSIG where available, and a watcher thread on the parent pid), and are
+terminated when the parent stops for any reason.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+SIGNALS: tuple[str, ...] = ("SIGINT", "SIGTERM", "SIGHUP")
+
+_pending: int | None = None
+
+
+class Interrupted(BaseException):  # noqa: N818 (a stop request, like KeyboardInterrupt)
+    """A study was asked to stop by a signal; ``partial`` holds what finished, if anything."""
+
+    def __init__(self, signum: int, partial: Any = None) -> None:
+        self.signum = signum
+        self.partial = partial
+        super().__init__(f"interrupted by {signal_name(signum)}")
+
+    @property
+    def name(self) -> str:
+        return signal_name(self.signum)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def pending() -> int | None:
+    """The number of the signal received and not yet cleared, or None."""
+    return _pending
+
+
+def check() -> None:
+    """Raise ``Interrupted`` if a stop signal was received (a safe point: call it only
+    from Python code between steps)."""
+    if _pending is not None:
+        raise Interrupted(_pending)
+
+
+def clear() -> None:
+    global _pending
+    _pending = None
+
+
+def request(signum: int) -> None:
+    """Record a stop request as the handler does (tests, embedding applications)."""
+    global _pending
+    if _pending is None:
+        _pending = signum
+
+
+def _handler(signum: int, frame: Any) -> None:
+    if _pending is not None and _pending == signum:
+        # asked twice: stop now (workers die with this process)
+        note(f"valrod: {signal_name(signum)} again; stopped at once, nothing more is written")
+        os._exit(128 + signum)
+    request(signum)
+
+
+@contextlib.contextmanager
+def handling(names: Sequence[str] = SIGNALS) -> Iterator[None]:
+    """Within the block, SIGINT/SIGTERM/SIGHUP only set the stop flag; on exit the
+    previous handlers are restored. Only the main thread can install handlers; elsewhere
+    this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous: dict[int, Any] = {}
+    for name in names:
+        sig = getattr(signal, name, None)
+        if sig is None:
+            continue
+        previous[sig] = signal.signal(sig, _handler)
+    clear()
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+# ------------------------------------------------------------------------- workers
+_WORKER_ENV = "VALROD_WORKER"
+
+
+def in_worker() -> bool:
+    return os.environ.get(_WORKER_ENV) == "1"
+
+
+def _die_with_parent(parent: int) -> None:
+    """In a worker: terminate as soon as the parent process is gone."""
+    try:  # Linux: the kernel sends SIGKILL when the parent thread exits
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="valrod-parent-watch", daemon=True).start()
+
+
+def worker_init(parent: int) -> None:
+    """Initializer of valrod's worker processes: SIGINT is the parent's business (a Ctrl-C
+    reaches the whole process group), SIGTERM/SIGHUP end the worker, and the worker dies
+    with its parent."""
+    os.environ[_WORKER_ENV] = "1"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            signal.signal(sig, signal.SIG_DFL)
+    clear()
+    _die_with_parent(parent)
+
+
+def stop_pool(pool: Any, futures: Sequence[Any] = ()) -> None:
+    """Cancel what has not started, do not wait for what runs, and terminate the workers."""
+    for f in futures:
+        f.cancel()
+    procs = list(getattr(pool, "_processes", None) or {})
+    processes = [pool._processes[p] for p in procs] if procs else []
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    deadline = time.monotonic() + 2.0
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+
+
+def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int,
+                 done: Callable[[int, Any], None] | None = None, poll: float = 0.1) -> list[Any]:
+    """[fn(x) for x in items] in ``workers`` processes (in order), interruptible.
+
+    An exception raised by fn for one item is returned in its place (the other results
+    are kept). ``done(i, result)`` is called as each finishes. On a stop signal (see
+    ``check``) the pool is stopped at once and ``Interrupted`` is raised with
+    ``partial`` = {index: result} of what finished.
+    """
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    results: dict[int, Any] = {}
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_init, initargs=(os.getpid(),))
+    futs: dict[Any, int] = {}
+    clean = False
+    try:
+        futs = {pool.submit(fn, x): i for i, x in enumerate(items)}
+        todo = set(futs)
+        while todo:
+            if _pending is not None:
+                raise Interrupted(_pending, partial=dict(results))
+            finished, todo = wait(todo, timeout=poll, return_when=FIRST_COMPLETED)
+            for f in finished:
+                i = futs[f]
+                try:
+                    results[i] = f.result()
+                except Exception as exc:  # one item's failure is that item's result
+                    if _pending is not None:
+                        continue  # a worker killed by the same signal (its process group)
+                    results[i] = exc
+                if done is not None:
+                    done(i, results[i])
+            if _pending is not None:
+                raise Interrupted(_pending, partial=dict(results))
+        clean = True
+    finally:
+        if clean:
+            pool.shutdown(wait=True)
+        else:
+            stop_pool(pool, list(futs))
+    return [results[i] for i in range(len(items))]
+
+
+def note(message: str) -> None:
+    """One line on stderr (flushed)."""
+    sys.stderr.write(message.rstrip("\n") + "\n")
+    sys.stderr.flush()
+
+
+def stop_reason(signum: int, parameter: str, last: Any, started: bool = True) -> Any:
+    """The StopReason of a path ended by a signal (kind "interrupted", naming it)."""
+    from .continuation import StopReason
+
+    name = signal_name(signum)
+    if not started:
+        return StopReason("interrupted", f"interrupted by {name} before this direction began")
+    where = f" at {parameter} = {last.lam:.10g}" if last is not None else ""
+    return StopReason("interrupted", f"interrupted by {name}{where}; the points so far are kept")
