@@ -1,0 +1,211 @@
+"""Interrupts keep data (issue 9): a signal during a study stops it at a safe point, the
+points so far are written (complete: false, stop kind "interrupted" naming the signal),
+one line goes to stderr, the exit code is 128 + the signal, and no worker survives."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from valrod import interrupts
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _children(pid: int) -> list[int]:
+    """Child pids of pid from /proc (all threads)."""
+    out: list[int] = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                out += [int(x) for x in f.read().split()]
+    except OSError:
+        pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def _interrupt(args: list[str], sig: int, delay: float, watch_children: bool = False,
+               timeout: float = 60.0) -> tuple[subprocess.CompletedProcess[str], list[int], float]:
+    """Run valrod with args, send sig after delay seconds; (result, children seen, seconds
+    from the signal to the exit)."""
+    proc = subprocess.Popen([sys.executable, "-m", "valrod.cli", *args], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    kids: list[int] = []
+    t_end = time.monotonic() + delay
+    while time.monotonic() < t_end:
+        if watch_children:
+            kids = sorted(set(kids) | set(_children(proc.pid)))
+        time.sleep(0.05)
+    if watch_children:
+        kids = sorted(set(kids) | set(_children(proc.pid)))
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), kids, time.monotonic() - t0
+
+
+def _check_partial_file(csv: Path, sig: int) -> dict:
+    side = csv.with_suffix(".json")
+    assert csv.exists() and side.exists(), "the points so far must be written"
+    meta = json.loads(side.read_text())
+    assert meta["complete"] is False
+    kinds = [s["kind"] for s in meta["stop"]]
+    assert "interrupted" in kinds, meta["stop"]
+    name = signal.Signals(sig).name
+    assert any(name in s["message"] for s in meta["stop"] if s["kind"] == "interrupted")
+    from valrod.branch import Branch
+
+    br = Branch.read_csv(str(csv))
+    assert len(br) >= 1
+    return meta
+
+
+# the seed fixes the moments; 2.5 s after start the twist path at st = 1.2 (about 45 s in
+# all) is well under way, with the kernels loaded from the cache
+_RNG = random.Random(9)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_signal_during_twist_keeps_points(tmp_path: Path, sig: int) -> None:
+    delay = _RNG.uniform(2.5, 4.0)
+    csv = tmp_path / "t.csv"
+    res, _, stop_s = _interrupt(["twist", "--st", "1.2", "--out", str(csv)], sig, delay)
+    assert res.returncode == 128 + sig, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert "Traceback" not in res.stderr and signal.Signals(sig).name in lines[0]
+    _check_partial_file(csv, sig)
+    assert stop_s < 5.0
+
+
+def test_follow_returns_partial_branch_on_interrupt() -> None:
+    """Library level: an interrupt in a study gives the partial branch with its stop reason."""
+    from valrod.studies import twist_path
+
+    seen = []
+
+    def progress(p: object) -> None:
+        seen.append(p)
+        if len(seen) == 5:
+            interrupts.request(signal.SIGINT)
+
+    try:
+        br = twist_path(2.0, progress=progress)
+    finally:
+        assert interrupts.pending() == signal.SIGINT
+        interrupts.clear()
+    assert len(br) == 5
+    assert br.meta["complete"] is False
+    assert br.meta["stop"][0]["kind"] == "interrupted" and "SIGINT" in br.meta["stop"][0]["message"]
+
+
+def _nap(x: float) -> float:
+    time.sleep(x)
+    return x
+
+
+def test_parallel_map_interrupt_keeps_finished_and_leaves_no_worker() -> None:
+    kids: list[int] = []
+
+    def done(i: int, r: object) -> None:
+        kids.extend(_children(os.getpid()))
+        interrupts.request(signal.SIGTERM)
+
+    t0 = time.monotonic()
+    with pytest.raises(interrupts.Interrupted) as info:
+        interrupts.parallel_map(_nap, [0.05, 30.0, 30.0], 2, done=done)
+    interrupts.clear()
+    assert time.monotonic() - t0 < 5.0
+    assert info.value.partial == {0: 0.05}
+    assert info.value.exit_code == 143
+    time.sleep(0.2)
+    assert kids and not [k for k in kids if _alive(k)]
+
+
+def test_parallel_map_keeps_other_results_when_one_fails() -> None:
+    out = interrupts.parallel_map(_nap, [0.01, "x", 0.02], 2)
+    assert out[0] == 0.01 and out[2] == 0.02 and isinstance(out[1], TypeError)
+
+
+def test_worker_dies_with_parent(tmp_path: Path) -> None:
+    """A worker whose parent is killed outright (SIGKILL: no handler runs) exits too."""
+    code = ("import os, time\n"
+            "from valrod import interrupts\n"
+            "pid = os.fork()\n"
+            "if pid == 0:\n"
+            "    interrupts.worker_init(os.getppid())\n"
+            "    time.sleep(60)\n"
+            "    os._exit(0)\n"
+            "print(pid, flush=True)\n"
+            "time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], env=_env(), stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    child = int(proc.stdout.readline())
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 3.0
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_critical_keeps_rows_and_no_orphans(sig: int) -> None:
+    res, kids, _ = _interrupt(["critical", "--st", "2", "3", "1.2", "--jobs", "2", "--json"], sig,
+                              _RNG.uniform(5.0, 7.0), watch_children=True)
+    assert res.returncode == 128 + sig, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+    if "nothing was written" not in res.stderr:  # no row had finished yet
+        rows = json.loads(res.stdout)
+        assert rows and all("st" in r for r in rows)
+        assert f"kept the {len(rows)} of 3 rows" in res.stderr
+    time.sleep(0.5)
+    assert kids and not [k for k in kids if _alive(k)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_reproduce_stops_within_a_second(tmp_path: Path, sig: int) -> None:
+    out = tmp_path / "rep"
+    res, kids, stop_s = _interrupt(["reproduce", "--out", str(out), "--jobs", "2"], sig,
+                                   _RNG.uniform(6.0, 9.0), watch_children=True, timeout=120)
+    assert res.returncode == 128 + sig, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert stop_s < 1.5
+    time.sleep(0.5)
+    assert kids and not [k for k in kids if _alive(k)]
+    assert (out / "data").is_dir()
+
+
+def test_critical_keeps_finished_row_and_names_failure() -> None:
+    res = subprocess.run([sys.executable, "-m", "valrod.cli", "critical", "--st", "2", "1e20",
+                          "--jobs", "1", "--json"], env=_env(), capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 1, res.stderr
+    rows = json.loads(res.stdout)
+    assert rows[0]["st"] == 2 and rows[0]["complete"] and rows[0]["Q_cr"] > 2
+    assert rows[1]["st"] == 1e20 and rows[1]["complete"] is False and rows[1]["error"]
+    assert len(res.stderr.strip().splitlines()) == 1 and "1e+20" in res.stderr
