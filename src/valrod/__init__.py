@@ -9,7 +9,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from . import _numba_cache
+
 __version__ = "0.1.0"
+
+# before numba is imported: a writable cache directory for the compiled kernels
+_numba_cache.configure()
 
 _LAZY = {
     "solve": "valrod.solver",

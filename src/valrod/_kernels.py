@@ -20,6 +20,10 @@ import numpy as np
 from numba import njit
 from scipy.integrate._ivp import dop853_coefficients as _dop
 
+from . import _numba_cache
+
+_numba_cache.harden()  # writable cache, corrupt entries recompiled, first-compile note
+
 N = 13
 NCOL = 14
 NZ = N + N * NCOL

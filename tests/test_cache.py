@@ -1,0 +1,118 @@
+"""Any install runs (issue 9): numba's cache goes where it can be written, a corrupt cache
+entry is removed and recompiled, and the first compile says so in one line."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+PKG = str(Path(SRC) / "valrod")
+
+# run before valrod is imported: the package directory and HOME cannot be written (as
+# numba sees it too: its locators test with tempfile.TemporaryFile, as valrod does)
+_UNWRITABLE = """
+import os, tempfile
+_blocked = tuple(p for p in os.environ["BLOCKED"].split(os.pathsep) if p)
+_real_tf, _real_mkdir = tempfile.TemporaryFile, os.mkdir
+def _tf(*a, dir=None, **k):
+    if dir is not None and os.path.abspath(str(dir)).startswith(_blocked):
+        raise PermissionError(13, "Permission denied", str(dir))
+    return _real_tf(*a, dir=dir, **k)
+def _mkdir(path, *a, **k):
+    if os.path.abspath(str(path)).startswith(_blocked):
+        raise PermissionError(13, "Permission denied", str(path))
+    return _real_mkdir(path, *a, **k)
+tempfile.TemporaryFile, os.mkdir = _tf, _mkdir
+"""
+
+
+def _run(code: str, env_extra: dict[str, str], timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = SRC
+    env.update(env_extra)
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_fallback_directory_when_package_and_home_unwritable(tmp_path: Path) -> None:
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    res = _run(_UNWRITABLE + "import valrod, os; print(os.environ['NUMBA_CACHE_DIR'])",
+               {"HOME": "/nonexistent", "BLOCKED": os.pathsep.join([PKG, "/nonexistent"]),
+                "TMPDIR": str(tmp), "XDG_CACHE_HOME": ""})
+    assert res.returncode == 0, res.stderr
+    chosen = res.stdout.strip()
+    assert chosen.startswith(str(tmp)) and os.path.isdir(chosen)
+    assert len(res.stderr.strip().splitlines()) == 1 and "NUMBA_CACHE_DIR" in res.stderr
+
+
+def test_user_cache_dir_preferred_and_user_setting_respected(tmp_path: Path) -> None:
+    res = _run(_UNWRITABLE + "import valrod, os; print(os.environ['NUMBA_CACHE_DIR'])",
+               {"HOME": str(tmp_path), "BLOCKED": PKG, "XDG_CACHE_HOME": ""})
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == str(tmp_path / ".cache" / "valrod" / "numba")
+    assert res.stderr == ""
+    res = _run(_UNWRITABLE + "import valrod, os; print(os.environ['NUMBA_CACHE_DIR'])",
+               {"HOME": "/nonexistent", "BLOCKED": PKG, "NUMBA_CACHE_DIR": str(tmp_path / "mine")})
+    assert res.stdout.strip() == str(tmp_path / "mine")
+
+
+_TINY = textwrap.dedent("""
+    from numba import njit
+    @njit(cache=True)
+    def twice(x):
+        return 2.0 * x
+""")
+
+
+def test_uncached_when_nothing_is_writable(tmp_path: Path) -> None:
+    mod = tmp_path / "tiny.py"
+    mod.write_text(_TINY)
+    res = _run(_UNWRITABLE + f"import sys; sys.path.insert(0, {str(tmp_path)!r})\n"
+               + "from valrod import _kernels\nimport tiny\nprint(tiny.twice(2.0))",
+               {"HOME": "/nonexistent", "TMPDIR": "/nonexistent/tmp", "XDG_CACHE_HOME": "",
+                "BLOCKED": os.pathsep.join([PKG, "/nonexistent", str(tmp_path), "/tmp", "/var/tmp",
+                                            "/usr/tmp", os.getcwd()])})
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "4.0"
+    lines = res.stderr.strip().splitlines()
+    assert "no writable directory" in lines[0] and "Traceback" not in res.stderr
+
+
+def test_corrupt_cache_entry_is_removed_and_recompiled(tmp_path: Path) -> None:
+    mod = tmp_path / "tiny.py"
+    mod.write_text(_TINY)
+    cache = tmp_path / "cache"
+    code = (f"import sys; sys.path.insert(0, {str(tmp_path)!r})\nfrom valrod import _kernels\n"
+            "import tiny\nprint(tiny.twice(2.0))")
+    env = {"NUMBA_CACHE_DIR": str(cache)}
+    first = _run(code, env)
+    assert first.returncode == 0 and first.stdout.strip() == "4.0", first.stderr
+    assert "compiling kernels" in first.stderr  # no cache yet: one line says so
+    files = [p for p in cache.rglob("*") if p.suffix in (".nbi", ".nbc") and "tiny" in p.name]
+    assert files
+    for p in files:
+        p.write_bytes(b"\x80\x04garbage")
+    again = _run(code, env)
+    assert again.returncode == 0 and again.stdout.strip() == "4.0", again.stderr
+    assert "corrupt" in again.stderr and "Traceback" not in again.stderr
+    third = _run(code, env)  # the entry was written anew
+    assert third.returncode == 0 and "corrupt" not in third.stderr
+
+
+@pytest.mark.slow
+def test_solve_runs_with_package_and_home_unwritable(tmp_path: Path) -> None:
+    """The whole command with its kernels in the fallback directory (compiles there once)."""
+    res = _run(_UNWRITABLE + "import sys\nfrom valrod.cli import main\n"
+               "sys.argv = ['valrod', 'solve', '--st', '2', '--phi', '1']\nmain()",
+               {"HOME": "/nonexistent", "BLOCKED": os.pathsep.join([PKG, "/nonexistent"]),
+                "TMPDIR": str(tmp_path), "XDG_CACHE_HOME": ""}, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert "Q (torque" in res.stdout
+    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) <= 2
