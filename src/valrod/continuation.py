@@ -14,6 +14,7 @@ and returns a ``Branch`` (see ``valrod.branch``).
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 
@@ -61,15 +62,22 @@ class ContinuationOptions:
     def __post_init__(self) -> None:
         for name in ("step", "min_step", "max_step", "max_dlam", "max_turn", "locate_tol"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not (isinstance(v, numbers.Real) and math.isfinite(v) and float(v) > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        # a force limit: positive, or inf for none (nan would switch it off silently)
+        mf = self.max_force
+        if isinstance(mf, bool) or not (isinstance(mf, numbers.Real) and float(mf) > 0):
+            raise ValueError(f"max_force must be a positive number (inf: no limit), got {mf!r}")
         if self.min_step > self.max_step:
             raise ValueError(f"min_step ({self.min_step}) must not exceed max_step ({self.max_step})")
         lo, hi = self.bounds
         if not lo < hi:
             raise ValueError(f"bounds must be an increasing pair, got {self.bounds!r}")
-        if not (isinstance(self.max_points, int) and self.max_points >= 1):
-            raise ValueError(f"max_points must be a positive integer, got {self.max_points!r}")
+        from .solver import check_integer
+
+        object.__setattr__(self, "max_points", check_integer("max_points", self.max_points, 1))
+        object.__setattr__(self, "target_iterations",
+                           check_integer("target_iterations", self.target_iterations, 1))
         unknown = set(self.locate) - set(SPECIAL_KINDS)
         if unknown:
             raise ValueError(f"unknown special point kind(s) {sorted(unknown)}; known: {SPECIAL_KINDS}")

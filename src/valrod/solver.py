@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import enum
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -69,19 +70,23 @@ class SolverOptions:
     def __post_init__(self) -> None:
         for name in ("tol", "rtol", "atol"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, (bool, np.bool_)) or not (isinstance(v, numbers.Real) and math.isfinite(v)
+                                                       and float(v) > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
         for name in ("tol", "rtol"):
             v = getattr(self, name)
             if v > MAX_TOLERANCE:
                 raise ValueError(f"{name} = {v:g} is too loose to give an equilibrium to plotting "
                                  f"accuracy; use a value <= {MAX_TOLERANCE:g}")
-        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
-        if self.segments is not None and not (
-            isinstance(self.segments, int) and 1 <= self.segments <= 256
-        ):
-            raise ValueError(f"segments must be an integer in [1, 256] or None, got {self.segments!r}")
+        # integers as integers (numpy integers too, stored as int), never bools or floats
+        object.__setattr__(self, "max_iter", check_integer("max_iter", self.max_iter, 1))
+        object.__setattr__(self, "max_steps", check_integer("max_steps", self.max_steps, 1))
+        if self.segments is not None:
+            object.__setattr__(self, "segments", check_integer("segments", self.segments, 1, 256,
+                                                               none="or None"))
+        v = self.freeze_below
+        if isinstance(v, bool) or not (isinstance(v, numbers.Real) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"freeze_below must be a finite number >= 0, got {v!r}")
 
     @property
     def integration(self) -> sh.Integration:
@@ -480,6 +485,8 @@ class Equilibrium:
         """
         from . import _kernels as kern
 
+        if isinstance(s, (numbers.Integral, bool, np.bool_)):
+            s = check_integer("shape(n): n", s, 2)
         s_arr = np.linspace(0.0, 1.0, s) if isinstance(s, int) else np.asarray(s, float)
         if s_arr.ndim != 1 or np.any(np.diff(s_arr) < 0) or s_arr.min() < 0 or s_arr.max() > 1:
             raise ValueError("s must be an increasing array of values in [0, 1]")
@@ -544,12 +551,29 @@ def _straight_states(s: np.ndarray, phi: float, Q: float, alpha: float) -> np.nd
     return Y
 
 
+def check_integer(name: str, value: Any, minimum: int, maximum: int | None = None,
+                  none: str = "") -> int:
+    """An integer argument (Python or numpy integer, not a bool) in [minimum, maximum]."""
+    rng = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
+    tail = f" {none}" if none else ""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) \
+            or not (minimum <= int(value) and (maximum is None or int(value) <= maximum)):
+        raise ValueError(f"{name} must be an integer {rng}{tail}, got {value!r}")
+    return int(value)
+
+
 def check_number(name: str, value: float, *, minimum: float | None = None,
                  exclusive: bool = False, meaning: str = "") -> float:
     """Validate a finite real argument; ValueError names it and the allowed range."""
     label = f"{name} ({meaning})" if meaning else name
+    # numbers only (numpy scalars included): not bools, not strings such as '2'
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{label} must be a real number, got {value!r}")
     try:
         v = float(value)
+    except OverflowError:  # an int beyond the float range, e.g. 10**400
+        raise ValueError(f"{label} must be finite, got an integer of {len(str(abs(int(value))))} "
+                         "digits") from None
     except (TypeError, ValueError):
         raise ValueError(f"{label} must be a real number, got {value!r}") from None
     if not math.isfinite(v):
