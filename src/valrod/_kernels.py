@@ -20,6 +20,9 @@ import numpy as np
 from numba import njit
 
 from . import _dop853_tableau as _dop
+from . import _numba_cache
+
+_numba_cache.harden()  # writable cache, corrupt entries recompiled, first-compile note
 
 N = 13
 NCOL = 14

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import enum
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from . import interrupts
 from . import shooting as sh
 from .model import N_STATE, invariants
 
@@ -367,6 +369,7 @@ def newton(
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
             return NewtonResult(u, mu, params["st"], params["phi"], plain, it, status,
                                 message, segments, nfev, lu, ev.ends, ev, unfold)
+        interrupts.check()  # a safe point: between iterations, outside the kernels
         if it >= options.max_iter:
             return failure(Status.MAX_ITERATIONS,
                            f"no convergence in {options.max_iter} iterations (residual {norm:.2e})",
@@ -555,6 +558,8 @@ class Equilibrium:
         """
         from . import _kernels as kern
 
+        if isinstance(s, (numbers.Integral, bool, np.bool_)):
+            s = check_integer("shape(n): n", s, 2)
         s_arr = np.linspace(0.0, 1.0, s) if isinstance(s, int) else np.asarray(s, float)
         if s_arr.ndim != 1 or np.any(np.diff(s_arr) < 0) or s_arr.min() < 0 or s_arr.max() > 1:
             raise ValueError("s must be an increasing array of values in [0, 1]")
@@ -628,12 +633,29 @@ def _straight_states(s: np.ndarray, phi: float, Q: float, alpha: float) -> np.nd
     return Y
 
 
+def check_integer(name: str, value: Any, minimum: int, maximum: int | None = None,
+                  none: str = "") -> int:
+    """An integer argument (Python or numpy integer, not a bool) in [minimum, maximum]."""
+    rng = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
+    tail = f" {none}" if none else ""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) \
+            or not (minimum <= int(value) and (maximum is None or int(value) <= maximum)):
+        raise ValueError(f"{name} must be an integer {rng}{tail}, got {value!r}")
+    return int(value)
+
+
 def check_number(name: str, value: float, *, minimum: float | None = None,
                  exclusive: bool = False, meaning: str = "") -> float:
     """Validate a finite real argument; ValueError names it and the allowed range."""
     label = f"{name} ({meaning})" if meaning else name
+    # numbers only (numpy scalars included): not bools, not strings such as '2'
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{label} must be a real number, got {value!r}")
     try:
         v = float(value)
+    except OverflowError:  # an int beyond the float range, e.g. 10**400
+        raise ValueError(f"{label} must be finite, got an integer of {len(str(abs(int(value))))} "
+                         "digits") from None
     except (TypeError, ValueError):
         raise ValueError(f"{label} must be a real number, got {value!r}") from None
     if not math.isfinite(v):
