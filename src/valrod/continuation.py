@@ -126,6 +126,7 @@ class PathPoint:
     index: int = 0
     arclength: float = 0.0
     bracket: tuple[float, float] | None = None
+    info: dict[str, float] = field(default_factory=dict)  # extra facts for the special point
 
     @property
     def lam(self) -> float:
@@ -630,4 +631,5 @@ def switch_branch(bp: PathPoint, direction: int = 1) -> PathPoint:
         tu, tl = -tu, -tl
     return replace(bp, tangent_u=tu, tangent_lam=tl, special="branch_switch", det_sign=0.0,
                    det_log=0.0, index=0, arclength=0.0, bracket=None,
-                   special_status=f"null-space gap {sv[-2] / max(sv[-3], 1e-300):.1e}")
+                   special_status="converged",
+                   info={"null_space_gap": float(sv[-2] / max(sv[-3], 1e-300))})

@@ -123,7 +123,7 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         if not kind:
             continue
         st_ = None if math.isnan(stable[i]) else bool(stable[i])
-        info: dict[str, Any] = {}
+        info: dict[str, Any] = dict(p.info)
         if kind == "planar":
             info["loop"] = not has_inflection(p.eq)
         bracket = None
