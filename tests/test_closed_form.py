@@ -374,3 +374,78 @@ def test_localized_loop_limits() -> None:
 def test_localized_loop_rejects_bad_input(T: float, Q: float, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         cf.localized_loop_end_shortening(T, Q)
+
+
+# ------------------------------------------------------------ planar clamped loop
+
+
+def _loop_by_quadrature(T: float, kappa0: float) -> tuple[float, float, float]:
+    """Length, span and y-offset of the planar rod theta'' = T sin theta with theta(0) = 0,
+    theta'(0) = kappa0 > 0, integrated in theta over one turn 0 -> 2 pi (no elliptic
+    functions): d sigma = d theta / theta', theta'^2 = kappa0^2 + 2 T (1 - cos theta)."""
+
+    def speed(th: float) -> float:
+        return math.sqrt(kappa0 * kappa0 + 4.0 * T * math.sin(0.5 * th) ** 2)
+
+    # the integrand peaks (1 / kappa0) in a layer of width kappa0 / sqrt(T) at theta = 0:
+    # geometric sub-intervals resolve it
+    a = max(kappa0 / math.sqrt(T), 1e-300)
+    edges = [0.0] + [e for e in np.geomspace(a, PI, 60) if e < PI] + [PI]
+    tot = {"L": 0.0, "x": 0.0, "y": 0.0}
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        for key, f in (("L", lambda t: 1.0 / speed(t)), ("x", lambda t: math.cos(t) / speed(t)),
+                       ("y", lambda t: math.sin(t) / speed(t))):
+            # the turn 0 -> 2 pi is symmetric about pi: [0, pi] twice (y: odd about pi)
+            v, _ = integrate.quad(f, lo, hi, epsabs=1e-14, epsrel=1e-12, limit=200)
+            v2, _ = integrate.quad(f, 2.0 * PI - hi, 2.0 * PI - lo, epsabs=1e-14, epsrel=1e-12,
+                                   limit=200)
+            tot[key] += v + v2
+    return tot["L"], tot["x"], tot["y"]
+
+
+@pytest.mark.parametrize("st", [1.15, 1.2, 1.5, 2.0, 3.0, 10.0, 50.0])
+def test_planar_loop_against_quadrature_of_its_shape(st: float) -> None:
+    T = cf.planar_loop_axial_force(st)
+    m1 = cf.planar_loop_parameter(st)
+    k = math.sqrt(1.0 - m1)
+    kappa0 = 2.0 * math.sqrt(T) * math.sqrt(m1) / k  # psi' = (2 sqrt(T) / k) dn, dn(-K) = k'
+    length, span, y = _loop_by_quadrature(T, kappa0)
+    assert math.isclose(length, st, rel_tol=1e-11)
+    assert math.isclose(span, 1.0, rel_tol=1e-10)
+    assert abs(y) < 1e-11 * st
+
+
+def test_planar_loop_solves_the_span_condition_by_root_scan() -> None:
+    """At st = 2: for the closed-form T, the clamp curvature that makes the turn as long as
+    the rod (found by a root finder on the quadrature, no elliptic functions) gives span 1."""
+    st = 2.0
+    T = cf.planar_loop_axial_force(st)
+    kappa = optimize.brentq(lambda c: _loop_by_quadrature(T, c)[0] - st, 1e-3, 50.0, xtol=1e-15)
+    assert math.isclose(_loop_by_quadrature(T, kappa)[1], 1.0, rel_tol=1e-9)
+
+
+def test_planar_loop_limits() -> None:
+    # st -> 1: the localized loop, st - 1 = 4 / sqrt(T) (exponentially close)
+    for st in (1.01, 1.05, 1.1):
+        T = cf.planar_loop_axial_force(st)
+        assert math.isclose(T * (st - 1.0) ** 2, 16.0, rel_tol=1e-12)
+        assert math.isclose(cf.localized_loop_end_shortening(T, 0.0), st - 1.0, rel_tol=1e-12)
+    # st -> infinity: k^2 -> 8 / st, T st^3 -> 8 pi^2, with a correction of order 1/st^2
+    prev = None
+    for st in (1e2, 1e3, 1e4):
+        dev = cf.planar_loop_axial_force(st) * st**3 / (8.0 * PI**2) - 1.0
+        assert 0.0 < dev < 2.0 / st**2
+        if prev is not None:
+            assert math.isclose(dev / prev, 0.01, rel_tol=0.02)
+        prev = dev
+    # monotone: shorter rods need more tension to pull the loop tight
+    sts = np.array([1.02, 1.05, 1.2, 1.5, 2.0, 3.0, 5.0, 10.0, 100.0])
+    Ts = [cf.planar_loop_axial_force(s) for s in sts]
+    assert all(a > b > 0 for a, b in zip(Ts[:-1], Ts[1:], strict=True))
+
+
+@pytest.mark.parametrize("st, match", [(1.0, "st must be > 1"), (0.9, "st"), (1.001, "too close to 1"),
+                                       (math.inf, "finite")])
+def test_planar_loop_rejects_bad_input(st: float, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        cf.planar_loop_axial_force(st)

@@ -13,6 +13,8 @@ Contents:
   inflection points that starts every slackening-twist path), DESIGN.md section 5;
 - the linear buckling curve of the clamped twisted rod, the corrected eq. (34), DESIGN.md
   section 2;
+- the planar clamped-clamped loop (tangent angle turning once, no inflection point, Q = 0):
+  the tension of the twist path at phi = 2 pi, its T_max;
 - the end-shortening of the localized loop of a long twisted rod under tension (Neukirch,
   van der Heijden & Thompson 2002).
 """
@@ -38,6 +40,8 @@ __all__ = [
     "localized_loop_end_shortening",
     "planar_axial_force",
     "planar_clamp_moment",
+    "planar_loop_axial_force",
+    "planar_loop_parameter",
     "planar_parameter",
     "planar_shape",
     "planar_state",
@@ -359,6 +363,74 @@ def buckling_torque(T: float) -> float:
         optimize.brentq(lambda z: float(g(z)), a_scan[i], a_scan[i + 1], xtol=_XTOL, rtol=_RTOL, maxiter=200)
     )
     return 2.0 * a
+
+
+# ------------------------------------------------------------- planar clamped loop
+#
+# The tangent angle theta(sigma) (sigma = arc length / L) of a planar rod under the end
+# force T e_x obeys theta'' = T sin theta; theta = 0 (straight, along the tension) is the
+# saddle. With psi = theta - pi, psi'' = -T sin psi is the pendulum, and the loop that turns
+# theta monotonically from 0 to 2 pi (psi from -pi to pi, no inflection point) is its
+# circulating solution psi / 2 = am(u | m), u = sqrt(T) sigma / k, m = k^2, over
+# u in [-K, K]. It is clamped at both ends along x (theta = 0 and 2 pi) with y(end) = 0 by
+# the oddness of sin psi = 2 sn cn, and
+#
+#   length          st     = 2 k K / sqrt(T),
+#   span            1      = (k / sqrt(T)) (4 (K - E) / k^2 - 2 K),
+#   end-shortening  st - 1 = 4 (E - (1 - m) K) / (k sqrt(T)).
+#
+# Eliminating T: (st - 1) / st = 2 (E - (1 - m) K) / (m K). In Carlson's forms with
+# m1 = 1 - m, K = RF(0, m1, 1) and E - (1 - m) K = m (RF - RD / 3), RD = RD(0, m1, 1), so
+#
+#   RD / RF = 3 (st + 1) / (2 st),   T = 4 m RF^2 / st^2,
+#
+# which needs no cancelling difference and takes m1 directly (m1 ~ 16 exp(-2K) is 1e-35 at
+# st = 1.05, far below the spacing of doubles near m = 1). Limits: T (st - 1)^2 -> 16 as
+# st -> 1 (the localized loop, st - 1 = 4 / sqrt(T)); T st^3 -> 8 pi^2 as st -> infinity.
+
+_LOG_M1_MIN = math.log(np.finfo(float).tiny)  # m1 below the smallest normal double
+
+
+def _loop_ratio(log_m1: float) -> float:
+    """RD / RF at m1 = exp(log_m1): 3/2 at m1 = 1 (st = infinity), -> 3 as m1 -> 0 (st = 1)."""
+    m1 = math.exp(log_m1)
+    return float(special.elliprd(0.0, m1, 1.0) / special.elliprf(0.0, m1, 1.0))
+
+
+def planar_loop_parameter(st: float) -> float:
+    """Complementary parameter m1 = 1 - k^2 of the planar clamped loop at arc-length ratio st.
+
+    The root of RD(0, m1, 1) / RF(0, m1, 1) = 3 (st + 1) / (2 st), bracketed in log m1 and
+    found with brentq to full double precision. m1 -> 1 as st -> infinity, m1 -> 0 (like
+    16 exp(-4 / (st - 1))) as st -> 1; st so close to 1 that m1 underflows (st - 1 below about
+    0.0056) is refused with ValueError.
+    """
+    st = _arc_length_ratio(st)
+    if st == 1.0:
+        raise ValueError("st must be > 1 for a loop (at st = 1 the rod is straight)")
+    target = 3.0 * (st + 1.0) / (2.0 * st)
+
+    def residual(x: float) -> float:
+        return _loop_ratio(x) - target
+
+    hi = 0.0  # m1 = 1: ratio 3/2 < target
+    if residual(_LOG_M1_MIN) < 0.0:
+        raise ValueError(f"st = {st!r} is too close to 1 for the loop's parameter in double precision "
+                         "(st - 1 must be above about 0.0056)")
+    x = optimize.brentq(residual, _LOG_M1_MIN, hi, xtol=1e-15, rtol=_RTOL, maxiter=400)
+    return math.exp(float(x))
+
+
+def planar_loop_axial_force(st: float) -> float:
+    """Tension T of the planar clamped-clamped loop at st (scaled by EI/L^2), T > 0.
+
+    The loop is the planar state without inflection point of the slackening-twist path
+    (phi = 2 pi) and carries its largest tension T_max. T = (2 k K / st)^2, see above;
+    T ~ 16 / (st - 1)^2 as st -> 1 and T ~ 8 pi^2 / st^3 as st -> infinity.
+    """
+    m1 = planar_loop_parameter(st)
+    rf = float(special.elliprf(0.0, m1, 1.0))
+    return 4.0 * (1.0 - m1) * rf * rf / (st * st)
 
 
 # ---------------------------------------------------------------- localized loop
