@@ -160,3 +160,50 @@ def test_solve_along_the_path_reaches_far_twist() -> None:
     assert p.returncode == 0, p.stderr
     data = json.loads(p.stdout)
     assert data["converged"] and data["phi"] == 9.0 and data["residual"] <= 1e-10
+
+
+def _special_rows(text: str) -> list[str]:
+    return [ln for ln in text.splitlines() if ln.strip().split(" ")[0] in
+            ("planar", "fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point")]
+
+
+def test_twist_ends_at_point_d_and_unbounded_windows_work() -> None:
+    """The default path ends by its physics (point D); an infinite window or a huge safety
+    cap are the same path, with no list of milestones proportional to the window."""
+    default = run("twist", "--st", "2")
+    assert default.returncode == 0, default.stderr
+    assert default.stdout.count("(point D)") == 2
+    for extra in (("--phi-max", "inf", "--phi-min", "-inf"), ("--phi-limit", "1e8")):
+        p = run("twist", "--st", "2", *extra)
+        assert p.returncode == 0, p.stderr
+        assert _special_rows(p.stdout) == _special_rows(default.stdout)
+        assert len(_special_rows(p.stdout)) == 18
+
+
+@pytest.mark.parametrize("extra, word", [
+    (("--phi-limit", "0"), "phi_limit"), (("--phi-limit", "nan"), "phi_limit"),
+    (("--phi-max", "nan"), "phi_max"), (("--phi-limit", "-3"), "phi_limit")])
+def test_twist_bad_windows_are_one_line(extra: tuple[str, ...], word: str) -> None:
+    p = run("twist", "--st", "2", *extra)
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and word in lines[0], p.stderr
+
+
+def test_critical_values_not_reached_are_never_printed_as_values() -> None:
+    # st = 2 completes in 114 points, st = 100 needs about 130: with 122 only st = 2 finishes
+    p = run("critical", "--st", "2", "100", "--max-points", "122", "--jobs", "2")
+    assert p.returncode == 1
+    rows = {ln.split()[0]: ln for ln in p.stdout.splitlines()[1:-1]}
+    assert "not reached" in rows["100"] and "max_points" in rows["100"]
+    assert set(rows) == {"2", "100"}
+    assert "not reached" not in rows["2"] and "2.5661189719" in rows["2"]
+    assert "not reached" in p.stderr
+    j = run("critical", "--st", "2", "100", "--max-points", "122", "--json", "--jobs", "2")
+    assert j.returncode == 1
+    data = {r["st"]: r for r in json.loads(j.stdout)}
+    assert data[100.0]["complete"] is False and "max_points" in data[100.0]["reason"]
+    for key in ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "T_max", "phi_at_T_max", "phi_folds"):
+        assert data[100.0][key] is None
+    assert data[2.0]["complete"] is True and data[2.0]["reason"] is None
+    assert abs(data[2.0]["T_max"] / cf.planar_loop_axial_force(2.0) - 1) < 1e-9

@@ -247,3 +247,45 @@ def test_fixed_length_clamped_rod_is_the_rescaled_planar_elastica() -> None:
     exact = np.array([-16 * ellipk(cf.planar_parameter(st)) ** 2 for st in br["st"]])
     np.testing.assert_allclose(br["T_fixed"], exact, rtol=1e-8)
     assert np.all(np.diff(br["T_fixed"]) < 0)  # |T| grows with end-shortening
+
+
+def test_twist_path_ends_at_point_d_after_its_loop(twist2: Branch) -> None:
+    """Both directions stop at the first planar state with inflection points after the loop
+    (the paper's D at +-4 pi), not at a bound."""
+    stops = twist2.meta["stop"]
+    assert [s["kind"] for s in stops] == ["planar", "planar"]
+    assert all("point D" in s["message"] for s in stops)
+    assert twist2.meta["inputs"]["phi_min"] is None and twist2.meta["inputs"]["phi_max"] is None
+    phi = twist2["phi"]
+    assert phi.max() == FOUR_PI and phi.min() == -FOUR_PI
+    # T_max is the tension of the planar clamped loop (closed form, no solver)
+    assert abs(twist2["T"].max() / cf.planar_loop_axial_force(2.0) - 1) < 1e-9
+
+
+def test_explicit_window_edge_is_a_complete_stop_and_the_safety_cap_is_not() -> None:
+    edge = twist_path(2.0, phi_max=3.0, both=False, classify=False)
+    assert edge.meta["complete"] and edge.meta["stop"][0]["kind"] == "bound"
+    assert edge["phi"][-1] == 3.0
+    capped = twist_path(2.0, phi_limit=5.0, both=False, classify=False)
+    assert not capped.meta["complete"]
+    assert capped.meta["stop"][0]["kind"] == "safety_cap"
+    c = critical_values(capped)
+    assert c["complete"] is False and "safety cap" in c["reason"]
+    assert c["Q_cr"] is None and c["T_max"] is None and c["phi_folds"] is None
+
+
+def test_milestones_are_generated_lazily() -> None:
+    import itertools
+
+    from valrod.continuation import _lattice_crossing, milestones_between
+
+    gen = milestones_between(-1e8, 1e8, math.pi)
+    assert not isinstance(gen, (list, tuple))
+    assert list(itertools.islice(gen, 2)) == [math.ceil(-1e8 / math.pi - 1e-9) * math.pi,
+                                              (math.ceil(-1e8 / math.pi - 1e-9) + 1) * math.pi]
+    with pytest.raises(ValueError, match="finite"):
+        milestones_between(-math.inf, math.inf, math.pi)
+    assert _lattice_crossing(0.0, 3.2, math.pi) == math.pi
+    assert _lattice_crossing(math.pi, 3.2, math.pi) is None  # not the start itself
+    assert _lattice_crossing(7.0, 6.0, math.pi) == 2 * math.pi
+    assert _lattice_crossing(0.1, 0.2, math.pi) is None

@@ -223,17 +223,20 @@ _FLOAT = click.FLOAT
 @main.command()
 @click.option("--st", type=float, required=True, help="Arc-length ratio s_t/L (> 1).")
 @click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
-@click.option("--phi-min", type=float, default=-12.566370614359172, show_default="-4 pi",
-              help="Follow the path until it returns to the planar state here (phi < 0 side).")
-@click.option("--phi-max", type=float, default=12.566370614359172, show_default="4 pi",
-              help="Follow the path until it returns to the planar state here (phi > 0 side).")
+@click.option("--phi-min", type=float, default=None,
+              help="Stop the phi < 0 direction when it reaches this twist (default: where the "
+                   "path returns to the planar state, point D).")
+@click.option("--phi-max", type=float, default=None,
+              help="Stop the phi > 0 direction when it reaches this twist (default: where the "
+                   "path returns to the planar state, point D).")
 @click.option("--phi-limit", type=float, default=None,
-              help="Hard stop |phi| (default: the window plus 8 pi).")
+              help="Safety cap on |phi|; reaching it is an incomplete path (default: "
+                   "8 pi + 16 st/(st - 1)).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write PATH.csv and PATH.json.")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
 @click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True)
 @click.option("--step", type=float, default=0.05, show_default=True, help="Initial arclength step.")
-def twist(st: float, alpha: float, phi_min: float, phi_max: float, phi_limit: float | None,
+def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float) -> int:
     """Slackening-twist path: twist the planar buckled rod at fixed st, both directions."""
     from .studies import twist_path
@@ -309,8 +312,15 @@ TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects.")
 @click.option("--jobs", type=click.IntRange(1, 64), default=None,
               help="Worker processes (default: the number of cores).")
-def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bool, jobs: int | None) -> int:
-    """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2)."""
+@click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True,
+              help="Point budget of each twist path (a path cut short has no critical values).")
+def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bool, jobs: int | None,
+             max_points: int) -> int:
+    """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2).
+
+    A path that does not return to the planar state has no critical values: its row says
+    'not reached' (JSON null and a reason) and the exit code is 1.
+    """
     import time
 
     from . import output
@@ -322,8 +332,9 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
 
     bar = tqdm(total=len(sts), desc="critical", unit=" paths", disable=not sys.stderr.isatty(),
                file=sys.stderr)
-    rows, code = _guarded("critical", bar, lambda: critical_study(sts, alpha, jobs=jobs,
-                                                                  done=lambda r: bar.update(1)))
+    rows, code = _guarded("critical", bar, lambda: critical_study(
+        sts, alpha, jobs=jobs, options=_continuation_options(max_points, 0.05),
+        done=lambda r: bar.update(1)))
     if rows is None:
         return code
     if as_json:
@@ -332,11 +343,21 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
         click.echo(f"{'st':>6}{'Q_cr':>16}{'phi(Q_cr)':>14}{'T_max':>16}{'phi(T_max)':>13}  "
                    "phi-folds (phi, Q, T)")
         for r in rows:
+            if not r["complete"]:
+                click.echo(f"{r['st']:>6g}{'not reached':>16}{'-':>14}{'not reached':>16}{'-':>13}  "
+                           f"- ({r['reason']})")
+                continue
             folds = "; ".join(f"({f['phi']:.6f}, {f['Q']:.8f}, {f['T']:.6f})" for f in r["phi_folds"])
             click.echo(f"{r['st']:>6g}{r['Q_cr']:>16.10f}{r['phi_at_Q_cr']:>14.8f}{r['T_max']:>16.8f}"
                        f"{r['phi_at_T_max']:>13.8f}  {folds or '-'}")
         click.echo(f"{len(rows)} paths in {time.perf_counter() - t0:.2f} s")
-    return EXIT_OK if all(r["complete"] for r in rows) else EXIT_FAILED
+    missing = [r for r in rows if not r["complete"]]
+    if missing:
+        click.echo("valrod critical: the twist path did not complete at st = "
+                   + ", ".join(f"{r['st']:g}" for r in missing)
+                   + "; their critical values were not reached", err=True)
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 @main.command()

@@ -37,7 +37,9 @@ class ContinuationOptions:
     """Step control and stopping rules; lengths are arclengths in the weighted norm.
 
     bounds: the interval of the control outside which the path stops (the bound itself is
-    landed on exactly). milestones: control values to land on exactly (e.g. phi = k pi).
+    landed on exactly; +-inf for none). milestones: control values to land on exactly.
+    milestone_spacing: land also on every multiple of this (e.g. pi for phi = k pi), found
+    step by step, so an unbounded path costs no list of milestones.
     max_dlam: largest change of the control in one step (resolution of the curves).
     max_turn: largest angle (rad) between successive tangents before a step is rejected.
     """
@@ -51,6 +53,7 @@ class ContinuationOptions:
     max_points: int = 20_000
     bounds: tuple[float, float] = (-math.inf, math.inf)
     milestones: tuple[float, ...] = ()
+    milestone_spacing: float | None = None
     stop_at_planar: tuple[float, ...] = ()
     max_force: float = math.inf
     locate: tuple[str, ...] = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point")
@@ -64,8 +67,11 @@ class ContinuationOptions:
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
         if self.min_step > self.max_step:
             raise ValueError(f"min_step ({self.min_step}) must not exceed max_step ({self.max_step})")
+        sp = self.milestone_spacing
+        if sp is not None and not (isinstance(sp, (int, float)) and math.isfinite(sp) and sp > 0):
+            raise ValueError(f"milestone_spacing must be a positive finite number or None, got {sp!r}")
         lo, hi = self.bounds
-        if not lo < hi:
+        if any(math.isnan(b) for b in self.bounds) or not lo < hi:
             raise ValueError(f"bounds must be an increasing pair, got {self.bounds!r}")
         if not (isinstance(self.max_points, int) and self.max_points >= 1):
             raise ValueError(f"max_points must be a positive integer, got {self.max_points!r}")
@@ -278,14 +284,17 @@ def start_point(eq: Equilibrium, parameter: str, direction: int) -> PathPoint:
 
 def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
           options: ContinuationOptions | None = None,
-          stop: list[StopReason] | None = None) -> Iterator[PathPoint]:
+          stop: list[StopReason] | None = None,
+          until: Callable[[PathPoint], StopReason | None] | None = None) -> Iterator[PathPoint]:
     """Yield the points of the path through ``start`` in one direction, one per step.
 
     The first point yielded is the start (an Equilibrium, or a PathPoint whose tangent is
     used as given, e.g. for branch switching). Stops at the bounds (landed on exactly), on
     return to a planar state at one of ``stop_at_planar``, when |F| exceeds max_force,
-    after max_points, or when the step size falls below min_step; the reason is appended
-    to ``stop`` if given. Points keep everything needed to re-solve them or draw them.
+    after max_points, when the step size falls below min_step, or when ``until`` (called
+    with every point after the start, located special points included) returns a reason;
+    the reason is appended to ``stop`` if given. Points keep everything needed to re-solve
+    them or draw them.
     """
     opts = options or ContinuationOptions()
     reason = stop if stop is not None else []
@@ -315,6 +324,10 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         lam_next = prev.lam + h * prev.tangent_lam
         crossed = [t for t in targets if (prev.lam < t <= lam_next or lam_next <= t < prev.lam)
                    and abs(t - prev.lam) > 1e-12]
+        if opts.milestone_spacing is not None:
+            t = _lattice_crossing(prev.lam, lam_next, opts.milestone_spacing)
+            if t is not None:
+                crossed.append(t)
         landing = None
         if crossed:
             landing = min(crossed, key=lambda t: abs(t - prev.lam))
@@ -362,6 +375,10 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
                 reason.append(StopReason("planar", f"returned to a planar state at {parameter} = "
                                                    f"{target:g}"))
                 return
+            why = until(sp) if until is not None else None
+            if why is not None:
+                reason.append(why)
+                return
         point.index = count
         w = c.w_next
         point = _maybe_remesh(point, opts)
@@ -386,6 +403,10 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             return
         if landing is not None and landing in opts.stop_at_planar and is_planar(point.eq):
             reason.append(StopReason("planar", f"returned to a planar state at {parameter} = {landing:g}"))
+            return
+        why = until(point) if until is not None else None
+        if why is not None:
+            reason.append(why)
             return
         prev = point
     reason.append(StopReason("max_points", f"stopped after {opts.max_points} points (max_points)"))
@@ -566,11 +587,31 @@ def run(start: Equilibrium, parameter: str, direction: int = 1,
     return pts, (stop[0] if stop else StopReason("stopped", "stopped"))
 
 
-def milestones_between(lo: float, hi: float, spacing: float) -> tuple[float, ...]:
-    """Multiples of ``spacing`` inside [lo, hi] (e.g. phi = k pi)."""
+def milestones_between(lo: float, hi: float, spacing: float) -> Iterator[float]:
+    """Multiples of ``spacing`` inside [lo, hi] (e.g. phi = k pi), generated lazily.
+
+    The interval must be finite (an unbounded path takes ``milestone_spacing`` instead).
+    """
+    if not (math.isfinite(lo) and math.isfinite(hi) and math.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"milestones need a finite interval and a positive spacing, got "
+                         f"[{lo!r}, {hi!r}] by {spacing!r}")
     k0 = math.ceil(lo / spacing - 1e-9)
     k1 = math.floor(hi / spacing + 1e-9)
-    return tuple(k * spacing for k in range(k0, k1 + 1))
+    return (k * spacing for k in range(k0, k1 + 1))
+
+
+def _lattice_crossing(a: float, b: float, spacing: float) -> float | None:
+    """The multiple k * spacing nearest to a with a < t <= b (or b <= t < a), if any, that
+    is not a itself (|t - a| > 1e-12), the same float that ``milestones_between`` gives."""
+    lo, hi = min(a, b), max(a, b)
+    k0 = math.ceil(lo / spacing - 1e-9)
+    k1 = math.floor(hi / spacing + 1e-9)
+    ks = range(k0, k1 + 1) if b >= a else range(k1, k0 - 1, -1)
+    for k in ks:
+        t = k * spacing
+        if (a < t <= b or b <= t < a) and abs(t - a) > 1e-12:
+            return t
+    return None
 
 
 def switch_branch(bp: PathPoint, direction: int = 1) -> PathPoint:

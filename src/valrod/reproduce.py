@@ -147,7 +147,8 @@ def _path_numbers(br: Branch) -> dict[str, Any]:
 
     c = critical_values(br)
     return {"Q_cr": c["Q_cr"], "phi_at_Q_cr": c["phi_at_Q_cr"], "T_max": c["T_max"],
-            "phi_folds": [(f["phi"], f["Q"], f["T"]) for f in c["phi_folds"]], "points": len(br)}
+            "phi_folds": [(f["phi"], f["Q"], f["T"]) for f in c["phi_folds"] or []], "points": len(br),
+            "reason": c["reason"]}
 
 
 def _fig5_states(br: Branch) -> list[tuple[str, int]]:
@@ -181,11 +182,11 @@ def _draw_fig7(data: dict[str, Any], out: Path) -> dict[str, Any]:
     rows = sorted((data[k] for k in data if k.startswith("critical_st")), key=lambda r: r["st"])
     st = np.array([r["st"] for r in rows])
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(st, [r["Q_cr"] for r in rows], "o-", label=r"$\bar Q_{cr}$")
+    ax.plot(st, [_num(r["Q_cr"]) for r in rows], "o-", label=r"$\bar Q_{cr}$")
     ax.set_xlabel(r"$\bar s_t$")
     ax.set_ylabel(r"$\bar Q_{cr}$")
     ax2 = ax.twinx()
-    ax2.plot(st, [r["T_max"] for r in rows], "s--", color="C3", label=r"$\bar T_{max}$")
+    ax2.plot(st, [_num(r["T_max"]) for r in rows], "s--", color="C3", label=r"$\bar T_{max}$")
     ax2.set_yscale("log")
     ax2.set_ylabel(r"$\bar T_{max}$ (log scale)")
     fig.legend(loc="upper right", bbox_to_anchor=(0.88, 0.88))
@@ -303,14 +304,23 @@ def figures() -> dict[str, Figure]:
     }
 
 
+def _num(v: float | None) -> float:
+    """A critical value for a plot: a path that did not complete has none (a gap)."""
+    return math.nan if v is None else float(v)
+
+
+def _cell(v: float | None) -> str:
+    return "not reached" if v is None else f"{v:.4f}"
+
+
 def _draw_table2(data: dict[str, Any], out: Path) -> dict[str, Any]:
     rows = [data[f"critical_st{st:g}"] for st in TABLE2_ST]
     cols = ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max")
     _write_table(out / "table2.csv", rows, cols)
     md = ["| Loads | " + " | ".join(f"{r['st']:g}" for r in rows) + " |",
           "| --- |" + " --- |" * len(rows),
-          "| Q_cr | " + " | ".join(f"{r['Q_cr']:.4f}" for r in rows) + " |",
-          "| T_max | " + " | ".join(f"{r['T_max']:.4f}" for r in rows) + " |"]
+          "| Q_cr | " + " | ".join(_cell(r["Q_cr"]) for r in rows) + " |",
+          "| T_max | " + " | ".join(_cell(r["T_max"]) for r in rows) + " |"]
     (out / "table2.md").write_text("\n".join(md) + "\n")
     return {f"st={r['st']:g}": {"Q_cr": r["Q_cr"], "T_max": r["T_max"]} for r in rows}
 

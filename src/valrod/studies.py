@@ -1,8 +1,8 @@
 """The paper's loading processes as studies that return branches.
 
 - ``twist_path``: slackening-twist process (paper section 6.1): at fixed st, start at the
-  planar buckled shape (phi = 0) and continue in phi in both directions until the path
-  returns to the planar state at phi_max / phi_min (the paper's point D at +-4 pi).
+  planar buckled shape (phi = 0) and continue in phi in both directions until the path has
+  passed its loop and returns to the planar state (the paper's point D at +-4 pi).
 - ``slacken_path``: twist-slackening process (section 6.2): at fixed phi, continue in st
   from just above 1 to st_max or through a fold of st.
 - ``critical``: per st, the critical torque Q_cr (largest Q on the twist path), T_max,
@@ -31,7 +31,6 @@ from .continuation import (
     PathPoint,
     StopReason,
     is_planar,
-    milestones_between,
     switch_branch,
     trace,
 )
@@ -52,10 +51,12 @@ def _stability_of(eq: Equilibrium) -> bool | None:
 
 
 def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
-            options: ContinuationOptions, progress: Progress | None) -> tuple[list[PathPoint], StopReason]:
+            options: ContinuationOptions, progress: Progress | None,
+            until: Callable[[PathPoint], StopReason | None] | None = None
+            ) -> tuple[list[PathPoint], StopReason]:
     stop: list[StopReason] = []
     points: list[PathPoint] = []
-    for p in trace(start, parameter, direction, options, stop):
+    for p in trace(start, parameter, direction, options, stop, until):
         points.append(p)
         if progress is not None:
             progress(p)
@@ -204,40 +205,112 @@ def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
     }
 
 
-def twist_path(st: float, alpha: float = 1.0, phi_min: float = -4 * math.pi,
-               phi_max: float = 4 * math.pi, *, phi_limit: float | None = None,
+def twist_safety_cap(st: float) -> float:
+    """Default hard stop |phi| of a twist path at st: generous, never a result.
+
+    The path's torque and twist grow as the rod gets short: the localized loop of a rod
+    with st - 1 small carries Q ~ 4 / (st - 1) and its fold A lies near phi ~ 4 st / (st - 1)
+    + 2 pi (phi = 27 at st = 1.2, 47 at st = 1.1). The cap is four times that and at least
+    8 pi beyond the paper's point D at 4 pi; a path that reaches it did not return to the
+    planar state and is reported incomplete.
+    """
+    return 8.0 * math.pi + 16.0 * st / (st - 1.0)
+
+
+class ReturnToPlanar:
+    """Stopping rule of the slackening-twist path: the paper's point D.
+
+    The path O-A-B-C-D runs from the planar shape with inflection points (O, phi = 0)
+    through its torque maximum and phi-folds to the planar loop without inflection point
+    (B, at phi = 2 pi mod 4 pi) and back to a planar shape with inflection points (D, the
+    configuration of O again, at phi = 4 pi mod 4 pi, the path's phi never reduced). From
+    there the path repeats itself shifted by the phi of D, so D ends it: the first planar
+    state with inflection points after a loop. Planar states lie only on phi = 2 k pi
+    (Q = 0 leaves no material twist); a point counts as one when it is within 1e-6 of such a
+    phi and ``is_planar`` (Q = 0, centreline in a plane through x), which also catches a
+    degenerate D that is located as an extremum next to its milestone (st = 3).
+    """
+
+    def __init__(self) -> None:
+        self.loop_phi: float | None = None
+
+    def __call__(self, p: PathPoint) -> StopReason | None:
+        phi = p.eq.phi
+        k = round(phi / TWO_PI)
+        if abs(phi - k * TWO_PI) > 1e-6 or not is_planar(p.eq):
+            return None
+        if not has_inflection(p.eq):
+            if self.loop_phi is None:
+                self.loop_phi = phi
+            return None
+        if self.loop_phi is None:
+            return None  # the start O (or a point next to it)
+        return StopReason("planar", f"returned to the planar state at phi = {k * TWO_PI:g} (point D) "
+                                    f"after the loop at phi = {self.loop_phi:g}")
+
+
+def _window_edge(name: str, value: float | None) -> float | None:
+    """A user's phi bound: None or +-inf mean none."""
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if math.isnan(v):
+        raise ValueError(f"{name} must be a number, got nan")
+    return v if math.isfinite(v) else None
+
+
+def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
+               phi_max: float | None = None, *, phi_limit: float | None = None,
                both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
                progress: Progress | None = None, classify: bool = True) -> Branch:
     """Slackening-twist path at fixed st through the planar shape at phi = 0.
 
-    Each direction is followed until the path comes back to the planar state at
-    phi_max (resp. phi_min), through its folds and loops (the fold A may lie beyond
-    phi_max: at st = 1.2 it is near phi = 27); phi_limit (default: 8 pi beyond the
-    window) is a hard stop.
+    Each direction is followed through its torque maximum, its phi-folds and its loop until
+    it comes back to the planar state (the paper's point D, ``ReturnToPlanar``), which is
+    where the path ends by its physics: phi = +-4 pi for every st, after excursions that
+    grow as st -> 1 (the fold A is near phi = 27 at st = 1.2). ``phi_min`` / ``phi_max``
+    (None or +-inf: none) stop a direction earlier when it reaches them (a complete stop).
+    ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st)``); reaching it
+    is an incomplete stop, never a result.
     """
     st, _, alpha = validate_inputs(st, 0.0, alpha)
     if st == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
-    if not phi_min <= 0.0 <= phi_max or phi_min == phi_max:
-        raise ValueError(f"the phi window must contain phi = 0, got [{phi_min:g}, {phi_max:g}]")
-    limit = phi_limit if phi_limit is not None else max(abs(phi_min), abs(phi_max)) + 8 * math.pi
+    lo_user, hi_user = _window_edge("phi_min", phi_min), _window_edge("phi_max", phi_max)
+    if (lo_user is not None and lo_user > 0.0) or (hi_user is not None and hi_user < 0.0) \
+            or (lo_user == 0.0 and hi_user == 0.0):
+        raise ValueError(f"the phi window must contain phi = 0, got [{phi_min}, {phi_max}]")
+    if phi_limit is None:
+        cap = twist_safety_cap(st)
+    else:
+        cap = float(phi_limit)
+        if math.isnan(cap) or cap <= 0.0:
+            raise ValueError(f"phi_limit (safety cap on |phi|) must be > 0, got {phi_limit!r}")
+    lo = max(lo_user, -cap) if lo_user is not None else -cap
+    hi = min(hi_user, cap) if hi_user is not None else cap
     base = options or ContinuationOptions()
-    marks = set(base.milestones) | set(milestones_between(-limit, limit, math.pi))
-    opts = replace(base, bounds=(-limit, limit), milestones=tuple(sorted(marks)),
-                   stop_at_planar=tuple(v for v in (phi_min, phi_max) if v != 0.0))
+    opts = replace(base, bounds=(lo, hi), milestone_spacing=math.pi, stop_at_planar=())
     t0 = time.perf_counter()
     start = solve(st, 0.0, alpha, options=opts.solver)
     if not start.converged:
         raise RuntimeError(f"no planar start at st = {st:g}: {start.message}")
     halves, stops = [], []
     for d in ((1, -1) if both else (direction,)):
-        if (d > 0 and phi_max == 0.0) or (d < 0 and phi_min == 0.0):
+        if (d > 0 and hi_user == 0.0) or (d < 0 and lo_user == 0.0):
             continue
-        pts, stop = _follow(start, "phi", d, opts, progress)
+        pts, stop = _follow(start, "phi", d, opts, progress, until=ReturnToPlanar())
+        if stop.kind == "bound" and math.isfinite(cap) and abs(abs(pts[-1].eq.phi) - cap) <= 1e-12 \
+                and pts[-1].eq.phi != (hi_user if d > 0 else lo_user):
+            stop = StopReason("safety_cap", f"reached the safety cap |phi| = {cap:g} at Q = "
+                                            f"{pts[-1].eq.Q:.6g}, T = {pts[-1].eq.T:.6g} before "
+                                            "returning to the planar state (raise phi_limit)")
         halves.append(pts)
         stops.append(stop)
-    meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": phi_min, "phi_max": phi_max,
-                           "phi_limit": limit}, opts, stops, time.perf_counter() - t0)
+    meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
+                           "phi_limit": cap}, opts, stops, time.perf_counter() - t0)
     return assemble("phi", alpha, halves, meta, classify)
 
 
@@ -380,12 +453,36 @@ def paper_direction(st: float) -> int:
 
 def _critical_one(args: tuple[float, float, ContinuationOptions | None]) -> dict[str, Any]:
     st, alpha, options = args
-    return critical_values(twist_path(st, alpha, both=False, direction=paper_direction(st),
-                                      options=options, classify=False))
+    try:
+        br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=options,
+                        classify=False)
+    except RuntimeError as exc:
+        return _not_reached(st, alpha, str(exc), points=0, seconds=None)
+    return critical_values(br)
+
+
+_CRITICAL_KEYS = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "Q_cr_status", "T_max", "phi_at_T_max")
+
+
+def _not_reached(st: float, alpha: float, reason: str, points: int, seconds: float | None
+                 ) -> dict[str, Any]:
+    row: dict[str, Any] = {"st": st, "alpha": alpha}
+    row.update({k: None for k in _CRITICAL_KEYS})
+    row.update({"phi_folds": None, "points": points, "complete": False, "reason": reason,
+                "seconds": seconds})
+    return row
 
 
 def critical_values(br: Branch) -> dict[str, Any]:
-    """Q_cr (largest Q), T_max (largest T) and the folds of a twist branch."""
+    """Q_cr (largest Q), T_max (largest T) and the folds of a twist branch.
+
+    Only a path that completed (returned to the planar state, or reached the user's
+    window) carries them: for any other the values are None and ``reason`` says where the
+    path stopped; a maximum over a path cut short is not a critical value.
+    """
+    if not br.meta.get("complete"):
+        stops = "; ".join(s["message"] for s in br.meta.get("stop", [])) or "the path did not complete"
+        return _not_reached(float(br["st"][0]), br.alpha, stops, len(br), br.meta.get("seconds"))
     Q, T, phi = br["Q"], br["T"], br["phi"]
     iq, it = int(np.argmax(Q)), int(np.argmax(T))
     q_special = {sp.index: sp for sp in br.special_points if sp.kind == "Q_max"}
@@ -401,7 +498,8 @@ def critical_values(br: Branch) -> dict[str, Any]:
         "phi_folds": [{"phi": sp.phi, "phi_mod_4pi": sp.phi % (4 * math.pi), "Q": sp.Q, "T": sp.T,
                        "status": sp.status} for sp in br.special_points if sp.kind == "fold"],
         "points": len(br),
-        "complete": bool(br.meta.get("complete")),
+        "complete": True,
+        "reason": None,
         "seconds": br.meta.get("seconds"),
     }
 
