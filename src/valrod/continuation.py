@@ -142,7 +142,9 @@ def _tangent_from_lu(lu: Factored, n: int) -> tuple[np.ndarray, float]:
     """Tangent (v_u, v_lam) with the extended matrix: J v = 0, g.v_u = 0, t_old.v = 1."""
     rhs = np.zeros(lu.dr.size)
     rhs[-1] = 1.0
-    z = lu.solve(rhs)
+    # with a near-null direction besides the tangent (a tight loop sliding along the rod)
+    # the LU solve adds it with a noise-sized weight; the truncated solve leaves it out
+    z = lu.solve_truncated(rhs) if lu.ill_conditioned() else lu.solve(rhs)
     return _normalise(z[:n], float(z[n + 1]))
 
 
@@ -241,7 +243,9 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
     else:
         lu = res.lu
     tu, tl = _tangent_from_lu(lu, n)
-    sign, logabs = lu.det()
+    # the sign of a numerically singular determinant is noise: 0 means unknown (no branch
+    # point is bracketed by it)
+    sign, logabs = (0.0, 0.0) if lu.ill_conditioned() else lu.det()
     return _Corrected(res, tu, tl, sign, logabs, _left_null_from_extended(lu, n))
 
 

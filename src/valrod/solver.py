@@ -143,6 +143,15 @@ class Factored:
         y = (Vt[keep].T * (1.0 / S[keep])) @ (U[:, keep].T @ (self.dr * b))
         return self.dc * y
 
+    def ill_conditioned(self, ratio: float = 1e-11) -> bool:
+        """True if the smallest LU pivot of the equilibrated matrix is below ``ratio`` times
+        the largest: a near-null direction, such as the slide of a tight loop along the rod
+        (its stiffness falls like exp(-sqrt(T) st), below rounding at T ~ 1000), whose
+        component in a solve is rounding noise amplified by 1 / pivot."""
+        d = np.abs(np.diag(self.lu[0]))
+        top = float(np.max(d)) if d.size else 0.0
+        return top == 0.0 or float(np.min(d)) < ratio * top
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         """x with A x = b."""
         return self.dc * sla.lu_solve(self.lu, self.dr * b, check_finite=False)
@@ -277,11 +286,16 @@ def newton(
             # the bordered residual r + mu w is small; the equilibrium is r = 0 with mu = 0,
             # checked on the plain residual of the returned unknowns
             plain = sh.scaled_norm(ev.residual, u, segments)
+            # mu multiplies w in the residual's own rows: it is measured in their scaling
+            # (continuity of F and M relative to 1 + |F|, |M|), so that it means the same at
+            # T = 6400 as at T = 10 (the integrator's symmetry breaking grows with |F|)
+            unfold = sh.scaled_norm(mu * b.w, u, segments)
             status, message = Status.CONVERGED, "converged"
-            if not (plain <= options.tol and abs(mu) <= options.tol):
+            if not (plain <= options.tol and unfold <= options.tol):
                 status = Status.NOT_EQUILIBRIUM
                 message = (f"{Status.NOT_EQUILIBRIUM.value}: end-condition residual {plain:.2e}, "
-                           f"unfolding parameter {mu:.2e} (tolerance {options.tol:.0e})")
+                           f"unfolding parameter {mu:.2e} (scaled {unfold:.2e}, tolerance "
+                           f"{options.tol:.0e})")
             elif sh.is_spurious_end(ev.ends[-1], params["phi"]):
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
             return NewtonResult(u, mu, params["st"], params["phi"], plain, it, status,
@@ -292,7 +306,8 @@ def newton(
                            it, norm)
         try:
             fac = Factored.of(_bordered_matrix(ev, b))
-            dx = fac.solve(-F)
+            # a near-null direction takes a step of rounding noise / pivot: drop it at once
+            dx = fac.solve_truncated(-F) if fac.ill_conditioned() else fac.solve(-F)
         except (np.linalg.LinAlgError, ValueError):
             return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
         if not np.all(np.isfinite(dx)):

@@ -249,6 +249,23 @@ class ReturnToPlanar:
                                     f"after the loop at phi = {self.loop_phi:g}")
 
 
+def _step_scale(st: float) -> float:
+    """Factor on the largest arclength step of a twist path: the path's tension T_max (the
+    planar loop's, closed form) over 100, at least 1.
+
+    Arclength is measured on the shooting unknowns, whose forces grow to T_max; under
+    T ~ 1000 (st <= 1.1) a step of fixed arclength moves phi by ~0.03 and the stretch from
+    the fold A to the loop (phi = 47 -> 2 pi at st = 1.1) would take thousands of steps.
+    Paths with T_max <= 100 (st >= 1.4, the README's st = 2) are unchanged.
+    """
+    from .closed_form import planar_loop_axial_force
+
+    try:
+        return max(1.0, planar_loop_axial_force(st) / 100.0)
+    except ValueError:  # st so close to 1 that the closed form is out of double range
+        return 16.0 / (st - 1.0) ** 2 / 100.0
+
+
 def _window_edge(name: str, value: float | None) -> float | None:
     """A user's phi bound: None or +-inf mean none."""
     if value is None:
@@ -292,7 +309,8 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     lo = max(lo_user, -cap) if lo_user is not None else -cap
     hi = min(hi_user, cap) if hi_user is not None else cap
     base = options or ContinuationOptions()
-    opts = replace(base, bounds=(lo, hi), milestone_spacing=math.pi, stop_at_planar=())
+    opts = replace(base, bounds=(lo, hi), milestone_spacing=math.pi, stop_at_planar=(),
+                   max_step=base.max_step * _step_scale(st))
     t0 = time.perf_counter()
     start = solve(st, 0.0, alpha, options=opts.solver)
     if not start.converged:
