@@ -22,6 +22,7 @@ def _matrix(n: int, seed: int = 0) -> np.ndarray:
 def test_small_and_large_paths_agree(monkeypatch, n):
     A = _matrix(n)
     b = np.random.default_rng(1).normal(size=n)
+    monkeypatch.setattr(solver, "LAPACK_FACTOR_SIZE", 10_000)
     small = Factored.of(A)
     monkeypatch.setattr(solver, "LAPACK_FACTOR_SIZE", 0)
     large = Factored.of(A)
@@ -50,3 +51,13 @@ def test_non_finite_matrix_is_refused():
     A[1, 2] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
         Factored.of(A)
+
+
+@pytest.mark.parametrize("size", [10_000, 0])
+def test_ill_conditioning_is_seen_by_both_paths(monkeypatch, size):
+    monkeypatch.setattr(solver, "LAPACK_FACTOR_SIZE", size)
+    A = np.random.default_rng(0).normal(size=(40, 40))
+    assert not Factored.of(A).ill_conditioned()
+    U, S, Vt = np.linalg.svd(A)
+    S[-1] = S[0] * 1e-14  # a near-null direction
+    assert Factored.of((U * S) @ Vt).ill_conditioned()

@@ -153,16 +153,18 @@ def test_worker_dies_with_parent(tmp_path: Path) -> None:
     """A worker whose parent is killed outright (SIGKILL: no handler runs) exits too."""
     code = ("import os, time\n"
             "from valrod import interrupts\n"
+            "parent = os.getpid()\n"
             "pid = os.fork()\n"
             "if pid == 0:\n"
-            "    interrupts.worker_init(os.getppid())\n"
+            "    interrupts.worker_init(parent)\n"
+            "    print(os.getpid(), flush=True)\n"
             "    time.sleep(60)\n"
             "    os._exit(0)\n"
-            "print(pid, flush=True)\n"
             "time.sleep(60)\n")
     proc = subprocess.Popen([sys.executable, "-c", code], env=_env(), stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
-    child = int(proc.stdout.readline())
+    child = int(proc.stdout.readline())  # printed by the child once it is a worker
+    assert _alive(child)
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 3.0

@@ -155,9 +155,9 @@ class Bordering:
     lam_pred: float = 0.0
 
 
-# Bordered systems up to this size are solved by numpy (no scipy import), larger ones by
-# scipy's reusable LU factors (see Factored).
-LAPACK_FACTOR_SIZE = 6 + 13 * 39 + 2
+# Bordered systems up to this size (8 segments) are solved by numpy (no scipy import),
+# larger ones by scipy's reusable LU factors (see Factored).
+LAPACK_FACTOR_SIZE = 6 + 13 * 7 + 2
 
 
 @dataclass
@@ -168,7 +168,7 @@ class Factored:
     rows of very different size (the arclength row, the st column); equilibration keeps
     the partial-pivoting LU accurate.
 
-    Up to ``LAPACK_FACTOR_SIZE`` unknowns (40 segments) each solve is one numpy LAPACK
+    Up to ``LAPACK_FACTOR_SIZE`` unknowns (8 segments) each solve is one numpy LAPACK
     gesv (LU with partial pivoting, then the triangular solves): at these sizes the
     refactorisation costs microseconds, and ``valrod solve`` need not import scipy.linalg
     (~0.2 s). Larger systems keep scipy's LU factors (``lu``) and reuse them.
@@ -216,6 +216,19 @@ class Factored:
         keep = S >= rcond * S[0]
         y = (Vt[keep].T * (1.0 / S[keep])) @ (U[:, keep].T @ (self.dr * b))
         return self.dc * y
+
+    def ill_conditioned(self, ratio: float = 1e-11) -> bool:
+        """True if the smallest LU pivot of the equilibrated matrix is below ``ratio`` times
+        the largest: a near-null direction, such as the slide of a tight loop along the rod
+        (its stiffness falls like exp(-sqrt(T) st), below rounding at T ~ 1000), whose
+        component in a solve is rounding noise amplified by 1 / pivot."""
+        if self.lu is None:
+            # small systems (numpy solves, no LU kept): the singular values, just as cheap
+            d = np.linalg.svd(self.scaled, compute_uv=False)
+        else:
+            d = np.abs(np.diag(self.lu[0]))
+        top = float(np.max(d)) if d.size else 0.0
+        return top == 0.0 or float(np.min(d)) < ratio * top
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """x with A x = b (NaN if A is exactly singular)."""
@@ -364,7 +377,7 @@ def newton(
             if not (plain <= options.tol and abs(unfold) <= options.tol):
                 status = Status.NOT_EQUILIBRIUM
                 message = (f"{Status.NOT_EQUILIBRIUM.value}: end-condition residual {plain:.2e}, "
-                           f"unfolding {unfold:.2e} (tolerance {options.tol:.0e})")
+                           f"unfolding {unfold:.2e} (parameter {mu:.2e}; tolerance {options.tol:.0e})")
             elif sh.is_spurious_end(ev.ends[-1], params["phi"]):
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
             return NewtonResult(u, mu, params["st"], params["phi"], plain, it, status,
@@ -376,7 +389,8 @@ def newton(
                            it, norm)
         try:
             fac = Factored.of(_bordered_matrix(ev, b))
-            dx = fac.solve(-F)
+            # a near-null direction takes a step of rounding noise / pivot: drop it at once
+            dx = fac.solve_truncated(-F) if fac.ill_conditioned() else fac.solve(-F)
         except (np.linalg.LinAlgError, ValueError):
             return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
         if not np.all(np.isfinite(dx)):
