@@ -57,6 +57,15 @@ def _run_read_only(env_dir: Path, read_only: list[Path],
                           env=env, timeout=600, cwd="/")
 
 
+@pytest.fixture()
+def dirs(tmp_path: Path) -> tuple[Path, Path]:
+    """A fresh home and temporary directory for one run."""
+    home, tmp = tmp_path / "home", tmp_path / "tmp"
+    home.mkdir()
+    tmp.mkdir()
+    return home, tmp
+
+
 def _clean_env(home: Path, tmp: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "XDG_", "PYTHON"))}
     env.update(HOME=str(home), TMPDIR=str(tmp))
@@ -64,11 +73,8 @@ def _clean_env(home: Path, tmp: Path) -> dict[str, str]:
 
 
 @pytest.mark.skipif(not _can_unshare(), reason="needs unshare -m (private mount namespace)")
-def test_wheel_install_runs_with_package_and_home_read_only(fresh_venv: Path, tmp_path: Path) -> None:
-    home = tmp_path / "home"
-    home.mkdir()
-    tmp = tmp_path / "tmp"
-    tmp.mkdir()
+def test_wheel_install_runs_with_package_and_home_read_only(fresh_venv: Path, dirs: tuple[Path, Path]) -> None:
+    home, tmp = dirs
     pkg = _package_dir(fresh_venv)
     p = _run_read_only(fresh_venv, [pkg, home], _clean_env(home, tmp))
     assert p.returncode == 0, p.stderr
@@ -80,11 +86,8 @@ def test_wheel_install_runs_with_package_and_home_read_only(fresh_venv: Path, tm
 
 
 @pytest.mark.skipif(not _can_unshare(), reason="needs unshare -m (private mount namespace)")
-def test_wheel_install_runs_uncached_where_nothing_is_writable(fresh_venv: Path, tmp_path: Path) -> None:
-    home = tmp_path / "home"
-    home.mkdir()
-    tmp = tmp_path / "tmp"
-    tmp.mkdir()
+def test_wheel_install_runs_uncached_where_nothing_is_writable(fresh_venv: Path, dirs: tuple[Path, Path]) -> None:
+    home, tmp = dirs
     pkg = _package_dir(fresh_venv)
     p = _run_read_only(fresh_venv, [pkg, home, tmp], _clean_env(home, tmp))
     assert p.returncode == 0, p.stderr

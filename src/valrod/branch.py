@@ -17,7 +17,7 @@ from typing import IO, Any
 import numpy as np
 
 from . import __version__
-from .files import SIDECAR_SUFFIX, csv_lines, read_json, show, sidecar_of, write_files
+from .files import SIDECAR_SUFFIX, csv_lines, is_number, read_json, show, sidecar_of, write_files
 from .output import to_json
 
 COLUMNS = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size", "stable",
@@ -412,21 +412,13 @@ def _parse_unknowns(path: Path, line: int, fields: list[str], segments: int, wid
     try:
         u = np.array([float(v) for v in fields[:n]], dtype=float)
     except ValueError:
-        k = next(k for k, v in enumerate(fields[:n]) if not _parses(v))
+        k = next(k for k, v in enumerate(fields[:n]) if not is_number(v))
         what = "missing" if fields[k] == "" else f"{show(fields[k])} is not a number"
         raise ValueError(f"{path} line {line}: unknown u{k} {what} ({segments} segments need {n})") from None
     if not np.isfinite(u).all():
         k = int(np.flatnonzero(~np.isfinite(u))[0])
         raise ValueError(f"{path} line {line}: unknown u{k} = {fields[k]} must be finite")
     return u
-
-
-def _parses(v: str) -> bool:
-    try:
-        float(v)
-    except ValueError:
-        return False
-    return True
 
 
 def _same(a: Any, b: float) -> bool:

@@ -229,3 +229,12 @@ def show(value: Any, width: int = 40) -> str:
     if len(r) <= width:
         return r
     return r[: width - 4] + "..." + (r[0] if r[0] in "'\"" else "")
+
+
+def is_number(text: str) -> bool:
+    """True if ``text`` parses as a float (a CSV field that readers can take as a number)."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

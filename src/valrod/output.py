@@ -50,7 +50,7 @@ def read_shape_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """
     from array import array
 
-    from .files import csv_lines, show
+    from .files import csv_lines, is_number, show
 
     path = Path(path)
     try:
@@ -74,7 +74,7 @@ def read_shape_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 try:
                     row = [float(v) for v in fields]
                 except ValueError:
-                    j = next(j for j, v in enumerate(fields) if not _parses(v))
+                    j = next(j for j, v in enumerate(fields) if not is_number(v))
                     raise ValueError(f"{path} line {line}: {SHAPE_COLUMNS[j]} = {show(fields[j])} is not "
                                      "a number") from None
                 bad = [c for c, v in zip(SHAPE_COLUMNS, row) if not math.isfinite(v)]
@@ -98,14 +98,6 @@ def read_shape_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     for j, c in enumerate(SHAPE_COLUMNS[1:], start=1):
         states[:, _STATE_INDEX[c]] = table[:, j]
     return table[:, 0].copy(), states
-
-
-def _parses(v: str) -> bool:
-    try:
-        float(v)
-    except ValueError:
-        return False
-    return True
 
 
 def _fmt(v: float) -> str:
