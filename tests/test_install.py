@@ -73,7 +73,8 @@ def _clean_env(home: Path, tmp: Path) -> dict[str, str]:
 
 
 @pytest.mark.skipif(not _can_unshare(), reason="needs unshare -m (private mount namespace)")
-def test_wheel_install_runs_with_package_and_home_read_only(fresh_venv: Path, dirs: tuple[Path, Path]) -> None:
+def test_wheel_install_runs_with_package_and_home_read_only(fresh_venv: Path,
+        dirs: tuple[Path, Path]) -> None:
     home, tmp = dirs
     pkg = _package_dir(fresh_venv)
     p = _run_read_only(fresh_venv, [pkg, home], _clean_env(home, tmp))
@@ -86,7 +87,8 @@ def test_wheel_install_runs_with_package_and_home_read_only(fresh_venv: Path, di
 
 
 @pytest.mark.skipif(not _can_unshare(), reason="needs unshare -m (private mount namespace)")
-def test_wheel_install_runs_uncached_where_nothing_is_writable(fresh_venv: Path, dirs: tuple[Path, Path]) -> None:
+def test_wheel_install_runs_uncached_where_nothing_is_writable(fresh_venv: Path,
+        dirs: tuple[Path, Path]) -> None:
     home, tmp = dirs
     pkg = _package_dir(fresh_venv)
     p = _run_read_only(fresh_venv, [pkg, home, tmp], _clean_env(home, tmp))
