@@ -237,3 +237,14 @@ def test_critical_values_not_reached_are_never_printed_as_values() -> None:
         assert data[100.0][key] is None
     assert data[2.0]["complete"] is True and data[2.0]["reason"] is None
     assert abs(data[2.0]["T_max"] / cf.planar_loop_axial_force(2.0) - 1) < 1e-9
+
+
+@pytest.mark.parametrize("angle", ["pi/0", "pi/1e-400", "1e400pi"])
+def test_angles_that_divide_by_zero_or_overflow_are_one_line(angle: str) -> None:
+    p = run("solve", "--st", "2", "--phi", angle)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+
+
+def test_one_newton_iteration_is_a_valid_option() -> None:
+    p = run("solve", "--st", "2", "--phi", "0.1", "--max-iter", "1", "--json")
+    assert p.returncode in (0, 1) and "target_iterations" not in p.stderr

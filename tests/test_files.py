@@ -335,6 +335,11 @@ def _mutations(pair: Path) -> dict[str, tuple[Any, str]]:
         "NUL byte": (lambda: _put(pair, [*L[:3], "\x00" + L[3], *L[4:]]), "line 4"),
         "not utf-8": (lambda: pair.write_bytes(b"\xff\xfe" * 40), "not UTF-8"),
         "stable 0.5": (lambda: _put(pair, _cell(L, 3, "stable", "0.5")), "stable = '0.5' must be"),
+        "rows swapped": (lambda: _put(pair, [*L[:5], L[6], L[5], *L[7:]]), "line 6: step"),
+        "step not whole": (lambda: _put(pair, _cell(L, 5, "step", "10.5")), "consecutive whole steps"),
+        "Q edited": (lambda: _put(pair, _cell(L, 9, "Q", "0.125")), "line 10: Q = 0.125"),
+        "inputs deleted": (lambda: _put(pair, side={k: v for k, v in d(S).items() if k != "inputs"}),
+                           "has no 'inputs'"),
         "st varies on a phi path": (lambda: _put(pair, side=dict(d(S), parameter="phi", study="x")),
                                     "line 3: st = "),
         "phi varies on an st path": (lambda: _put(pair, _cell(L, 9, "phi", "0.25")), "line 10: phi = 0.25"),
@@ -528,6 +533,8 @@ def test_reading_streams_rows(pair: Path) -> None:
     held every field of the file as a str: ~10x)."""
     L, S = _lines(pair), _side(pair)
     body = L[1:] + L[4:20] * 300  # extra rows carry no special points
+    first = float(body[0].split(",")[0])
+    body = [",".join([repr(first + k), *ln.split(",")[1:]]) for k, ln in enumerate(body)]  # steps in order
     _put(pair, [L[0], *body], side=dict(S, points=len(body)))
     numbers = len(body) * (12 + 32)
     tracemalloc.start()

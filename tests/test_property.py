@@ -140,3 +140,20 @@ def test_solve_all_lists_every_crossing_of_the_twist_path() -> None:
 @pytest.mark.slow
 def test_solve_all_lists_every_crossing_of_a_short_rod_path() -> None:
     check_listing(1.2, 9.0, 5)
+
+
+@pytest.mark.parametrize("st, phi, alpha", [(4.0, 4.5, 2.5), (6.0, 3.5, 2.0), (5.0, 10.0, 1.0)])
+def test_solve_is_mirror_symmetric(st: float, phi: float, alpha: float) -> None:
+    # the state at -phi is the mirror image of the one at phi (DESIGN.md section 5), also
+    # when it is found along the twist path (which path is tried first must not matter)
+    a, b = solve(st, phi, alpha), solve(st, -phi, alpha)
+    assert a.converged and b.converged
+    assert abs(a.Q + b.Q) < 1e-8 * (1 + abs(a.Q)) and abs(a.T - b.T) < 1e-8 * (1 + abs(a.T))
+    assert a.stable == b.stable
+
+
+def test_solve_all_lists_a_degenerate_crossing_once() -> None:
+    # st = 3, phi = 2 pi: folds A and C merge into the loop state there; several path rows
+    # meet it, one state is listed
+    listed = solve_all(3.0, 2 * math.pi)
+    assert len(listed) == 1 and abs(listed[0].eq.Q) < 1e-5

@@ -163,7 +163,9 @@ class Branch:
 
     def sidecar(self) -> dict[str, Any]:
         """Inputs, settings, stop reason and special points, as written next to the CSV."""
-        return {**self.meta, "parameter": self.parameter, "alpha": self.alpha, "points": len(self),
+        # a branch built by hand (not by a study) is written as study "custom" with no inputs
+        return {"study": "custom", "inputs": {}, **self.meta, "parameter": self.parameter,
+                "alpha": self.alpha, "points": len(self),
                 "special_points": [p.to_dict() for p in self.special_points]}
 
     @classmethod
@@ -189,7 +191,7 @@ class Branch:
             raise ValueError(f"{path} is missing (its sidecar {side} is there)")
         meta = _read_sidecar(side)
         cols, unknowns = _read_rows(path, side, meta["points"])
-        specials = _check_pair(path, side, meta, cols)
+        specials = _check_pair(path, side, meta, cols, unknowns)
         extra = {k: v for k, v in meta.items() if k not in ("parameter", "alpha", "points", "special_points")}
         return cls(parameter=meta["parameter"], alpha=float(meta["alpha"]), columns=cols,
                    unknowns=unknowns, special_points=specials, meta=extra)
@@ -270,6 +272,10 @@ def _read_sidecar(side: Path) -> dict[str, Any]:
         if theirs > _major(__version__):
             raise ValueError(f"{side}: written by valrod {meta['valrod_version']}, a newer major version "
                              f"than this valrod {__version__}; upgrade valrod to read it")
+    for key in ("study", "inputs"):
+        if key not in meta:
+            raise ValueError(f"{side}: has no {key!r} (every valrod branch sidecar names its study "
+                             "and inputs)")
     study = meta.get("study")
     if study in _STUDY_PARAMETER and meta["parameter"] != _STUDY_PARAMETER[study]:
         raise ValueError(f"{side}: a {study} path is continued in {_STUDY_PARAMETER[study]}, "
@@ -427,9 +433,22 @@ def _same(a: Any, b: float) -> bool:
     return bool(a == b or abs(a - b) <= 1e-9 * max(1.0, abs(b)))
 
 
-def _check_pair(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np.ndarray]
-                ) -> list[SpecialPoint]:
+def _check_pair(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np.ndarray],
+                unknowns: list[np.ndarray]) -> list[SpecialPoint]:
     """CSV and sidecar describe the same path; returns the special points."""
+    step = cols["step"]
+    if step.size > 1:
+        bad = np.flatnonzero((np.diff(step) != 1.0) | (step[1:] != np.round(step[1:])))
+        if bad.size or step[0] != round(step[0]):
+            i = int(bad[0]) + 1 if bad.size else 0
+            raise ValueError(f"{path} line {i + 2}: step = {float(step[i])!r}; the rows of a path are "
+                             "numbered by consecutive whole steps (rows reordered, lost or added?)")
+    for i, u in enumerate(unknowns):
+        # Q = M1(0) and T = F1(0) are columns and also unknowns of the row: written alike
+        if u.size >= 6 and not (_same(float(u[3]), float(cols["Q"][i]))
+                                and _same(float(u[0]), float(cols["T"][i]))):
+            raise ValueError(f"{path} line {i + 2}: Q = {float(cols['Q'][i])!r}, T = {float(cols['T'][i])!r} "
+                             f"do not match the row's unknowns u3 = {float(u[3])!r}, u0 = {float(u[0])!r}")
     fixed = "st" if meta["parameter"] == "phi" else "phi"
     col = cols[fixed]
     if col.size:

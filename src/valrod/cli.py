@@ -124,7 +124,7 @@ class Angle(click.ParamType):
             import math
 
             return factor * math.pi
-        except ValueError:
+        except (ValueError, ZeroDivisionError, OverflowError):
             self.fail(f"{value!r} is not an angle (a number of radians, or e.g. 4pi, -2pi, pi/2)",
                       param, ctx)
 
@@ -313,7 +313,8 @@ def _describe_all(st: float, phi: float, alpha: float, found: list[Any]) -> str:
              "in path order)"]
     lines.append(f"  {'Q':>18}{'T':>18}  {'stability':<12}{'path phi':>12}{'arclength':>11}")
     for pe in found:
-        lines.append(f"  {pe.eq.Q:>18.12g}{pe.eq.T:>18.12g}  {_stable_word(pe.stable):<12}"
+        T = f"{pe.eq.T:>18.12g}" if pe.eq.T == pe.eq.T else f"{'not determined':>18}"
+        lines.append(f"  {pe.eq.Q:>18.12g}{T}  {_stable_word(pe.stable):<12}"
                      f"{pe.path_phi:>12.6f}{pe.arclength:>11.4f}")
     lines.append("  path phi: the twist (phi + 4 pi k) at which the path from the planar shape "
                  "meets the state")

@@ -87,7 +87,7 @@ class ContinuationOptions:
             _set(self, name, _finite_tuple(name, getattr(self, name)))
         _set(self, "max_points", integer("max_points", self.max_points, 1, 10**9))
         _set(self, "target_iterations",
-             integer("target_iterations", self.target_iterations, 1, self.solver.max_iter))
+             integer("target_iterations", self.target_iterations, 1, 1000))
         if not isinstance(self.solver, SolverOptions):
             raise ValueError(f"solver must be a SolverOptions, got {self.solver!r}")
         unknown = set(self.locate) - set(SPECIAL_KINDS)

@@ -156,11 +156,14 @@ def solve_all(st: float, phi: float, alpha: float = 1.0, *,
 
 
 def _distinct(items: list[PathEquilibrium]) -> list[PathEquilibrium]:
-    """Drop repeats of one configuration (the same Q, T and clamp loads up to rotation)."""
+    """Drop repeats of one configuration: the same point of the path (several rows meet a
+    degenerate crossing, e.g. a fold at a milestone) or the same Q, T and clamp loads up to
+    rotation."""
     out: list[PathEquilibrium] = []
     for pe in items:
         key = _invariant_key(pe.eq)
-        if not any(np.allclose(key, _invariant_key(o.eq), rtol=1e-7, atol=1e-7) for o in out):
+        if not any(abs(pe.arclength - o.arclength) <= 1e-4 * (1.0 + o.arclength)
+                   or np.allclose(key, _invariant_key(o.eq), rtol=1e-7, atol=1e-7) for o in out):
             out.append(pe)
     return out
 
@@ -176,14 +179,15 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
                         options: SolverOptions | None = None) -> PathEquilibrium:
     """The first equilibrium at twist phi that the twist path from O meets.
 
-    The direction of phi is tried first, then the other one (for st > 3 the path leaves O
-    towards the opposite sign before it turns at its fold A). Each direction is followed
-    until it lands on phi or returns to the planar state D; past D the path repeats with
-    phi shifted by D's 4 pi, so a phi beyond the first period is met in a later one.
-    RuntimeError if neither direction meets phi.
+    The path leaving O in the sense of phi is followed first, then the other one (for
+    st > 3 the path leaves O towards the opposite sign before it turns at its fold A); each
+    until it lands on phi or returns to the planar state D. Past D the path repeats with phi
+    shifted by D's 4 pi, so a phi beyond the first period is met in a later one, which is
+    looked for only when neither first period meets phi. The choice is mirror-symmetric:
+    the state at -phi is the mirror image of the one at phi. RuntimeError if no direction
+    meets phi.
     """
     from .stability import stability
-    from .studies import paper_direction
 
     st, phi, alpha = validate_inputs(st, phi, alpha)
     options = options or SolverOptions()
@@ -192,10 +196,8 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
         eq = start if phi == 0.0 else solve(st, phi, alpha, options=options, fallback=False)
         return PathEquilibrium(eq, phi, 0.0, 1, 0, eq.stable)
     first = 1 if phi > 0 else -1
-    tried: list[str] = []
-    # the direction that reaches phi within the first period goes first, if known
-    order = (first, -first) if st <= 3.0 or paper_direction(st) == first else (-first, first)
-    for d in order:
+    halves: list[tuple[int, list[Any], float | None, list[Any]]] = []
+    for d in (first, -first):
         copts = ContinuationOptions(solver=options, milestones=(phi,), locate=(),
                                     stop_at_planar=(-FOUR_PI, FOUR_PI), bounds=_path_bounds(phi))
         stop: list[Any] = []
@@ -204,22 +206,30 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
             pts.append(p)
             if p.special == "milestone" and p.eq.phi == phi:
                 return PathEquilibrium(p.eq, phi, abs(p.arclength), d, 0, stability(p.eq).stable)
-        P = np.array([p.eq.phi for p in pts])
-        drift = float(P[-1]) if stop and stop[0].kind == "planar" else None
-        lo, hi = float(np.min(P)), float(np.max(P))
-        for k in _periods_meeting(phi, lo, hi, drift):
-            t = phi - k * drift if drift else phi
-            rows = [i for i in _crossing_rows(P, t) if i < len(pts) - 1 or k == 0]
-            if rows:
+        drift = float(pts[-1].eq.phi) if stop and stop[0].kind == "planar" else None
+        halves.append((d, pts, drift, stop))
+    tried: list[str] = []
+    for later in (False, True):  # a crossing missed by the landing, then later periods
+        for d, pts, drift, stop in halves:
+            P = np.array([p.eq.phi for p in pts])
+            lo, hi = float(np.min(P)), float(np.max(P))
+            for k in _periods_meeting(phi, lo, hi, drift):
+                if (k > 0) != later:
+                    continue
+                t = phi - k * drift if drift else phi
+                rows = [i for i in _crossing_rows(P, t) if i < len(pts) - 1 or k == 0]
+                if not rows:
+                    continue
                 i = rows[0]
                 landed = _land_from(pts[i].eq, float(P[i + 1]) if i + 1 < len(P) else t, t, phi, options)
                 if landed is None or not landed.converged:
                     raise RuntimeError(f"could not land on phi = {t:g} next to point {i} of the twist "
                                        f"path at st = {st:g}")
                 return PathEquilibrium(landed, phi, abs(pts[i].arclength), d, k, stability(landed).stable)
-        why = "; ".join(r.message for r in stop)
-        tried.append(f"leaving O towards {'+' if d > 0 else '-'}phi it covers phi in "
-                     f"[{lo:.6g}, {hi:.6g}]" + (f" and {why}" if why else ""))
+            if later:
+                why = "; ".join(r.message for r in stop)
+                tried.append(f"leaving O towards {'+' if d > 0 else '-'}phi it covers phi in "
+                             f"[{lo:.6g}, {hi:.6g}]" + (f" and {why}" if why else ""))
     raise RuntimeError(f"the twist path at st = {st:g} does not reach phi = {phi:g}: " + "; ".join(tried))
 
 

@@ -517,6 +517,9 @@ class Equilibrium:
     options: SolverOptions = field(default_factory=SolverOptions)
     left_null: np.ndarray | None = None
     _stability: Any = field(default=None, repr=False, compare=False)
+    reached: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    """How the state was found when not by Newton from the start given: e.g. the twist path
+    (``reached_by``, ``path_phi``, ``path_arclength``, ``path_direction``, ``path_period``)."""
 
     def stability(self) -> Any:
         """The direct stability test of this state (``valrod.stability.StabilityResult``),
@@ -628,6 +631,8 @@ class Equilibrium:
             "nfev": self.nfev,
             "stable": self.stable,
             "stability": self.stability().message,
+            "reached_by": "newton",
+            **self.reached,
         }
 
 
@@ -692,7 +697,25 @@ def validate_inputs(st: float, phi: float, alpha: float) -> tuple[float, float, 
         raise ValueError(f"phi (twist angle in radians) must lie in [-{PHI_MAX:g}, {PHI_MAX:g}], got "
                          f"{phi:g}: beyond it double precision does not resolve phi modulo 4 pi")
     alpha = check_number("alpha", alpha, minimum=0.0, exclusive=True, meaning="stiffness ratio EI/GJ")
+    if not ALPHA_RANGE[0] <= alpha <= ALPHA_RANGE[1]:
+        raise ValueError(f"alpha (stiffness ratio EI/GJ) must lie in [{ALPHA_RANGE[0]:g}, "
+                         f"{ALPHA_RANGE[1]:g}], got {alpha:g} (1 + Poisson's ratio for a circular "
+                         "section, about 1.3)")
     return st, phi, alpha
+
+
+# Stiffness ratios EI/GJ outside this range are no rod: the twist would be rigid or free
+ALPHA_RANGE = (1e-4, 1e4)
+
+
+def _check_solve_arguments(guess: Any, options: Any, raise_on_failure: Any, fallback: Any) -> None:
+    if guess is not None and not isinstance(guess, Equilibrium):
+        raise ValueError(f"guess must be an Equilibrium (an earlier solution), got {type(guess).__name__}")
+    if options is not None and not isinstance(options, SolverOptions):
+        raise ValueError(f"options must be a SolverOptions, got {type(options).__name__}")
+    for name, v in (("raise_on_failure", raise_on_failure), ("fallback", fallback)):
+        if not isinstance(v, bool):
+            raise ValueError(f"{name} must be True or False, got {v!r}")
 
 
 def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions) -> Equilibrium:
@@ -745,6 +768,7 @@ def solve(
     Bad arguments raise ValueError. Non-convergence returns an Equilibrium with
     ``success`` False (or raises RuntimeError with ``raise_on_failure``).
     """
+    _check_solve_arguments(guess, options, raise_on_failure, fallback)
     st, phi, alpha = validate_inputs(st, phi, alpha)
     options = options or SolverOptions()
     if st == 1.0:
@@ -819,6 +843,9 @@ def _along_twist_path(failed: Equilibrium, options: SolverOptions) -> Equilibriu
         failed.message = f"{failed.message}; the twist path could not start either ({pe.eq.status.value})"
         return failed
     pe.eq.message = reached_message(pe, why)
+    pe.eq.reached = {"reached_by": "twist path", "path_phi": pe.path_phi,
+                     "path_arclength": pe.arclength, "path_direction": pe.direction,
+                     "path_period": pe.period}
     return pe.eq
 
 
