@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import valrod
 
 HEAVY = ("matplotlib", "scipy.linalg", "scipy.special", "scipy.optimize", "scipy.integrate",
@@ -19,7 +21,7 @@ HEAVY = ("matplotlib", "scipy.linalg", "scipy.special", "scipy.optimize", "scipy
 CODE = """
 import json, sys
 from valrod import cli
-sys.argv = ["valrod", "solve", "--st", "2", "--phi", "1"]
+sys.argv = ["valrod", *ARGS]
 try:
     cli.main()
 except SystemExit as exc:
@@ -35,18 +37,23 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _heavy(modules: list[str]) -> list[str]:
-    return [m for m in modules if any(m == h or m.startswith(h + ".") for h in HEAVY)]
+def _heavy(modules: list[str], allowed: tuple[str, ...] = ()) -> list[str]:
+    heavy = [h for h in HEAVY if h not in allowed]
+    return [m for m in modules if any(m == h or m.startswith(h + ".") for h in heavy)]
 
 
-def test_solve_command_imports_no_scipy_submodule_nor_matplotlib():
-    p = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=300,
+@pytest.mark.parametrize("args", [["solve", "--st", "2", "--phi", "1"],
+                                  ["twist", "--st", "2", "--phi-min", "0", "--phi-max", "1", "--json"]])
+def test_commands_import_no_scipy_submodule_nor_matplotlib(args: list[str]) -> None:
+    code = CODE.replace("*ARGS", ", ".join(repr(a) for a in args))
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
                        env=_env())
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["exit"] == 0
-    assert _heavy(out["modules"]) == []
-    assert "valrod._kernels" in out["modules"]  # the test does exercise the solve
+    # a study shows a progress bar (tqdm); nothing needs scipy or matplotlib
+    assert _heavy(out["modules"], allowed=("tqdm",) if args[0] == "twist" else ()) == []
+    assert "valrod._kernels" in out["modules"]  # the test does exercise the command
 
 
 def test_stability_kernels_load_without_scipy():

@@ -167,6 +167,7 @@ def main() -> None:
     Scaled quantities throughout (span L, bending stiffness EI): st = s_t/L, twist
     angle phi in radians, torque Q = M1 L/EI, axial force T = F1 L^2/EI (tension > 0).
     """
+    _start_numba_without_blas_probe()  # every command computes: numba loads without scipy
 
 
 _BLAS_PROBE = "scipy.linalg.cython_blas"
@@ -235,7 +236,6 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     Newton starts from the planar buckled shape; if that fails, the equilibrium that a
     quasi-static twist from phi = 0 reaches first is found along the twist path (the
     output says so)."""
-    _start_numba_without_blas_probe()
     from . import output
     from .solver import solve as solve_equilibrium
 

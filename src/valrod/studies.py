@@ -264,20 +264,17 @@ class ReturnToPlanar:
 
 
 def _step_scale(st: float) -> float:
-    """Factor on the largest arclength step of a twist path: the path's tension T_max (the
-    planar loop's, closed form) over 100, at least 1.
+    """Factor on the largest arclength step of a twist path: the path's tension T_max over
+    100, at least 1, with T_max ~ 16/(st - 1)^2 (the planar loop's tension; the closed form
+    ``closed_form.planar_loop_axial_force`` agrees to 1e-6 where the factor exceeds 1, and
+    would cost a scipy import on every path).
 
     Arclength is measured on the shooting unknowns, whose forces grow to T_max; under
     T ~ 1000 (st <= 1.1) a step of fixed arclength moves phi by ~0.03 and the stretch from
     the fold A to the loop (phi = 47 -> 2 pi at st = 1.1) would take thousands of steps.
     Paths with T_max <= 100 (st >= 1.4, the README's st = 2) are unchanged.
     """
-    from .closed_form import planar_loop_axial_force
-
-    try:
-        return max(1.0, planar_loop_axial_force(st) / 100.0)
-    except ValueError:  # st so close to 1 that the closed form is out of double range
-        return 16.0 / (st - 1.0) ** 2 / 100.0
+    return max(1.0, 16.0 / (st - 1.0) ** 2 / 100.0)
 
 
 def _window_edge(name: str, value: float | None) -> float | None:
