@@ -21,6 +21,7 @@ import numpy as np
 
 from . import interrupts
 from . import shooting as sh
+from ._blas import single_threaded
 from .solver import (
     Bordering,
     Equilibrium,
@@ -201,6 +202,7 @@ def initial_tangent(eq: Equilibrium, parameter: str, direction: int) -> tuple[np
     return tu, tl
 
 
+@single_threaded
 def _augmented_null_space(eq: Equilibrium, parameter: str, what: str) -> tuple[np.ndarray, np.ndarray]:
     """Singular values and right singular vectors (rows, unscaled) of the augmented
     Jacobian [J_u, w, J_lam; g, 0, 0] at eq, with u scaled as in the weighted norm."""
@@ -235,6 +237,7 @@ class _Corrected:
     w_next: np.ndarray
 
 
+@single_threaded
 def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOptions,
              lam_fixed: float | None = None) -> _Corrected | None:
     """Predict along the tangent by arclength h and correct (or land on lam_fixed)."""

@@ -25,6 +25,7 @@ import numpy as np
 
 from . import interrupts
 from . import shooting as sh
+from ._blas import single_threaded
 from .model import N_STATE, invariants
 
 CONTROLS = ("st", "phi")
@@ -302,6 +303,7 @@ def _bordered_residual(ev: sh.Evaluation, u: np.ndarray, mu: float, lam: float,
 _GRID_REUSE = 1e-2
 
 
+@single_threaded
 def newton(
     u0: np.ndarray,
     st: float,

@@ -38,6 +38,7 @@ import numpy as np
 from . import _kernels as kern
 from . import _stability_kernels as sk
 from . import shooting as sh
+from ._blas import single_threaded
 from .model import N_STATE
 from .solver import Equilibrium, Status
 
@@ -138,6 +139,7 @@ def _margin(mat: np.ndarray) -> float:
     return float(sv[-1] / sv[0])
 
 
+@single_threaded
 def stability(eq: Equilibrium) -> StabilityResult:
     """Classify one equilibrium (st and phi imposed) by the conjugate-point test.
 
