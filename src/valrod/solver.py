@@ -160,6 +160,10 @@ class Bordering:
 # larger ones by scipy's reusable LU factors (see Factored).
 LAPACK_FACTOR_SIZE = 6 + 13 * 7 + 2
 
+# Vectors of the block inverse iteration that finds near-null directions (a tight loop
+# has two: its slide along the rod and, nearly, its turn about it).
+_BLOCK = 4
+
 
 @dataclass
 class Factored:
@@ -179,6 +183,8 @@ class Factored:
     dr: np.ndarray
     dc: np.ndarray
     scaled: np.ndarray
+    _cache: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = field(
+        default=None, repr=False, compare=False)
 
     @classmethod
     def of(cls, A: np.ndarray) -> Factored:
@@ -212,11 +218,89 @@ class Factored:
         Used when the full Newton step fails: a localized loop under high tension can
         slide along or turn about the rod at exponentially small cost, which leaves
         near-null directions whose residual is far below the tolerance anyway.
+
+        With LU factors the near-null singular subspaces come from inverse iteration on
+        those factors (``_near_null``): x = (I - V V^T) A^-1 (I - U U^T) b, the same
+        minimum-norm solution as the truncated SVD at O(n^2) per solve instead of an
+        O(n^3) SVD (0.3 s at 64 segments). Small systems take the SVD itself.
         """
-        U, S, Vt = np.linalg.svd(self.scaled)
-        keep = S >= rcond * S[0]
-        y = (Vt[keep].T * (1.0 / S[keep])) @ (U[:, keep].T @ (self.dr * b))
+        if self.lu is None or self._near_null(rcond) is None:
+            U, S, Vt = np.linalg.svd(self.scaled)
+            keep = S >= rcond * S[0]
+            y = (Vt[keep].T * (1.0 / S[keep])) @ (U[:, keep].T @ (self.dr * b))
+            return self.dc * y
+        nn = self._near_null(rcond)
+        assert nn is not None
+        Un, Vn, _ = nn
+        c = self.dr * b
+        c = c - Un @ (Un.T @ c)
+        y = self._solve_scaled(c, 0)
+        y = y - Vn @ (Vn.T @ y)
         return self.dc * y
+
+    def _extremes(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """(largest singular value, the ``_BLOCK`` smallest singular values s ascending,
+        their right vectors V and left vectors U) of the equilibrated matrix, from the LU
+        factors (cached).
+
+        Block inverse iteration on (A A^T)^-1 = A^-T A^-1 (two sweeps: the near-null
+        values of tight loops lie orders of magnitude below the next ones, so the block
+        converges to rounding at once) gives the left block; the SVD of A^-1 times it
+        (n x 4) gives the triplets, accurate because A^-1 magnifies exactly the
+        near-null directions. The largest singular value by power iteration (it only
+        sets the scale of the thresholds).
+        """
+        if self._cache is not None:
+            return self._cache
+        assert self.lu is not None
+        import scipy.linalg as sla
+
+        A = self.scaled
+        n = A.shape[0]
+        p = min(_BLOCK, n)
+        rng = np.random.default_rng(12345)  # fixed: solves are reproducible
+        X = np.linalg.qr(rng.standard_normal((n, p)))[0]
+        ok = True
+        for _ in range(2):
+            X = sla.lu_solve(self.lu, X, trans=0, check_finite=False)
+            X = sla.lu_solve(self.lu, X, trans=1, check_finite=False)
+            if not np.all(np.isfinite(X)):
+                ok = False
+                break
+            X = np.linalg.qr(X)[0]
+        x = np.asarray(rng.standard_normal(n), dtype=float)
+        top = 0.0
+        for _ in range(50):
+            y = A.T @ (A @ x)
+            nrm = float(np.linalg.norm(y))
+            if nrm == 0.0:
+                break
+            new_top = math.sqrt(nrm / float(np.linalg.norm(x)))
+            x = y / nrm
+            done = abs(new_top - top) <= 1e-4 * new_top
+            top = new_top
+            if done:
+                break
+        Z = sla.lu_solve(self.lu, X, trans=0, check_finite=False) if ok else X
+        if not (ok and np.all(np.isfinite(Z))):
+            self._cache = (top, np.zeros(0), np.zeros((n, 0)), np.zeros((n, 0)))
+            return self._cache
+        Vz, Sz, Qt = np.linalg.svd(Z, full_matrices=False)
+        with np.errstate(divide="ignore"):
+            sv = 1.0 / Sz  # ascending
+        self._cache = (top, sv, Vz, X @ Qt.T)
+        return self._cache
+
+    def _near_null(self, rcond: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(U, V, s): the singular triplets of the equilibrated matrix below rcond * max,
+        or None if the block cannot tell them (all of it below: use the full SVD)."""
+        top, sv, V, U = self._extremes()
+        if top == 0.0 or sv.size == 0:
+            return None
+        k = int(np.sum(sv < rcond * top))
+        if k == sv.size:
+            return None
+        return U[:, :k], V[:, :k], sv[:k]
 
     def ill_conditioned(self, ratio: float = 1e-11) -> bool:
         """True if the smallest LU pivot of the equilibrated matrix is below ``ratio`` times
