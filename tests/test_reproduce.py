@@ -30,7 +30,7 @@ def test_only_computes_what_the_figure_needs_and_keeps_the_others(tmp_path: Path
     for name in ("fig1", "fig9"):
         assert _nonempty(tmp_path / f"{name}.png") and _nonempty(tmp_path / f"{name}.svg")
     report = (tmp_path / "report.md").read_text()
-    assert "## fig1" in report and "## fig9" in report  # the report keeps both
+    assert "## fig1\n" in report and "## fig9 (from the earlier run" in report  # both, marked
     assert "fig9.png" in (tmp_path / "report.html").read_text()
     # the data behind fig9: the phi = pi slackening path with stability per row
     br = Branch.read_csv(tmp_path / "data" / "slacken_phipi.csv")
@@ -41,6 +41,32 @@ def test_only_computes_what_the_figure_needs_and_keeps_the_others(tmp_path: Path
     # fig1: VAL softening, fixed length hardening
     cl = Branch.read_csv(tmp_path / "data" / "clamped.csv")
     assert np.all(np.diff(np.abs(cl["T"])) < 0) and np.all(np.diff(np.abs(cl["T_fixed"])) > 0)
+
+
+def test_a_directory_of_other_files_is_refused_unless_forced(tmp_path: Path) -> None:
+    (tmp_path / "thesis.tex").write_text("mine\n")
+    with pytest.raises(ValueError, match="did not write"):
+        rep.run(tmp_path, only=["fig1"], jobs=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis.tex"]  # nothing written
+    p = subprocess.run([sys.executable, "-m", "valrod.cli", "reproduce", "--out", str(tmp_path),
+                        "--only", "fig1"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--force" in p.stderr
+    rep.run(tmp_path, only=["fig1"], jobs=1, force=True)
+    assert (tmp_path / "thesis.tex").read_text() == "mine\n" and _nonempty(tmp_path / "fig1.png")
+
+
+def test_report_marks_figures_of_earlier_runs_and_survives_a_damaged_numbers_file(tmp_path: Path) -> None:
+    rep.run(tmp_path, only=["fig1"], jobs=1)
+    (tmp_path / "data" / "numbers_fig1.json").write_text('{"broken": ')
+    rep.run(tmp_path, only=["fig9"], jobs=1)
+    report = (tmp_path / "report.md").read_text()
+    assert "## fig9\n" in report  # this run
+    assert "## fig1" not in report and "damaged" in report and "numbers_fig1.json" in report
+    # a full record of which run made which figure
+    import json
+
+    man = json.loads((tmp_path / rep.MANIFEST).read_text())
+    assert set(man["figures"]) == {"fig1", "fig9"} and len(man["runs"]) == 2
 
 
 def test_unknown_figure_is_a_value_error(tmp_path: Path) -> None:

@@ -645,11 +645,14 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
 @click.option("--out", type=click.Path(file_okay=False), default="reproduce", show_default=True,
               help="Directory for figures, data and report.")
 @click.option("--only", multiple=True, help="Only these figures (repeatable), e.g. --only fig8.")
+@click.option("--force", is_flag=True,
+              help="Write into a directory that holds files valrod reproduce did not write.")
 @click.option("--jobs", type=click.IntRange(1, 64), default=None,
               help="Worker processes (default: the number of cores).")
-def reproduce(out: str, only: tuple[str, ...], jobs: int | None) -> int:
+def reproduce(out: str, only: tuple[str, ...], jobs: int | None, force: bool) -> int:
     """Recompute the paper's table and figures (PNG, SVG, CSV data, report.md/html)."""
     import time
+    from pathlib import Path
 
     from tqdm import tqdm
 
@@ -670,7 +673,20 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None) -> int:
     from .interrupts import Interrupted
 
     try:
-        res = rep.run(out, only=list(only) or None, jobs=jobs, progress=advance)
+        rep.check_output_dir(Path(out), force)
+    except ValueError as exc:
+        bar.close()
+        _fail_usage("reproduce", str(exc))
+    try:
+        res = rep.run(out, only=list(only) or None, jobs=jobs, progress=advance, force=force)
+    except ValueError as exc:
+        bar.close()
+        _fail_usage("reproduce", str(exc))
+        return EXIT_USAGE
+    except OSError as exc:  # a file could not be written (the message names it)
+        bar.close()
+        click.echo(f"valrod reproduce: {exc}", err=True)
+        return EXIT_FAILED
     except Interrupted as exc:
         bar.close()
         kept = exc.partial or []

@@ -8,6 +8,7 @@ recomputing the others. Independent datasets are computed in parallel processes.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import platform
@@ -386,9 +387,45 @@ def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
     return v, time.perf_counter() - t0
 
 
+MANIFEST = "valrod-reproduce.json"
+
+
+def check_output_dir(out: Path, force: bool = False) -> dict[str, Any]:
+    """The directory's manifest of earlier valrod runs ({} for a new or empty directory).
+
+    A directory that holds files valrod did not write (no manifest) is refused unless
+    ``force``: its files would be overwritten and stale ones mixed into the report.
+    ValueError (one line) for a path that is not a directory or a damaged manifest.
+    """
+    from .files import read_json
+
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out} is not a directory")
+    if not out.exists() or not any(out.iterdir()):
+        return {}
+    man = out / MANIFEST
+    if not man.exists():
+        if force:
+            return {}
+        raise ValueError(f"{out} already holds files that valrod reproduce did not write; choose a new "
+                         "directory, or --force to write into it anyway")
+    data = read_json(man)
+    if not (isinstance(data, dict) and isinstance(data.get("figures"), dict)
+            and isinstance(data.get("runs"), dict)):
+        raise ValueError(f"{man} is not a valrod reproduce manifest (remove the directory or use "
+                         "another one)")
+    return data
+
+
 def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: int | None = None,
-        progress: Callable[[str], None] | None = None) -> Result:
-    """Compute the datasets the chosen figures need and write figures, data and report."""
+        progress: Callable[[str], None] | None = None, force: bool = False) -> Result:
+    """Compute the datasets the chosen figures need and write figures, data and report.
+
+    ``out`` is a new directory, or one an earlier run wrote (its manifest lists which run
+    made each figure; ``only`` replaces the chosen figures and keeps the others, and the
+    report says which run each comes from). Any other non-empty directory is refused
+    unless ``force``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -398,7 +435,14 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}; choose from {', '.join(figs)}")
     out = Path(out)
+    manifest = check_output_dir(out, force)
     (out / "data").mkdir(parents=True, exist_ok=True)
+    if not manifest:  # mark the directory as valrod's before anything else is written
+        from .output import to_json
+
+        manifest = {"valrod_version": __version__, "runs": {}, "figures": {}}
+        write_text(out / MANIFEST, to_json(manifest))
+    run_id = time.strftime("%Y-%m-%dT%H:%M:%S") + f".{os.getpid()}"
     t0 = time.perf_counter()
     recipes = dataset_recipes()
     needed = sorted({n for f in chosen for n in figs[f].needs})
@@ -426,7 +470,8 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
         write_text(out / "data" / f"seconds_{n}.json", to_json(seconds[n]))
     total = time.perf_counter() - t0
     result = Result(out, chosen, [], total, seconds, numbers)
-    write_report(result, figs)
+    manifest = _record_run(out, manifest, run_id, chosen, figs, only is None)
+    write_report(result, figs, manifest)
     result.files = [p for f in chosen for p in _files_of(out, f)]
     return result
 
@@ -468,24 +513,62 @@ def _heaviest_first(names: list[str]) -> list[str]:
     return sorted(names, key=lambda n: -weight.get(n, 1))
 
 
-def write_report(res: Result, figs: dict[str, Figure]) -> None:
-    """report.md and report.html: each figure (computed in this run or an earlier one in
-    the same directory) beside its caption and computed numbers."""
-    import json
+def _record_run(out: Path, manifest: dict[str, Any], run_id: str, chosen: list[str],
+                figs: dict[str, Figure], full: bool) -> dict[str, Any]:
+    """The manifest with this run: which run made each figure (a full run replaces all)."""
+    runs = {} if full else dict(manifest.get("runs", {}))
+    made = {} if full else dict(manifest.get("figures", {}))
+    runs[run_id] = {"valrod_version": __version__, "figures": chosen}
+    made.update({f: run_id for f in chosen})
+    made = {f: r for f, r in made.items() if f in figs and r in runs}
+    runs = {r: v for r, v in runs.items() if r in made.values()}
+    new = {"valrod_version": __version__, "runs": runs, "figures": made}
+    from .output import to_json
 
-    present = [f for f in figs if (res.out / "data" / f"numbers_{f}.json").exists()]
-    numbers = {f: json.loads((res.out / "data" / f"numbers_{f}.json").read_text()) for f in present}
-    seconds = {p.stem[len("seconds_"):]: float(json.loads(p.read_text()))
-               for p in (res.out / "data").glob("seconds_*.json")}
+    write_text(out / MANIFEST, to_json(new))
+    return new
+
+
+def write_report(res: Result, figs: dict[str, Figure], manifest: dict[str, Any] | None = None) -> None:
+    """report.md and report.html: each figure the manifest lists (computed in this run, or
+    in an earlier run into the same directory, said so) beside its caption and numbers."""
+    from .files import read_json
+
+    made = (manifest or {}).get("figures") or {f: "this run" for f in res.figures}
+    present, damaged = [], []
+    numbers: dict[str, Any] = {}
+    for fig_name in figs:
+        path = res.out / "data" / f"numbers_{fig_name}.json"
+        if fig_name not in made or not path.exists():
+            continue
+        try:
+            numbers[fig_name] = read_json(path)
+            present.append(fig_name)
+        except ValueError as exc:
+            damaged.append(f"{fig_name} ({exc})")
+    seconds: dict[str, float] = {}
+    for p in (res.out / "data").glob("seconds_*.json"):
+        try:
+            seconds[p.stem[len("seconds_"):]] = float(read_json(p))
+        except (ValueError, TypeError):
+            continue
+    this_run = set(res.figures)
+    earlier = [n for n in present if n not in this_run]
     lines = ["# valrod: the paper reproduced", "",
              f"valrod {__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
              f"{platform.machine()}; last run: {', '.join(res.figures)} in {res.seconds:.1f} s "
              f"(wall time); datasets total {sum(seconds.values()):.1f} s of compute.", "",
              "Quantities are scaled as in the paper (eq. 12): Q = M1 L/EI, T = F1 L^2/EI, st = s_t/L, "
              "alpha = EI/GJ = 1. Solid: stable, dashed: unstable (direct conjugate-point test).", ""]
+    if earlier:
+        lines += [f"Figures from earlier runs into this directory (each marked): {', '.join(earlier)}.", ""]
+    if damaged:
+        lines += ["Left out, their numbers files are damaged (rerun them with --only): "
+                  + "; ".join(damaged) + ".", ""]
     for name in present:
         f = figs[name]
-        lines += [f"## {name}", "", f"*{f.caption}*", ""]
+        when = "" if name in this_run else f" (from the earlier run {made[name]})"
+        lines += [f"## {name}{when}", "", f"*{f.caption}*", ""]
         if name == "table2":
             lines += [(res.out / "table2.md").read_text(), ""]
         else:
