@@ -442,7 +442,9 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
 
         manifest = {"valrod_version": __version__, "runs": {}, "figures": {}}
         write_text(out / MANIFEST, to_json(manifest))
-    run_id = time.strftime("%Y-%m-%dT%H:%M:%S") + f".{os.getpid()}"
+    from datetime import datetime
+
+    run_id = datetime.now().isoformat(timespec="microseconds")
     t0 = time.perf_counter()
     recipes = dataset_recipes()
     needed = sorted({n for f in chosen for n in figs[f].needs})
