@@ -176,8 +176,9 @@ def test_worker_dies_with_parent(tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_during_critical_keeps_rows_and_no_orphans(sig: int) -> None:
-    res, kids, _ = _interrupt(["critical", "--st", "2", "3", "1.2", "--jobs", "2", "--json"], sig,
-                              _RNG.uniform(5.0, 7.0), watch_children=True)
+    # st = 1.1 runs ~15 s through its tight loop: the signal lands while it runs
+    res, kids, _ = _interrupt(["critical", "--st", "2", "3", "1.1", "--jobs", "2", "--json"], sig,
+                              _RNG.uniform(4.0, 6.0), watch_children=True)
     assert res.returncode == 128 + sig, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1, res.stderr
     if "nothing was written" not in res.stderr:  # no row had finished yet
