@@ -329,7 +329,9 @@ CONT_FIELDS = ["step", "min_step", "max_step", "max_dlam", "max_turn", "locate_t
 @pytest.mark.parametrize("name", SOLVER_FIELDS)
 def test_solver_options_refuse_non_finite_or_absurd_values(name, value):
     if value == 1e150 and name == "freeze_below":
-        pytest.skip("a huge freeze_below only freezes the grid at once: harmless")
+        # a huge freeze_below only freezes the grid at once: harmless, accepted
+        assert SolverOptions(freeze_below=value).freeze_below == value
+        return
     with pytest.raises(ValueError, match=name):
         SolverOptions(**{name: value})
 
@@ -338,7 +340,9 @@ def test_solver_options_refuse_non_finite_or_absurd_values(name, value):
 @pytest.mark.parametrize("name", CONT_FIELDS)
 def test_continuation_options_refuse_non_finite_or_absurd_values(name, value):
     if value == 1e150 and name in ("max_step", "max_dlam", "max_turn", "locate_tol"):
-        pytest.skip("a huge cap is only no cap")
+        # a huge cap is only no cap: accepted
+        assert getattr(ContinuationOptions(**{name: value}), name) == value
+        return
     with pytest.raises(ValueError, match=name):
         ContinuationOptions(**{name: value})
 
