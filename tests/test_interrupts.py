@@ -82,8 +82,9 @@ def _check_partial_file(csv: Path, sig: int) -> dict:
     return meta
 
 
-# the seed fixes the moments; 2.5 s after start the twist path at st = 1.2 (about 45 s in
-# all) is well under way, with the kernels loaded from the cache
+# the seed fixes the moments; 2.5 s after start the twist path at st = 1.1 (about 30 s in
+# all, both directions through the tight loop) is well under way, with the kernels loaded
+# from the cache
 _RNG = random.Random(9)
 
 
@@ -91,7 +92,7 @@ _RNG = random.Random(9)
 def test_signal_during_twist_keeps_points(tmp_path: Path, sig: int) -> None:
     delay = _RNG.uniform(2.5, 4.0)
     csv = tmp_path / "t.csv"
-    res, _, stop_s = _interrupt(["twist", "--st", "1.2", "--out", str(csv)], sig, delay)
+    res, _, stop_s = _interrupt(["twist", "--st", "1.1", "--out", str(csv)], sig, delay)
     assert res.returncode == 128 + sig, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1, res.stderr
@@ -224,3 +225,24 @@ def test_critical_keeps_finished_row_and_names_failure(monkeypatch, capsys) -> N
     assert rows[0]["st"] == 2 and rows[0]["complete"] and rows[0]["Q_cr"] > 0.3
     assert rows[1]["st"] == 3 and rows[1]["complete"] is False and rows[1]["error"]
     assert len(err.strip().splitlines()) == 1 and "st = 3" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_the_first_compile(tmp_path: Path, sig: int) -> None:
+    """An empty kernel cache: the signal lands while numba compiles (about 15 s); the
+    command stops at the first safe point after it, without a traceback."""
+    env = _env()
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")
+    csv = tmp_path / "t.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "valrod.cli", "twist", "--st", "1.1", "--out", str(csv)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(_RNG.uniform(1.0, 3.0))
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 128 + sig, err
+    assert "Traceback" not in err
+    lines = [ln for ln in err.strip().splitlines() if "compiling kernels" not in ln]
+    assert len(lines) == 1 and signal.Signals(sig).name in lines[0], err
+    if csv.exists():  # a point was computed before the safe point: a valid partial file
+        _check_partial_file(csv, sig)

@@ -84,9 +84,18 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     the start, and the special-point list (folds, extrema, branch points, planar states,
     endpoints).
     """
+    if not any(halves):
+        sig = interrupts.pending()
+        if sig is not None:  # stopped before the first point: nothing to assemble
+            raise interrupts.Interrupted(sig)
+        raise RuntimeError("the path has no points")
     rows: list[PathPoint] = []
     sign_of_half: list[int] = []
-    if len(halves) == 2:
+    if len(halves) == 2 and not halves[0]:  # the first half was stopped at its start
+        rows = halves[1][::-1]
+        sign_of_half = [-1] * len(rows)
+        start_row = len(rows) - 1
+    elif len(halves) == 2 and halves[1]:
         back = halves[1][1:][::-1]
         rows = back + halves[0]
         sign_of_half = [-1] * len(back) + [1] * len(halves[0])
