@@ -177,6 +177,34 @@ def _tangent_from_lu(lu: Factored, n: int) -> tuple[np.ndarray, float]:
     return _normalise(z[:n], float(z[n + 1]))
 
 
+def _soft_uv(lu: Factored, n: int) -> np.ndarray:
+    """The soft directions of the extended matrix (``Factored.soft_directions``) as
+    (u, lam) vectors, rows of length n + 1 (the unfolding parameter mu left out)."""
+    S = lu.soft_directions()
+    if S.shape[1] == 0:
+        return np.zeros((0, n + 1))
+    return np.concatenate((S[:n], S[n + 1:n + 2]), axis=0).T
+
+
+def _without(soft: np.ndarray, tu: np.ndarray, tl: float) -> tuple[np.ndarray, float]:
+    """(tu, tl) with its component along the soft directions removed, orthogonally in the
+    weighted norm of the arclength. That component is set by the integration error of the
+    Jacobian (the adaptive grid switching between two nearly equal points), not by the
+    path: at st = 1.05, T = 5800 it turned the tangent of one point by 0.34-0.75 rad
+    between two solves, and the turn-angle test then rejected every step down to min_step.
+    Used for the turn angle only; the predictor keeps the full tangent."""
+    if soft.shape[0] == 0:
+        return tu, tl
+    n = tu.size
+    wts = np.ones(n + 1)
+    wts[:n] = 1.0 / n
+    x = np.concatenate((tu, [tl]))
+    G = (soft * wts) @ soft.T
+    c = np.linalg.lstsq(G, (soft * wts) @ x, rcond=None)[0]
+    x = x - soft.T @ c
+    return x[:n], float(x[n])
+
+
 def _left_null_from_extended(lu: Factored, n: int) -> np.ndarray:
     """psi with psi^T [J_u, J_lam] = 0, psi.w = 1, from the transposed extended system."""
     rhs = np.zeros(lu.dr.size)
@@ -235,6 +263,7 @@ class _Corrected:
     det_sign: float
     det_log: float
     w_next: np.ndarray
+    soft: np.ndarray | None = None  # soft (u, lam) directions at the point, rows
 
 
 @single_threaded
@@ -273,11 +302,12 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
         lu = Factored.of(_bordered_matrix(res.evaluation, b2))
     else:
         lu = res.lu
+    soft = _soft_uv(lu, n)
     tu, tl = _tangent_from_lu(lu, n)
     # the sign of a numerically singular determinant is noise: 0 means unknown (no branch
     # point is bracketed by it)
     sign, logabs = (0.0, 0.0) if lu.ill_conditioned() else lu.det()
-    return _Corrected(res, tu, tl, sign, logabs, _left_null_from_extended(lu, n))
+    return _Corrected(res, tu, tl, sign, logabs, _left_null_from_extended(lu, n), soft)
 
 
 def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOptions) -> PathPoint:
@@ -288,9 +318,17 @@ def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOption
                      det_log=c.det_log, arclength=prev.arclength + h)
 
 
-def _turn_angle(a: PathPoint, tu: np.ndarray, tl: float) -> float:
+def _turn_angle(a: PathPoint, tu: np.ndarray, tl: float,
+                soft: np.ndarray | None = None) -> float:
+    """Angle between the tangent of ``a`` and (tu, tl), both taken without the soft
+    directions of the new point (its own tangent has none; the old one may, e.g. from
+    the SVD after a remesh, or from the other point's slightly different soft mode)."""
     n = tu.size
-    cos = float(a.tangent_u @ tu) / n + a.tangent_lam * tl
+    ta, la = a.tangent_u, a.tangent_lam
+    if soft is not None and soft.shape[0] and ta.size == n:
+        ta, la = _normalise(*_without(soft, ta, la))
+        tu, tl = _normalise(*_without(soft, tu, tl))
+    cos = float(ta @ tu) / n + la * tl
     return math.acos(max(-1.0, min(1.0, cos)))
 
 
@@ -370,7 +408,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         c = None
         if landing is not None:
             c = _correct(prev, w, h, opts, lam_fixed=landing)
-            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam) > opts.max_turn:
+            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
                 c = None
             if c is None and h > 4 * opts.min_step:
                 h *= 0.5
@@ -378,7 +416,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         if c is None:
             c = _correct(prev, w, h, opts)
             landing = None
-            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam) > opts.max_turn:
+            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
                 c = None
             # never step beyond a bound without landing on it
             if c is not None:

@@ -302,6 +302,27 @@ class Factored:
             return None
         return U[:, :k], V[:, :k], sv[:k]
 
+    def soft_directions(self, rcond: float = 1e-9, gate: float = 1e-6) -> np.ndarray:
+        """Right singular vectors of the equilibrated matrix below ``rcond`` times the
+        largest, in the unscaled unknowns (columns; none if the smallest LU pivot is above
+        ``gate`` times the largest, the cheap test that there is nothing to find).
+
+        These are the directions a solve cannot determine from an accurate matrix: the
+        slide of a tight loop along the rod, whose stiffness is below the integration
+        error of the Jacobian, so its weight in any solution is that error over the
+        singular value (a tenth of a radian on a unit tangent at st = 1.05, T ~ 6000).
+        """
+        n = self.scaled.shape[0]
+        if not self.ill_conditioned(gate):
+            return np.zeros((n, 0))
+        nn = self._near_null(rcond) if self.lu is not None else None
+        if nn is None:
+            _, S, Vt = np.linalg.svd(self.scaled)
+            V = Vt[S < rcond * S[0]].T
+        else:
+            V = nn[1]
+        return self.dc[:, None] * V
+
     def ill_conditioned(self, ratio: float = 1e-11) -> bool:
         """True if the smallest LU pivot of the equilibrated matrix is below ``ratio`` times
         the largest: a near-null direction, such as the slide of a tight loop along the rod
