@@ -64,16 +64,11 @@ def test_tight_loop_at_st_1p2_reaches_the_planar_loop_tension() -> None:
     assert abs(c["T_at_Q_cr"] * 0.04 / 8.0 - 1.0) < 3e-3
 
 
-# st = 1.15 and 1.05 (T_max = 711, 6400) do not complete yet: at 1.15 the path crawls
-# (about 3000 points of ~1e-7 steps) near phi = -18.7 (T ~ 520) and stops there
-# (step_too_small, 177 s); at 1.05 no corrector converges near phi = 49 ... 54, T ~ 5800
-# (step_too_small after 450 points, 9 s), on the way up to the fold A. Not run.
-_NOT_YET = pytest.mark.xfail(run=False, reason="tight-loop path stops (step_too_small) before point D")
-
-
+# st = 1.15 and 1.05 (T_max = 711, 6400) used to stop (step_too_small) where the turn-angle
+# test rejected every step over tangent noise along the loop's slide mode; they complete
+# since the turn is measured without it (15 s and ~100 s)
 @pytest.mark.slow
-@pytest.mark.parametrize("st", [pytest.param(1.05, marks=_NOT_YET), 1.1,
-                                pytest.param(1.15, marks=_NOT_YET), 50.0, 100.0])
+@pytest.mark.parametrize("st", [1.05, 1.1, 1.15, 50.0, 100.0])
 def test_critical_values_over_the_range_of_st(st: float) -> None:
     c = _critical(st)
     _check_against_closed_form(c)
