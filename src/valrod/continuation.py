@@ -511,9 +511,12 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
     """
     found: list[PathPoint] = []
     n = c.res.u.size
+    # tangents with the loop-slide directions taken out (see _without): their component
+    # there is integration noise, which flips the signs of the test functions at random
+    soft = c.soft if c.soft is not None and prev.tangent_u.size == n else np.zeros((0, n + 1))
     for name, f in _TESTS.items():
-        a = f(prev.tangent_u, prev.tangent_lam)
-        b = f(c.tangent_u, c.tangent_lam)
+        a = f(*_without(soft, prev.tangent_u, prev.tangent_lam))
+        b = f(*_without(soft, c.tangent_u, c.tangent_lam))
         # test functions that vanish identically (dQ/ds on a planar branch) are noise
         if abs(a) < _NOISE or abs(b) < _NOISE or (a > 0) == (b > 0):
             continue
@@ -527,7 +530,8 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
             continue
 
         def tau(cc: _Corrected, f=f) -> float:
-            return f(cc.tangent_u, cc.tangent_lam)
+            sc = cc.soft if cc.soft is not None else np.zeros((0, n + 1))
+            return f(*_without(sc, cc.tangent_u, cc.tangent_lam))
 
         sp = _regula_falsi(prev, w, h, a, b, tau, opts, kind)
         if sp is not None:
