@@ -185,6 +185,7 @@ class Factored:
     scaled: np.ndarray
     _cache: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, repr=False, compare=False)
+    _small_sv: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def of(cls, A: np.ndarray) -> Factored:
@@ -224,13 +225,12 @@ class Factored:
         minimum-norm solution as the truncated SVD at O(n^2) per solve instead of an
         O(n^3) SVD (0.3 s at 64 segments). Small systems take the SVD itself.
         """
-        if self.lu is None or self._near_null(rcond) is None:
+        nn = self._near_null(rcond) if self.lu is not None else None
+        if nn is None:
             U, S, Vt = np.linalg.svd(self.scaled)
             keep = S >= rcond * S[0]
             y = (Vt[keep].T * (1.0 / S[keep])) @ (U[:, keep].T @ (self.dr * b))
             return self.dc * y
-        nn = self._near_null(rcond)
-        assert nn is not None
         Un, Vn, _ = nn
         c = self.dr * b
         c = c - Un @ (Un.T @ c)
@@ -329,8 +329,11 @@ class Factored:
         (its stiffness falls like exp(-sqrt(T) st), below rounding at T ~ 1000), whose
         component in a solve is rounding noise amplified by 1 / pivot."""
         if self.lu is None:
-            # small systems (numpy solves, no LU kept): the singular values, just as cheap
-            d = np.linalg.svd(self.scaled, compute_uv=False)
+            # small systems (numpy solves, no LU kept): the singular values, just as cheap,
+            # computed once per matrix (Newton and the tangent ask several times)
+            if self._small_sv is None:
+                self._small_sv = np.linalg.svd(self.scaled, compute_uv=False)
+            d = self._small_sv
         else:
             d = np.abs(np.diag(self.lu[0]))
         top = float(np.max(d)) if d.size else 0.0
@@ -683,7 +686,7 @@ class Equilibrium:
         from . import _kernels as kern
 
         if isinstance(s, (numbers.Integral, bool, np.bool_)):
-            s = check_integer("shape(n): n", s, 2)
+            s = integer("shape(n): n", s, 2, 10**8)
         s_arr = np.linspace(0.0, 1.0, s) if isinstance(s, int) else np.asarray(s, float)
         if s_arr.ndim != 1 or np.any(np.diff(s_arr) < 0) or s_arr.min() < 0 or s_arr.max() > 1:
             raise ValueError("s must be an increasing array of values in [0, 1]")
@@ -757,17 +760,6 @@ def _straight_states(s: np.ndarray, phi: float, Q: float, alpha: float) -> np.nd
     Y[:, 11:13] = 0.0
     Y[:, 0] = np.nan  # axial force is not determined by the equations
     return Y
-
-
-def check_integer(name: str, value: Any, minimum: int, maximum: int | None = None,
-                  none: str = "") -> int:
-    """An integer argument (Python or numpy integer, not a bool) in [minimum, maximum]."""
-    rng = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
-    tail = f" {none}" if none else ""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) \
-            or not (minimum <= int(value) and (maximum is None or int(value) <= maximum)):
-        raise ValueError(f"{name} must be an integer {rng}{tail}, got {value!r}")
-    return int(value)
 
 
 def check_number(name: str, value: float, *, minimum: float | None = None,
