@@ -71,9 +71,8 @@ class ContinuationOptions:
         _set(self, "max_force", positive_real("max_force", self.max_force, allow_inf=True))
         if self.min_step > self.max_step:
             raise ValueError(f"min_step ({self.min_step}) must not exceed max_step ({self.max_step})")
-        sp = self.milestone_spacing
-        if sp is not None and not (isinstance(sp, (int, float)) and math.isfinite(sp) and sp > 0):
-            raise ValueError(f"milestone_spacing must be a positive finite number or None, got {sp!r}")
+        if self.milestone_spacing is not None:
+            _set(self, "milestone_spacing", positive_real("milestone_spacing", self.milestone_spacing))
         if not self.min_step <= self.step <= self.max_step:
             raise ValueError(f"step ({self.step:g}) must lie in [min_step, max_step] = "
                              f"[{self.min_step:g}, {self.max_step:g}]")
@@ -192,7 +191,8 @@ def _without(soft: np.ndarray, tu: np.ndarray, tl: float) -> tuple[np.ndarray, f
     Jacobian (the adaptive grid switching between two nearly equal points), not by the
     path: at st = 1.05, T = 5800 it turned the tangent of one point by 0.34-0.75 rad
     between two solves, and the turn-angle test then rejected every step down to min_step.
-    Used for the turn angle only; the predictor keeps the full tangent."""
+    Used for the turn angle and the test functions of special points; the predictor keeps
+    the full tangent."""
     if soft.shape[0] == 0:
         return tu, tl
     n = tu.size

@@ -188,6 +188,7 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
     meets phi.
     """
     from .stability import stability
+    from .studies import ReturnToPlanar, twist_path_options, twist_safety_cap
 
     st, phi, alpha = validate_inputs(st, phi, alpha)
     options = options or SolverOptions()
@@ -197,16 +198,18 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
         return PathEquilibrium(eq, phi, 0.0, 1, 0, eq.stable)
     first = 1 if phi > 0 else -1
     halves: list[tuple[int, list[Any], float | None, list[Any]]] = []
+    cap = twist_safety_cap(st) + abs(phi)
+    copts = replace(twist_path_options(st, (-cap, cap), ContinuationOptions(solver=options)),
+                    milestones=(phi,), locate=())
     for d in (first, -first):
-        copts = ContinuationOptions(solver=options, milestones=(phi,), locate=(),
-                                    stop_at_planar=(-FOUR_PI, FOUR_PI), bounds=_path_bounds(phi))
         stop: list[Any] = []
         pts = []
-        for p in trace(start, "phi", d, copts, stop):
+        for p in trace(start, "phi", d, copts, stop, ReturnToPlanar()):
             pts.append(p)
             if p.special == "milestone" and p.eq.phi == phi:
                 return PathEquilibrium(p.eq, phi, abs(p.arclength), d, 0, stability(p.eq).stable)
-        drift = float(pts[-1].eq.phi) if stop and stop[0].kind == "planar" else None
+        # the path repeats past D, shifted by D's twist (+-4 pi)
+        drift = FOUR_PI * round(pts[-1].eq.phi / FOUR_PI) if stop and stop[0].kind == "planar" else None
         halves.append((d, pts, drift, stop))
     tried: list[str] = []
     for later in (False, True):  # a crossing missed by the landing, then later periods
@@ -231,12 +234,6 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
                 tried.append(f"leaving O towards {'+' if d > 0 else '-'}phi it covers phi in "
                              f"[{lo:.6g}, {hi:.6g}]" + (f" and {why}" if why else ""))
     raise RuntimeError(f"the twist path at st = {st:g} does not reach phi = {phi:g}: " + "; ".join(tried))
-
-
-def _path_bounds(phi: float) -> tuple[float, float]:
-    """A hard stop for one period of the path: generous, since short rods wind far."""
-    reach = abs(phi) + 400.0
-    return (-reach, reach)
 
 
 def _periods_meeting(phi: float, lo: float, hi: float, drift: float | None) -> range:

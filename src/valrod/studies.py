@@ -286,6 +286,16 @@ def _step_scale(st: float) -> float:
     return max(1.0, 16.0 / (st - 1.0) ** 2 / 100.0)
 
 
+def twist_path_options(st: float, bounds: tuple[float, float],
+                       options: ContinuationOptions | None = None) -> ContinuationOptions:
+    """The continuation settings of a twist path at st within ``bounds`` (landing on every
+    multiple of pi, steps scaled by the loop tension); with ``ReturnToPlanar`` as the stop,
+    every caller follows the same path."""
+    base = options or ContinuationOptions()
+    return replace(base, bounds=bounds, milestone_spacing=math.pi, stop_at_planar=(),
+                   max_step=base.max_step * _step_scale(st))
+
+
 def _window_edge(name: str, value: float | None) -> float | None:
     """A user's phi bound: None or +-inf mean none."""
     if value is None:
@@ -328,9 +338,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
             raise ValueError(f"phi_limit (safety cap on |phi|) must be > 0, got {phi_limit!r}")
     lo = max(lo_user, -cap) if lo_user is not None else -cap
     hi = min(hi_user, cap) if hi_user is not None else cap
-    base = options or ContinuationOptions()
-    opts = replace(base, bounds=(lo, hi), milestone_spacing=math.pi, stop_at_planar=(),
-                   max_step=base.max_step * _step_scale(st))
+    opts = twist_path_options(st, (lo, hi), options)
     t0 = time.perf_counter()
     start = solve(st, 0.0, alpha, options=opts.solver)
     if not start.converged:
