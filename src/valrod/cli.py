@@ -503,17 +503,17 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
     try:
         br = Branch.read_csv(branch_file)
         rows = [sp.index for sp in br.special_points if sp.kind == "branch_point"]
+        where = f"branch points at rows {', '.join(map(str, rows))}" if rows else "it has no branch point"
         if row is None:
             if not rows:
                 raise ValueError(f"{branch_file} has no branch point")
             row = rows[0]
         elif not 0 <= row < len(br):
             raise ValueError(f"--row {row} is out of range: {branch_file} has rows 0..{len(br) - 1}"
-                             f" (branch points at rows {', '.join(map(str, rows)) or 'none'})")
+                             f" ({where})")
         elif row not in rows:
             raise ValueError(f"--row {row} of {branch_file} is not a branch point (it is "
-                             f"{br['special'][row] or 'a regular point'}); branch points at rows "
-                             f"{', '.join(map(str, rows)) or 'none'}")
+                             f"{br['special'][row] or 'a regular point'}); {where}")
         new = branch_from_point(br, row, int(direction))
     except ValueError as exc:
         _fail_usage("switch", str(exc))
