@@ -8,10 +8,8 @@ recomputing the others. Independent datasets are computed in parallel processes.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import platform
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -25,6 +23,7 @@ from . import __version__, interrupts
 from .branch import Branch
 from .continuation import ContinuationOptions
 from .files import write_files, write_text
+from .report import write_report
 
 PI = math.pi
 FIG4A_ST = (1.25, 1.5, 2.0, 2.5)
@@ -279,31 +278,39 @@ def figures() -> dict[str, Figure]:
     crit = tuple(f"critical_st{st:g}" for st in sorted(set(TABLE2_ST + FIG7_EXTRA_ST)))
     f8 = tuple(f"slacken_phi{n}" for n in FIG8_PHI_NAMES) + ("spatial_b1", "loop_2pi")
     return {
-        "fig1": Figure("fig1", "Equilibrium paths for clamped VAL and fixed total arc-length elastica",
-                       ("clamped",), _draw_fig1),
-        "fig4a": Figure("fig4a", "Torque Q against twist angle phi(1), 1 < st < 3: solid stable, dashed "
-                        "unstable", f4a, lambda d, o: _draw_load(d, o, "fig4a", FIG4A_ST, "Q")),
-        "fig4b": Figure("fig4b", "Torque Q against twist angle phi(1), 3 <= st < 10: solid stable, dashed "
-                        "unstable", f4b, lambda d, o: _draw_load(d, o, "fig4b", FIG4B_ST, "Q")),
-        "fig5": Figure("fig5", "Equilibrium configurations for st = 1.25: (a) phi = 0, (b) phi = 12, (c) A, "
-                       "(d) phi = 2 pi, (e) C, (f) phi = 4 pi", ("twist_st1.25",), _draw_fig5),
-        "fig6a": Figure("fig6a", "Axial force T against twist angle phi(1), 1 < st < 3", f4a,
+        "fig1": Figure("fig1", "Axial force against st for the VAL rod (T L^2/EI, span L fixed) and the "
+                       "fixed-length rod (T l^2/EI, its length l fixed, end shortening 1 - 1/st); both "
+                       "start near the clamped Euler load -4 pi^2", ("clamped",), _draw_fig1),
+        "fig4a": Figure("fig4a", f"st = {_list(FIG4A_ST)}, each path from O in the paper's direction; "
+                        "stability from the direct conjugate-point test", f4a,
+                        lambda d, o: _draw_load(d, o, "fig4a", FIG4A_ST, "Q")),
+        "fig4b": Figure("fig4b", f"st = {_list(FIG4B_ST)} (st = 3 itself starts at the branch point B1, so "
+                        "3.5 stands for the lower end of the range)", f4b,
+                        lambda d, o: _draw_load(d, o, "fig4b", FIG4B_ST, "Q")),
+        "fig5": Figure("fig5", "st = 1.25: (a) phi = 0, (b) phi = 12, (c) the phi-fold A, (d) the loop at "
+                       "phi = 2 pi, (e) the phi-fold C, (f) the planar return at phi = 4 pi",
+                       ("twist_st1.25",), _draw_fig5),
+        "fig6a": Figure("fig6a", "the paths of fig4a, axial force against twist", f4a,
                         lambda d, o: _draw_load(d, o, "fig6a", FIG4A_ST, "T")),
-        "fig6b": Figure("fig6b", "Axial force T against twist angle phi(1), 3 <= st < 10", f4b,
+        "fig6b": Figure("fig6b", "the paths of fig4b, axial force against twist", f4b,
                         lambda d, o: _draw_load(d, o, "fig6b", FIG4B_ST, "T")),
-        "fig7": Figure("fig7", "Critical torque Q_cr and maximum axial force T_max against st", crit,
-                       _draw_fig7),
-        "fig8": Figure("fig8", "Axial force T against st at phi(1) = 0, pi, 2 pi, 3 pi, 4 pi: solid stable, "
-                       "dashed unstable", f8, _draw_fig8),
-        "fig9": Figure("fig9", "Configurations in the slackening process, phi(1) = pi: st = 1.5, 4.05, 10",
-                       ("slacken_phipi",),
+        "fig7": Figure("fig7", f"the st of Table 2 and st = {_list(FIG7_EXTRA_ST)}; T_max on a log scale",
+                       crit, _draw_fig7),
+        "fig8": Figure("fig8", "the five slackening paths from st = 1.01, the spatial branch leaving phi = 0 "
+                       "at B1 and the planar loop branch (phi = 2 pi) through B2", f8, _draw_fig8),
+        "fig9": Figure("fig9", "phi(1) = pi: st = 1.5, 4.05, 10", ("slacken_phipi",),
                        lambda d, o: _draw_shapes(d, o, "fig9", "slacken_phipi", _fig9_picks)),
-        "fig10": Figure("fig10", "Configurations in the slackening process, phi(1) = 3 pi: st = 1.5, the "
-                        "st-limit, st = 1.275 on the upper branch", ("slacken_phi3pi",),
+        "fig10": Figure("fig10", "phi(1) = 3 pi: st = 1.5, the st-limit, st = 1.275 on the upper branch",
+                        ("slacken_phi3pi",),
                         lambda d, o: _draw_shapes(d, o, "fig10", "slacken_phi3pi", _fig10_picks)),
-        "table2": Figure("table2", "Critical torque Q_cr and maximum axial force T_max",
-                         tuple(f"critical_st{st:g}" for st in TABLE2_ST), _draw_table2),
+        "table2": Figure("table2", "Q_cr is the largest torque of the twist path, T_max its largest tension "
+                         "(the planar loop)", tuple(f"critical_st{st:g}" for st in TABLE2_ST), _draw_table2),
     }
+
+
+def _list(values: Sequence[float]) -> str:
+    """st values for a caption: '1.25, 1.5, 2, 2.5'."""
+    return ", ".join(f"{v:g}" for v in values)
 
 
 def _num(v: float | None) -> float:
@@ -311,20 +318,16 @@ def _num(v: float | None) -> float:
     return math.nan if v is None else float(v)
 
 
-def _cell(v: float | None) -> str:
-    return "not reached" if v is None else f"{v:.4f}"
-
-
 def _draw_table2(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    from .report import table2_lines
+
     rows = [data[f"critical_st{st:g}"] for st in TABLE2_ST]
     cols = ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max")
     _write_table(out / "table2.csv", rows, cols)
-    md = ["| Loads | " + " | ".join(f"{r['st']:g}" for r in rows) + " |",
-          "| --- |" + " --- |" * len(rows),
-          "| Q_cr | " + " | ".join(_cell(r["Q_cr"]) for r in rows) + " |",
-          "| T_max | " + " | ".join(_cell(r["T_max"]) for r in rows) + " |"]
-    write_text(out / "table2.md", "\n".join(md) + "\n")
-    return {f"st={r['st']:g}": {"Q_cr": r["Q_cr"], "T_max": r["T_max"]} for r in rows}
+    keys = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "T_max", "phi_at_T_max", "reason")
+    nums = {f"st={r['st']:g}": {k: r.get(k) for k in keys} for r in rows}
+    write_text(out / "table2.md", "\n".join(table2_lines(nums)))
+    return nums
 
 
 # ------------------------------------------------------------------ files
@@ -529,110 +532,3 @@ def _record_run(out: Path, manifest: dict[str, Any], run_id: str, chosen: list[s
 
     write_text(out / MANIFEST, to_json(new))
     return new
-
-
-def write_report(res: Result, figs: dict[str, Figure], manifest: dict[str, Any] | None = None) -> None:
-    """report.md and report.html: each figure the manifest lists (computed in this run, or
-    in an earlier run into the same directory, said so) beside its caption and numbers."""
-    from .files import read_json
-
-    made = (manifest or {}).get("figures") or {f: "this run" for f in res.figures}
-    present, damaged = [], []
-    numbers: dict[str, Any] = {}
-    for fig_name in figs:
-        path = res.out / "data" / f"numbers_{fig_name}.json"
-        if fig_name not in made or not path.exists():
-            continue
-        try:
-            numbers[fig_name] = read_json(path)
-            present.append(fig_name)
-        except ValueError as exc:
-            damaged.append(f"{fig_name} ({exc})")
-    seconds: dict[str, float] = {}
-    for p in (res.out / "data").glob("seconds_*.json"):
-        try:
-            seconds[p.stem[len("seconds_"):]] = float(read_json(p))
-        except (ValueError, TypeError):
-            continue
-    this_run = set(res.figures)
-    earlier = [n for n in present if n not in this_run]
-    lines = ["# valrod: the paper reproduced", "",
-             f"valrod {__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
-             f"{platform.machine()}; last run: {', '.join(res.figures)} in {res.seconds:.1f} s "
-             f"(wall time); datasets total {sum(seconds.values()):.1f} s of compute.", "",
-             "Quantities are scaled as in the paper (eq. 12): Q = M1 L/EI, T = F1 L^2/EI, st = s_t/L, "
-             "alpha = EI/GJ = 1. Solid: stable, dashed: unstable (direct conjugate-point test).", ""]
-    if earlier:
-        lines += [f"Figures from earlier runs into this directory (each marked): {', '.join(earlier)}.", ""]
-    if damaged:
-        lines += ["Left out, their numbers files are damaged (rerun them with --only): "
-                  + "; ".join(damaged) + ".", ""]
-    for name in present:
-        f = figs[name]
-        when = "" if name in this_run else f" (from the earlier run {made[name]})"
-        lines += [f"## {name}{when}", "", f"*{f.caption}*", ""]
-        if name == "table2":
-            lines += [(res.out / "table2.md").read_text(), ""]
-        else:
-            lines += [f"![{name}]({name}.png)", ""]
-        lines += ["Computed:", "", "```", json.dumps(_round(numbers[name]), indent=1), "```", ""]
-    lines += ["## Datasets", "", "| dataset | seconds |", "| --- | --- |"]
-    lines += [f"| {k} | {v:.2f} |" for k, v in sorted(seconds.items())]
-    md = "\n".join(lines) + "\n"
-    write_text(res.out / "report.md", md)
-    write_text(res.out / "report.html", _html(md))
-
-
-def _round(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return float(f"{obj:.10g}")
-    if isinstance(obj, dict):
-        return {k: _round(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_round(v) for v in obj]
-    if isinstance(obj, (np.floating,)):
-        return float(f"{float(obj):.10g}")
-    return obj
-
-
-def _html(md: str) -> str:
-    """A small Markdown-to-HTML conversion for the report's own constructs."""
-    import html
-
-    out = ["<!doctype html><html><head><meta charset='utf-8'><title>valrod report</title>",
-           "<style>body{font-family:sans-serif;max-width:60em;margin:auto}img{max-width:100%}"
-           "pre{background:#f4f4f4;padding:.5em}table{border-collapse:collapse}"
-           "td,th{border:1px solid #ccc;padding:.2em .5em}</style></head><body>"]
-    in_code = False
-    table: list[str] = []
-    for line in md.splitlines():
-        if line.startswith("```"):
-            out.append("</pre>" if in_code else "<pre>")
-            in_code = not in_code
-            continue
-        if in_code:
-            out.append(html.escape(line))
-            continue
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if not all(set(c) <= {"-", " "} for c in cells):
-                table.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-            continue
-        if table:
-            out.append("<table>" + "".join(table) + "</table>")
-            table = []
-        if line.startswith("## "):
-            out.append(f"<h2>{html.escape(line[3:])}</h2>")
-        elif line.startswith("# "):
-            out.append(f"<h1>{html.escape(line[2:])}</h1>")
-        elif line.startswith("!["):
-            src = line[line.index("(") + 1 : line.rindex(")")]
-            out.append(f"<p><img src='{html.escape(src)}' alt='{html.escape(src)}'></p>")
-        elif line.startswith("*") and line.endswith("*"):
-            out.append(f"<p><em>{html.escape(line.strip('*'))}</em></p>")
-        elif line:
-            out.append(f"<p>{html.escape(line)}</p>")
-    if table:
-        out.append("<table>" + "".join(table) + "</table>")
-    out.append("</body></html>")
-    return "\n".join(out)
