@@ -324,10 +324,15 @@ def _draw_table2(data: dict[str, Any], out: Path) -> dict[str, Any]:
     rows = [data[f"critical_st{st:g}"] for st in TABLE2_ST]
     cols = ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max")
     _write_table(out / "table2.csv", rows, cols)
-    keys = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "T_max", "phi_at_T_max", "reason")
-    nums = {f"st={r['st']:g}": {k: r.get(k) for k in keys} for r in rows}
+    nums = table2_numbers(rows)
     write_text(out / "table2.md", "\n".join(table2_lines(nums)))
     return nums
+
+
+def table2_numbers(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Table 2's numbers per st from ``critical_values`` rows (Q, T scaled as in eq. 12, phi in rad)."""
+    keys = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "T_max", "phi_at_T_max", "reason")
+    return {f"st={r['st']:g}": {k: r.get(k) for k in keys} for r in rows}
 
 
 # ------------------------------------------------------------------ files

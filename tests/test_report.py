@@ -1,0 +1,211 @@
+"""The reproduce report: tables with named columns, the paper's own captions and numbers,
+differences computed, the closed-form loop tension beside T_max, no JSON dumps."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from valrod import closed_form, paper
+from valrod import reproduce as rep
+from valrod.report import REDUCTION_RULE, reduced_phi, report_markdown, table
+from valrod.studies import critical_values, paper_direction, twist_path
+
+PAPER_COPY = Path(__file__).resolve().parents[1].parent / "shared" / "paper" / "val-elastica.md"
+
+
+def _copy() -> str:
+    if not PAPER_COPY.is_file():
+        pytest.skip(f"the paper's reference copy is not at {PAPER_COPY}")
+    return PAPER_COPY.read_text()
+
+
+# ------------------------------------------------------------------ a small real run
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """fig1 and fig9 by `reproduce.run`, then fig4a, fig6a and Table 2 from the real st = 2
+    twist path (the only st of those written), reported together."""
+    out = tmp_path_factory.mktemp("report")
+    rep.run(out, only=["fig1", "fig9"], jobs=1)
+    br = twist_path(2.0, both=False, direction=paper_direction(2.0), classify=False)
+    br.to_csv(out / "data" / "twist_st2.csv")
+    numbers = {"fig4a": {"st=2": rep._path_numbers(br)}, "fig6a": {"st=2": rep._path_numbers(br)},
+               "table2": rep.table2_numbers([critical_values(br)])}
+    for name, nums in numbers.items():
+        (out / "data" / f"numbers_{name}.json").write_text(json.dumps(nums))
+    manifest = json.loads((out / rep.MANIFEST).read_text())
+    manifest["figures"].update({name: "this run" for name in numbers})
+    res = rep.Result(out, list(numbers), [], 1.0)
+    rep.write_report(res, rep.figures(), manifest)
+    return out
+
+
+def _md(out: Path) -> str:
+    return (out / "report.md").read_text()
+
+
+def _tables(md: str) -> list[list[list[str]]]:
+    """Every Markdown table of the report as rows of cells (header first)."""
+    tables, cur = [], []
+    for line in md.splitlines() + [""]:
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if not all(set(c) <= {"-", " "} for c in cells):
+                cur.append(cells)
+        elif cur:
+            tables.append(cur)
+            cur = []
+    return tables
+
+
+def _sections(md: str) -> dict[str, str]:
+    parts = re.split(r"^## ", md, flags=re.M)[1:]
+    return {p.split("\n", 1)[0].split(" ")[0]: p for p in parts}
+
+
+def test_no_json_dump_and_every_figure_in_tables(small_run: Path) -> None:
+    md = _md(small_run)
+    ours = "\n".join(line for line in md.splitlines() if not line.startswith("> "))  # quotes are TeX
+    assert "```" not in md and "[[" not in md and "{" not in ours
+    assert not re.search(r'"[^"\n]*": [-0-9\[{"]', md)  # no "key": value
+    secs = _sections(md)
+    for name in ("fig1", "fig4a", "fig6a", "fig9", "table2"):
+        assert name in secs and "| --- |" in secs[name], name
+    heads = [t[0] for t in _tables(md)]
+    assert ["st", "Q_cr", "phi at Q_cr (rad)", "phi reduced (rad)", "path points", "stop reason"] in heads
+    assert ["st", "fold", "phi (rad)", "phi reduced (rad)", "Q", "T"] in heads
+
+
+def test_no_block_twice(small_run: Path) -> None:
+    md = _md(small_run)
+    blocks = ["\n".join("|".join(r) for r in t) for t in _tables(md)]
+    assert len(blocks) == len(set(blocks))
+    assert md.count(REDUCTION_RULE) == 1  # the reduction rule is stated once
+    assert md.count("T_max is the tension of the planar loop") == 1
+    paragraphs = [p for p in md.split("\n\n") if p.strip() and not p.startswith(("|", "##", "!", ">"))]
+    assert len(paragraphs) == len(set(paragraphs))
+
+
+def test_captions_are_the_papers_text(small_run: Path) -> None:
+    text = _copy()
+    for key, cap in paper.CAPTIONS.items():
+        assert f"{cap.label} {cap.text}" in text, key
+    md = _md(small_run)
+    quotes = re.findall(r"^> (Fig\. \d+|Table \d+) \(paper\): \u201c(.*)\u201d$", md, flags=re.M)
+    assert len(quotes) == 5  # fig1, fig4a, fig6a, fig9, table2
+    for label, quote in quotes:
+        assert f"{label} {quote.replace('[' + paper.NOT_IN_COPY + ']', paper.WITHHELD)}" in text
+
+
+def _printed_number(snippet: str) -> float:
+    """The number a printed snippet states: '=4.05', '=2 \\pi', '=0', 'st=3'."""
+    m = re.search(r"=\s*([0-9.]*)\s*(\\pi)?\$", snippet)
+    assert m, snippet
+    coef = float(m.group(1)) if m.group(1) else 1.0
+    return coef * math.pi if m.group(2) else coef
+
+
+def test_every_printed_value_is_in_the_copy_with_its_number() -> None:
+    text = _copy()
+    for p in paper.PRINTED:
+        assert p.printed in text, p
+        if p.value is None:
+            assert paper.WITHHELD in p.printed, p
+        else:
+            assert _printed_number(p.printed) == pytest.approx(p.value, rel=1e-15), p
+
+
+def _col(header: list[str], name: str) -> int:
+    return header.index(name)
+
+
+def test_paper_numbers_shown_are_the_papers_and_differences_are_computed(small_run: Path) -> None:
+    values = {p.value for p in paper.PRINTED if p.value is not None}
+    checked = 0
+    for t in _tables(_md(small_run)):
+        head = t[0]
+        for j, h in enumerate(head):
+            if not h.startswith("paper"):
+                continue
+            ours_col, diff_col = j + 1, _col(head, "ours - paper")
+            for row in t[1:]:
+                cell = row[j]
+                if cell in (paper.NOT_IN_COPY, "–"):
+                    assert row[diff_col] == "–"
+                    continue
+                assert any(float(cell) == pytest.approx(v, rel=1e-8) for v in values), cell
+                ours = float(row[ours_col])
+                assert float(row[diff_col]) == pytest.approx(ours - float(cell), rel=0.01, abs=1e-7)
+                checked += 1
+    assert checked >= 3  # fig9's three panels at least
+
+
+def test_table2_paper_columns_say_not_in_our_copy(small_run: Path) -> None:
+    sec = _sections(_md(small_run))["table2"]
+    q, t = _tables(sec)[:2]
+    assert q[0][:4] == ["st", "Q_cr", "paper Q_cr", "ours - paper"]
+    assert [r[0] for r in q[1:]] == ["2"] and q[1][2] == paper.NOT_IN_COPY and q[1][3] == "–"
+    assert t[1][2] == paper.NOT_IN_COPY
+
+
+def test_t_max_beside_the_closed_form_loop_tension(small_run: Path) -> None:
+    md = _md(small_run)
+    nums = json.loads((small_run / "data" / "numbers_table2.json").read_text())["st=2"]
+    ref = closed_form.planar_loop_axial_force(2.0)
+    t = _tables(_sections(md)["table2"])[1]
+    row = t[1]
+    cf, dcf = _col(t[0], "planar loop T (closed form)"), _col(t[0], "ours - closed form")
+    assert float(row[cf]) == pytest.approx(ref, rel=1e-8)
+    assert float(row[dcf]) == pytest.approx(nums["T_max"] - ref, rel=0.01, abs=1e-12)
+    assert abs(nums["T_max"] - ref) < 1e-6 * ref  # our T_max is the loop's tension
+    assert "16/(st - 1)^2" in md and f"{ref:.8g}" in md
+
+
+def test_phi_reduced_to_one_period() -> None:
+    four_pi = 4 * math.pi
+    assert reduced_phi(0.0) == 0.0
+    assert reduced_phi(2 * math.pi) == pytest.approx(2 * math.pi)
+    assert reduced_phi(-2 * math.pi) == pytest.approx(2 * math.pi)  # (-2 pi, 2 pi]: -2 pi is 2 pi
+    assert reduced_phi(27.14) == pytest.approx(27.14 - 2 * four_pi)
+    assert reduced_phi(-10.66) == pytest.approx(-10.66 + four_pi)
+    for phi in (-40.0, -7.0, -1.0, 3.0, 13.0, 50.0):
+        r = reduced_phi(phi)
+        assert -2 * math.pi < r <= 2 * math.pi and (phi - r) / four_pi == pytest.approx(round((phi - r) / four_pi))
+
+
+def test_slips_in_our_words_with_their_numbers(small_run: Path) -> None:
+    sec = _sections(_md(small_run))["The"]
+    assert "Fig. 10 caption writes phi(1) where it means st" in sec
+    assert f"{closed_form.buckling_torque(0.0):.8g}" in sec  # computed, not typed
+    from valrod.branch import Branch
+
+    br = Branch.read_csv(small_run / "data" / "twist_st2.csv")
+    slope = (br["Q"][1] - br["Q"][0]) / (br["phi"][1] - br["phi"][0])
+    assert f"{slope:+.3g} at st = 2" in sec
+
+
+def test_html_renders_the_same_tables(small_run: Path) -> None:
+    md = _md(small_run)
+    html = (small_run / "report.html").read_text()
+    assert html.count("<table>") == len(_tables(md))
+    assert "<th>paper st</th>" in html and "<blockquote>" in html
+    assert "$" not in html and "\\phi" not in html  # the paper's TeX shown as text
+    assert "not in our copy" in html
+
+
+def test_unknown_numbers_are_a_table_not_a_dump(tmp_path: Path) -> None:
+    figs = {"figx": rep.Figure("figx", "made up", (), lambda d, o: {})}
+    (tmp_path / "data").mkdir()
+    nums: dict[str, Any] = {"a": 1.5, "b": {"c": [1.0, 2.0]}}
+    (tmp_path / "data" / "numbers_figx.json").write_text(json.dumps(nums))
+    md = report_markdown(rep.Result(tmp_path, ["figx"], [], 0.1), figs)
+    assert "| a | 1.5 |" in md and "| b: c | 1, 2 |" in md and "```" not in md
+
+
+def test_table_lines() -> None:
+    assert table(["x", "y"], [["1", "a|b"]]) == ["| x | y |", "| --- | --- |", "| 1 | a/b |", ""]
