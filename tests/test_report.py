@@ -150,6 +150,7 @@ def test_table2_paper_columns_say_not_in_our_copy(small_run: Path) -> None:
     q, t = _tables(sec)[:2]
     assert q[0][:4] == ["st", "Q_cr", "paper Q_cr", "ours - paper"]
     assert [r[0] for r in q[1:]] == ["2"] and q[1][2] == paper.NOT_IN_COPY and q[1][3] == "–"
+    assert q[1][5] == f"{reduced_phi(float(q[1][4])):.10g}"  # phi at Q_cr reduced
     assert t[1][2] == paper.NOT_IN_COPY
 
 
@@ -163,7 +164,7 @@ def test_t_max_beside_the_closed_form_loop_tension(small_run: Path) -> None:
     assert float(row[cf]) == pytest.approx(ref, rel=1e-8)
     assert float(row[dcf]) == pytest.approx(nums["T_max"] - ref, rel=0.01, abs=1e-12)
     assert abs(nums["T_max"] - ref) < 1e-6 * ref  # our T_max is the loop's tension
-    assert "16/(st - 1)^2" in md and f"{ref:.8g}" in md
+    assert "16/(st - 1)^2" in md and f"{ref:.10g}" in md
 
 
 def test_phi_reduced_to_one_period() -> None:
@@ -175,13 +176,17 @@ def test_phi_reduced_to_one_period() -> None:
     assert reduced_phi(-10.66) == pytest.approx(-10.66 + four_pi)
     for phi in (-40.0, -7.0, -1.0, 3.0, 13.0, 50.0):
         r = reduced_phi(phi)
-        assert -2 * math.pi < r <= 2 * math.pi and (phi - r) / four_pi == pytest.approx(round((phi - r) / four_pi))
+        periods = (phi - r) / four_pi
+        assert -2 * math.pi < r <= 2 * math.pi and periods == pytest.approx(round(periods))
+    # the loop at 2 pi stays at 2 pi whichever side of it round-off put the computed phi
+    assert reduced_phi(2 * math.pi * (1 + 1e-15)) == pytest.approx(2 * math.pi)
+    assert reduced_phi(-2 * math.pi * (1 - 1e-15)) == pytest.approx(2 * math.pi)
 
 
 def test_slips_in_our_words_with_their_numbers(small_run: Path) -> None:
     sec = _sections(_md(small_run))["The"]
     assert "Fig. 10 caption writes phi(1) where it means st" in sec
-    assert f"{closed_form.buckling_torque(0.0):.8g}" in sec  # computed, not typed
+    assert f"{closed_form.buckling_torque(0.0):.10g}" in sec  # computed, not typed
     from valrod.branch import Branch
 
     br = Branch.read_csv(small_run / "data" / "twist_st2.csv")

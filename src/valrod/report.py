@@ -35,16 +35,20 @@ NOT_REACHED = "not reached"
 
 # ------------------------------------------------------------------ small pure helpers
 def reduced_phi(phi: float) -> float:
-    """phi (rad) reduced by whole multiples of 4 pi into (-2 pi, 2 pi]."""
+    """phi (rad) reduced by whole multiples of 4 pi into (-2 pi, 2 pi].
+
+    A phi within round-off (1e-9 relative) of the lower end -2 pi is taken as 2 pi, so the
+    loop at phi = 2 pi stays at 2 pi whichever side of it the computed phi fell.
+    """
     r = phi - 2.0 * TWO_PI * math.floor((phi + TWO_PI) / (2.0 * TWO_PI))
-    return r + 2.0 * TWO_PI if r <= -TWO_PI else r
+    return r + 2.0 * TWO_PI if r <= -TWO_PI * (1.0 - 1e-9) else r
 
 
 def num(v: float | None) -> str:
-    """A value for a table (8 significant digits); None is a path that did not get there."""
+    """A value for a table (10 significant digits); None is a path that did not get there."""
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return NOT_REACHED
-    return f"{float(v):.8g}"
+    return f"{float(v):.10g}"
 
 
 def diff(ours: float | None, ref: float | None) -> str:
@@ -63,7 +67,7 @@ def paper_cell(p: paper.PrintedValue | None) -> str:
     """The paper's value for a table: its number, 'not in our copy', or a dash (not printed)."""
     if p is None:
         return "–"
-    return paper.NOT_IN_COPY if p.value is None else f"{p.value:.8g}"
+    return paper.NOT_IN_COPY if p.value is None else num(p.value)
 
 
 def table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
@@ -178,7 +182,8 @@ def _fig6(name: str, nums: dict[str, Any], ctx: _Context) -> list[str]:
     for st, v in _by_st(nums):
         t, ref = v.get("T_max"), loop_tension(st)
         example = example or ((st, t) if t is not None else None)
-        rows.append([f"{st:g}", num(t), *phi_cells(v.get("phi_at_T_max")), num(ref), diff(t, ref)])
+        phi = phi_cells(v.get("phi_at_T_max")) if "phi_at_T_max" in v else ["–", "–"]
+        rows.append([f"{st:g}", num(t), *phi, num(ref), diff(t, ref)])
     out = _path_numbers_note(ctx)
     out += table(["st", "T_max", "phi at T_max (rad)", "phi reduced (rad)", "planar loop T (closed form)",
                   "ours - closed form"], rows)
@@ -307,18 +312,26 @@ def _table2(name: str, nums: dict[str, Any], ctx: _Context) -> list[str]:
     out = table2_lines(nums)
     first = next(((st, v["T_max"]) for st, v in rows if v.get("T_max") is not None), None)
     out += _tmax_sentence(ctx, first)
-    wound = [(st, v["phi_at_Q_cr"]) for st, v in rows
-             if v.get("phi_at_Q_cr") is not None and abs(v["phi_at_Q_cr"]) > 4 * math.pi]
-    if wound:
-        st, phi = wound[0]
-        out += [f"phi at Q_cr lies beyond 4 pi for st = {', '.join(f'{s:g}' for s, _ in wound)}: a short rod "
-                f"is twisted through several turns before its torque peaks (at st = {st:g}, phi = {num(phi)} "
-                f"rad, reduced {num(reduced_phi(phi))} rad).", ""]
+    out += _outside_one_period(rows)
     if any(st == 3.0 for st, _ in rows):
-        out += ["At st = 3 the twist path starts at the branch point B1 of the planar branch (Fig. 8), "
-                "so its first step leaves O along the null direction of the bordered Jacobian, not along "
-                "phi.", ""]
+        out += ["At st = 3 the planar start O is itself the branch point B1 of the planar branch (Fig. 8): "
+                "the path's tangent there is orthogonal to phi, and valrod takes it from the null vector of "
+                "the augmented Jacobian, not from the phi direction.", ""]
     return out + _claims_on_table2(rows)
+
+
+def _outside_one_period(rows: list[tuple[float, dict[str, Any]]]) -> list[str]:
+    """A sentence on the st whose Q_cr lies outside phi in [0, 4 pi]."""
+    out = [(st, v["phi_at_Q_cr"]) for st, v in rows
+           if v.get("phi_at_Q_cr") is not None and not 0.0 <= v["phi_at_Q_cr"] <= 2.0 * TWO_PI]
+    if not out:
+        return []
+    st, phi = max(out, key=lambda r: abs(r[1]))
+    turns = round((phi - reduced_phi(phi)) / (2.0 * TWO_PI))
+    return [f"phi at Q_cr lies outside [0, 4 pi] for st = {', '.join(f'{s:g}' for s, _ in out)}: on its way "
+            "from O to D the path leaves the first period of phi (furthest at st = "
+            f"{st:g}: phi = {num(phi)} rad, {turns} periods of 4 pi and {num(reduced_phi(phi))} rad). The "
+            "reduced column gives the same state within (-2 pi, 2 pi].", ""]
 
 
 def _claims_on_table2(rows: list[tuple[float, dict[str, Any]]]) -> list[str]:
@@ -328,8 +341,9 @@ def _claims_on_table2(rows: list[tuple[float, dict[str, Any]]]) -> list[str]:
     out = []
     rises = [f"{b:g}" for a, b in zip(sorted(q), sorted(q)[1:]) if q[b] > q[a]]
     if len(q) > 1:
+        agree = " (as the paper says)" if rises == ["4", "5"] else ""
         out.append("The paper (section 6.1) says Q_cr decreases with st but rises slightly at st = 4 and 5. "
-                   + (f"Ours rises from the previous st at st = {', '.join(rises)}." if rises
+                   + (f"Ours rises from the previous st at st = {', '.join(rises)}{agree}." if rises
                       else "Ours decreases at every st of the table."))
     if len(t) > 1:
         mono = all(b[1] < a[1] for a, b in zip(t, t[1:]))

@@ -148,6 +148,7 @@ def _path_numbers(br: Branch) -> dict[str, Any]:
 
     c = critical_values(br)
     return {"Q_cr": c["Q_cr"], "phi_at_Q_cr": c["phi_at_Q_cr"], "T_max": c["T_max"],
+            "phi_at_T_max": c["phi_at_T_max"],
             "phi_folds": [(f["phi"], f["Q"], f["T"]) for f in c["phi_folds"] or []], "points": len(br),
             "reason": c["reason"]}
 
