@@ -109,3 +109,9 @@ def test_full_reproduction(tmp_path: Path) -> None:
         assert np.all(br["st"] == st) and br.meta["complete"]
     table = (tmp_path / "table2.csv").read_text().splitlines()
     assert len(table) == 11
+    # the report: every figure in a section, tables not JSON, Table 2's paper columns honest
+    report = (tmp_path / "report.md").read_text()
+    assert "```" not in report and all(f"## {name}\n" in report for name in rep.figures())
+    assert report.count("| not in our copy |") == 2 * len(rep.TABLE2_ST)
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("<table>") == report.count("| --- |")
