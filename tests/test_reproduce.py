@@ -112,6 +112,7 @@ def test_full_reproduction(tmp_path: Path) -> None:
     # the report: every figure in a section, tables not JSON, Table 2's paper columns honest
     report = (tmp_path / "report.md").read_text()
     assert "```" not in report and all(f"## {name}\n" in report for name in rep.figures())
-    assert report.count("| not in our copy |") == 2 * len(rep.TABLE2_ST)
+    table2 = report.split("## table2\n", 1)[1].split("\n## ", 1)[0]
+    assert table2.count("| not in our copy |") == 2 * len(rep.TABLE2_ST)
     html = (tmp_path / "report.html").read_text()
     assert html.count("<table>") == report.count("| --- |")
