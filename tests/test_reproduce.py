@@ -115,4 +115,4 @@ def test_full_reproduction(tmp_path: Path) -> None:
     table2 = report.split("## table2\n", 1)[1].split("\n## ", 1)[0]
     assert table2.count("| not in our copy |") == 2 * len(rep.TABLE2_ST)
     html = (tmp_path / "report.html").read_text()
-    assert html.count("<table>") == report.count("| --- |")
+    assert html.count("<table>") == sum(line.startswith("| --- |") for line in report.splitlines())
