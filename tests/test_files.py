@@ -31,8 +31,10 @@ from valrod.files import WriteError
 from valrod.output import read_shape_csv, write_shape_csv
 
 DATA = Path(__file__).parent / "data"
-# written by valrod 0.1.0 before this change: slacken --phi 0 --st-max 3.5
+# written by valrod 0.1.0 before issue 9: slacken --phi 0 --st-max 3.5 (format 1)
 OLD = DATA / "slacken_phi0_v010"
+# format 1 as main wrote it at 30f868a (stability_status; the clamped rod's extra columns)
+OLD_FILES = [OLD, DATA / "twist_st2_30f868a", DATA / "clamped_st3_30f868a"]
 
 
 def cli(*args: str) -> Any:
@@ -56,23 +58,43 @@ def _snapshot(d: Path) -> dict[str, bytes]:
 
 
 # ------------------------------------------------------------------ old files, round trip
-def test_old_branch_files_still_load_and_rewrite_the_same_data(pair: Path) -> None:
-    br = Branch.read_csv(pair)
-    assert len(br) == 24 and br.parameter == "st" and br.meta["study"] == "slacken"
-    assert [(p.kind, p.index) for p in br.special_points] == [("endpoint", 0), ("branch_point", 20)]
+def _fields(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.parametrize("old", OLD_FILES, ids=lambda p: p.name)
+def test_old_branch_files_still_load_and_rewrite_the_same_data(tmp_path: Path, old: Path) -> None:
+    br = Branch.read_csv(old.with_suffix(".csv"))
+    side = json.loads(old.with_suffix(".json").read_text())
+    assert len(br) == side["points"] and br.meta["study"] == side["study"]
+    assert [(p.kind, p.index) for p in br.special_points] == [(d["kind"], d["index"])
+                                                                for d in side["special_points"]]
     assert all(u.size == 6 + 13 * (int(s) - 1) for u, s in zip(br.unknowns, br["segments"]))
-    assert list(br["stability_status"]) == [""] * 24  # a column the old file did not have
-    out = pair.parent / "again.csv"
+    out = tmp_path / "again.csv"
     br.to_csv(out)
-    assert out.with_suffix(".json").read_bytes() == pair.with_suffix(".json").read_bytes()
+    # the same sidecar, now saying which file format it describes
+    assert json.loads(out.with_suffix(".json").read_text()) == {"format_version": 2, **side}
+    # the same numbers in every column, each written as the old file wrote it or as a whole
+    # number where the column is one (3, not 3.0); the unknowns in their own file
+    old_rows, new_rows = _fields(old.with_suffix(".csv")), _fields(out)
+    assert len(old_rows) == len(new_rows) == len(br)
+    for o, n in zip(old_rows, new_rows):
+        for c, v in o.items():
+            if c[:1] == "u" and c[1:].isdigit():
+                continue
+            assert n[c] == v or float(n[c]) == float(v) and "." not in n[c], (c, v, n[c])
+    unknown_rows = (tmp_path / "again.unknowns.csv").read_text().splitlines()
+    for o, line in zip(old_rows, unknown_rows[1:]):
+        us = [o[f"u{k}"] for k in range(6 + 13 * (int(float(o["segments"])) - 1))]
+        assert line.split(",")[2:2 + len(us)] == us
+    if "stability_status" not in old_rows[0]:
+        assert list(br["stability_status"]) == [""] * len(br)  # a column the old file did not have
     again = Branch.read_csv(out)
-    old_lines = pair.read_text().splitlines()
-    new_lines = out.read_text().splitlines()
-    # the same rows, with the new (blank) stability_status column after the fixed ones
-    k = old_lines[0].split(",").index("segments") + 1
-    assert [",".join(r.split(",")[:k] + r.split(",")[k + 1:]) for r in new_lines] == old_lines
-    for c in ("phi", "st", "Q", "T", "stable"):
+    for c in br.columns:
         np.testing.assert_array_equal(again[c], br[c])
+    for a, b in zip(again.unknowns, br.unknowns, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 # ------------------------------------------------------------------ atomic writes
@@ -120,10 +142,12 @@ def _changed(br: Branch) -> Branch:
 
 
 @pytest.mark.parametrize("fail_file, after, fail_fsync, named", [
-    (1, 5000, False, "b.csv"),   # disk full in the middle of the CSV
-    (1, 0, True, "b.csv"),       # fsync of the CSV fails
-    (2, 100, False, "b.json"),   # disk full in the middle of the sidecar
-    (2, 0, True, "b.json"),      # fsync of the sidecar fails
+    (1, 1500, False, "b.csv"),            # disk full in the middle of the CSV
+    (1, 0, True, "b.csv"),                # fsync of the CSV fails
+    (2, 5000, False, "b.unknowns.csv"),   # disk full in the middle of the unknowns
+    (2, 0, True, "b.unknowns.csv"),       # fsync of the unknowns fails
+    (3, 100, False, "b.json"),            # disk full in the middle of the sidecar
+    (3, 0, True, "b.json"),               # fsync of the sidecar fails
 ])
 def test_a_failed_branch_write_leaves_the_earlier_pair_byte_identical(
         pair: Path, monkeypatch: pytest.MonkeyPatch, fail_file: int, after: int, fail_fsync: bool,
@@ -158,7 +182,7 @@ def test_a_failed_shape_write_leaves_the_earlier_file(tmp_path: Path,
 def test_cli_write_failure_is_one_line_naming_the_sidecar_exit_1(
         pair: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     before = _snapshot(pair.parent)
-    _Disk(monkeypatch, 2, after=10)
+    _Disk(monkeypatch, 3, after=10)  # the CSV, the unknowns, then the sidecar
     code, _, err = cli("switch", str(pair), "--out", str(pair))
     assert code == 1 and len(err) == 1, err
     assert err[0] == f"valrod: error: cannot write {pair.with_suffix('.json')}: No space left on device"
@@ -224,17 +248,33 @@ def test_bad_out_is_one_line_exit_2_before_computing(tmp_path: Path, cmd: tuple[
     assert not Path("/dev/null.json").exists()
 
 
+@pytest.mark.usefixtures("no_compute")
+@pytest.mark.parametrize("cmd", [("twist", "--st", "2"), ("slacken", "--phi", "0"), ("clamped",),
+                                 ("switch", str(OLD.with_suffix(".csv")))])
+@pytest.mark.parametrize("out, word", [("{tmp}/z.csv", "z.unknowns.csv is a directory"),
+                                       ("{tmp}/run.unknowns.csv", "not an unknowns file")])
+def test_bad_out_for_the_unknowns_file_is_one_line_exit_2(tmp_path: Path, cmd: tuple[str, ...], out: str,
+                                                          word: str) -> None:
+    (tmp_path / "z.unknowns.csv").mkdir()  # the unknowns would replace a directory
+    before = _snapshot(tmp_path)
+    code, stdout, err = cli(*cmd, "--out", out.format(tmp=tmp_path))
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"valrod {cmd[0]}: error: --out") and word in err[0], err
+    assert stdout == "" and _snapshot(tmp_path) == before
+
+
 def test_out_directory_rules(tmp_path: Path) -> None:
     code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", f"{tmp_path}/new/")
     assert code == 0, err
-    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["branch.csv", "branch.json"]
+    three = ["branch.csv", "branch.json", "branch.unknowns.csv"]
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == three
     code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", str(tmp_path / "new"))
     assert code == 0, err  # an existing directory, without the slash
-    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["branch.csv", "branch.json"]
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == three
     code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", str(tmp_path / "run"))
     assert code == 0, err  # the path names the CSV, whatever its suffix
     assert (tmp_path / "run").is_file() and Branch.read_csv(tmp_path / "run").meta["study"] == "slacken"
-    assert (tmp_path / "run.json").is_file()
+    assert (tmp_path / "run.json").is_file() and (tmp_path / "run.unknowns.csv").is_file()
     Branch.read_csv(tmp_path / "new" / "branch.csv")
     code, _, err = cli("solve", "--st", "2", "--shape", f"{tmp_path}/shapes/")
     assert code == 0, err

@@ -2,14 +2,21 @@
 
 One row per computed point (special points are rows too, located on the path); columns
 are numpy arrays. The shooting unknowns of every row are kept, so any point can be
-re-solved and its shape drawn (``Branch.equilibrium(i)``). Files: ``PATH.csv`` (one row
-per point) and a ``PATH.json`` sidecar (inputs, settings, special points, stop reason).
+re-solved and its shape drawn (``Branch.equilibrium(i)``).
+
+Files (format 2, docs/file-format.md): ``PATH.csv`` (one row per point, the columns an
+engineer reads), ``PATH.unknowns.csv`` (the solver's unknowns of every row) and the
+``PATH.json`` sidecar (format_version, inputs, settings, special points, stop reason).
+Format 1 files (valrod 0.1.0: the unknowns as ``u0..uN`` columns of PATH.csv) still load.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
+from array import array
+from collections.abc import Generator, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -17,17 +24,56 @@ from typing import IO, Any
 import numpy as np
 
 from . import __version__
-from .files import SIDECAR_SUFFIX, csv_lines, is_number, read_json, show, sidecar_of, write_files
+from .files import (
+    SIDECAR_SUFFIX,
+    UNKNOWNS_SUFFIX,
+    branch_files,
+    csv_lines,
+    is_number,
+    read_json,
+    show,
+    write_files,
+)
 from .output import to_json
 
+FORMAT_VERSION = 2  # of the branch files; a sidecar without format_version is format 1
+
+# The columns every branch has (Branch.columns), in the order format 1 wrote them.
 COLUMNS = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size", "stable",
            "stable_fold_rule", "special", "segments")
-
-# Written right after COLUMNS; files from before they existed load with them blank.
-# stability_status: why a row is stable, unstable or unknown ("stable", "unstable",
-# "marginal", "undecided", "not classified", or "failed: <reason>").
+# Written right after COLUMNS in format 1; files from before they existed load with them
+# blank. stability_status: why a row is stable, unstable or unknown ("stable",
+# "unstable", "marginal", "undecided", "not classified", or "failed: <reason>").
 OPTIONAL_COLUMNS = ("stability_status",)
 TEXT_COLUMNS = ("special", "stability_status")
+
+# Format 2: the CSV columns in the order written (any further columns of a study follow).
+# phi_reduced is derived from phi (reduce_phi) when written, checked and dropped when read.
+ROW_COLUMNS = ("step", "phi", "phi_reduced", "st", "Q", "T", "stable", "stability_status", "special",
+               "arclength", "step_size", "iterations", "segments", "stable_fold_rule")
+DERIVED_COLUMNS = ("phi_reduced",)
+INTEGER_COLUMNS = ("step", "iterations", "segments")  # written as whole numbers: 3, not 3.0
+FLAG_COLUMNS = ("stable", "stable_fold_rule")  # 1, 0 or empty (unknown)
+UNKNOWNS_HEAD = ("step", "segments")  # the unknowns file: these, then u0, u1, ...
+
+TWO_PI = 2.0 * math.pi
+FOUR_PI = 4.0 * math.pi
+
+
+def reduce_phi(phi: Any) -> Any:
+    """phi (rad) reduced to (-2 pi, 2 pi] by whole periods of 4 pi: phi - 4 pi k.
+
+    The twist is periodic in 4 pi, not 2 pi (a turn of 2 pi maps the Euler parameters q
+    to -q), so the reduced angle names the same state as phi. Exact in floating point
+    (fmod, then at most one period added or removed). Scalar in, float out; array in,
+    array out; non-finite gives nan.
+    """
+    x = np.asarray(phi, dtype=float)
+    with np.errstate(invalid="ignore"):
+        r = np.fmod(x, FOUR_PI)
+        r = np.where(r > TWO_PI, r - FOUR_PI, r)
+        r = np.where(r <= -TWO_PI, r + FOUR_PI, r)
+    return float(r) if r.ndim == 0 else r
 
 
 @dataclass
@@ -85,7 +131,14 @@ class Branch:
                 f"special points: {specials or 'none'})")
 
     def __getitem__(self, name: str) -> np.ndarray:
+        if name == "phi_reduced" and name not in self.columns:
+            return self.phi_reduced
         return self.columns[name]
+
+    @property
+    def phi_reduced(self) -> np.ndarray:
+        """Per row: phi reduced to (-2 pi, 2 pi] by whole periods of 4 pi (reduce_phi), rad."""
+        return np.asarray(reduce_phi(self.columns["phi"]), dtype=float).reshape(-1)
 
     @property
     def stable(self) -> np.ndarray:
@@ -136,63 +189,55 @@ class Branch:
 
     # ------------------------------------------------------------------ files
     def to_csv(self, path: str | Path) -> tuple[Path, Path]:
-        """Write PATH.csv and the PATH.json sidecar; returns both paths.
+        """Write PATH.csv, PATH.unknowns.csv and the PATH.json sidecar (format 2);
+        returns the CSV and sidecar paths (the unknowns file is files.unknowns_of(PATH)).
 
-        Both files are staged complete and fsync'ed before either replaces an earlier
-        file, the sidecar last (valrod.files.write_files): a failure (disk full, ...)
-        raises WriteError naming the file and leaves the earlier pair byte-identical.
+        All three are staged complete and fsync'ed before any replaces an earlier file,
+        the sidecar last (valrod.files.write_files): a failure (disk full, ...) raises
+        WriteError naming the file and leaves the earlier files byte-identical.
         """
-        path = Path(path)
-        width = max((u.size for u in self.unknowns), default=0)
-        fixed = (*COLUMNS, *OPTIONAL_COLUMNS)
-        names = [*fixed, *(c for c in self.columns if c not in fixed)]
+        rows_path, unknowns_path, side = branch_files(path)
+        names = [*ROW_COLUMNS, *self.extra_columns()]
         side_text = to_json(self.sidecar())
+        write_files([(rows_path, lambda fh: _write_rows(fh, self, names)),
+                     (unknowns_path, lambda fh: _write_unknowns(fh, self)),
+                     (side, lambda fh: fh.write(side_text))])
+        return rows_path, side
 
-        def write_rows(fh: IO[str]) -> None:
-            w = csv.writer(fh)
-            w.writerow([*names, *(f"u{k}" for k in range(width))])
-            for i in range(len(self)):
-                row = [_cell(self.columns[c][i]) if c in self.columns else "" for c in names]
-                u = self.unknowns[i]
-                row += [repr(float(v)) for v in u] + [""] * (width - u.size)
-                w.writerow(row)
-
-        side = sidecar_of(path)
-        write_files([(path, write_rows), (side, lambda fh: fh.write(side_text))])
-        return path, side
+    def extra_columns(self) -> list[str]:
+        """Columns beyond the standard ones (a study's own, e.g. the clamped rod's T_fixed)."""
+        standard = {*COLUMNS, *OPTIONAL_COLUMNS, *DERIVED_COLUMNS}
+        return [c for c in self.columns if c not in standard]
 
     def sidecar(self) -> dict[str, Any]:
-        """Inputs, settings, stop reason and special points, as written next to the CSV."""
+        """format_version, inputs, settings, stop reason and special points, as written
+        next to the CSV."""
         # a branch built by hand (not by a study) is written as study "custom" with no inputs
-        return {"study": "custom", "inputs": {}, **self.meta, "parameter": self.parameter,
-                "alpha": self.alpha, "points": len(self),
+        meta = {k: v for k, v in self.meta.items() if k != "format_version"}
+        return {"format_version": FORMAT_VERSION, "study": "custom", "inputs": {}, **meta,
+                "parameter": self.parameter, "alpha": self.alpha, "points": len(self),
                 "special_points": [p.to_dict() for p in self.special_points]}
 
     @classmethod
     def read_csv(cls, path: str | Path) -> Branch:
-        """Read a branch written by to_csv (the sidecar must be next to it).
+        """Read a branch written by to_csv (format 2, or format 1 of valrod 0.1.0).
 
-        The pair is checked as a whole (see _read_sidecar, _read_rows, _check_pair); any
-        problem is a ValueError of one line naming the file, the line and the problem.
+        The files are checked as a whole (see _read_sidecar, _read_rows, _read_unknowns,
+        _check_pair); any problem is a ValueError of one line naming the file, the line
+        and the problem.
         """
-        path = Path(path)
-        side = sidecar_of(path)
-        if path.suffix.lower() == SIDECAR_SUFFIX:
-            raise ValueError(f"{path} is a sidecar; give the branch CSV beside it "
-                             f"({path.with_suffix('.csv').name})")
-        if path.is_dir():
-            raise ValueError(f"{path} is a directory, not a branch CSV")
-        if not path.exists() and not side.exists():
-            raise ValueError(f"cannot read branch {path}: no such file")
-        if not side.exists():
-            raise ValueError(f"{path}: its sidecar {side} is missing (a branch is written as "
-                             f"PATH.csv with PATH.json beside it)")
-        if not path.exists():
-            raise ValueError(f"{path} is missing (its sidecar {side} is there)")
+        path, unknowns_path, side = branch_files(path)
+        _check_paths(path, side)
         meta = _read_sidecar(side)
-        cols, unknowns = _read_rows(path, side, meta["points"])
+        version = meta.get("format_version", 1)
+        if version == 1:
+            cols, unknowns = _read_rows_v1(path, side, meta["points"])
+        else:
+            cols = _read_rows(path, side, meta["points"])
+            unknowns = _read_unknowns(unknowns_path, path, cols)
         specials = _check_pair(path, side, meta, cols, unknowns)
-        extra = {k: v for k, v in meta.items() if k not in ("parameter", "alpha", "points", "special_points")}
+        extra = {k: v for k, v in meta.items()
+                 if k not in ("parameter", "alpha", "points", "special_points", "format_version")}
         return cls(parameter=meta["parameter"], alpha=float(meta["alpha"]), columns=cols,
                    unknowns=unknowns, special_points=specials, meta=extra)
 
@@ -204,21 +249,70 @@ def _f(v: Any) -> float:
     return math.nan if v is None else float(v)
 
 
-def _cell(v: Any) -> str:
+def cell(name: str, v: Any) -> str:
+    """The CSV text of value v in column ``name``: empty for nan, whole numbers without a
+    decimal point in the integer and flag columns (3, -0, 1), repr otherwise (every float
+    reads back bit for bit)."""
     if isinstance(v, str):
         return v
-    if isinstance(v, (float, np.floating)):
-        return "" if math.isnan(v) else repr(float(v))
-    return str(v)
+    if isinstance(v, (bool, np.bool_)):
+        return "1" if v else "0"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    x = float(v)
+    if math.isnan(x):
+        return ""
+    if (name in INTEGER_COLUMNS or name in FLAG_COLUMNS) and x.is_integer():
+        return f"{x:.0f}"  # exact for every whole float, and keeps the sign of -0.0
+    return repr(x)
 
 
-def _parse(v: str) -> float:
-    return math.nan if v == "" else float(v)
+# ------------------------------------------------------------------ writing
+def _write_rows(fh: IO[str], br: Branch, names: Sequence[str]) -> None:
+    """PATH.csv of format 2: the header, then one row per point."""
+    cols = {c: br.columns[c] for c in names if c in br.columns}
+    cols["phi_reduced"] = br.phi_reduced  # always from phi, never a stored copy
+    w = csv.writer(fh)
+    w.writerow(names)
+    for i in range(len(br)):
+        w.writerow([cell(c, cols[c][i]) if c in cols else "" for c in names])
+
+
+def _write_unknowns(fh: IO[str], br: Branch) -> None:
+    """PATH.unknowns.csv: step and segments of each row (to match it to PATH.csv), then
+    its 6 + 13 (segments - 1) unknowns, the rest of the row empty."""
+    width = max((u.size for u in br.unknowns), default=0)
+    w = csv.writer(fh)
+    w.writerow([*UNKNOWNS_HEAD, *(f"u{k}" for k in range(width))])
+    step, segments = br.columns["step"], br.columns["segments"]
+    for i, u in enumerate(br.unknowns):
+        w.writerow([cell("step", step[i]), cell("segments", segments[i]),
+                    *(repr(float(v)) for v in u), *([""] * (width - u.size))])
 
 
 # ------------------------------------------------------------------ reading, checked
-_FINITE = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size", "segments")
-_FLAGS = ("stable", "stable_fold_rule")  # 1, 0 or empty (unknown)
+def _check_paths(path: Path, side: Path) -> None:
+    """The CSV and its sidecar are both there, and path names the CSV; else ValueError."""
+    if path.suffix.lower() == SIDECAR_SUFFIX:
+        raise ValueError(f"{path} is a sidecar; give the branch CSV beside it "
+                         f"({path.with_suffix('.csv').name})")
+    if path.name.lower().endswith(UNKNOWNS_SUFFIX) and not side.exists():
+        csv_name = path.name[: -len(UNKNOWNS_SUFFIX)] + ".csv"
+        raise ValueError(f"{path} is the unknowns file of a branch; give the branch CSV beside it "
+                         f"({csv_name})")
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory, not a branch CSV")
+    if not path.exists() and not side.exists():
+        raise ValueError(f"cannot read branch {path}: no such file")
+    if not side.exists():
+        raise ValueError(f"{path}: its sidecar {side} is missing (a branch is written as "
+                         f"PATH.csv with PATH.json beside it)")
+    if not path.exists():
+        raise ValueError(f"{path} is missing (its sidecar {side} is there)")
+
+
+_FINITE = ("step", "arclength", "phi", "phi_reduced", "st", "Q", "T", "iterations", "step_size", "segments")
+_FLAGS = FLAG_COLUMNS
 _KINDS = {"fold", "branch_point", "Q_max", "Q_min", "T_max", "T_min", "planar", "endpoint"}
 _STUDY_PARAMETER = {"twist": "phi", "slacken": "st", "clamped_rod": "st"}
 MAX_SEGMENTS = 256
@@ -263,6 +357,7 @@ def _read_sidecar(side: Path) -> dict[str, Any]:
                      ("stop", list)):
         if key in meta and not isinstance(meta[key], typ):
             raise ValueError(f"{side}: {key} must be a {typ.__name__}, not {show(meta[key])}")
+    _check_format_version(side, meta.get("format_version", 1))
     if "valrod_version" in meta:
         try:
             theirs = _major(meta["valrod_version"])
@@ -286,6 +381,15 @@ def _read_sidecar(side: Path) -> dict[str, Any]:
     for k, sp in enumerate(meta["special_points"]):
         _check_special(side, k, sp, n)
     return meta
+
+
+def _check_format_version(side: Path, v: Any) -> None:
+    """format_version is a whole number this valrod reads (1 up to FORMAT_VERSION)."""
+    if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+        raise ValueError(f"{side}: format_version must be a whole number >= 1, not {show(v)}")
+    if v > FORMAT_VERSION:
+        raise ValueError(f"{side}: written in branch file format {v}; this valrod {__version__} reads "
+                         f"formats 1 to {FORMAT_VERSION}; upgrade valrod to read it")
 
 
 def _check_special(side: Path, k: int, sp: Any, points: int) -> None:
@@ -316,65 +420,207 @@ def _check_special(side: Path, k: int, sp: Any, points: int) -> None:
         raise ValueError(f"{where}: bracket must be null or two numbers, not {show(b)}")
 
 
-def _read_rows(path: Path, side: Path, points: int) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
-    """Columns and unknowns of the CSV, streamed row by row, each row checked."""
-    from array import array
+class _Store:
+    """Columns gathered row by row: numbers in compact arrays (not one str per field)."""
 
+    def __init__(self, names: Sequence[str], skip: Sequence[str] = ()) -> None:
+        """names: the file's columns, in field order; skip: columns not kept."""
+        kept = [c for c in names if c not in skip]
+        self.numbers = {c: array("d") for c in kept if c not in TEXT_COLUMNS}
+        self.texts: dict[str, list[str]] = {c: [] for c in kept if c in TEXT_COLUMNS}
+        self.index = {c: j for j, c in enumerate(names) if c not in skip}
+        self.rows = 0
+
+    def add(self, row: dict[str, float], fields: list[str]) -> None:
+        for c, values in self.numbers.items():
+            values.append(row[c])
+        for c, texts in self.texts.items():
+            texts.append(fields[self.index[c]])
+        self.rows += 1
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The columns, in file order, with OPTIONAL_COLUMNS blank if the file has none."""
+        cols: dict[str, np.ndarray] = {}
+        for c in self.index:
+            if c in self.texts:
+                cols[c] = np.array(self.texts[c], dtype=object)
+            elif c in self.numbers:
+                cols[c] = np.frombuffer(self.numbers.pop(c), float)
+        for c in OPTIONAL_COLUMNS:
+            if c not in cols:  # files from before the column existed
+                cols[c] = np.full(self.rows, "", dtype=object)
+        return cols
+
+
+def _csv_rows(path: Path, what: str) -> Generator[tuple[int, list[str]], None, None]:
+    """(line number, fields) of each CSV line, bounded (files.csv_lines); read or format
+    problems as ValueError naming the file and line."""
     try:
         fh = path.open(encoding="utf-8", newline="")
     except OSError as exc:
-        raise ValueError(f"cannot read branch {path}: {exc.strerror}") from None
+        raise ValueError(f"cannot read {what} {path}: {exc.strerror}") from None
     with fh:
         reader = csv.reader(csv_lines(fh, path))
         try:
-            try:
-                header = next(reader)
-            except StopIteration:
-                raise ValueError(f"{path} line 1: empty file, not a valrod branch file") from None
-            names, width = _check_header(path, header)
-            store = {c: array("d") for c in names if c not in TEXT_COLUMNS}
-            texts: dict[str, list[str]] = {c: [] for c in names if c in TEXT_COLUMNS}
-            unknowns: list[np.ndarray] = []
             for fields in reader:
-                line = reader.line_num
-                if len(unknowns) == points:
-                    raise ValueError(f"{path} line {line}: more rows than the {points} points of {side.name}")
-                if len(fields) != len(header):
-                    raise ValueError(f"{path} line {line}: {len(fields)} fields, the header has "
-                                     f"{len(header)}")
-                row = _parse_row(path, line, names, fields)
-                for c, v in row.items():
-                    store[c].append(v)
-                for c, values in texts.items():
-                    values.append(fields[names.index(c)])
-                unknowns.append(_parse_unknowns(path, line, fields[len(names):], int(row["segments"]), width))
+                yield reader.line_num, fields
         except csv.Error as exc:
             raise ValueError(f"{path} line {reader.line_num}: {exc}") from None
         except UnicodeDecodeError:
-            raise ValueError(f"{path}: not UTF-8 text, not a valrod branch file") from None
-    if len(unknowns) < points:
-        raise ValueError(f"{path} line {reader.line_num + 1}: the file ends after {len(unknowns)} rows, "
-                         f"{side.name} says points = {points} (cut short?)")
-    cols: dict[str, np.ndarray] = {}
-    for c in names:
-        cols[c] = np.array(texts[c], dtype=object) if c in texts else np.frombuffer(store.pop(c), float)
-    for c in OPTIONAL_COLUMNS:
-        if c not in cols:  # files from before the column existed
-            cols[c] = np.full(len(unknowns), "", dtype=object)
-    return cols, unknowns
+            raise ValueError(f"{path}: not UTF-8 text, not a valrod {what}") from None
 
 
-def _check_header(path: Path, header: list[str]) -> tuple[list[str], int]:
+def _header(path: Path, rows: Iterator[tuple[int, list[str]]], what: str = "branch file") -> list[str]:
+    header = next(rows, None)
+    if header is None:
+        raise ValueError(f"{path} line 1: empty file, not a valrod {what}")
+    return header[1]
+
+
+def _too_many(path: Path, line: int, points: int, side: Path) -> ValueError:
+    return ValueError(f"{path} line {line}: more rows than the {points} points of {side.name}")
+
+
+def _too_few(path: Path, line: int, rows: int, points: int, side: Path) -> ValueError:
+    return ValueError(f"{path} line {line + 1}: the file ends after {rows} rows, {side.name} says "
+                      f"points = {points} (cut short?)")
+
+
+def _read_rows(path: Path, side: Path, points: int) -> dict[str, np.ndarray]:
+    """Format 2: the columns of PATH.csv, streamed row by row, each row checked (and
+    phi_reduced against phi, then dropped: Branch.phi_reduced recomputes it)."""
+    with contextlib.closing(_csv_rows(path, "branch file")) as rows:
+        return _rows_v2(path, side, points, rows)
+
+
+def _rows_v2(path: Path, side: Path, points: int, rows: Iterator[tuple[int, list[str]]]
+             ) -> dict[str, np.ndarray]:
+    header = _header(path, rows)
+    names = _check_header(path, header)
+    store = _Store(names, skip=DERIVED_COLUMNS)
+    line = 1
+    for line, fields in rows:
+        if store.rows == points:
+            raise _too_many(path, line, points, side)
+        if len(fields) != len(header):
+            raise ValueError(f"{path} line {line}: {len(fields)} fields, the header has {len(header)}")
+        row = _parse_row(path, line, names, fields)
+        want = reduce_phi(row["phi"])
+        if not _same(row["phi_reduced"], want):
+            raise ValueError(f"{path} line {line}: phi_reduced = {show(fields[names.index('phi_reduced')])} "
+                             f"is not phi = {row['phi']!r} reduced to (-2 pi, 2 pi] ({want!r})")
+        store.add(row, fields)
+    if store.rows < points:
+        raise _too_few(path, line, store.rows, points, side)
+    return store.columns()
+
+
+def _check_header(path: Path, header: list[str]) -> list[str]:
+    """Format 2: the header names each column once; ROW_COLUMNS (less OPTIONAL_COLUMNS)
+    are all there, found by name; no u0.. columns (the unknowns have their own file)."""
+    _check_names(path, header)
+    for c in header:
+        if c[:1] == "u" and c[1:].isdigit():
+            raise ValueError(f"{path} line 1: column {show(c)}: in branch file format {FORMAT_VERSION} the "
+                             f"unknowns are in {path.stem}{UNKNOWNS_SUFFIX}, not in the CSV")
+    missing = [c for c in ROW_COLUMNS if c not in header and c not in OPTIONAL_COLUMNS]
+    if missing:
+        raise ValueError(f"{path} line 1: not a valrod branch file: column {missing[0]} is missing "
+                         f"(the header has {','.join(ROW_COLUMNS)}, ...)")
+    return header
+
+
+def _check_names(path: Path, names: list[str]) -> None:
+    if len(set(names)) != len(names):
+        dup = next(c for c in names if names.count(c) > 1)
+        raise ValueError(f"{path} line 1: column {show(dup)} appears twice")
+    if "" in names:
+        raise ValueError(f"{path} line 1: column {names.index('') + 1} has no name")
+
+
+def _read_unknowns(upath: Path, path: Path, cols: dict[str, np.ndarray]) -> list[np.ndarray]:
+    """Format 2: the unknowns of every row from PATH.unknowns.csv, which must have the
+    rows of PATH.csv (the same step and segments, line by line) and no more."""
+    if not upath.is_file():
+        what = "a directory" if upath.is_dir() else "missing"
+        raise ValueError(f"{path}: its unknowns file {upath} is {what} (a branch is written as "
+                         f"PATH.csv, PATH{UNKNOWNS_SUFFIX} and PATH.json together)")
+    with contextlib.closing(_csv_rows(upath, "unknowns file")) as rows:
+        return _unknowns_rows(upath, path, cols, rows)
+
+
+def _unknowns_rows(upath: Path, path: Path, cols: dict[str, np.ndarray],
+                   rows: Iterator[tuple[int, list[str]]]) -> list[np.ndarray]:
+    header = _header(upath, rows, "unknowns file")
+    width = _check_unknowns_header(upath, header)
+    step, segments = cols["step"], cols["segments"]
+    n = step.size
+    unknowns: list[np.ndarray] = []
+    line = 1
+    for line, fields in rows:
+        i = len(unknowns)
+        if i == n:
+            raise ValueError(f"{upath} line {line}: more rows than the {n} rows of {path.name}")
+        if len(fields) != len(header):
+            raise ValueError(f"{upath} line {line}: {len(fields)} fields, the header has {len(header)}")
+        for j, (name, col) in enumerate((("step", step), ("segments", segments))):
+            if not (is_number(fields[j]) and float(fields[j]) == col[i]):
+                raise ValueError(f"{upath} line {line}: {name} = {show(fields[j])}, but {path.name} line "
+                                 f"{i + 2} has {name} = {cell(name, col[i])} (the files of two runs mixed?)")
+        unknowns.append(_parse_unknowns(upath, line, fields[len(UNKNOWNS_HEAD):], int(segments[i]), width))
+    if len(unknowns) < n:
+        raise ValueError(f"{upath} line {line + 1}: the file ends after {len(unknowns)} rows, "
+                         f"{path.name} has {n} (cut short?)")
+    return unknowns
+
+
+def _check_unknowns_header(upath: Path, header: list[str]) -> int:
+    k0 = len(UNKNOWNS_HEAD)
+    if tuple(header[:k0]) != UNKNOWNS_HEAD:
+        raise ValueError(f"{upath} line 1: not a valrod unknowns file (header must start with "
+                         f"{','.join(UNKNOWNS_HEAD)},u0)")
+    for k, c in enumerate(header[k0:]):
+        if c != f"u{k}":
+            raise ValueError(f"{upath} line 1: column {k0 + k + 1} is {show(c)}, expected u{k}")
+    return len(header) - k0
+
+
+def _read_rows_v1(path: Path, side: Path, points: int) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
+    """Format 1 (valrod 0.1.0): the columns and, after them, the unknowns u0..uN of each
+    row, streamed row by row, each row checked."""
+    with contextlib.closing(_csv_rows(path, "branch file")) as rows:
+        return _rows_v1(path, side, points, rows)
+
+
+def _rows_v1(path: Path, side: Path, points: int, rows: Iterator[tuple[int, list[str]]]
+             ) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
+    header = _header(path, rows)
+    names, width = _check_header_v1(path, header)
+    store = _Store(names)
+    unknowns: list[np.ndarray] = []
+    line = 1
+    for line, fields in rows:
+        if store.rows == points:
+            raise _too_many(path, line, points, side)
+        if len(fields) != len(header):
+            raise ValueError(f"{path} line {line}: {len(fields)} fields, the header has {len(header)}")
+        row = _parse_row(path, line, names, fields)
+        store.add(row, fields)
+        unknowns.append(_parse_unknowns(path, line, fields[len(names):], int(row["segments"]), width))
+    if store.rows < points:
+        raise _too_few(path, line, store.rows, points, side)
+    return store.columns(), unknowns
+
+
+def _check_header_v1(path: Path, header: list[str]) -> tuple[list[str], int]:
     if tuple(header[: len(COLUMNS)]) != COLUMNS:
         raise ValueError(f"{path} line 1: not a valrod branch file (header must start with "
                          f"{','.join(COLUMNS)})")
     first_u = next((j for j, c in enumerate(header) if c == "u0"), len(header))
     names = header[:first_u]
-    if len(set(names)) != len(names):
-        dup = next(c for c in names if names.count(c) > 1)
-        raise ValueError(f"{path} line 1: column {show(dup)} appears twice")
+    _check_names(path, names)
     for c in names:
-        if not c or (c[:1] == "u" and c[1:].isdigit()):
+        if c[:1] == "u" and c[1:].isdigit():
             raise ValueError(f"{path} line 1: column {show(c)} is out of place")
     width = len(header) - first_u
     for k, c in enumerate(header[first_u:]):

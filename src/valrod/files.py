@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 SIDECAR_SUFFIX = ".json"
+UNKNOWNS_SUFFIX = ".unknowns.csv"  # a branch's solver unknowns, beside its CSV
 MAX_LINE = 1 << 20  # characters per CSV line; a branch row of 256 segments is ~85 000
 MAX_JSON = 64 << 20  # bytes of a sidecar
 
@@ -39,6 +40,17 @@ def sidecar_of(csv_path: str | Path) -> Path:
     """The JSON sidecar written beside a branch CSV: PATH.csv -> PATH.json."""
     p = Path(csv_path)
     return p.with_suffix(SIDECAR_SUFFIX) if p.suffix else p.with_name(p.name + SIDECAR_SUFFIX)
+
+
+def unknowns_of(csv_path: str | Path) -> Path:
+    """The solver-unknowns file written beside a branch CSV: PATH.csv -> PATH.unknowns.csv."""
+    p = Path(csv_path)
+    return p.with_name((p.stem if p.suffix else p.name) + UNKNOWNS_SUFFIX)
+
+
+def branch_files(csv_path: str | Path) -> tuple[Path, Path, Path]:
+    """The three files of a branch, in the order they are written: CSV, unknowns, sidecar."""
+    return Path(csv_path), unknowns_of(csv_path), sidecar_of(csv_path)
 
 
 Writer = Callable[[IO[Any]], Any]
@@ -142,11 +154,12 @@ def _fsync_dir(d: Path) -> None:
 def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     """Resolve an --out/--shape path by valrod's rules, or raise ValueError (bad input).
 
-    The path names the CSV (its sidecar, if any, is PATH.json beside it); a path ending
-    in "/" or naming an existing directory is a directory and gets ``default_name``
-    (created if missing); ".json" and empty paths are refused, and so are targets that
-    exist but are neither regular files nor symlinks (devices, fifos, sockets), and
-    directories that cannot be written.
+    The path names the CSV (with ``sidecar``, a branch: its sidecar PATH.json and its
+    unknowns PATH.unknowns.csv go beside it); a path ending in "/" or naming an existing
+    directory is a directory and gets ``default_name`` (created if missing); ".json" and
+    empty paths are refused, so is a branch path ending in ".unknowns.csv", and so are
+    targets that exist but are neither regular files nor symlinks (devices, fifos,
+    sockets), and directories that cannot be written.
     """
     if not path.strip():
         raise ValueError("the output path is empty")
@@ -156,7 +169,10 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     if p.suffix.lower() == SIDECAR_SUFFIX:
         what = f"the sidecar is written beside it as {p.name}" if sidecar else "shape files are CSV"
         raise ValueError(f"{path}: name the CSV file, not .json ({what})")
-    targets = [p, sidecar_of(p)] if sidecar else [p]
+    if sidecar and p.name.lower().endswith(UNKNOWNS_SUFFIX):
+        raise ValueError(f"{path}: name the branch CSV, not an unknowns file (PATH.csv writes "
+                         f"its unknowns to PATH{UNKNOWNS_SUFFIX})")
+    targets = list(branch_files(p)) if sidecar else [p]
     for t in targets:
         try:
             st = os.lstat(t)
