@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__, interrupts
-from .branch import Branch
+from .branch import Branch, cell
 from .continuation import ContinuationOptions
 from .files import write_files, write_text
 
@@ -357,7 +357,7 @@ def _write_rows(path: Path, br: Branch, rows: list[int], titles: list[str]) -> N
         w.writerow(("title", "row", "st", "phi", "Q", "T", "stable"))
         for t, i in zip(titles, rows):
             w.writerow((t, i, repr(float(br["st"][i])), repr(float(br["phi"][i])), repr(float(br["Q"][i])),
-                        repr(float(br["T"][i])), br.stable[i]))
+                        repr(float(br["T"][i])), cell("stable", br.stable[i])))
 
     write_files([(path, write)])
 
