@@ -351,3 +351,35 @@ def test_still_valid_format_2_files_load(written: Path, ok: str) -> None:
         np.testing.assert_array_equal(br[c], before[c])
     for u, v in zip(br.unknowns, before.unknowns, strict=True):
         np.testing.assert_array_equal(u, v)
+
+
+# ------------------------------------------------------------------ docs/file-format.md
+DOC = Path(__file__).parent.parent / "docs" / "file-format.md"
+
+
+def test_the_format_doc_names_every_column_and_sidecar_key(written: Path) -> None:
+    from valrod.output import SHAPE_COLUMNS
+
+    doc = DOC.read_text()
+    for c in (*ROW_COLUMNS, "end_shortening", "T_fixed", "Q_fixed"):
+        assert f"| `{c}` |" in doc, c
+    for key in json.loads(written.with_suffix(".json").read_text()):
+        assert f"| `{key}` |" in doc, key
+    for key in json.loads(written.with_suffix(".json").read_text())["special_points"][0]:
+        assert f"`{key}`" in doc, key
+    assert "step,segments,u0,u1" in doc and ",".join(SHAPE_COLUMNS) in doc
+    assert f"**{FORMAT_VERSION}**" in doc and "(-2 pi, 2 pi]" in doc
+
+
+def test_the_format_doc_examples_run_as_written(capsys: pytest.CaptureFixture[str]) -> None:
+    import re
+
+    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), re.S)
+    assert len(blocks) == 2
+    scope: dict[str, Any] = {}
+    for code in blocks:  # one session: the second block reads what the first wrote
+        exec(compile(code, str(DOC), "exec"), scope)
+    out = capsys.readouterr().out.splitlines()
+    assert re.fullmatch(r"2 clamped_rod \d+ rows", out[0]) and out[1].startswith("0 1.01 "), out
+    assert out[-1].endswith(" True"), out
+    shutil.rmtree(scope["out"].parent)
