@@ -383,3 +383,56 @@ def test_the_format_doc_examples_run_as_written(capsys: pytest.CaptureFixture[st
     assert re.fullmatch(r"2 clamped_rod \d+ rows", out[0]) and out[1].startswith("0 1.01 "), out
     assert out[-1].endswith(" True"), out
     shutil.rmtree(scope["out"].parent)
+
+
+# ------------------------------------------------------------------ hypothesis: mutated format 2 files
+def _mutate_v2(data: st.DataObject, path: Path) -> None:
+    for _ in range(data.draw(st.integers(1, 3))):
+        target = data.draw(st.sampled_from([path, unknowns_of(path), path.with_suffix(".json")]))
+        text = target.read_text()
+        lines = text.splitlines(keepends=True)
+        op = data.draw(st.sampled_from(["truncate", "delete_line", "dup_line", "swap_lines", "cell",
+                                        "delete_col"]))
+        if op == "truncate":
+            text = text[: data.draw(st.integers(0, len(text)))]
+        elif op in ("delete_line", "dup_line", "swap_lines") and len(lines) > 2:
+            i = data.draw(st.integers(0, len(lines) - 2))
+            if op == "delete_line":
+                del lines[i]
+            elif op == "dup_line":
+                lines.insert(i, lines[i])
+            else:
+                lines[i], lines[i + 1] = lines[i + 1], lines[i]
+            text = "".join(lines)
+        elif op in ("cell", "delete_col") and target.suffix == ".csv" and len(lines) > 1:
+            rows = list(csv.reader(lines))
+            j = data.draw(st.integers(0, len(rows[0]) - 1))
+            if op == "cell":
+                i = data.draw(st.integers(0, len(rows) - 1))
+                if j < len(rows[i]):
+                    rows[i][j] = data.draw(st.sampled_from(["", "nan", "inf", "-1", "2.5", "x", "1e999",
+                                                            "0"]))
+            else:
+                rows = [r[:j] + r[j + 1:] for r in rows]
+            buf = io.StringIO()
+            csv.writer(buf).writerows(rows)
+            text = buf.getvalue()
+        target.write_text(text)
+
+
+@seed(12)
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_mutated_format_2_files_are_read_or_refused_in_one_line(data: st.DataObject) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "b.csv"
+        Branch.read_csv(TWIST_V1).to_csv(path)
+        _mutate_v2(data, path)
+        try:
+            br = Branch.read_csv(path)
+        except ValueError as exc:
+            msg = str(exc)
+            assert "\n" not in msg and d in msg and len(msg) < 400, msg
+        else:  # what loads is whole: every row has its unknowns, matched by step and segments
+            assert len(br.unknowns) == len(br) and all(u.size == 6 + 13 * (int(s) - 1)
+                                                       for u, s in zip(br.unknowns, br["segments"]))
