@@ -306,7 +306,7 @@ def _check_paths(path: Path, side: Path) -> None:
         raise ValueError(f"cannot read branch {path}: no such file")
     if not side.exists():
         raise ValueError(f"{path}: its sidecar {side} is missing (a branch is written as "
-                         f"PATH.csv with PATH.json beside it)")
+                         f"PATH.csv with PATH.json and PATH{UNKNOWNS_SUFFIX} beside it)")
     if not path.exists():
         raise ValueError(f"{path} is missing (its sidecar {side} is there)")
 
