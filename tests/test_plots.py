@@ -70,7 +70,7 @@ def test_draws_on_the_given_ax_and_returns_it() -> None:
 def test_stable_solid_unstable_dashed_unknown_dotted() -> None:
     # an unknown row between two states joins both (a fold); a flip between known rows is
     # split at the midpoint; only an interval between two unknown rows is dotted
-    ax = plots.load_deflection(synthetic(PATTERN), mark_special=False)
+    ax = plots.load_deflection(synthetic(PATTERN), mark_special=False, smooth=False)
     lines = by_style(ax)
     assert lines["-"] == [[0, 1, 2, 3], [6.5, 7, 8, 9]]
     assert lines["--"] == [[3, 4, 5, 6, 6.5]]
@@ -83,7 +83,7 @@ def test_stable_solid_unstable_dashed_unknown_dotted() -> None:
 def test_solid_lines_cover_exactly_the_stable_rows() -> None:
     rng = np.random.default_rng(3)
     stable = list(rng.choice([0.0, 1.0, NAN], size=60, p=[0.4, 0.5, 0.1]))
-    ax = plots.load_deflection(synthetic(stable), mark_special=False)
+    ax = plots.load_deflection(synthetic(stable), mark_special=False, smooth=False)
     lines = by_style(ax)
     rows = {"-": set(), "--": set()}
     for style in rows:
@@ -100,8 +100,29 @@ def test_solid_lines_cover_exactly_the_stable_rows() -> None:
 
 
 def test_all_unknown_is_dotted() -> None:
-    ax = plots.load_deflection(synthetic([NAN] * 5), mark_special=False)
+    ax = plots.load_deflection(synthetic([NAN] * 5), mark_special=False, smooth=False)
     assert by_style(ax) == {"-": [], "--": [], ":": [[0, 1, 2, 3, 4]]}
+
+
+def test_smooth_curves_pass_through_every_row_in_its_style_and_follow_the_shape() -> None:
+    # Q = sin(phi/2) sampled at whole phi: the drawn curve keeps every row, in the row's
+    # style, and lies closer to the sine between rows than the straight segments do
+    ax = plots.load_deflection(synthetic(PATTERN), mark_special=False)
+    lines = by_style(ax)
+    drawn = {style: np.concatenate(xs) if xs else np.empty(0) for style, xs in lines.items()}
+    assert sum(len(v) for v in drawn.values()) > 5 * len(PATTERN)  # denser than the rows
+    for row, state in enumerate(PATTERN):
+        styles = {style for style, xs in drawn.items() if np.any(xs == row)}
+        if state == 1:
+            assert "-" in styles and "--" not in styles
+        elif state == 0:
+            assert "--" in styles and "-" not in styles
+    assert drawn[":"].min() == 9 and drawn[":"].max() == 10
+    x = np.concatenate([ln.get_xdata() for ln in curves(ax)])
+    y = np.concatenate([ln.get_ydata() for ln in curves(ax)])
+    smooth_err = np.max(np.abs(y - np.sin(x / 2)))
+    linear_err = np.max(np.abs(np.interp(x, np.arange(11.0), np.sin(np.arange(11.0) / 2)) - np.sin(x / 2)))
+    assert smooth_err < 0.5 * linear_err
 
 
 def test_special_points_are_marked_and_labelled() -> None:
@@ -162,7 +183,7 @@ def test_several_branches_one_legend_entry_each() -> None:
 
 def test_single_unlabelled_branch_has_only_the_style_key() -> None:
     ax = plots.load_deflection(synthetic(PATTERN))
-    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["stable", "unstable", "unknown"]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["stable", "unstable", "not classified"]
 
 
 def test_axis_labels_ticks_and_columns() -> None:

@@ -19,7 +19,8 @@ scaled symbols), ``special_label`` (text of a special point).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import weakref
+from collections.abc import Mapping, Sequence
 from fractions import Fraction
 from typing import Any, cast
 
@@ -30,16 +31,19 @@ from matplotlib import ticker
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.text import Annotation
+from matplotlib.text import Annotation, Text
+from matplotlib.transforms import Bbox
 from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from scipy.interpolate import Akima1DInterpolator
 
 from .branch import Branch, SpecialPoint
 from .model import rotation_matrix
 from .solver import Equilibrium, Shape
 
-__all__ = ["STYLE", "AXIS_LABELS", "special_label", "load_deflection", "rod_3d", "rod_row",
-           "nearest_rows", "stability_runs", "PiLocator", "pi_formatter"]
+__all__ = ["STYLE", "STYLE_NAMES", "AXIS_LABELS", "special_label", "load_deflection", "smooth_curve",
+           "tidy", "place_labels", "label_point", "in_view", "rod_3d", "rod_row", "rod_grid", "box_limits",
+           "view_angles", "nearest_rows", "stability_runs", "PiLocator", "pi_formatter"]
 
 #: Line style by stability state (the paper: solid stable, dashed unstable).
 STYLE: dict[str, dict[str, Any]] = {
@@ -86,13 +90,20 @@ def special_label(sp: SpecialPoint) -> str:
 def load_deflection(branches: Branch | Sequence[Branch], x: str = "phi", y: str = "Q",
                     ax: Axes | None = None, labels: Sequence[str] | None = None,
                     colors: str | Sequence[Any] | None = None, mark_special: bool = True,
-                    annotate: bool = True, **line_kw: Any) -> Axes:
+                    annotate: bool = True, names: Sequence[Mapping[int, str]] | None = None,
+                    smooth: bool = True, **line_kw: Any) -> Axes:
     """Column y against column x of each branch (paper Figs. 4, 6, 8).
 
     Stable rows solid, unstable dashed, unknown dotted: an interval between two rows takes
     the state they share, the known one if the other is unknown, and is split at its
     midpoint where the state flips between two known rows. Several branches get a legend
     (default labels from the fixed control); ``line_kw`` goes to ``Axes.plot``.
+
+    ``names``: one mapping per branch, row -> text (the paper's O, A, B, ...); the row is
+    marked and labelled with it, and generic labels of special points at the same place are
+    left out. ``smooth``: draw a smooth curve through the rows (for drawing only, every row
+    is a vertex of it) instead of straight segments. Labels are placed so that none overlaps
+    another, the legend or the axes edge; call ``tidy(fig)`` again after a layout change.
     """
     brs = [branches] if isinstance(branches, Branch) else list(branches)
     if not brs:
@@ -102,6 +113,8 @@ def load_deflection(branches: Branch | Sequence[Branch], x: str = "phi", y: str 
             raise ValueError(f"{key!r} is set by stability; change plots.STYLE instead")
     if labels is not None and len(labels) != len(brs):
         raise ValueError(f"labels has {len(labels)} entries for {len(brs)} branches")
+    if names is not None and len(names) != len(brs):
+        raise ValueError(f"names has {len(names)} entries for {len(brs)} branches")
     for br in brs:
         for col in (x, y):
             if col not in br.columns:
@@ -114,9 +127,9 @@ def load_deflection(branches: Branch | Sequence[Branch], x: str = "phi", y: str 
     for j, br in enumerate(brs):
         color = _pick(colors, j, f"C{(first + j) % 10}")
         label = labels[j] if labels is not None else None
-        _draw_branch(ax, br, x, y, first + j, color, label, line_kw)
+        _draw_branch(ax, br, x, y, first + j, color, label, line_kw, smooth)
         if mark_special:
-            _draw_specials(ax, br, x, y, color, annotate)
+            _draw_specials(ax, br, x, y, color, annotate, dict(names[j]) if names is not None else {})
     ax.set_xlabel(AXIS_LABELS.get(x, x))
     ax.set_ylabel(AXIS_LABELS.get(y, y))
     for col, axis in ((x, ax.xaxis), (y, ax.yaxis)):
@@ -126,6 +139,7 @@ def load_deflection(branches: Branch | Sequence[Branch], x: str = "phi", y: str 
     if mark_special and annotate:
         ax.margins(y=0.1)  # room for the labels of extrema
     _legends(ax)
+    place_labels(ax)
     return ax
 
 
@@ -148,6 +162,54 @@ def stability_runs(stable: np.ndarray, x: np.ndarray, y: np.ndarray
     return runs
 
 
+def smooth_curve(stable: np.ndarray, x: np.ndarray, y: np.ndarray, step: float = 0.004,
+                 most: int = 24) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points for drawing a smooth curve through the rows (x, y): (stable, x, y), denser.
+
+    A modified-Akima interpolant in chord length (x and y scaled by their spans, so both
+    count alike) splits each interval into pieces of at most ``step`` of the span (at most
+    ``most`` pieces); every row is kept exactly. Inner points take the state of their
+    interval (split at its middle where it flips). For drawing only: the data are unchanged.
+    Curves with non-finite values or fewer than four rows come back as they are.
+    """
+    stable, x, y = (np.asarray(v, float) for v in (stable, x, y))
+    P = np.column_stack((x / _span(x), y / _span(y)))
+    if len(x) < 4 or not np.all(np.isfinite(P)):
+        return stable, x, y
+    du = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    u = np.concatenate(([0.0], np.cumsum(du)))
+    keep = np.concatenate(([True], du > 0))
+    if np.count_nonzero(keep) < 4:
+        return stable, x, y
+    fx = Akima1DInterpolator(u[keep], x[keep], method="makima")
+    fy = Akima1DInterpolator(u[keep], y[keep], method="makima")
+    pieces = np.clip(np.ceil(du / step), 1, most).astype(int)
+    U, S = [], []
+    for k, m in enumerate(pieces):
+        U.append(np.linspace(u[k], u[k + 1], m + 1)[:-1])
+        S.append(_inner_states(stable[k], stable[k + 1], m))
+    U_all = np.concatenate(U + [u[-1:]])
+    S_all = np.concatenate(S + [stable[-1:]])
+    at = np.concatenate((np.cumsum([0] + [int(m) for m in pieces[:-1]]), [len(U_all) - 1]))
+    X, Y = fx(U_all), fy(U_all)
+    X[at], Y[at] = x, y  # the rows themselves, exactly
+    return S_all, X, Y
+
+
+def _inner_states(a: float, b: float, m: int) -> np.ndarray:
+    """States of the m points starting an interval (row a first): as stability_runs reads it."""
+    out = np.empty(m)
+    out[0] = a
+    if m == 1:
+        return out
+    if math.isnan(a) or math.isnan(b) or a == b:
+        out[1:] = b if math.isnan(a) else a
+    else:  # a flip: the first half keeps a, the second half takes b
+        half = np.arange(1, m) >= m / 2.0
+        out[1:] = np.where(half, b, a)
+    return out
+
+
 def _split_flips(s: np.ndarray, x: np.ndarray, y: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Insert an unknown midpoint between two rows of opposite known stability."""
@@ -168,17 +230,27 @@ def _interval_state(a: float, b: float) -> str:
 
 
 def _draw_branch(ax: Axes, br: Branch, x: str, y: str, bid: int, color: Any, label: str | None,
-                 line_kw: dict[str, Any]) -> None:
+                 line_kw: dict[str, Any], smooth: bool) -> None:
     stable = br.columns.get("stable", np.full(len(br), np.nan))
-    for k, (state, xs, ys) in enumerate(stability_runs(stable, br[x], br[y])):
+    pts = smooth_curve(stable, br[x], br[y]) if smooth else (stable, br[x], br[y])
+    for k, (state, xs, ys) in enumerate(stability_runs(*pts)):
         ax.plot(xs, ys, color=color, gid=f"{_GID}{bid}:{state}",
                 label=label if (k == 0 and label) else "_nolegend_",
                 **{"linewidth": 1.4, **line_kw, **STYLE[state]})
 
 
-def _draw_specials(ax: Axes, br: Branch, x: str, y: str, color: Any, annotate: bool) -> None:
+def _draw_specials(ax: Axes, br: Branch, x: str, y: str, color: Any, annotate: bool,
+                   names: dict[int, str]) -> None:
     X, Y = np.asarray(br[x], float), np.asarray(br[y], float)
     scale = np.array([_span(X), _span(Y)])
+    named = [(np.array([X[i], Y[i]]) / scale, text, i) for i, text in names.items()]
+    special_rows = {sp.index for sp in br.special_points}
+    for i, text in names.items():
+        if not 0 <= i < len(br):
+            raise ValueError(f"names: row {i} is not in the branch (it has {len(br)} rows)")
+        if i not in special_rows:
+            ax.plot([X[i]], [Y[i]], linestyle="none", marker="o", markersize=4, color=color,
+                    gid="valrod-special:named", label="_nolegend_", zorder=3)
     groups: list[tuple[np.ndarray, list[str], int]] = []
     for sp in br.special_points:
         text = _annotation(sp, br, x, y)
@@ -193,13 +265,17 @@ def _draw_specials(ax: Axes, br: Branch, x: str, y: str, color: Any, annotate: b
         if not (annotate and text):
             continue
         p = np.array([X[sp.index], Y[sp.index]]) / scale
+        if any(np.linalg.norm(q - p) < 0.03 for q, _, _ in named):
+            continue  # the paper's name of this point stands for it
         near = next((g for g in groups if np.linalg.norm(g[0] - p) < 0.03), None)
         if near is None:
             groups.append((p, [text], sp.index))
         elif text not in near[1]:
             near[1].append(text)
+    if annotate:
+        groups += [(p, [text], i) for p, text, i in named]
     for _, texts, i in groups:
-        _place_label(ax, ", ".join(texts), X, Y, i, scale, color)
+        _add_label(ax, ", ".join(texts), X, Y, i, scale, color)
 
 
 def _annotation(sp: SpecialPoint, br: Branch, x: str, y: str) -> str:
@@ -218,19 +294,29 @@ def _annotation(sp: SpecialPoint, br: Branch, x: str, y: str) -> str:
     return ""
 
 
-def _place_label(ax: Axes, text: str, X: np.ndarray, Y: np.ndarray, i: int, scale: np.ndarray,
-                 color: Any) -> None:
-    """Annotate row i on the convex side of the curve (away from its local turn)."""
-    P = np.column_stack((X, Y)) / scale
-    for t in ax.texts:  # the same label at the same place from another branch (loops at 2 pi)
-        if isinstance(t, Annotation) and t.get_gid() == "valrod-label" and t.get_text() == text \
-                and np.hypot((t.xy[0] - X[i]) / scale[0], (t.xy[1] - Y[i]) / scale[1]) < 0.03:
+def _add_label(ax: Axes, text: str, X: np.ndarray, Y: np.ndarray, i: int, scale: np.ndarray,
+               color: Any) -> None:
+    """A label for row i, placed later by place_labels (first choice: the convex side)."""
+    for t in _labels(ax):  # the same label at the same place from another branch (loops at 2 pi)
+        if t.get_text() == text and np.hypot((t.xy[0] - X[i]) / scale[0], (t.xy[1] - Y[i]) / scale[1]) < 0.03:
             return
-    out = _outward(P, i)
-    ha = "left" if out[0] > 0.35 else ("right" if out[0] < -0.35 else "center")
-    va = "bottom" if out[1] > 0.35 else ("top" if out[1] < -0.35 else "center")
-    ax.annotate(text, (X[i], Y[i]), xytext=tuple(7.0 * out), textcoords="offset points",
-                ha=ha, va=va, fontsize="small", color=color, gid="valrod-label")
+    out = _outward(np.column_stack((X, Y)) / scale, i)
+    label_point(ax, float(X[i]), float(Y[i]), text, color, math.atan2(out[1], out[0]))
+
+
+def label_point(ax: Axes, x: float, y: float, text: str, color: Any = "0.2",
+                towards: float = 0.5 * math.pi) -> Annotation:
+    """A label for the data point (x, y), placed by ``place_labels`` (on ``tidy``) with the
+    others so that none overlaps; first choice in the direction ``towards`` (radians, 0 =
+    right). A label set off from its point gets a thin leader line."""
+    t = ax.annotate(text, (x, y), xytext=(7.0 * math.cos(towards), 7.0 * math.sin(towards)),
+                    textcoords="offset points", ha="center", va="center", fontsize="small",
+                    color=color, gid=LABEL_GID, annotation_clip=False,
+                    arrowprops={"arrowstyle": "-", "color": color, "linewidth": 0.6, "shrinkA": 1.0,
+                                "shrinkB": 2.5})
+    t.set_in_layout(False)  # placed after the layout, inside the axes
+    _PREFERRED[t] = towards
+    return t
 
 
 def _outward(P: np.ndarray, i: int, reach: float = 0.02) -> np.ndarray:
@@ -282,17 +368,181 @@ def _default_label(br: Branch) -> str:
     return rf"$\phi(1) = {_pi_text(float(br['phi'][0]))}$"
 
 
+#: What the line styles mean, in the legend.
+STYLE_NAMES = {"stable": "stable", "unstable": "unstable", "unknown": "not classified"}
+
+
 def _legends(ax: Axes) -> None:
-    """One legend, rebuilt on every call: labelled branches, then the stability key."""
+    """One legend, rebuilt on every call: labelled branches, then the key of the styles in view."""
     lines = _branch_lines(ax)
+    if not lines:
+        return
     named = [ln for ln in lines if not str(ln.get_label()).startswith("_")]
     handles = [Line2D([], [], color=ln.get_color(), linewidth=ln.get_linewidth()) for ln in named]
     texts = [str(ln.get_label()) for ln in named]
     for state in STYLE:
-        if any(str(ln.get_gid()).endswith(":" + state) for ln in lines):
+        if any(str(ln.get_gid()).endswith(":" + state) and in_view(ln, ax) for ln in lines):
             handles.append(Line2D([], [], color="0.2", linewidth=1.0, **STYLE[state]))
-            texts.append(state)
+            texts.append(STYLE_NAMES[state])
     ax.legend(handles, texts, loc="best", fontsize="small", handlelength=2.4)
+
+
+def in_view(line: Line2D, ax: Axes, min_length: float = 6.0) -> bool:
+    """True if at least ``min_length`` points of the line's drawn length lie inside the view
+    (a style a reader can see; a sliver under a marker does not count)."""
+    xy = np.asarray(line.get_xydata(), float)
+    if len(xy) < 2 or line.get_linestyle() in ("None", "none", " ", ""):
+        return False
+    (x0, x1), (y0, y1) = sorted(ax.get_xlim()), sorted(ax.get_ylim())
+    inside = (xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)
+    both = inside[:-1] & inside[1:]
+    P = ax.transData.transform(xy)
+    seg = np.hypot(*np.diff(P, axis=0).T)
+    return bool(np.nansum(seg[both]) * 72.0 / ax.figure.dpi >= min_length)
+
+
+# ----------------------------------------------------------------------------- label placement
+LABEL_GID = "valrod-label"
+_PREFERRED: weakref.WeakKeyDictionary[Annotation, float] = weakref.WeakKeyDictionary()
+_RADII = (6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 52.0, 66.0)  # label offsets tried, points
+_TURNS = 16  # directions tried at each offset
+
+
+def _labels(ax: Axes) -> list[Annotation]:
+    return [t for t in ax.texts if isinstance(t, Annotation) and t.get_gid() == LABEL_GID]
+
+
+def tidy(fig: Figure) -> None:
+    """Rebuild the legends for the lines in view and place every label without overlaps.
+
+    Call after the last change of layout or limits (``tight_layout``, ``set_ylim``): labels
+    are placed in the figure's final geometry.
+    """
+    for ax in fig.axes:
+        if _branch_lines(ax):
+            _legends(ax)
+        place_labels(ax)
+
+
+def place_labels(ax: Axes) -> None:
+    """Move each label of ax to the nearest free spot around its point.
+
+    Tried in order of distance (then turning away from the preferred, convex side): a spot
+    must lie inside the axes and clear of other labels, texts and the legend; among those,
+    fewer curve pixels and markers under the text win. Far spots get a thin leader line.
+    Labels whose point is outside the view are hidden.
+    """
+    labels = _labels(ax)
+    if not labels:
+        return
+    renderer = ax.figure.canvas.get_renderer()  # type: ignore[attr-defined]
+    box = ax.get_window_extent(renderer)
+    legend = ax.get_legend()
+    obstacles = []
+    if legend is not None:
+        obstacles.append(_freeze_legend(ax, legend, renderer))
+    obstacles += [Text.get_window_extent(t, renderer) for t in ax.texts
+                  if t.get_visible() and t.get_text() and t not in labels]
+    curve = _curve_pixels(ax, box)
+    marks = _marker_pixels(ax)
+    px = ax.figure.dpi / 72.0
+    placed: list[Bbox] = []
+    for t in labels:
+        anchor = ax.transData.transform(t.xy)
+        if not box.expanded(1.001, 1.001).contains(*anchor):
+            t.set_visible(False)
+            continue
+        t.set_visible(True)
+        bb = _best_spot(t, renderer, box, obstacles + placed, curve, marks, px)
+        placed.append(bb)
+
+
+def _best_spot(t: Annotation, renderer: Any, box: Bbox, taken: list[Bbox], curve: np.ndarray,
+               marks: np.ndarray, px: float) -> Bbox:
+    """Set t at the cheapest free offset (see place_labels) and return its text box."""
+    pref = _PREFERRED.get(t, math.pi / 2)
+    order = [0] + [s * k for k in range(1, _TURNS // 2 + 1) for s in (1, -1)][:_TURNS - 1]
+    best: tuple[float, tuple[float, float], str, str] | None = None
+    for r in _RADII:
+        for k, turn in enumerate(order):
+            a = pref + turn * 2.0 * math.pi / _TURNS
+            c, s = math.cos(a), math.sin(a)
+            ha = "left" if c > 0.3 else ("right" if c < -0.3 else "center")
+            va = "bottom" if s > 0.3 else ("top" if s < -0.3 else "center")
+            bb = _try(t, (r * c, r * s), ha, va, renderer)
+            if not _inside(bb, box) or any(_overlap(bb, o, 1.5) for o in taken):
+                continue
+            cost = 3.0 * _count(curve, bb) + 40.0 * _count(marks, bb) + 0.4 * r + 0.3 * k
+            if best is None or cost < best[0]:
+                best = (cost, (r * c, r * s), ha, va)
+        if best is not None and best[0] < 0.4 * r + 3.0:
+            break  # a clear spot at this distance: farther ones cost more
+    if best is None:  # nowhere free: the preferred side, the overlap shows in the test
+        best = (0.0, (7.0 * math.cos(pref), 7.0 * math.sin(pref)), "center", "center")
+    _, off, ha, va = best
+    bb = _try(t, off, ha, va, renderer)
+    if t.arrow_patch is not None:  # a leader line only for a label set off from its point
+        t.arrow_patch.set_visible(math.hypot(*off) > 12.0)
+    return bb
+
+
+def _try(t: Annotation, off: tuple[float, float], ha: str, va: str, renderer: Any) -> Bbox:
+    t.xyann = off
+    t.set_horizontalalignment(ha)
+    t.set_verticalalignment(va)
+    t.update_positions(renderer)
+    return Text.get_window_extent(t, renderer)
+
+
+def _inside(bb: Bbox, box: Bbox, pad: float = 2.0) -> bool:
+    return bool(bb.x0 >= box.x0 + pad and bb.x1 <= box.x1 - pad and bb.y0 >= box.y0 + pad
+                and bb.y1 <= box.y1 - pad)
+
+
+def _overlap(a: Bbox, b: Bbox, pad: float = 0.0) -> bool:
+    return bool(a.x0 < b.x1 + pad and b.x0 < a.x1 + pad and a.y0 < b.y1 + pad and b.y0 < a.y1 + pad)
+
+
+def _count(pts: np.ndarray, bb: Bbox) -> int:
+    if pts.size == 0:
+        return 0
+    return int(np.count_nonzero((pts[:, 0] >= bb.x0 - 1) & (pts[:, 0] <= bb.x1 + 1)
+                                & (pts[:, 1] >= bb.y0 - 1) & (pts[:, 1] <= bb.y1 + 1)))
+
+
+def _freeze_legend(ax: Axes, legend: Any, renderer: Any) -> Bbox:
+    """Fix the legend where "best" put it (so labels can avoid it) and return its box."""
+    bb = legend.get_window_extent(renderer)
+    x0, y0 = ax.transAxes.inverted().transform((bb.x0, bb.y0))
+    legend.set_loc((float(x0), float(y0)))
+    return cast(Bbox, legend.get_window_extent(renderer))
+
+
+def _curve_pixels(ax: Axes, box: Bbox, spacing: float = 2.0) -> np.ndarray:
+    """Display points every ``spacing`` pixels along the drawn lines of ax, inside box."""
+    out = [np.empty((0, 2))]
+    for ln in ax.get_lines():
+        if not ln.get_visible() or ln.get_linestyle() in ("None", "none", " ", ""):
+            continue
+        xy = np.asarray(ln.get_xydata(), float)
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        if len(xy) < 2:
+            continue
+        P = ln.get_transform().transform(xy)
+        seg = np.diff(P, axis=0)
+        n = np.clip(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / spacing), 1, 2000).astype(int)
+        k = np.repeat(np.arange(len(seg)), n)
+        f = np.concatenate([np.arange(m) / m for m in n])
+        pts = P[k] + f[:, None] * seg[k]
+        inside = (pts[:, 0] >= box.x0) & (pts[:, 0] <= box.x1) & (pts[:, 1] >= box.y0) & (pts[:, 1] <= box.y1)
+        out.append(pts[inside])
+    return np.vstack(out)
+
+
+def _marker_pixels(ax: Axes) -> np.ndarray:
+    pts = [ln.get_transform().transform(np.asarray(ln.get_xydata(), float)) for ln in ax.get_lines()
+           if ln.get_visible() and ln.get_marker() not in (None, "None", "none", "")]
+    return np.vstack(pts) if pts else np.empty((0, 2))
 
 
 # ----------------------------------------------------------------------------- pi ticks
@@ -346,13 +596,16 @@ def nearest_rows(br: Branch, value: float, column: str = "phi") -> list[int]:
 # ----------------------------------------------------------------------------- 3D shapes
 def rod_3d(eq_or_shape: Equilibrium | Shape, ax: Axes3D | None = None, tube: bool | float = False,
            frame: bool = False, twist_stripe: bool = False, n: int = 401, color: Any = None,
-           title: str | None = None) -> Axes3D:
+           title: str | None = None, view: tuple[float, float] | None = None,
+           limits: tuple[np.ndarray, np.ndarray] | None = None) -> Axes3D:
     """Centreline of one equilibrium in 3D, with the clamp (x = 0) and the sleeve (x = 1).
 
     Equal scales in x, y, z; the view looks along the direction of least spread of the
-    centreline (so loops show). ``tube``: draw a tube (True, or its radius in units of L)
-    built on the material frame; ``frame``: d2 arrows along the rod; ``twist_stripe``: a
-    line along d2 that winds around the centreline with the twist.
+    centreline (so loops show), or from ``view`` = (elevation, azimuth) in degrees;
+    ``limits`` = (lower, upper) corners of the box in units of L (default: around this rod).
+    ``tube``: draw a tube (True, or its radius in units of L) built on the material frame;
+    ``frame``: d2 arrows along the rod; ``twist_stripe``: a line along d2 that winds around
+    the centreline with the twist.
     """
     shape = eq_or_shape.shape(n) if isinstance(eq_or_shape, Equilibrium) else eq_or_shape
     if ax is None:
@@ -361,7 +614,7 @@ def rod_3d(eq_or_shape: Equilibrium | Shape, ax: Axes3D | None = None, tube: boo
         raise ValueError("ax must be a 3D axes (add_subplot(projection='3d'))")
     P = np.asarray(shape.position, float)
     D = np.array([rotation_matrix(q) for q in shape.quaternion])  # columns d1, d2, d3
-    size = max(float(np.ptp(P, axis=0).max()), 1.0)
+    size = _rod_size(P) if limits is None else float(np.max(limits[1] - limits[0])) / 1.1
     color = color if color is not None else "C0"
     radius = (0.012 * size if tube is True else float(tube)) if tube else 0.0
     if radius > 0:
@@ -378,12 +631,19 @@ def rod_3d(eq_or_shape: Equilibrium | Shape, ax: Axes3D | None = None, tube: boo
                   linewidth=0.8, arrow_length_ratio=0.3, gid="valrod-frame")
     box = _supports(ax, 0.05 * size)
     for name, setter in (("x", ax.set_xlabel), ("y", ax.set_ylabel), ("z", ax.set_zlabel)):
-        setter(f"${name}/L$", fontsize="small", labelpad=-4)
-    _equal_box(ax, np.vstack((P, box)))
-    _view(ax, P)
+        setter(f"${name}/L$", fontsize="small", labelpad=2)
+    lo, hi = limits if limits is not None else box_limits(np.vstack((P, box)))
+    _apply_box(ax, np.asarray(lo, float), np.asarray(hi, float))
+    elev, azim = view if view is not None else view_angles(P)
+    _set_view(ax, elev, azim)
     if title:
-        ax.set_title(title)
+        ax.set_title(title, fontsize="medium")
     return ax
+
+
+def _rod_size(P: np.ndarray) -> float:
+    """Length scale of a centreline for its supports and tube: its largest extent, at least L."""
+    return max(float(np.ptp(P, axis=0).max()), 1.0)
 
 
 def _tube(ax: Axes3D, P: np.ndarray, D: np.ndarray, radius: float, color: Any, stripe: bool) -> None:
@@ -397,9 +657,15 @@ def _tube(ax: Axes3D, P: np.ndarray, D: np.ndarray, radius: float, color: Any, s
                     linewidth=0, antialiased=False, shade=True, gid="valrod-tube")
 
 
+def _support_points(a: float) -> tuple[np.ndarray, np.ndarray]:
+    """Clamp plate corners at x = 0 and the sleeve's far end, for a support size a (units of L)."""
+    wall = np.array([[0.0, -2 * a, -2 * a], [0.0, 2 * a, -2 * a], [0.0, 2 * a, 2 * a], [0.0, -2 * a, 2 * a]])
+    return wall, np.array([[1.0 + 3 * a, 0.0, 0.0]])
+
+
 def _supports(ax: Axes3D, a: float) -> np.ndarray:
     """Clamp plate at x = 0 and sleeve tube along x at x = 1; returns their corner points."""
-    wall = np.array([[0.0, -2 * a, -2 * a], [0.0, 2 * a, -2 * a], [0.0, 2 * a, 2 * a], [0.0, -2 * a, 2 * a]])
+    wall, end = _support_points(a)
     ax.add_collection3d(Poly3DCollection([wall], facecolor="0.6", edgecolor="0.3", alpha=0.6,
                                          gid="valrod-clamp"))
     th = np.linspace(0.0, 2.0 * np.pi, 25)
@@ -407,54 +673,101 @@ def _supports(ax: Axes3D, a: float) -> np.ndarray:
     X, TH = np.meshgrid(xs, th)
     ax.plot_surface(X, a * np.cos(TH), a * np.sin(TH), color="0.5", alpha=0.6, linewidth=0,
                     shade=True, gid="valrod-sleeve")
-    return np.vstack((wall, [[1.0 + 3 * a, 0.0, 0.0]]))
+    return np.vstack((wall, end))
 
 
-def _equal_box(ax: Axes3D, pts: np.ndarray, thinnest: float = 0.35) -> None:
-    """Limits around the points (each side at least ``thinnest`` of the longest), box equal in data units."""
+def box_limits(pts: np.ndarray, thinnest: float = 0.35) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners of a box around the points (units of L), each side at least
+    ``thinnest`` of the longest, with a margin of a tenth of the longest side."""
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    longest = 1.1 * float((hi - lo).max())
-    half = 0.5 * np.maximum(hi - lo + 0.1 * longest / 1.1, thinnest * longest)
+    longest = float((hi - lo).max())
+    half = 0.5 * np.maximum(hi - lo + 0.1 * longest, thinnest * 1.1 * longest)
     mid = 0.5 * (lo + hi)
-    lo, hi = mid - half, mid + half
+    return mid - half, mid + half
+
+
+def _apply_box(ax: Axes3D, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Limits lo..hi with the box equal in data units and a few ticks per axis."""
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
     ax.set_box_aspect((float(hi[0] - lo[0]), float(hi[1] - lo[1]), float(hi[2] - lo[2])))
+    longest = float((hi - lo).max())
     for axis, width in zip((ax.xaxis, ax.yaxis, ax.zaxis), hi - lo):
-        bins = 4 if width > 0.6 * longest else 2
+        bins = 3 if width > 0.6 * longest else 2
         axis.set_major_locator(ticker.MaxNLocator(nbins=bins, steps=[1, 2, 2.5, 5, 10]))
     ax.tick_params(labelsize="x-small", pad=0)
 
 
-def _view(ax: Axes3D, P: np.ndarray, tilt: float = 25.0) -> None:
-    """Look along the axis of least spread, tilted towards the middle one, x to the right."""
+def _equal_box(ax: Axes3D, pts: np.ndarray, thinnest: float = 0.35) -> None:
+    """Limits around the points (each side at least ``thinnest`` of the longest), box equal in data units."""
+    _apply_box(ax, *box_limits(pts, thinnest))
+
+
+def view_angles(P: np.ndarray, tilt: float = 25.0) -> tuple[float, float]:
+    """Elevation and azimuth (degrees) looking along the axis of least spread of the points,
+    tilted towards the middle one, with x to the right."""
     C = np.cov((P - P.mean(axis=0)).T)
     _, vecs = np.linalg.eigh(C)  # ascending
     t = math.radians(tilt)
     v = math.cos(t) * vecs[:, 0] + math.sin(t) * vecs[:, 1]
     v = v if v[1] <= 0 else -v  # screen right is (-sin azim, cos azim, 0): x to the right iff v_y < 0
-    ax.view_init(elev=math.degrees(math.asin(max(-1.0, min(1.0, v[2])))),
-                 azim=math.degrees(math.atan2(v[1], v[0])))
-    for axis, along in zip((ax.xaxis, ax.yaxis, ax.zaxis), np.abs(v)):
-        if along > 0.8:  # seen end-on: its ticks would pile up
+    return (math.degrees(math.asin(max(-1.0, min(1.0, v[2])))), math.degrees(math.atan2(v[1], v[0])))
+
+
+def _set_view(ax: Axes3D, elev: float, azim: float) -> None:
+    ax.view_init(elev=elev, azim=azim)
+    e, a = math.radians(elev), math.radians(azim)
+    v = np.abs([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+    for axis, along in zip((ax.xaxis, ax.yaxis, ax.zaxis), v):
+        if along > 0.9:  # seen end-on: its ticks would pile up
             axis.set_major_formatter(ticker.NullFormatter())
             axis.set_label_text("")
 
 
-def rod_row(items: Sequence[Equilibrium | Shape], titles: Sequence[str] | None = None,
-            fig: Figure | None = None, **kw: Any) -> Figure:
-    """A row of rod_3d panels, titled "(a) phi(1) = 0", ... (or by st if phi is common)."""
+def _view(ax: Axes3D, P: np.ndarray, tilt: float = 25.0) -> None:
+    """Look along the axis of least spread, tilted towards the middle one, x to the right."""
+    _set_view(ax, *view_angles(P, tilt))
+
+
+#: The camera of rod_grid (elevation, azimuth in degrees): oblique, x to the right, so that
+#: shapes in any plane through the x axis show (the symmetry turns them about x).
+GRID_VIEW = (24.0, -64.0)
+
+
+def rod_grid(items: Sequence[Equilibrium | Shape], titles: Sequence[str] | None = None,
+             ncols: int | None = None, fig: Figure | None = None, n: int = 401,
+             view: tuple[float, float] = GRID_VIEW, **kw: Any) -> Figure:
+    """Panels of rod_3d in a grid (``ncols`` per row, default all in one row), titled
+    "(a) phi(1) = 0", ..., all seen by one camera (``view``) in one box of equal scales, so
+    that sizes and shapes compare across panels."""
     if titles is not None and len(titles) != len(items):
         raise ValueError(f"titles has {len(titles)} entries for {len(items)} items")
+    if not items:
+        raise ValueError("items is empty: pass at least one equilibrium or shape")
+    shapes = [it.shape(n) if isinstance(it, Equilibrium) else it for it in items]
+    cols = len(items) if ncols is None else max(1, min(int(ncols), len(items)))
+    rows = -(-len(items) // cols)
     if fig is None:
-        fig = plt.figure(figsize=(3.2 * max(len(items), 1), 2.8))
-        fig.subplots_adjust(left=0.0, right=1.0, bottom=0.06, top=0.9, wspace=0.05)
+        fig = plt.figure(figsize=(3.4 * cols, 2.5 * rows + 0.3))
+        fig.subplots_adjust(left=0.0, right=0.94, bottom=0.02, top=0.95, wspace=0.08, hspace=0.05)
+    pts = [np.asarray(s.position, float) for s in shapes]
+    size = max(_rod_size(P) for P in pts)
+    wall, end = _support_points(0.05 * size)
+    limits = box_limits(np.vstack(pts + [wall, end]))
     titles = list(titles) if titles is not None else _row_titles(items)
-    for k, (item, title) in enumerate(zip(items, titles)):
-        ax = cast(Axes3D, fig.add_subplot(1, len(items), k + 1, projection="3d"))
-        rod_3d(item, ax=ax, title=title, **kw)
+    for k, (shape, title) in enumerate(zip(shapes, titles)):
+        ax = cast(Axes3D, fig.add_subplot(rows, cols, k + 1, projection="3d"))
+        rod_3d(shape, ax=ax, title=title, view=view, limits=limits, **kw)
     return fig
+
+
+def rod_row(items: Sequence[Equilibrium | Shape], titles: Sequence[str] | None = None,
+            fig: Figure | None = None, **kw: Any) -> Figure:
+    """A row of rod_3d panels (see rod_grid: one camera, one box), titled "(a) phi(1) = 0", ...
+    (or by st if phi is common)."""
+    titles = list(titles) if titles is not None else _row_titles(items)
+    return rod_grid(items, titles=titles, fig=fig, **kw)
 
 
 def _row_titles(items: Sequence[Equilibrium | Shape]) -> list[str]:

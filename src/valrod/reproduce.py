@@ -1,4 +1,4 @@
-"""Recompute the paper's table and figures: data (CSV), figures (PNG, SVG), report.
+"""Recompute the paper's table and figures: data (CSV), figures (PNG, SVG, PDF), report.
 
 Each figure declares the datasets it needs; a dataset is one computed branch (or a
 table), written to ``DIR/data/NAME.csv`` with its JSON sidecar. ``run(only=...)``
@@ -138,10 +138,61 @@ def _draw_load(data: dict[str, Any], out: Path, name: str, sts: Sequence[float],
     from . import plots
 
     brs = _twists(data, sts)
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    plots.load_deflection(brs, x="phi", y=y, ax=ax, labels=[rf"$\bar s_t = {st:g}$" for st in sts])
+    labels = [rf"$\bar s_t = {st:g}$" for st in sts]
+    small = _small_curves(brs, y)
+    if small:  # a second panel magnifies the curves that the first squashes
+        fig, (ax, zoom) = plt.subplots(1, 2, figsize=(12, 5), width_ratios=(1.25, 1))
+    else:
+        fig, ax = plt.subplots(figsize=(7.5, 5))
+    colors = [f"C{j}" for j in range(len(brs))]
+    plots.load_deflection(brs, x="phi", y=y, ax=ax, labels=labels, colors=colors,
+                          names=[paper_points(br) for br in brs])
+    if small:
+        plots.load_deflection([brs[j] for j in small], x="phi", y=y, ax=zoom,
+                              labels=[labels[j] for j in small], colors=[colors[j] for j in small],
+                              names=[paper_points(brs[j]) for j in small])
+        ax.set_title("(i) all paths", fontsize="medium")
+        zoom.set_title("(ii) " + ", ".join(labels[j] for j in small) + f": ${y}$ magnified",
+                       fontsize="medium")
     _save(fig, out, name)
     return {f"st={st:g}": _path_numbers(br) for st, br in zip(sts, brs)}
+
+
+def _small_curves(brs: Sequence[Branch], y: str, share: float = 0.35) -> list[int]:
+    """Indices of the branches whose range of y is below ``share`` of the widest range (they
+    would look flat beside it); none if that leaves fewer than one wide branch."""
+    spans = [float(np.nanmax(br[y]) - np.nanmin(br[y])) for br in brs]
+    small = [j for j, v in enumerate(spans) if v < share * max(spans)]
+    return small if len(small) < len(brs) else []
+
+
+def paper_points(br: Branch) -> dict[int, str]:
+    """Rows of the paper's points on a twist path O-A-B-C-D (section 6.1): O the start at
+    phi = 0, A the first phi-fold, B the loop at phi = 2 pi, C the first phi-fold after B, D
+    the planar return at phi = 4 pi that ends the path; each only if the path has it."""
+    pts = {0: "O"}
+    folds = sorted(br.specials("fold"), key=lambda f: f.index)
+    loop = next((sp for sp in br.specials("planar") if sp.info.get("loop")), None)
+    if folds:
+        pts[folds[0].index] = "A"
+    if loop is not None:
+        pts[loop.index] = "B"
+        after = [f for f in folds if f.index > loop.index]
+        if after:
+            pts[after[0].index] = "C"
+    end = planar_return(br)
+    if end is not None:
+        pts[end] = "D"
+    return pts
+
+
+def planar_return(br: Branch, tol: float = 1e-6) -> int | None:
+    """Row of point D, the planar state at phi = +-4 pi where the path ends (None if it does
+    not get there): the last row, or a planar special point, whichever is nearer 4 pi."""
+    phi = np.asarray(br["phi"], float)
+    rows = [sp.index for sp in br.specials("planar") if not sp.info.get("loop")] + [len(br) - 1]
+    i = min(rows, key=lambda r: abs(abs(phi[r]) - 4 * PI))
+    return i if i > 0 and abs(abs(phi[i]) - 4 * PI) <= tol * 4 * PI else None
 
 
 def _path_numbers(br: Branch) -> dict[str, Any]:
@@ -154,16 +205,28 @@ def _path_numbers(br: Branch) -> dict[str, Any]:
 
 
 def _fig5_states(br: Branch) -> list[tuple[str, int]]:
-    """Rows of the st = 1.25 path for the paper's Fig. 5: 0, 12, A, 2 pi, C, 4 pi."""
-    phi = br["phi"]
-    folds = sorted(br.specials("fold"), key=lambda f: f.index)
-    loop = next(sp for sp in br.specials("planar") if sp.info.get("loop"))
-    first12 = next(i for i in range(len(br)) if abs(phi[i] - 12.0) < 1e-9)
-    end = br.specials("planar")[-1]
-    return [("(a) $\\phi = 0$", 0), ("(b) $\\phi = 12$", first12),
-            (f"(c) A: $\\phi = {folds[0].phi:.4f}$", folds[0].index),
-            ("(d) $\\phi = 2\\pi$", loop.index),
-            (f"(e) C: $\\phi = {folds[1].phi:.4f}$", folds[1].index), ("(f) $\\phi = 4\\pi$", end.index)]
+    """Rows of the st = 1.25 path for the paper's Fig. 5: O (phi = 0), phi = 12 (on O-A),
+    A, B (the loop at 2 pi), C and D (the planar return at 4 pi, the end of the path)."""
+    pts = {name: row for row, name in paper_points(br).items()}
+    missing = [p for p in "OABCD" if p not in pts]
+    if missing:
+        raise ValueError(f"the path lacks the paper's point(s) {', '.join(missing)}")
+    phi = np.asarray(br["phi"], float)
+    on_oa = [i for i in plots_rows(br, 12.0) if i <= pts["A"]]
+    if not on_oa:
+        raise ValueError("the path does not pass phi = 12 between O and A")
+    return [(r"(a) O: $\phi(1) = 0$", pts["O"]), (r"(b) $\phi(1) = 12$", on_oa[0]),
+            (rf"(c) A: $\phi(1) = {phi[pts['A']]:.4f}$", pts["A"]),
+            (r"(d) B: $\phi(1) = 2\pi$", pts["B"]),
+            (rf"(e) C: $\phi(1) = {phi[pts['C']]:.4f}$", pts["C"]),
+            (r"(f) D: $\phi(1) = 4\pi$", pts["D"])]
+
+
+def plots_rows(br: Branch, phi: float) -> list[int]:
+    """Rows where the path passes phi (the nearest row of each crossing, path order)."""
+    from .plots import nearest_rows
+
+    return nearest_rows(br, phi, "phi")
 
 
 def _draw_fig5(data: dict[str, Any], out: Path) -> dict[str, Any]:
@@ -172,8 +235,8 @@ def _draw_fig5(data: dict[str, Any], out: Path) -> dict[str, Any]:
     br = data["twist_st1.25"]
     picks = _fig5_states(br)
     eqs = [br.equilibrium(i) for _, i in picks]
-    fig = plots.rod_row(eqs, titles=[t for t, _ in picks])
-    _save(fig, out, "fig5")
+    fig = plots.rod_grid(eqs, titles=[t for t, _ in picks], ncols=3)
+    _save(fig, out, "fig5", layout=False)
     _write_rows(out / "data" / "fig5_states.csv", br, [i for _, i in picks], [t for t, _ in picks])
     return {t: {"phi": float(br["phi"][i]), "Q": float(br["Q"][i]), "T": float(br["T"][i])} for t, i in picks}
 
@@ -184,14 +247,17 @@ def _draw_fig7(data: dict[str, Any], out: Path) -> dict[str, Any]:
     rows = sorted((data[k] for k in data if k.startswith("critical_st")), key=lambda r: r["st"])
     st = np.array([r["st"] for r in rows])
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(st, [_num(r["Q_cr"]) for r in rows], "o-", label=r"$\bar Q_{cr}$")
+    ax.plot(st, [_num(r["Q_cr"]) for r in rows], "o-", color="C0", label=r"$\bar Q_{cr}$")
     ax.set_xlabel(r"$\bar s_t$")
     ax.set_ylabel(r"$\bar Q_{cr}$")
     ax2 = ax.twinx()
-    ax2.plot(st, [_num(r["T_max"]) for r in rows], "s--", color="C3", label=r"$\bar T_{max}$")
+    ax2.plot(st, [_num(r["T_max"]) for r in rows], "s-", color="C3", label=r"$\bar T_{max}$")  # solid:
+    # line styles mean stability everywhere, and these are values of stable states
     ax2.set_yscale("log")
-    ax2.set_ylabel(r"$\bar T_{max}$ (log scale)")
-    fig.legend(loc="upper right", bbox_to_anchor=(0.88, 0.88))
+    ax2.set_ylabel(r"$\bar T_{max}$ (log scale)", color="C3")
+    ax.set_ylabel(r"$\bar Q_{cr}$", color="C0")
+    ax2.legend(ax.get_lines() + ax2.get_lines(), [r"$\bar Q_{cr}$ (left axis)", r"$\bar T_{max}$ (right axis)"],
+               loc="upper right", fontsize="small")
     ax.grid(alpha=0.3)
     _save(fig, out, "fig7")
     _write_table(out / "data" / "fig7.csv", rows, ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max"))
@@ -210,6 +276,20 @@ def _fig8_branches(data: dict[str, Any]) -> tuple[list[Branch], list[str]]:
     return brs, labels
 
 
+def _fig8_names(brs: Sequence[Branch]) -> list[dict[int, str]]:
+    """The paper's B1 (st = 3 on phi = 0, where the spatial branch leaves) and B2 (st = 3 on
+    phi = 2 pi, where the planar loop branch meets it) on each branch of Fig. 8."""
+    names: list[dict[int, str]] = []
+    for br in brs:
+        phi = float(br["phi"][0])
+        name = "B1" if abs(phi) < 1e-9 else ("B2" if abs(phi - 2 * PI) < 1e-6 else None)
+        rows = [sp.index for sp in br.specials("branch_point") if abs(sp.st - 3.0) < 1e-3]
+        if name and not rows and abs(float(br["st"][0]) - 3.0) < 1e-3:
+            rows = [0]  # the spatial branch starts at B1
+        names.append({r: f"$B_{name[1]}$" for r in rows} if name else {})
+    return names
+
+
 def _draw_fig8(data: dict[str, Any], out: Path) -> dict[str, Any]:
     import matplotlib.pyplot as plt
 
@@ -217,7 +297,7 @@ def _draw_fig8(data: dict[str, Any], out: Path) -> dict[str, Any]:
 
     brs, labels = _fig8_branches(data)
     fig, ax = plt.subplots(figsize=(8, 5.5))
-    plots.load_deflection(brs, x="st", y="T", ax=ax, labels=labels)
+    plots.load_deflection(brs, x="st", y="T", ax=ax, labels=labels, names=_fig8_names(brs))
     ax.set_ylim(-45, 60)
     _save(fig, out, "fig8")
     nums: dict[str, Any] = {}
@@ -233,8 +313,8 @@ def _draw_shapes(data: dict[str, Any], out: Path, name: str, key: str,
 
     br = data[key]
     chosen = picks(br)
-    fig = plots.rod_row([br.equilibrium(i) for _, i in chosen], titles=[t for t, _ in chosen])
-    _save(fig, out, name)
+    fig = plots.rod_grid([br.equilibrium(i) for _, i in chosen], titles=[t for t, _ in chosen])
+    _save(fig, out, name, layout=False)
     _write_rows(out / "data" / f"{name}_states.csv", br, [i for _, i in chosen], [t for t, _ in chosen])
     return {t: {"st": float(br["st"][i]), "Q": float(br["Q"][i]), "T": float(br["T"][i])} for t, i in chosen}
 
@@ -256,19 +336,38 @@ def _fig10_picks(br: Branch) -> list[tuple[str, int]]:
 
 
 def _draw_fig1(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Fig. 1 as compressive force -T on a log scale, so both paths show over their range
+    (VAL: 4 pi^2 down to 0.76; fixed length: up to ~400); colour tells the paths apart, line
+    style their stability (the VAL rod's is computed; the fixed-length rod's is not)."""
     import matplotlib.pyplot as plt
+
+    from . import plots
 
     br = data["clamped"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(br["st"], br["T"], "-", label="VAL elastica: $T L^2/EI$ (softening)")
-    ax.plot(br["st"], br["T_fixed"], "--", label="fixed total arc length: $T l^2/EI$ (hardening)")
+    st = np.asarray(br["st"], float)
+    val = ("C0", "VAL elastica, $-TL^2/EI$ (softening)", br.stable, -np.asarray(br["T"], float))
+    fixed = ("C1", "fixed total arc length, $-Tl^2/EI$ (hardening)", np.full(len(br), np.nan),
+             -np.asarray(br["T_fixed"], float))
+    for color, label, stable, y in (val, fixed):
+        for k, (state, xs, ys) in enumerate(plots.stability_runs(*plots.smooth_curve(stable, st, y))):
+            ax.plot(xs, ys, color=color, linewidth=1.4, gid=f"valrod-fig1:{state}",
+                    label=label if k == 0 else "_nolegend_", **plots.STYLE[state])
+    ax.plot([1.0], [4 * PI**2], "o", color="0.2", markersize=4, zorder=3)
+    plots.label_point(ax, 1.0, 4 * PI**2, r"$4\pi^2$ (clamped Euler load)", towards=0.25 * PI)
+    for i in (sp.index for sp in br.specials("branch_point")):
+        ax.plot([st[i]], [-br["T"][i]], "s", color="C0", markerfacecolor="white", markersize=5, zorder=3)
+        plots.label_point(ax, float(st[i]), float(-br["T"][i]), "$B_1$", color="C0", towards=-0.5 * PI)
+    ax.set_yscale("log")
     ax.set_xlabel(r"$\bar s_t$ = arc length / span")
-    ax.set_ylabel(r"axial force $\bar T$")
-    ax.axhline(-4 * PI**2, color="0.6", lw=0.8)
-    ax.annotate(r"$-4\pi^2$", (1.0, -4 * PI**2), xytext=(1.3, -4 * PI**2 + 12), color="0.4")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    ax.set_ylim(max(-400.0, float(np.min(br["T_fixed"]))) * 1.05, 5)
+    ax.set_ylabel(r"compressive axial force $-\bar T$ (log scale)")
+    handles, texts = ax.get_legend_handles_labels()
+    for state in plots.STYLE:
+        if any(str(ln.get_gid()).endswith(":" + state) and plots.in_view(ln, ax) for ln in ax.get_lines()):
+            handles.append(plt.Line2D([], [], color="0.2", linewidth=1.0, **plots.STYLE[state]))
+            texts.append(plots.STYLE_NAMES[state])
+    ax.legend(handles, texts, loc="lower left", fontsize="small")
+    ax.grid(alpha=0.3, which="both")
     _save(fig, out, "fig1")
     return {"T_VAL(st=10)": float(br["T"][-1]), "T_fixed(st=10)": float(br["T_fixed"][-1])}
 
@@ -328,12 +427,22 @@ def _draw_table2(data: dict[str, Any], out: Path) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------ files
-def _save(fig: Any, out: Path, name: str) -> None:
+#: Figure file formats: PNG for the report and screens (300 dpi), SVG and PDF for print.
+FIGURE_FORMATS = ("png", "svg", "pdf")
+DPI = 300
+
+
+def _save(fig: Any, out: Path, name: str, layout: bool = True) -> None:
+    """Lay out, place the labels in the final geometry, write PNG/SVG/PDF atomically."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
-    for ext in ("png", "svg"):
-        write_files([(out / f"{name}.{ext}", partial(fig.savefig, format=ext, dpi=130))], binary=True)
+    from . import plots
+
+    if layout:
+        fig.tight_layout()
+    plots.tidy(fig)
+    for ext in FIGURE_FORMATS:
+        write_files([(out / f"{name}.{ext}", partial(fig.savefig, format=ext, dpi=DPI))], binary=True)
     plt.close(fig)
 
 
@@ -505,7 +614,7 @@ def _compute(recipes: dict[str, Callable[[], Any]], needed: list[str], workers: 
 
 def _files_of(out: Path, name: str) -> list[Path]:
     """The files a figure writes (its images or tables, its numbers)."""
-    paths = [out / f"{name}.{ext}" for ext in ("png", "svg", "csv", "md")]
+    paths = [out / f"{name}.{ext}" for ext in (*FIGURE_FORMATS, "csv", "md")]
     return [p for p in paths if p.exists()] + [out / "data" / f"numbers_{name}.json"]
 
 
