@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from unittest.mock import patch
 
 import matplotlib
 
@@ -29,25 +30,27 @@ def _close_figures():
 
 
 def visible_texts(fig: Figure) -> list[tuple[Text, object]]:
-    """Every drawn, non-empty text of the figure with its box on the canvas (after a draw)."""
-    fig.canvas.draw()
+    """Every text the renderer actually draws (non-empty), with its box on the canvas.
+
+    Recorded during a draw: 3D axes keep labels of ticks outside their limits, undrawn.
+    """
+    drawn: dict[int, Text] = {}
+    draw = Text.draw
+
+    def record(self, renderer):
+        draw(self, renderer)
+        if self.get_visible() and self.get_text().strip():
+            drawn[id(self)] = self
+
+    with patch.object(Text, "draw", record):
+        fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     out = []
-    for t in fig.findobj(Text):
-        if not (t.get_visible() and t.get_text().strip()):
-            continue
-        if any(not a.get_visible() for a in _ancestors(t)):
-            continue
+    for t in drawn.values():
         bb = Text.get_window_extent(t, renderer)
         if bb.width > 0 and bb.height > 0:
             out.append((t, bb))
     return out
-
-
-def _ancestors(t: Text) -> list:
-    """The legend (or other container) a text belongs to, when it is hidden with it."""
-    leg = [ax.get_legend() for ax in t.figure.axes if ax.get_legend() is not None]
-    return [lg for lg in leg if t in lg.get_texts()]
 
 
 def overlapping_texts(fig: Figure, pad: float = 0.0) -> list[tuple[str, str]]:
@@ -114,7 +117,7 @@ def test_labels_at_one_spot_are_moved_apart() -> None:
 def path_st2():
     from valrod.studies import twist_path
 
-    return twist_path(2.0, both=False, direction=1, options=ContinuationOptions(milestones=(12.0,)))
+    return twist_path(2.0, both=False, direction=1, options=ContinuationOptions(milestones=(6.0,)))
 
 
 def test_twist_path_figure_names_the_paper_points_without_overlaps(path_st2) -> None:
@@ -150,12 +153,12 @@ def test_twist_path_figure_names_the_paper_points_without_overlaps(path_st2) -> 
 
 def test_fig5_panel_f_is_the_planar_return_at_4pi(path_st2, tmp_path: Path) -> None:
     br = path_st2
-    picks = rep._fig5_states(br)
+    picks = rep._fig5_states(br, phi_b=6.0)
     assert [t.split(")")[0] for t, _ in picks] == ["(a", "(b", "(c", "(d", "(e", "(f"]
     (_, a), (_, f) = picks[0], picks[-1]
     assert abs(br["phi"][f] - 4 * math.pi) < 1e-6 and f == len(br) - 1 != picks[3][1]
     assert abs(br["T"][f] - br["T"][a]) < 1e-6 * abs(br["T"][a]) and abs(br["Q"][f]) < 1e-6
-    assert abs(br["phi"][picks[1][1]] - 12.0) < 1e-9
+    assert abs(br["phi"][picks[1][1]] - 6.0) < 1e-9
     fig = plots.rod_grid([br.equilibrium(i) for _, i in picks], titles=[t for t, _ in picks], ncols=3)
     axes = fig.axes
     assert len({(ax.elev, ax.azim) for ax in axes}) == 1  # one camera

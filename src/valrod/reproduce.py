@@ -204,18 +204,18 @@ def _path_numbers(br: Branch) -> dict[str, Any]:
             "reason": c["reason"]}
 
 
-def _fig5_states(br: Branch) -> list[tuple[str, int]]:
-    """Rows of the st = 1.25 path for the paper's Fig. 5: O (phi = 0), phi = 12 (on O-A),
-    A, B (the loop at 2 pi), C and D (the planar return at 4 pi, the end of the path)."""
+def _fig5_states(br: Branch, phi_b: float = 12.0) -> list[tuple[str, int]]:
+    """Rows of the st = 1.25 path for the paper's Fig. 5: O (phi = 0), phi = phi_b (12, on
+    O-A), A, B (the loop at 2 pi), C and D (the planar return at 4 pi, the end of the path)."""
     pts = {name: row for row, name in paper_points(br).items()}
     missing = [p for p in "OABCD" if p not in pts]
     if missing:
         raise ValueError(f"the path lacks the paper's point(s) {', '.join(missing)}")
     phi = np.asarray(br["phi"], float)
-    on_oa = [i for i in plots_rows(br, 12.0) if i <= pts["A"]]
+    on_oa = [i for i in plots_rows(br, phi_b) if i <= pts["A"]]
     if not on_oa:
-        raise ValueError("the path does not pass phi = 12 between O and A")
-    return [(r"(a) O: $\phi(1) = 0$", pts["O"]), (r"(b) $\phi(1) = 12$", on_oa[0]),
+        raise ValueError(f"the path does not pass phi = {phi_b:g} between O and A")
+    return [(r"(a) O: $\phi(1) = 0$", pts["O"]), (rf"(b) $\phi(1) = {phi_b:g}$", on_oa[0]),
             (rf"(c) A: $\phi(1) = {phi[pts['A']]:.4f}$", pts["A"]),
             (r"(d) B: $\phi(1) = 2\pi$", pts["B"]),
             (rf"(e) C: $\phi(1) = {phi[pts['C']]:.4f}$", pts["C"]),
