@@ -245,7 +245,7 @@ def _draw_specials(ax: Axes, br: Branch, x: str, y: str, color: Any, annotate: b
     scale = np.array([_span(X), _span(Y)])
     named = [(np.array([X[i], Y[i]]) / scale, text, i) for i, text in names.items()]
     special_rows = {sp.index for sp in br.special_points}
-    for i, text in names.items():
+    for i in names:
         if not 0 <= i < len(br):
             raise ValueError(f"names: row {i} is not in the branch (it has {len(br)} rows)")
         if i not in special_rows:
@@ -488,8 +488,8 @@ def _best_spot(t: Annotation, renderer: Any, box: Bbox, taken: list[Bbox], curve
 
 def _try(t: Annotation, off: tuple[float, float], ha: str, va: str, renderer: Any) -> Bbox:
     t.xyann = off
-    t.set_horizontalalignment(ha)
-    t.set_verticalalignment(va)
+    t.set_horizontalalignment(ha)  # type: ignore[arg-type]  # one of left/center/right
+    t.set_verticalalignment(va)  # type: ignore[arg-type]  # one of bottom/center/top
     t.update_positions(renderer)
     return Text.get_window_extent(t, renderer)
 
@@ -699,11 +699,6 @@ def _apply_box(ax: Axes3D, lo: np.ndarray, hi: np.ndarray) -> None:
     ax.tick_params(labelsize="x-small", pad=0)
 
 
-def _equal_box(ax: Axes3D, pts: np.ndarray, thinnest: float = 0.35) -> None:
-    """Limits around the points (each side at least ``thinnest`` of the longest), box equal in data units."""
-    _apply_box(ax, *box_limits(pts, thinnest))
-
-
 def view_angles(P: np.ndarray, tilt: float = 25.0) -> tuple[float, float]:
     """Elevation and azimuth (degrees) looking along the axis of least spread of the points,
     tilted towards the middle one, with x to the right."""
@@ -723,11 +718,6 @@ def _set_view(ax: Axes3D, elev: float, azim: float) -> None:
         if along > 0.9:  # seen end-on: its ticks would pile up
             axis.set_major_formatter(ticker.NullFormatter())
             axis.set_label_text("")
-
-
-def _view(ax: Axes3D, P: np.ndarray, tilt: float = 25.0) -> None:
-    """Look along the axis of least spread, tilted towards the middle one, x to the right."""
-    _set_view(ax, *view_angles(P, tilt))
 
 
 #: The camera of rod_grid (elevation, azimuth in degrees): oblique, x to the right, so that

@@ -256,8 +256,9 @@ def _draw_fig7(data: dict[str, Any], out: Path) -> dict[str, Any]:
     ax2.set_yscale("log")
     ax2.set_ylabel(r"$\bar T_{max}$ (log scale)", color="C3")
     ax.set_ylabel(r"$\bar Q_{cr}$", color="C0")
-    ax2.legend(ax.get_lines() + ax2.get_lines(), [r"$\bar Q_{cr}$ (left axis)", r"$\bar T_{max}$ (right axis)"],
-               loc="upper right", fontsize="small")
+    ax2.legend(ax.get_lines() + ax2.get_lines(),
+               [r"$\bar Q_{cr}$ (left axis)", r"$\bar T_{max}$ (right axis)"], loc="upper right",
+               fontsize="small")
     ax.grid(alpha=0.3)
     _save(fig, out, "fig7")
     _write_table(out / "data" / "fig7.csv", rows, ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max"))
