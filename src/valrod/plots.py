@@ -738,18 +738,29 @@ def rod_grid(items: Sequence[Equilibrium | Shape], titles: Sequence[str] | None 
     shapes = [it.shape(n) if isinstance(it, Equilibrium) else it for it in items]
     cols = len(items) if ncols is None else max(1, min(int(ncols), len(items)))
     rows = -(-len(items) // cols)
-    if fig is None:
-        fig = plt.figure(figsize=(3.4 * cols, 2.5 * rows + 0.3))
-        fig.subplots_adjust(left=0.0, right=0.94, bottom=0.02, top=0.95, wspace=0.08, hspace=0.05)
     pts = [np.asarray(s.position, float) for s in shapes]
     size = max(_rod_size(P) for P in pts)
     wall, end = _support_points(0.05 * size)
     limits = box_limits(np.vstack(pts + [wall, end]))
+    if fig is None:  # rows as tall as the box looks from the camera, plus title and ticks
+        row = 3.4 * 0.8 * _screen_aspect(limits[1] - limits[0], view) + 1.1
+        fig = plt.figure(figsize=(3.4 * cols, row * rows))
+        fig.subplots_adjust(left=0.0, right=0.94, bottom=0.02, top=1.0 - 0.35 / (row * rows),
+                            wspace=0.08, hspace=0.05)
     titles = list(titles) if titles is not None else _row_titles(items)
     for k, (shape, title) in enumerate(zip(shapes, titles)):
         ax = cast(Axes3D, fig.add_subplot(rows, cols, k + 1, projection="3d"))
         rod_3d(shape, ax=ax, title=title, view=view, limits=limits, **kw)
     return fig
+
+
+def _screen_aspect(sides: np.ndarray, view: tuple[float, float]) -> float:
+    """Height over width of a box with these sides (x, y, z) seen from view (degrees)."""
+    e, a = math.radians(view[0]), math.radians(view[1])
+    dx, dy, dz = (float(v) for v in sides)
+    width = dx * abs(math.sin(a)) + dy * abs(math.cos(a))
+    height = dz * math.cos(e) + (dx * abs(math.cos(a)) + dy * abs(math.sin(a))) * math.sin(e)
+    return height / width
 
 
 def rod_row(items: Sequence[Equilibrium | Shape], titles: Sequence[str] | None = None,
