@@ -1,7 +1,9 @@
 """valrod: equilibria of the variable-arc-length (VAL) elastica, a Kirchhoff rod clamped
 at one end and sliding through a twisting sleeve at the other.
 
-Heavy modules (numba kernels, scipy) load on first use, so ``import valrod`` is fast.
+Heavy modules (numba kernels, scipy) load on first use, so ``import valrod`` is fast:
+``valrod.solve`` and the public submodules (``valrod.studies``, ``valrod.continuation``,
+``valrod.plots``, ...) are imported when first named, after a plain ``import valrod``.
 """
 
 from __future__ import annotations
@@ -24,10 +26,21 @@ _LAZY = {
     "Shape": "valrod.solver",
 }
 
-__all__ = ["__version__", *_LAZY]
+# the public submodules, imported on first attribute access (valrod.studies.twist_path(...))
+_SUBMODULES = ("branch", "cli", "closed_form", "continuation", "equilibria", "files", "interrupts",
+              "model", "output", "plots", "reproduce", "shooting", "solver", "stability", "studies")
+
+__all__ = ["__version__", *_LAZY]  # the submodules stay out: ``import *`` loads nothing heavy
 
 
 def __getattr__(name: str) -> Any:
+    """``valrod.solve`` etc. and ``valrod.<submodule>``, imported on first use."""
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
+    if name in _SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'valrod' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__) | set(_SUBMODULES))
