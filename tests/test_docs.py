@@ -106,6 +106,8 @@ def parse_markers(comment: str) -> dict[str, str]:
     words = comment.replace(",", " ").split()
     out: dict[str, str] = {}
     for k, w in enumerate(words):
+        if w.startswith("("):
+            break  # a remark for the reader: "slow (the path takes 10 s)"
         name, _, value = w.partition("=")
         if name in ("skip", "pending-output"):
             out[name] = " ".join(words[k + 1:])
@@ -156,7 +158,7 @@ def parse_page(page: Path) -> list[Block]:
 def _unit(token: str) -> float:
     """One unit in the last printed digit of a number (0 for an integer: counts are exact)."""
     mantissa, _, exponent = token.lower().partition("e")
-    if "." not in mantissa:
+    if "." not in mantissa or mantissa.endswith("."):  # "3." ends a sentence
         return 0.0 if not exponent else 10.0 ** int(exponent)
     decimals = len(mantissa.split(".")[1])
     return 10.0 ** (int(exponent or 0) - decimals)
@@ -397,4 +399,5 @@ def test_markers_apply_to_the_next_block_only(tmp_path: Path) -> None:
     assert [b.slow for b in blocks] == [True, False, False, False]
     assert blocks[1].output == "2" and not blocks[2].runnable
     assert blocks[3].markers == {"skip": "needs a GPU"} and not blocks[3].runnable
+    assert parse_markers("slow (takes 10 s) exit=2") == {"slow": ""}
     assert math.isclose(float(NUMBER.findall("x = -1.5e-3")[0]), -1.5e-3)
