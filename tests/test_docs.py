@@ -181,7 +181,8 @@ def _same_line(shown: str, got: str, rtol: float, atol: float) -> bool:
             if x != y:
                 return False
             continue
-        if not (abs(x - y) <= max(_unit(a) * (1 + 1e-9), rtol * abs(x)) or (abs(x) <= atol and abs(y) <= atol)):
+        close = abs(x - y) <= max(_unit(a) * (1 + 1e-9), rtol * abs(x))
+        if not (close or (abs(x) <= atol and abs(y) <= atol)):
             return False
     return True
 
@@ -191,7 +192,7 @@ def same_output(shown: str, got: str, rtol: float = 1e-9, atol: float = 1e-9) ->
     a = [ln.rstrip() for ln in shown.strip("\n").splitlines()]
     b = [ln.rstrip() for ln in got.strip("\n").splitlines()]
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def match(i: int, j: int) -> bool:
         if i == len(a):
             return j == len(b)
@@ -296,7 +297,7 @@ def _run_block(block: Block, python: Interpreter, cwd: Path) -> Outcome:
     return Outcome(True)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run_page(page: Path, with_slow: bool) -> dict[str, Outcome]:
     """Run the runnable blocks of a page in order (the slow ones only if ``with_slow``)."""
     cwd = Path(tempfile.mkdtemp(prefix="valrod-docs-"))
