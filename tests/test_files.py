@@ -232,8 +232,9 @@ def test_out_directory_rules(tmp_path: Path) -> None:
     assert code == 0, err  # an existing directory, without the slash
     assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["branch.csv", "branch.json"]
     code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", str(tmp_path / "run"))
-    assert code == 0, err  # the path names the CSV, whatever its suffix
-    assert (tmp_path / "run").is_file() and Branch.read_csv(tmp_path / "run").meta["study"] == "slacken"
+    assert code == 0, err  # a name without .csv gets it: run.csv and run.json, as --help says
+    assert not (tmp_path / "run").exists()
+    assert Branch.read_csv(tmp_path / "run.csv").meta["study"] == "slacken"
     assert (tmp_path / "run.json").is_file()
     Branch.read_csv(tmp_path / "new" / "branch.csv")
     code, _, err = cli("solve", "--st", "2", "--shape", f"{tmp_path}/shapes/")

@@ -8,8 +8,12 @@ input, 1 for a computation that did not converge.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import re
 import sys
+import textwrap
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +107,59 @@ def _quiet_stdout() -> None:
         os.close(fd)
 
 
+# ---------------------------------------------------------------------------- values
+_DECIMAL = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+_WORDS = re.compile(r"[+-]?(inf|infinity|nan)", re.IGNORECASE)
+_INTEGER = re.compile(r"[+-]?\d+")
+
+
+def parse_real(text: str) -> float:
+    """A number as written on a command line: 2, -1.5, .5, 1e-10, inf or nan (the studies
+    say which are allowed where); ValueError for anything else, including Python-only
+    spellings such as 1_0, 0x10 or an empty string."""
+    t = text.strip()
+    if _DECIMAL.fullmatch(t) or _WORDS.fullmatch(t):
+        return float(t)
+    raise ValueError(f"{text!r} is not a number")
+
+
+class Real(click.ParamType):
+    """A real number (see parse_real)."""
+
+    name = "number"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> float:
+        if isinstance(value, float):
+            return value
+        try:
+            return parse_real(str(value))
+        except ValueError:
+            self.fail(f"{value!r} is not a number (write e.g. 2, 1.5, 1e-10)", param, ctx)
+
+
+class Count(click.ParamType):
+    """A whole number in [lo, hi], written in decimal digits only (no 1_0, 1e3, 2.0)."""
+
+    name = "integer"
+
+    def __init__(self, lo: int, hi: int) -> None:
+        self.lo, self.hi = lo, hi
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            n = value
+        elif _INTEGER.fullmatch(str(value).strip()):
+            n = int(str(value).strip())
+        else:
+            self.fail(f"{value!r} is not a whole number", param, ctx)
+        if not self.lo <= n <= self.hi:
+            self.fail(f"{n} is not in the range {self.lo}..{self.hi}", param, ctx)
+        return n
+
+
+REAL = Real()
+
+
 class Angle(click.ParamType):
     """A twist angle in radians: a number, or a multiple of pi written as 4pi, -2.5pi, pi/2."""
 
@@ -114,15 +171,13 @@ class Angle(click.ParamType):
         text = str(value).strip().lower().replace(" ", "").replace("*", "")
         try:
             if "pi" not in text:
-                return float(text)
+                return parse_real(text)
             head, _, tail = text.partition("pi")
-            factor = 1.0 if head in ("", "+") else -1.0 if head == "-" else float(head)
+            factor = 1.0 if head in ("", "+") else -1.0 if head == "-" else parse_real(head)
             if tail.startswith("/"):
-                factor /= float(tail[1:])
+                factor /= parse_real(tail[1:])
             elif tail:
                 raise ValueError(tail)
-            import math
-
             return factor * math.pi
         except (ValueError, ZeroDivisionError, OverflowError):
             self.fail(f"{value!r} is not an angle (a number of radians, or e.g. 4pi, -2pi, pi/2)",
@@ -132,15 +187,92 @@ class Angle(click.ParamType):
 ANGLE = Angle()
 
 
+def _is_value(token: str) -> bool:
+    """True if a command-line token is a value, not an option: it does not start with '-',
+    or it is a negative number."""
+    if not token.startswith("-"):
+        return True
+    try:
+        parse_real(token)
+    except ValueError:
+        return False
+    return True
+
+
+def spread_values(args: list[str], many: tuple[str, ...]) -> list[str]:
+    """Rewrite ``--st 1.2 2 3`` as ``--st 1.2 --st 2 --st 3`` for the options in ``many``
+    (click options take one value each); the values run up to the next option or ``--``."""
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        tok = args[i]
+        if tok == "--":
+            return out + args[i:]
+        name = tok.split("=", 1)[0]
+        out.append(tok)
+        i += 1
+        if name not in many:
+            continue
+        if "=" not in tok and i < len(args):  # the first value, whatever it looks like
+            out.append(args[i])
+            i += 1
+        while i < len(args) and args[i] != "--" and _is_value(args[i]):
+            out += [name, args[i]]
+            i += 1
+    return out
+
+
+class Command(click.Command):
+    """A valrod command: the options named in ``many`` take one or more values, every
+    other option exactly one; a stray value is an error that says so, never an st."""
+
+    def __init__(self, *args: Any, many: tuple[str, ...] = (), **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.many = many
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, spread_values(list(args), self.many))
+        except click.UsageError as exc:
+            if exc.ctx is None:  # click's parser leaves some errors without their command
+                exc.ctx = ctx
+            found = re.search(r"unexpected extra arguments? \((.*)\)", exc.message)
+            if found is None:
+                raise
+            extra = found.group(1)
+            several = (f"; only {' and '.join(self.many)} take{'s' if len(self.many) == 1 else ''} "
+                       f"several, as in {self.many[0]} A B C" if self.many else "")
+            raise click.UsageError(f"unexpected value{'s' if ' ' in extra else ''} {extra}: every "
+                                   f"option takes one value{several}", ctx) from None
+
+
+_OneLineErrors.command_class = Command
+
+
+def plural(n: int, word: str, many: str | None = None) -> str:
+    """'1 figure', '2 figures', '1 equilibrium', '3 equilibria'."""
+    return f"{n} {word if n == 1 else many or word + 's'}"
+
+
 def _fail_usage(command: str, message: str) -> None:
     click.echo(f"valrod {command}: error: {message}", err=True)
     sys.exit(EXIT_USAGE)
 
 
-_OUT_HELP = ("Write the path to this CSV file (one row per point) and its sidecar beside it with "
-             ".json (inputs, settings, special points). A directory (existing, or a path ending "
-             "in /) gets branch.csv and branch.json. Not .json, not a device; checked before "
-             "computing; files are replaced whole or not at all.")
+# help texts shared by several commands; every number says its unit
+_ST_HELP = "Arc-length ratio st = s_t/L: rod length over the span (dimensionless, >= 1)."
+_PHI_HELP = "Twist angle of the sleeve in rad; multiples of pi may be written 2pi, -4pi, pi/2."
+_ALPHA_HELP = "Stiffness ratio alpha = EI/GJ, bending over torsional stiffness (dimensionless, > 0)."
+_JSON_HELP = "Print the JSON sidecar (inputs, settings, stop reason, special points) instead of tables."
+_MAX_POINTS_HELP = ("Most points the path may have (a count); a path that needs more stops there, "
+                    "incomplete (exit code 1).")
+_STEP_HELP = ("First continuation step, as a pseudo-arclength in the weighted norm of the unknowns "
+              "and the control (dimensionless, 1e-7 ... 1); adapted along the path.")
+_OUT_HELP = ("Write the path as PATH.csv (one row per point) and its sidecar PATH.json beside it "
+             "(inputs, settings, special points). PATH.csv is used as given; any other name gets "
+             ".csv added (--out run writes run.csv and run.json). A directory (existing, or a "
+             "path ending in /) gets branch.csv and branch.json. Not .json, not a device; "
+             "checked before computing; files are replaced whole or not at all.")
 
 
 def _out_path(command: str, out: str | None, default_name: str = "branch.csv", sidecar: bool = True
@@ -158,7 +290,8 @@ def _out_path(command: str, out: str | None, default_name: str = "branch.csv", s
         raise AssertionError("unreachable") from None
 
 
-@click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"],
+                                                   "show_default": True})
 @click.version_option(package_name="valrod", prog_name="valrod")
 def main() -> None:
     """Equilibria of the variable-arc-length (VAL) elastica: a rod clamped at one end,
@@ -166,6 +299,9 @@ def main() -> None:
 
     Scaled quantities throughout (span L, bending stiffness EI): st = s_t/L, twist
     angle phi in radians, torque Q = M1 L/EI, axial force T = F1 L^2/EI (tension > 0).
+    Every option takes a value (--st 2); only critical --st and reproduce --only take
+    several (--st 1.2 2 3). 'valrod COMMAND --help' lists a command's options with units
+    and defaults.
     """
     _start_numba_without_blas_probe()  # every command computes: numba loads without scipy
 
@@ -203,25 +339,27 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 
 
 @main.command()
-@click.option("--st", type=float, required=True, help="Arc-length ratio s_t/L (>= 1).")
-@click.option("--phi", type=ANGLE, default=0.0, show_default=True,
-              help="Twist angle of the sleeve (rad; 2pi, pi/2 also accepted).")
-@click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ (> 0).")
+@click.option("--st", type=REAL, required=True, help=_ST_HELP)
+@click.option("--phi", type=ANGLE, default=0.0, help=_PHI_HELP)
+@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
-@click.option("--shape", "shape_path", type=str, default=None,
-              help="Write the shape (s, x, y, z, q0..q3, F1..F3, M1..M3) to this CSV file (a "
-                   "directory, existing or ending in /, gets shape.csv; not .json, not a device; "
-                   "checked before solving; replaced whole or not at all).")
-@click.option("--points", type=click.IntRange(2, 1_000_000), default=201, show_default=True,
-              help="Number of points along the rod in --shape.")
-@click.option("--segments", type=click.IntRange(1, 256), default=None,
-              help="Shooting segments (default: chosen from the tension).")
-@click.option("--tol", type=float, default=1e-10, show_default=True,
-              help="Residual tolerance (scaled max-norm of the end conditions; <= 1e-4).")
-@click.option("--rtol", type=float, default=1e-10, show_default=True,
-              help="Integrator relative tolerance (<= 1e-4).")
-@click.option("--max-iter", type=click.IntRange(1, 1000), default=40, show_default=True,
-              help="Newton iterations per solve.")
+@click.option("--shape", "shape_path", type=str, default=None, metavar="PATH",
+              help="Write the shape to this CSV file: s (fraction of the rod length, 0..1), x, y, z "
+                   "(/L), q0..q3 (Euler parameters), F1..F3 (L^2/EI), M1..M3 (L/EI), forces and "
+                   "moments in the body frame. PATH.csv is used as given, any other name gets .csv "
+                   "added; a directory (existing, or ending in /) gets shape.csv; not .json, not a "
+                   "device; checked before solving; replaced whole or not at all.")
+@click.option("--points", type=Count(2, 1_000_000), default=201,
+              help="Number of points along the rod in the --shape file (a count).")
+@click.option("--segments", type=Count(1, 256), default=None,
+              help="Shooting segments (a count) [default: chosen from the axial force].")
+@click.option("--tol", type=REAL, default=1e-10,
+              help="Newton tolerance on the end conditions and the unfolding term (scaled max-norm, "
+                   "dimensionless, at most 1e-4).")
+@click.option("--rtol", type=REAL, default=1e-10,
+              help="Relative tolerance of the DOP853 integrator (dimensionless, at most 1e-4).")
+@click.option("--max-iter", type=Count(1, 1000), default=40,
+              help="Newton iterations allowed per solve (a count).")
 @click.option("--path", "along_path", is_flag=True,
               help="Reach phi along the slackening-twist path from phi = 0 directly (solve falls "
                    "back on it anyway when Newton from the planar shape fails).")
@@ -280,7 +418,7 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     elif eq.success:
         click.echo(_describe(eq))
         if shape_path:
-            click.echo(f"shape written to {shape_path} ({points} points)")
+            click.echo(f"shape written to {shape_path} ({plural(points, 'point')})")
     if not eq.success:
         click.echo(f"valrod solve: {eq.message}", err=True)
         return EXIT_FAILED
@@ -294,7 +432,7 @@ def _describe(eq: Any) -> str:
         lines.append(f"  T (axial force, F1 L^2/EI) = {eq.T:.12g}")
         lines.append(f"  {_stable_word(eq.stable)} (st and phi imposed): {eq.stability().message}")
         lines.append(f"  residual {eq.residual:.1e}, unfolding {eq.unfolding:.1e}, "
-                     f"{eq.iterations} Newton iterations, {eq.segments} segments")
+                     f"{plural(eq.iterations, 'Newton iteration')}, {plural(eq.segments, 'segment')}")
         if eq.message != "converged":
             lines.append(f"  note: {eq.message}")
     else:
@@ -308,8 +446,8 @@ def _stable_word(stable: bool | None) -> str:
 
 
 def _describe_all(st: float, phi: float, alpha: float, found: list[Any]) -> str:
-    lines = [f"VAL elastica at st = {st:g}, phi = {phi:g} rad, alpha = {alpha:g}: {len(found)} "
-             f"equilibri{'um' if len(found) == 1 else 'a'} on the twist path (one 4 pi period, "
+    lines = [f"VAL elastica at st = {st:g}, phi = {phi:g} rad, alpha = {alpha:g}: "
+             f"{plural(len(found), 'equilibrium', 'equilibria')} on the twist path (one 4 pi period, "
              "in path order)"]
     lines.append(f"  {'Q':>18}{'T':>18}  {'stability':<12}{'path phi':>12}{'arclength':>11}")
     for pe in found:
@@ -317,7 +455,7 @@ def _describe_all(st: float, phi: float, alpha: float, found: list[Any]) -> str:
         lines.append(f"  {pe.eq.Q:>18.12g}{T}  {_stable_word(pe.stable):<12}"
                      f"{pe.path_phi:>12.6f}{pe.arclength:>11.4f}")
     lines.append("  path phi: the twist (phi + 4 pi k) at which the path from the planar shape "
-                 "meets the state")
+                 "meets the state; arclength: where along the path (dimensionless)")
     return "\n".join(lines)
 
 
@@ -336,7 +474,8 @@ def _progress(desc: str) -> Any:
     return bar, update
 
 
-def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_json: bool) -> int:
+def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_json: bool,
+                      summary: Callable[[Any], str] | None = None) -> int:
     """Run compute(progress) under a progress bar; one-line errors; report the branch."""
     import time
 
@@ -345,7 +484,7 @@ def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_js
     br, code = _guarded(name, bar, lambda: compute(update))
     if br is None:
         return code
-    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+    return _report_branch(br, out, as_json, time.perf_counter() - t0, summary)
 
 
 def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
@@ -374,7 +513,10 @@ def _continuation_options(max_points: int, step: float) -> Any:
     return ContinuationOptions(max_points=max_points, step=step)
 
 
-def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float) -> int:
+def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
+                   summary: Callable[[Any], str] | None = None) -> int:
+    """Write the branch (if --out), print its summary (or the sidecar with --json), and
+    return the exit code: 1 for a path that did not complete, 128 + signal if stopped."""
     from . import output
 
     if out:
@@ -387,19 +529,19 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float) -> i
     if as_json:
         click.echo(output.to_json(br.sidecar()))
     else:
-        click.echo(_branch_summary(br))
+        click.echo((summary or _branch_summary)(br))
         for s in br.meta.get("stop", []):
             click.echo(f"  stop: {s['message']}")
         if out:
-            click.echo(f"  wrote {csv_path} ({len(br)} rows) and {side}")
-        click.echo(f"  {len(br)} points in {seconds:.2f} s")
+            click.echo(f"  wrote {csv_path} ({plural(len(br), 'row')}) and {side}")
+        click.echo(f"  {plural(len(br), 'point')} in {seconds:.2f} s")
     from . import interrupts
 
     sig = interrupts.pending()
     if sig is not None:
         click.echo(f"valrod {br.meta.get('study', '')}: interrupted by {interrupts.signal_name(sig)}; "
-                   f"{len(br)} points computed so far" + (f" kept in {out} (complete: false)" if out else ""),
-                   err=True)
+                   f"{plural(len(br), 'point')} computed so far"
+                   + (f" kept in {out} (complete: false)" if out else ""), err=True)
         return 128 + sig
     if not br.meta.get("complete", True):
         click.echo("valrod: the path did not complete; every point computed so far was kept"
@@ -413,44 +555,168 @@ def _write_error(exc: OSError, path: str) -> str:
     return f"cannot write {exc.filename or path}: {exc.strerror or exc}"
 
 
-def _branch_summary(br: Any) -> str:
-    inputs = br.meta.get("inputs", {})
-    head = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in inputs.items())
-    lines = [f"{br.meta.get('study', 'path')} path ({head}): special points"]
-    lines.append(f"  {'kind':<13}{'st':>12}{'phi':>14}{'Q':>16}{'T':>16}  {'stable':<8}status")
-    for sp in br.special_points:
-        stable = {True: "yes", False: "no", None: "?"}[sp.stable]
-        extra = " (loop)" if sp.info.get("loop") else ""
-        lines.append(f"  {sp.kind:<13}{sp.st:>12.6f}{sp.phi:>14.8f}{sp.Q:>16.10f}{sp.T:>16.8f}  "
-                     f"{stable:<8}{sp.status}{extra}")
+# ---------------------------------------------------------------------------- tables
+def format_table(header: Sequence[str], rows: Sequence[Sequence[str]], left: Sequence[int] = (),
+                 indent: str = "  ") -> list[str]:
+    """Lines of a plain-text table: columns as wide as their widest cell, numbers right-
+    aligned, the columns in ``left`` left-aligned; no trailing blanks."""
+    widths = [max(len(str(c)) for c in col) for col in zip(header, *rows)]
+
+    def line(cells: Sequence[str]) -> str:
+        parts = [str(c).ljust(w) if i in left else str(c).rjust(w)
+                 for i, (c, w) in enumerate(zip(cells, widths))]
+        return (indent + "  ".join(parts)).rstrip()
+
+    return [line(header), *(line(r) for r in rows)]
+
+
+def _fixed(value: float, digits: int) -> str:
+    """value with ``digits`` decimals, without a minus sign on a printed zero."""
+    text = f"{value:.{digits}f}"
+    return text[1:] if text.startswith("-") and not text.strip("-0.") else text
+
+
+_STUDY_TITLES = {"twist": "slackening-twist path", "slacken": "twist-slackening path",
+                 "branch_switch": "switched branch", "clamped_rod": "fixed-length clamped rod"}
+
+STABILITY_WORDS = {
+    "stable": "no conjugate point (an energy minimum)",
+    "unstable": "a conjugate point (Morse index > 0)",
+    "marginal": "on the stability boundary, where stability changes (folds, branch points)",
+    "undecided": "the test cannot decide (straight rod)",
+    "failed": "the test could not be completed (the CSV's stability_status says why)",
+    "not classified": "not tested (the study was stopped)",
+}
+STATUS_WORDS = {"converged": "located to tolerance",
+                "bracketed": "only enclosed between two rows (its bracket is in the sidecar)"}
+
+
+def _inputs_text(inputs: dict[str, Any]) -> str:
+    """'st = 2, alpha = 1, phi_min = not set': a study's scalar inputs (nested ones left out)."""
+    parts = []
+    for k, v in inputs.items():
+        if isinstance(v, dict):
+            continue
+        text = "not set" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
+        unit = " rad" if k.startswith("phi") and isinstance(v, float) and math.isfinite(v) else ""
+        parts.append(f"{k} = {text}{unit}")
+    return ", ".join(parts)
+
+
+def stability_word(br: Any, sp: Any) -> str:
+    """stable / unstable, or why neither (the row's stability_status: marginal, ...)."""
+    if sp.stable is not None:
+        return "stable" if sp.stable else "unstable"
+    status = str(br["stability_status"][sp.index]) if "stability_status" in br.columns else "undecided"
+    return "failed" if status.startswith("failed") else status
+
+
+def path_halves(br: Any) -> list[tuple[str, list[Any]]]:
+    """The special points grouped by the direction in which the path left its start
+    (rows with step >= 0 and step < 0), each group in path order away from the start:
+    [(label such as 'phi > 0 half', points)]; one group for a one-way path."""
+    sps = list(br.special_points)
+    step = br.columns.get("step")
+    if step is None or not any(s < 0 for s in step):
+        return [("in path order", sps)]
+    lam = br[br.parameter]
+    start = min(range(len(br)), key=lambda i: abs(step[i]))
+
+    def label(end: int) -> str:
+        rel = ">" if lam[end] > lam[start] else "<" if lam[end] < lam[start] else "="
+        return (f"{br.parameter} {rel} {lam[start]:g} half, in path order from "
+                f"{br.parameter} = {lam[start]:g}")
+
+    ahead = sorted((sp for sp in sps if step[sp.index] >= 0), key=lambda sp: step[sp.index])
+    back = sorted((sp for sp in sps if step[sp.index] < 0), key=lambda sp: -step[sp.index])
+    return [(label(len(br) - 1), ahead), (label(0), back)]
+
+
+Column = tuple[str, Callable[[Any, Any], str]]  # header, cell(branch, special point)
+
+_VAL_COLUMNS: list[Column] = [
+    ("st", lambda br, sp: _fixed(sp.st, 6)),
+    ("phi (rad)", lambda br, sp: _fixed(sp.phi, 8)),
+    ("Q L/EI", lambda br, sp: _fixed(sp.Q, 10)),
+    ("T L^2/EI", lambda br, sp: _fixed(sp.T, 8)),
+]
+
+
+def special_points_table(br: Any, values: list[Column]) -> list[str]:
+    """The special points of a branch, grouped by half of the path, with a legend line
+    for every mark used (stability words, status words, loop)."""
+    lines: list[str] = []
+    words: set[str] = set()
+    statuses: set[str] = set()
+    loop = False
+    header = ["row", "kind", *(h for h, _ in values), "stability", "status"]
+    for label, sps in path_halves(br):
+        rows = []
+        for sp in sps:
+            word = stability_word(br, sp)
+            words.add(word)
+            statuses.add(sp.status)
+            loop = loop or bool(sp.info.get("loop"))
+            rows.append([str(sp.index), sp.kind + (" (loop)" if sp.info.get("loop") else ""),
+                         *(cell(br, sp) for _, cell in values), word, sp.status])
+        lines.append(f"  {label}:" if rows else f"  {label}: no special points")
+        if rows:
+            lines += format_table(header, rows, left=(1, len(header) - 2, len(header) - 1), indent="    ")
+    if words:
+        lines += legend("stability (direct conjugate-point test, st and phi imposed)", STABILITY_WORDS, words)
+        lines += legend("status", STATUS_WORDS, statuses)
+        lines += _wrap("row: the point's row in the CSV of --out, from 0 (switch --row takes it)"
+                       + ("; (loop): a planar shape with no inflection point" if loop else ""))
+    return lines
+
+
+def _wrap(text: str, width: int = 100) -> list[str]:
+    """A legend line, wrapped to ``width`` columns, indented by two and continued by four."""
+    return textwrap.wrap(text, width, initial_indent="  ", subsequent_indent="    ",
+                         break_on_hyphens=False)
+
+
+def legend(title: str, meanings: dict[str, str], used: set[str]) -> list[str]:
+    """'title: word = meaning; ...' for the words used (known ones first, in their order)."""
+    known = [w for w in meanings if w in used] + sorted(used - set(meanings))
+    return _wrap(f"{title}: " + "; ".join(f"{w} = {meanings.get(w, w)}" for w in known))
+
+
+def _branch_summary(br: Any, values: list[Column] | None = None, title: str | None = None) -> str:
+    study = br.meta.get("study", "path")
+    head = title or (f"{_STUDY_TITLES.get(study, study)} ({_inputs_text(br.meta.get('inputs', {}))}): "
+                     f"{plural(len(br.special_points), 'special point')}")
+    lines = [head, *special_points_table(br, values or _VAL_COLUMNS)]
     dis = br.meta.get("stability_disagreements", [])
     if dis:
-        lines.append(f"  fold rule and direct stability test disagree at {len(dis)} rows: {dis[:10]}")
+        shown = ", ".join(map(str, dis[:10])) + (", ..." if len(dis) > 10 else "")
+        lines.append(f"  the fold rule and the direct stability test disagree at "
+                     f"{plural(len(dis), 'row')}: {shown}")
     return "\n".join(lines)
 
 
-_FLOAT = click.FLOAT
-
-
 @main.command()
-@click.option("--st", type=float, required=True, help="Arc-length ratio s_t/L (> 1).")
-@click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
+@click.option("--st", type=REAL, required=True, help=_ST_HELP.replace(">= 1", "> 1"))
+@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
 @click.option("--phi-min", type=ANGLE, default=None,
-              help="Stop the phi < 0 direction when it reaches this twist (default: where the "
-                   "path returns to the planar state, point D).")
+              help="Stop the phi < 0 direction when it reaches this twist, in rad (2pi etc. accepted) "
+                   "[default: where the path returns to the planar state, point D].")
 @click.option("--phi-max", type=ANGLE, default=None,
-              help="Stop the phi > 0 direction when it reaches this twist (default: where the "
-                   "path returns to the planar state, point D).")
+              help="Stop the phi > 0 direction when it reaches this twist, in rad (2pi etc. accepted) "
+                   "[default: where the path returns to the planar state, point D].")
 @click.option("--phi-limit", type=ANGLE, default=None,
-              help="Safety cap on |phi|; reaching it is an incomplete path (default: "
-                   "8 pi + 16 st/(st - 1)).")
-@click.option("--out", type=str, default=None, help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
-@click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True)
-@click.option("--step", type=float, default=0.05, show_default=True, help="Initial arclength step.")
+              help="Safety cap on |phi| in rad; reaching it is an incomplete path "
+                   "[default: 8 pi + 16 st/(st - 1)].")
+@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
+@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=_MAX_POINTS_HELP)
+@click.option("--step", type=REAL, default=0.05, help=_STEP_HELP)
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float) -> int:
-    """Slackening-twist path: twist the planar buckled rod at fixed st, both directions."""
+    """Slackening-twist path: twist the planar buckled rod at fixed st, both directions.
+
+    Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
+    reaches them, with their stability."""
     out = _out_path("twist", out)
     from .studies import twist_path
 
@@ -460,19 +726,20 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
 
 
 @main.command()
-@click.option("--phi", type=ANGLE, required=True, help="Twist angle held fixed (rad; 2pi also accepted).")
-@click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
-@click.option("--st-start", type=float, default=1.01, show_default=True,
-              help="Nearly straight st at which the rod is twisted to phi first.")
-@click.option("--st-max", type=float, default=10.0, show_default=True, help="Largest st.")
-@click.option("--st-min", type=float, default=1.001, show_default=True,
-              help="Stop when the path returns below this st (upper branch after a fold).")
-@click.option("--max-force", type=float, default=600.0, show_default=True,
-              help="Stop when |F| exceeds this (tight loops).")
-@click.option("--out", type=str, default=None, help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
-@click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True)
-@click.option("--step", type=float, default=0.05, show_default=True, help="Initial arclength step.")
+@click.option("--phi", type=ANGLE, required=True,
+              help="Twist angle held fixed, in rad; multiples of pi may be written 2pi, pi/2.")
+@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
+@click.option("--st-start", type=REAL, default=1.01,
+              help="Nearly straight st (s_t/L) at which the rod is twisted to phi first.")
+@click.option("--st-max", type=REAL, default=10.0, help="Largest st (s_t/L): the path stops there.")
+@click.option("--st-min", type=REAL, default=1.001,
+              help="Stop when the path returns below this st (s_t/L) on the upper branch after a fold.")
+@click.option("--max-force", type=REAL, default=600.0,
+              help="Stop when the force |F| exceeds this, in units of EI/L^2 (|F| L^2/EI; tight loops).")
+@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
+@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=_MAX_POINTS_HELP)
+@click.option("--step", type=REAL, default=0.05, help=_STEP_HELP)
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
             out: str | None, as_json: bool, max_points: int, step: float) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
@@ -486,13 +753,19 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
 
 @main.command()
 @click.argument("branch_file", type=str)
-@click.option("--row", type=int, default=None, help="Row of the branch point (default: the first one).")
-@click.option("--direction", type=click.Choice(["1", "-1"]), default="1", show_default=True,
-              help="Which way to leave the branch point on the new branch.")
-@click.option("--out", type=str, default=None, help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help="Print the JSON sidecar instead of the table.")
+@click.option("--row", type=Count(-(10**9), 10**9), default=None,
+              help="Row of the branch point in BRANCH_FILE, from 0 (the 'row' column of the "
+                   "special-point table) [default: the first branch point].")
+@click.option("--direction", type=click.Choice(["1", "-1"]), default="1",
+              help="Which way to leave the branch point on the new branch: 1 = with Q increasing "
+                   "(or the control increasing, where Q does not move), -1 = the other way.")
+@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
 def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool) -> int:
-    """Switch onto the other branch at a branch point of a written path (e.g. B1 at st = 3)."""
+    """Follow the other branch at a branch point of a path written by --out.
+
+    BRANCH_FILE is the CSV of a path (its .json sidecar beside it), e.g. the one of
+    'valrod slacken --phi 0 --out sl.csv', whose branch point at st = 3 is the paper's B1."""
     out = _out_path("switch", out)
     import time
 
@@ -501,7 +774,7 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
 
     t0 = time.perf_counter()
     try:
-        br = Branch.read_csv(branch_file)
+        br = Branch.read_csv(_branch_file(branch_file))
         rows = [sp.index for sp in br.special_points if sp.kind == "branch_point"]
         where = f"branch points at rows {', '.join(map(str, rows))}" if rows else "it has no branch point"
         if row is None:
@@ -521,22 +794,55 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
     except RuntimeError as exc:
         click.echo(f"valrod switch: {exc}", err=True)
         return EXIT_FAILED
-    return _report_branch(new, out, as_json, time.perf_counter() - t0)
+    source = next(sp for sp in br.special_points if sp.index == row and sp.kind == "branch_point")
+    return _report_branch(new, out, as_json, time.perf_counter() - t0,
+                          lambda b: _switch_summary(b, br, branch_file, source, int(direction)))
+
+
+def _branch_file(name: str) -> str:
+    """The BRANCH_FILE argument of switch, or ValueError (one line) for a directory."""
+    if not name.strip():
+        raise ValueError("BRANCH_FILE is empty: name the CSV of a path written by --out")
+    p = Path(name)
+    if p.is_dir():
+        inside = p / "branch.csv"
+        hint = f" (it holds {inside}: give that)" if inside.is_file() else ""
+        raise ValueError(f"{name} is a directory, not a branch CSV{hint}")
+    return name
+
+
+def _switch_summary(new: Any, old: Any, name: str, bp: Any, direction: int) -> str:
+    """Where the switch happened (a table), then the new branch's special points."""
+    study = old.meta.get("study", "path")
+    rows = [["from", f"{name}: {_STUDY_TITLES.get(study, study)} "
+                     f"({_inputs_text(old.meta.get('inputs', {}))})"],
+            ["at row", f"{bp.index}: the branch point at st = {bp.st:.6f}, phi = {_fixed(bp.phi, 8)} rad "
+                       f"(Q L/EI = {_fixed(bp.Q, 10)}, T L^2/EI = {_fixed(bp.T, 8)})"],
+            ["direction", f"{direction:+d}: " + ("Q increasing (or the control, where Q does not move)"
+                                                if direction > 0 else "Q decreasing (or the control)")],
+            ["followed in", f"{new.parameter}, from {new[new.parameter][0]:g} to "
+                            f"{new[new.parameter][-1]:g}"]]
+    lines = ["switched branch", *format_table(["", ""], rows, left=(0, 1))[1:]]
+    title = (f"switched branch: {plural(len(new.special_points), 'special point')} "
+             "(the first row is the branch point it leaves)")
+    return "\n".join(lines + [_branch_summary(new, title=title)])
 
 
 TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 
 
-@main.command()
-@click.option("--st", "st_flag", is_flag=True, help="The values that follow are st values (paper Table 2).")
-@click.argument("values", nargs=-1, type=float)
-@click.option("--alpha", type=float, default=1.0, show_default=True, help="Stiffness ratio EI/GJ.")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects.")
-@click.option("--jobs", type=click.IntRange(1, 64), default=None,
-              help="Worker processes (default: the number of cores).")
-@click.option("--max-points", type=click.IntRange(1, 10_000_000), default=20_000, show_default=True,
-              help="Point budget of each twist path (a path cut short has no critical values).")
-def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bool, jobs: int | None,
+@main.command(many=("--st",))
+@click.option("--st", "sts", type=REAL, multiple=True, metavar="ST...",
+              help="One or more arc-length ratios st = s_t/L (dimensionless, > 1): --st 1.2 2 3 "
+                   "[default: the st of the paper's Table 2, 1.2 2 3 ... 10].")
+@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP + " One value for every st.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects, one per st.")
+@click.option("--jobs", type=Count(1, 64), default=None,
+              help="Worker processes (a count) [default: the number of cores].")
+@click.option("--max-points", type=Count(1, 10_000_000), default=20_000,
+              help="Point budget of each twist path (a count); a path cut short has no critical "
+                   "values (exit code 1).")
+def critical(sts: tuple[float, ...], alpha: float, as_json: bool, jobs: int | None,
              max_points: int) -> int:
     """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2).
 
@@ -548,11 +854,11 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
     from . import output
     from .studies import critical as critical_study
 
-    sts = list(values) or list(TABLE2_ST)
+    st_list = list(sts) or list(TABLE2_ST)
     t0 = time.perf_counter()
     from tqdm import tqdm
 
-    bar = tqdm(total=len(sts), desc="critical", unit=" paths", disable=not sys.stderr.isatty(),
+    bar = tqdm(total=len(st_list), desc="critical", unit=" paths", disable=not sys.stderr.isatty(),
                file=sys.stderr)
     from .interrupts import Interrupted, signal_name
 
@@ -561,7 +867,8 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
     def compute() -> Any:
         nonlocal stopped
         try:
-            return critical_study(sts, alpha, jobs=jobs, options=_continuation_options(max_points, 0.05),
+            return critical_study(st_list, alpha, jobs=jobs,
+                                  options=_continuation_options(max_points, 0.05),
                                   done=lambda r: bar.update(1))
         except Interrupted as exc:  # keep the rows that finished
             if not exc.partial:
@@ -573,29 +880,17 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
     if rows is None:
         return code
     failed = [r for r in rows if "error" in r]
-    ok_rows = [r for r in rows if "error" not in r]
     if as_json:
         click.echo(output.to_json(rows))
     else:
-        click.echo(f"{'st':>6}{'Q_cr':>16}{'phi(Q_cr)':>14}{'T_max':>16}{'phi(T_max)':>13}  "
-                   "phi-folds (phi, Q, T)")
-        for r in ok_rows:
-            if not r["complete"]:
-                click.echo(f"{r['st']:>6g}{'not reached':>16}{'-':>14}{'not reached':>16}{'-':>13}  "
-                           f"- ({r['reason']})")
-                continue
-            folds = "; ".join(f"({f['phi']:.6f}, {f['Q']:.8f}, {f['T']:.6f})" for f in r["phi_folds"])
-            click.echo(f"{r['st']:>6g}{r['Q_cr']:>16.10f}{r['phi_at_Q_cr']:>14.8f}{r['T_max']:>16.8f}"
-                       f"{r['phi_at_T_max']:>13.8f}  {folds or '-'}")
-        for r in failed:
-            click.echo(f"{r['st']:>6g}  failed: {r['error']}")
-        click.echo(f"{len(rows)} paths in {time.perf_counter() - t0:.2f} s")
+        click.echo("\n".join(critical_tables(rows, alpha)))
+        click.echo(f"{plural(len(rows), 'path')} in {time.perf_counter() - t0:.2f} s")
     if stopped is not None:
         click.echo(f"valrod critical: interrupted by {signal_name(stopped.signum)}; kept the "
-                   f"{len(rows)} of {len(sts)} rows that finished", err=True)
+                   f"{len(rows)} of {plural(len(st_list), 'row')} that finished", err=True)
         return stopped.exit_code
     if failed:
-        click.echo(f"valrod critical: {len(failed)} of {len(rows)} paths failed: "
+        click.echo(f"valrod critical: {len(failed)} of {plural(len(rows), 'path')} failed: "
                    + "; ".join(f"st = {r['st']:g}: {r['error']}" for r in failed), err=True)
         return EXIT_FAILED
     missing = [r for r in rows if not r["complete"]]
@@ -607,20 +902,79 @@ def critical(st_flag: bool, values: tuple[float, ...], alpha: float, as_json: bo
     return EXIT_OK
 
 
+def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
+    """The critical values (one row per st) and the phi-folds (one row per fold)."""
+    lines = [f"critical values of the twist path (alpha = {alpha:g}; Q in M1 L/EI, T in F1 L^2/EI, "
+             "phi in rad)"]
+    table, folds = [], []
+    for r in rows:
+        st = f"{r['st']:g}"
+        if "error" in r:
+            table.append([st, "failed", "-", "-", "-", "-", r["error"]])
+        elif not r["complete"]:
+            table.append([st, "not reached", "-", "not reached", "-", "-", r["reason"]])
+        else:
+            table.append([st, _fixed(r["Q_cr"], 10), _fixed(r["phi_at_Q_cr"], 8), _fixed(r["T_max"], 8),
+                          _fixed(r["phi_at_T_max"], 8), str(len(r["phi_folds"])), ""])
+            folds += [[st, _fixed(f["phi"], 8), _fixed(f["phi_mod_4pi"], 8), _fixed(f["Q"], 10),
+                       _fixed(f["T"], 8), f["status"]] for f in r["phi_folds"]]
+    header = ["st", "Q_cr", "phi at Q_cr", "T_max", "phi at T_max", "folds", "note"]
+    if not any(r[-1] for r in table):  # every path completed: no notes
+        header, table = header[:-1], [r[:-1] for r in table]
+    lines += format_table(header, table, left=(6,))
+    if folds:
+        lines.append("phi-folds (turning points of phi along the path; phi and phi + 4 pi are the "
+                     "same configuration)")
+        lines += format_table(["st", "phi", "phi mod 4 pi", "Q", "T", "status"], folds, left=(5,))
+        lines += legend("status", STATUS_WORDS, {f[-1] for f in folds})
+    return lines
+
+
+_FIXED_COLUMNS: list[Column] = [
+    ("d", lambda br, sp: _fixed(1.0 - 1.0 / sp.st, 6)),
+    ("T l^2/EI", lambda br, sp: _fixed(sp.T * sp.st**2, 8)),
+    ("Q l/EI", lambda br, sp: _fixed(sp.Q * sp.st, 10)),
+    ("st", lambda br, sp: _fixed(sp.st, 6)),
+    ("T L^2/EI", lambda br, sp: _fixed(sp.T, 8)),
+    ("Q L/EI", lambda br, sp: _fixed(sp.Q, 10)),
+]
+_FIXED_SCALING = ("fixed-length scaling (rod length l, end shortening d = 1 - 1/st, T l^2/EI = "
+                  "T L^2/EI st^2, Q l/EI = Q L/EI st), then the same state in VAL scaling (span L, "
+                  "st = l/L)")
+
+
+def _clamped_summary(br: Any, samples: int = 12) -> str:
+    """A sample of the rows and the special points, both scalings, with their headers."""
+    idx = sorted({round(i * (len(br) - 1) / max(samples - 1, 1)) for i in range(min(samples, len(br)))})
+    rows = [[str(i), _fixed(br["end_shortening"][i], 6), _fixed(br["T_fixed"][i], 8),
+             _fixed(br["Q_fixed"][i], 10), _fixed(br["st"][i], 6), _fixed(br["T"][i], 8),
+             _fixed(br["Q"][i], 10)] for i in idx]
+    inputs = _inputs_text({k: v for k, v in br.meta.get("inputs", {}).items() if k in ("phi", "alpha")})
+    lines = [f"fixed-length clamped rod ({inputs}): {len(idx)} of {plural(len(br), 'row')}",
+             *_wrap(_FIXED_SCALING),
+             *format_table(["row", *(h for h, _ in _FIXED_COLUMNS)], rows)]
+    title = (f"fixed-length clamped rod: {plural(len(br.special_points), 'special point')}, "
+             "fixed-length scaling first")
+    lines.append(_branch_summary(br, _FIXED_COLUMNS, title))
+    return "\n".join(lines)
+
+
 @main.command()
-@click.option("--st-max", type=float, default=10.0, show_default=True,
-              help="Largest rod length / span (end-shortening 1 - 1/st).")
-@click.option("--phi", type=ANGLE, default=0.0, show_default=True,
-              help="Twist angle held fixed (rad; 2pi also accepted).")
-@click.option("--alpha", type=float, default=1.0, show_default=True)
-@click.option("--out", type=str, default=None, help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True)
+@click.option("--st-max", type=REAL, default=10.0,
+              help="Largest rod length over span, st = l/L (dimensionless); the end shortening "
+                   "d = 1 - 1/st runs up to 1 - 1/st-max.")
+@click.option("--phi", type=ANGLE, default=0.0,
+              help="Twist angle held fixed, in rad; multiples of pi may be written 2pi, pi/2.")
+@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
+@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
 def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool) -> int:
-    """Fixed-length clamped rod with end-shortening controlled (the paper's Fig. 1 comparison)."""
+    """Fixed-length clamped rod with end shortening controlled (the paper's Fig. 1 comparison).
+
+    Printed in fixed-length scaling (rod length l: T l^2/EI, Q l/EI, end shortening d)
+    beside the VAL scaling of the same states (span L)."""
     out = _out_path("clamped", out)
     import time
-
-    import numpy as np
 
     from .studies import clamped_rod_path
 
@@ -633,26 +987,27 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
     except RuntimeError as exc:
         click.echo(f"valrod clamped: {exc}", err=True)
         return EXIT_FAILED
-    if not as_json:
-        click.echo(f"{'end-shortening':>15}{'st':>10}{'T_VAL (EI/L^2)':>18}{'T_fixed (EI/l^2)':>18}")
-        for i in np.linspace(0, len(br) - 1, min(12, len(br))).astype(int):
-            click.echo(f"{br['end_shortening'][i]:>15.6f}{br['st'][i]:>10.5f}{br['T'][i]:>18.8f}"
-                       f"{br['T_fixed'][i]:>18.8f}")
-    return _report_branch(br, out, as_json, time.perf_counter() - t0)
+    return _report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary)
 
 
-@main.command()
-@click.option("--out", type=click.Path(file_okay=False), default="reproduce", show_default=True,
-              help="Directory for figures, data and report.")
-@click.option("--only", multiple=True, help="Only these figures (repeatable), e.g. --only fig8.")
+# the names of valrod.reproduce.figures(), listed here so that --help needs no numerics
+# (tests/test_cli.py checks that the two lists agree)
+FIGURES = ("fig1", "fig4a", "fig4b", "fig5", "fig6a", "fig6b", "fig7", "fig8", "fig9", "fig10", "table2")
+
+
+@main.command(many=("--only",))
+@click.option("--out", type=click.Path(file_okay=False), default="reproduce", metavar="DIR",
+              help="Directory for figures, data and report (created if missing).")
+@click.option("--only", multiple=True, type=click.Choice(FIGURES), metavar="FIGURE...",
+              help=f"Only these figures, one or more: --only fig4a fig8 (also repeatable); choose "
+                   f"from {', '.join(FIGURES)} [default: all].")
 @click.option("--force", is_flag=True,
               help="Write into a directory that holds files valrod reproduce did not write.")
-@click.option("--jobs", type=click.IntRange(1, 64), default=None,
-              help="Worker processes (default: the number of cores).")
+@click.option("--jobs", type=Count(1, 64), default=None,
+              help="Worker processes (a count) [default: the number of cores].")
 def reproduce(out: str, only: tuple[str, ...], jobs: int | None, force: bool) -> int:
     """Recompute the paper's table and figures (PNG, SVG, CSV data, report.md/html)."""
     import time
-    from pathlib import Path
 
     from tqdm import tqdm
 
@@ -660,12 +1015,14 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None, force: bool) ->
 
     t0 = time.perf_counter()
     figs = rep.figures()
+    only = tuple(dict.fromkeys(only))  # a figure named twice is drawn once
     bad = [f for f in only if f not in figs]
     if bad:
         _fail_usage("reproduce", f"unknown figure {bad[0]!r}; choose from {', '.join(figs)}")
     needed = {n for f in (only or figs) for n in figs[f].needs}
     bar = tqdm(total=len(needed), desc="reproduce", unit=" datasets", disable=not sys.stderr.isatty(),
                file=sys.stderr)
+
     def advance(name: str) -> None:
         bar.update(1)
         bar.set_postfix_str(name)
@@ -690,8 +1047,8 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None, force: bool) ->
     except Interrupted as exc:
         bar.close()
         kept = exc.partial or []
-        click.echo(f"valrod reproduce: {exc}; kept the {len(kept)} of {len(needed)} datasets that "
-                   f"finished in {out}/data, no figures drawn", err=True)
+        click.echo(f"valrod reproduce: {exc}; kept the {len(kept)} of {plural(len(needed), 'dataset')} "
+                   f"that finished in {out}/data, no figures drawn", err=True)
         return exc.exit_code
     except (RuntimeError, StopIteration) as exc:
         bar.close()
@@ -699,7 +1056,8 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None, force: bool) ->
         return EXIT_FAILED
     bar.close()
     n_fig = sum(1 for p in res.files if p.suffix == ".png")
-    click.echo(f"reproduced {', '.join(res.figures)}: {n_fig} figures, {len(res.files)} files in {res.out}/ "
+    click.echo(f"reproduced {', '.join(res.figures)}: {plural(n_fig, 'figure')}, "
+               f"{plural(len(res.files), 'file')} in {res.out}/ "
                f"(data in {res.out / 'data'}, report {res.out / 'report.html'}) "
                f"in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 SIDECAR_SUFFIX = ".json"
+CSV_SUFFIX = ".csv"
 MAX_LINE = 1 << 20  # characters per CSV line; a branch row of 256 segments is ~85 000
 MAX_JSON = 64 << 20  # bytes of a sidecar
 
@@ -36,9 +37,20 @@ class WriteError(OSError):
 
 
 def sidecar_of(csv_path: str | Path) -> Path:
-    """The JSON sidecar written beside a branch CSV: PATH.csv -> PATH.json."""
+    """The JSON sidecar written beside a branch CSV: PATH.csv -> PATH.json (a name
+    without a suffix, as older valrod versions wrote, gets .json added)."""
     p = Path(csv_path)
+    if p.name in ("", ".", ".."):  # a directory, not a CSV: readers refuse it by name
+        return Path(str(p) + SIDECAR_SUFFIX)
     return p.with_suffix(SIDECAR_SUFFIX) if p.suffix else p.with_name(p.name + SIDECAR_SUFFIX)
+
+
+def csv_name(path: Path) -> Path:
+    """The CSV that ``--out PATH`` names: PATH itself if it ends in .csv (any case),
+    else PATH.csv (``--out t2b`` writes t2b.csv and t2b.json, ``--out run.v2`` run.v2.csv)."""
+    if path.name.lower().endswith(CSV_SUFFIX):
+        return path
+    return path.with_name(path.name + CSV_SUFFIX)
 
 
 Writer = Callable[[IO[Any]], Any]
@@ -142,11 +154,12 @@ def _fsync_dir(d: Path) -> None:
 def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     """Resolve an --out/--shape path by valrod's rules, or raise ValueError (bad input).
 
-    The path names the CSV (its sidecar, if any, is PATH.json beside it); a path ending
-    in "/" or naming an existing directory is a directory and gets ``default_name``
-    (created if missing); ".json" and empty paths are refused, and so are targets that
-    exist but are neither regular files nor symlinks (devices, fifos, sockets), and
-    directories that cannot be written.
+    The path names the CSV: PATH.csv is written as given, any other PATH as PATH.csv
+    (see csv_name); the sidecar, if any, is the same name with .json. A path ending in
+    "/" or naming an existing directory is a directory and gets ``default_name``
+    (created if missing); ".json" (any case) and empty paths are refused, and so are
+    targets that exist but are neither regular files nor symlinks (devices, fifos,
+    sockets), and directories that cannot be written.
     """
     if not path.strip():
         raise ValueError("the output path is empty")
@@ -154,8 +167,12 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     if path.endswith(("/", os.sep)) or p.is_dir():
         p = p / default_name
     if p.suffix.lower() == SIDECAR_SUFFIX:
-        what = f"the sidecar is written beside it as {p.name}" if sidecar else "shape files are CSV"
+        what = (f"the sidecar is written beside it as {p.with_suffix(SIDECAR_SUFFIX).name}" if sidecar
+                else "shape files are CSV")
         raise ValueError(f"{path}: name the CSV file, not .json ({what})")
+    if p.name.lower() == CSV_SUFFIX:
+        raise ValueError(f"{path}: the file name has nothing before .csv")
+    p = csv_name(p)
     targets = [p, sidecar_of(p)] if sidecar else [p]
     for t in targets:
         try:
