@@ -108,9 +108,9 @@ def _quiet_stdout() -> None:
 
 
 # ---------------------------------------------------------------------------- values
-_DECIMAL = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+_DECIMAL = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")  # ASCII digits only
 _WORDS = re.compile(r"[+-]?(inf|infinity|nan)", re.IGNORECASE)
-_INTEGER = re.compile(r"[+-]?\d+")
+_INTEGER = re.compile(r"[+-]?[0-9]+")
 
 
 def parse_real(text: str) -> float:
@@ -272,7 +272,7 @@ _OUT_HELP = ("Write the path as PATH.csv (one row per point) and its sidecar PAT
              "(inputs, settings, special points). PATH.csv is used as given; any other name gets "
              ".csv added (--out run writes run.csv and run.json). A directory (existing, or a "
              "path ending in /) gets branch.csv and branch.json. Not .json, not a device; "
-             "checked before computing; files are replaced whole or not at all.")
+             "checked before computing; files are replaced whole or not at all [default: not written].")
 
 
 def _out_path(command: str, out: str | None, default_name: str = "branch.csv", sidecar: bool = True
@@ -299,9 +299,9 @@ def main() -> None:
 
     Scaled quantities throughout (span L, bending stiffness EI): st = s_t/L, twist
     angle phi in radians, torque Q = M1 L/EI, axial force T = F1 L^2/EI (tension > 0).
-    Every option takes a value (--st 2); only critical --st and reproduce --only take
-    several (--st 1.2 2 3). 'valrod COMMAND --help' lists a command's options with units
-    and defaults.
+    An option's value follows it (--st 2); only critical --st and reproduce --only take
+    several (--st 1.2 2 3), and flags such as --json take none. 'valrod COMMAND --help'
+    lists a command's options with their units and defaults.
     """
     _start_numba_without_blas_probe()  # every command computes: numba loads without scipy
 
@@ -348,7 +348,8 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
                    "(/L), q0..q3 (Euler parameters), F1..F3 (L^2/EI), M1..M3 (L/EI), forces and "
                    "moments in the body frame. PATH.csv is used as given, any other name gets .csv "
                    "added; a directory (existing, or ending in /) gets shape.csv; not .json, not a "
-                   "device; checked before solving; replaced whole or not at all.")
+                   "device; checked before solving; replaced whole or not at all [default: not "
+                   "written].")
 @click.option("--points", type=Count(2, 1_000_000), default=201,
               help="Number of points along the rod in the --shape file (a count).")
 @click.option("--segments", type=Count(1, 256), default=None,
