@@ -531,11 +531,12 @@ def test_clamped_prints_fixed_length_scaling_with_headers(tmp_path: Path) -> Non
 
     br = Branch.read_csv(tmp_path / "c.csv")
     assert out.startswith("fixed-length clamped rod (phi = 0.5 rad, alpha = 1)")
-    head = "row  d  T l^2/EI  Q l/EI  st  T L^2/EI  Q L/EI"
+    head = "row d T l^2/EI Q l/EI st T L^2/EI Q L/EI"
     sample_header = next(ln for ln in out.splitlines() if ln.split()[:2] == ["row", "d"])
     assert " ".join(sample_header.split()) == head
-    sample = [ln.split() for ln in out.split(sample_header)[1].splitlines()[1:] if ln.split()
-              and ln.split()[0].isdigit()]
+    below = out.split(sample_header)[1].splitlines()[1:]
+    end = next(k for k, ln in enumerate(below) if not ln.split()[0].isdigit())
+    sample = [ln.split() for ln in below[:end]]
     assert len(sample) >= 5
     for cells in sample:
         i = int(cells[0])

@@ -939,9 +939,9 @@ _FIXED_COLUMNS: list[Column] = [
     ("T L^2/EI", lambda br, sp: _fixed(sp.T, 8)),
     ("Q L/EI", lambda br, sp: _fixed(sp.Q, 10)),
 ]
-_FIXED_SCALING = ("fixed-length scaling (rod length l, end shortening d = 1 - 1/st, T l^2/EI = "
-                  "T L^2/EI st^2, Q l/EI = Q L/EI st), then the same state in VAL scaling (span L, "
-                  "st = l/L)")
+_FIXED_SCALING = ("  fixed-length scaling (rod length l): end shortening d = 1 - 1/st, "
+                  "T l^2/EI = T L^2/EI st^2, Q l/EI = Q L/EI st;",
+                  "  then the same state in VAL scaling (span L, st = l/L)")
 
 
 def _clamped_summary(br: Any, samples: int = 12) -> str:
@@ -952,7 +952,7 @@ def _clamped_summary(br: Any, samples: int = 12) -> str:
              _fixed(br["Q"][i], 10)] for i in idx]
     inputs = _inputs_text({k: v for k, v in br.meta.get("inputs", {}).items() if k in ("phi", "alpha")})
     lines = [f"fixed-length clamped rod ({inputs}): {len(idx)} of {plural(len(br), 'row')}",
-             *_wrap(_FIXED_SCALING),
+             *_FIXED_SCALING,
              *format_table(["row", *(h for h, _ in _FIXED_COLUMNS)], rows)]
     title = (f"fixed-length clamped rod: {plural(len(br.special_points), 'special point')}, "
              "fixed-length scaling first")
