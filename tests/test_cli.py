@@ -431,22 +431,25 @@ def test_plurals() -> None:
 
 
 # ------------------------------------------------------------------ --out naming
-@pytest.mark.parametrize("out, csv_name, json_name", [
-    ("t2b", "t2b.csv", "t2b.json"), ("t2b.csv", "t2b.csv", "t2b.json"), ("T2B.CSV", "T2B.CSV", "T2B.json"),
-    ("run.v2", "run.v2.csv", "run.v2.json"), ("sub/", "sub/branch.csv", "sub/branch.json")])
-def test_out_writes_path_csv_and_path_json_as_help_says(tmp_path: Path, out: str, csv_name: str,
-                                                        json_name: str) -> None:
+@pytest.mark.parametrize("out, stem, csv_name", [
+    ("t2b", "t2b", "t2b.csv"), ("t2b.csv", "t2b", "t2b.csv"), ("T2B.CSV", "T2B", "T2B.CSV"),
+    ("run.v2", "run.v2", "run.v2.csv"), ("sub/", "sub/branch", "sub/branch.csv")])
+def test_out_writes_path_csv_and_path_json_as_help_says(tmp_path: Path, out: str, stem: str,
+                                                        csv_name: str) -> None:
     code, stdout, err = cli("slacken", "--phi", "0", "--st-max", "1.5", "--out", f"{tmp_path}/{out}")
     assert code == 0, err
     written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
-    assert written == sorted([csv_name, json_name])
-    assert f"wrote {tmp_path / csv_name} (" in stdout and str(tmp_path / json_name) in stdout
+    json_name, unknowns_name = f"{stem}.json", f"{stem}.unknowns.csv"
+    assert written == sorted([csv_name, json_name, unknowns_name])
+    assert (f"wrote {tmp_path / csv_name} (" in stdout and str(tmp_path / json_name) in stdout
+            and str(tmp_path / unknowns_name) in stdout)
     from valrod.branch import Branch
 
     assert Branch.read_csv(tmp_path / csv_name).meta["study"] == "slacken"
 
 
-@pytest.mark.parametrize("out", ["f/T.JSON", "f/t.json", "f/t.Json", "f/.csv"])
+@pytest.mark.parametrize("out", ["f/T.JSON", "f/t.json", "f/t.Json", "f/.csv", "f/t.unknowns",
+                                 "f/t.UNKNOWNS.csv"])
 def test_out_json_or_empty_names_are_refused(tmp_path: Path, out: str) -> None:
     (tmp_path / "f").mkdir()
     code, stdout, err = cli("twist", "--st", "2", "--out", str(tmp_path / out))
@@ -455,13 +458,17 @@ def test_out_json_or_empty_names_are_refused(tmp_path: Path, out: str) -> None:
 
 
 def test_old_files_without_suffix_are_still_read(tmp_path: Path) -> None:
+    import shutil
+
     from valrod.branch import Branch
 
-    code, _, err = cli("slacken", "--phi", "0", "--st-max", "1.5", "--out", str(tmp_path / "new.csv"))
+    data = Path(__file__).parent / "data" / "slacken_phi0_v010"  # written by valrod 0.1.0
+    shutil.copy(data.with_suffix(".csv"), tmp_path / "old")  # as 0.1.0 wrote --out old
+    shutil.copy(data.with_suffix(".json"), tmp_path / "old.json")
+    assert len(Branch.read_csv(tmp_path / "old")) == 24
+    code, out, err = cli("switch", str(tmp_path / "old"), "--out", str(tmp_path / "new"))
     assert code == 0, err
-    (tmp_path / "new.csv").rename(tmp_path / "old")  # as valrod 0.1 wrote --out old
-    (tmp_path / "new.json").rename(tmp_path / "old.json")
-    assert len(Branch.read_csv(tmp_path / "old")) > 3
+    assert "switched branch" in out and (tmp_path / "new.csv").is_file()
 
 
 # ------------------------------------------------------------------ tables

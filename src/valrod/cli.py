@@ -268,11 +268,13 @@ _MAX_POINTS_HELP = ("Most points the path may have (a count); a path that needs 
                     "incomplete (exit code 1).")
 _STEP_HELP = ("First continuation step, as a pseudo-arclength in the weighted norm of the unknowns "
               "and the control (dimensionless, 1e-7 ... 1); adapted along the path.")
-_OUT_HELP = ("Write the path as PATH.csv (one row per point) and its sidecar PATH.json beside it "
-             "(inputs, settings, special points). PATH.csv is used as given; any other name gets "
-             ".csv added (--out run writes run.csv and run.json). A directory (existing, or a "
-             "path ending in /) gets branch.csv and branch.json. Not .json, not a device; "
-             "checked before computing; files are replaced whole or not at all [default: not written].")
+_OUT_HELP = ("Write the path as PATH.csv (one row per point), its solver unknowns as "
+             "PATH.unknowns.csv and its sidecar PATH.json (inputs, settings, special points), side "
+             "by side. PATH.csv is used as given; any other name gets .csv added (--out run writes "
+             "run.csv, run.unknowns.csv and run.json). A directory (existing, or a path ending in "
+             "/) gets branch.csv, branch.unknowns.csv and branch.json. Not .json, not a device; "
+             "checked before computing; files are replaced whole or not at all [default: not "
+             "written].")
 
 
 def _out_path(command: str, out: str | None, default_name: str = "branch.csv", sidecar: bool = True
@@ -519,6 +521,7 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
     """Write the branch (if --out), print its summary (or the sidecar with --json), and
     return the exit code: 1 for a path that did not complete, 128 + signal if stopped."""
     from . import output
+    from .files import unknowns_of
 
     if out:
         try:
@@ -534,7 +537,7 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
         for s in br.meta.get("stop", []):
             click.echo(f"  stop: {s['message']}")
         if out:
-            click.echo(f"  wrote {csv_path} ({plural(len(br), 'row')}) and {side}")
+            click.echo(f"  wrote {csv_path} ({plural(len(br), 'row')}), {unknowns_of(csv_path)} and {side}")
         click.echo(f"  {plural(len(br), 'point')} in {seconds:.2f} s")
     from . import interrupts
 

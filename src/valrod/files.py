@@ -25,6 +25,7 @@ from typing import IO, Any
 
 SIDECAR_SUFFIX = ".json"
 CSV_SUFFIX = ".csv"
+UNKNOWNS_SUFFIX = ".unknowns.csv"  # a branch's solver unknowns, beside its CSV
 MAX_LINE = 1 << 20  # characters per CSV line; a branch row of 256 segments is ~85 000
 MAX_JSON = 64 << 20  # bytes of a sidecar
 
@@ -51,6 +52,19 @@ def csv_name(path: Path) -> Path:
     if path.name.lower().endswith(CSV_SUFFIX):
         return path
     return path.with_name(path.name + CSV_SUFFIX)
+
+
+def unknowns_of(csv_path: str | Path) -> Path:
+    """The solver-unknowns file written beside a branch CSV: PATH.csv -> PATH.unknowns.csv."""
+    p = Path(csv_path)
+    if p.name in ("", ".", ".."):  # a directory, not a CSV: readers refuse it by name
+        return Path(str(p) + UNKNOWNS_SUFFIX)
+    return p.with_name((p.stem if p.suffix else p.name) + UNKNOWNS_SUFFIX)
+
+
+def branch_files(csv_path: str | Path) -> tuple[Path, Path, Path]:
+    """The three files of a branch, in the order they are written: CSV, unknowns, sidecar."""
+    return Path(csv_path), unknowns_of(csv_path), sidecar_of(csv_path)
 
 
 Writer = Callable[[IO[Any]], Any]
@@ -155,9 +169,10 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     """Resolve an --out/--shape path by valrod's rules, or raise ValueError (bad input).
 
     The path names the CSV: PATH.csv is written as given, any other PATH as PATH.csv
-    (see csv_name); the sidecar, if any, is the same name with .json. A path ending in
-    "/" or naming an existing directory is a directory and gets ``default_name``
-    (created if missing); ".json" (any case) and empty paths are refused, and so are
+    (see csv_name); with ``sidecar``, a branch, its sidecar PATH.json and its unknowns
+    PATH.unknowns.csv go beside it. A path ending in "/" or naming an existing directory
+    is a directory and gets ``default_name`` (created if missing); ".json" (any case) and
+    empty paths are refused, so is a branch path ending in ".unknowns.csv", and so are
     targets that exist but are neither regular files nor symlinks (devices, fifos,
     sockets), and directories that cannot be written.
     """
@@ -173,7 +188,10 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     if p.name.lower() == CSV_SUFFIX:
         raise ValueError(f"{path}: the file name has nothing before .csv")
     p = csv_name(p)
-    targets = [p, sidecar_of(p)] if sidecar else [p]
+    if sidecar and p.name.lower().endswith(UNKNOWNS_SUFFIX):
+        raise ValueError(f"{path}: name the branch CSV, not an unknowns file (PATH.csv writes "
+                         f"its unknowns to PATH{UNKNOWNS_SUFFIX})")
+    targets = list(branch_files(p)) if sidecar else [p]
     for t in targets:
         try:
             st = os.lstat(t)
