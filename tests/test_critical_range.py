@@ -66,13 +66,12 @@ def test_tight_loop_at_st_1p2_reaches_the_planar_loop_tension() -> None:
 
 # st = 1.15 and 1.05 (T_max = 711, 6400) used to stop (step_too_small) where the turn-angle
 # test rejected every step over tangent noise along the loop's slide mode; they complete
-# since the turn is measured without it (15 s and ~100 s). At 1.05 the path reaches D with
-# T_max and Q_cr right (80.0); with the test functions also taken off the slide directions
-# 5 phi-folds are located, not 2 (the fold at phi = 87.17 twice, two spurious): still xfail.
-_NOT_YET = pytest.mark.xfail(run=False, reason="st = 1.05: Q_cr and T_max right, but 5 phi-folds located "
-                             "instead of 2 (a fold met twice, two spurious ones in the slide-mode noise)")
+# since the turn is measured without it. At 1.05 the path then passed its loop, turned back
+# on itself and stopped at its start O, taken for D (5 phi-folds): now that is a
+# ``retraced`` stop, and the values come from the half O-B and the symmetry about B
+# (tests/test_retrace.py checks that completion against a whole path).
 @pytest.mark.slow
-@pytest.mark.parametrize("st", [pytest.param(1.05, marks=_NOT_YET), 1.1, 1.15, 50.0, 100.0])
+@pytest.mark.parametrize("st", [1.05, 1.1, 1.15, 50.0, 100.0])
 def test_critical_values_over_the_range_of_st(st: float) -> None:
     c = _critical(st)
     _check_against_closed_form(c)

@@ -252,24 +252,44 @@ class ReturnToPlanar:
     (Q = 0 leaves no material twist); a point counts as one when it is within 1e-6 of such a
     phi and ``is_planar`` (Q = 0, centreline in a plane through x), which also catches a
     degenerate D that is located as an extremum next to its milestone (st = 3).
+
+    A path that meets its loop B a second time after moving away from it, or comes back to
+    its start O, has turned back on itself: that is an incomplete stop (kind ``retraced``),
+    never the point D. It happens at st = 1.05, where the loop under T ~ 6400 slides along
+    the rod at a stiffness below the integration error of the Jacobian.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, start_phi: float = 0.0) -> None:
+        self.start_phi = start_phi
         self.loop_phi: float | None = None
+        self.away = 0.0  # largest |phi - loop phi| since the loop
 
     def __call__(self, p: PathPoint) -> StopReason | None:
         phi = p.eq.phi
+        if self.loop_phi is not None:
+            self.away = max(self.away, abs(phi - self.loop_phi))
         k = round(phi / TWO_PI)
         if abs(phi - k * TWO_PI) > 1e-6 or not is_planar(p.eq):
             return None
         if not has_inflection(p.eq):
             if self.loop_phi is None:
                 self.loop_phi = phi
+            elif abs(phi - self.loop_phi) < 1e-6 and self.away > RETRACE_AWAY:
+                return StopReason("retraced", f"the path came back to its loop at phi = {self.loop_phi:g} "
+                                              f"(T = {p.eq.T:.6g}) after leaving it: it turned back on "
+                                              "itself, its points beyond the loop are not one path")
             return None
         if self.loop_phi is None:
             return None  # the start O (or a point next to it)
+        if abs(k * TWO_PI - self.start_phi) < 1e-6:
+            return StopReason("retraced", f"the path came back to its start at phi = {self.start_phi:g} "
+                                          f"after the loop at phi = {self.loop_phi:g}: it turned back on "
+                                          "itself instead of reaching D")
         return StopReason("planar", f"returned to the planar state at phi = {k * TWO_PI:g} (point D) "
                                     f"after the loop at phi = {self.loop_phi:g}")
+
+
+RETRACE_AWAY = 1e-3  # rad: a return to the loop closer than this is the same visit
 
 
 def _step_scale(st: float) -> float:
@@ -522,7 +542,7 @@ def _not_reached(st: float, alpha: float, reason: str, points: int, seconds: flo
                  ) -> dict[str, Any]:
     row: dict[str, Any] = {"st": st, "alpha": alpha}
     row.update({k: None for k in _CRITICAL_KEYS})
-    row.update({"phi_folds": None, "points": points, "complete": False, "reason": reason,
+    row.update({"phi_folds": None, "points": points, "complete": False, "reason": reason, "note": None,
                 "seconds": seconds})
     return row
 
@@ -532,30 +552,65 @@ def critical_values(br: Branch) -> dict[str, Any]:
 
     Only a path that completed (returned to the planar state, or reached the user's
     window) carries them: for any other the values are None and ``reason`` says where the
-    path stopped; a maximum over a path cut short is not a critical value.
+    path stopped; a maximum over a path cut short is not a critical value. The exception is
+    a path that passed its loop B and then turned back on itself (``retraced``, st = 1.05):
+    the path is symmetric about B, so its half O-B carries every value; ``note`` says so.
     """
-    if not br.meta.get("complete"):
+    loop = _loop_before_retrace(br)
+    if not br.meta.get("complete") and loop is None:
         stops = "; ".join(s["message"] for s in br.meta.get("stop", [])) or "the path did not complete"
         return _not_reached(float(br["st"][0]), br.alpha, stops, len(br), br.meta.get("seconds"))
     Q, T, phi = br["Q"], br["T"], br["phi"]
-    iq, it = int(np.argmax(Q)), int(np.argmax(T))
-    q_special = {sp.index: sp for sp in br.special_points if sp.kind == "Q_max"}
+    last = len(br) if loop is None else loop.index + 1
+    folds: list[dict[str, Any]] = [
+        {"phi": sp.phi, "phi_mod_4pi": sp.phi % (4 * math.pi), "Q": sp.Q, "T": sp.T, "status": sp.status}
+        for sp in br.special_points if sp.kind == "fold" and sp.index < last]
+    note = None
+    if loop is not None:
+        # B is the centre of the path's symmetry phi -> 2 phi_B - phi, Q -> -Q, T -> T (the
+        # mirror phi -> -phi composed with the period 4 pi): the half O-B carries every value
+        mirror = [{"phi": 2 * loop.phi - f["phi"], "phi_mod_4pi": (2 * loop.phi - f["phi"]) % (4 * math.pi),
+                   "Q": -f["Q"], "T": f["T"], "status": f["status"], "by_symmetry": True}
+                  for f in reversed(folds)]
+        folds = folds + mirror
+        note = (f"{br.meta['stop'][0]['message']}; the values come from the half O-B up to the loop at "
+                f"phi = {loop.phi:.10g}, those beyond it by the path's symmetry about B "
+                "(phi -> 2 phi_B - phi, Q -> -Q)")
+    iq, it = int(np.argmax(Q[:last])), int(np.argmax(T[:last]))
+    q_cr, phi_q = float(Q[iq]), float(phi[iq])
+    if loop is not None and -float(np.min(Q[:last])) > q_cr:  # the mirror of the half's minimum
+        iq = int(np.argmin(Q[:last]))
+        q_cr, phi_q = -float(Q[iq]), 2 * loop.phi - float(phi[iq])
+    q_special = {sp.index: sp for sp in br.special_points if sp.kind in ("Q_max", "Q_min")}
     return {
         "st": float(br["st"][0]),
         "alpha": br.alpha,
-        "Q_cr": float(Q[iq]),
-        "phi_at_Q_cr": float(phi[iq]),
+        "Q_cr": q_cr,
+        "phi_at_Q_cr": phi_q,
         "T_at_Q_cr": float(T[iq]),
         "Q_cr_status": q_special[iq].status if iq in q_special else "path point (not an interior maximum)",
         "T_max": float(T[it]),
         "phi_at_T_max": float(phi[it]),
-        "phi_folds": [{"phi": sp.phi, "phi_mod_4pi": sp.phi % (4 * math.pi), "Q": sp.Q, "T": sp.T,
-                       "status": sp.status} for sp in br.special_points if sp.kind == "fold"],
+        "phi_folds": folds,
         "points": len(br),
         "complete": True,
         "reason": None,
+        "note": note,
         "seconds": br.meta.get("seconds"),
     }
+
+
+def _loop_before_retrace(br: Branch) -> SpecialPoint | None:
+    """The loop B of a one-direction twist path that turned back on itself after B (stop
+    kind ``retraced``, see ``ReturnToPlanar``), or None for any other path."""
+    stops = br.meta.get("stop", [])
+    if len(stops) != 1 or stops[0].get("kind") != "retraced" or br.meta.get("study") != "twist":
+        return None
+    start = next((sp for sp in br.special_points if sp.kind == "endpoint" and sp.phi == 0.0), None)
+    if start is None or start.index != 0:
+        return None
+    return next((sp for sp in sorted(br.special_points, key=lambda sp: sp.index)
+                 if sp.kind == "planar" and sp.info.get("loop")), None)
 
 
 def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
