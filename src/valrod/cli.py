@@ -919,7 +919,8 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
             table.append([st, "not reached", "-", "not reached", "-", "-", r["reason"]])
         else:
             table.append([st, _fixed(r["Q_cr"], 10), _fixed(r["phi_at_Q_cr"], 8), _fixed(r["T_max"], 8),
-                          _fixed(r["phi_at_T_max"], 8), str(len(r["phi_folds"])), ""])
+                          _fixed(r["phi_at_T_max"], 8), str(len(r["phi_folds"])),
+                          "past the loop B by symmetry (below)" if r.get("note") else ""])
             folds += [[st, _fixed(f["phi"], 8), _fixed(f["phi_mod_4pi"], 8), _fixed(f["Q"], 10),
                        _fixed(f["T"], 8), f["status"]] for f in r["phi_folds"]]
     header = ["st", "Q_cr", "phi at Q_cr", "T_max", "phi at T_max", "folds", "note"]
@@ -931,6 +932,7 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
                      "same configuration)")
         lines += format_table(["st", "phi", "phi mod 4 pi", "Q", "T", "status"], folds, left=(5,))
         lines += legend("status", STATUS_WORDS, {f[-1] for f in folds})
+    lines += [f"note at st = {r['st']:g}: {r['note']}" for r in rows if r.get("note")]
     return lines
 
 
