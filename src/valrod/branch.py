@@ -498,21 +498,29 @@ def _rows_v2(path: Path, side: Path, points: int, rows: Iterator[tuple[int, list
     header = _header(path, rows)
     names = _check_header(path, header)
     store = _Store(names, skip=DERIVED_COLUMNS)
-    line = 1
-    for line, fields in rows:
-        if store.rows == points:
-            raise _too_many(path, line, points, side)
-        if len(fields) != len(header):
-            raise ValueError(f"{path} line {line}: {len(fields)} fields, the header has {len(header)}")
-        row = _parse_row(path, line, names, fields)
+    for line, fields, row in _data_rows(path, side, points, rows, header, names):
         want = reduce_phi(row["phi"])
         if not _same(row["phi_reduced"], want):
             raise ValueError(f"{path} line {line}: phi_reduced = {show(fields[names.index('phi_reduced')])} "
                              f"is not phi = {row['phi']!r} reduced to (-2 pi, 2 pi] ({want!r})")
         store.add(row, fields)
-    if store.rows < points:
-        raise _too_few(path, line, store.rows, points, side)
     return store.columns()
+
+
+def _data_rows(path: Path, side: Path, points: int, rows: Iterator[tuple[int, list[str]]],
+               header: list[str], names: list[str]) -> Iterator[tuple[int, list[str], dict[str, float]]]:
+    """(line, fields, parsed row) of each data row of a branch CSV; more or fewer rows than
+    the sidecar's ``points`` and rows of the wrong width raise (one line)."""
+    line, count = 1, 0
+    for line, fields in rows:
+        if count == points:
+            raise _too_many(path, line, points, side)
+        if len(fields) != len(header):
+            raise ValueError(f"{path} line {line}: {len(fields)} fields, the header has {len(header)}")
+        count += 1
+        yield line, fields, _parse_row(path, line, names, fields)
+    if count < points:
+        raise _too_few(path, line, count, points, side)
 
 
 def _check_header(path: Path, header: list[str]) -> list[str]:
@@ -598,17 +606,9 @@ def _rows_v1(path: Path, side: Path, points: int, rows: Iterator[tuple[int, list
     names, width = _check_header_v1(path, header)
     store = _Store(names)
     unknowns: list[np.ndarray] = []
-    line = 1
-    for line, fields in rows:
-        if store.rows == points:
-            raise _too_many(path, line, points, side)
-        if len(fields) != len(header):
-            raise ValueError(f"{path} line {line}: {len(fields)} fields, the header has {len(header)}")
-        row = _parse_row(path, line, names, fields)
+    for line, fields, row in _data_rows(path, side, points, rows, header, names):
         store.add(row, fields)
         unknowns.append(_parse_unknowns(path, line, fields[len(names):], int(row["segments"]), width))
-    if store.rows < points:
-        raise _too_few(path, line, store.rows, points, side)
     return store.columns(), unknowns
 
 
