@@ -176,8 +176,9 @@ def marker_file(directory: Path, ident: Identity) -> Path:
 def import_module(path: Path, ident: Identity) -> ModuleType:
     """Import the extension module at path (numba is not imported); raise ImportError if it
     does not load or is not the module of ``ident``."""
-    if ident.name in sys.modules:
-        return sys.modules[ident.name]
+    loaded = sys.modules.get(ident.name)
+    if loaded is not None and getattr(loaded, "__file__", None) == str(path):
+        return loaded
     loader = importlib.machinery.ExtensionFileLoader(ident.name, str(path))
     spec = importlib.util.spec_from_file_location(ident.name, str(path), loader=loader)
     if spec is None:
@@ -353,15 +354,15 @@ def _run_build(work: Path, ident: Identity, timeout: float) -> None:
 
 
 def remove_stale(directory: Path, ident: Identity) -> None:
-    """Remove modules and failure records of other keys, and build directories left by
-    killed builds (best effort: a file in use elsewhere stays until it can go)."""
+    """Remove the modules, failure records and locks of other keys, and build directories
+    left by killed builds (best effort: what cannot be removed now stays)."""
     now = time.time()
     for p in directory.glob(PREFIX + "*"):
         try:
             if p.is_dir():
                 if "-build-" in p.name and now - p.stat().st_mtime > _STALE_BUILD_DIR:
                     shutil.rmtree(p, ignore_errors=True)
-            elif not p.name.startswith(ident.name) and not p.name.endswith(".lock"):
-                p.unlink()
+            elif not p.name.startswith(ident.name):
+                p.unlink()  # a lock of another key too: at worst two builds of it, both safe
         except OSError:
             pass
