@@ -44,7 +44,6 @@ import importlib.util
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -331,6 +330,8 @@ def build(directory: Path, ident: Identity, timeout: float = BUILD_TIMEOUT) -> P
 
 def _run_build(work: Path, ident: Identity, timeout: float) -> None:
     """Run ``_aot_build`` in a child process with this valrod on its path."""
+    import subprocess  # only when building: not in every process's import time
+
     code = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
             "from valrod._aot_build import main; sys.exit(main())")
     cmd = [sys.executable, "-c", code, str(_PACKAGE.parent), str(work), ident.name, str(ident.key)]
