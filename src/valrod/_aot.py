@@ -17,9 +17,12 @@ A prebuilt module in the package's ``__pycache__`` is used even when that direct
 read-only.
 
 When: the first process that needs the kernels and finds no module builds it, in a child
-process (about 20 s, a few seconds more than numba's first JIT compile, which it replaces:
-the build compiles the same numba functions and fills numba's cache on the way), with the
-one-line first-compile note. The build goes to a private temporary directory in the cache
+process, with the one-line first-compile note. The build replaces numba's first JIT
+compile: it compiles the same numba functions (filling numba's cache on the way) and then
+the module, about 1.3 times the JIT compile (measured 51 s against 40 s of CPU on a
+loaded 2-core machine; "about 20 s" against numba's "about 15 s"). A JIT first run
+followed by a build later would cost the same in total (the build then takes ~15 s of
+CPU) in two slow runs instead of one. The build goes to a private temporary directory in the cache
 directory and is moved into place with ``os.replace``; an exclusive lock on
 ``<name>.lock`` makes a second process wait for the first build instead of repeating it,
 and even without the lock two builds would only replace one complete file with another.
@@ -321,7 +324,11 @@ def build(directory: Path, ident: Identity, timeout: float = BUILD_TIMEOUT) -> P
                      if p.suffix in (".so", ".pyd", ".dylib") and p.is_file()]
             if not built:
                 raise BuildFailed("the build wrote no module")
-            os.replace(built[0], final)
+            try:
+                os.replace(built[0], final)
+            except OSError:  # Windows, no lock: another process has its copy loaded there
+                if not final.exists():
+                    raise
         finally:
             shutil.rmtree(work, ignore_errors=True)
     remove_stale(directory, ident)
