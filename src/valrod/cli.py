@@ -942,9 +942,10 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
 
 
 _FIXED_COLUMNS: list[Column] = [
-    ("d", lambda br, sp: _fixed(1.0 - 1.0 / sp.st, 6)),
-    ("T l^2/EI", lambda br, sp: _fixed(sp.T * sp.st**2, 8)),
-    ("Q l/EI", lambda br, sp: _fixed(sp.Q * sp.st, 10)),
+    # the fixed-length columns that clamped_rod_path stores with each row
+    ("d", lambda br, sp: _fixed(br["end_shortening"][sp.index], 6)),
+    ("T l^2/EI", lambda br, sp: _fixed(br["T_fixed"][sp.index], 8)),
+    ("Q l/EI", lambda br, sp: _fixed(br["Q_fixed"][sp.index], 10)),
     ("st", lambda br, sp: _fixed(sp.st, 6)),
     ("T L^2/EI", lambda br, sp: _fixed(sp.T, 8)),
     ("Q L/EI", lambda br, sp: _fixed(sp.Q, 10)),

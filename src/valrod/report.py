@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import __version__, closed_form, paper
+from .branch import reduce_phi
 from .files import read_json, write_text
 
 if TYPE_CHECKING:
@@ -40,7 +41,7 @@ def reduced_phi(phi: float) -> float:
     A phi within round-off (1e-9 relative) of the lower end -2 pi is taken as 2 pi, so the
     loop at phi = 2 pi stays at 2 pi whichever side of it the computed phi fell.
     """
-    r = phi - 2.0 * TWO_PI * math.floor((phi + TWO_PI) / (2.0 * TWO_PI))
+    r = float(reduce_phi(phi))
     return r + 2.0 * TWO_PI if r <= -TWO_PI * (1.0 - 1e-9) else r
 
 
@@ -524,19 +525,6 @@ def write_report(res: Result, figs: dict[str, Figure], manifest: dict[str, Any] 
     md = report_markdown(res, figs, manifest)
     write_text(res.out / "report.md", md)
     write_text(res.out / "report.html", _html(md))
-
-
-def _round(obj: Any) -> Any:
-    """Floats (also inside dicts and lists) to 10 significant digits."""
-    if isinstance(obj, float):
-        return float(f"{obj:.10g}")
-    if isinstance(obj, dict):
-        return {k: _round(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_round(v) for v in obj]
-    if isinstance(obj, (np.floating,)):
-        return float(f"{float(obj):.10g}")
-    return obj
 
 
 def _html_table(rows: list[list[str]]) -> str:
