@@ -623,6 +623,9 @@ def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
     ``T_fixed``, ``Q_fixed`` are added to the VAL branch in st. With both ends fixed and
     the length imposed the two problems coincide, so so does the stability of each row.
     """
+    if not st_max > 1.01:  # also nan
+        raise ValueError(f"st_max must be > 1.01 (the path starts at st = 1.01, nearly straight), "
+                         f"got {st_max:g}")
     br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options)
     st = br["st"]
     br.columns["end_shortening"] = 1.0 - 1.0 / st
