@@ -240,18 +240,26 @@ def evaluate(
     return ev
 
 
+def residual_weights(u: np.ndarray, segments: int) -> np.ndarray:
+    """Weights of the residual rows in ``scaled_norm``: continuity rows of F and M divided
+    by 1 + max(|F|, |M|) at their node, all other rows 1."""
+    wts = np.ones(u.size)
+    starts = node_states(u, segments)
+    for j in range(segments - 1):
+        Y = starts[j + 1]
+        wts[N_STATE * j : N_STATE * j + 6] = 1.0 / (1.0 + np.max(np.abs(Y[0:6])))
+    return wts
+
+
 def scaled_norm(residual: np.ndarray, u: np.ndarray, segments: int) -> float:
     """Max-norm of the residual, continuity rows of F and M relative to 1 + |F|, |M|.
 
     End conditions (positions and quaternion components) are O(1) quantities and are
     not scaled.
     """
-    r = np.abs(residual).copy()
-    starts = node_states(u, segments)
-    for j in range(segments - 1):
-        Y = starts[j + 1]
-        r[N_STATE * j : N_STATE * j + 6] /= 1.0 + np.max(np.abs(Y[0:6]))
-    return float(np.max(r)) if r.size else 0.0
+    if not residual.size:
+        return 0.0
+    return float(np.max(np.abs(residual) * residual_weights(u, segments)))
 
 
 def remesh(u: np.ndarray, st: float, alpha: float, old: int, new: int,

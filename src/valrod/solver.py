@@ -238,6 +238,24 @@ class Factored:
         y = y - Vn @ (Vn.T @ y)
         return self.dc * y
 
+    def solve_truncated_weighted(self, b: np.ndarray, row_weights: np.ndarray,
+                                 rcond: float = 1e-10) -> np.ndarray:
+        """Truncated solve of A x = b with the residual measured in the rows' own weights
+        (those of the convergence test) instead of the equilibration's.
+
+        Truncation leaves the part of b along the near-null left direction unsolved, and
+        which part that is depends on the metric of the rows: with the equilibration's
+        it can be the very component the convergence test weighs most (at st = 1.15,
+        phi = -18.45, T = 527 it left the scaled residual at 1.0002e-10, just above the
+        tolerance, where this metric leaves 5e-12). One SVD, O(n^3): a fallback when
+        the other steps fail.
+        """
+        M = (row_weights / self.dr)[:, None] * self.scaled
+        U, S, Vt = np.linalg.svd(M)
+        keep = S >= rcond * S[0]
+        y = (Vt[keep].T * (1.0 / S[keep])) @ (U[:, keep].T @ (row_weights * b))
+        return self.dc * y
+
     def _extremes(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """(largest singular value, the ``_BLOCK`` smallest singular values s ascending,
         their right vectors V and left vectors U) of the equilibrated matrix, from the LU
@@ -510,10 +528,17 @@ def newton(
         if freeze and not frozen:
             grid_u = u.copy()
         found = None
-        for attempt in range(2):
+        for attempt in range(3):
             if attempt == 1:
                 # the full step overshoots along near-null directions: drop them
                 dx = fac.solve_truncated(-F)
+            elif attempt == 2:
+                # dropped in the metric of the convergence test, which may leave less
+                if not norm < options.freeze_below:
+                    break
+                wts = np.ones(F.size)
+                wts[: u.size] = sh.residual_weights(u, segments)
+                dx = fac.solve_truncated_weighted(-F, wts)
             # a full step that fails twice over is the near-null overshoot, not a matter
             # of length: go to the truncated step rather than halving on
             found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at,
