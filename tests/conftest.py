@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from valrod.branch import Branch
 from valrod.solver import Equilibrium, solve
+from valrod.studies import twist_path
 
 
 @pytest.fixture(scope="session")
@@ -21,3 +23,17 @@ def spatial_equilibria() -> dict[tuple[float, float], Equilibrium]:
             assert eq.converged, eq.message
             out[(st, round(float(phi), 6))] = eq
     return out
+
+
+@pytest.fixture(scope="session")
+def twist2_full() -> Branch:
+    """The whole st = 2 twist path (both directions from phi = 0, classified); tests must
+    not modify it."""
+    return twist_path(2.0)
+
+
+@pytest.fixture(scope="session")
+def twist2_forward() -> Branch:
+    """The st = 2 twist path from phi = 0 towards phi > 0 (the paper's O-A-B-C-D),
+    unclassified; tests must not modify it."""
+    return twist_path(2.0, both=False, direction=1, classify=False)

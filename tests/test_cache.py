@@ -85,6 +85,7 @@ def test_uncached_when_nothing_is_writable(tmp_path: Path) -> None:
     assert "no writable directory" in lines[0] and "Traceback" not in res.stderr
 
 
+@pytest.mark.slow  # long (over 10 s on 2 cores): kept out of the fast tier
 def test_corrupt_cache_entry_is_removed_and_recompiled(tmp_path: Path) -> None:
     mod = tmp_path / "tiny.py"
     mod.write_text(_TINY)

@@ -203,6 +203,7 @@ def _special_rows(text: str) -> list[str]:
     return [ln for ln in text.splitlines() if len(ln.split()) > 1 and ln.split()[1] in KINDS]
 
 
+@pytest.mark.slow  # long (over 10 s on 2 cores): kept out of the fast tier
 def test_twist_ends_at_point_d_and_unbounded_windows_work() -> None:
     """The default path ends by its physics (point D); an infinite window or a huge safety
     cap are the same path, with no list of milestones proportional to the window."""
@@ -226,6 +227,7 @@ def test_twist_bad_windows_are_one_line(extra: tuple[str, ...], word: str) -> No
     assert len(lines) == 1 and word in lines[0], p.stderr
 
 
+@pytest.mark.slow  # long (over 10 s on 2 cores): kept out of the fast tier
 def test_critical_values_not_reached_are_never_printed_as_values() -> None:
     # st = 2 completes in 114 points, st = 100 needs about 130: with 122 only st = 2 finishes
     p = run("critical", "--st", "2", "100", "--max-points", "122", "--jobs", "2")

@@ -17,8 +17,8 @@ FOUR_PI = 4 * math.pi
 
 
 @pytest.fixture(scope="module")
-def twist2() -> Branch:
-    return twist_path(2.0)
+def twist2(twist2_full: Branch) -> Branch:
+    return twist2_full
 
 
 @pytest.fixture(scope="module")
@@ -227,7 +227,7 @@ def test_torsional_stiffness_only_shifts_the_twist() -> None:
     assert abs(soft["T_max"] - one["T_max"]) < 1e-8  # the loop (Q = 0) is not shifted
 
 
-def test_path_work_is_bounded() -> None:
+def test_path_work_is_bounded() -> None:  # computes its own path: it counts the work
     """The st = 2 path O-A-B-C-D with its special points: a bound on the work, not on time
     (measured 114 points, 564 shooting evaluations, 3.1e5 rhs evaluations)."""
     from valrod import shooting

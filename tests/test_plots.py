@@ -290,10 +290,8 @@ def test_rod_row(twisted: Equilibrium) -> None:
 
 
 # ------------------------------------------------------------------ a real path, headless
-def test_real_twist_path_renders_png(tmp_path) -> None:
-    from valrod.studies import twist_path
-
-    br = twist_path(2.0)
+def test_real_twist_path_renders_png(tmp_path, twist2_full) -> None:
+    br = twist2_full
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
     plots.load_deflection(br, "phi", "Q", ax=a1)
     plots.load_deflection(br, "phi", "T", ax=a2)

@@ -14,7 +14,7 @@ import pytest
 from valrod import closed_form, paper
 from valrod import reproduce as rep
 from valrod.report import REDUCTION_RULE, reduced_phi, report_markdown, table
-from valrod.studies import critical_values, paper_direction, twist_path
+from valrod.studies import critical_values, paper_direction
 
 PAPER_COPY = Path(__file__).resolve().parents[1].parent / "shared" / "paper" / "val-elastica.md"
 
@@ -27,12 +27,13 @@ def _copy() -> str:
 
 # ------------------------------------------------------------------ a small real run
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def small_run(tmp_path_factory: pytest.TempPathFactory, twist2_forward) -> Path:
     """fig1 and fig9 by `reproduce.run`, then fig4a, fig6a and Table 2 from the real st = 2
     twist path (the only st of those written), reported together."""
     out = tmp_path_factory.mktemp("report")
     rep.run(out, only=["fig1", "fig9"], jobs=1)
-    br = twist_path(2.0, both=False, direction=paper_direction(2.0), classify=False)
+    assert paper_direction(2.0) == 1
+    br = twist2_forward
     br.to_csv(out / "data" / "twist_st2.csv")
     numbers = {"fig4a": {"st=2": rep._path_numbers(br)}, "fig6a": {"st=2": rep._path_numbers(br)},
                "table2": rep.table2_numbers([critical_values(br)])}

@@ -16,12 +16,12 @@ from types import SimpleNamespace
 
 import pytest
 
-from valrod.studies import ReturnToPlanar, critical_values, twist_path
+from valrod.studies import ReturnToPlanar, critical_values
 
 
 @pytest.fixture(scope="module")
-def path2():
-    return twist_path(2.0, both=False, direction=1, classify=False)
+def path2(twist2_forward):
+    return twist2_forward
 
 
 def _rows(br):
