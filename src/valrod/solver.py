@@ -475,6 +475,7 @@ def newton(
     if not math.isfinite(norm):
         return failure(Status.DIVERGED, "non-finite residual at the initial guess", 0, norm)
     frozen = False
+    soft = False  # a full step near the solution overshot along a near-null direction
     refreshes = 0
     it = 0
     grid_u = u.copy()  # the iterate whose adaptive integration chose the current grid
@@ -515,36 +516,41 @@ def newton(
             return failure(Status.MAX_ITERATIONS,
                            f"no convergence in {options.max_iter} iterations (residual {norm:.2e})",
                            it, norm)
+        freeze = norm < options.freeze_below
         try:
             fac = Factored.of(_bordered_matrix(ev, b))
-            # a near-null direction takes a step of rounding noise / pivot: drop it at once
-            dx = fac.solve_truncated(-F) if fac.ill_conditioned() else fac.solve(-F)
+            # a near-null direction takes a step of rounding noise / pivot: drop it at once;
+            # near the solution, once a full step has overshot along one, go on without it
+            steps = ["truncated"] if fac.ill_conditioned() or soft else ["full", "truncated"]
+            if freeze:
+                # dropped in the metric of the convergence test, which may leave far less
+                # (the equilibrated truncation can leave the residual on the very rows that
+                # test weighs most); one SVD, so only near the solution
+                steps.insert(steps.index("truncated"), "weighted")
+            dx = fac.solve(-F) if steps[0] == "full" else fac.solve_truncated(-F)
         except (np.linalg.LinAlgError, ValueError):
             return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
         if not np.all(np.isfinite(dx)):
             return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
-        freeze = norm < options.freeze_below
         grids = ev.grids if freeze else None
         if freeze and not frozen:
             grid_u = u.copy()
         found = None
-        for attempt in range(3):
-            if attempt == 1:
-                # the full step overshoots along near-null directions: drop them
-                dx = fac.solve_truncated(-F)
-            elif attempt == 2:
-                # dropped in the metric of the convergence test, which may leave less
-                if not norm < options.freeze_below:
-                    break
+        for kind in steps:
+            if kind == "weighted":
                 wts = np.ones(F.size)
                 wts[: u.size] = sh.residual_weights(u, segments)
                 dx = fac.solve_truncated_weighted(-F, wts)
+            elif kind == "truncated" and steps[0] != "truncated":
+                dx = fac.solve_truncated(-F)
             # a full step that fails twice over is the near-null overshoot, not a matter
             # of length: go to the truncated step rather than halving on
             found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at,
-                                 halvings=3 if attempt == 0 else 8)
+                                 halvings=3 if kind == "full" else 8)
             if found is not None:
                 break
+            if kind == "full" and freeze:
+                soft = True
         if found is None:
             return failure(Status.STALLED,
                            f"Newton stalled at residual {norm:.2e} after {it} iterations "
