@@ -19,6 +19,9 @@ residual, and Newton converges without step-size noise (DESIGN.md section 6).
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,9 +33,48 @@ N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)
 N_END = 6  # end conditions at s = 1
 
 
-# Work counters for benchmarks (per process): shooting evaluations and right-hand-side
-# evaluations of the integrator (each counts the state and its sensitivities once).
+# Work counters: shooting evaluations and right-hand-side evaluations of the integrator
+# (each counts the state and its sensitivities once). ``counters`` is the running total of
+# this process (kept for the benchmarks); the work of one computation is counted with
+# ``counting()``, which is per call (a context variable, so threads of one worker process
+# that run different tasks count apart) and returned with each sweep result.
 counters = {"evaluations": 0, "rhs": 0}
+
+
+@dataclass
+class WorkStats:
+    """The work of one computation: shooting evaluations and right-hand-side evaluations."""
+
+    evaluations: int = 0
+    rhs: int = 0
+    parent: WorkStats | None = field(default=None, repr=False, compare=False)
+
+    def to_dict(self) -> dict[str, int]:
+        return {"evaluations": self.evaluations, "rhs": self.rhs}
+
+
+_work: contextvars.ContextVar[WorkStats | None] = contextvars.ContextVar("valrod_work", default=None)
+
+
+@contextlib.contextmanager
+def counting() -> Iterator[WorkStats]:
+    """Count the shooting work done inside the block (nested blocks count in each)."""
+    stats = WorkStats(parent=_work.get())
+    token = _work.set(stats)
+    try:
+        yield stats
+    finally:
+        _work.reset(token)
+
+
+def _count(nfev: int) -> None:
+    counters["evaluations"] += 1
+    counters["rhs"] += nfev
+    w = _work.get()
+    while w is not None:
+        w.evaluations += 1
+        w.rhs += nfev
+        w = w.parent
 
 
 def n_unknowns(segments: int) -> int:
@@ -205,8 +247,7 @@ def evaluate(
         if jacobian:
             V.append(z1[N_STATE:].reshape(ncol, N_STATE).T)
 
-    counters["evaluations"] += 1
-    counters["rhs"] += nfev
+    _count(nfev)
     residual = np.empty(n)
     for j in range(segments - 1):
         residual[N_STATE * j : N_STATE * (j + 1)] = ends[j] - starts[j + 1]
