@@ -127,7 +127,9 @@ def _nap(x: float) -> float:
     return x
 
 
-def test_parallel_map_interrupt_keeps_finished_and_leaves_no_worker() -> None:
+def test_runner_interrupt_keeps_finished_and_leaves_no_worker() -> None:
+    from valrod import runner
+
     kids: list[int] = []
 
     def done(i: int, r: object) -> None:
@@ -136,18 +138,22 @@ def test_parallel_map_interrupt_keeps_finished_and_leaves_no_worker() -> None:
 
     t0 = time.monotonic()
     with pytest.raises(interrupts.Interrupted) as info:
-        interrupts.parallel_map(_nap, [0.05, 30.0, 30.0], 2, done=done)
+        runner.run([(_nap, {"x": x}) for x in (0.05, 30.0, 30.0)], workers=2, done=done, warm=False)
     interrupts.clear()
     assert time.monotonic() - t0 < 5.0
-    assert info.value.partial == {0: 0.05}
+    assert list(info.value.partial) == [0] and info.value.partial[0].outputs == 0.05
     assert info.value.exit_code == 143
     time.sleep(0.2)
     assert kids and not [k for k in kids if _alive(k)]
 
 
-def test_parallel_map_keeps_other_results_when_one_fails() -> None:
-    out = interrupts.parallel_map(_nap, [0.01, "x", 0.02], 2)
-    assert out[0] == 0.01 and out[2] == 0.02 and isinstance(out[1], TypeError)
+def test_runner_keeps_other_results_when_one_fails() -> None:
+    from valrod import runner
+
+    out = runner.run([(_nap, {"x": x}) for x in (0.01, "x", 0.02)], workers=2, warm=False)
+    assert out[0].outputs == 0.01 and out[2].outputs == 0.02
+    assert out[1].status == "failed" and out[1].error_type == "TypeError"
+    assert "Traceback" in (out[1].traceback or "") and "_nap" in (out[1].traceback or "")
 
 
 def test_worker_dies_with_parent(tmp_path: Path) -> None:
@@ -207,16 +213,19 @@ def test_signal_during_reproduce_stops_within_a_second(tmp_path: Path, sig: int)
 def test_critical_keeps_finished_row_and_names_failure(monkeypatch, capsys) -> None:
     # forced: the path of one st fails inside the study (st values out of range are now bad
     # input before anything runs, so a failure is injected)
-    from valrod import cli, studies
+    import dataclasses
 
-    real = studies._critical_one
+    from valrod import cli, tasks
 
-    def failing(args):  # type: ignore[no-untyped-def]
-        if args[0] == 3.0:
+    real = tasks.TASKS["critical"].function
+
+    def failing(**inputs):  # type: ignore[no-untyped-def]
+        if inputs["st"] == 3.0:
             raise RuntimeError("no planar start at st = 3 (injected)")
-        return real(args)
+        return real(**inputs)
 
-    monkeypatch.setattr(studies, "_critical_one", failing)
+    failing_task = dataclasses.replace(tasks.TASKS["critical"], function=failing)
+    monkeypatch.setitem(tasks.TASKS, "critical", failing_task)
     with pytest.raises(SystemExit) as ex:
         cli.main(["critical", "--st", "2", "3", "--jobs", "1", "--json"])
     out, err = capsys.readouterr()

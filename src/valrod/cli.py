@@ -199,9 +199,11 @@ def _is_value(token: str) -> bool:
     return True
 
 
-def spread_values(args: list[str], many: tuple[str, ...]) -> list[str]:
+def spread_values(args: list[str], many: tuple[str, ...],
+                  is_value: Callable[[str], bool] | None = None) -> list[str]:
     """Rewrite ``--st 1.2 2 3`` as ``--st 1.2 --st 2 --st 3`` for the options in ``many``
     (click options take one value each); the values run up to the next option or ``--``."""
+    is_value = is_value or _is_value
     out: list[str] = []
     i = 0
     while i < len(args):
@@ -216,7 +218,7 @@ def spread_values(args: list[str], many: tuple[str, ...]) -> list[str]:
         if "=" not in tok and i < len(args):  # the first value, whatever it looks like
             out.append(args[i])
             i += 1
-        while i < len(args) and args[i] != "--" and _is_value(args[i]):
+        while i < len(args) and args[i] != "--" and is_value(args[i]):
             out += [name, args[i]]
             i += 1
     return out
@@ -226,13 +228,15 @@ class Command(click.Command):
     """A valrod command: the options named in ``many`` take one or more values, every
     other option exactly one; a stray value is an error that says so, never an st."""
 
-    def __init__(self, *args: Any, many: tuple[str, ...] = (), **kwargs: Any) -> None:
+    def __init__(self, *args: Any, many: tuple[str, ...] = (),
+                 is_value: Callable[[str], bool] | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.many = many
+        self.is_value = is_value
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         try:
-            return super().parse_args(ctx, spread_values(list(args), self.many))
+            return super().parse_args(ctx, spread_values(list(args), self.many, self.is_value))
         except click.UsageError as exc:
             if exc.ctx is None:  # click's parser leaves some errors without their command
                 exc.ctx = ctx
@@ -832,6 +836,74 @@ def _switch_summary(new: Any, old: Any, name: str, bp: Any, direction: int) -> s
     return "\n".join(lines + [_branch_summary(new, title=title)])
 
 
+CONNECT_TIMEOUT = 5.0  # seconds to reach a Dask scheduler before --scheduler is bad input
+
+
+def _where_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """--workers N | --scheduler ADDRESS | --dask-local N (and the older --jobs N, hidden):
+    where the command's tasks run (valrod.runner)."""
+    options = [
+        click.option("--workers", type=Count(1, 1024), default=None,
+                     help="Local worker processes (a count) [default: the number of cores]."),
+        click.option("--jobs", type=Count(1, 1024), default=None,
+                     help="The older name of --workers: local worker processes (a count) [default: the "
+                          "number of cores]."),
+        click.option("--scheduler", type=str, default=None, metavar="ADDRESS",
+                     help="Run on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT); "
+                          "needs valrod[dask] here and on the workers [default: none, local workers]."),
+        click.option("--dask-local", type=Count(1, 1024), default=None, metavar="N",
+                     help="Run on a Dask LocalCluster of N worker processes (a count) started for this "
+                          "command [default: none, local workers]."),
+        click.option("--connect-timeout", type=REAL, default=CONNECT_TIMEOUT,
+                     help="Seconds to wait for the --scheduler before giving up (exit 2)."),
+    ]
+    # a function's decorators apply bottom-up; a Command takes its parameters in order
+    for opt in options if isinstance(f, click.Command) else reversed(options):
+        f = opt(f)
+    return f
+
+
+@contextlib.contextmanager
+def _where(command: str, workers: int | None, jobs: int | None, scheduler: str | None,
+           dask_local: int | None, timeout: float) -> Any:
+    """(executor or None, workers) for valrod.runner.run; bad or exclusive choices and an
+    unreachable scheduler are one error line and exit 2. Closes what it started."""
+    given = [name for name, v in (("--workers", workers), ("--jobs", jobs), ("--scheduler", scheduler),
+                                  ("--dask-local", dask_local)) if v is not None]
+    if len(given) > 1:
+        _fail_usage(command, f"{given[0]} and {given[1]} exclude each other: choose local workers, "
+                             "a Dask scheduler or a local Dask cluster")
+    if not (math.isfinite(timeout) and timeout > 0):
+        _fail_usage(command, f"--connect-timeout must be a positive number of seconds, got {timeout:g}")
+    from . import runner
+
+    if scheduler is not None:
+        if not scheduler.strip():
+            _fail_usage(command, "--scheduler: the address is empty (write tcp://HOST:PORT)")
+        try:
+            client = runner.connect(scheduler, timeout)
+        except ValueError as exc:
+            _fail_usage(command, f"--scheduler: {exc}")
+        try:
+            yield client, None
+        finally:
+            with contextlib.suppress(Exception):
+                client.close()
+    elif dask_local is not None:
+        try:
+            client, cluster = runner.local_cluster(dask_local)
+        except ValueError as exc:
+            _fail_usage(command, f"--dask-local: {exc}")
+        try:
+            yield client, None
+        finally:
+            with contextlib.suppress(Exception):
+                client.close()
+                cluster.close()
+    else:
+        yield None, workers if workers is not None else jobs
+
+
 TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 
 
@@ -841,12 +913,12 @@ TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
                    "[default: the st of the paper's Table 2, 1.2 2 3 ... 10].")
 @click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP + " One value for every st.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects, one per st.")
-@click.option("--jobs", type=Count(1, 64), default=None,
-              help="Worker processes (a count) [default: the number of cores].")
+@_where_options
 @click.option("--max-points", type=Count(1, 10_000_000), default=20_000,
               help="Point budget of each twist path (a count); a path cut short has no critical "
                    "values (exit code 1).")
-def critical(sts: tuple[float, ...], alpha: float, as_json: bool, jobs: int | None,
+def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int | None, jobs: int | None,
+             scheduler: str | None, dask_local: int | None, connect_timeout: float,
              max_points: int) -> int:
     """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2).
 
@@ -871,7 +943,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, jobs: int | No
     def compute() -> Any:
         nonlocal stopped
         try:
-            return critical_study(st_list, alpha, jobs=jobs,
+            return critical_study(st_list, alpha, jobs=n_workers, executor=executor,
                                   options=_continuation_options(max_points, 0.05),
                                   done=lambda r: bar.update(1))
         except Interrupted as exc:  # keep the rows that finished
@@ -880,7 +952,18 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, jobs: int | No
             stopped = exc
             return exc.partial
 
-    rows, code = _guarded("critical", bar, compute)
+    from .solver import validate_inputs
+
+    try:  # bad input before a cluster is reached or started
+        for st in st_list:
+            validate_inputs(st, 0.0, alpha)
+            if st == 1.0:
+                raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
+    except ValueError as exc:
+        bar.close()
+        _fail_usage("critical", str(exc))
+    with _where("critical", workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n_workers):
+        rows, code = _guarded("critical", bar, compute)
     if rows is None:
         return code
     failed = [r for r in rows if "error" in r]
@@ -1010,9 +1093,9 @@ FIGURES = ("fig1", "fig4a", "fig4b", "fig5", "fig6a", "fig6b", "fig7", "fig8", "
                    f"from {', '.join(FIGURES)} [default: all].")
 @click.option("--force", is_flag=True,
               help="Write into a directory that holds files valrod reproduce did not write.")
-@click.option("--jobs", type=Count(1, 64), default=None,
-              help="Worker processes (a count) [default: the number of cores].")
-def reproduce(out: str, only: tuple[str, ...], jobs: int | None, force: bool) -> int:
+@_where_options
+def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | None, scheduler: str | None,
+              dask_local: int | None, connect_timeout: float, force: bool) -> int:
     """Recompute the paper's table and figures (PNG, SVG, CSV data, report.md/html)."""
     import time
 
@@ -1042,7 +1125,9 @@ def reproduce(out: str, only: tuple[str, ...], jobs: int | None, force: bool) ->
         bar.close()
         _fail_usage("reproduce", str(exc))
     try:
-        res = rep.run(out, only=list(only) or None, jobs=jobs, progress=advance, force=force)
+        with _where("reproduce", workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
+            res = rep.run(out, only=list(only) or None, jobs=n, progress=advance, force=force,
+                          executor=executor)
     except ValueError as exc:
         bar.close()
         _fail_usage("reproduce", str(exc))

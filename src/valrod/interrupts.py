@@ -9,9 +9,9 @@ with 128 + the signal number (130, 143, 129).
 ``Interrupted`` is a BaseException (like KeyboardInterrupt), so the ``except Exception``
 of a solver fallback never swallows it.
 
-Worker processes (``parallel_map``) ignore SIGINT themselves, die with their parent
-(PR_SET_PDEATHSIG where available, and a watcher thread on the parent pid), and are
-terminated when the parent stops for any reason.
+Worker processes (the local pool of ``valrod.runner``) ignore SIGINT themselves, die
+with their parent (PR_SET_PDEATHSIG where available, and a watcher thread on the parent
+pid), and are terminated when the parent stops for any reason.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 SIGNALS: tuple[str, ...] = ("SIGINT", "SIGTERM", "SIGHUP")
@@ -167,49 +167,6 @@ def stop_pool(pool: Any, futures: Sequence[Any] = ()) -> None:
             p.join(max(0.0, deadline - time.monotonic()))
             if p.is_alive():
                 p.kill()
-
-
-def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int,
-                 done: Callable[[int, Any], None] | None = None, poll: float = 0.1) -> list[Any]:
-    """[fn(x) for x in items] in ``workers`` processes (in order), interruptible.
-
-    An exception raised by fn for one item is returned in its place (the other results
-    are kept). ``done(i, result)`` is called as each finishes. On a stop signal (see
-    ``check``) the pool is stopped at once and ``Interrupted`` is raised with
-    ``partial`` = {index: result} of what finished.
-    """
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    results: dict[int, Any] = {}
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_init, initargs=(os.getpid(),))
-    futs: dict[Any, int] = {}
-    clean = False
-    try:
-        futs = {pool.submit(fn, x): i for i, x in enumerate(items)}
-        todo = set(futs)
-        while todo:
-            if _pending is not None:
-                raise Interrupted(_pending, partial=dict(results))
-            finished, todo = wait(todo, timeout=poll, return_when=FIRST_COMPLETED)
-            for f in finished:
-                i = futs[f]
-                try:
-                    results[i] = f.result()
-                except Exception as exc:  # one item's failure is that item's result
-                    if _pending is not None:
-                        continue  # a worker killed by the same signal (its process group)
-                    results[i] = exc
-                if done is not None:
-                    done(i, results[i])
-            if _pending is not None:
-                raise Interrupted(_pending, partial=dict(results))
-        clean = True
-    finally:
-        if clean:
-            pool.shutdown(wait=True)
-        else:
-            stop_pool(pool, list(futs))
-    return [results[i] for i in range(len(items))]
 
 
 def note(message: str) -> None:

@@ -21,7 +21,6 @@ import numpy as np
 
 from . import __version__, interrupts
 from .branch import Branch, cell
-from .continuation import ContinuationOptions
 from .files import write_files, write_text
 from .report import write_report
 
@@ -35,35 +34,19 @@ FIG8_PHI_NAMES = ("0", "pi", "2pi", "3pi", "4pi")
 
 
 # ------------------------------------------------------------------ dataset recipes
-def _twist(st: float) -> Branch:
-    # one direction: the path O-A-B-C-D of the paper (the other is its mirror image);
-    # for st > 3 the paper's A is a minimum of phi, so that path starts towards phi < 0
-    from .studies import paper_direction, twist_path
-
-    opts = ContinuationOptions(milestones=(12.0,) if st == 1.25 else ())
-    return twist_path(st, both=False, direction=paper_direction(st), options=opts)
-
-
-def _slacken(phi: float) -> Branch:
-    from .studies import slacken_path
-
-    marks = {PI: (1.5, 4.05, 10.0), 3 * PI: (1.5, 1.275)}.get(phi, ())
-    # the upper branches only as far as the figures need: Fig. 8 shows T < 60, Fig. 10 the
-    # tight loop at st = 1.275 (T ~ 200)
-    force = {3 * PI: 300.0, 4 * PI: 100.0}.get(phi, 600.0)
-    return slacken_path(phi, max_force=force, options=ContinuationOptions(milestones=marks))
-
-
-def _b1_branch() -> Branch:
+# Each dataset is one call (task, inputs) for valrod.runner: the twist paths, the slackening
+# paths and the critical rows are the public tasks of valrod.tasks (the ones valrod critical
+# and valrod sweep run); the two branches that start from another one are recipes of their own.
+def _b1_branch() -> dict[str, Any]:
     """The spatial branch leaving the planar branch phi = 0 at B1 (st = 3)."""
     from .studies import branch_from_point, slacken_path
 
     planar = slacken_path(0.0, st_max=3.5, classify=False)
     row = planar.specials("branch_point")[0].index
-    return branch_from_point(planar, row, 1, bounds=(1.001, 10.0))
+    return {"branch": branch_from_point(planar, row, 1, bounds=(1.001, 10.0))}
 
 
-def _loop_branch() -> Branch:
+def _loop_branch() -> dict[str, Any]:
     """The planar loop branch at phi = 2 pi (no inflection point), through B2 at st = 3."""
     from .continuation import ContinuationOptions as CO
     from .studies import _follow, assemble, twist_path
@@ -73,48 +56,40 @@ def _loop_branch() -> Branch:
     eq = br.equilibrium(loop.index)
     opts = CO(bounds=(2.0, 10.0), max_force=600.0)
     halves = [_follow(eq, "st", d, opts, None)[0] for d in (1, -1)]
-    return assemble("st", 1.0, halves, {"study": "planar loop", "inputs": {"phi": 2 * PI},
-                                        "stop": [], "complete": True})
+    return {"branch": assemble("st", 1.0, halves, {"study": "planar loop", "inputs": {"phi": 2 * PI},
+                                                   "stop": [], "complete": True})}
 
 
-def _clamped() -> Branch:
-    from .studies import clamped_rod_path
-
-    return clamped_rod_path(10.0)
-
-
-def _critical_row(st: float) -> dict[str, Any]:
-    from .studies import critical_values, paper_direction, twist_path
-
-    return critical_values(twist_path(st, both=False, direction=paper_direction(st), classify=False))
+def _slacken_inputs(phi: float) -> dict[str, Any]:
+    marks = {PI: (1.5, 4.05, 10.0), 3 * PI: (1.5, 1.275)}.get(phi, ())
+    # the upper branches only as far as the figures need: Fig. 8 shows T < 60, Fig. 10 the
+    # tight loop at st = 1.275 (T ~ 200)
+    force = {3 * PI: 300.0, 4 * PI: 100.0}.get(phi, 600.0)
+    return {"phi": phi, "max_force": force, "milestones": marks}
 
 
-def dataset_recipes() -> dict[str, Callable[[], Any]]:
-    """Name -> function computing it (top-level callables, so they run in workers)."""
-    r: dict[str, Callable[[], Any]] = {}
+def dataset_recipes() -> dict[str, tuple[Any, dict[str, Any]]]:
+    """Name -> (task, inputs) computing it: a task of valrod.tasks or a top-level function
+    (so that it runs in workers); a branch dataset's value is its outputs' "branch"."""
+    r: dict[str, tuple[Any, dict[str, Any]]] = {}
     for st in sorted(set(FIG4A_ST + FIG4B_ST)):
-        r[f"twist_st{st:g}"] = _Call(_twist, st)
+        # one direction: the path O-A-B-C-D of the paper (the other is its mirror image);
+        # for st > 3 the paper's A is a minimum of phi, so that path starts towards phi < 0
+        r[f"twist_st{st:g}"] = ("twist", {"st": st, "direction": "paper",
+                                          "milestones": (12.0,) if st == 1.25 else ()})
     for phi, name in zip(FIG8_PHI, FIG8_PHI_NAMES):
-        r[f"slacken_phi{name}"] = _Call(_slacken, phi)
-    r["spatial_b1"] = _Call(_b1_branch)
-    r["loop_2pi"] = _Call(_loop_branch)
-    r["clamped"] = _Call(_clamped)
+        r[f"slacken_phi{name}"] = ("slacken", _slacken_inputs(phi))
+    r["spatial_b1"] = (_b1_branch, {})
+    r["loop_2pi"] = (_loop_branch, {})
+    r["clamped"] = ("clamped", {"st_max": 10.0})
     for st in sorted(set(TABLE2_ST + FIG7_EXTRA_ST)):
-        r[f"critical_st{st:g}"] = _Call(_critical_row, st)
+        r[f"critical_st{st:g}"] = ("critical", {"st": st})
     return r
 
 
-@dataclass(frozen=True)
-class _Call:
-    fn: Callable[..., Any]
-    args: tuple[Any, ...] = ()
-
-    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
-        object.__setattr__(self, "fn", fn)
-        object.__setattr__(self, "args", args)
-
-    def __call__(self) -> Any:
-        return self.fn(*self.args)
+def dataset_value(outputs: dict[str, Any]) -> Any:
+    """The dataset a task's outputs give: the branch of a path task, else the outputs (a row)."""
+    return outputs["branch"] if "branch" in outputs else outputs
 
 
 # ------------------------------------------------------------------ figures
@@ -500,12 +475,6 @@ class Result:
     numbers: dict[str, Any] = field(default_factory=dict)
 
 
-def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    v = fn()
-    return v, time.perf_counter() - t0
-
-
 MANIFEST = "valrod-reproduce.json"
 
 
@@ -537,13 +506,14 @@ def check_output_dir(out: Path, force: bool = False) -> dict[str, Any]:
 
 
 def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: int | None = None,
-        progress: Callable[[str], None] | None = None, force: bool = False) -> Result:
+        progress: Callable[[str], None] | None = None, force: bool = False, executor: Any = None) -> Result:
     """Compute the datasets the chosen figures need and write figures, data and report.
 
     ``out`` is a new directory, or one an earlier run wrote (its manifest lists which run
     made each figure; ``only`` replaces the chosen figures and keeps the others, and the
     report says which run each comes from). Any other non-empty directory is refused
-    unless ``force``.
+    unless ``force``. The datasets run in ``jobs`` local processes (default: the number
+    of cores) or on ``executor`` (a concurrent.futures executor or a Dask client).
     """
     import matplotlib
 
@@ -571,7 +541,7 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
     seconds: dict[str, float] = {}
     workers = max(1, jobs if jobs is not None else (os.cpu_count() or 1))
     try:
-        _compute(recipes, needed, workers, data, seconds, progress)
+        _compute(recipes, needed, workers, data, seconds, progress, executor)
     except interrupts.Interrupted as exc:
         # keep the datasets that finished; the rest is not computed
         for n in needed:
@@ -597,29 +567,24 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
     return result
 
 
-def _compute(recipes: dict[str, Callable[[], Any]], needed: list[str], workers: int, data: dict[str, Any],
-             seconds: dict[str, float], progress: Callable[[str], None] | None) -> None:
-    """Fill data/seconds with the needed datasets; Interrupted on a stop signal (what
-    finished stays in data)."""
-    if workers > 1 and len(needed) > 1:
-        order = _heaviest_first(needed)
+def _compute(recipes: dict[str, tuple[Any, dict[str, Any]]], needed: list[str], workers: int,
+             data: dict[str, Any], seconds: dict[str, float], progress: Callable[[str], None] | None,
+             executor: Any = None) -> None:
+    """Fill data/seconds with the needed datasets (valrod.runner.run); Interrupted on a
+    stop signal (what finished stays in data); a dataset whose task raised raises its
+    error here (RuntimeError, with the task's message)."""
+    from . import runner
 
-        def done(i: int, r: Any) -> None:
-            if isinstance(r, BaseException):
-                raise r
-            data[order[i]], seconds[order[i]] = r
-            if progress:
-                progress(order[i])
+    order = _heaviest_first(needed) if workers > 1 or executor is not None else list(needed)
 
-        interrupts.parallel_map(_timed, [recipes[n] for n in order], workers, done=done)
-    else:
-        for n in needed:
-            interrupts.check()
-            value, t = _timed(recipes[n])
-            interrupts.check()  # a dataset cut short by a signal is not a finished one
-            data[n], seconds[n] = value, t
-            if progress:
-                progress(n)
+    def done(i: int, oc: runner.Outcome) -> None:
+        if not oc.ok:
+            raise RuntimeError(f"dataset {order[i]}: {oc.error}")
+        data[order[i]], seconds[order[i]] = dataset_value(oc.outputs), oc.stats["seconds"]
+        if progress:
+            progress(order[i])
+
+    runner.run([recipes[n] for n in order], executor=executor, workers=workers, done=done)
 
 
 def _files_of(out: Path, name: str) -> list[Path]:

@@ -462,58 +462,45 @@ def _near(p: PathPoint, q: PathPoint, tol: float = 1e-4) -> bool:
 
 
 def critical(st_values: list[float], alpha: float = 1.0, *, options: ContinuationOptions | None = None,
-             jobs: int | None = None, done: Callable[[dict[str, Any]], None] | None = None
-             ) -> list[dict[str, Any]]:
+             jobs: int | None = None, done: Callable[[dict[str, Any]], None] | None = None,
+             executor: Any = None) -> list[dict[str, Any]]:
     """Q_cr, T_max and the phi-folds of the twist path at each st (paper Table 2).
 
     The twist path is odd in phi (Q(-phi) = -Q(phi)), so one direction, which runs
     through the whole period O-A-B-C-D, carries every value; the paper's direction is
     taken (``paper_direction``). phi is not reduced, but equilibria at phi and phi + 4 pi
-    are the same configurations, so each fold also carries phi mod 4 pi. Paths run in ``jobs``
-    worker processes (default: the number of cores); ``done`` is called per path.
+    are the same configurations, so each fold also carries phi mod 4 pi. Each st is one
+    ``valrod.tasks.critical_task``, run by ``valrod.runner.run``: in ``jobs`` worker
+    processes (default: the number of cores), or on ``executor`` (a concurrent.futures
+    executor or a Dask client); ``done`` is called per path. A path that raised is a row
+    with its ``error``; on a stop signal ``Interrupted.partial`` holds the finished rows
+    in st order.
     """
     import os
+
+    from . import runner
 
     for st in st_values:
         validate_inputs(st, 0.0, alpha)
         if st == 1.0:
             raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     workers = max(1, min(jobs or os.cpu_count() or 1, len(st_values)))
-    args = [(st, alpha, options) for st in st_values]
-    if workers == 1:
-        rows: list[dict[str, Any]] = []
-        for a in args:
-            sig = interrupts.pending()
-            if sig is not None:
-                raise interrupts.Interrupted(sig, partial=rows)
-            rows.append(_critical_row(a))
-            if done:
-                done(rows[-1])
-        return rows
-    # a row that failed is reported as failed; the rows that finished are kept, also when
-    # the study is interrupted (Interrupted.partial: the finished rows in st order)
+    calls = [("critical", {"st": float(st), "alpha": float(alpha), "options": options}) for st in st_values]
     try:
-        out = interrupts.parallel_map(_critical_one, args, workers,
-                                      done=lambda i, r: done(_failed_row(args[i], r)) if done else None)
+        out = runner.run(calls, executor=executor, workers=workers,
+                         done=lambda i, oc: done(_critical_row(st_values[i], alpha, oc)) if done else None)
     except interrupts.Interrupted as exc:
-        exc.partial = [_failed_row(args[i], r) for i, r in sorted(exc.partial.items())]
+        exc.partial = [_critical_row(st_values[i], alpha, oc) for i, oc in sorted(exc.partial.items())]
         raise
-    return [_failed_row(a, r) for a, r in zip(args, out)]
+    return [_critical_row(st, alpha, oc) for st, oc in zip(st_values, out)]
 
 
-def _critical_row(args: tuple[float, float, ContinuationOptions | None]) -> dict[str, Any]:
-    try:
-        return _critical_one(args)
-    except (RuntimeError, ValueError, ArithmeticError) as exc:
-        return _failed_row(args, exc)
-
-
-def _failed_row(args: tuple[float, float, ContinuationOptions | None], r: Any) -> dict[str, Any]:
-    """The row itself, or for an exception a row that says the path failed and why."""
-    if not isinstance(r, BaseException):
-        return r
-    return {"st": float(args[0]), "alpha": float(args[1]), "complete": False,
-            "error": f"{type(r).__name__}: {r}" if not isinstance(r, RuntimeError) else str(r)}
+def _critical_row(st: float, alpha: float, oc: Any) -> dict[str, Any]:
+    """The row of a finished critical task, or a row that says the path failed and why."""
+    if oc.ok:
+        return dict(oc.outputs)
+    return {"st": float(st), "alpha": float(alpha), "complete": False,
+            "error": oc.message if oc.error_type == "RuntimeError" else oc.error}
 
 
 def paper_direction(st: float) -> int:
@@ -523,16 +510,6 @@ def paper_direction(st: float) -> int:
     st > 3 it is a minimum (paper section 6.1), so the path starts towards phi < 0.
     """
     return 1 if st <= 3.0 else -1
-
-
-def _critical_one(args: tuple[float, float, ContinuationOptions | None]) -> dict[str, Any]:
-    st, alpha, options = args
-    try:
-        br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=options,
-                        classify=False)
-    except RuntimeError as exc:
-        return _not_reached(st, alpha, str(exc), points=0, seconds=None)
-    return critical_values(br)
 
 
 _CRITICAL_KEYS = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "Q_cr_status", "T_max", "phi_at_T_max")
