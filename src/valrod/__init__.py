@@ -2,8 +2,9 @@
 at one end and sliding through a twisting sleeve at the other.
 
 Heavy modules (numba kernels, scipy) load on first use, so ``import valrod`` is fast:
-``valrod.solve`` and the public submodules (``valrod.studies``, ``valrod.continuation``,
-``valrod.plots``, ...) are imported when first named, after a plain ``import valrod``.
+``valrod.solve``, ``valrod.sweep`` and the public submodules (``valrod.studies``,
+``valrod.continuation``, ``valrod.plots``, ...) are imported when first named, after a plain
+``import valrod``.
 """
 
 from __future__ import annotations
@@ -24,11 +25,14 @@ _LAZY = {
     "SolverOptions": "valrod.solver",
     "Status": "valrod.solver",
     "Shape": "valrod.solver",
+    "sweep": "valrod.sweeps",  # the callable valrod.sweeps.sweep_entry: valrod.sweep(...), .load(DIR)
 }
+_ATTRIBUTE = {"sweep": "sweep_entry"}  # a lazy name bound to another attribute of its module
 
 # the public submodules, imported on first attribute access (valrod.studies.twist_path(...))
 _SUBMODULES = ("branch", "cli", "closed_form", "continuation", "equilibria", "files", "interrupts",
-              "model", "output", "plots", "reproduce", "shooting", "solver", "stability", "studies")
+              "model", "output", "plots", "reproduce", "runner", "shooting", "solver", "stability", "studies",
+              "sweeps", "tasks")
 
 __all__ = ["__version__", *_LAZY]  # the submodules stay out: ``import *`` loads nothing heavy
 
@@ -36,7 +40,7 @@ __all__ = ["__version__", *_LAZY]  # the submodules stay out: ``import *`` loads
 def __getattr__(name: str) -> Any:
     """``valrod.solve`` etc. and ``valrod.<submodule>``, imported on first use."""
     if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
+        return getattr(importlib.import_module(_LAZY[name]), _ATTRIBUTE.get(name, name))
     if name in _SUBMODULES:
         return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'valrod' has no attribute {name!r}")

@@ -199,6 +199,11 @@ def _is_value(token: str) -> bool:
     return True
 
 
+def _is_sweep_value(token: str) -> bool:
+    """A value of a sweep axis: also a negative angle (-2pi) or range (-1:1:0.5)."""
+    return _is_value(token) or bool(re.match(r"-(\.?[0-9]|pi)", token))
+
+
 def spread_values(args: list[str], many: tuple[str, ...],
                   is_value: Callable[[str], bool] | None = None) -> list[str]:
     """Rewrite ``--st 1.2 2 3`` as ``--st 1.2 --st 2 --st 3`` for the options in ``many``
@@ -1153,6 +1158,123 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
                f"(data in {res.out / 'data'}, report {res.out / 'report.html'}) "
                f"in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
+
+
+# ---------------------------------------------------------------------------- sweep
+class _SweepGroup(click.Group):
+    command_class = Command
+
+
+@main.group(cls=_SweepGroup)
+def sweep() -> None:
+    """Run a study for every point of a grid of inputs, one result file per case, resumable.
+
+    'valrod sweep critical --st 1.2:3:0.2 --alpha 0.5 1 2 --out DIR': every option takes one
+    or more values, and ranges START:STOP:STEP (STOP included); the cases are the product of
+    the values. Each case's result is written to DIR/cases as soon as it finishes, and
+    DIR/results.csv at the end; running the same command again runs only the cases without
+    a result (--retry-failed also those that failed). Read the results in Python with
+    valrod.sweep.load(DIR) (a pandas DataFrame).
+    """
+
+
+def _sweep_command(name: str) -> click.Command:
+    from .tasks import TASKS
+
+    task = TASKS[name]
+    opts = {inp.name: "--" + inp.name.replace("_", "-") for inp in task.inputs}
+    params: list[click.Parameter] = []
+    for inp in task.inputs:
+        kind = {"real": "numbers", "angle": "angles in rad (4pi, pi/2 allowed)", "count": "whole numbers"}
+        default = "required" if inp.required else f"default: {inp.default:g}"
+        params.append(click.Option([opts[inp.name]], multiple=True, type=str, metavar="VALUE...",
+                                   help=f"{inp.help} One or more {kind[inp.kind]} or ranges "
+                                        f"START:STOP:STEP [{default}]."))
+    params += [
+        click.Option(["--out"], type=str, required=True, metavar="DIR",
+                     help="Directory of the sweep: DIR/cases (one file per case), DIR/results.csv; "
+                          "created if missing; a directory of an earlier run of this task resumes it."),
+        click.Option(["--json", "as_json"], is_flag=True,
+                     help="Print one JSON object (cases, done_before, ran, failed, out, ...) and no "
+                          "progress bar."),
+        click.Option(["--retry-failed"], is_flag=True,
+                     help="Run again the cases whose earlier run failed (they are kept otherwise)."),
+    ]
+
+    def run(out: str, as_json: bool, retry_failed: bool, workers: int | None, jobs: int | None,
+            scheduler: str | None, dask_local: int | None, connect_timeout: float, **axes: Any) -> int:
+        return _run_sweep(name, opts, out, as_json, retry_failed, workers, jobs, scheduler, dask_local,
+                          connect_timeout, axes)
+
+    cmd = Command(name, params=params, callback=run, help=f"Sweep {task.summary}.",
+                  short_help=task.summary, many=tuple(opts.values()), is_value=_is_sweep_value)
+    _where_options(cmd)
+    return cmd
+
+
+def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_failed: bool,
+               workers: int | None, jobs: int | None, scheduler: str | None, dask_local: int | None,
+               connect_timeout: float, axes: dict[str, tuple[str, ...]]) -> int:
+    from . import output, sweeps
+    from .tasks import TASKS
+
+    command = f"sweep {name}"
+    task = TASKS[name]
+    grid: dict[str, list[Any]] = {}
+    for inp in task.inputs:
+        texts = axes.get(inp.name) or ()
+        if not texts:
+            if inp.required:
+                _fail_usage(command, f"{opts[inp.name]} is required: give one or more values or a range "
+                                     "START:STOP:STEP")
+            continue
+        values: list[Any] = []
+        for text in texts:
+            try:
+                values += sweeps.parse_values(text, inp.kind)
+            except ValueError as exc:
+                _fail_usage(command, f"{opts[inp.name]}: {exc}")
+        grid[inp.name] = values
+    try:
+        plan = sweeps.plan(task, grid, out, retry_failed)
+    except ValueError as exc:
+        _fail_usage(command, str(exc))
+        return EXIT_USAGE
+    with _where(command, workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
+        if executor is None and n is None:
+            n = os.cpu_count() or 1
+        click.echo(f"{command}: {plan.message}", err=True)
+        try:
+            res = sweeps.run(plan, executor=executor, workers=n, progress=not as_json)
+        except (OSError, ValueError) as exc:  # a result file could not be written or read back
+            click.echo(f"valrod {command}: error: {exc}", err=True)
+            return EXIT_FAILED
+    if as_json:
+        click.echo(output.to_json(res.to_dict()))
+    else:
+        click.echo(f"{command}: {plural(res.cases, 'case')} in {res.out}: {res.done_before} done before, "
+                   f"{res.ran} run now, {res.failed} failed, in {res.seconds:.1f} s")
+        click.echo(f"  results: {res.out / sweeps.RESULTS_CSV} "
+                   f"(valrod.sweep.load({str(res.out)!r}) in Python)")
+    if res.interrupted is not None:
+        import signal
+
+        kept = res.done_before + res.ran
+        click.echo(f"valrod {command}: interrupted by {res.interrupted}; the {kept} of "
+                   f"{plural(res.cases, 'case')} that finished are kept in {res.out} (run the same command "
+                   "again to finish)", err=True)
+        return 128 + int(getattr(signal, res.interrupted, signal.SIGINT))
+    if res.failed:
+        shown = "; ".join(_inputs_text(c) + f": {e}" for c, e in res.errors[:3])
+        more = f"; {shown}" if shown else ""
+        click.echo(f"valrod {command}: {res.failed} of {plural(res.cases, 'case')} failed{more} (errors and "
+                   f"tracebacks in {res.out / sweeps.CASES}; --retry-failed runs them again)", err=True)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+for _name in ("critical", "twist", "slacken", "solve"):  # valrod.tasks.CLI_TASKS (not imported here)
+    sweep.add_command(_sweep_command(_name))
 
 
 if __name__ == "__main__":  # pragma: no cover
