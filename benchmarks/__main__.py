@@ -7,7 +7,9 @@ Cases: (a) one solve at st = 2 and st = 1.2 (phi = 1 from the planar guess, and 
 (b) the twist path at st = 2, phi 0 -> 4 pi, with Q_cr and the phi-folds located;
 (c) ``critical`` for the ten st of Table 2; (d) ``valrod reproduce`` (wall time, peak memory);
 plus the import time of ``import valrod`` and ``valrod --help``, and (solve-cmd) the whole-process
-wall time of ``valrod solve --st 2 --phi 1`` against its 0.4 s target.
+wall time of ``valrod solve --st 2 --phi 1`` against its 0.4 s target; (sweep, issue 13) a sweep of 20
+critical cases on 1 and 2 local workers and on a 2-worker Dask LocalCluster, with the per-task
+overhead of each measured on 200 trivial cases.
 
 Baselines measured in the same run: the plain scipy shooting code
 (benchmarks/baseline_shooting.py) and AUTO-07p (benchmarks/auto/, skipped with one line when
@@ -335,6 +337,73 @@ def case_d(args) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------
+# case (sweep): issue 13, 20 critical cases on 1 and 2 local workers and a 2-worker LocalCluster
+# ---------------------------------------------------------------------------
+SWEEP_ST = [round(2.05 + 0.1 * k, 2) for k in range(20)]  # 2.05 ... 3.95, about 2-8 s each
+OVERHEAD_CASES = 200  # trivial cases (the straight rod at st = 1: a solve of ~0.2 ms)
+
+
+def _sweep_wall(grid: dict, task: str, **where: Any) -> tuple[float, Any]:
+    import valrod
+    out = tempfile.mkdtemp(prefix="valrod-bench-sweep-")
+    try:
+        t0 = time.perf_counter()
+        res = valrod.sweep(task, grid, out=out, progress=False, **where)
+        wall = time.perf_counter() - t0
+        df = valrod.sweep.load(out)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    if res.failed:
+        raise RuntimeError("%d cases of the benchmark sweep failed" % res.failed)
+    return wall, df
+
+
+def _overhead(**where: Any) -> tuple[float, float]:
+    """Per-task overhead (s) of the sweep machinery on trivial tasks: the wall time per case
+    beyond a sweep of 2 cases (pool or cluster set-up) less the task's own time per worker;
+    and the tasks' own mean time."""
+    n_workers = where.get("workers") or 2
+    small, _ = _sweep_wall({"st": 1.0, "phi": [1e-3, 2e-3]}, "solve", **where)
+    wall, df = _sweep_wall({"st": 1.0, "phi": [1e-3 * k for k in range(OVERHEAD_CASES)]}, "solve", **where)
+    own = float(df["work_seconds"].mean())
+    return ((wall - small) / (OVERHEAD_CASES - 2) - own / n_workers), own
+
+
+def case_sweep(args) -> list[dict]:
+    from valrod import runner
+    grid = {"st": SWEEP_ST}
+    rows = []
+    res = {}
+    for n in (1, 2):
+        wall, df = _sweep_wall(grid, "critical", workers=n)
+        res[n] = df
+        ov, own = _overhead(workers=n)
+        rows.append(row("sweep", "sweep", "valrod sweep %d worker%s" % (n, "s" if n > 1 else ""), wall,
+                        float(df["points"].sum()), rhs=float(df["work_rhs"].sum()),
+                        note="%d critical cases, st = %g ... %g; sum of task times %.1f s; per-task "
+                             "overhead %.1f ms (trivial task of %.2f ms)"
+                             % (len(df), SWEEP_ST[0], SWEEP_ST[-1], df["work_seconds"].sum(),
+                                1e3 * ov, 1e3 * own),
+                        overhead_ms=1e3 * ov, workers=n))
+    t0 = time.perf_counter()
+    client, cluster = runner.local_cluster(2)
+    start = time.perf_counter() - t0
+    try:
+        wall, df = _sweep_wall(grid, "critical", executor=client)
+        ov, own = _overhead(executor=client)
+    finally:
+        client.close()
+        cluster.close()
+    same = all((df[c].tolist() == res[1][c].tolist()) for c in ("st", "Q_cr", "T_max", "phi_at_Q_cr"))
+    rows.append(row("sweep", "sweep", "valrod sweep dask LocalCluster(2)", wall, float(df["points"].sum()),
+                    rhs=float(df["work_rhs"].sum()),
+                    note="cluster start %.1f s not included (%.1f s with it); per-task overhead %.1f ms; "
+                         "results identical to 1 worker: %s" % (start, wall + start, 1e3 * ov, same),
+                    overhead_ms=1e3 * ov, cluster_start=start, identical=same))
+    return rows
+
+
+# ---------------------------------------------------------------------------
 # import time
 # ---------------------------------------------------------------------------
 def valrod_script() -> list[str]:
@@ -476,6 +545,21 @@ def targets(rows: list[dict]) -> list[tuple[str, str, str]]:
         out.append(("valrod solve --st 2 --phi 1 (whole process) < %.1f s" % SOLVE_CMD_TARGET,
                     "PASS" if r["wall"] < SOLVE_CMD_TARGET else "FAIL",
                     "%.3f s median wall (min %.3f s, CPU %.3f s)" % (r["wall"], r["min_wall"], r["cpu"])))
+    s1, s2, sd = find("sweep", "valrod sweep 1 worker"), find("sweep", "valrod sweep 2 workers"), \
+        find("sweep", "valrod sweep dask")
+    if s1 and s2:
+        out.append(("(sweep) 20 critical cases: 2 workers >= 1.8x faster than 1",
+                    "PASS" if s1["wall"] / s2["wall"] >= 1.8 else "FAIL",
+                    "speed-up %.2fx (%.1f s vs %.1f s)" % (s1["wall"] / s2["wall"], s1["wall"], s2["wall"])))
+    if s2 and sd:
+        out.append(("(sweep) Dask LocalCluster(2) within 10% of the 2-worker pool",
+                    "PASS" if sd["wall"] <= 1.1 * s2["wall"] else "FAIL",
+                    "%.1f s vs %.1f s (%+.0f%%; cluster start %.1f s not included)"
+                    % (sd["wall"], s2["wall"], 100 * (sd["wall"] / s2["wall"] - 1), sd["cluster_start"])))
+    for r in (s1, s2, sd):
+        if r:
+            out.append(("(sweep) per-task overhead < 50 ms, %s" % r["tool"].replace("valrod sweep ", ""),
+                        "PASS" if r["overhead_ms"] < 50 else "FAIL", "%.1f ms" % r["overhead_ms"]))
     for name in ("import valrod", "valrod --help"):
         r = find("import", name)  # "python -c pass" is shown for scale only
         if r:
@@ -542,8 +626,8 @@ def clean(o: Any) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="a,b,c,d,import,solve-cmd",
-                    help="comma-separated subset of a,b,c,d,import,solve-cmd (default: all)")
+    ap.add_argument("--cases", default="a,b,c,d,import,solve-cmd,sweep",
+                    help="comma-separated subset of a,b,c,d,import,solve-cmd,sweep (default: all)")
     ap.add_argument("--no-auto", dest="auto", action="store_false", help="skip AUTO-07p")
     ap.add_argument("--no-baseline", dest="baseline", action="store_false",
                     help="skip the scipy shooting baseline")
@@ -558,7 +642,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also print cProfile top 10 (tottime) of one run of b and c (jobs=1)")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
-    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import", "solve-cmd")]
+    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import", "solve-cmd", "sweep")]
     if bad:
         ap.error("unknown case %r" % bad[0])
 
@@ -589,13 +673,15 @@ def main(argv: list[str] | None = None) -> int:
             rows += case_import(args)
         elif c == "solve-cmd":
             rows += case_solve_cmd(args)
+        elif c == "sweep":
+            rows += case_sweep(args)
         print("case %s done in %.1f s" % (c, time.perf_counter() - t_case), flush=True)
     print("\nall cases in %.1f s\n" % (time.perf_counter() - t0))
     print_table(rows)
     print_ratios(rows)
     tg = targets(rows)
     if tg:
-        print("\nTargets (issue 5)")
+        print("\nTargets (issues 5 and 13)")
         for name, verdict, detail in tg:
             print("  %-4s %-72s %s" % (verdict, name, detail))
     if args.profile:
