@@ -372,6 +372,8 @@ def _overhead(**where: Any) -> tuple[float, float]:
 def case_sweep(args) -> list[dict]:
     from valrod import runner
     grid = {"st": SWEEP_ST}
+    print("sweep: load average before %.2f (the sum of task times per mode shows contention)"
+          % os.getloadavg()[0], flush=True)
     rows = []
     res = {}
     for n in (1, 2):
@@ -397,8 +399,9 @@ def case_sweep(args) -> list[dict]:
     same = all((df[c].tolist() == res[1][c].tolist()) for c in ("st", "Q_cr", "T_max", "phi_at_Q_cr"))
     rows.append(row("sweep", "sweep", "valrod sweep dask LocalCluster(2)", wall, float(df["points"].sum()),
                     rhs=float(df["work_rhs"].sum()),
-                    note="cluster start %.1f s not included (%.1f s with it); per-task overhead %.1f ms; "
-                         "results identical to 1 worker: %s" % (start, wall + start, 1e3 * ov, same),
+                    note="cluster start %.1f s not included (%.1f s with it); sum of task times %.1f s; "
+                         "per-task overhead %.1f ms; results identical to 1 worker: %s"
+                         % (start, wall + start, df["work_seconds"].sum(), 1e3 * ov, same),
                     overhead_ms=1e3 * ov, cluster_start=start, identical=same))
     return rows
 

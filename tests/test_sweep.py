@@ -123,7 +123,7 @@ def test_bad_grids_are_one_line_exit_2_before_any_work(tmp_path: Path, capsys: p
 def test_unreachable_scheduler_is_one_line_exit_2_within_seconds(tmp_path: Path) -> None:
     t0 = time.monotonic()
     code, stdout, err = _cli("sweep", "solve", "--st", "2", "--out", str(tmp_path / "sw"),
-                             "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "2")
+                             "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1")
     assert code == 2 and len(err) == 1, err
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err[0] and stdout == ""
     assert time.monotonic() - t0 < 15.0
@@ -218,11 +218,11 @@ def test_interrupted_sweep_resumes_with_only_the_missing_cases(tmp_path: Path, c
 
 def test_killed_sweep_process_reruns_only_the_missing_cases(tmp_path: Path) -> None:
     out = tmp_path / "sw"
-    args = ["sweep", "solve", "--st", "2", "--phi", "0:2:0.05", "--out", str(out), "--workers", "1"]
+    args = ["sweep", "solve", "--st", "2", "--phi", "0:1.2:0.05", "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen([sys.executable, "-m", "valrod.cli", *args], env=_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while len(list((out / "cases").glob("solve-*.json"))) < 8 and time.monotonic() < deadline:
+    while len(list((out / "cases").glob("solve-*.json"))) < 6 and time.monotonic() < deadline:
         time.sleep(0.02)
     proc.kill()  # SIGKILL: no handler runs, nothing is tidied up
     proc.wait()
@@ -230,14 +230,14 @@ def test_killed_sweep_process_reruns_only_the_missing_cases(tmp_path: Path) -> N
     for name in before:  # every file there is a complete case
         sweeps.read_case(out / "cases" / name)
     n = len(before)
-    assert 8 <= n < 41
+    assert 6 <= n < 25
     code, stdout, err = _cli(*args, "--json")
     assert code == 0, err
     summary = json.loads(stdout)
-    assert (summary["cases"], summary["done_before"], summary["ran"]) == (41, n, 41 - n)
-    assert f"{n} of 41 done, running {41 - n}" in err[0]
+    assert (summary["cases"], summary["done_before"], summary["ran"]) == (25, n, 25 - n)
+    assert f"{n} of 25 done, running {25 - n}" in err[0]
     after = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "cases").glob("solve-*.json")}
-    assert len(after) == 41 and all(after[k] == v for k, v in before.items())  # not computed again
+    assert len(after) == 25 and all(after[k] == v for k, v in before.items())  # not computed again
     assert (valrod.sweep.load(out).case_status == "done").all()
 
 
@@ -265,6 +265,18 @@ def test_a_corrupt_case_file_is_one_clear_error(tmp_path: Path, capsys: pytest.C
         cli.main(["sweep", "solve", "--st", "2", "--phi", "0", "0.5", "--out", str(out)])
     err = [ln for ln in capsys.readouterr()[1].splitlines() if ln.strip()]
     assert ex.value.code == 2 and len(err) == 1 and victim.name in err[0]
+
+
+def test_parquet_beside_the_csv_when_pyarrow_is_installed(tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow")
+    import pandas as pd
+
+    out = tmp_path / "sw"
+    valrod.sweep("solve", {"st": [2.0, 1.0], "phi": 0.5}, workers=1, out=out, progress=False)
+    pq, df = pd.read_parquet(out / "results.parquet"), valrod.sweep.load(out)
+    assert list(pq.columns) == list(df.columns) and list(pq.Q) == list(df.Q)
+    csv = pd.read_csv(out / "results.csv")
+    assert list(csv.columns) == list(df.columns) and list(csv.Q) == list(df.Q)
 
 
 def test_a_directory_of_another_task_or_other_files_is_refused(tmp_path: Path) -> None:

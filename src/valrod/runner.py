@@ -114,16 +114,28 @@ def is_dask_client(obj: Any) -> bool:
 
 
 class _WarmUp:
-    """Dask worker plugin: load the kernels when a worker starts (also workers that join
-    later), so that no task compiles or loads them."""
+    """Dask worker plugin: when a worker starts (also one that joins later) stop its
+    statistical profiler (see WORKER_CONFIG) and load the kernels, in a thread beside the
+    worker's event loop, so that no task compiles or loads them."""
 
     name = "valrod-warm-up"
     idempotent = True
 
-    def setup(self, worker: Any) -> None:
+    def setup(self, worker: Any) -> Any:
+        import asyncio
+
         from .tasks import warm_up
 
-        warm_up()
+        for name in ("profile", "profile-cycle"):
+            pc = getattr(worker, "periodic_callbacks", {}).get(name)
+            if pc is not None:
+                pc.stop()
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            warm_up()
+            return None
+        return loop.run_in_executor(None, warm_up)
 
     def teardown(self, worker: Any) -> None:
         pass
@@ -165,6 +177,11 @@ def connect(address: str, timeout: float = 5.0) -> Any:
                          f"{msg}") from None
 
 
+#: Dask worker settings for valrod's tasks: no statistical profiler (a thread that samples
+#: the task's stack every 10 ms, which slows valrod's Python-heavy continuation by ~30 %)
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 def local_cluster(workers: int) -> Any:
     """A Dask LocalCluster of ``workers`` single-threaded processes and its client (the
     caller closes both: ``client.close(); cluster.close()``)."""
@@ -174,8 +191,11 @@ def local_cluster(workers: int) -> Any:
         from distributed import Client, LocalCluster
     except ImportError:
         raise ValueError("--dask-local needs dask's distributed: pip install 'valrod[dask]'") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    import dask
+
+    with dask.config.set(WORKER_CONFIG):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster, set_as_default=False), cluster
 
 
