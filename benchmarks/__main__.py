@@ -372,8 +372,8 @@ def _overhead(**where: Any) -> tuple[float, float]:
 def case_sweep(args) -> list[dict]:
     from valrod import runner
     grid = {"st": SWEEP_ST}
-    print("sweep: load average before %.2f (the sum of task times per mode shows contention)"
-          % os.getloadavg()[0], flush=True)
+    print("sweep: load average before %.2f (a task's wall time above its CPU time is time it waited "
+          "for a core: other processes on the machine)" % os.getloadavg()[0], flush=True)
     rows = []
     res = {}
     for n in (1, 2):
@@ -382,10 +382,10 @@ def case_sweep(args) -> list[dict]:
         ov, own = _overhead(workers=n)
         rows.append(row("sweep", "sweep", "valrod sweep %d worker%s" % (n, "s" if n > 1 else ""), wall,
                         float(df["points"].sum()), rhs=float(df["work_rhs"].sum()),
-                        note="%d critical cases, st = %g ... %g; sum of task times %.1f s; per-task "
-                             "overhead %.1f ms (trivial task of %.2f ms)"
+                        note="%d critical cases, st = %g ... %g; sum of task times %.1f s (CPU %.1f s); "
+                             "per-task overhead %.1f ms (trivial task of %.2f ms)"
                              % (len(df), SWEEP_ST[0], SWEEP_ST[-1], df["work_seconds"].sum(),
-                                1e3 * ov, 1e3 * own),
+                                df["work_cpu_seconds"].sum(), 1e3 * ov, 1e3 * own),
                         overhead_ms=1e3 * ov, workers=n))
     t0 = time.perf_counter()
     client, cluster = runner.local_cluster(2)
@@ -399,9 +399,10 @@ def case_sweep(args) -> list[dict]:
     same = all((df[c].tolist() == res[1][c].tolist()) for c in ("st", "Q_cr", "T_max", "phi_at_Q_cr"))
     rows.append(row("sweep", "sweep", "valrod sweep dask LocalCluster(2)", wall, float(df["points"].sum()),
                     rhs=float(df["work_rhs"].sum()),
-                    note="cluster start %.1f s not included (%.1f s with it); sum of task times %.1f s; "
-                         "per-task overhead %.1f ms; results identical to 1 worker: %s"
-                         % (start, wall + start, df["work_seconds"].sum(), 1e3 * ov, same),
+                    note="cluster start %.1f s not included (%.1f s with it); sum of task times %.1f s "
+                         "(CPU %.1f s); per-task overhead %.1f ms; results identical to 1 worker: %s"
+                         % (start, wall + start, df["work_seconds"].sum(), df["work_cpu_seconds"].sum(),
+                            1e3 * ov, same),
                     overhead_ms=1e3 * ov, cluster_start=start, identical=same))
     return rows
 

@@ -40,7 +40,8 @@ RETRIES = 2  # reruns of a call whose pool worker died
 class Outcome:
     """What one call gave: ``status`` "done" with ``outputs``, or "failed" with ``error``
     ("Type: message"), ``error_type``, ``message`` and the ``traceback`` text; ``stats``:
-    seconds, evaluations, rhs, worker (host:pid)."""
+    seconds (wall), cpu_seconds (of the worker process), evaluations, rhs, worker
+    (host:pid)."""
 
     status: str
     outputs: Any = None
@@ -70,17 +71,19 @@ def execute(task: Any, inputs: dict[str, Any]) -> Outcome:
 
     from .shooting import counting
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     with counting() as work:
         try:
             out = _resolve(task)(**inputs)
         except Exception as exc:  # the case failed: record it, the sweep goes on
-            stats = {"seconds": time.perf_counter() - t0, **work.to_dict(), "worker": worker}
+            stats = {"seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
+                     **work.to_dict(), "worker": worker}
             return Outcome("failed", error=f"{type(exc).__name__}: {exc}", error_type=type(exc).__name__,
                            message=str(exc), traceback=traceback.format_exc(), stats=stats)
-    return Outcome("done", outputs=out,
-                   stats={"seconds": time.perf_counter() - t0, **work.to_dict(), "worker": worker})
+    return Outcome("done", outputs=out, stats={"seconds": time.perf_counter() - t0,
+                                               "cpu_seconds": time.process_time() - c0, **work.to_dict(),
+                                               "worker": worker})
 
 
 def _worker_died(exc: BaseException) -> Outcome:

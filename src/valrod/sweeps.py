@@ -48,7 +48,7 @@ BRANCHES = "branches"
 RESULTS_CSV = "results.csv"
 RESULTS_PARQUET = "results.parquet"
 MAX_CASES = 1_000_000
-STATS = ("seconds", "evaluations", "rhs", "worker")
+STATS = ("seconds", "cpu_seconds", "evaluations", "rhs", "worker")
 META = ("case", "case_status", "error", "valrod_version", *(f"work_{s}" for s in STATS))  # sweep columns
 
 
@@ -334,7 +334,7 @@ def load(out: str | Path) -> Any:
     ``case`` (its key), the inputs, ``case_status`` (done / failed), the task's outputs under the
     names of its ``--json`` (lists and mappings such as ``phi_folds`` as Python objects, a
     path task's ``branch`` as the file name under DIR), ``error``, the work of the case
-    (``work_seconds``, ``work_evaluations``, ``work_rhs``, ``work_worker``) and
+    (``work_seconds``, ``work_cpu_seconds``, ``work_evaluations``, ``work_rhs``, ``work_worker``) and
     ``valrod_version``. Every file is checked; ValueError (one line naming the file) for one
     that is not a case file."""
     try:
