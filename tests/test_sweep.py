@@ -176,6 +176,19 @@ def test_critical_sweep_rows_are_the_critical_command_rows(tmp_path: Path,
     assert {"st", "alpha", "Q_cr", "T_max", "phi_folds"} <= set(header)
 
 
+def test_cases_cut_short_are_kept_and_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "sw"
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["sweep", "critical", "--st", "2", "--max-points", "20", "--out", str(out), "--workers", "1",
+                  "--json"])
+    so, err = capsys.readouterr()
+    assert ex.value.code == 1 and "1 of 1 case did not complete" in err.splitlines()[-1]
+    assert json.loads(so)["incomplete"] == 1
+    df = valrod.sweep.load(out)
+    assert df.case_status[0] == "done" and not df.complete[0] and "max_points" in df.reason[0]
+    assert df.Q_cr.isna()[0]  # no critical value from a path cut short
+
+
 def test_a_raising_case_is_recorded_and_the_others_finish(tmp_path: Path, counter: Path) -> None:
     grid = {"x": [1.0, 2.0, 3.0, 4.0], "fail_at": 2.0}
     res = valrod.sweep(SQUARE, grid, workers=2, out=tmp_path / "sw", progress=False)

@@ -1270,6 +1270,10 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
         click.echo(f"valrod {command}: {res.failed} of {plural(res.cases, 'case')} failed{more} (errors and "
                    f"tracebacks in {res.out / sweeps.CASES}; --retry-failed runs them again)", err=True)
         return EXIT_FAILED
+    if res.incomplete:  # as critical and the path commands: values cut short are not results
+        click.echo(f"valrod {command}: {res.incomplete} of {plural(res.cases, 'case')} did not complete "
+                   "(complete = False in results.csv; the reason or stop column says why)", err=True)
+        return EXIT_FAILED
     return EXIT_OK
 
 

@@ -413,7 +413,8 @@ class SweepResult:
     """What a sweep did: ``cases`` in the grid, ``done_before`` (finished in an earlier run,
     failures not retried included), ``ran`` now, ``failed`` (cases of the grid whose file
     holds an error after this run), ``out``, ``seconds``; ``interrupted`` names the
-    signal that stopped it."""
+    signal that stopped it; ``incomplete`` counts the finished cases whose output says
+    ``complete`` False (a path cut short, critical values not reached)."""
 
     task: str
     out: Path
@@ -424,10 +425,12 @@ class SweepResult:
     seconds: float
     errors: list[tuple[dict[str, Any], str]] = field(default_factory=list)
     interrupted: str | None = None
+    incomplete: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return {"task": self.task, "cases": self.cases, "done_before": self.done_before, "ran": self.ran,
-                "failed": self.failed, "out": str(self.out), "results": str(self.out / RESULTS_CSV),
+                "failed": self.failed, "incomplete": self.incomplete, "out": str(self.out),
+                "results": str(self.out / RESULTS_CSV),
                 "seconds": self.seconds, "interrupted": self.interrupted}
 
     def load(self) -> Any:
@@ -499,21 +502,18 @@ def run(p: Plan, *, executor: Any = None, workers: int | None = None, progress: 
     finally:
         bar.close()
     write_results(p.out)
-    failed_now = sum(1 for k in p.keys if _failed(p.out, t, k))
+    recs = [read_case(path) for path in (case_path(p.out, t, k) for k in p.keys) if path.exists()]
+    failed_now = sum(1 for r in recs if r["status"] == "failed")
+    incomplete = sum(1 for r in recs if r["status"] == "done" and r["outputs"].get("complete") is False)
     return SweepResult(t.name, p.out, len(p.cases), len(p.done) + len(p.failed),
                        counts["done"] + counts["failed"], failed_now, time.perf_counter() - t0, errors,
-                       stopped)
+                       stopped, incomplete)
 
 
 def _registered() -> dict[str, Task]:
     from .tasks import TASKS
 
     return TASKS
-
-
-def _failed(out: Path, task: Task, key: str) -> bool:
-    path = case_path(out, task, key)
-    return path.exists() and read_case(path)["status"] == "failed"
 
 
 def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, executor: Any = None,
