@@ -120,12 +120,15 @@ def test_bad_grids_are_one_line_exit_2_before_any_work(tmp_path: Path, capsys: p
     assert not out.exists()  # nothing was started or written
 
 
-def test_unreachable_scheduler_is_one_line_exit_2_within_seconds(tmp_path: Path) -> None:
+@pytest.mark.parametrize("address, word", [("tcp://127.0.0.1:9", "cannot reach the Dask scheduler at"),
+                                           ("nonsense", "is not a scheduler address")])
+def test_unreachable_scheduler_is_one_line_exit_2_within_seconds(tmp_path: Path, address: str,
+                                                                 word: str) -> None:
     t0 = time.monotonic()
     code, stdout, err = _cli("sweep", "solve", "--st", "2", "--out", str(tmp_path / "sw"),
-                             "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1")
-    assert code == 2 and len(err) == 1, err
-    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err[0] and stdout == ""
+                             "--scheduler", address, "--connect-timeout", "1")
+    assert code == 2 and len(err) == 1, err  # no traceback of a half-made client at exit either
+    assert word in err[0] and address in err[0] and stdout == ""
     assert time.monotonic() - t0 < 15.0
     assert not (tmp_path / "sw").exists()
 

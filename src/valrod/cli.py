@@ -875,6 +875,8 @@ def _where(command: str, workers: int | None, jobs: int | None, scheduler: str |
     unreachable scheduler are one error line and exit 2. Closes what it started."""
     given = [name for name, v in (("--workers", workers), ("--jobs", jobs), ("--scheduler", scheduler),
                                   ("--dask-local", dask_local)) if v is not None]
+    if workers is not None and jobs is not None:
+        _fail_usage(command, "--jobs is the older name of --workers: give one of them")
     if len(given) > 1:
         _fail_usage(command, f"{given[0]} and {given[1]} exclude each other: choose local workers, "
                              "a Dask scheduler or a local Dask cluster")

@@ -172,6 +172,22 @@ def connect(address: str, timeout: float = 5.0) -> Any:
         from distributed import Client
     except ImportError:
         raise ValueError("--scheduler needs dask's distributed: pip install 'valrod[dask]'") from None
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+
+    try:  # a malformed address before a Client exists (a half-made one complains at exit)
+        scheme, location = parse_address(address)
+        try:
+            from distributed.comm.registry import backends
+            known = sorted(backends)
+        except ImportError:  # pragma: no cover
+            known = ["inproc", "tcp", "tls", "ucx", "ws", "wss"]
+        if scheme not in known:
+            raise ValueError(f"unknown scheme {scheme!r} (known: {', '.join(known)})")
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{address!r} is not a scheduler address (write tcp://HOST:PORT): {exc}") from None
     try:
         return Client(address, timeout=f"{timeout}s", set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
