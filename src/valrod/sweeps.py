@@ -524,13 +524,17 @@ def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]
     task: a name of ``valrod.tasks.TASKS`` ("critical", "twist", "slacken", "solve",
     "clamped") or a :class:`~valrod.tasks.Task`. grid: input -> value or list of values
     (their product), or a list of cases. executor: a ``concurrent.futures.Executor`` or a
-    ``dask.distributed.Client``; without one, ``workers`` local processes (default 1: this
-    process). Cases with a file from an earlier run are skipped (failed ones too, unless
-    ``retry_failed``). progress: a bar on stderr (done, failed, remaining) when it is a
-    terminal. Returns a :class:`SweepResult`; ``valrod.sweep.load(out)`` gives the table.
-    A stop signal ends the sweep early with ``interrupted`` set (the finished cases are
-    kept; run it again to finish).
+    ``dask.distributed.Client``; without one, a pool of ``workers`` local processes (default:
+    the number of cores; 1 runs the cases in this process). Cases with a file from an
+    earlier run are skipped (failed ones too, unless ``retry_failed``). progress: a bar on
+    stderr (done, failed, remaining) when it is a terminal. Returns a :class:`SweepResult`;
+    ``valrod.sweep.load(out)`` gives the table. A stop signal ends the sweep early with
+    ``interrupted`` set (the finished cases are kept; run it again to finish).
     """
+    import os
+
+    if executor is None and workers is None:
+        workers = os.cpu_count() or 1
     return run(plan(task, grid, out, retry_failed), executor=executor, workers=workers, progress=progress)
 
 
