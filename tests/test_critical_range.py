@@ -32,10 +32,11 @@ def _critical(st: float, alpha: float = 1.0, options: ContinuationOptions | None
 def _check_against_closed_form(c: dict) -> None:
     loop = cf.planar_loop_axial_force(c["st"])
     assert abs(c["T_max"] / loop - 1.0) < 1e-8
-    # the loop (mod 4 pi on the path); T is flat there (dT/dphi = 0), so which of the located
-    # T_max and the phi = 2 pi milestone has the larger T is decided by round-off of T (1e-12
-    # relative at st = 1.1), and the two lie up to ~1e-9 apart in phi
-    assert abs(abs(c["phi_at_T_max"]) - 2.0 * math.pi) < 1e-8
+    # the loop (mod 4 pi on the path); T is flat there (dT/dphi = 0): at st = 1.1,
+    # d2T/dphi2 = -3.6e4, so 3e-7 in phi moves T by 1.6e-9 = 1e-12 relative, its round-off,
+    # and no computation can place the maximum closer than that (the compiled kernels, 4e-16
+    # from the JIT, put it 2.0e-7 from 2 pi; the JIT 1e-9)
+    assert abs(abs(c["phi_at_T_max"]) - 2.0 * math.pi) < 1e-6
     assert c["Q_cr_status"] == "converged"
     assert len(c["phi_folds"]) == 2 and all(f["status"] == "converged" for f in c["phi_folds"])
     # the two folds are mirror images (Q -> -Q, T unchanged)
