@@ -203,19 +203,23 @@ def _twist_process(args, ref: dict) -> dict:
     """The whole `valrod twist --st 2 --phi-min 0 --phi-max 4pi --json` process as a user runs
     it (imports, kernel cache load, path, stability of every row, JSON), median of repeat."""
     cmd = valrod_script() + TWIST_CLI
-    walls, out = [], ""
+    walls, cpus, out = [], [], ""
     for _ in range(max(1, args.repeat)):
+        before = os.times()
         t0 = time.perf_counter()
         p = subprocess.run(cmd, check=True, capture_output=True, text=True)
         walls.append(time.perf_counter() - t0)
+        cpus.append(_child_cpu(before, os.times()))
         out = p.stdout
     side = json.loads(out)
     q = max((sp for sp in side["special_points"] if sp["kind"] == "Q_max"), key=lambda sp: sp["Q"])
     folds = [sp["phi"] for sp in side["special_points"] if sp["kind"] == "fold"]
     return row("b", "b", "valrod twist process", statistics.median(walls), side["points"],
                err1=rel(q["Q"], ref["Q_cr"]), err2=fold_error(folds, ref["folds"]),
-               note="fresh process, median of %d: valrod %s (with stability of every row)"
-               % (max(1, args.repeat), " ".join(TWIST_CLI)))
+               note="fresh process, median of %d (CPU median %.3f s, kernels %s): valrod %s "
+               "(with stability of every row)" % (max(1, args.repeat), statistics.median(cpus),
+                                                   kernel_backend(), " ".join(TWIST_CLI)),
+               cpu=statistics.median(cpus))
 
 
 def _auto_b(args, ref: dict) -> list[dict]:
@@ -436,25 +440,47 @@ def case_import(args) -> list[dict]:
 SOLVE_CMD_TARGET = 0.4  # seconds, whole process, warm numba cache (issue 8)
 
 
-def case_solve_cmd(args) -> list[dict]:
-    """Whole-process wall time of `valrod solve --st 2 --phi 1` (warm numba cache)."""
+def _child_cpu(before: os.times_result, after: os.times_result) -> float:
+    """User + system CPU seconds of the child processes waited for between two os.times()."""
+    return (after.children_user - before.children_user
+            + after.children_system - before.children_system)
+
+
+def kernel_backend() -> str:
+    """Which kernels valrod runs here: "aot" (compiled module, no numba import) or "jit"."""
+    from valrod import _compiled
+    return _compiled.backend()
+
+
+def _solve_cmd_row(args, tool: str, env: dict[str, str] | None) -> dict:
     cmd = valrod_script() + ["solve", "--st", "2", "--phi", "1"]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # warm
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env=env)  # warm
     n = max(5, args.repeat)
     walls, cpus = [], []
     for _ in range(n):
         before = os.times()
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       env=env)
         walls.append(time.perf_counter() - t0)
-        after = os.times()
-        cpus.append(after.children_user - before.children_user
-                    + after.children_system - before.children_system)
+        cpus.append(_child_cpu(before, os.times()))
     wall = statistics.median(walls)
-    return [row("solve-cmd", "solve-cmd", "valrod solve --st 2 --phi 1", wall,
-                note="fresh process, median of %d (min %.3f s), CPU median %.3f s; target %.1f s"
-                % (n, min(walls), statistics.median(cpus), SOLVE_CMD_TARGET),
-                cpu=statistics.median(cpus), min_wall=min(walls))]
+    return row("solve-cmd", "solve-cmd", tool, wall,
+               note="fresh process, median of %d (min %.3f s), CPU median %.3f s; target %.1f s"
+               % (n, min(walls), statistics.median(cpus), SOLVE_CMD_TARGET),
+               cpu=statistics.median(cpus), min_wall=min(walls))
+
+
+def case_solve_cmd(args) -> list[dict]:
+    """Whole-process wall time of `valrod solve --st 2 --phi 1` (warm kernel cache), with the
+    kernels valrod picks (the compiled module when there is one) and, for scale, with
+    numba's JIT forced (VALROD_JIT=1: imports numba and loads its cache)."""
+    rows = [_solve_cmd_row(args, "valrod solve --st 2 --phi 1 (kernels %s)" % kernel_backend(),
+                           None)]
+    jit_env = dict(os.environ, VALROD_JIT="1")
+    rows.append(_solve_cmd_row(args, "numba JIT: valrod solve --st 2 --phi 1", jit_env))
+    return rows
 
 
 # ---------------------------------------------------------------------------
@@ -597,7 +623,7 @@ def environment() -> dict[str, Any]:
     import valrod
     env = {"python": platform.python_version(), "machine": platform.machine(),
            "cpus": os.cpu_count(), "valrod": valrod.__version__, "numpy": numpy.__version__,
-           "scipy": scipy.__version__, "numba": numba.__version__}
+           "scipy": scipy.__version__, "numba": numba.__version__, "kernels": kernel_backend()}
     try:  # read-only
         here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env["commit"] = subprocess.run(["git", "-C", here, "rev-parse", "--short", "HEAD"],
@@ -651,9 +677,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("unknown case %r" % bad[0])
 
     env = environment()
-    print("valrod benchmarks: valrod %s (commit %s%s), Python %s, numba %s, %s, %d cores"
-          % (env["valrod"], env.get("commit", "?"), ", src modified" if env.get("src_modified")
-             else "", env["python"], env["numba"], env.get("cpu", env["machine"]), env["cpus"]))
+    print("valrod benchmarks: valrod %s (commit %s%s), Python %s, numba %s, kernels %s, %s, "
+          "%d cores" % (env["valrod"], env.get("commit", "?"), ", src modified"
+                        if env.get("src_modified") else "", env["python"], env["numba"],
+                        env["kernels"], env.get("cpu", env["machine"]), env["cpus"]))
     t_warm = warm_up()
     print("numba warm-up before timing (not timed in any case): solve(2, 0.5) and a short path "
           "with classify=True took %.2f s" % t_warm)

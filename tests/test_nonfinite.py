@@ -31,13 +31,13 @@ BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "1e150": 1e150}
 # positions in the st = 2, phi = 1 unknowns (3 segments): F1(0), M2(0), q0 and x of node 2,
 # F3 of node 3
 POSITIONS = {"F1(0)": 0, "M2(0)": 4, "q0@2": 12, "x@2": 16, "F3@3": 21}
-CASE_LIMIT = 1.0  # seconds per case in the child (they take milliseconds; a hang is for ever)
+CASE_LIMIT = 5.0  # seconds per case in the child (milliseconds, one ~0.3 s; a hang is for ever)
 
 CHILD = textwrap.dedent(r'''
     import faulthandler, json, math, sys, time
     import numpy as np
     from dataclasses import replace
-    from valrod import _kernels as kern, _stability_kernels as sk, shooting as sh
+    from valrod import _compiled as kern, _kernels as jit, shooting as sh
     from valrod.branch import Branch
     from valrod.solver import SolverOptions, solve
     from valrod.stability import stability
@@ -115,7 +115,7 @@ CHILD = textwrap.dedent(r'''
             report(f"stability {vname} {pname}", lambda: stability_of(v, k))
             report(f"remesh {vname} {pname}", lambda: remesh(v, k))
 
-    # the kernels themselves, with no boundary check in front of them
+    # the kernels themselves (as valrod runs them: _compiled), no boundary check in front
     def z_planar(ncol=0):
         z = np.zeros(kern.N * (1 + ncol))
         z[:kern.N] = eq.node_states()[0]
@@ -141,9 +141,9 @@ CHILD = textwrap.dedent(r'''
         report(f"sample {vname}", lambda: {"status": int(kern.sample(
             y0, np.array([0.0, 0.1, 0.2]), 2.0, 1.0, 1e-10, 1e-12, 1000)[1])})
         starts = np.ascontiguousarray(eq.node_states()); starts[1, 3] = v
-        report(f"sweep {vname}", lambda: {"status": int(sk.conjugate_sweep(
+        report(f"sweep {vname}", lambda: {"status": int(kern.conjugate_sweep(
             starts, sh.uniform_nodes(3), 2.0, 1.0, np.eye(13, 5), 1.0, 1e-10, 1e-12, 0.03, 50_000,
-            np.empty(50_001), np.empty(50_001), np.empty(sk.MAX_CONJUGATE))[5])})
+            np.empty(50_001), np.empty(50_001), np.empty(kern.MAX_CONJUGATE))[5])})
 
     z = z_planar(); z[6:10] = 0.0
     report("integrate zero quaternion", lambda: integrate(z))
@@ -156,11 +156,12 @@ CHILD = textwrap.dedent(r'''
         nz = kern.N
         K = np.empty((13, nz)); ztmp = np.empty(nz); znew = np.empty(nz)
         e5 = np.empty(kern.N); e3 = np.empty(kern.N); sc = np.empty(kern.N)
-        kern._aug_rhs(z, 2.0, 1.0, 0, K[0], -1)
-        s, hnext, nfev, status = kern.accepted_step(z, 0.0, 1.0, h, 2.0, 1.0, 0, nz, K, ztmp, znew,
+        jit._aug_rhs(z, 2.0, 1.0, 0, K[0], -1)
+        s, hnext, nfev, status = jit.accepted_step(z, 0.0, 1.0, h, 2.0, 1.0, 0, nz, K, ztmp, znew,
                                                     1e-10, 1e-12, e5, e3, sc, 1e-14, -1)
         return {"status": int(status)}
 
+    step(0.1)  # warm-up, not timed: these two are numba's (the kernels above may not be)
     for hname, h in {"nan": math.nan, "+inf": math.inf, "zero": 0.0, "negative": -1e-3,
                      "subnormal": 5e-324, "below min_step": 1e-15}.items():
         report(f"step {hname}", lambda: step(h))

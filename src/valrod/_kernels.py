@@ -21,10 +21,20 @@ from numba import njit
 
 from . import _dop853_tableau as _dop
 from . import _numba_cache
+from ._kernel_defs import (  # noqa: F401 - the statuses are re-exported for the kernels' callers
+    STATUS_BAD_INPUT,
+    STATUS_BAD_STEP,
+    STATUS_MESSAGES,
+    STATUS_NOT_FINITE,
+    STATUS_OK,
+    STATUS_STEP_TOO_SMALL,
+    STATUS_TOO_MANY_STEPS,
+    N,
+    status_message,
+)
 
 _numba_cache.harden()  # writable cache, corrupt entries recompiled, first-compile note
 
-N = 13
 NCOL = 14
 NZ = N + N * NCOL
 
@@ -43,32 +53,6 @@ _EXPONENT = -1.0 / 8.0
 # Reassociation and contraction (FMA) only: no assumptions about NaN or infinity, so the
 # finiteness checks keep working.
 _FAST = {"reassoc", "contract", "arcp", "nsz"}
-
-# Every kernel returns one of these statuses; STATUS_MESSAGES is the one table of what
-# they mean (shooting, stability and Equilibrium.shape report through status_message).
-STATUS_OK = 0
-STATUS_TOO_MANY_STEPS = 1
-STATUS_STEP_TOO_SMALL = 2
-STATUS_NOT_FINITE = 3
-STATUS_BAD_INPUT = 4
-STATUS_BAD_STEP = 5
-
-STATUS_MESSAGES = {
-    STATUS_OK: "integration completed",
-    STATUS_TOO_MANY_STEPS: "too many integration steps (the step budget max_steps is exhausted)",
-    STATUS_STEP_TOO_SMALL: ("integration step size underflow (the solution varies too fast to be "
-                            "resolved in double precision)"),
-    STATUS_NOT_FINITE: "the rod state overflowed to a non-finite value during integration",
-    STATUS_BAD_INPUT: ("non-finite or invalid input to the integrator (start state, st, alpha, "
-                       "interval, tolerances, or a zero or overflowing quaternion)"),
-    STATUS_BAD_STEP: "the integrator's step size became non-finite",
-}
-
-
-def status_message(status: int) -> str:
-    """What a kernel status means (one line, for error messages)."""
-    return STATUS_MESSAGES.get(int(status), f"unknown integrator status {int(status)}")
-
 
 # Consecutive rejections of a non-finite error estimate after which the step is given up
 # as an overflow (0.2**40 ~ 1e-28: far below any step that could cure it).

@@ -12,6 +12,10 @@ line on stderr.
 runs) makes a corrupt cache entry harmless: a load that raises removes the entry's files
 and the kernel is compiled again; and it prints one line when the first kernel has to be
 compiled (no cache yet), since that takes about 15 s.
+
+``cache_dir()`` is the directory so chosen; ``valrod._aot`` keeps its ahead-of-time
+compiled kernel module there too, and prints its first-build note through
+``announce_compile``, so a process prints at most one such note.
 """
 
 from __future__ import annotations
@@ -98,6 +102,24 @@ def configure() -> str | None:
     return None
 
 
+def cache_dir() -> Path | None:
+    """The directory numba caches valrod's kernels in (see ``configure``); None when no
+    directory is writable and the kernels run uncached."""
+    configure()
+    if _state["uncached"]:
+        return None
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(chosen) if chosen else _PACKAGE / "__pycache__"
+
+
+def announce_compile(message: str) -> None:
+    """Print a first-compile note, once per process and never in a worker process."""
+    if _state["announced"] or os.environ.get("VALROD_WORKER"):
+        return
+    _state["announced"] = True
+    _note(message)
+
+
 def harden() -> None:
     """Install the corrupt-entry guard, the first-compile note and, where no directory is
     writable, uncached kernels. Call after numba is imported, before @njit(cache=True)."""
@@ -121,9 +143,8 @@ def harden() -> None:
             _note(f"valrod: removed a corrupt kernel cache entry in {self._cache_path} "
                   f"({type(exc).__name__}); recompiling")
             data = None
-        if data is None and not _state["announced"] and not os.environ.get("VALROD_WORKER"):
-            _state["announced"] = True
-            _note(COMPILING)
+        if data is None:
+            announce_compile(COMPILING)
         return data
 
     caching.Cache.load_overload = load_overload  # type: ignore[method-assign]

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from . import _kernels as kern
+from . import _compiled as kern
 from . import shooting as sh
 from .model import clamp_state
 

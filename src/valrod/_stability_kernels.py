@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._kernel_defs import MAX_CONJUGATE, NFIELD  # noqa: F401 - MAX_CONJUGATE: for the callers
 from ._kernels import (
     _STAGES,
     STATUS_BAD_INPUT,
@@ -40,9 +41,7 @@ from ._kernels import (
     valid_input,
 )
 
-NFIELD = 5  # propagated Jacobi fields (the sixth, the symmetry field, is analytic)
 NZ = N + N * NFIELD
-MAX_CONJUGATE = 256
 
 # Below this distance to s = 1 the symmetry column D_h / (1 - s) is evaluated as its
 # first-order limit -dD_h/ds (D_h(1) is zero only up to the solver residual).

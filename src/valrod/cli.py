@@ -329,9 +329,14 @@ def _start_numba_without_blas_probe() -> None:
     use neither, so in this process (the CLI's own, no user code runs in it) the probe is
     answered "no BLAS" and those two fall back to numba's plain loop. Any other BLAS or LAPACK
     use in compiled code checks again when it is compiled and finds the real scipy, since the
-    stand-in is removed at once. If anything goes wrong the normal import runs.
+    stand-in is removed at once. If anything goes wrong the normal import runs. Nothing to do
+    when the ahead-of-time compiled kernels run (``valrod._aot``): numba is not imported then.
     """
     if "numba.np.arraymath" in sys.modules or _BLAS_PROBE in sys.modules:
+        return
+    from . import _aot
+
+    if _aot.expects_native():
         return
     sys.modules[_BLAS_PROBE] = None  # type: ignore[assignment]  # import -> ImportError
     try:

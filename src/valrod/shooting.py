@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _kernels as kern
+from . import _compiled as kern
 from .model import N_STATE, clamp_state, symmetry_generator
 
 N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)

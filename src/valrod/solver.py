@@ -714,7 +714,7 @@ class Equilibrium:
         degrade under high tension. ``shooting.IntegrationError`` (a RuntimeError) if the
         integration fails, e.g. for non-finite unknowns: never a shape with holes.
         """
-        from . import _kernels as kern
+        from . import _compiled as kern
 
         if isinstance(s, (numbers.Integral, bool, np.bool_)):
             s = integer("shape(n): n", s, 2, 10**8)

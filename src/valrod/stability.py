@@ -35,8 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _kernels as kern
-from . import _stability_kernels as sk
+from . import _compiled as kern
 from . import shooting as sh
 from ._blas import single_threaded
 from .model import N_STATE
@@ -163,18 +162,18 @@ def stability(eq: Equilibrium) -> StabilityResult:
                                "field vanishes, stability undecided")
     starts = np.ascontiguousarray(eq.node_states())
     nodes = sh.uniform_nodes(eq.segments)
-    fields0 = np.zeros((N_STATE, sk.NFIELD))
+    fields0 = np.zeros((N_STATE, kern.NFIELD))
     fields0[0:6] = C_perp
     opts = eq.options
     trace_s = np.empty(opts.max_steps + 1)
     trace_d = np.empty(opts.max_steps + 1)
-    conj = np.empty(sk.MAX_CONJUGATE)
-    nconj, ntrace, mat, _, _, status = sk.conjugate_sweep(
+    conj = np.empty(kern.MAX_CONJUGATE)
+    nconj, ntrace, mat, _, _, status = kern.conjugate_sweep(
         starts, nodes, float(eq.st), float(eq.alpha), fields0, 1.0 / norm_h, opts.rtol,
         opts.atol, _max_step(eq, starts), opts.max_steps, trace_s, trace_d, conj,
     )
     trace = (trace_s[:ntrace].copy(), trace_d[:ntrace].copy())
-    points = [float(v) for v in conj[: min(nconj, sk.MAX_CONJUGATE)]]
+    points = [float(v) for v in conj[: min(nconj, kern.MAX_CONJUGATE)]]
     if status != kern.STATUS_OK:
         return StabilityResult(int(nconj), None, points, math.nan,
                                f"conjugate-point sweep failed: {kern.status_message(status)}",
