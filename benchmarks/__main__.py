@@ -452,8 +452,18 @@ def kernel_backend() -> str:
     return _compiled.backend()
 
 
-def _solve_cmd_row(args, tool: str, env: dict[str, str] | None) -> dict:
-    cmd = valrod_script() + ["solve", "--st", "2", "--phi", "1"]
+def _user_env(extra: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of a user's shell: bytecode caches on (a PYTHONDONTWRITEBYTECODE of
+    this machine would make every process recompile every module, ~0.1 s, which no default
+    Python install does)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(extra or {})
+    return env
+
+
+def _solve_cmd_row(args, tool: str, env: dict[str, str] | None,
+                   cmd: list[str] | None = None) -> dict:
+    cmd = cmd or valrod_script() + ["solve", "--st", "2", "--phi", "1"]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    env=env)  # warm
     n = max(5, args.repeat)
@@ -477,9 +487,12 @@ def case_solve_cmd(args) -> list[dict]:
     kernels valrod picks (the compiled module when there is one) and, for scale, with
     numba's JIT forced (VALROD_JIT=1: imports numba and loads its cache)."""
     rows = [_solve_cmd_row(args, "valrod solve --st 2 --phi 1 (kernels %s)" % kernel_backend(),
-                           None)]
-    jit_env = dict(os.environ, VALROD_JIT="1")
-    rows.append(_solve_cmd_row(args, "numba JIT: valrod solve --st 2 --phi 1", jit_env))
+                           _user_env())]
+    rows.append(_solve_cmd_row(args, "numba JIT: valrod solve --st 2 --phi 1",
+                               _user_env({"VALROD_JIT": "1"})))
+    # the floor under any command: the interpreter and numpy, measured the same way
+    rows.append(_solve_cmd_row(args, "floor: python -c 'import numpy'", _user_env(),
+                               [sys.executable, "-c", "import numpy"]))
     return rows
 
 
@@ -572,9 +585,12 @@ def targets(rows: list[dict]) -> list[tuple[str, str, str]]:
                     % (d["tree_peak_mb"], d["maxrss_mb"])))
     r = find("solve-cmd", "valrod solve")
     if r:
+        fl = find("solve-cmd", "floor")
+        floor = "; floor python + numpy %.3f s" % fl["wall"] if fl else ""
         out.append(("valrod solve --st 2 --phi 1 (whole process) < %.1f s" % SOLVE_CMD_TARGET,
                     "PASS" if r["wall"] < SOLVE_CMD_TARGET else "FAIL",
-                    "%.3f s median wall (min %.3f s, CPU %.3f s)" % (r["wall"], r["min_wall"], r["cpu"])))
+                    "%.3f s median wall (min %.3f s, CPU %.3f s)%s"
+                    % (r["wall"], r["min_wall"], r["cpu"], floor)))
     s1, s2, sd = find("sweep", "valrod sweep 1 worker"), find("sweep", "valrod sweep 2 workers"), \
         find("sweep", "valrod sweep dask")
     if s1 and s2:

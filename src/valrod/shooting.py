@@ -285,10 +285,11 @@ def residual_weights(u: np.ndarray, segments: int) -> np.ndarray:
     """Weights of the residual rows in ``scaled_norm``: continuity rows of F and M divided
     by 1 + max(|F|, |M|) at their node, all other rows 1."""
     wts = np.ones(u.size)
-    starts = node_states(u, segments)
-    for j in range(segments - 1):
-        Y = starts[j + 1]
-        wts[N_STATE * j : N_STATE * j + 6] = 1.0 / (1.0 + np.max(np.abs(Y[0:6])))
+    if segments > 1:
+        # the interior node states follow the clamp unknowns, N_STATE each (node_states)
+        Y = u[N_CLAMP : N_CLAMP + N_STATE * (segments - 1)].reshape(segments - 1, N_STATE)
+        rows = wts[: N_STATE * (segments - 1)].reshape(segments - 1, N_STATE)
+        rows[:, 0:6] = (1.0 / (1.0 + np.max(np.abs(Y[:, 0:6]), axis=1)))[:, None]
     return wts
 
 
