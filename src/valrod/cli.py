@@ -447,7 +447,10 @@ def _describe(eq: Any) -> str:
     lines.append(f"  Q (torque, M1 L/EI)        = {eq.Q:.12g}")
     if eq.T == eq.T:
         lines.append(f"  T (axial force, F1 L^2/EI) = {eq.T:.12g}")
-        lines.append(f"  {_stable_word(eq.stable)} (st and phi imposed): {eq.stability().message}")
+        word, detail = _stable_word(eq.stable), eq.stability().message
+        if detail.startswith(word + ": "):  # the word once: "stable (...): no conjugate point"
+            detail = detail[len(word) + 2:]
+        lines.append(f"  {word} (st and phi imposed): {detail}")
         lines.append(f"  residual {eq.residual:.1e}, unfolding {eq.unfolding:.1e}, "
                      f"{plural(eq.iterations, 'Newton iteration')}, {plural(eq.segments, 'segment')}")
         if eq.message != "converged":

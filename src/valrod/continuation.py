@@ -483,7 +483,8 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             reason.append(why)
             return
         prev = point
-    reason.append(StopReason("max_points", f"stopped after {opts.max_points} points (max_points)"))
+    points = f"{opts.max_points} point" + ("" if opts.max_points == 1 else "s")
+    reason.append(StopReason("max_points", f"stopped after {points} (max_points)"))
 
 
 def _arclength_between(prev: PathPoint, u: np.ndarray, lam: float) -> float:
