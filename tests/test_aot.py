@@ -137,6 +137,19 @@ def test_conjugate_sweep_same_as_jit(native: Any, equilibria: list[Any],
     assert len(seen) == len(equilibria) and max(seen) >= 1  # a conjugate point was located
 
 
+def test_writhe_sum_same_as_jit(native: Any, equilibria: list[Any]) -> None:
+    from valrod import _topology_kernels as jit_tk
+    from valrod.topology import E_X, sampling
+
+    for eq in equilibria:
+        P = np.ascontiguousarray(eq.shape(sampling(128)).position)
+        for closure in (0, 1, 2):
+            a = jit_tk.writhe_sum(P, E_X, closure)
+            b = native.writhe_sum(P, E_X, closure)
+            assert abs(a[0] - b[0]) <= 1e-14 and abs(a[1] - b[1]) <= 1e-14
+    assert np.isnan(native.writhe_sum(np.full((4, 3), np.nan), E_X, 1)[0])
+
+
 def test_facade_converts_inputs_and_refuses_foreign_buffers(native: Any) -> None:
     if _compiled.backend() != "aot":
         pytest.skip("this process runs numba's JIT")

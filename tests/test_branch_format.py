@@ -110,6 +110,27 @@ def test_extra_columns_of_a_study_follow_the_standard_ones(tmp_path: Path) -> No
     np.testing.assert_array_equal(back["T_fixed"], br["T_fixed"])
 
 
+def test_study_branches_have_the_topology_columns_and_old_files_do_not(tmp_path: Path) -> None:
+    """Tw, Wr, Lk follow the standard columns of a study's file (blank where the writhe is
+    undefined) and read back bit for bit; files from before them load without them."""
+    from valrod.studies import twist_path
+    from valrod.topology import columns
+
+    br = twist_path(2.0, phi_min=-1.0, phi_max=1.0, classify=False)
+    br.columns["Wr"][1] = math.nan  # as at a crossing
+    br.to_csv(tmp_path / "t.csv")
+    header = _rows(tmp_path / "t.csv")[0]
+    assert header == [*ROW_COLUMNS, "Tw", "Wr", "Lk"]
+    assert _rows(tmp_path / "t.csv")[2][header.index("Wr")] == ""
+    back = Branch.read_csv(tmp_path / "t.csv")
+    for c in ("Tw", "Wr", "Lk"):
+        np.testing.assert_array_equal(back[c], br[c])
+    np.testing.assert_allclose(back["Lk"][2:], columns([br.equilibrium(i) for i in range(2, len(br))])["Lk"],
+                               atol=1e-10)
+    for old in (TWIST_V1, CLAMPED_V1):
+        assert not {"Tw", "Wr", "Lk"} & set(Branch.read_csv(old).columns)
+
+
 def test_a_row_of_a_rewritten_old_file_re_solves_in_place(written: Path) -> None:
     old = Branch.read_csv(TWIST_V1)
     back = Branch.read_csv(written)
@@ -361,7 +382,7 @@ def test_the_format_doc_names_every_column_and_sidecar_key(written: Path) -> Non
     from valrod.output import SHAPE_COLUMNS
 
     doc = DOC.read_text()
-    for c in (*ROW_COLUMNS, "end_shortening", "T_fixed", "Q_fixed"):
+    for c in (*ROW_COLUMNS, "end_shortening", "T_fixed", "Q_fixed", "Tw", "Wr", "Lk"):
         assert f"| `{c}` |" in doc, c
     for key in json.loads(written.with_suffix(".json").read_text()):
         assert f"| `{key}` |" in doc, key

@@ -313,3 +313,34 @@ def test_real_twist_path_renders_png(tmp_path, twist2_full) -> None:
     out = tmp_path / "shapes.png"
     row.savefig(out, dpi=50)
     assert out.stat().st_size > 2000
+
+
+def test_topology_plot_of_a_real_twist_path(tmp_path, twist2_forward) -> None:
+    """Wr, Tw and Lk against phi in their styles, Lk on the reference lines phi/2pi + n,
+    the loop marked, headless."""
+    br = twist2_forward
+    ax = plots.topology(br)
+    assert ax.get_xlabel() == plots.AXIS_LABELS["phi"] and ax.get_ylabel() == "turns"
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert texts == [text for _, text in plots.TOPOLOGY_CURVES.values()]
+    for name in ("Wr", "Tw", "Lk"):
+        lines = [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith(f"valrod-topology:{name}:")]
+        assert lines
+        drawn = {(x, y) for ln in lines for x, y in zip(ln.get_xdata(), ln.get_ydata()) if y == y}
+        rows = {(x, y) for x, y in zip(br["phi"], br[name]) if y == y}
+        assert rows <= drawn
+    refs = [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith("valrod-topology:reference:")]
+    assert sorted(int(ln.get_gid().rsplit(":", 1)[1]) for ln in refs) == [-2, 0]
+    crossings = [ln for ln in ax.get_lines() if ln.get_gid() == "valrod-topology:crossing"]
+    loop = next(p for p in br.special_points if p.kind == "planar" and p.info.get("loop"))
+    assert crossings and all(ln.get_xdata()[0] == pytest.approx(loop.phi, abs=1e-9) for ln in crossings)
+    out = tmp_path / "topology.png"
+    ax.figure.savefig(out, dpi=60)
+    assert out.stat().st_size > 5000
+
+
+def test_topology_plot_refuses_a_path_in_st() -> None:
+    br = synthetic([1.0] * 4)
+    br.parameter = "st"
+    with pytest.raises(ValueError, match="against phi"):
+        plots.topology(br)

@@ -1,8 +1,8 @@
 """Ahead-of-time compiled kernels: built once per machine, then loaded without numba.
 
 Importing numba and loading its cached kernels costs about 0.45 s of every process, more
-than a whole ``valrod solve``. So the kernels of ``_kernels`` and ``_stability_kernels``
-are also compiled by ``numba.pycc`` into an ordinary extension module (``_aot_build``),
+than a whole ``valrod solve``. So the kernels of ``_kernels``, ``_stability_kernels`` and
+``_topology_kernels`` are also compiled by ``numba.pycc`` into an ordinary extension module (``_aot_build``),
 which a later process imports by file path in a few milliseconds, numba not imported.
 
 Where: the directory ``_numba_cache`` chooses for numba's cache (the package's
@@ -66,7 +66,7 @@ BUILDING = "valrod: compiling kernels, first run only, about 20 s"
 _PACKAGE = Path(__file__).resolve().parent
 # everything compiled into the module: a change in any of them means a new key
 _SOURCES = ("_kernel_defs.py", "_dop853_tableau.py", "_kernels.py", "_stability_kernels.py",
-            "_aot_build.py")
+            "_topology_kernels.py", "_aot_build.py")
 _SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
 _STALE_BUILD_DIR = 3600.0  # seconds: a build directory this old was left by a killed build
 

@@ -1,9 +1,9 @@
 """Build valrod's ahead-of-time compiled kernel module (run in a child process by ``_aot``).
 
-The module exports thin wrappers of the three kernel entry points with explicit
+The module exports thin wrappers of the four kernel entry points with explicit
 signatures (every argument passed, no defaults), so it contains the very numba code of
-``_kernels`` and ``_stability_kernels``: the wrappers call the @njit functions, which are
-compiled with their own flags (error_model="numpy", fastmath) and linked in. The code is
+``_kernels``, ``_stability_kernels`` and ``_topology_kernels``: the wrappers call the @njit
+functions, which are compiled with their own flags (error_model="numpy", fastmath) and linked in. The code is
 generated for this machine's CPU name and features, as numba's JIT does.
 
     python -c "...; from valrod._aot_build import main; main()" OUT_DIR MODULE_NAME KEY
@@ -27,6 +27,7 @@ INTEGRATE = ("Tuple((f8[::1], i8, i8, i8))"
 SAMPLE = "Tuple((f8[:, ::1], i8))(f8[:], f8[:], f8, f8, f8, f8, i8)"
 CONJUGATE_SWEEP = ("Tuple((i8, i8, f8[:, ::1], f8[::1], i8, i8))"
                    "(f8[:, :], f8[:], f8, f8, f8[:, :], f8, f8, f8, f8, i8, f8[:], f8[:], f8[:])")
+WRITHE_SUM = "Tuple((f8, f8))(f8[:, :], f8[:], i8)"
 BUILD_KEY = "i8()"
 
 
@@ -47,6 +48,7 @@ def compile_module(out_dir: str, name: str, key: int) -> None:
 
     from . import _kernels as k
     from . import _stability_kernels as sk
+    from . import _topology_kernels as tk
 
     _use_host_features()
     cc = CC(name)
@@ -67,6 +69,10 @@ def compile_module(out_dir: str, name: str, key: int) -> None:
                         hmax, max_steps, trace_s, trace_delta, conj):
         return sk.conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
                                   max_steps, trace_s, trace_delta, conj)
+
+    @cc.export("writhe_sum", WRITHE_SUM)
+    def writhe_sum(P, e, closure):  # type: ignore[no-untyped-def]
+        return tk.writhe_sum(P, e, closure)
 
     @cc.export("build_key", BUILD_KEY)
     def build_key():  # type: ignore[no-untyped-def]

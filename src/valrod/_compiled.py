@@ -1,10 +1,11 @@
 """The compiled kernels as the rest of valrod calls them, and their status codes.
 
-``integrate`` and ``sample`` (``_kernels``) and ``conjugate_sweep`` (``_stability_kernels``)
-take the arguments and return the results documented there. The first call picks the
-implementation once per process (``valrod._aot.load``): the ahead-of-time compiled module
-when there is one or it can be built (numba is then never imported), else numba's JIT of
-the same functions. ``backend()`` says which. Importing this module imports neither.
+``integrate`` and ``sample`` (``_kernels``), ``conjugate_sweep`` (``_stability_kernels``)
+and ``writhe_sum`` (``_topology_kernels``) take the arguments and return the results
+documented there. The first call picks the implementation once per process
+(``valrod._aot.load``): the ahead-of-time compiled module when there is one or it can be
+built (numba is then never imported), else numba's JIT of the same functions.
+``backend()`` says which. Importing this module imports neither.
 
 The compiled module takes exact types: float64 arrays of the documented dimensions (any
 strides), floats and ints; the wrappers here convert the inputs (no copy when they are
@@ -41,6 +42,7 @@ class _Kernels:
     integrate: Callable[..., Any]
     sample: Callable[..., Any]
     conjugate_sweep: Callable[..., Any]
+    writhe_sum: Callable[..., Any]
 
 
 _chosen: list[_Kernels] = []
@@ -86,13 +88,17 @@ def _native_kernels(module: Any) -> _Kernels:
             int(max_steps), _buffer(trace_s, "trace_s"), _buffer(trace_delta, "trace_delta"),
             _buffer(conj, "conj"))
 
-    return _Kernels("aot", integrate, sample, conjugate_sweep)
+    def writhe_sum(P: Any, e: Any, closure: int) -> Any:
+        return module.writhe_sum(_array(P, 2, "P"), _array(e, 1, "e"), int(closure))
+
+    return _Kernels("aot", integrate, sample, conjugate_sweep, writhe_sum)
 
 
 def _jit_kernels() -> _Kernels:
-    from . import _kernels, _stability_kernels
+    from . import _kernels, _stability_kernels, _topology_kernels
 
-    return _Kernels("jit", _kernels.integrate, _kernels.sample, _stability_kernels.conjugate_sweep)
+    return _Kernels("jit", _kernels.integrate, _kernels.sample, _stability_kernels.conjugate_sweep,
+                    _topology_kernels.writhe_sum)
 
 
 def _kernels() -> _Kernels:
@@ -128,3 +134,8 @@ def conjugate_sweep(starts: Any, nodes: Any, st: float, alpha: float, fields0: A
     final state, rhs evaluations, status)."""
     return _kernels().conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol,  # type: ignore[no-any-return]
                                       atol, hmax, max_steps, trace_s, trace_delta, conj)
+
+
+def writhe_sum(P: Any, e: Any, closure: int) -> tuple[float, float]:
+    """``_topology_kernels.writhe_sum``: (writhe of the polygon P, largest |Omega| of a pair)."""
+    return _kernels().writhe_sum(P, e, closure)  # type: ignore[no-any-return]

@@ -133,7 +133,7 @@ def solve_all(st: float, phi: float, alpha: float = 1.0, *,
         return [PathEquilibrium(eq, phi, 0.0, 1, 0, None)]
     d = paper_direction(st)
     br = twist_path(st, alpha, both=False, direction=d, options=ContinuationOptions(solver=options),
-                    classify=False)
+                    classify=False, topology=False)
     if _period_drift(br) is None:
         stop = "; ".join(s["message"] for s in br.meta.get("stop", []))
         raise RuntimeError(f"the twist path at st = {st:g} did not return to the planar state: {stop}")

@@ -11,6 +11,7 @@ plots compose in Jupyter:
 - ``rod_row``: a row of ``rod_3d`` panels titled "(a) phi(1) = 0", ...
 - ``nearest_rows``: the rows where a path passes a given phi (or st); a path passes some
   values several times, so pick the crossing you mean.
+- ``topology``: writhe, twist and link along a twist path against phi.
 
 Styling conventions: ``STYLE`` (line styles by stability), ``AXIS_LABELS`` (the paper's
 scaled symbols), ``special_label`` (text of a special point).
@@ -43,7 +44,8 @@ from .solver import Equilibrium, Shape
 
 __all__ = ["STYLE", "STYLE_NAMES", "AXIS_LABELS", "special_label", "load_deflection", "smooth_curve",
            "tidy", "place_labels", "label_point", "in_view", "rod_3d", "rod_row", "rod_grid", "box_limits",
-           "view_angles", "nearest_rows", "stability_runs", "PiLocator", "pi_formatter"]
+           "view_angles", "nearest_rows", "stability_runs", "PiLocator", "pi_formatter", "topology",
+           "TOPOLOGY_CURVES"]
 
 #: Line style by stability state (the paper: solid stable, dashed unstable).
 STYLE: dict[str, dict[str, Any]] = {
@@ -591,6 +593,63 @@ def nearest_rows(br: Branch, value: float, column: str = "phi") -> list[int]:
     for i in np.nonzero(d[:-1] * d[1:] < 0)[0]:
         rows.add(int(i) if abs(d[i]) <= abs(d[i + 1]) else int(i) + 1)
     return sorted(rows)
+
+
+# ----------------------------------------------------------------------------- topology
+#: Colours and legend texts of the topology plot (turns, dimensionless).
+TOPOLOGY_CURVES: dict[str, tuple[str, str]] = {
+    "Wr": ("C0", r"$Wr$ (writhe of the centreline closed along $x$)"),
+    "Tw": ("C1", r"$Tw = \alpha \bar Q \bar s_t / 2\pi$ (twist)"),
+    "Lk": ("C2", r"$Lk = Tw + Wr$ (link)"),
+}
+
+
+def topology(branch: Branch, ax: Axes | None = None, **line_kw: Any) -> Axes:
+    """Writhe Wr, twist Tw and link Lk (in turns) along a twist path against phi.
+
+    Stable parts solid, unstable dashed, unknown dotted (``STYLE``). Thin grey lines are
+    phi / 2 pi + n for the whole numbers n = Lk - phi / 2 pi that the path takes (the
+    Calugareanu-White-Fuller theorem puts Lk on them); a vertical dotted line marks each
+    row where the centreline passes through itself (the planar loop: Wr undefined, and
+    jumping by 2 across it). A branch without the columns Tw, Wr, Lk (files written before
+    them) gets them computed from its rows (``valrod.topology.branch_columns``).
+    """
+    if branch.parameter != "phi":
+        raise ValueError(f"the topology plot is against phi: this branch is continued in "
+                         f"{branch.parameter!r} (plot it with load_deflection(br, 'st', 'Wr'))")
+    for key in ("linestyle", "ls", "color", "c"):
+        if key in line_kw:
+            raise ValueError(f"{key!r} is set by the plot (stability and quantity)")
+    cols = dict(branch.columns)
+    if not all(k in cols for k in TOPOLOGY_CURVES):
+        from .topology import branch_columns
+
+        cols.update(branch_columns(branch))
+    ax = ax if ax is not None else plt.figure().add_subplot()
+    phi = np.asarray(branch["phi"], float)
+    stable = cols.get("stable", np.full(len(branch), np.nan))
+    offset = np.asarray(cols["Lk"], float) - phi / (2.0 * math.pi)
+    whole = sorted({int(v) for v in np.round(offset[np.isfinite(offset)])})
+    grid = np.linspace(np.nanmin(phi), np.nanmax(phi), 200)
+    for n in whole:
+        ax.plot(grid, grid / (2.0 * math.pi) + n, color="0.75", linewidth=0.8,
+                gid=f"valrod-topology:reference:{n}", label="_nolegend_", zorder=1)
+    for name, (color, text) in TOPOLOGY_CURVES.items():
+        first = True
+        for state, xs, ys in stability_runs(stable, phi, np.asarray(cols[name], float)):
+            ax.plot(xs, ys, color=color, gid=f"valrod-topology:{name}:{state}",
+                    label=text if first else "_nolegend_",
+                    **{"linewidth": 1.4, **line_kw, **STYLE[state]})
+            first = False
+    for i in np.nonzero(~np.isfinite(np.asarray(cols["Wr"], float)))[0]:
+        ax.axvline(phi[i], color="0.4", linestyle=":", linewidth=0.8,
+                   gid="valrod-topology:crossing", label="_nolegend_")
+    ax.set_xlabel(AXIS_LABELS["phi"])
+    ax.set_ylabel("turns")
+    ax.xaxis.set_major_locator(PiLocator())
+    ax.xaxis.set_major_formatter(ticker.FuncFormatter(pi_formatter))
+    ax.legend(fontsize="small", loc="best")
+    return ax
 
 
 # ----------------------------------------------------------------------------- 3D shapes

@@ -77,12 +77,14 @@ def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
 
 
 def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
-             meta: dict[str, Any], classify: bool = True) -> Branch:
+             meta: dict[str, Any], classify: bool = True, topology: bool = True) -> Branch:
     """Join paths that start at the same point (the first reversed) into one Branch.
 
     Computes the direct stability of each row, the fold-rule stability propagated from
-    the start, and the special-point list (folds, extrema, branch points, planar states,
-    endpoints).
+    the start, the special-point list (folds, extrema, branch points, planar states,
+    endpoints) and, with ``topology``, the twist, writhe and link of each row (columns
+    Tw, Wr, Lk: ``valrod.topology``; Wr and Lk blank where the centreline passes through
+    itself).
     """
     if not any(halves):
         sig = interrupts.pending()
@@ -127,6 +129,10 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         "special": np.array([_special_name(p, i, n) for i, p in enumerate(rows)], dtype=object),
         "segments": np.array([p.eq.segments for p in rows], dtype=float),
     }
+    if topology and interrupts.pending() is None:
+        from . import topology as topo
+
+        cols.update(topo.columns(p.eq for p in rows))
     specials: list[SpecialPoint] = []
     for i, p in enumerate(rows):
         kind = cols["special"][i]
@@ -332,7 +338,8 @@ def _window_edge(name: str, value: float | None) -> float | None:
 def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                phi_max: float | None = None, *, phi_limit: float | None = None,
                both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
-               progress: Progress | None = None, classify: bool = True) -> Branch:
+               progress: Progress | None = None, classify: bool = True,
+               topology: bool = True) -> Branch:
     """Slackening-twist path at fixed st through the planar shape at phi = 0.
 
     Each direction is followed through its torque maximum, its phi-folds and its loop until
@@ -341,7 +348,8 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     grow as st -> 1 (the fold A is near phi = 27 at st = 1.2). ``phi_min`` / ``phi_max``
     (None or +-inf: none) stop a direction earlier when it reaches them (a complete stop).
     ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st)``); reaching it
-    is an incomplete stop, never a result.
+    is an incomplete stop, never a result. ``classify``: the direct stability test of
+    every row; ``topology``: the columns Tw, Wr, Lk (``assemble``).
     """
     st, _, alpha = validate_inputs(st, 0.0, alpha)
     if st == 1.0:
@@ -377,13 +385,13 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
         stops.append(stop)
     meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
                            "phi_limit": cap}, opts, stops, time.perf_counter() - t0)
-    return assemble("phi", alpha, halves, meta, classify)
+    return assemble("phi", alpha, halves, meta, classify, topology)
 
 
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
                  *, st_min: float = 1.001, max_force: float = 600.0,
                  options: ContinuationOptions | None = None, progress: Progress | None = None,
-                 classify: bool = True) -> Branch:
+                 classify: bool = True, topology: bool = True) -> Branch:
     """Twist-slackening path at fixed phi: twist the nearly straight rod at st_start to
     phi, then continue in st up to st_max, through a fold of st if there is one (the
     path then returns towards smaller st on the upper branch until st_min or |F| >
@@ -414,7 +422,7 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
                              "st_min": st_min, "max_force": max_force}, opts, stops,
                  time.perf_counter() - t0)
-    return assemble("st", alpha, [pts], meta, classify)
+    return assemble("st", alpha, [pts], meta, classify, topology)
 
 
 def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
@@ -433,7 +441,7 @@ def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
 def branch_from_point(branch: Branch, index: int, direction: int = 1,
                       bounds: tuple[float, float] | None = None,
                       options: ContinuationOptions | None = None, progress: Progress | None = None,
-                      classify: bool = True) -> Branch:
+                      classify: bool = True, topology: bool = True) -> Branch:
     """Switch at the branch point in row ``index`` of ``branch`` and follow the other branch."""
     from .continuation import start_point
 
@@ -454,7 +462,7 @@ def branch_from_point(branch: Branch, index: int, direction: int = 1,
     for p in pts[1:]:
         if p.special and p.special != "milestone" and _near(p, pts[0]):
             p.special = ""
-    return assemble(branch.parameter, branch.alpha, [pts], meta, classify)
+    return assemble(branch.parameter, branch.alpha, [pts], meta, classify, topology)
 
 
 def _near(p: PathPoint, q: PathPoint, tol: float = 1e-4) -> bool:

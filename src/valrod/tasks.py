@@ -113,7 +113,7 @@ def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, st
     opts = options if options is not None else _options(max_points, step)
     try:
         br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=opts,
-                        classify=False)
+                        classify=False, topology=False)
     except RuntimeError as exc:  # no planar start: a row that says why
         from .studies import _not_reached
 
