@@ -39,6 +39,25 @@ def test_solve_json_has_the_documented_keys() -> None:
     assert data["converged"] is True and data["alpha"] == 1.2 and data["residual"] <= 1e-10
 
 
+def test_solve_json_and_text_have_twist_writhe_and_link() -> None:
+    """Tw, Wr, Lk of the state: Tw = alpha Q st / 2 pi, Lk = Tw + Wr, and on the twist path
+    near phi = 0 Lk = phi / 2 pi (the Calugareanu integer is 0 there)."""
+    p = run("solve", "--st", "2", "--phi", "1", "--json")
+    assert p.returncode == 0, p.stderr
+    data = json.loads(p.stdout)
+    assert data["Tw"] == pytest.approx(data["alpha"] * data["Q"] * data["st"] / (2 * math.pi), rel=1e-14)
+    assert data["Lk"] == pytest.approx(data["Tw"] + data["Wr"], abs=1e-15)
+    assert data["Lk"] == pytest.approx(1.0 / (2 * math.pi), abs=1e-10) and data["Wr"] > 0.2
+    text = run("solve", "--st", "2", "--phi", "1").stdout
+    line = next(ln for ln in text.splitlines() if ln.strip().startswith("Tw (twist, turns)"))
+    assert f"Wr (writhe) = {data['Wr']:.10g}" in line and f"Lk = Tw + Wr = {data['Lk']:.10g}" in line
+
+
+def test_solve_json_topology_of_the_straight_rod() -> None:
+    data = json.loads(run("solve", "--st", "1", "--phi", "2", "--json").stdout)
+    assert data["Wr"] == 0.0 and data["Tw"] == pytest.approx(2.0 / (2 * math.pi), rel=1e-14)
+
+
 def test_solve_writes_the_shape(tmp_path: Path) -> None:
     path = tmp_path / "shape.csv"
     p = run("solve", "--st", "3", "--shape", str(path), "--points", "51")

@@ -418,7 +418,8 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     if list_all:
         if as_json:
             click.echo(output.to_json({"st": st, "phi": phi, "alpha": alpha,
-                                       "equilibria": [pe.to_dict() for pe in found]}))
+                                       "equilibria": [{**pe.to_dict(), **_topology_keys(pe.eq)}
+                                                      for pe in found]}))
         else:
             click.echo(_describe_all(st, phi, alpha, found))
         return EXIT_OK
@@ -431,7 +432,7 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
             click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
             return EXIT_FAILED
     if as_json:
-        click.echo(output.to_json(eq.to_dict()))
+        click.echo(output.to_json({**eq.to_dict(), **_topology_keys(eq)}))
     elif eq.success:
         click.echo(_describe(eq))
         if shape_path:
@@ -442,11 +443,34 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     return EXIT_OK
 
 
+def _topology_keys(eq: Any) -> dict[str, float | None]:
+    """Tw, Wr, Lk of a state for --json (null where undefined: not an equilibrium, or a
+    centreline that passes through itself)."""
+    from .topology import topology
+
+    if not eq.success:
+        return {"Tw": None, "Wr": None, "Lk": None}
+    return topology(eq).to_dict()
+
+
+def _topology_line(eq: Any) -> str:
+    from .topology import topology
+
+    t = topology(eq)
+    if t.crossing:
+        wr = "undefined (the centreline passes through itself)"
+        return f"  Tw (twist, turns) = {t.Tw:.10g}, Wr (writhe) {wr}"
+    note = "" if t.converged else f" (Wr to {t.Wr_error:.1e} only)"
+    return (f"  Tw (twist, turns) = {t.Tw:.10g}, Wr (writhe) = {t.Wr:.10g}, "
+            f"Lk = Tw + Wr = {t.Lk:.10g}{note}")
+
+
 def _describe(eq: Any) -> str:
     lines = [f"VAL elastica at st = {eq.st:g}, phi = {eq.phi:g} rad, alpha = {eq.alpha:g}"]
     lines.append(f"  Q (torque, M1 L/EI)        = {eq.Q:.12g}")
     if eq.T == eq.T:
         lines.append(f"  T (axial force, F1 L^2/EI) = {eq.T:.12g}")
+        lines.append(_topology_line(eq))
         lines.append(f"  {_stable_word(eq.stable)} (st and phi imposed): {eq.stability().message}")
         lines.append(f"  residual {eq.residual:.1e}, unfolding {eq.unfolding:.1e}, "
                      f"{plural(eq.iterations, 'Newton iteration')}, {plural(eq.segments, 'segment')}")
@@ -454,6 +478,7 @@ def _describe(eq: Any) -> str:
             lines.append(f"  note: {eq.message}")
     else:
         lines.append("  T (axial force)            = not determined")
+        lines.append(_topology_line(eq))
         lines.append(f"  {eq.message}")
     return "\n".join(lines)
 
