@@ -141,12 +141,42 @@ def test_writhe_of_a_state_converges_like_h2(spatial_equilibria) -> None:  # noq
     assert abs(tp.topology(eq).Wr - ref.Wr) < 1e-11
 
 
+def _planar_self_crossing(st: float) -> bool:
+    """Whether the closed-form planar buckled shape (DESIGN.md section 5), closed by the x
+    axis beyond its ends, crosses itself: a brute-force test of every pair of chords of a
+    fine sampling (strict sign changes of the 2D orientations)."""
+    from valrod import closed_form as cf
+
+    xy = cf.planar_state(st, np.linspace(0.0, 1.0, 1201))[:, 10:12]
+    far = 10.0 * st
+    pts = np.vstack([[-far, 0.0], xy, [1.0 + far, 0.0]])
+    a, b = pts[:-1], pts[1:]
+
+    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return np.sign((q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1])
+                       - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))
+
+    A, B = a[:, None, :], b[:, None, :]
+    C, D = a[None, :, :], b[None, :, :]
+    cross = (orient(A, B, C) * orient(A, B, D) < 0) & (orient(C, D, A) * orient(C, D, B) < 0)
+    return bool(np.any(np.triu(cross, 2)))
+
+
 def test_planar_states_have_no_writhe() -> None:
-    for st in (2.0, 4.0, 10.0):  # st > 3: the planar branch beyond its branch point
-        eq = solve(st, 0.0)
-        t = tp.topology(eq)
+    for st in (2.0, 4.0, 6.0):  # st > 3: the planar branch beyond its branch point
+        assert not _planar_self_crossing(st)
+        t = tp.topology(solve(st, 0.0))
         assert t.converged and not t.crossing
         assert abs(t.Wr) < 1e-13 and abs(t.Tw) < 1e-13
+
+
+def test_a_planar_shape_that_crosses_itself_has_no_writhe() -> None:
+    """From st ~ 7 the planar buckled shape's lobes overlap: its centreline passes through
+    itself (exactly in its plane, where every solid angle is 0), so Wr is undefined."""
+    for st in (7.0, 10.0):
+        assert _planar_self_crossing(st)
+        t = tp.topology(solve(st, 0.0))
+        assert t.crossing and math.isnan(t.Wr) and math.isnan(t.Lk)
 
 
 def test_straight_rod_is_all_twist() -> None:
@@ -171,28 +201,36 @@ def _offsets(br) -> np.ndarray:  # noqa: ANN001
     return (br["phi"] - br.alpha * br["Q"] * br["st"] - 2 * math.pi * br["Wr"]) / FOUR_PI
 
 
+def _is_planar(eq) -> bool:  # noqa: ANN001
+    P = eq.shape(201).position
+    return bool(np.linalg.svd(P - P.mean(axis=0), compute_uv=False)[-1] < 1e-8)
+
+
 def _check_link_identity(br) -> None:  # noqa: ANN001
     """phi - alpha Q st - 2 pi Wr is a multiple of 4 pi to 1e-8 at every row where Wr is
-    defined; it is undefined only at planar loops (the centreline through itself), and
-    changes only across them: 0 up to the loop, then 4 pi (phi decreasing through the
-    loop at +2 pi) or -4 pi (increasing through -2 pi)."""
+    defined; it is undefined only at planar states whose centreline passes through itself
+    (the loop; for st >~ 7 also the planar shapes at phi = 0 and 4 pi), and it changes only
+    across those: 0 from phi = 0 to the loop, then 4 pi (phi decreasing through the loop
+    at +2 pi) or -4 pi (increasing through -2 pi)."""
     x = _offsets(br)
     np.testing.assert_allclose(br["Tw"], br.alpha * br["Q"] * br["st"] / (2 * math.pi), rtol=0,
                                atol=1e-15)
     assert np.all(np.isfinite(br["Tw"]))
     defined = np.isfinite(x)
+    undefined = np.nonzero(~defined)[0]
+    assert all(_is_planar(br.equilibrium(int(i))) for i in undefined), undefined
     loops = {p.index for p in br.special_points if p.kind == "planar" and p.info.get("loop")}
-    undefined = set(np.nonzero(~defined)[0].tolist())
-    assert undefined <= {i + d for i in loops for d in (-1, 0, 1)}, (undefined, loops)
+    assert loops and all(np.min(np.abs(undefined - i)) <= 1 for i in loops)  # at the loop
     n = np.round(x[defined])
     assert np.max(np.abs(x[defined] - n)) * FOUR_PI < 1e-8
     rows = np.nonzero(defined)[0]
     start = int(np.nonzero(br["step"] == 0)[0][0])
-    assert n[rows.tolist().index(start)] == 0
+    first = int(np.argmin(np.abs(rows - start)))  # the start, or the next row if it crosses
+    assert n[first] == 0
     for k in range(len(rows) - 1):
         if n[k] != n[k + 1]:
             lo, hi = rows[k], rows[k + 1]
-            assert any(lo <= i <= hi for i in loops), (lo, hi, n[k], n[k + 1])
+            assert np.any((undefined > lo) & (undefined < hi)), (lo, hi, n[k], n[k + 1])
             assert abs(n[k + 1] - n[k]) == 1  # one crossing: Wr jumps by 2
     assert set(np.unique(n).tolist()) <= {-1.0, 0.0, 1.0}
 

@@ -87,8 +87,10 @@ def _floor_of_arg(x: float, y: float) -> float:
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def _omega(p0: float, p1: float, p2: float, q0: float, q1: float, q2: float, r0: float,
            r1: float, r2: float, t0: float, t1: float, t2: float, triple: float) -> float:
-    """Klenin and Langowski's Omega from the normals (of any length) n1 .. n4 = p, q, r, t
-    of the four sides of the quadrilateral and the triple product that gives its sign.
+    """Klenin and Langowski's unsigned Omega* from the normals (of any length) n1 .. n4 =
+    p, q, r, t of the four sides of the quadrilateral (``_signed`` applies the sign of the
+    triple product). Omega* is 2 pi for two segments that cross, even when they are
+    exactly coplanar (triple product 0, Omega 0): that is how a crossing is seen.
 
     Each angle asin(n_k . n_k+1) (in [-pi/2, pi/2]) is the argument of s_k + i c_k,
     s_k = |n_k x n_k+1|, c_k = n_k . n_k+1, whatever the lengths of the normals (none is
@@ -98,8 +100,6 @@ def _omega(p0: float, p1: float, p2: float, q0: float, q1: float, q2: float, r0:
     pi that their quadrants give, and only one value of arg(z12 z34) + 2 pi k does. One
     arctangent per pair, most often by a short series (far segments: Omega small).
     """
-    if triple == 0.0:
-        return 0.0
     if (p0 * p0 + p1 * p1 + p2 * p2 == 0.0 or q0 * q0 + q1 * q1 + q2 * q2 == 0.0
             or r0 * r0 + r1 * r1 + r2 * r2 == 0.0 or t0 * t0 + t1 * t1 + t2 * t2 == 0.0):
         return 0.0  # three collinear corners: the four points are coplanar
@@ -107,6 +107,11 @@ def _omega(p0: float, p1: float, p2: float, q0: float, q1: float, q2: float, r0:
     s2, c2 = _turn(q0, q1, q2, r0, r1, r2)
     s3, c3 = _turn(r0, r1, r2, t0, t1, t2)
     s4, c4 = _turn(t0, t1, t2, p0, p1, p2)
+    if s1 == 0.0 or s2 == 0.0 or s3 == 0.0 or s4 == 0.0:
+        # coplanar (the normals are parallel): each angle is +-pi/2, and the sum, 0 or 2 pi,
+        # is 2 pi exactly when all four turn the same way (the segments cross); the product
+        # below would hinge on the signs of zeros here
+        return 2.0 * math.pi if (c1 > 0.0 and c2 > 0.0 and c3 > 0.0 and c4 > 0.0) else 0.0
     x12, y12 = s1 * s2 - c1 * c2, s1 * c2 + c1 * s2
     x34, y34 = s3 * s4 - c3 * c4, s3 * c4 + c3 * s4
     # scale both to |.| ~ 1 before the product (the normals' lengths can be far from 1)
@@ -121,19 +126,30 @@ def _omega(p0: float, p1: float, p2: float, q0: float, q1: float, q2: float, r0:
         a += 2.0 * math.pi
     elif mid - a < -math.pi:
         a -= 2.0 * math.pi
-    return a if triple > 0.0 else -a
+    return a
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def _signed(w: float, triple: float) -> tuple[float, float]:
+    """(Omega, Omega*): Omega* with the sign of the triple product (0 if it is 0)."""
+    if triple > 0.0:
+        return w, w
+    if triple < 0.0:
+        return -w, w
+    return 0.0, w
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def _corners(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, c0: float,
-             c1: float, c2: float, d0: float, d1: float, d2: float, triple: float) -> float:
-    """Omega from the corners a, b, c, d (r13, r14, r24, r23): normals a x b, b x c, c x d,
-    d x a."""
+             c1: float, c2: float, d0: float, d1: float, d2: float,
+             triple: float) -> tuple[float, float]:
+    """(Omega, Omega*) from the corners a, b, c, d (r13, r14, r24, r23): normals a x b,
+    b x c, c x d, d x a."""
     p0, p1, p2 = _cross(a0, a1, a2, b0, b1, b2)
     q0, q1, q2 = _cross(b0, b1, b2, c0, c1, c2)
     r0, r1, r2 = _cross(c0, c1, c2, d0, d1, d2)
     t0, t1, t2 = _cross(d0, d1, d2, a0, a1, a2)
-    return _omega(p0, p1, p2, q0, q1, q2, r0, r1, r2, t0, t1, t2, triple)
+    return _signed(_omega(p0, p1, p2, q0, q1, q2, r0, r1, r2, t0, t1, t2, triple), triple)
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -144,8 +160,8 @@ def _triple(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float, c0
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _pair(P: np.ndarray, i: int, i2: int, j: int, j2: int) -> float:
-    """Omega of the segments P[i] -> P[i2] and P[j] -> P[j2]."""
+def _pair(P: np.ndarray, i: int, i2: int, j: int, j2: int) -> tuple[float, float]:
+    """(Omega, Omega*) of the segments P[i] -> P[i2] and P[j] -> P[j2]."""
     x1, y1, z1 = P[i, 0], P[i, 1], P[i, 2]
     x2, y2, z2 = P[i2, 0], P[i2, 1], P[i2, 2]
     x3, y3, z3 = P[j, 0], P[j, 1], P[j, 2]
@@ -156,8 +172,8 @@ def _pair(P: np.ndarray, i: int, i2: int, j: int, j2: int) -> float:
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _ray_before(P: np.ndarray, e: np.ndarray, j: int) -> float:
-    """Omega of the ray from infinity along e to P[0] and the segment P[j] -> P[j + 1].
+def _ray_before(P: np.ndarray, e: np.ndarray, j: int) -> tuple[float, float]:
+    """(Omega, Omega*) of the ray from infinity along e to P[0] and the segment P[j] -> P[j + 1].
 
     The ray is p1 -> p2 = P[0] with p1 = P[0] - L e, L -> infinity: r13 and r14 tend to
     L e, so n1 -> unit(e x r34), n2 -> unit(e x r24), n4 -> unit(r23 x e) (r13 x r14 =
@@ -171,13 +187,13 @@ def _ray_before(P: np.ndarray, e: np.ndarray, j: int) -> float:
     q0, q1, q2 = _cross(e0, e1, e2, b0, b1, b2)
     r0, r1, r2 = _cross(b0, b1, b2, a0, a1, a2)
     t0, t1, t2 = _cross(a0, a1, a2, e0, e1, e2)
-    return _omega(p0, p1, p2, q0, q1, q2, r0, r1, r2, t0, t1, t2,
-                  _triple(c0, c1, c2, e0, e1, e2, a0, a1, a2))
+    t = _triple(c0, c1, c2, e0, e1, e2, a0, a1, a2)
+    return _signed(_omega(p0, p1, p2, q0, q1, q2, r0, r1, r2, t0, t1, t2, t), t)
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _ray_after(P: np.ndarray, e: np.ndarray, j: int) -> float:
-    """Omega of the ray from P[-1] along e to infinity and the segment P[j] -> P[j + 1].
+def _ray_after(P: np.ndarray, e: np.ndarray, j: int) -> tuple[float, float]:
+    """(Omega, Omega*) of the ray from P[-1] along e to infinity and the segment P[j] -> P[j + 1].
 
     The ray is p1 = P[-1] -> p2 = p1 + L e, L -> infinity: r23 and r24 tend to -L e, so
     n2 -> unit(e x r14), n3 -> unit(e x r34), n4 -> unit(r13 x e), and the sign is that
@@ -192,15 +208,16 @@ def _ray_after(P: np.ndarray, e: np.ndarray, j: int) -> float:
     q0, q1, q2 = _cross(e0, e1, e2, b0, b1, b2)
     r0, r1, r2 = _cross(e0, e1, e2, c0, c1, c2)
     t0, t1, t2 = _cross(a0, a1, a2, e0, e1, e2)
-    return _omega(p0, p1, p2, q0, q1, q2, r0, r1, r2, t0, t1, t2,
-                  _triple(c0, c1, c2, e0, e1, e2, a0, a1, a2))
+    t = _triple(c0, c1, c2, e0, e1, e2, a0, a1, a2)
+    return _signed(_omega(p0, p1, p2, q0, q1, q2, r0, r1, r2, t0, t1, t2, t), t)
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def writhe_sum(P: np.ndarray, e: np.ndarray, closure: int) -> tuple[float, float]:
     """Writhe of a polygon with vertices P (n x 3): the sum over pairs of segments of
     Omega / 4 pi, each unordered pair counted twice (the Gauss integrand is symmetric);
-    and the largest |Omega| of a pair (2 pi only for two segments that cross).
+    and the largest Omega* of a pair (2 pi only for two segments that cross, coplanar ones
+    included).
 
     closure 0: the closed polygon P[0] -> ... -> P[n-1] -> P[0]. closure 1: the open polygon
     closed by two rays along the unit vector e, from infinity to P[0] and from P[n-1] to
@@ -221,24 +238,24 @@ def writhe_sum(P: np.ndarray, e: np.ndarray, closure: int) -> tuple[float, float
             for j in range(i + 2, n):
                 if i == 0 and j == n - 1:
                     continue  # adjacent through the closing segment
-                w = _pair(P, i, i2, j, (j + 1) % n)
+                w, ws = _pair(P, i, i2, j, (j + 1) % n)
                 total += w
-                big = max(big, abs(w))
+                big = max(big, ws)
     else:
         m = n - 1  # segments
         for i in range(m):
             for j in range(i + 2, m):
-                w = _pair(P, i, i + 1, j, j + 1)
+                w, ws = _pair(P, i, i + 1, j, j + 1)
                 total += w
-                big = max(big, abs(w))
+                big = max(big, ws)
         if closure == 2:
             return 2.0 * total / (4.0 * math.pi), big
         for j in range(1, m):
-            w = _ray_before(P, e, j)
+            w, ws = _ray_before(P, e, j)
             total += w
-            big = max(big, abs(w))
+            big = max(big, ws)
         for j in range(0, m - 1):
-            w = _ray_after(P, e, j)
+            w, ws = _ray_after(P, e, j)
             total += w
-            big = max(big, abs(w))
+            big = max(big, ws)
     return 2.0 * total / (4.0 * math.pi), big

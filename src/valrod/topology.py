@@ -36,7 +36,9 @@ follows from the Euler parameters: the lift q(s) of the frame to unit quaternion
 pi_1(SO(3)) = Z_2, and with it the parity of the link.) Across the planar loop at
 phi = 2 pi (a crossing) the integer changes from 0 to -2 (phi decreasing through 2 pi) or
 +2 (phi increasing, the mirror half), and it stays there to the return to the planar
-shape at phi = +-4 pi, where Q = 0, Wr = 0 and Lk - phi / (2 pi) = -+2.
+shape at phi = +-4 pi, where Q = 0, Wr = 0 and Lk - phi / (2 pi) = -+2. (From st ~ 6.61
+the planar shape at phi = 0 and 4 pi crosses itself as well, its lobes overlapping; its
+two crossings resolve with opposite signs, and the integer does not change there.)
 """
 
 from __future__ import annotations
