@@ -436,10 +436,14 @@ def test_spread_values_gives_each_value_its_option() -> None:
     assert spread_values(["--st", "1", "--", "2"], many) == ["--st", "1", "--", "2"]
 
 
-def test_plurals() -> None:
+def test_plurals(monkeypatch: pytest.MonkeyPatch) -> None:
     from types import SimpleNamespace
 
+    from valrod import cli as cli_module
     from valrod.cli import _describe, plural
+
+    # a stand-in state has no centreline: its topology line is not what this test is about
+    monkeypatch.setattr(cli_module, "_topology_line", lambda eq: "  Tw ...")
 
     assert [plural(n, "figure") for n in (0, 1, 2)] == ["0 figures", "1 figure", "2 figures"]
     assert plural(1, "equilibrium", "equilibria") == "1 equilibrium"

@@ -766,9 +766,11 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
     out = _out_path("twist", out)
     from .studies import twist_path
 
+    # Tw, Wr, Lk of every row are columns of the branch file only: computed when written
     return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
         st, alpha, phi_min, phi_max, phi_limit=phi_limit,
-        options=_continuation_options(max_points, step), progress=update), out, as_json)
+        options=_continuation_options(max_points, step), progress=update,
+        topology=out is not None), out, as_json)
 
 
 @main.command()
@@ -794,7 +796,8 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
 
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
-        options=_continuation_options(max_points, step), progress=update), out, as_json)
+        options=_continuation_options(max_points, step), progress=update,
+        topology=out is not None), out, as_json)
 
 
 @main.command()
@@ -833,7 +836,7 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
         elif row not in rows:
             raise ValueError(f"--row {row} of {branch_file} is not a branch point (it is "
                              f"{br['special'][row] or 'a regular point'}); {where}")
-        new = branch_from_point(br, row, int(direction))
+        new = branch_from_point(br, row, int(direction), topology=out is not None)
     except ValueError as exc:
         _fail_usage("switch", str(exc))
         return EXIT_USAGE
