@@ -20,7 +20,7 @@ When: the first process that needs the kernels and finds no module builds it, in
 process, with the one-line first-compile note. The build replaces numba's first JIT
 compile: it compiles the same numba functions (filling numba's cache on the way) and then
 the module, about 1.3 times the JIT compile (measured 51 s against 40 s of CPU on a
-loaded 2-core machine; "about 20 s" against numba's "about 15 s"). A JIT first run
+loaded 2-core machine; with the writhe kernel since, about 45 s of CPU on a 2 GHz Xeon). A JIT first run
 followed by a build later would cost the same in total (the build then takes ~15 s of
 CPU) in two slow runs instead of one. The build goes to a private temporary directory in the cache
 directory and is moved into place with ``os.replace``; an exclusive lock on
@@ -61,7 +61,7 @@ from . import _numba_cache
 FORCE_JIT = "VALROD_JIT"
 PREFIX = "valrod_kernels_"
 BUILD_TIMEOUT = 900.0  # seconds; a build that takes longer is given up (and recorded)
-BUILDING = "valrod: compiling kernels, first run only, about 20 s"
+BUILDING = "valrod: compiling kernels, first run only, under a minute"
 
 _PACKAGE = Path(__file__).resolve().parent
 # everything compiled into the module: a change in any of them means a new key
@@ -276,7 +276,7 @@ def _load_or_build() -> ModuleType | None:
     if cannot_build(directory) is not None:
         return None  # as before this module existed: numba's JIT, its own note
     if damaged:
-        _numba_cache.announce_compile(f"valrod: {damaged}: compiling the kernels again, about 20 s")
+        _numba_cache.announce_compile(f"valrod: {damaged}: compiling the kernels again, under a minute")
     else:
         _numba_cache.announce_compile(BUILDING)
     try:
