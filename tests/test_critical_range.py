@@ -22,8 +22,10 @@ TIGHT = ContinuationOptions(solver=SolverOptions(tol=1e-12, rtol=1e-12), locate_
 
 
 def _critical(st: float, alpha: float = 1.0, options: ContinuationOptions | None = None) -> dict:
+    # as the critical command runs it: no direct stability test, no topology columns (the
+    # writhe of a tight loop takes up to 0.16 s a row)
     br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=options,
-                    classify=False)
+                    classify=False, topology=False)
     c = critical_values(br)
     assert c["complete"], c["reason"]
     return c
