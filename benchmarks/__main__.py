@@ -141,7 +141,7 @@ def case_a(args) -> list[dict]:
 def _ref_b(state: dict) -> dict:
     if "ref_b" not in state:
         from valrod.studies import critical_values, twist_path
-        wall, br, cnt = timed(lambda: twist_path(2.0, both=False, classify=False,
+        wall, br, cnt = timed(lambda: twist_path(2.0, both=False, classify=False, topology=False,
                                                  options=tight_options()), 1)
         cv = critical_values(br)
         state["ref_b"] = dict(Q_cr=cv["Q_cr"], folds=[f["phi"] for f in cv["phi_folds"]],
@@ -166,7 +166,10 @@ def case_b(args, state: dict) -> list[dict]:
     ref = _ref_b(state)
     rows = []
     for classify in (False, True):
-        wall, br, cnt = timed(lambda c=classify: twist_path(2.0, both=False, classify=c), args.repeat)
+        # the path, its special points and stability, as AUTO computes it (and as `valrod twist`
+        # without --out does): no topology columns
+        wall, br, cnt = timed(lambda c=classify: twist_path(2.0, both=False, classify=c, topology=False),
+                              args.repeat)
         cv = critical_values(br)
         rows.append(row("b", "b", "valrod classify=%s" % classify, wall, len(br),
                         float(sum(br["iterations"])), cnt["rhs"], rel(cv["Q_cr"], ref["Q_cr"]),
@@ -618,7 +621,7 @@ def profile(args) -> None:
     """cProfile of one run of (b) (classify=False) and of (c) single-process: top 10 by tottime."""
     from valrod.studies import critical, twist_path
     for name, fn in [("(b) twist_path(2.0, both=False, classify=False)",
-                      lambda: twist_path(2.0, both=False, classify=False)),
+                      lambda: twist_path(2.0, both=False, classify=False, topology=False)),
                      ("(c) critical(Table 2 st, jobs=1)", lambda: critical(TABLE2_ST, jobs=1))]:
         pr = cProfile.Profile()
         pr.enable()
