@@ -157,6 +157,7 @@ def stop_pool(pool: Any, futures: Sequence[Any] = ()) -> None:
         f.cancel()
     procs = list(getattr(pool, "_processes", None) or {})
     processes = [pool._processes[p] for p in procs] if procs else []
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for p in processes:
         with contextlib.suppress(Exception):
@@ -167,6 +168,12 @@ def stop_pool(pool: Any, futures: Sequence[Any] = ()) -> None:
             p.join(max(0.0, deadline - time.monotonic()))
             if p.is_alive():
                 p.kill()
+    # The pool's manager thread closes its wake-up pipe once it sees the workers gone; if
+    # the interpreter exits meanwhile, concurrent.futures' exit hook writes to the closing
+    # pipe and prints "OSError: Bad file descriptor" (a CPython race). Let the thread finish.
+    if manager is not None:
+        with contextlib.suppress(Exception):
+            manager.join(max(0.5, deadline + 1.0 - time.monotonic()))
 
 
 def note(message: str) -> None:
