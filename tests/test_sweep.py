@@ -318,6 +318,9 @@ def test_work_is_counted_per_call_not_in_a_global() -> None:
 def test_valrod_sweep_is_callable_and_has_load() -> None:
     assert callable(valrod.sweep) and valrod.sweep.load is sweeps.load
     assert set(tasks.CLI_TASKS) <= set(tasks.TASKS) and "chart" not in tasks.TASKS
+    from valrod import cli
+
+    assert cli.SWEEP_TASKS == tasks.CLI_TASKS  # the CLI names them without importing tasks
 
 
 # ------------------------------------------------------------------ Dask

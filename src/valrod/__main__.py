@@ -1,6 +1,6 @@
-"""``python -m valrod``: the same command as ``valrod`` (valrod.cli.main)."""
+"""``python -m valrod``: the same command as ``valrod`` (valrod._entry.main)."""
 
-from valrod.cli import main
+from valrod._entry import main
 
 if __name__ == "__main__":
-    main(prog_name="valrod")
+    main()

@@ -41,14 +41,10 @@ that compare the two).
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import importlib.machinery
 import importlib.util
 import os
-import platform
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -62,6 +58,11 @@ FORCE_JIT = "VALROD_JIT"
 PREFIX = "valrod_kernels_"
 BUILD_TIMEOUT = 900.0  # seconds; a build that takes longer is given up (and recorded)
 BUILDING = "valrod: compiling kernels, first run only, under a minute"
+
+try:  # CPython's own BLAKE2: importing hashlib loads OpenSSL, ~8 ms of every command
+    from _blake2 import blake2b as _blake2b
+except ImportError:  # pragma: no cover - other Pythons
+    from hashlib import blake2b as _blake2b
 
 _PACKAGE = Path(__file__).resolve().parent
 # everything compiled into the module: a change in any of them means a new key
@@ -128,8 +129,17 @@ def _cpu_identity() -> str:
     except OSError:
         pass
     if not fields:  # other systems: the architecture, and Windows' processor string
-        return platform.machine() + "|" + os.environ.get("PROCESSOR_IDENTIFIER", "")
+        return _machine() + "|" + os.environ.get("PROCESSOR_IDENTIFIER", "")
     return "|".join(fields.get(k, "") for k in wanted)
+
+
+def _machine() -> str:
+    """``platform.machine()`` without importing platform (~4 ms) where os.uname has it."""
+    if hasattr(os, "uname"):
+        return os.uname().machine
+    import platform
+
+    return platform.machine()
 
 
 def identity() -> Identity | None:
@@ -138,7 +148,7 @@ def identity() -> Identity | None:
         return _state["identity"]  # type: ignore[no-any-return]
     import numpy
 
-    h = hashlib.sha256(b"valrod aot kernels 1\0")
+    h = _blake2b(b"valrod aot kernels 1\0", digest_size=32)
     result: Identity | None = None
     try:
         for name in _SOURCES:
@@ -147,7 +157,7 @@ def identity() -> Identity | None:
         if numba_v is not None and llvmlite_v is not None:
             for part in (numba_v, llvmlite_v, numpy.__version__.encode(), sys.version.encode(),
                          sys.implementation.cache_tag.encode(), _SUFFIX.encode(),
-                         platform.machine().encode(), _cpu_identity().encode()):
+                         _machine().encode(), _cpu_identity().encode()):
                 h.update(part + b"\0")
             digest = h.hexdigest()
             result = Identity(PREFIX + digest[:16], int(digest[16:31], 16))
@@ -230,6 +240,8 @@ def cannot_build(directory: Path | None) -> str | None:
         import sysconfig
 
         compiler = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+        import shutil
+
         if shutil.which(compiler.split()[0]) is None:
             return f"no C compiler ({compiler.split()[0]} not found)"
     if not _numba_cache._writable_dir(directory):
@@ -313,6 +325,9 @@ def _exclusive(lock_path: Path) -> Iterator[None]:
 def build(directory: Path, ident: Identity, timeout: float = BUILD_TIMEOUT) -> Path:
     """Build the module of ``ident`` into directory (unless another process did while this
     one waited for the lock); returns its path. BuildFailed if the build fails."""
+    import shutil
+    import tempfile
+
     final = module_file(directory, ident)
     with _exclusive(directory / (ident.name + ".lock")):
         if final.exists():
@@ -364,6 +379,8 @@ def _run_build(work: Path, ident: Identity, timeout: float) -> None:
 def remove_stale(directory: Path, ident: Identity) -> None:
     """Remove the modules, failure records and locks of other keys, and build directories
     left by killed builds (best effort: what cannot be removed now stays)."""
+    import shutil
+
     now = time.time()
     for p in directory.glob(PREFIX + "*"):
         try:

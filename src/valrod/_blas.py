@@ -11,7 +11,8 @@ instead of 0.34 ms, and the integrator slowed as much).
 ``single_threaded`` limits every loaded BLAS to one thread for the duration of a call
 (threadpoolctl, about 10 us a call) and restores the previous counts afterwards
 (re-entrant: nested calls cost nothing), so a caller's own large numpy work is not
-affected outside valrod's solves.
+affected outside valrod's solves. In the ``valrod`` command's own process the counts are
+set to 1 before numpy loads (``valrod._entry``), and ``single_threaded`` then does nothing.
 """
 
 from __future__ import annotations
@@ -24,7 +25,13 @@ from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-_state: dict[str, Any] = {"controller": None, "scanned_with": None, "depth": 0}
+_state: dict[str, Any] = {"controller": None, "scanned_with": None, "depth": 0, "pinned": False}
+
+
+def pinned_to_one_thread() -> None:
+    """Record that the BLAS thread counts were set to 1 before numpy loaded
+    (``valrod._entry``): from then on ``single_threaded_blas`` has nothing to do."""
+    _state["pinned"] = True
 
 
 def _controller() -> Any:
@@ -41,7 +48,7 @@ def _controller() -> Any:
 @contextmanager
 def single_threaded_blas() -> Iterator[None]:
     """Run the block with BLAS on one thread (previous counts restored after)."""
-    if _state["depth"] > 0:
+    if _state["pinned"] or _state["depth"] > 0:
         _state["depth"] += 1
         try:
             yield

@@ -1199,8 +1199,24 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
 
 
 # ---------------------------------------------------------------------------- sweep
+SWEEP_TASKS = ("critical", "twist", "slacken", "solve")  # valrod.tasks.CLI_TASKS, not imported here
+
+
 class _SweepGroup(click.Group):
+    """The sweep subcommands, built from valrod.tasks only when one is asked for (the
+    registry's import is ~10 ms that no other command needs)."""
+
     command_class = Command
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(SWEEP_TASKS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in SWEEP_TASKS:
+            return None
+        if cmd_name not in self.commands:
+            self.add_command(_sweep_command(cmd_name))
+        return self.commands[cmd_name]
 
 
 @main.group(cls=_SweepGroup)
@@ -1313,10 +1329,6 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
                    "(complete = False in results.csv; the reason or stop column says why)", err=True)
         return EXIT_FAILED
     return EXIT_OK
-
-
-for _name in ("critical", "twist", "slacken", "solve"):  # valrod.tasks.CLI_TASKS (not imported here)
-    sweep.add_command(_sweep_command(_name))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,37 @@
+"""The ``valrod`` command (and ``python -m valrod``): BLAS on one thread, then the CLI.
+
+valrod's matrices are small (``valrod._blas``), so in its own process OpenBLAS's threads
+buy nothing; started one per core when numpy loads, they cost ~0.1 s of CPU and some
+wall time of every command on a loaded machine. Before numpy is imported the thread
+counts can simply be set: the variables below are set to 1 unless the user has set one
+of them (then the user's choice holds and ``valrod._blas`` limits the threads per solve).
+Child processes (pool workers) inherit them.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def pin_blas_threads() -> bool:
+    """Set the BLAS thread counts to 1 if numpy is not loaded yet and the user set none;
+    True if they were set (then every BLAS this process loads runs on one thread)."""
+    if "numpy" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return False
+    for v in BLAS_THREAD_VARIABLES:
+        os.environ[v] = "1"
+    return True
+
+
+def main() -> None:
+    """Entry point of the ``valrod`` console script."""
+    from . import _blas
+
+    if pin_blas_threads():
+        _blas.pinned_to_one_thread()
+    from .cli import main as cli_main
+
+    cli_main(prog_name="valrod")
