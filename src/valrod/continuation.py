@@ -268,8 +268,13 @@ class _Corrected:
 
 @single_threaded
 def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOptions,
-             lam_fixed: float | None = None) -> _Corrected | None:
-    """Predict along the tangent by arclength h and correct (or land on lam_fixed)."""
+             lam_fixed: float | None = None,
+             start: tuple[np.ndarray, float] | None = None, min_iter: int = 0) -> _Corrected | None:
+    """Predict along the tangent by arclength h and correct (or land on lam_fixed).
+
+    ``start`` (u, lam), if given, is where Newton starts instead of the tangent predictor;
+    the point sought is the same (the arclength row still measures h along the tangent).
+    """
     eq = prev.eq
     p = prev.parameter
     u_pred = eq.unknowns + h * prev.tangent_u
@@ -285,11 +290,12 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
         b = Bordering(u_ref=eq.unknowns, g=sh.phase_direction(eq.unknowns), w=w, free=p,
                       t_u=prev.tangent_u / u_pred.size, t_lam=prev.tangent_lam,
                       u_pred=u_pred, lam_pred=lam_pred)
-    st = lam_pred if p == "st" else eq.st
-    phi = lam_pred if p == "phi" else eq.phi
+    u0, lam0 = (u_pred, lam_pred) if start is None else start
+    st = lam0 if p == "st" else eq.st
+    phi = lam0 if p == "phi" else eq.phi
     if p == "st" and st < 1.0:
         return None
-    res = newton(u_pred, st, phi, eq.alpha, eq.segments, b, options.solver)
+    res = newton(u0, st, phi, eq.alpha, eq.segments, b, options.solver, min_iter)
     if res.status is not Status.CONVERGED or res.lu is None:
         return None
     n = res.u.size
@@ -534,7 +540,7 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
             sc = cc.soft if cc.soft is not None else np.zeros((0, n + 1))
             return f(*_without(sc, cc.tangent_u, cc.tangent_lam))
 
-        sp = _regula_falsi(prev, w, h, a, b, tau, opts, kind)
+        sp = _regula_falsi(prev, w, h, a, b, tau, opts, kind, c)
         if sp is not None:
             found.append(sp)
     if ("branch_point" in opts.locate and prev.det_sign != 0.0 and c.det_sign != 0.0
@@ -547,7 +553,7 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
 
         a = prev.det_sign
         b = tau_det(c)
-        sp = _regula_falsi(prev, w, h, a, b, tau_det, opts, "branch_point")
+        sp = _regula_falsi(prev, w, h, a, b, tau_det, opts, "branch_point", c)
         if sp is not None:
             found.append(sp)
     bp = next((p for p in found if p.special == "branch_point"), None)
@@ -564,9 +570,16 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
 
 def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float,
                   tau: Callable[[_Corrected], float], opts: ContinuationOptions,
-                  kind: str, max_iter: int = 40) -> PathPoint | None:
-    """Zero of tau(arclength) in (0, h), Illinois variant of regula falsi."""
+                  kind: str, end: _Corrected, max_iter: int = 40) -> PathPoint | None:
+    """Zero of tau(arclength) in (0, h), Illinois variant of regula falsi.
+
+    ``end`` is the corrected point at h. Each trial point's Newton starts from the line
+    between the two corrected points that bracket it (error O(width^2), so the late trials
+    start within rounding of the answer) rather than from the tangent at prev.
+    """
     a, b = 0.0, h
+    ua, la = prev.eq.unknowns, prev.lam
+    ub, lb = end.res.u, _lam_of(end, prev.parameter)
     best: tuple[float, _Corrected] | None = None
     side = 0
     status = "bracketed"
@@ -575,7 +588,10 @@ def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float
         x = (a * fb - b * fa) / (fb - fa)
         if not (a < x < b):
             x = 0.5 * (a + b)
-        cc = _correct(prev, w, x, opts)
+        r = (x - a) / (b - a)
+        cc = _correct(prev, w, x, opts, start=((1 - r) * ua + r * ub, (1 - r) * la + r * lb))
+        if cc is None:
+            cc = _correct(prev, w, x, opts)  # from the tangent predictor after all
         if cc is None:
             x = 0.5 * (a + b)
             cc = _correct(prev, w, x, opts)
@@ -588,11 +604,13 @@ def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float
             break
         if (fx > 0) == (fa > 0):
             a, fa = x, fx
+            ua, la = cc.res.u, _lam_of(cc, prev.parameter)
             if side == -1:
                 fb *= 0.5
             side = -1
         else:
             b, fb = x, fx
+            ub, lb = cc.res.u, _lam_of(cc, prev.parameter)
             if side == +1:
                 fa *= 0.5
             side = +1
@@ -602,12 +620,22 @@ def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float
     if best is None:
         return None
     x, cc = best
+    # a trial that started within tolerance stopped there: one Newton step more for the
+    # special point itself
+    polished = _correct(prev, w, x, opts, start=(cc.res.u, _lam_of(cc, prev.parameter)), min_iter=1)
+    if polished is not None:
+        cc = polished
     h_eff = _arclength_between(prev, cc.res.u, cc.res.st if prev.parameter == "st" else cc.res.phi)
     p = _point(cc, prev, h_eff, opts)
     p.special = kind
     p.special_status = status
     p.bracket = (prev.arclength, prev.arclength + h)
     return p
+
+
+def _lam_of(c: _Corrected, parameter: str) -> float:
+    """The continued parameter's value at a corrected point."""
+    return float(c.res.st if parameter == "st" else c.res.phi)
 
 
 def _maybe_remesh(point: PathPoint, opts: ContinuationOptions) -> PathPoint:

@@ -438,8 +438,10 @@ def newton(
     segments: int,
     bordering: Bordering,
     options: SolverOptions,
+    min_iter: int = 0,
 ) -> NewtonResult:
-    """Bordered Newton iteration from u0 with the exact Jacobian.
+    """Bordered Newton iteration from u0 with the exact Jacobian (at least ``min_iter``
+    steps, so that a start already within tolerance is still polished).
 
     The step grid is chosen by DOP853 while the residual is large and frozen once it
     is below ``options.freeze_below``; if Newton then moved the solution by more than 1%
@@ -453,10 +455,10 @@ def newton(
     params = {"st": st, "phi": phi}
     nfev = 0
 
-    def evaluate_at(v: np.ndarray, m: float, p: dict[str, float],
-                    grids: list[np.ndarray] | None) -> tuple[sh.Evaluation, np.ndarray, float]:
+    def evaluate_at(v: np.ndarray, m: float, p: dict[str, float], grids: list[np.ndarray] | None,
+                    jacobian: bool = True) -> tuple[sh.Evaluation, np.ndarray, float]:
         nonlocal nfev
-        e = sh.evaluate(v, p["st"], p["phi"], alpha, segments, integ, grids)
+        e = sh.evaluate(v, p["st"], p["phi"], alpha, segments, integ, grids, jacobian)
         nfev += e.nfev
         if not e.ok:
             return e, np.empty(0), math.inf
@@ -479,8 +481,18 @@ def newton(
     refreshes = 0
     it = 0
     grid_u = u.copy()  # the iterate whose adaptive integration chose the current grid
+    chord: Factored | None = None  # the factorisation the next step reuses (see _CHORD)
+    theta = math.inf  # the last step's contraction: new residual / old
     while True:
-        if norm <= options.tol:
+        if norm <= options.tol and it >= min_iter and ev.jac_u is None:
+            # converged on a residual-only evaluation: the Jacobian at u, on the same grid
+            # (the residual is recomputed with it and is what is checked and reported)
+            chord = None
+            ev, F, norm = evaluate_at(u, mu, params, ev.grids)
+            if not ev.ok:
+                return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
+            continue
+        if norm <= options.tol and it >= min_iter:
             moved = float(np.max(np.abs(u - grid_u))) > _GRID_REUSE * (1.0 + float(np.max(np.abs(u))))
             if frozen and moved and refreshes < 3:
                 # converged on a replayed grid: check again on a grid adapted to this solution
@@ -517,6 +529,26 @@ def newton(
                            f"no convergence in {options.max_iter} iterations (residual {norm:.2e})",
                            it, norm)
         freeze = norm < options.freeze_below
+        if chord is not None:
+            step = _chord_step(chord, u, mu, params, F, norm, b, ev.grids if freeze else None,
+                               options, evaluate_at)
+            if step is not None:
+                if freeze and not frozen:
+                    grid_u = u.copy()
+                u, mu, params, ev, F, norm_t = step
+                theta = norm_t / norm
+                if theta > _CHORD:  # converging too slowly for the old Jacobian
+                    chord = None
+                norm = norm_t
+                frozen = freeze
+                it += 1
+                continue
+            chord = None
+        if ev.jac_u is None:  # the Jacobian at u for a Newton step, on the grid of its residual
+            ev, F, norm = evaluate_at(u, mu, params, ev.grids)
+            if not ev.ok:
+                return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
+            continue
         try:
             fac = Factored.of(_bordered_matrix(ev, b))
             # a near-null direction takes a step of rounding noise / pivot: drop it at once;
@@ -545,8 +577,12 @@ def newton(
                 dx = fac.solve_truncated(-F)
             # a full step that fails twice over is the near-null overshoot, not a matter
             # of length: go to the truncated step rather than halving on
+            # in the quadratic regime (last contraction theta) the step lands near
+            # norm theta^2: if that is above tol, another step follows, which can reuse
+            # this Jacobian, so the trials are evaluated without one
+            cheap = kind == "full" and theta < _CHORD and norm * theta * theta > options.tol
             found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at,
-                                 halvings=3 if kind == "full" else 8)
+                                 halvings=3 if kind == "full" else 8, jacobian=not cheap)
             if found is not None:
                 break
             if kind == "full" and freeze:
@@ -556,17 +592,50 @@ def newton(
                            f"Newton stalled at residual {norm:.2e} after {it} iterations "
                            "(no decrease along the Newton direction)", it, norm)
         u, mu, params, ev, F, norm_t = found
+        theta = norm_t / norm
+        if ev.jac_u is None and theta < _CHORD:
+            chord = fac  # quadratic convergence: this Jacobian serves the next steps too
         norm = norm_t
         frozen = freeze
         it += 1
 
 
+# Chord steps. Once a Newton step has cut the residual by this factor, its Jacobian is
+# within that relative distance of the one at the new iterate, so the next steps reuse
+# its factorisation (each cutting the residual by about the same factor again) and the
+# iterates are evaluated without sensitivities, about 6x cheaper. The Jacobian is
+# computed again where the iteration converges (for the tangent and the determinant),
+# or as soon as a reused one stops cutting the residual by this factor.
+_CHORD = 1e-2
+
+
+def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float], F: np.ndarray,
+                norm: float, b: Bordering, grids: list[np.ndarray] | None, options: SolverOptions,
+                evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]]
+                ) -> tuple[Any, ...] | None:
+    """One step with a reused factorisation, residual only; None unless it halves the residual."""
+    dx = fac.solve(-F)
+    if not np.all(np.isfinite(dx)):
+        return None
+    trial_u = u + dx[: u.size]
+    trial_mu = mu + dx[u.size]
+    trial_p = dict(params)
+    if b.free:
+        trial_p[b.free] += dx[u.size + 1]
+    if trial_p["st"] < 1.0:
+        return None
+    ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, False)
+    if not ev_t.ok or not (norm_t < 0.5 * norm or norm_t <= options.tol):
+        return None
+    return trial_u, trial_mu, trial_p, ev_t, F_t, norm_t
+
+
 def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndarray, norm: float,
                  b: Bordering, grids: list[np.ndarray] | None, options: SolverOptions,
                  evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]],
-                 halvings: int = 8) -> tuple[Any, ...] | None:
+                 halvings: int = 8, jacobian: bool = True) -> tuple[Any, ...] | None:
     """Backtracking along dx until the residual decreases (steps capped at half the
-    solution's own size)."""
+    solution's own size); the trials' Jacobians only if ``jacobian``."""
     scale = 1.0 + np.max(np.abs(u))
     size = np.max(np.abs(dx[: u.size]))
     step = min(1.0, 0.5 * scale / size) if size > 0 else 1.0
@@ -577,7 +646,7 @@ def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndar
         if b.free:
             trial_p[b.free] += step * dx[u.size + 1]
         if trial_p["st"] >= 1.0:
-            ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids)
+            ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, jacobian)
             if ev_t.ok and (norm_t < norm or norm_t <= options.tol):
                 return trial_u, trial_mu, trial_p, ev_t, F_t, norm_t
         step *= 0.5
