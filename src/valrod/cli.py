@@ -356,7 +356,11 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 
 @main.command()
 @click.option("--st", type=REAL, required=True, help=_ST_HELP)
-@click.option("--phi", type=ANGLE, default=0.0, help=_PHI_HELP)
+@click.option("--phi", type=ANGLE, default=None, help=_PHI_HELP + " [default: 0, or free with --Q]")
+@click.option("--Q", "torque", type=REAL, default=None,
+              help="Torque imposed by the sleeve, M1 L/EI (torque control: phi is free and found; not "
+                   "with --phi). The state returned is the one of the twist path that is stable under "
+                   "torque control [default: phi imposed].")
 @click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
 @click.option("--shape", "shape_path", type=str, default=None, metavar="PATH",
@@ -383,10 +387,11 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 @click.option("--all", "list_all", is_flag=True,
               help="List every equilibrium at (st, phi) on the whole twist path (one 4 pi period of "
                    "configurations), each with its stability and where the path meets it.")
-def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | None, points: int,
-          segments: int | None, tol: float, rtol: float, max_iter: int, along_path: bool,
-          list_all: bool) -> int:
-    """One equilibrium at (st, phi): prints the torque Q, the axial force T and its stability.
+def solve(st: float, phi: float | None, torque: float | None, alpha: float, as_json: bool,
+          shape_path: str | None, points: int, segments: int | None, tol: float, rtol: float,
+          max_iter: int, along_path: bool, list_all: bool) -> int:
+    """One equilibrium at (st, phi), or at (st, Q) with --Q: prints the torque Q, the axial
+    force T, the pull P, the strain energy U and its stability.
 
     Newton starts from the planar buckled shape; if that fails, the equilibrium that a
     quasi-static twist from phi = 0 reaches first is found along the twist path (the
@@ -395,9 +400,20 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
     from .solver import solve as solve_equilibrium
 
     shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
+    control = "angle" if torque is None else "torque"
+    if torque is not None and (phi is not None or along_path or list_all):
+        given = "--phi" if phi is not None else ("--path" if along_path else "--all")
+        _fail_usage("solve", "--Q imposes the torque and leaves phi free: it cannot be combined "
+                             f"with {given}")
+        return EXIT_USAGE
+    phi = 0.0 if phi is None else phi
     try:
         options = _solver_options(segments, tol, rtol, max_iter)
-        if list_all:
+        if torque is not None:
+            from .loads import solve_at_torque
+
+            eq = solve_at_torque(st, torque, alpha, options=options)
+        elif list_all:
             from .equilibria import solve_all
 
             found = solve_all(st, phi, alpha, options=options)
@@ -432,15 +448,29 @@ def solve(st: float, phi: float, alpha: float, as_json: bool, shape_path: str | 
             click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
             return EXIT_FAILED
     if as_json:
-        click.echo(output.to_json({**eq.to_dict(), **_topology_keys(eq)}))
+        click.echo(output.to_json({**eq.to_dict(), **_load_keys(eq, control), **_topology_keys(eq)}))
     elif eq.success:
-        click.echo(_describe(eq))
+        click.echo(_describe(eq, control))
         if shape_path:
             click.echo(f"shape written to {shape_path} ({plural(points, 'point')})")
     if not eq.success:
         click.echo(f"valrod solve: {eq.message}", err=True)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _load_keys(eq: Any, control: str) -> dict[str, Any]:
+    """P and U of a state for --json (null where undefined), and with torque control the
+    control and the stability under it."""
+    from .loads import pull, stability_under, strain_energy
+
+    ok = eq.success and eq.T == eq.T
+    keys: dict[str, Any] = {"P": pull(eq) if ok else None, "U": strain_energy(eq) if eq.success else None}
+    if control != "angle":
+        cs = stability_under(eq, control) if ok else None
+        keys.update({"control": control, "stable_under_control": cs.stable if cs else None,
+                     "stability_under_control": cs.message if cs else None})
+    return keys
 
 
 def _topology_keys(eq: Any) -> dict[str, float | None]:
@@ -465,12 +495,26 @@ def _topology_line(eq: Any) -> str:
             f"Lk = Tw + Wr = {t.Lk:.10g}{note}")
 
 
-def _describe(eq: Any) -> str:
-    lines = [f"VAL elastica at st = {eq.st:g}, phi = {eq.phi:g} rad, alpha = {eq.alpha:g}"]
+def _describe(eq: Any, control: str = "angle") -> str:
+    from .loads import pull, stability_under, strain_energy
+
+    if control == "torque":
+        lines = [f"VAL elastica at st = {eq.st:g}, Q = {eq.reached.get('Q_imposed', eq.Q):g} imposed "
+                 f"(torque control), alpha = {eq.alpha:g}: phi = {eq.phi:.12g} rad"]
+    else:
+        lines = [f"VAL elastica at st = {eq.st:g}, phi = {eq.phi:g} rad, alpha = {eq.alpha:g}"]
     lines.append(f"  Q (torque, M1 L/EI)        = {eq.Q:.12g}")
     if eq.T == eq.T:
         lines.append(f"  T (axial force, F1 L^2/EI) = {eq.T:.12g}")
+        lines.append(f"  P (pull, -dU/dst, L^2/EI)  = {pull(eq):.12g}")
+        lines.append(f"  U (strain energy, L/EI)    = {strain_energy(eq):.12g}")
         lines.append(_topology_line(eq))
+        if control == "torque":
+            cs = stability_under(eq, "torque")
+            word, detail = _stable_word(cs.stable), cs.message
+            if detail.startswith(word + ": "):
+                detail = detail[len(word) + 2:]
+            lines.append(f"  {word} under torque control (st and Q imposed): {detail}")
         word, detail = _stable_word(eq.stable), eq.stability().message
         if detail.startswith(word + ": "):  # the word once: "stable (...): no conjugate point"
             detail = detail[len(word) + 2:]

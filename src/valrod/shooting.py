@@ -147,6 +147,8 @@ class Evaluation:
     jac_u: np.ndarray | None = None
     jac_st: np.ndarray | None = None
     jac_phi: np.ndarray | None = None
+    # d(state at s = 1) / d(start of the last segment, st): (13, 7 or 14), the last column st
+    end_sensitivity: np.ndarray | None = None
     grids: list[np.ndarray] = field(default_factory=list)
     nfev: int = 0
     ok: bool = True
@@ -278,6 +280,7 @@ def evaluate(
     for arr in (J, Jst):
         arr[np.abs(arr) < 1e-200] = 0.0
     ev.jac_u, ev.jac_st, ev.jac_phi = J, Jst, Jphi
+    ev.end_sensitivity = V[-1]
     return ev
 
 

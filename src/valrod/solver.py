@@ -66,6 +66,7 @@ class Status(enum.Enum):
     BAD_GUESS = "the guess is not a usable state (non-finite, or unknowns that do not fit its segments)"
     STALLED = "Newton stalled: no decrease of the residual along the Newton direction"
     NOT_EQUILIBRIUM = "the bordered system converged to a point that is not an equilibrium"
+    NO_EQUILIBRIUM = "no equilibrium has the imposed load (beyond its limit)"
 
 
 @dataclass(frozen=True)

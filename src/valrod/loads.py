@@ -1,0 +1,297 @@
+"""Loads at the sleeve, the strain energy, and the controls that impose a load.
+
+Scaled as everywhere (span L, bending stiffness EI): energy U L/EI, torque Q = M1 L/EI,
+pull P L^2/EI. The strain energy of the rod between clamp and sleeve is
+
+    U(st, phi) = (st / 2) int_0^1 (alpha M1^2 + M2^2 + M3^2) ds,
+
+and its derivatives along the equilibria are the loads the sleeve applies: Q = dU/dphi, and
+P = -dU/dst = F1(1) + W(1), the pull that feeds rod through the sleeve, with
+W = (alpha M1^2 + M2^2 + M3^2) / 2 the strain energy density at the sleeve (DESIGN.md
+section 6): the axial force T = F1(1) plus an Eshelby-like term carried by the curvature
+that crosses the sleeve. T stays the reported axial force.
+
+Each sleeve quantity is imposed or left free with its conjugate load imposed: the angle phi
+or the torque Q, the length st or the pull P. The equilibria are the same set under every
+control; stability is not. ``stability_under`` gives the Morse index under any control from
+the direct test with st and phi imposed (``valrod.stability``) and the stiffness matrix of
+``response`` (Haynsworth's inertia additivity, see there).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import shooting as sh
+from .solver import (
+    PHI_MAX,
+    Bordering,
+    Equilibrium,
+    SolverOptions,
+    Status,
+    _failed,
+    check_number,
+    equilibrium_from,
+    left_null_vector,
+    newton,
+    solve,
+    validate_inputs,
+)
+
+CONTROLS = ("angle", "torque")  # sleeve rotation: phi imposed, or the torque Q (phi free)
+FEEDS = ("length", "pull")  # sleeve feed: st imposed, or the pull P (st free)
+
+_GAUSS = np.polynomial.legendre.leggauss(8)
+ENERGY_RTOL = 1e-12  # relative agreement of two quadrature levels for a converged energy
+
+
+class LoadError(RuntimeError):
+    """A load quantity that cannot be computed to its tolerance (says why)."""
+
+
+def _end_state(eq: Equilibrium) -> np.ndarray:
+    return eq.shape(np.array([1.0])).states[0]
+
+
+def energy_density(state: np.ndarray, alpha: float) -> float:
+    """W = (alpha M1^2 + M2^2 + M3^2) / 2 of one state, scaled by EI/L^2."""
+    return 0.5 * float(alpha * state[3] ** 2 + state[4] ** 2 + state[5] ** 2)
+
+
+def pull(eq: Equilibrium) -> float:
+    """P = F1(1) + W(1), the force conjugate to st (P = -dU/dst), scaled by EI/L^2."""
+    _need_state(eq, "the pull P")
+    y1 = _end_state(eq)
+    return float(y1[0]) + energy_density(y1, eq.alpha)
+
+
+def strain_energy(eq: Equilibrium, rtol: float = ENERGY_RTOL, max_panels: int = 1024) -> float:
+    """U L/EI of the equilibrium: composite 8-point Gauss-Legendre on every shooting segment,
+    the panels doubled until two levels agree to ``rtol`` (LoadError if they never do)."""
+    _need_state(eq, "the strain energy U")
+    if eq.status is Status.STRAIGHT:
+        return 0.5 * eq.st * eq.alpha * eq.Q ** 2
+    x, wq = _GAUSS
+    nodes = sh.uniform_nodes(eq.segments)
+    previous = math.nan
+    panels = 4
+    while panels <= max_panels:
+        edges = np.concatenate([np.linspace(a, b, panels + 1)[:-1] for a, b in zip(nodes[:-1], nodes[1:])]
+                               + [nodes[-1:]])
+        half = 0.5 * np.diff(edges)
+        mid = 0.5 * (edges[:-1] + edges[1:])
+        s = (mid[:, None] + half[:, None] * x[None, :]).ravel()
+        w = (half[:, None] * wq[None, :]).ravel()
+        M = eq.shape(s).states[:, 3:6]
+        U = 0.5 * eq.st * float(w @ (eq.alpha * M[:, 0] ** 2 + M[:, 1] ** 2 + M[:, 2] ** 2))
+        if abs(U - previous) <= rtol * abs(U) + 1e-300:
+            return U
+        previous = U
+        panels *= 2
+    raise LoadError(f"the strain energy did not converge: {max_panels} Gauss panels per segment "
+                    f"still changed it by {abs(U - previous):.1e}")
+
+
+def _need_state(eq: Equilibrium, what: str) -> None:
+    if not eq.success:
+        raise ValueError(f"{what} needs an equilibrium, got status {eq.status.name} ({eq.message})")
+
+
+@dataclass(frozen=True)
+class Response:
+    """How the loads change along the equilibria at one state (st, phi imposed, both varied).
+
+    K = [[dQ/dphi, dQ/dst], [-dP/dphi, -dP/dst]] is the Hessian of U(phi, st) along the
+    equilibria, so it is symmetric: dQ/dst = -dP/dphi (a Maxwell relation, a check).
+    """
+
+    dQ_dphi: float
+    dQ_dst: float
+    dP_dphi: float
+    dP_dst: float
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """K, symmetrised (the asymmetry is a measure of the error)."""
+        k12 = 0.5 * (self.dQ_dst - self.dP_dphi)
+        return np.array([[self.dQ_dphi, k12], [k12, -self.dP_dst]])
+
+
+def response(eq: Equilibrium) -> Response:
+    """The derivatives of Q and P along the equilibria through ``eq`` (``Response``), from the
+    exact shooting Jacobian: J du = -dF/dlam with the phase condition, for lam = phi, st."""
+    _need_state(eq, "the load response")
+    if eq.status is Status.STRAIGHT:  # Q = phi / alpha; the axial force is indeterminate
+        return Response(1.0 / eq.alpha, 0.0, math.nan, math.nan)
+    u, n = eq.unknowns, eq.unknowns.size
+    ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+    if not ev.ok or ev.jac_u is None or ev.end_sensitivity is None:
+        raise LoadError(f"the Jacobian at the state could not be computed: {ev.message}")
+    w = eq.left_null if eq.left_null is not None and eq.left_null.size == n else left_null_vector(ev.jac_u)
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = ev.jac_u
+    A[:n, n] = w
+    A[n, :n] = sh.phase_direction(u)
+    assert ev.jac_phi is not None and ev.jac_st is not None
+    rhs = np.zeros((n + 1, 2))
+    rhs[:n, 0] = -ev.jac_phi
+    rhs[:n, 1] = -ev.jac_st
+    du = np.linalg.solve(A, rhs)[:n]
+    S = ev.end_sensitivity
+    first = 0 if eq.segments == 1 else sh.N_CLAMP + sh.N_STATE * (eq.segments - 2)
+    dy = S[:, :-1] @ du[first:first + S.shape[1] - 1]
+    dy[:, 1] += S[:, -1]
+    y1 = ev.ends[-1]
+    dP = np.zeros(sh.N_STATE)  # dP/dy(1)
+    dP[0] = 1.0
+    dP[3:6] = (eq.alpha * y1[3], y1[4], y1[5])
+    dPdphi, dPdst = dP @ dy
+    return Response(float(du[3, 0]), float(du[3, 1]), float(dPdphi), float(dPdst))
+
+
+@dataclass(frozen=True)
+class ControlStability:
+    """Stability of a state under the chosen controls: stable None when undecided."""
+
+    control: str
+    feed: str
+    stable: bool | None
+    index: int | None
+    message: str
+
+
+# A stiffness eigenvalue below this (relative to 1 + |K|) is a fold of that control: undecided
+MARGINAL_STIFFNESS = 1e-8
+
+
+def stability_under(eq: Equilibrium, control: str = "angle", feed: str = "length") -> ControlStability:
+    """Stability with the sleeve's rotation under ``control`` (angle | torque) and its feed
+    under ``feed`` (length | pull).
+
+    The direct test (``eq.stability()``) gives the Morse index i0 of the second variation
+    with st and phi imposed. A freed quantity adds one direction to the variations, on
+    which the loads' potential (-Q phi, +P st: linear) adds nothing of second order; the
+    Schur complement of the fixed-control Hessian in the free-control one is the stiffness
+    K of ``response`` restricted to the freed quantities. By Haynsworth's inertia
+    additivity the index under the chosen controls is i0 + (negative eigenvalues of that
+    K): under torque control a state stable with phi imposed stays stable while dQ/dphi > 0
+    and loses stability at the torque maximum; under pull control while dP/dst < 0.
+    """
+    if control not in CONTROLS:
+        raise ValueError(f"control must be one of {', '.join(CONTROLS)}, got {control!r}")
+    if feed not in FEEDS:
+        raise ValueError(f"feed must be one of {', '.join(FEEDS)}, got {feed!r}")
+    base = eq.stability()
+    if control == "angle" and feed == "length":
+        return ControlStability(control, feed, base.stable, base.index if base.stable is not None else None,
+                                base.message)
+    if base.stable is None:
+        return ControlStability(control, feed, None, None, f"undecided: {base.message}")
+    K = response(eq).stiffness
+    keep = [i for i, free in enumerate((control == "torque", feed == "pull")) if free]
+    Ks = K[np.ix_(keep, keep)]
+    if not np.all(np.isfinite(Ks)):
+        return ControlStability(control, feed, None, None, "undecided: the stiffness is not finite")
+    eig = np.linalg.eigvalsh(Ks)
+    names = {0: "dQ/dphi", 1: "-dP/dst"}
+    what = ", ".join(f"{names[i]} = {K[i, i]:.6g}" for i in keep)
+    if np.min(np.abs(eig)) < MARGINAL_STIFFNESS * (1.0 + float(np.max(np.abs(Ks)))):
+        return ControlStability(control, feed, None, None,
+                                f"marginal: a fold under these controls ({what})")
+    index = int(base.index) + int(np.sum(eig < 0))
+    where = f"index {base.index} with st and phi imposed, stiffness {what}"
+    return ControlStability(control, feed, index == 0, index,
+                            f"{'stable' if index == 0 else 'unstable'}: Morse index {index} ({where})")
+
+
+# ---------------------------------------------------------------------------- torque control
+def solve_at_torque(st: float, Q: float, alpha: float = 1.0, *, options: SolverOptions | None = None,
+                    raise_on_failure: bool = False) -> Equilibrium:
+    """The equilibrium at (st, Q), phi free: the one of the twist path that is stable under
+    torque control.
+
+    One period of the twist path through the planar shape (``valrod.equilibria``: it holds
+    every equilibrium of the path) is computed, and each of its crossings of Q is landed on
+    by Newton with the torque row M1(0) - Q = 0 and phi free. The first crossing (in the
+    paper's direction) that is stable under torque control (``stability_under``) is
+    returned; if none is, the first crossing, unstable (its message says so). If |Q| exceeds
+    the path's torque maximum Q_cr, where the rod snaps under torque control, there is none:
+    a failed Equilibrium (or RuntimeError) names Q_cr. ``eq.reached`` records the control,
+    the number of crossings and the stability under torque control.
+    """
+    st, _, alpha = validate_inputs(st, 0.0, alpha)
+    Q = check_number("Q", Q, meaning="torque M1 L/EI")
+    options = options or SolverOptions()
+    if st == 1.0:
+        if abs(alpha * Q) > PHI_MAX:
+            raise ValueError(f"Q = {Q:g} twists the straight rod by phi = alpha Q = {alpha * Q:g}, beyond "
+                             f"the {PHI_MAX:g} rad that double precision resolves")
+        return solve(1.0, alpha * Q, alpha, options=options, raise_on_failure=raise_on_failure)
+    from .continuation import ContinuationOptions
+    from .studies import paper_direction, twist_path
+
+    br = twist_path(st, alpha, both=False, direction=paper_direction(st),
+                    options=ContinuationOptions(solver=options), classify=False, topology=False)
+    Qs = br["Q"]
+    rows = [i for i in range(len(br) - 1) if (Qs[i] - Q) * (Qs[i + 1] - Q) <= 0.0 and Qs[i] != Qs[i + 1]]
+    landed: list[tuple[Equilibrium, ControlStability]] = []
+    for i in rows:
+        eq = _land_on_torque(br.equilibrium(i), br.equilibrium(i + 1), Q, options)
+        if not eq.success or any(_same_state(eq, o) for o, _ in landed):
+            continue
+        cs = stability_under(eq, "torque")
+        landed.append((eq, cs))
+        if cs.stable:
+            break
+    if not landed:
+        q_cr = float(np.max(np.abs(Qs)))
+        message = (f"no equilibrium of the twist path at st = {st:g} has Q = {Q:g}: |Q| exceeds its torque "
+                   f"maximum Q_cr = {q_cr:.10g}, where the rod snaps under torque control"
+                   if abs(Q) > q_cr else
+                   f"the crossings of Q = {Q:g} on the twist path at st = {st:g} could not be landed on")
+        return _failed(st, math.nan, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+    eq, cs = next(((e, c) for e, c in landed if c.stable), landed[0])
+    eq.reached = {"reached_by": "twist path, torque row", "control": "torque", "Q_imposed": Q,
+                  "crossings": len(rows)}
+    if not cs.stable:
+        eq.message = (f"{eq.message}; no crossing of Q = {Q:g} on the twist path is stable under torque "
+                      f"control: this one is {cs.message}")
+    return eq
+
+
+def _same_state(a: Equilibrium, b: Equilibrium) -> bool:
+    return abs(a.phi - b.phi) <= 1e-9 * (1.0 + abs(a.phi)) and abs(a.T - b.T) <= 1e-9 * (1.0 + abs(a.T))
+
+
+def _land_on_torque(a: Equilibrium, b: Equilibrium, Q: float, options: SolverOptions) -> Equilibrium:
+    """Newton with M1(0) = Q and phi free, from the path between a and b, then the state
+    re-solved at its phi (a plain equilibrium, as ``solve`` returns it)."""
+    if a.segments == b.segments and b.Q != a.Q:
+        r = (Q - a.Q) / (b.Q - a.Q)
+        u0, phi0 = (1 - r) * a.unknowns + r * b.unknowns, (1 - r) * a.phi + r * b.phi
+    else:
+        u0, phi0 = b.unknowns.copy(), b.phi
+    n = u0.size
+    t_u = np.zeros(n)
+    t_u[3] = 1.0
+    u_pred = u0.copy()
+    u_pred[3] = Q
+    w = b.left_null if b.left_null is not None and b.left_null.size == n else None
+    if w is None:
+        ev = sh.evaluate(u0, b.st, phi0, b.alpha, b.segments, options.integration)
+        if not ev.ok or ev.jac_u is None:
+            return _failed(b.st, phi0, b.alpha, options, Status.INTEGRATION_FAILED, ev.message, False)
+        w = left_null_vector(ev.jac_u)
+    bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", t_u=t_u, t_lam=0.0,
+                     u_pred=u_pred, lam_pred=phi0)
+    opts = replace(options, segments=b.segments)
+    res = newton(u0, b.st, phi0, b.alpha, b.segments, bord, opts)
+    eq = equilibrium_from(res, b.alpha, opts)
+    if res.status is not Status.CONVERGED:
+        return eq
+    out = solve(eq.st, eq.phi, eq.alpha, guess=eq, options=opts, fallback=False)
+    out.iterations += res.iterations  # the torque row's Newton, then the check at its phi
+    return out

@@ -1,0 +1,198 @@
+"""Loads and controls (valrod.loads): energy identities, the planar closed form, the
+stiffness matrix, torque control, and stability under each control."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st_
+from scipy.optimize import brentq
+from scipy.special import ellipe, ellipk
+
+from valrod import loads
+from valrod.solver import Equilibrium, Status, solve
+
+H = 1e-4  # central differences: truncation ~ H^2 U''' ~ 1e-8
+
+
+def _energy_at(eq: Equilibrium, st: float, phi: float) -> float:
+    near = solve(st, phi, eq.alpha, guess=eq)
+    assert near.converged, near.message
+    return loads.strain_energy(near)
+
+
+def _fd_loads(eq: Equilibrium) -> tuple[float, float]:
+    """dU/dphi and -dU/dst by central differences of the computed energy."""
+    dphi = (_energy_at(eq, eq.st, eq.phi + H) - _energy_at(eq, eq.st, eq.phi - H)) / (2 * H)
+    dst = (_energy_at(eq, eq.st + H, eq.phi) - _energy_at(eq, eq.st - H, eq.phi)) / (2 * H)
+    return dphi, -dst
+
+
+@pytest.mark.parametrize(("st", "phi", "alpha"), [(2.0, 1.0, 1.0), (1.3, 5.0, 1.0), (3.5, 2.0, 1.0),
+                                                  (1.1, 6.0, 1.0), (2.0, 3.0, 0.5), (1.5, 4.0, 2.5)])
+def test_torque_and_pull_are_the_energy_derivatives(st: float, phi: float, alpha: float) -> None:
+    eq = solve(st, phi, alpha)
+    assert eq.converged
+    dU_dphi, minus_dU_dst = _fd_loads(eq)
+    assert dU_dphi == pytest.approx(eq.Q, rel=1e-6, abs=1e-6)
+    P = loads.pull(eq)
+    assert minus_dU_dst == pytest.approx(P, rel=1e-6, abs=1e-6)
+    # the pull is not the axial force: W(1) > 0 whenever the rod is bent at the sleeve
+    assert P - eq.T == pytest.approx(loads.energy_density(eq.shape(np.array([1.0])).states[0], alpha))
+    assert P > eq.T
+
+
+def _planar_closed_form(st: float) -> tuple[float, float]:
+    """U and T of the planar clamped-clamped elastica (DESIGN.md section 5), from scipy's
+    complete elliptic integrals: M3 = 2 k sqrt(-T) cn(4 K s), int_0^K cn^2 = (E - k'^2 K)/k^2."""
+    m_inf = brentq(lambda m: 2 * ellipe(m) - ellipk(m), 0.5, 0.99)  # st -> infinity there
+    m = brentq(lambda m: ellipk(m) / (2 * ellipe(m) - ellipk(m)) - st, 1e-12, m_inf - 1e-12, xtol=1e-15)
+    K, E = ellipk(m), ellipe(m)
+    T = -16.0 * (2 * E - K) ** 2
+    mean_M3_sq = 4.0 * (-T) * (E - (1 - m) * K) / K
+    return 0.5 * st * mean_M3_sq, T
+
+
+@pytest.mark.parametrize("st", [1.05, 1.5, 2.0, 2.9])
+def test_planar_energy_matches_the_elliptic_closed_form(st: float) -> None:
+    eq = solve(st, 0.0)
+    U, T = _planar_closed_form(st)
+    assert eq.T == pytest.approx(T, rel=1e-9)
+    assert loads.strain_energy(eq) == pytest.approx(U, rel=1e-10)
+
+
+def test_straight_rod_energy_and_torque() -> None:
+    eq = solve(1.0, 3.0, 2.0)
+    assert eq.status is Status.STRAIGHT
+    assert loads.strain_energy(eq) == pytest.approx(0.5 * 2.0 * (3.0 / 2.0) ** 2)
+    assert loads.response(eq).dQ_dphi == pytest.approx(0.5)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st=st_.floats(1.05, 4.0), phi=st_.floats(-3.0, 3.0), alpha=st_.floats(0.3, 3.0))
+def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: float, alpha: float) -> None:
+    eq = solve(st, phi, alpha)
+    if not eq.converged:  # far targets may need the path; not what this test is about
+        return
+    r = loads.response(eq)
+    scale = 1.0 + max(abs(r.dQ_dphi), abs(r.dQ_dst), abs(r.dP_dst))
+    # Maxwell: K is the Hessian of U(phi, st)
+    assert r.dQ_dst == pytest.approx(-r.dP_dphi, abs=1e-7 * scale)
+    ep, em = solve(st, phi + H, alpha, guess=eq), solve(st, phi - H, alpha, guess=eq)
+    fp, fm = solve(st + H, phi, alpha, guess=eq), solve(st - H, phi, alpha, guess=eq)
+    assert all(e.converged for e in (ep, em, fp, fm))
+    assert r.dQ_dphi == pytest.approx((ep.Q - em.Q) / (2 * H), abs=1e-6 * scale)
+    assert r.dQ_dst == pytest.approx((fp.Q - fm.Q) / (2 * H), abs=1e-6 * scale)
+    assert r.dP_dst == pytest.approx((loads.pull(fp) - loads.pull(fm)) / (2 * H), abs=1e-6 * scale)
+
+
+# ---------------------------------------------------------------------------- torque control
+@pytest.mark.parametrize(("st", "phi"), [(2.0, 6.0), (1.3, 5.0), (3.5, 9.0), (2.0, -7.0)])
+def test_torque_control_returns_the_angle_controlled_state(st: float, phi: float) -> None:
+    by_angle = solve(st, phi)
+    assert by_angle.converged
+    assert loads.stability_under(by_angle, "torque").stable  # the state torque control keeps
+    by_torque = loads.solve_at_torque(st, by_angle.Q)
+    assert by_torque.converged, by_torque.message
+    assert by_torque.Q == pytest.approx(by_angle.Q, abs=1e-10)
+    assert by_torque.T == pytest.approx(by_angle.T, abs=1e-9 * (1 + abs(by_angle.T)))
+    d = by_torque.phi - by_angle.phi
+    assert abs(d - 4 * math.pi * round(d / (4 * math.pi))) < 1e-9  # phi is defined modulo 4 pi
+    s = np.linspace(0, 1, 41)
+    xyz_a, xyz_t = by_angle.shape(s).states[:, 10:13], by_torque.shape(s).states[:, 10:13]
+    # the same shape up to the rotation about x (the symmetry): compare distances from the axis
+    np.testing.assert_allclose(xyz_t[:, 0], xyz_a[:, 0], atol=1e-9)
+    np.testing.assert_allclose(np.hypot(xyz_t[:, 1], xyz_t[:, 2]), np.hypot(xyz_a[:, 1], xyz_a[:, 2]),
+                               atol=1e-9)
+    assert by_torque.reached["control"] == "torque"
+
+
+def test_torque_beyond_the_torque_maximum_has_no_equilibrium(twist2_forward) -> None:
+    q_cr = float(np.max(np.abs(twist2_forward["Q"])))
+    located = [p.Q for p in twist2_forward.special_points if p.kind == "Q_max"]
+    assert max(located) == pytest.approx(q_cr, rel=1e-12)
+    below = loads.solve_at_torque(2.0, q_cr * (1 - 1e-4))
+    assert below.converged and below.Q == pytest.approx(q_cr * (1 - 1e-4), abs=1e-10)
+    above = loads.solve_at_torque(2.0, q_cr * (1 + 1e-4))
+    assert above.status is Status.NO_EQUILIBRIUM and not above.success
+    assert f"{q_cr:.10g}" in above.message
+    with pytest.raises(RuntimeError, match="torque maximum"):
+        loads.solve_at_torque(2.0, -q_cr * (1 + 1e-4), raise_on_failure=True)
+
+
+def test_torque_control_on_the_straight_rod() -> None:
+    eq = loads.solve_at_torque(1.0, 0.7, alpha=2.0)
+    assert eq.status is Status.STRAIGHT and eq.phi == pytest.approx(1.4)
+
+
+# ---------------------------------------------------------------------------- stability
+def test_torque_control_loses_stability_at_the_torque_maximum(twist2_forward) -> None:
+    """Along the st = 2 path the index under torque control is the index with phi imposed
+    plus one where dQ/dphi < 0; it changes at the Q extrema, not at the phi-folds."""
+    br = twist2_forward
+    qmax = next(p for p in br.special_points if p.kind == "Q_max" and p.Q > 1.0)
+    i = qmax.index
+    for j, expect in ((i - 2, True), (i + 2, False)):
+        eq = br.equilibrium(j)
+        cs = loads.stability_under(eq, "torque")
+        assert eq.stable is True  # still stable with phi imposed: the phi-fold comes after
+        assert cs.stable is expect, (j, cs.message)
+    at = br.equilibrium(i)
+    assert loads.stability_under(at, "torque").stable is None  # the fold of torque control
+
+
+def test_stability_under_checks_its_arguments() -> None:
+    eq = solve(2.0, 1.0)
+    with pytest.raises(ValueError, match="control must be"):
+        loads.stability_under(eq, "twist")
+    with pytest.raises(ValueError, match="feed must be"):
+        loads.stability_under(eq, "angle", "force")
+    same = loads.stability_under(eq)
+    assert same.stable is eq.stable and same.index == eq.stability().index
+
+
+def test_index_adds_the_negative_stiffness_directions() -> None:
+    eq = solve(2.0, 1.0)  # dQ/dphi < 0 here (the torque first falls on the st = 2 path)
+    r = loads.response(eq)
+    assert r.dQ_dphi < 0 and eq.stable
+    assert loads.stability_under(eq, "torque").index == 1
+    both = loads.stability_under(eq, "torque", "pull")
+    assert both.index == int(np.sum(np.linalg.eigvalsh(r.stiffness) < 0))
+
+
+# ---------------------------------------------------------------------------- CLI
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "valrod", *args], capture_output=True, text=True)
+
+
+def test_cli_solve_under_torque_control() -> None:
+    res = _cli("solve", "--st", "2", "--Q", "1.5", "--json")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["Q"] == pytest.approx(1.5, abs=1e-10) and d["control"] == "torque"
+    assert d["stable_under_control"] is True and d["P"] > d["T"]
+    again = solve(2.0, d["phi"])
+    assert again.Q == pytest.approx(1.5, abs=1e-9)
+    text = _cli("solve", "--st", "2", "--Q", "1.5")
+    assert "stable under torque control (st and Q imposed)" in text.stdout
+    assert "P (pull, -dU/dst, L^2/EI)" in text.stdout
+
+
+def test_cli_torque_and_angle_together_is_a_usage_error() -> None:
+    res = _cli("solve", "--st", "2", "--Q", "1", "--phi", "2")
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0 and "--Q" in res.stderr
+
+
+def test_cli_torque_beyond_its_maximum_fails_in_one_line(twist2_forward) -> None:
+    q_cr = float(np.max(np.abs(twist2_forward["Q"])))
+    res = _cli("solve", "--st", "2", "--Q", f"{1.01 * q_cr}")
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"torque maximum Q_cr = {q_cr:.10g}" in lines[0]
