@@ -196,3 +196,48 @@ def test_cli_torque_beyond_its_maximum_fails_in_one_line(twist2_forward) -> None
     assert res.returncode == 1
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and f"torque maximum Q_cr = {q_cr:.10g}" in lines[0]
+
+
+# ---------------------------------------------------------------------------- pull control
+@pytest.mark.parametrize(("st", "phi"), [(2.0, 0.0), (1.5, 3.0)])
+def test_pull_control_returns_the_length_controlled_state(st: float, phi: float) -> None:
+    by_length = solve(st, phi)
+    P = loads.pull(by_length)
+    by_pull = loads.solve_at_pull(P, phi)
+    assert by_pull.converged, by_pull.message
+    assert by_pull.reached["crossings"] == 1  # one state with this pull on the slackening path
+    assert by_pull.st == pytest.approx(st, abs=1e-9)
+    assert by_pull.T == pytest.approx(by_length.T, abs=1e-9 * (1 + abs(by_length.T)))
+    assert by_pull.Q == pytest.approx(by_length.Q, abs=1e-9 * (1 + abs(by_length.Q)))
+    assert loads.pull(by_pull) == pytest.approx(P, abs=1e-10)
+    # pushed (P < 0) and buckled, the rod is unstable with the pull imposed: -dP/dst < 0
+    assert not loads.stability_under(by_pull, "angle", "pull").stable
+    assert "unstable" in by_pull.message
+
+
+def test_pull_control_prefers_the_stable_crossing() -> None:
+    P = loads.pull(solve(3.0, 1.0))  # two states on the slackening path at phi = 1 have it
+    assert not loads.stability_under(solve(3.0, 1.0), "angle", "pull").stable
+    eq = loads.solve_at_pull(P, 1.0)
+    assert eq.converged and eq.reached["crossings"] == 2 and eq.st > 3.0
+    cs = loads.stability_under(eq, "angle", "pull")
+    assert cs.stable and loads.response(eq).dP_dst < 0
+    assert loads.pull(eq) == pytest.approx(P, abs=1e-10)
+
+
+def test_pull_beyond_the_path_has_no_equilibrium() -> None:
+    eq = loads.solve_at_pull(100.0, 1.0)
+    assert eq.status is Status.NO_EQUILIBRIUM and "P ranges over" in eq.message
+
+
+def test_cli_solve_under_pull_control() -> None:
+    P = loads.pull(solve(1.5, 3.0))
+    res = _cli("solve", "--P", repr(P), "--phi", "3", "--json")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["st"] == pytest.approx(1.5, abs=1e-9) and d["feed"] == "pull"
+    assert d["P"] == pytest.approx(P, abs=1e-9)
+    for args, word in ((("--P", "1", "--st", "2"), "--st"), (("--P", "1", "--Q", "1"), "--Q"),
+                       (("--phi", "1",), "--st is required")):
+        bad = _cli("solve", *args)
+        assert bad.returncode == 2 and word in bad.stderr and bad.stderr.strip().count("\n") == 0

@@ -355,8 +355,13 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 
 
 @main.command()
-@click.option("--st", type=REAL, required=True, help=_ST_HELP)
+@click.option("--st", type=REAL, default=None, help=_ST_HELP + " Required, unless --P frees it.")
 @click.option("--phi", type=ANGLE, default=None, help=_PHI_HELP + " [default: 0, or free with --Q]")
+@click.option("--P", "pull", type=REAL, default=None,
+              help="Pull imposed at the sleeve, P = F1(1) + W(1) in L^2/EI, the force conjugate to st "
+                   "(pull control: st is free and found; not with --st or --Q). The state returned is "
+                   "the one of the slackening path at phi that is stable under pull control "
+                   "[default: st imposed].")
 @click.option("--Q", "torque", type=REAL, default=None,
               help="Torque imposed by the sleeve, M1 L/EI (torque control: phi is free and found; not "
                    "with --phi). The state returned is the one of the twist path that is stable under "
@@ -387,7 +392,8 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 @click.option("--all", "list_all", is_flag=True,
               help="List every equilibrium at (st, phi) on the whole twist path (one 4 pi period of "
                    "configurations), each with its stability and where the path meets it.")
-def solve(st: float, phi: float | None, torque: float | None, alpha: float, as_json: bool,
+def solve(st: float | None, phi: float | None, pull: float | None, torque: float | None, alpha: float,
+          as_json: bool,
           shape_path: str | None, points: int, segments: int | None, tol: float, rtol: float,
           max_iter: int, along_path: bool, list_all: bool) -> int:
     """One equilibrium at (st, phi), or at (st, Q) with --Q: prints the torque Q, the axial
@@ -401,15 +407,29 @@ def solve(st: float, phi: float | None, torque: float | None, alpha: float, as_j
 
     shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
     control = "angle" if torque is None else "torque"
+    feed = "length" if pull is None else "pull"
     if torque is not None and (phi is not None or along_path or list_all):
         given = "--phi" if phi is not None else ("--path" if along_path else "--all")
         _fail_usage("solve", "--Q imposes the torque and leaves phi free: it cannot be combined "
                              f"with {given}")
         return EXIT_USAGE
+    if pull is not None and (st is not None or torque is not None or along_path or list_all):
+        given = {st is not None: "--st", along_path: "--path", list_all: "--all",
+                 torque is not None: "--Q (torque and pull both imposed is not available yet)"}[True]
+        _fail_usage("solve", f"--P imposes the pull and leaves st free: it cannot be combined with {given}")
+        return EXIT_USAGE
+    if st is None and pull is None:
+        _fail_usage("solve", "--st is required (or --P, the pull, to leave st free)")
+        return EXIT_USAGE
     phi = 0.0 if phi is None else phi
+    st = math.nan if st is None else st  # free under pull control (checked above)
     try:
         options = _solver_options(segments, tol, rtol, max_iter)
-        if torque is not None:
+        if pull is not None:
+            from .loads import solve_at_pull
+
+            eq = solve_at_pull(pull, phi, alpha, options=options)
+        elif torque is not None:
             from .loads import solve_at_torque
 
             eq = solve_at_torque(st, torque, alpha, options=options)
@@ -448,9 +468,9 @@ def solve(st: float, phi: float | None, torque: float | None, alpha: float, as_j
             click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
             return EXIT_FAILED
     if as_json:
-        click.echo(output.to_json({**eq.to_dict(), **_load_keys(eq, control), **_topology_keys(eq)}))
+        click.echo(output.to_json({**eq.to_dict(), **_load_keys(eq, control, feed), **_topology_keys(eq)}))
     elif eq.success:
-        click.echo(_describe(eq, control))
+        click.echo(_describe(eq, control, feed))
         if shape_path:
             click.echo(f"shape written to {shape_path} ({plural(points, 'point')})")
     if not eq.success:
@@ -459,16 +479,16 @@ def solve(st: float, phi: float | None, torque: float | None, alpha: float, as_j
     return EXIT_OK
 
 
-def _load_keys(eq: Any, control: str) -> dict[str, Any]:
-    """P and U of a state for --json (null where undefined), and with torque control the
-    control and the stability under it."""
+def _load_keys(eq: Any, control: str, feed: str) -> dict[str, Any]:
+    """P and U of a state for --json (null where undefined), and under torque or pull
+    control the controls and the stability under them."""
     from .loads import pull, stability_under, strain_energy
 
     ok = eq.success and eq.T == eq.T
     keys: dict[str, Any] = {"P": pull(eq) if ok else None, "U": strain_energy(eq) if eq.success else None}
-    if control != "angle":
-        cs = stability_under(eq, control) if ok else None
-        keys.update({"control": control, "stable_under_control": cs.stable if cs else None,
+    if (control, feed) != ("angle", "length"):
+        cs = stability_under(eq, control, feed) if ok else None
+        keys.update({"control": control, "feed": feed, "stable_under_control": cs.stable if cs else None,
                      "stability_under_control": cs.message if cs else None})
     return keys
 
@@ -495,12 +515,15 @@ def _topology_line(eq: Any) -> str:
             f"Lk = Tw + Wr = {t.Lk:.10g}{note}")
 
 
-def _describe(eq: Any, control: str = "angle") -> str:
+def _describe(eq: Any, control: str = "angle", feed: str = "length") -> str:
     from .loads import pull, stability_under, strain_energy
 
     if control == "torque":
         lines = [f"VAL elastica at st = {eq.st:g}, Q = {eq.reached.get('Q_imposed', eq.Q):g} imposed "
                  f"(torque control), alpha = {eq.alpha:g}: phi = {eq.phi:.12g} rad"]
+    elif feed == "pull":
+        lines = [f"VAL elastica at P = {eq.reached.get('P_imposed', math.nan):g} imposed (pull control), "
+                 f"phi = {eq.phi:g} rad, alpha = {eq.alpha:g}: st = {eq.st:.12g}"]
     else:
         lines = [f"VAL elastica at st = {eq.st:g}, phi = {eq.phi:g} rad, alpha = {eq.alpha:g}"]
     lines.append(f"  Q (torque, M1 L/EI)        = {eq.Q:.12g}")
@@ -509,12 +532,14 @@ def _describe(eq: Any, control: str = "angle") -> str:
         lines.append(f"  P (pull, -dU/dst, L^2/EI)  = {pull(eq):.12g}")
         lines.append(f"  U (strain energy, L/EI)    = {strain_energy(eq):.12g}")
         lines.append(_topology_line(eq))
-        if control == "torque":
-            cs = stability_under(eq, "torque")
+        if (control, feed) != ("angle", "length"):
+            cs = stability_under(eq, control, feed)
             word, detail = _stable_word(cs.stable), cs.message
             if detail.startswith(word + ": "):
                 detail = detail[len(word) + 2:]
-            lines.append(f"  {word} under torque control (st and Q imposed): {detail}")
+            how = ("torque control (st and Q imposed)" if control == "torque"
+                   else "pull control (P and phi imposed)")
+            lines.append(f"  {word} under {how}: {detail}")
         word, detail = _stable_word(eq.stable), eq.stability().message
         if detail.startswith(word + ": "):  # the word once: "stable (...): no conjugate point"
             detail = detail[len(word) + 2:]

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -294,4 +295,110 @@ def _land_on_torque(a: Equilibrium, b: Equilibrium, Q: float, options: SolverOpt
         return eq
     out = solve(eq.st, eq.phi, eq.alpha, guess=eq, options=opts, fallback=False)
     out.iterations += res.iterations  # the torque row's Newton, then the check at its phi
+    return out
+
+
+# ---------------------------------------------------------------------------- pull control
+def _pull_row(P: float, alpha: float, segments: int, n: int) -> Any:
+    """The row P(u, st) - P = 0 of a bordered Newton with st free (``Bordering.row``)."""
+    first = 0 if segments == 1 else sh.N_CLAMP + sh.N_STATE * (segments - 2)
+
+    def row(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, float]:
+        y1 = ev.ends[-1]
+        value = float(y1[0]) + energy_density(y1, alpha) - P
+        S = ev.end_sensitivity
+        if S is None:
+            return value, None, 0.0
+        dP = np.zeros(sh.N_STATE)
+        dP[0] = 1.0
+        dP[3:6] = (alpha * y1[3], y1[4], y1[5])
+        d_u = np.zeros(n)
+        d_u[first:first + S.shape[1] - 1] = dP @ S[:, :-1]
+        return value, d_u, float(dP @ S[:, -1])
+
+    return row
+
+
+def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: SolverOptions | None = None,
+                  st_max: float = 10.0, raise_on_failure: bool = False) -> Equilibrium:
+    """The equilibrium at (P, phi), st free: the one of the twist-slackening path at phi
+    (``studies.slacken_path``, st from 1.01 to ``st_max``) that is stable under pull control.
+
+    Each crossing of P on the path is landed on by Newton with the pull row
+    F1(1) + W(1) - P = 0 and st free; the first that is stable with st free
+    (``stability_under(eq, "angle", "pull")``) is returned, else the first (its message says
+    it is unstable). No crossing: a failed Equilibrium (or RuntimeError) gives the range of P
+    on the path.
+    """
+    _, phi, alpha = validate_inputs(1.0, phi, alpha)
+    P = check_number("P", P, meaning="pull at the sleeve, L^2/EI")
+    options = options or SolverOptions()
+    from .continuation import ContinuationOptions
+    from .studies import slacken_path
+
+    br = slacken_path(phi, alpha, st_max=st_max, options=ContinuationOptions(solver=options),
+                      classify=False, topology=False)
+    Ps = np.array([_row_pull(br, i, options) for i in range(len(br))])
+    rows = [i for i in range(len(br) - 1)
+            if np.isfinite(Ps[i] + Ps[i + 1]) and (Ps[i] - P) * (Ps[i + 1] - P) <= 0.0 and Ps[i] != Ps[i + 1]]
+    landed: list[tuple[Equilibrium, ControlStability]] = []
+    for i in rows:
+        eq = _land_on_pull(br.equilibrium(i), br.equilibrium(i + 1), Ps[i], Ps[i + 1], P, options)
+        if not eq.success or any(abs(eq.st - o.st) <= 1e-9 * o.st for o, _ in landed):
+            continue
+        cs = stability_under(eq, "angle", "pull")
+        landed.append((eq, cs))
+        if cs.stable:
+            break
+    if not landed:
+        lo, hi = float(np.nanmin(Ps)), float(np.nanmax(Ps))
+        message = (f"no equilibrium of the slackening path at phi = {phi:g} (st up to {st_max:g}) has "
+                   f"P = {P:g}: P ranges over [{lo:.10g}, {hi:.10g}] on it" if not lo <= P <= hi else
+                   f"the crossings of P = {P:g} on the slackening path at phi = {phi:g} could not be "
+                   "landed on")
+        return _failed(math.nan, phi, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+    eq, cs = next(((e, c) for e, c in landed if c.stable), landed[0])
+    eq.reached = {"reached_by": "slackening path, pull row", "feed": "pull", "P_imposed": P,
+                  "crossings": len(rows)}
+    if not cs.stable:
+        eq.message = (f"{eq.message}; no crossing of P = {P:g} on the slackening path is stable under "
+                      f"pull control: this one is {cs.message}")
+    return eq
+
+
+def _row_pull(br: Any, i: int, options: SolverOptions) -> float:
+    """P of row i of a branch from its stored unknowns (one integration, no Jacobian)."""
+    seg = int(br["segments"][i])
+    ev = sh.evaluate(br.unknowns[i], float(br["st"][i]), float(br["phi"][i]), br.alpha, seg,
+                     options.integration, jacobian=False)
+    if not ev.ok:
+        return math.nan
+    return float(ev.ends[-1][0]) + energy_density(ev.ends[-1], br.alpha)
+
+
+def _land_on_pull(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float,
+                  options: SolverOptions) -> Equilibrium:
+    """Newton with the pull row and st free from the path between a and b, then the state
+    re-solved at its st (a plain equilibrium)."""
+    if a.segments == b.segments:
+        r = (P - Pa) / (Pb - Pa)
+        u0, st0 = (1 - r) * a.unknowns + r * b.unknowns, (1 - r) * a.st + r * b.st
+    else:
+        u0, st0 = b.unknowns.copy(), b.st
+    n = u0.size
+    w = b.left_null if b.left_null is not None and b.left_null.size == n else None
+    if w is None:
+        ev = sh.evaluate(u0, st0, b.phi, b.alpha, b.segments, options.integration)
+        if not ev.ok or ev.jac_u is None:
+            return _failed(st0, b.phi, b.alpha, options, Status.INTEGRATION_FAILED, ev.message, False)
+        w = left_null_vector(ev.jac_u)
+    bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="st",
+                     row=_pull_row(P, b.alpha, b.segments, n))
+    opts = replace(options, segments=b.segments)
+    res = newton(u0, st0, b.phi, b.alpha, b.segments, bord, opts)
+    eq = equilibrium_from(res, b.alpha, opts)
+    if res.status is not Status.CONVERGED:
+        return eq
+    out = solve(eq.st, eq.phi, eq.alpha, guess=eq, options=opts, fallback=False)
+    out.iterations += res.iterations
     return out

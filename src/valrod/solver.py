@@ -144,7 +144,9 @@ class Bordering:
     u_ref, g: phase condition g.(u - u_ref) = 0; w: unfolding direction.
     For continuation, ``free`` names the free control ("st" or "phi") and
     (t_u, t_lam, u_pred, lam_pred) define the pseudo-arclength row
-    t_u.(u - u_pred) + t_lam (lam - lam_pred) = 0.
+    t_u.(u - u_pred) + t_lam (lam - lam_pred) = 0. A nonlinear row (an imposed load, e.g.
+    the pull at the sleeve) is given instead as ``row(evaluation)`` -> (value, d/du, d/dlam),
+    the derivatives only needed (and only computed) when the evaluation has a Jacobian.
     """
 
     u_ref: np.ndarray
@@ -155,6 +157,7 @@ class Bordering:
     t_lam: float = 0.0
     u_pred: np.ndarray | None = None
     lam_pred: float = 0.0
+    row: Callable[[sh.Evaluation], tuple[float, np.ndarray | None, float]] | None = None
 
 
 # Bordered systems up to this size (8 segments) are solved by numpy (no scipy import),
@@ -409,17 +412,25 @@ def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
     A[:n, n] = b.w
     A[n, :n] = b.g
     if b.free:
-        assert b.t_u is not None
         A[:n, n + 1] = ev.jac_st if b.free == "st" else ev.jac_phi
-        A[n + 1, :n] = b.t_u
-        A[n + 1, n + 1] = b.t_lam
+        if b.row is not None:
+            _, d_u, d_lam = b.row(ev)
+            assert d_u is not None
+            A[n + 1, :n] = d_u
+            A[n + 1, n + 1] = d_lam
+        else:
+            assert b.t_u is not None
+            A[n + 1, :n] = b.t_u
+            A[n + 1, n + 1] = b.t_lam
     return A
 
 
 def _bordered_residual(ev: sh.Evaluation, u: np.ndarray, mu: float, lam: float,
                        b: Bordering) -> np.ndarray:
     extra = [float(b.g @ (u - b.u_ref))]
-    if b.free:
+    if b.free and b.row is not None:
+        extra.append(float(b.row(ev)[0]))
+    elif b.free:
         assert b.t_u is not None and b.u_pred is not None
         extra.append(float(b.t_u @ (u - b.u_pred) + b.t_lam * (lam - b.lam_pred)))
     return np.concatenate((ev.residual + mu * b.w, extra))
