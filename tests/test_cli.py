@@ -301,7 +301,7 @@ UNITS = {"--st": "s_t/L", "--phi": "rad", "--phi-min": "rad", "--phi-max": "rad"
          "--alpha": "EI/GJ", "--st-start": "s_t/L", "--st-max": "st", "--st-min": "s_t/L",
          "--max-force": "L^2/EI", "--step": "dimensionless", "--tol": "dimensionless",
          "--rtol": "dimensionless", "--points": "count", "--segments": "count", "--max-iter": "count",
-         "--max-points": "count", "--jobs": "count", "--row": "row"}
+         "--max-points": "count", "--jobs": "count", "--row": "row", "--Q": "L/EI", "--P": "L^2/EI"}
 
 
 @pytest.mark.parametrize("name", ["solve", "twist", "slacken", "switch", "critical", "clamped", "reproduce"])
@@ -444,6 +444,7 @@ def test_plurals(monkeypatch: pytest.MonkeyPatch) -> None:
 
     # a stand-in state has no centreline: its topology line is not what this test is about
     monkeypatch.setattr(cli_module, "_topology_line", lambda eq: "  Tw ...")
+    monkeypatch.setattr(cli_module, "_load_lines", lambda eq: ["  P ...", "  U ..."])
 
     assert [plural(n, "figure") for n in (0, 1, 2)] == ["0 figures", "1 figure", "2 figures"]
     assert plural(1, "equilibrium", "equilibria") == "1 equilibrium"

@@ -355,7 +355,8 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 
 
 @main.command()
-@click.option("--st", type=REAL, default=None, help=_ST_HELP + " Required, unless --P frees it.")
+@click.option("--st", type=REAL, default=None,
+              help=_ST_HELP + " [default: required, unless --P leaves st free]")
 @click.option("--phi", type=ANGLE, default=None, help=_PHI_HELP + " [default: 0, or free with --Q]")
 @click.option("--P", "pull", type=REAL, default=None,
               help="Pull imposed at the sleeve, P = F1(1) + W(1) in L^2/EI, the force conjugate to st "
@@ -515,8 +516,15 @@ def _topology_line(eq: Any) -> str:
             f"Lk = Tw + Wr = {t.Lk:.10g}{note}")
 
 
+def _load_lines(eq: Any) -> list[str]:
+    from .loads import pull, strain_energy
+
+    return [f"  P (pull, -dU/dst, L^2/EI)  = {pull(eq):.12g}",
+            f"  U (strain energy, L/EI)    = {strain_energy(eq):.12g}"]
+
+
 def _describe(eq: Any, control: str = "angle", feed: str = "length") -> str:
-    from .loads import pull, stability_under, strain_energy
+    from .loads import stability_under
 
     if control == "torque":
         lines = [f"VAL elastica at st = {eq.st:g}, Q = {eq.reached.get('Q_imposed', eq.Q):g} imposed "
@@ -529,8 +537,7 @@ def _describe(eq: Any, control: str = "angle", feed: str = "length") -> str:
     lines.append(f"  Q (torque, M1 L/EI)        = {eq.Q:.12g}")
     if eq.T == eq.T:
         lines.append(f"  T (axial force, F1 L^2/EI) = {eq.T:.12g}")
-        lines.append(f"  P (pull, -dU/dst, L^2/EI)  = {pull(eq):.12g}")
-        lines.append(f"  U (strain energy, L/EI)    = {strain_energy(eq):.12g}")
+        lines += _load_lines(eq)
         lines.append(_topology_line(eq))
         if (control, feed) != ("angle", "length"):
             cs = stability_under(eq, control, feed)
