@@ -241,3 +241,40 @@ def test_cli_solve_under_pull_control() -> None:
                        (("--phi", "1",), "--st is required")):
         bad = _cli("solve", *args)
         assert bad.returncode == 2 and word in bad.stderr and bad.stderr.strip().count("\n") == 0
+
+
+# ---------------------------------------------------------------------------- studies
+def test_twist_path_under_torque_control_direct_test_and_fold_rule_agree(tmp_path) -> None:
+    from valrod.branch import Branch
+    from valrod.studies import twist_path
+
+    br = twist_path(2.0, both=False, control="torque", topology=False)
+    direct, rule, angle = br["stable"], br["stable_fold_rule"], br["stable_angle"]
+    known = ~np.isnan(direct) & ~np.isnan(rule)
+    assert known.sum() > 0.9 * len(br) and np.all(direct[known] == rule[known])
+    # under torque control stability changes at the torque extrema, never at the phi-folds
+    both = [i for i in range(1, len(br) - 1) if not np.isnan(direct[i - 1] + direct[i + 1])]
+    kinds = {br["special"][i] for i in both if direct[i - 1] != direct[i + 1]}
+    assert kinds <= {"Q_max", "Q_min"} and kinds
+    folds = [i for i in range(1, len(br) - 1) if br["special"][i] == "fold"]
+    assert folds and all(direct[i - 1] == direct[i + 1] for i in folds)
+    assert all(angle[i - 1] != angle[i + 1] for i in folds)  # with phi imposed they change there
+    for i in (5, 20, 50):
+        eq = br.equilibrium(i)
+        assert float(eq.stable) == angle[i]
+        assert float(loads.stability_under(eq, "torque").stable) == direct[i]
+    assert br.meta["inputs"]["control"] == "torque"
+    csv_path, _ = br.to_csv(tmp_path / "tq")
+    back = Branch.read_csv(csv_path)
+    assert back.meta["inputs"]["control"] == "torque"
+    np.testing.assert_array_equal(np.isnan(back["stable_angle"]), np.isnan(angle))
+
+
+def test_cli_twist_under_torque_control() -> None:
+    res = _cli("twist", "--st", "2", "--phi-min", "0", "--control", "torque", "--json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["inputs"]["control"] == "torque"
+    text = _cli("twist", "--st", "2", "--phi-min", "0", "--control", "torque")
+    assert "st and Q imposed" in text.stdout
+    bad = _cli("twist", "--st", "2", "--control", "pull")
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0

@@ -30,9 +30,9 @@ _LAZY = {
 _ATTRIBUTE = {"sweep": "sweep_entry"}  # a lazy name bound to another attribute of its module
 
 # the public submodules, imported on first attribute access (valrod.studies.twist_path(...))
-_SUBMODULES = ("branch", "cli", "closed_form", "continuation", "equilibria", "files", "interrupts",
-              "model", "output", "plots", "reproduce", "runner", "shooting", "solver", "stability", "studies",
-              "sweeps", "tasks", "topology")
+_SUBMODULES = ("branch", "chart", "cli", "closed_form", "continuation", "equilibria", "files", "interrupts",
+              "loads", "model", "output", "plots", "reproduce", "runner", "shooting", "solver", "stability",
+              "studies", "sweeps", "tasks", "topology")
 
 __all__ = ["__version__", *_LAZY]  # the submodules stay out: ``import *`` loads nothing heavy
 

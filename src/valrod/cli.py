@@ -705,7 +705,8 @@ STABILITY_WORDS = {
     "stable": "no conjugate point (an energy minimum)",
     "unstable": "a conjugate point (Morse index > 0)",
     "marginal": "on the stability boundary, where stability changes (folds, branch points)",
-    "undecided": "the test cannot decide (straight rod)",
+    "undecided": "the test cannot decide (straight rod; with the torque imposed, a phi-fold, where the "
+                 "test with phi imposed that it builds on is singular)",
     "failed": "the test could not be completed (the CSV's stability_status says why)",
     "not classified": "not tested (the study was stopped)",
 }
@@ -785,7 +786,9 @@ def special_points_table(br: Any, values: list[Column]) -> list[str]:
         if rows:
             lines += format_table(header, rows, left=(1, len(header) - 2, len(header) - 1), indent="    ")
     if words:
-        lines += legend("stability (direct conjugate-point test, st and phi imposed)", STABILITY_WORDS, words)
+        torque = br.meta.get("inputs", {}).get("control") == "torque"
+        imposed = "st and Q imposed" if torque else "st and phi imposed"
+        lines += legend(f"stability (direct conjugate-point test, {imposed})", STABILITY_WORDS, words)
         lines += legend("status", STATUS_WORDS, statuses)
         lines += _wrap("row: the point's row in the CSV of --out, from 0 (switch --row takes it)"
                        + ("; (loop): a planar shape with no inflection point" if loop else ""))
@@ -833,8 +836,12 @@ def _branch_summary(br: Any, values: list[Column] | None = None, title: str | No
 @click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
 @click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=_MAX_POINTS_HELP)
 @click.option("--step", type=REAL, default=0.05, help=_STEP_HELP)
+@click.option("--control", type=click.Choice(["angle", "torque"]), default="angle",
+              help="How the sleeve's rotation is imposed when the rows are classified: the angle phi "
+                   "(the paper's), or a dead torque Q (stability then changes at the torque extrema, "
+                   "not at the phi-folds; docs/controls.md).")
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
-          out: str | None, as_json: bool, max_points: int, step: float) -> int:
+          out: str | None, as_json: bool, max_points: int, step: float, control: str) -> int:
     """Slackening-twist path: twist the planar buckled rod at fixed st, both directions.
 
     Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
@@ -846,7 +853,7 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
     return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
         st, alpha, phi_min, phi_max, phi_limit=phi_limit,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None), out, as_json)
+        topology=out is not None, control=control), out, as_json)
 
 
 @main.command()

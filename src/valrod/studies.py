@@ -77,7 +77,8 @@ def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
 
 
 def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
-             meta: dict[str, Any], classify: bool = True, topology: bool = True) -> Branch:
+             meta: dict[str, Any], classify: bool = True, topology: bool = True,
+             control: str = "angle") -> Branch:
     """Join paths that start at the same point (the first reversed) into one Branch.
 
     Computes the direct stability of each row, the fold-rule stability propagated from
@@ -85,6 +86,10 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     endpoints) and, with ``topology``, the twist, writhe and link of each row (columns
     Tw, Wr, Lk: ``valrod.topology``; Wr and Lk blank where the centreline passes through
     itself).
+
+    ``control`` "torque" (a path in phi only): ``stable`` is the stability with the torque
+    imposed (``loads.stability_under``) and the fold rule flips at the torque extrema, the
+    folds of that control; the test with phi imposed is kept as the column ``stable_angle``.
     """
     if not any(halves):
         sig = interrupts.pending()
@@ -110,10 +115,16 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     arclength = np.array([s * p.arclength for s, p in zip(sign_of_half, rows)])
     stable = np.full(n, np.nan)
     stability_status = np.full(n, "not classified", dtype=object)
+    stable_angle = np.full(n, np.nan)
     if classify and interrupts.pending() is None:  # an interrupted study stops promptly
         for i, p in enumerate(rows):
             stable[i], stability_status[i] = _stability_of(p.eq)
-    fold_rule = _fold_rule(rows, stable, start_row)
+            if control != "angle":
+                stable_angle[i] = stable[i]
+                stable[i], stability_status[i] = _stability_under_of(p.eq, control, stable[i],
+                                                                     stability_status[i])
+    folds = ("fold",) if control == "angle" else ("Q_max", "Q_min")
+    fold_rule = _fold_rule(rows, stable, start_row, folds)
     cols: dict[str, np.ndarray] = {
         "step": np.arange(n, dtype=float) - start_row,
         "arclength": arclength,
@@ -129,6 +140,8 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         "special": np.array([_special_name(p, i, n) for i, p in enumerate(rows)], dtype=object),
         "segments": np.array([p.eq.segments for p in rows], dtype=float),
     }
+    if control != "angle":
+        cols["stable_angle"] = stable_angle
     if topology and interrupts.pending() is None:
         from . import topology as topo
 
@@ -189,8 +202,27 @@ def has_inflection(eq: Equilibrium, n: int = 401) -> bool:
     return bool(np.any(s[1:] != s[:-1]))
 
 
-def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int) -> np.ndarray:
-    """Stability propagated from the start row, flipped at every fold of the control.
+def _stability_under_of(eq: Equilibrium, control: str, angle: float, status: str) -> tuple[float, str]:
+    """The ``stable`` and ``stability_status`` cells under ``control``, from the row's
+    direct test with phi imposed (``angle``, ``status``) and its stiffness."""
+    from .loads import LoadError, stability_under
+
+    if math.isnan(angle):  # at a phi-fold the test with phi imposed is singular: no index to add to
+        return math.nan, "undecided" if status == "marginal" else status
+    try:
+        cs = stability_under(eq, control)
+    except (ValueError, LoadError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        return math.nan, f"failed: {exc}"
+    if cs.stable is None:
+        return math.nan, "marginal" if cs.message.startswith("marginal") else "undecided"
+    return float(cs.stable), "stable" if cs.stable else "unstable"
+
+
+def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int,
+               folds: tuple[str, ...] = ("fold",)) -> np.ndarray:
+    """Stability propagated from the start row, flipped at every fold of the control
+    (``folds``: the special kinds that are folds of it, phi-folds for angle control, the
+    torque extrema for torque control).
 
     Nothing is inferred across a branch point (the rule says nothing there): after one,
     the direct classification of the next row re-seeds it.
@@ -203,7 +235,8 @@ def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int) -> np.ndar
         state = direct[start]
         i = start + step
         while 0 <= i < n:
-            kind = rows[i].special
+            special = rows[i].special
+            kind = "fold" if special in folds else ("branch_point" if special == "branch_point" else "")
             if kind == "fold" and any(abs(i - b) <= 2 for b in bps):
                 kind = "branch_point"  # a fold at a branch point (pitchfork): the rule is silent
             if kind == "fold":
@@ -339,7 +372,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                phi_max: float | None = None, *, phi_limit: float | None = None,
                both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
                progress: Progress | None = None, classify: bool = True,
-               topology: bool = True) -> Branch:
+               topology: bool = True, control: str = "angle") -> Branch:
     """Slackening-twist path at fixed st through the planar shape at phi = 0.
 
     Each direction is followed through its torque maximum, its phi-folds and its loop until
@@ -349,9 +382,12 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     (None or +-inf: none) stop a direction earlier when it reaches them (a complete stop).
     ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st)``); reaching it
     is an incomplete stop, never a result. ``classify``: the direct stability test of
-    every row; ``topology``: the columns Tw, Wr, Lk (``assemble``).
+    every row; ``topology``: the columns Tw, Wr, Lk (``assemble``); ``control``: "angle"
+    (phi imposed, the paper's) or "torque" (a dead torque: rows classified under it).
     """
     st, _, alpha = validate_inputs(st, 0.0, alpha)
+    if control not in ("angle", "torque"):
+        raise ValueError(f"control must be 'angle' or 'torque', got {control!r}")
     if st == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     lo_user, hi_user = _window_edge("phi_min", phi_min), _window_edge("phi_max", phi_max)
@@ -385,7 +421,9 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
         stops.append(stop)
     meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
                            "phi_limit": cap}, opts, stops, time.perf_counter() - t0)
-    return assemble("phi", alpha, halves, meta, classify, topology)
+    if control != "angle":
+        meta["inputs"]["control"] = control
+    return assemble("phi", alpha, halves, meta, classify, topology, control)
 
 
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
