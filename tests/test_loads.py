@@ -278,3 +278,11 @@ def test_cli_twist_under_torque_control() -> None:
     assert "st and Q imposed" in text.stdout
     bad = _cli("twist", "--st", "2", "--control", "pull")
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0
+
+
+def test_branches_carry_the_pull_of_every_row(twist2_forward) -> None:
+    P = twist2_forward["P"]
+    assert P.size == len(twist2_forward) and np.all(np.isfinite(P))
+    for i in (0, 10, 60, len(twist2_forward) - 1):
+        assert P[i] == pytest.approx(loads.pull(twist2_forward.equilibrium(i)), abs=1e-9)
+    assert np.all(P > twist2_forward["T"] - 1e-12)  # W(1) >= 0

@@ -69,6 +69,20 @@ def pull(eq: Equilibrium) -> float:
     return float(y1[0]) + energy_density(y1, eq.alpha)
 
 
+def pull_column(states: Any) -> np.ndarray:
+    """P of each equilibrium (NaN where it cannot be computed): one integration each, no
+    Jacobian, from the state's own unknowns."""
+    out = []
+    for eq in states:
+        if eq.status is Status.STRAIGHT or not np.all(np.isfinite(eq.unknowns)):
+            out.append(math.nan)
+            continue
+        ev = sh.evaluate(eq.unknowns, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration,
+                         jacobian=False)
+        out.append(float(ev.ends[-1][0]) + energy_density(ev.ends[-1], eq.alpha) if ev.ok else math.nan)
+    return np.array(out, dtype=float)
+
+
 def strain_energy(eq: Equilibrium, rtol: float = ENERGY_RTOL, max_panels: int = 1024) -> float:
     """U L/EI of the equilibrium: composite 8-point Gauss-Legendre on every shooting segment,
     the panels doubled until two levels agree to ``rtol`` (LoadError if they never do)."""

@@ -83,9 +83,9 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
 
     Computes the direct stability of each row, the fold-rule stability propagated from
     the start, the special-point list (folds, extrema, branch points, planar states,
-    endpoints) and, with ``topology``, the twist, writhe and link of each row (columns
-    Tw, Wr, Lk: ``valrod.topology``; Wr and Lk blank where the centreline passes through
-    itself).
+    endpoints) and, with ``topology``, the derived columns of each row: twist, writhe and
+    link (Tw, Wr, Lk: ``valrod.topology``; Wr and Lk blank where the centreline passes
+    through itself) and the pull P conjugate to st (``valrod.loads``).
 
     ``control`` "torque" (a path in phi only): ``stable`` is the stability with the torque
     imposed (``loads.stability_under``) and the fold rule flips at the torque extrema, the
@@ -144,8 +144,10 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         cols["stable_angle"] = stable_angle
     if topology and interrupts.pending() is None:
         from . import topology as topo
+        from .loads import pull_column
 
         cols.update(topo.columns(p.eq for p in rows))
+        cols["P"] = pull_column(p.eq for p in rows)
     specials: list[SpecialPoint] = []
     for i, p in enumerate(rows):
         kind = cols["special"][i]
@@ -382,7 +384,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     (None or +-inf: none) stop a direction earlier when it reaches them (a complete stop).
     ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st)``); reaching it
     is an incomplete stop, never a result. ``classify``: the direct stability test of
-    every row; ``topology``: the columns Tw, Wr, Lk (``assemble``); ``control``: "angle"
+    every row; ``topology``: the columns Tw, Wr, Lk and P (``assemble``); ``control``: "angle"
     (phi imposed, the paper's) or "torque" (a dead torque: rows classified under it).
     """
     st, _, alpha = validate_inputs(st, 0.0, alpha)
