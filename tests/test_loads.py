@@ -286,3 +286,22 @@ def test_branches_carry_the_pull_of_every_row(twist2_forward) -> None:
     for i in (0, 10, 60, len(twist2_forward) - 1):
         assert P[i] == pytest.approx(loads.pull(twist2_forward.equilibrium(i)), abs=1e-9)
     assert np.all(P > twist2_forward["T"] - 1e-12)  # W(1) >= 0
+
+
+def test_slackening_path_under_pull_control_direct_test_and_fold_rule_agree() -> None:
+    from valrod.studies import slacken_path
+
+    br = slacken_path(1.0, feed="pull", topology=False)
+    direct, rule, P = br["stable"], br["stable_fold_rule"], br["P"]
+    known = ~np.isnan(direct) & ~np.isnan(rule)
+    assert known.sum() > 0.9 * len(br) and np.all(direct[known] == rule[known])
+    d = np.diff(P)
+    top = [i for i in range(1, len(br) - 1) if d[i - 1] * d[i] < 0]
+    assert len(top) == 1  # one maximum of P on this path, where pull control changes stability
+    i = top[0]
+    assert np.all(direct[:i - 1][~np.isnan(direct[:i - 1])] == 0.0)  # dP/dst > 0: unstable
+    assert np.all(direct[i + 2:][~np.isnan(direct[i + 2:])] == 1.0)  # dP/dst < 0: stable
+    assert np.all(br["stable_angle"][~np.isnan(br["stable_angle"])] == 1.0)
+    assert br.meta["inputs"]["feed"] == "pull"
+    res = _cli("slacken", "--phi", "1", "--feed", "pull", "--st-max", "4")
+    assert res.returncode == 0 and "P and phi imposed" in res.stdout

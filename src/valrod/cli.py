@@ -705,8 +705,8 @@ STABILITY_WORDS = {
     "stable": "no conjugate point (an energy minimum)",
     "unstable": "a conjugate point (Morse index > 0)",
     "marginal": "on the stability boundary, where stability changes (folds, branch points)",
-    "undecided": "the test cannot decide (straight rod; with the torque imposed, a phi-fold, where the "
-                 "test with phi imposed that it builds on is singular)",
+    "undecided": "the test cannot decide (straight rod; with the torque or the pull imposed, a fold of "
+                 "phi or st, where the test with st and phi imposed that it builds on is singular)",
     "failed": "the test could not be completed (the CSV's stability_status says why)",
     "not classified": "not tested (the study was stopped)",
 }
@@ -786,8 +786,9 @@ def special_points_table(br: Any, values: list[Column]) -> list[str]:
         if rows:
             lines += format_table(header, rows, left=(1, len(header) - 2, len(header) - 1), indent="    ")
     if words:
-        torque = br.meta.get("inputs", {}).get("control") == "torque"
-        imposed = "st and Q imposed" if torque else "st and phi imposed"
+        inputs = br.meta.get("inputs", {})
+        imposed = ("st and Q imposed" if inputs.get("control") == "torque" else
+                   "P and phi imposed" if inputs.get("feed") == "pull" else "st and phi imposed")
         lines += legend(f"stability (direct conjugate-point test, {imposed})", STABILITY_WORDS, words)
         lines += legend("status", STATUS_WORDS, statuses)
         lines += _wrap("row: the point's row in the CSV of --out, from 0 (switch --row takes it)"
@@ -871,8 +872,12 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
 @click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
 @click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=_MAX_POINTS_HELP)
 @click.option("--step", type=REAL, default=0.05, help=_STEP_HELP)
+@click.option("--feed", type=click.Choice(["length", "pull"]), default="length",
+              help="How the sleeve's feed is imposed when the rows are classified: the length st, or "
+                   "the pull P = F1(1) + W(1) (stability then changes at the extrema of P, not at the "
+                   "folds of st; docs/controls.md).")
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
-            out: str | None, as_json: bool, max_points: int, step: float) -> int:
+            out: str | None, as_json: bool, max_points: int, step: float, feed: str) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
     out = _out_path("slacken", out)
     from .studies import slacken_path
@@ -880,7 +885,7 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None), out, as_json)
+        topology=out is not None, feed=feed), out, as_json)
 
 
 @main.command()

@@ -87,9 +87,11 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     link (Tw, Wr, Lk: ``valrod.topology``; Wr and Lk blank where the centreline passes
     through itself) and the pull P conjugate to st (``valrod.loads``).
 
-    ``control`` "torque" (a path in phi only): ``stable`` is the stability with the torque
+    ``control`` "torque" (a path in phi): ``stable`` is the stability with the torque
     imposed (``loads.stability_under``) and the fold rule flips at the torque extrema, the
-    folds of that control; the test with phi imposed is kept as the column ``stable_angle``.
+    folds of that control; "pull" (a path in st): with the pull imposed, the fold rule
+    flipping at the extrema of P (rows). The test with st and phi imposed is then kept as
+    the column ``stable_angle``.
     """
     if not any(halves):
         sig = interrupts.pending()
@@ -123,8 +125,20 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
                 stable_angle[i] = stable[i]
                 stable[i], stability_status[i] = _stability_under_of(p.eq, control, stable[i],
                                                                      stability_status[i])
-    folds = ("fold",) if control == "angle" else ("Q_max", "Q_min")
-    fold_rule = _fold_rule(rows, stable, start_row, folds)
+    pull = None
+    if control == "pull" or (topology and interrupts.pending() is None):
+        from .loads import pull_column
+
+        pull = pull_column(p.eq for p in rows)
+    if control == "angle":
+        fold_rows = {i for i, p in enumerate(rows) if p.special == "fold"}
+    elif control == "torque":
+        fold_rows = {i for i, p in enumerate(rows) if p.special in ("Q_max", "Q_min")}
+    else:  # extrema of P along the path, to the row (they are not located)
+        assert pull is not None
+        d = np.diff(pull)
+        fold_rows = {i for i in range(1, n - 1) if d[i - 1] * d[i] < 0}
+    fold_rule = _fold_rule(rows, stable, start_row, fold_rows)
     cols: dict[str, np.ndarray] = {
         "step": np.arange(n, dtype=float) - start_row,
         "arclength": arclength,
@@ -144,10 +158,9 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         cols["stable_angle"] = stable_angle
     if topology and interrupts.pending() is None:
         from . import topology as topo
-        from .loads import pull_column
-
         cols.update(topo.columns(p.eq for p in rows))
-        cols["P"] = pull_column(p.eq for p in rows)
+    if pull is not None:
+        cols["P"] = pull
     specials: list[SpecialPoint] = []
     for i, p in enumerate(rows):
         kind = cols["special"][i]
@@ -205,14 +218,14 @@ def has_inflection(eq: Equilibrium, n: int = 401) -> bool:
 
 
 def _stability_under_of(eq: Equilibrium, control: str, angle: float, status: str) -> tuple[float, str]:
-    """The ``stable`` and ``stability_status`` cells under ``control``, from the row's
-    direct test with phi imposed (``angle``, ``status``) and its stiffness."""
+    """The ``stable`` and ``stability_status`` cells under ``control`` (torque or pull), from
+    the row's direct test with st and phi imposed (``angle``, ``status``) and its stiffness."""
     from .loads import LoadError, stability_under
 
-    if math.isnan(angle):  # at a phi-fold the test with phi imposed is singular: no index to add to
+    if math.isnan(angle):  # at a fold of st or phi that test is singular: no index to add to
         return math.nan, "undecided" if status == "marginal" else status
     try:
-        cs = stability_under(eq, control)
+        cs = stability_under(eq, "torque") if control == "torque" else stability_under(eq, "angle", "pull")
     except (ValueError, LoadError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return math.nan, f"failed: {exc}"
     if cs.stable is None:
@@ -220,11 +233,10 @@ def _stability_under_of(eq: Equilibrium, control: str, angle: float, status: str
     return float(cs.stable), "stable" if cs.stable else "unstable"
 
 
-def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int,
-               folds: tuple[str, ...] = ("fold",)) -> np.ndarray:
+def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int, fold_rows: set[int]) -> np.ndarray:
     """Stability propagated from the start row, flipped at every fold of the control
-    (``folds``: the special kinds that are folds of it, phi-folds for angle control, the
-    torque extrema for torque control).
+    (``fold_rows``: folds of the continued parameter for angle/length control, the torque
+    extrema for torque control, the extrema of P for pull control).
 
     Nothing is inferred across a branch point (the rule says nothing there): after one,
     the direct classification of the next row re-seeds it.
@@ -238,7 +250,7 @@ def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int,
         i = start + step
         while 0 <= i < n:
             special = rows[i].special
-            kind = "fold" if special in folds else ("branch_point" if special == "branch_point" else "")
+            kind = "fold" if i in fold_rows else ("branch_point" if special == "branch_point" else "")
             if kind == "fold" and any(abs(i - b) <= 2 for b in bps):
                 kind = "branch_point"  # a fold at a branch point (pitchfork): the rule is silent
             if kind == "fold":
@@ -431,12 +443,15 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
                  *, st_min: float = 1.001, max_force: float = 600.0,
                  options: ContinuationOptions | None = None, progress: Progress | None = None,
-                 classify: bool = True, topology: bool = True) -> Branch:
+                 classify: bool = True, topology: bool = True, feed: str = "length") -> Branch:
     """Twist-slackening path at fixed phi: twist the nearly straight rod at st_start to
     phi, then continue in st up to st_max, through a fold of st if there is one (the
     path then returns towards smaller st on the upper branch until st_min or |F| >
-    max_force).
+    max_force). ``feed``: "length" (st imposed) or "pull" (rows classified with the pull
+    P imposed, ``assemble``).
     """
+    if feed not in ("length", "pull"):
+        raise ValueError(f"feed must be 'length' or 'pull', got {feed!r}")
     st_start, phi, alpha = validate_inputs(st_start, phi, alpha)
     if not 1.0 < st_min <= st_start < st_max:
         raise ValueError(f"need 1 < st_min <= st_start < st_max, got {st_min:g}, {st_start:g}, {st_max:g}")
@@ -462,7 +477,9 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
                              "st_min": st_min, "max_force": max_force}, opts, stops,
                  time.perf_counter() - t0)
-    return assemble("st", alpha, [pts], meta, classify, topology)
+    if feed != "length":
+        meta["inputs"]["feed"] = feed
+    return assemble("st", alpha, [pts], meta, classify, topology, "pull" if feed == "pull" else "angle")
 
 
 def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
