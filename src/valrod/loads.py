@@ -267,7 +267,10 @@ def solve_at_torque(st: float, Q: float, alpha: float = 1.0, *, options: SolverO
                    f"maximum Q_cr = {q_cr:.10g}, where the rod snaps under torque control"
                    if abs(Q) > q_cr else
                    f"the crossings of Q = {Q:g} on the twist path at st = {st:g} could not be landed on")
-        return _failed(st, math.nan, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+        none = _failed(st, math.nan, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+        none.reached = {"reached_by": "twist path, torque row", "control": "torque", "Q_imposed": Q,
+                        "crossings": len(rows)}
+        return none
     eq, cs = next(((e, c) for e, c in landed if c.stable), landed[0])
     eq.reached = {"reached_by": "twist path, torque row", "control": "torque", "Q_imposed": Q,
                   "crossings": len(rows)}
@@ -370,7 +373,10 @@ def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: So
                    f"P = {P:g}: P ranges over [{lo:.10g}, {hi:.10g}] on it" if not lo <= P <= hi else
                    f"the crossings of P = {P:g} on the slackening path at phi = {phi:g} could not be "
                    "landed on")
-        return _failed(math.nan, phi, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+        none = _failed(math.nan, phi, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+        none.reached = {"reached_by": "slackening path, pull row", "feed": "pull", "P_imposed": P,
+                        "crossings": len(rows)}
+        return none
     eq, cs = next(((e, c) for e, c in landed if c.stable), landed[0])
     eq.reached = {"reached_by": "slackening path, pull row", "feed": "pull", "P_imposed": P,
                   "crossings": len(rows)}
