@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st_
 from scipy.optimize import brentq
 from scipy.special import ellipe, ellipk
@@ -76,6 +76,8 @@ def test_straight_rod_energy_and_torque() -> None:
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st=st_.floats(1.05, 4.0), phi=st_.floats(-3.0, 3.0), alpha=st_.floats(0.3, 3.0))
+@example(st=2.0, phi=2.0, alpha=2.0)  # found by hypothesis: where h^2 differences were too coarse
+@example(st=2.0, phi=0.0, alpha=2.0)
 def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: float, alpha: float) -> None:
     eq = solve(st, phi, alpha)
     if not eq.converged:  # far targets may need the path; not what this test is about
@@ -84,12 +86,23 @@ def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: f
     scale = 1.0 + max(abs(r.dQ_dphi), abs(r.dQ_dst), abs(r.dP_dst))
     # Maxwell: K is the Hessian of U(phi, st)
     assert r.dQ_dst == pytest.approx(-r.dP_dphi, abs=1e-7 * scale)
-    ep, em = solve(st, phi + H, alpha, guess=eq), solve(st, phi - H, alpha, guess=eq)
-    fp, fm = solve(st + H, phi, alpha, guess=eq), solve(st - H, phi, alpha, guess=eq)
-    assert all(e.converged for e in (ep, em, fp, fm))
-    assert r.dQ_dphi == pytest.approx((ep.Q - em.Q) / (2 * H), abs=1e-6 * scale)
-    assert r.dQ_dst == pytest.approx((fp.Q - fm.Q) / (2 * H), abs=1e-6 * scale)
-    assert r.dP_dst == pytest.approx((loads.pull(fp) - loads.pull(fm)) / (2 * H), abs=1e-6 * scale)
+
+    def derivative(of, d_st: float, d_phi: float) -> float:
+        """Central difference extrapolated (Richardson: error h^4, not h^2; at (2, 2) with
+        alpha = 2 the plain one at h = 1e-4 is off by 1e-5 relative in dP/dst)."""
+        def central(h: float) -> float:
+            plus = solve(st + h * d_st, phi + h * d_phi, alpha, guess=eq)
+            minus = solve(st - h * d_st, phi - h * d_phi, alpha, guess=eq)
+            # within h of a fold there is no neighbour on both sides: not this test's matter
+            assume(plus.converged and minus.converged)
+            assume(max(abs(plus.T - eq.T), abs(minus.T - eq.T)) < 1e-2 * (1 + abs(eq.T)))
+            return (of(plus) - of(minus)) / (2 * h)
+
+        return (4 * central(H / 2) - central(H)) / 3
+
+    assert r.dQ_dphi == pytest.approx(derivative(lambda e: e.Q, 0, 1), abs=1e-6 * scale)
+    assert r.dQ_dst == pytest.approx(derivative(lambda e: e.Q, 1, 0), abs=1e-6 * scale)
+    assert r.dP_dst == pytest.approx(derivative(loads.pull, 1, 0), abs=1e-6 * scale)
 
 
 # ---------------------------------------------------------------------------- torque control
