@@ -219,8 +219,10 @@ def _check_link_identity(br) -> None:  # noqa: ANN001
     defined = np.isfinite(x)
     undefined = np.nonzero(~defined)[0]
     assert all(_is_planar(br.equilibrium(int(i))) for i in undefined), undefined
-    loops = {p.index for p in br.special_points if p.kind == "planar" and p.info.get("loop")}
-    assert loops and all(np.min(np.abs(undefined - i)) <= 1 for i in loops)  # at the loop
+    loops = [p for p in br.special_points if p.kind == "planar" and p.info.get("loop")]
+    # at the loop: its phi (at st = 3 a fold sits there too, and the planar row of the loop
+    # can be one of several rows at phi = 2 pi)
+    assert loops and all(np.min(np.abs(br["phi"][undefined] - p.phi)) <= 1e-9 for p in loops)
     n = np.round(x[defined])
     assert np.max(np.abs(x[defined] - n)) * FOUR_PI < 1e-8
     rows = np.nonzero(defined)[0]
