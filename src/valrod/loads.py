@@ -69,18 +69,20 @@ def pull(eq: Equilibrium) -> float:
     return float(y1[0]) + energy_density(y1, eq.alpha)
 
 
+def _pull_of(u: np.ndarray, st: float, phi: float, alpha: float, segments: int,
+             integration: sh.Integration) -> float:
+    """P of the state with these unknowns: one integration, no Jacobian (NaN if it fails)."""
+    if not np.all(np.isfinite(u)):
+        return math.nan
+    ev = sh.evaluate(u, st, phi, alpha, segments, integration, jacobian=False)
+    return float(ev.ends[-1][0]) + energy_density(ev.ends[-1], alpha) if ev.ok else math.nan
+
+
 def pull_column(states: Any) -> np.ndarray:
-    """P of each equilibrium (NaN where it cannot be computed): one integration each, no
-    Jacobian, from the state's own unknowns."""
-    out = []
-    for eq in states:
-        if eq.status is Status.STRAIGHT or not np.all(np.isfinite(eq.unknowns)):
-            out.append(math.nan)
-            continue
-        ev = sh.evaluate(eq.unknowns, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration,
-                         jacobian=False)
-        out.append(float(ev.ends[-1][0]) + energy_density(ev.ends[-1], eq.alpha) if ev.ok else math.nan)
-    return np.array(out, dtype=float)
+    """P of each equilibrium (NaN where it cannot be computed), from its own unknowns."""
+    return np.array([math.nan if eq.status is Status.STRAIGHT else
+                     _pull_of(eq.unknowns, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+                     for eq in states], dtype=float)
 
 
 def strain_energy(eq: Equilibrium, rtol: float = ENERGY_RTOL, max_panels: int = 1024) -> float:
@@ -292,26 +294,33 @@ def _land_on_torque(a: Equilibrium, b: Equilibrium, Q: float, options: SolverOpt
         u0, phi0 = (1 - r) * a.unknowns + r * b.unknowns, (1 - r) * a.phi + r * b.phi
     else:
         u0, phi0 = b.unknowns.copy(), b.phi
-    n = u0.size
-    t_u = np.zeros(n)
+    t_u = np.zeros(u0.size)
     t_u[3] = 1.0
     u_pred = u0.copy()
     u_pred[3] = Q
-    w = b.left_null if b.left_null is not None and b.left_null.size == n else None
+    return _land(u0, b.st, phi0, b, options, free="phi", t_u=t_u, t_lam=0.0, u_pred=u_pred, lam_pred=phi0)
+
+
+def _land(u0: np.ndarray, st0: float, phi0: float, near: Equilibrium, options: SolverOptions,
+          **row: Any) -> Equilibrium:
+    """Bordered Newton from (u0, st0, phi0) with the free parameter and extra row of ``row``
+    (``Bordering`` fields), then the state re-solved at its st and phi, so that it is a plain
+    equilibrium as ``solve`` returns it; ``near`` gives the mesh and the unfolding direction."""
+    n = u0.size
+    w = near.left_null if near.left_null is not None and near.left_null.size == n else None
     if w is None:
-        ev = sh.evaluate(u0, b.st, phi0, b.alpha, b.segments, options.integration)
+        ev = sh.evaluate(u0, st0, phi0, near.alpha, near.segments, options.integration)
         if not ev.ok or ev.jac_u is None:
-            return _failed(b.st, phi0, b.alpha, options, Status.INTEGRATION_FAILED, ev.message, False)
+            return _failed(st0, phi0, near.alpha, options, Status.INTEGRATION_FAILED, ev.message, False)
         w = left_null_vector(ev.jac_u)
-    bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", t_u=t_u, t_lam=0.0,
-                     u_pred=u_pred, lam_pred=phi0)
-    opts = replace(options, segments=b.segments)
-    res = newton(u0, b.st, phi0, b.alpha, b.segments, bord, opts)
-    eq = equilibrium_from(res, b.alpha, opts)
+    bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, **row)
+    opts = replace(options, segments=near.segments)
+    res = newton(u0, st0, phi0, near.alpha, near.segments, bord, opts)
+    eq = equilibrium_from(res, near.alpha, opts)
     if res.status is not Status.CONVERGED:
         return eq
     out = solve(eq.st, eq.phi, eq.alpha, guess=eq, options=opts, fallback=False)
-    out.iterations += res.iterations  # the torque row's Newton, then the check at its phi
+    out.iterations += res.iterations  # the load row's Newton, then the check at its st and phi
     return out
 
 
@@ -387,13 +396,9 @@ def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: So
 
 
 def _row_pull(br: Any, i: int, options: SolverOptions) -> float:
-    """P of row i of a branch from its stored unknowns (one integration, no Jacobian)."""
-    seg = int(br["segments"][i])
-    ev = sh.evaluate(br.unknowns[i], float(br["st"][i]), float(br["phi"][i]), br.alpha, seg,
-                     options.integration, jacobian=False)
-    if not ev.ok:
-        return math.nan
-    return float(ev.ends[-1][0]) + energy_density(ev.ends[-1], br.alpha)
+    """P of row i of a branch from its stored unknowns."""
+    return _pull_of(br.unknowns[i], float(br["st"][i]), float(br["phi"][i]), br.alpha,
+                    int(br["segments"][i]), options.integration)
 
 
 def _land_on_pull(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float,
@@ -405,20 +410,4 @@ def _land_on_pull(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float
         u0, st0 = (1 - r) * a.unknowns + r * b.unknowns, (1 - r) * a.st + r * b.st
     else:
         u0, st0 = b.unknowns.copy(), b.st
-    n = u0.size
-    w = b.left_null if b.left_null is not None and b.left_null.size == n else None
-    if w is None:
-        ev = sh.evaluate(u0, st0, b.phi, b.alpha, b.segments, options.integration)
-        if not ev.ok or ev.jac_u is None:
-            return _failed(st0, b.phi, b.alpha, options, Status.INTEGRATION_FAILED, ev.message, False)
-        w = left_null_vector(ev.jac_u)
-    bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="st",
-                     row=_pull_row(P, b.alpha, b.segments, n))
-    opts = replace(options, segments=b.segments)
-    res = newton(u0, st0, b.phi, b.alpha, b.segments, bord, opts)
-    eq = equilibrium_from(res, b.alpha, opts)
-    if res.status is not Status.CONVERGED:
-        return eq
-    out = solve(eq.st, eq.phi, eq.alpha, guess=eq, options=opts, fallback=False)
-    out.iterations += res.iterations
-    return out
+    return _land(u0, st0, b.phi, b, options, free="st", row=_pull_row(P, b.alpha, b.segments, u0.size))
