@@ -1,43 +1,217 @@
-"""The torque maximum continued in st (valrod.chart): against the torque maxima of twist
-paths computed independently at each st."""
+"""Critical curves (valrod.chart, ``valrod chart``): each curve against the one-parameter
+studies computed independently at the same st or phi (twist paths, slackening paths, the
+planar branch), the fold condition at every point, and the symmetries of the equilibria."""
 
 from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from valrod import chart, loads
-from valrod.solver import SolverOptions
-from valrod.studies import twist_path
+from valrod import shooting as sh
+from valrod.paper import TABLE2_ST
+from valrod.solver import SolverOptions, left_null_vector
+from valrod.studies import critical, slacken_path, twist_path
+
+PI = math.pi
 
 
-def _path_maxima(st: float) -> list[float]:
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "valrod", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def _path_extrema(st: float, kind: str) -> list[float]:
     br = twist_path(st, both=False, direction=1, classify=False, topology=False)
-    return sorted(p.Q for p in br.special_points if p.kind == "Q_max")
+    return sorted(p.Q for p in br.special_points if p.kind == kind)
 
 
-def test_torque_fold_is_the_located_maximum_of_the_path(twist2_forward) -> None:
+@pytest.fixture(scope="module")
+def small_chart() -> chart.Chart:
+    """Q_fold and phi_fold over st in [1.8, 3.2], seeded from the twist path at st = 2."""
+    return chart.chart(1.8, 3.2, at=(2.0, 2.5, 3.0), seed_at=(2.0,), kinds=("Q_fold", "phi_fold"))
+
+
+def test_refined_seed_is_the_located_maximum_of_the_path(twist2_forward) -> None:
     opts = SolverOptions()
+    test = chart.TESTS["Q_fold"]
     for sp in (p for p in twist2_forward.special_points if p.kind == "Q_max"):
         eq = twist2_forward.equilibrium(sp.index)
-        fold, sigma = chart.torque_fold(2.0, eq, eq.phi + 0.01, opts)  # started off the maximum
-        assert fold.converged and fold.residual <= 1e-10
-        assert abs(loads.response(fold).dQ_dphi) <= 1e-9
-        assert fold.Q == pytest.approx(sp.Q, rel=1e-10)
+        p = chart.refine(test, eq, opts)
+        assert p.converged and p.residual <= 1e-10 and p.st == 2.0
+        assert abs(loads.response(p.eq).dQ_dphi) <= 1e-9
+        assert p.Q == pytest.approx(sp.Q, rel=1e-10)
+        assert p.extremum == "max"
 
 
-def test_branches_continued_in_st_land_on_the_maxima_of_other_paths(twist2_forward) -> None:
-    opts = SolverOptions()
-    targets = [2.5, 3.0]
-    found: dict[float, list[float]] = {st: [] for st in targets}
-    for sp in (p for p in twist2_forward.special_points if p.kind == "Q_max"):
-        eq = twist2_forward.equilibrium(sp.index)
-        first = chart._point(*chart.torque_fold(2.0, eq, eq.phi, opts))
-        pts, stop = chart._follow(first, targets, 1, opts, 0.1, 1e-6, 2.0)
-        assert stop == "", stop
-        for p in pts:
-            if p.st in found:
-                assert p.converged and abs(p.sigma) <= 1e-9
-                found[p.st].append(p.Q)
-    for st in targets:  # each branch lands exactly on st and on a maximum of that st's path
-        np.testing.assert_allclose(sorted(found[st]), _path_maxima(st), rtol=1e-9)
+def test_q_fold_curves_land_on_the_torque_extrema_of_other_paths(small_chart) -> None:
+    curves = small_chart.of("Q_fold")
+    for st in (2.5, 3.0):  # paths computed on their own, at st the curves were continued to
+        landed = [p for c in curves for p in c.at(st)]
+        assert landed, f"no Q_fold point at st = {st}"
+        for p in landed:
+            assert p.converged and p.residual <= 1e-10
+        maxima = sorted({round(p.Q, 9): p.Q for p in landed if p.extremum == "max"}.values())
+        path_max = _path_extrema(st, "Q_max")
+        for q in path_max:  # every maximum of the path is on a curve, to 1e-9
+            assert min(abs(q - m) for m in maxima) <= 1e-9 * abs(q), (st, q, maxima)
+
+
+def test_q_cr_is_the_largest_maximum_and_matches_critical(small_chart) -> None:
+    q_cr = small_chart.of("Q_cr")[0]
+    rows = {r["st"]: r for r in critical([2.5, 3.0])}
+    for st in (2.5, 3.0):
+        (p,) = [p for p in q_cr.points if p.st == st]
+        assert p.Q == pytest.approx(rows[st]["Q_cr"], rel=1e-8)
+        # the same configuration: phi agrees modulo 4 pi
+        k = round((p.phi - rows[st]["phi_at_Q_cr"]) / (4 * PI))
+        assert p.phi - 4 * PI * k == pytest.approx(rows[st]["phi_at_Q_cr"], abs=1e-7)
+
+
+def test_curve_points_are_folds_and_equilibria(small_chart) -> None:
+    for c in small_chart.curves:
+        if c.kind == "Q_cr" or c.meta.get("image_of") is not None:
+            continue
+        computed = [p for p in c.points if not p.image]
+        assert computed
+        for p in computed:
+            assert p.converged and p.residual <= 1e-10
+            r = loads.response(p.eq)
+            if c.kind == "Q_fold":
+                assert abs(r.dQ_dphi) <= 1e-8 * (1 + abs(r.dQ_dst))
+            else:
+                assert abs(r.dphi_dQ) <= 1e-8
+
+
+def _bordered_singular_ratio(eq) -> float:
+    """Smallest over largest singular value of the angle-controlled bordered Jacobian."""
+    ev = sh.evaluate(eq.unknowns, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+    n = eq.unknowns.size
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = ev.jac_u
+    A[:n, n] = left_null_vector(ev.jac_u)
+    A[n, :n] = sh.phase_direction(eq.unknowns)
+    s = np.linalg.svd(A, compute_uv=False)
+    return float(s[-1] / s[0])
+
+
+def test_phi_fold_points_make_the_angle_controlled_jacobian_singular(small_chart) -> None:
+    c = small_chart.of("phi_fold")[0]
+    pts = [p for p in c.points if p.landed == "st" and not p.image]
+    assert pts
+    for p in pts:
+        assert _bordered_singular_ratio(p.eq) <= 1e-9
+    # and the test discriminates: a state off the fold is far from singular
+    from valrod import solve
+
+    off = solve(pts[0].st, pts[0].phi - 0.2, guess=pts[0].eq, fallback=False)
+    assert off.converged and _bordered_singular_ratio(off) > 1e-7
+
+
+def test_phi_fold_curve_holds_the_folds_of_the_twist_path(small_chart) -> None:
+    (row,) = critical([2.5])
+    landed = [p for c in small_chart.of("phi_fold") for p in c.at(2.5)]
+    for f in row["phi_folds"]:
+        near = [p for p in landed if abs(p.Q - f["Q"]) <= 1e-6 * (1 + abs(f["Q"]))]
+        assert near, (f, [(p.phi, p.Q) for p in landed])
+        k = round((near[0].phi - f["phi"]) / (4 * PI))
+        assert near[0].phi - 4 * PI * k == pytest.approx(f["phi"], rel=1e-8)
+        assert near[0].T == pytest.approx(f["T"], rel=1e-8)
+
+
+@pytest.mark.slow
+def test_st_fold_is_the_st_limit_of_the_slackening_paths() -> None:
+    ch = chart.chart(1.6, 2.4, at=(2.0,), seed_at=(2.0,), kinds=("phi_fold",))
+    pts = [p for c in ch.of("phi_fold") for p in c.points if p.landed == "phi"]
+    for phi in (3 * PI, 4 * PI):
+        br = slacken_path(phi, classify=False, topology=False)
+        (fold,) = [sp for sp in br.special_points if sp.kind == "fold"][:1]
+        on = [p for p in pts if abs(math.remainder(p.phi - phi, 4 * PI)) <= 1e-9]
+        assert on, phi
+        assert min(abs(p.st - fold.st) for p in on) <= 1e-8 * fold.st, (phi, fold.st, [p.st for p in on])
+
+
+def test_b1_at_alpha_one_is_st_three_and_lands_on_requested_alpha() -> None:
+    c = chart.b1_curve(0.9, 1.3, (1.0, 1.15))
+    by_alpha = {p.alpha: p for p in c.points}
+    assert by_alpha[1.0].st == pytest.approx(3.0, abs=1e-9)
+    assert 1.15 in by_alpha and by_alpha[1.15].landed == "alpha"
+    sts = [p.st for p in sorted(c.points, key=lambda p: p.alpha)]
+    assert all(a > b for a, b in zip(sts, sts[1:]))  # B1 falls as torsion softens
+
+
+def test_b1_off_alpha_one_is_where_the_planar_branch_path_branches() -> None:
+    # independent: the branch point located by the slackening path's own test (det sign)
+    alpha = 1.3
+    c = chart.b1_curve(1.2, 1.4, (alpha,))
+    (p,) = [p for p in c.points if p.alpha == alpha]
+    br = slacken_path(0.0, alpha, st_start=1.5, st_max=4.0, classify=False, topology=False)
+    bps = [sp for sp in br.special_points if sp.kind == "branch_point"]
+    assert bps and min(abs(sp.st - p.st) for sp in bps) <= 1e-8 * p.st
+
+
+def test_mirror_images_are_torque_extrema_of_the_path(small_chart) -> None:
+    # points not computed but mirrored (phi -> 2 c - phi, Q -> -Q) are checked against the
+    # extrema of a path computed on its own
+    st = 2.5
+    extrema = _path_extrema(st, "Q_max") + _path_extrema(st, "Q_min")
+    images = [p for c in small_chart.of("Q_fold") for p in c.at(st) if p.image]
+    assert images
+    for p in images:
+        assert min(abs(p.Q - q) for q in extrema) <= 1e-9 * (1 + abs(p.Q)), (p.Q, extrema)
+
+
+def test_chart_input_errors() -> None:
+    with pytest.raises(ValueError, match="st_min < st_max"):
+        chart.chart(3.0, 2.0)
+    with pytest.raises(ValueError, match="unknown curve kind"):
+        chart.chart(1.5, 2.5, kinds=("nope",))
+    with pytest.raises(ValueError, match="must lie in"):
+        chart.chart(1.5, 2.5, at=(3.0,))
+
+
+def test_cli_chart_json_and_files(tmp_path) -> None:
+    out = tmp_path / "c.csv"
+    r = run_cli("chart", "--st-min", "1.9", "--st-max", "2.6", "--at", "2", "2.5", "--seed-at", "2",
+                "--curves", "Q_cr,Q_fold", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    kinds = [c["kind"] for c in d["curves"]]
+    assert kinds[0] == "Q_cr" and "Q_fold" in kinds
+    q_cr = d["curves"][0]["points"]
+    assert [p["st"] for p in q_cr] == [1.9, 2.0, 2.5, 2.6]
+    assert set(q_cr[0]) >= {"st", "phi", "Q", "T", "P", "alpha"}
+    assert "codim2" in d
+    side = json.loads((tmp_path / "c.json").read_text())
+    for name in side["files"]:
+        text = open(name).read().splitlines()
+        assert text[0].startswith("st,phi,Q,T,P")
+        assert len(text) > 1
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--st-min", "3", "--st-max", "2"), "must be below"),
+    (("--st-min", "0.5"), "st"),
+    (("--curves", "Q_cr,bogus"), "unknown curve"),
+    (("--alpha-at", "5"), "--alpha-at"),
+    (("--st-min", "nan"), "st"),
+])
+def test_cli_chart_bad_input_is_one_line_exit_2(args, message) -> None:
+    r = run_cli("chart", *args)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and message in lines[0], r.stderr
+
+
+@pytest.mark.slow
+def test_q_cr_curve_matches_critical_at_every_table2_st() -> None:
+    ch = chart.chart(1.2, 10.0, at=TABLE2_ST, seed_at=(2.0, 5.0, 10.0), kinds=("Q_fold",))
+    q_cr = {p.st: p for p in ch.of("Q_cr")[0].points}
+    rows = {r["st"]: r for r in critical(list(TABLE2_ST))}
+    for st in TABLE2_ST:
+        assert q_cr[st].Q == pytest.approx(rows[st]["Q_cr"], rel=1e-8), st

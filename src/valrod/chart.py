@@ -1,49 +1,96 @@
-"""Critical curves: folds of the twist path continued in st (issue 11; not yet a command).
+"""Critical curves: the folds of every control, continued in two parameters (issue 11).
 
-Status: the torque maximum is continued along each of its branches; what ``valrod chart``
-still needs is the envelope of the branches (the global Q_cr switches branch between
-st = 2.5 and 3), their ends (cusps, where a maximum meets a minimum: st ~ 3.3131 and ~ 1.615
-for the two branches through st = 2), and speed in the tight-loop regime (st < 1.2, where
-phi ~ 1/(st - 1) and every equilibrium needs many segments).
+A fold of a control is where one of its stiffnesses vanishes along the equilibria. Each kind
+of curve is the zero set of one test function sigma, computed at an equilibrium from one
+bordered linear solve with the exact shooting Jacobian (``loads.response``):
 
-The torque maximum of the twist path at fixed st (``Q_cr``, the limit load under torque
-control, paper Table 2) is a fold of torque control: there dQ/dphi = 0 along the
-equilibria. valrod continues it in st as the zero set of the minimally augmented system
+- ``Q_fold``: sigma = dQ/dphi at fixed st. Its maxima (d sigma/d phi < 0) are the torque
+  maxima of the twist paths, where the rod snaps under torque control; the global one at
+  each st is the paper's Q_cr (the curve ``Q_cr``, the envelope of the maxima). Where a
+  maximum meets a minimum the curve turns back in st: a cusp of the twist path's Q(phi).
+- ``phi_fold``: sigma = dphi/dQ at fixed st, zero where the angle-controlled Jacobian is
+  singular: the phi-folds of the twist paths (snap-through under angle control) and, read
+  the other way, the st-limits of the slackening paths at fixed phi (``st_fold``).
+  The same set contains the branch points of the planar branch (``B1``).
+- ``P_fold``: sigma = dP/dst at fixed phi: folds under pull control.
 
-    F(u, st, phi) = 0 (with the phase condition),   sigma(u, st, phi) = dQ/dphi = 0,
+A curve lives in a plane of two imposed quantities in which its equilibria are regular:
+(st, phi) for ``Q_fold`` and ``P_fold``, (st, Q) for ``phi_fold`` (phi is singular there, so
+Q is imposed with phi free: the torque-controlled system). It is the zero set of the
+minimally augmented system F(u; x, y) = 0, sigma(u; x, y) = 0, continued by
+pseudo-arclength in the plane: predict along the secant of the last two points (the
+equilibrium's unknowns extrapolated the same way), then solve sigma = 0 on the line normal
+to the secant through the prediction (secant iteration in the normal coordinate, each trial
+an equilibrium by Newton from the nearest one). Every requested st, every phi = k pi and
+both ends of the st range are landed on exactly. A point is converged only if its
+equilibrium residual is within the solver tolerance and |sigma| within ``FOLD_TOL`` of the
+scale of its change across the curve.
 
-where sigma comes from one bordered linear solve with the exact shooting Jacobian
-(``loads.response``). At each st the equation sigma = 0 is solved for phi by the secant
-method, each trial an equilibrium by Newton from the nearest one; successive st are
-predicted by extrapolating along the curve, with adaptive steps that land exactly on every
-requested st. A point is converged only if its equilibrium residual is within the solver
-tolerance and |sigma| is within ``FOLD_TOL`` of the scale of the stiffness.
-
-The curve starts from the torque maximum of one twist path (at the st in the range
-nearest ``START_ST``) and is followed from there in both directions.
+Curves start from seeds: the torque maxima, phi-folds and pull folds of twist paths
+computed at sample st (``seed_at``); a seed that lies on a curve already traced is skipped.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import interrupts
-from .loads import pull, response
-from .solver import Equilibrium, SolverOptions, solve, validate_inputs
+from . import shooting as sh
+from .loads import LoadError, Response, pull, response
+from .solver import (
+    Bordering,
+    Equilibrium,
+    SolverOptions,
+    equilibrium_from,
+    left_null_vector,
+    newton,
+    solve,
+    validate_inputs,
+)
 
-START_ST = 2.0  # where a curve starts when the range contains it (a short twist path)
-FOLD_TOL = 1e-10  # |sigma| / (1 + |d sigma / d phi|) of a converged fold point
-MAX_SECANT = 12
+FOLD_TOL = 1e-10  # |sigma| / (1 + |d sigma / d tau|) of a converged curve point
+MAX_SECANT = 14
+LAND_TOL = 1e-12  # relative: a curve point landed on phi = k pi has |phi - k pi| below this
+PI = math.pi
+SYMMETRY_TOL = 1e-9  # a state with |phi - 2 pi k| and |Q| below this is its own mirror image
+FOUR_PI = 4.0 * math.pi
+TURN_COS = math.cos(0.2)  # a step is retried shorter if the curve turns more than 0.2 rad in it
+
+
+@dataclass(frozen=True)
+class FoldTest:
+    """One kind of fold: its test function, and the plane (st, y) it is continued in."""
+
+    kind: str
+    y: str  # "phi" or "Q": the second imposed quantity of the plane
+    sigma: Callable[[Response], float]
+    meaning: str
+
+
+TESTS = {
+    "Q_fold": FoldTest("Q_fold", "phi", lambda r: r.dQ_dphi, "dQ/dphi = 0 at fixed st (torque control)"),
+    "phi_fold": FoldTest("phi_fold", "Q", lambda r: r.dphi_dQ,
+                         "dphi/dQ = 0 at fixed st (angle control; st-limits at fixed phi)"),
+    "P_fold": FoldTest("P_fold", "phi", lambda r: r.dP_dst, "dP/dst = 0 at fixed phi (pull control)"),
+}
+
+
+class FoldFailed(RuntimeError):
+    """A curve point could not be computed (says why)."""
 
 
 @dataclass
 class CurvePoint:
-    """One point of a critical curve: the fold's state and its loads (scaled as everywhere)."""
+    """One point of a critical curve: the fold's state and its loads (scaled as everywhere).
+
+    ``dsigma_dphi`` (Q_fold only) tells a torque maximum (< 0) from a minimum (> 0)."""
 
     st: float
     phi: float
@@ -51,19 +98,33 @@ class CurvePoint:
     T: float
     P: float
     alpha: float
-    sigma: float  # the fold's test function there (dQ/dphi for Q_cr)
+    sigma: float
     residual: float
     converged: bool
     eq: Equilibrium = field(repr=False, compare=False)
+    landed: str = ""  # "st" or "phi" when the point was landed on a requested value
+    dsigma_dphi: float = math.nan
+    slope: float = field(default=math.nan, repr=False, compare=False)  # d sigma / d tau across the curve
+    image: bool = False  # the mirror image of a computed state (``eq`` is that state)
+
+    @property
+    def extremum(self) -> str:
+        if not math.isfinite(self.dsigma_dphi) or self.dsigma_dphi == 0.0:
+            return ""
+        return "max" if self.dsigma_dphi < 0 else "min"
 
     def to_dict(self) -> dict[str, Any]:
-        return {"st": self.st, "phi": self.phi, "Q": self.Q, "T": self.T, "P": self.P, "alpha": self.alpha,
-                "sigma": self.sigma, "residual": self.residual, "converged": self.converged}
+        d = {"st": self.st, "phi": self.phi, "Q": self.Q, "T": self.T, "P": self.P, "alpha": self.alpha,
+             "sigma": self.sigma, "residual": self.residual, "converged": self.converged,
+             "landed": self.landed or None, "image": self.image}
+        if self.extremum:
+            d["extremum"] = self.extremum
+        return d
 
 
 @dataclass
 class Curve:
-    """A critical curve: its kind, its points in increasing st, and how it ended."""
+    """A critical curve: its kind, its points in continuation order, and how each end ended."""
 
     kind: str
     alpha: float
@@ -79,220 +140,767 @@ class Curve:
     def column(self, name: str) -> np.ndarray:
         return np.array([getattr(p, name) for p in self.points], dtype=float)
 
-    def at(self, st: float) -> CurvePoint:
-        """The point at exactly this st (a value the curve was asked to land on)."""
-        for p in self.points:
-            if p.st == st:
-                return p
-        raise KeyError(f"the {self.kind} curve has no point at st = {st:g}")
+    def at(self, st: float) -> list[CurvePoint]:
+        """The points landed on exactly this st (a curve may cross an st more than once)."""
+        return [p for p in self.points if p.st == st and p.landed == "st"]
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "alpha": self.alpha, "complete": self.complete, "stops": self.stops,
                 "seconds": self.seconds, **self.meta, "points": [p.to_dict() for p in self.points]}
 
 
-class FoldFailed(RuntimeError):
-    """The fold could not be located at one st (says why)."""
+# ------------------------------------------------------------------ equilibria in a plane
+def _coords(test: FoldTest, eq: Equilibrium) -> np.ndarray:
+    return np.array([eq.st, eq.phi if test.y == "phi" else eq.Q])
 
 
-def _sigma(eq: Equilibrium) -> float:
-    return response(eq).dQ_dphi
+def _equilibrium_at(test: FoldTest, st: float, y: float, near: Equilibrium,
+                    options: SolverOptions) -> Equilibrium:
+    """The equilibrium at (st, y) nearest ``near`` (Newton from it): y = phi, or y = Q with phi
+    free (the torque row), the state then re-solved at its phi."""
+    if st <= 1.0:
+        raise FoldFailed(f"the corrector left the range st > 1 (st = {st:.6g})")
+    if test.y == "phi":
+        eq = solve(st, y, near.alpha, guess=near, options=options, fallback=False)
+    else:
+        t_u = np.zeros(near.unknowns.size)
+        t_u[3] = 1.0
+        u_pred = near.unknowns.copy()
+        u_pred[3] = y
+        eq = _torque_row(near, st, y, options)
+    if not eq.converged:
+        raise FoldFailed(f"no equilibrium at st = {st:.10g}, {test.y} = {y:.10g}: {eq.message}")
+    return eq
 
 
-def torque_fold(st: float, guess: Equilibrium, phi0: float, options: SolverOptions,
-                tol: float = FOLD_TOL) -> tuple[Equilibrium, float]:
-    """The torque maximum (dQ/dphi = 0) at st near phi0: secant iteration on phi, each
-    trial solved by Newton from the nearest trial (the first from ``guess``)."""
-    def at(phi: float, near: Equilibrium) -> tuple[Equilibrium, float]:
-        eq = solve(st, phi, near.alpha, guess=near, options=options, fallback=False)
-        if not eq.converged:
-            raise FoldFailed(f"no equilibrium at st = {st:g}, phi = {phi:.10g}: {eq.message}")
-        return eq, _sigma(eq)
+def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
+                segments: int | None = None) -> Equilibrium:
+    """Newton at (st, Q) with phi free (the row M1(0) = Q), from ``near``: its phase condition
+    and unfolding direction from ``near``, on its mesh or a finer one (``segments``, else as
+    many as the axial force needs, ``shooting.segments_for``)."""
+    u0 = near.unknowns.copy()
+    seg = segments or max(near.segments, sh.segments_for(float(np.linalg.norm(u0[0:3])), st))
+    w = near.left_null if near.left_null is not None and near.left_null.size == u0.size else None
+    if seg != near.segments:
+        try:
+            u0 = sh.remesh(u0, near.st, near.alpha, near.segments, seg, options.integration)
+        except sh.IntegrationError as exc:
+            raise FoldFailed(f"the state at st = {near.st:.10g} could not be remeshed: {exc}") from exc
+        w = None
+    n = u0.size
+    if w is None:
+        ev = sh.evaluate(u0, st, near.phi, near.alpha, seg, options.integration)
+        if not ev.ok or ev.jac_u is None:
+            raise FoldFailed(f"the Jacobian at st = {st:.10g} could not be computed: {ev.message}")
+        w = left_null_vector(ev.jac_u)
+    t_u = np.zeros(n)
+    t_u[3] = 1.0
+    u_pred = u0.copy()
+    u_pred[3] = Q
+    bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", t_u=t_u, t_lam=0.0,
+                     u_pred=u_pred, lam_pred=near.phi)
+    opts = replace(options, segments=seg)
+    res = newton(u0, st, near.phi, near.alpha, seg, bord, opts)
+    eq = equilibrium_from(res, near.alpha, opts)
+    if not eq.converged and res.residual <= 10 * options.tol and segments is None and seg < 64:
+        # the bordered system met the tolerance but the state's own residual did not (the
+        # conditioning of the shooting on this mesh): once more on a mesh twice as fine
+        return _torque_row(near, st, Q, options, segments=min(64, 2 * seg))
+    return eq
 
-    a_phi = phi0
-    a_eq, a_s = at(a_phi, guess)
-    b_phi = a_phi + 1e-4 * (1.0 if a_s > 0 else -1.0)  # towards the maximum: Q rises with phi
-    b_eq, b_s = at(b_phi, a_eq)
+
+def _sigma(test: FoldTest, eq: Equilibrium) -> float:
+    try:
+        value = test.sigma(response(eq))
+    except (LoadError, np.linalg.LinAlgError) as exc:
+        raise FoldFailed(f"the test function of {test.kind} could not be computed: {exc}") from exc
+    if not math.isfinite(value):
+        raise FoldFailed(f"the test function of {test.kind} is not finite at st = {eq.st:.10g}")
+    return value
+
+
+def _extrapolated(prev: CurvePoint, prev2: CurvePoint | None, test: FoldTest, xy: np.ndarray) -> Equilibrium:
+    """A start for Newton at xy: the unknowns of the last two curve points extrapolated."""
+    if prev2 is None or prev2.eq.segments != prev.eq.segments:
+        return prev.eq
+    a, b = _coords(test, prev2.eq), _coords(test, prev.eq)
+    d = float(np.linalg.norm(b - a))
+    if d == 0.0:
+        return prev.eq
+    r = float(np.dot(xy - b, b - a) / d**2)
+    u = prev.eq.unknowns + r * (prev.eq.unknowns - prev2.eq.unknowns)
+    phi = prev.eq.phi + r * (prev.eq.phi - prev2.eq.phi)
+    return replace(prev.eq, unknowns=u, st=float(xy[0]), phi=float(phi), left_null=None)
+
+
+def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equilibrium,
+             options: SolverOptions, max_move: float = 0.5,
+             slope0: float = math.nan) -> tuple[Equilibrium, float, float]:
+    """sigma = 0 on the line origin + tau normal: secant in tau, each trial an equilibrium by
+    Newton from the nearest trial; the first step by Newton with ``slope0`` (the slope at the
+    last curve point) when given. Returns (state, sigma, d sigma / d tau)."""
+    def at(tau: float, near: Equilibrium) -> tuple[Equilibrium, float]:
+        x, y = origin + tau * normal
+        eq = _equilibrium_at(test, float(x), float(y), near, options)
+        return eq, _sigma(test, eq)
+
+    a_t = 0.0
+    a_eq, a_s = at(a_t, start)
+    b_t = 1e-4 * (1.0 + abs(float(np.dot(origin, normal))) * 1e-2)
+    if math.isfinite(slope0) and slope0 != 0.0:
+        if abs(a_s) <= FOLD_TOL * (1.0 + abs(slope0)):
+            return a_eq, a_s, slope0
+        b_t = -a_s / slope0
+        if not 1e-9 < abs(b_t) <= max_move:
+            b_t = math.copysign(min(max(abs(b_t), 1e-6), max_move), b_t)
+    b_eq, b_s = at(b_t, a_eq)
     for _ in range(MAX_SECANT):
         interrupts.check()
-        slope = (b_s - a_s) / (b_phi - a_phi)
+        slope = (b_s - a_s) / (b_t - a_t)
         if slope == 0.0 or not math.isfinite(slope):
-            raise FoldFailed(f"the stiffness dQ/dphi does not change with phi at st = {st:g}")
-        scale = 1.0 + abs(slope)
-        if abs(b_s) <= tol * scale:
-            return b_eq, b_s
+            raise FoldFailed(f"the test function of {test.kind} does not change across the curve")
+        if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)):
+            return b_eq, b_s, slope
         step = -b_s / slope
-        if slope > 0:  # a minimum of Q, not a maximum: not the fold sought
-            raise FoldFailed(f"the fold near phi = {b_phi:.6g} at st = {st:g} is a torque minimum")
-        nxt = b_phi + max(-0.5, min(0.5, step))
-        a_phi, a_eq, a_s = b_phi, b_eq, b_s
-        b_phi = nxt
-        b_eq, b_s = at(b_phi, a_eq)
-        if abs(b_phi - a_phi) <= 1e-13 * (1.0 + abs(b_phi)):
-            break
-    if abs(b_s) <= tol * (1.0 + abs((b_s - a_s) / (b_phi - a_phi))):
-        return b_eq, b_s
-    raise FoldFailed(f"the secant iteration on dQ/dphi = 0 at st = {st:g} did not converge "
-                     f"(|dQ/dphi| = {abs(b_s):.1e})")
+        if abs(b_t + step) > max_move:
+            raise FoldFailed(f"the corrector would move {abs(b_t + step):.2g} off the prediction")
+        a_t, a_eq, a_s = b_t, b_eq, b_s
+        b_t = b_t + step
+        b_eq, b_s = at(b_t, a_eq)
+    raise FoldFailed(f"the secant iteration on sigma = 0 ({test.kind}) did not converge "
+                     f"(|sigma| = {abs(b_s):.1e})")
 
 
-def _point(eq: Equilibrium, sigma: float) -> CurvePoint:
+def _point(test: FoldTest, eq: Equilibrium, sigma: float, slope: float, normal: np.ndarray,
+           landed: str = "") -> CurvePoint:
+    # d sigma/d phi: the gradient of sigma is normal to the curve, so its phi part is the
+    # slope across the curve times the normal's phi part (meaningful in the (st, phi) plane)
+    ds_dphi = slope * float(normal[1]) / float(np.dot(normal, normal)) if test.kind == "Q_fold" else math.nan
     return CurvePoint(st=eq.st, phi=eq.phi, Q=eq.Q, T=eq.T, P=pull(eq), alpha=eq.alpha, sigma=sigma,
-                      residual=eq.residual, converged=bool(eq.converged), eq=eq)
+                      residual=eq.residual, converged=bool(eq.converged), eq=eq, landed=landed,
+                      dsigma_dphi=ds_dphi, slope=slope)
 
 
-def _start(st: float, alpha: float, options: SolverOptions) -> CurvePoint:
-    """The torque maximum of the twist path at st (one half, the paper's direction), refined."""
-    from .continuation import ContinuationOptions
-    from .studies import paper_direction, twist_path
-
-    br = twist_path(st, alpha, both=False, direction=paper_direction(st),
-                    options=ContinuationOptions(solver=options), classify=False, topology=False)
-    i = int(np.argmax(br["Q"]))
-    eq = br.equilibrium(i)
-    return _point(*torque_fold(st, eq, eq.phi, options))
+def refine(test: FoldTest, eq: Equilibrium, options: SolverOptions, along: str = "y") -> CurvePoint:
+    """The curve point next to the equilibrium ``eq``: sigma = 0 solved along the line of the
+    plane through it in which only ``along`` ("y" at fixed st, or "st" at fixed y) moves."""
+    xy = _coords(test, eq)
+    normal = np.array([0.0, 1.0]) if along == "y" else np.array([1.0, 0.0])
+    found, s, slope = _on_line(test, xy, normal, eq, options)
+    return _point(test, found, s, slope, normal, landed="st" if along == "y" else "")
 
 
-def q_cr_curve(st_min: float = 1.05, st_max: float = 20.0, alpha: float = 1.0, *,
-               at: tuple[float, ...] = (), options: SolverOptions | None = None,
-               step: float = 0.05, min_step: float = 1e-6, max_step: float = 2.0) -> Curve:
-    """The torque maximum Q_cr and its state as a curve over st in [st_min, st_max], landing
-    exactly on every st of ``at`` (and on both ends)."""
+# ------------------------------------------------------------------ continuation of a curve
+@dataclass(frozen=True)
+class Marks:
+    """Values a curve lands on: st marks (and the range's ends), phi = k pi."""
+
+    st: tuple[float, ...]
+    st_min: float
+    st_max: float
+    phi_step: float = PI  # phi marks k * phi_step (0: none)
+
+
+def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, options: SolverOptions,
+           step: float = 0.05, min_step: float = 1e-7, max_step: float = 1.0,
+           start_tangent: np.ndarray | None = None) -> tuple[list[CurvePoint], str]:
+    """Continue the curve from ``first`` along ``direction`` (+1: st increasing at the start)
+    until it leaves [st_min, st_max] (landing on the end) or closes on itself. Returns the
+    points after ``first`` (landed marks included, in order) and why it stopped ("" for
+    leaving the range; a closed curve says so)."""
+    out: list[CurvePoint] = []
+    prev2: CurvePoint | None = None
+    prev = first
+    t = start_tangent if start_tangent is not None else direction * _first_tangent(test, first, options)
+    t = t / np.linalg.norm(t)
+    h = step
+    origin = _coords(test, first.eq)
+    travelled = 0.0
+    while True:
+        interrupts.check()
+        p0 = _coords(test, prev.eq)
+        pred = p0 + h * t
+        normal = np.array([-t[1], t[0]])
+        try:
+            eq, s, slope = _on_line(test, pred, normal, _extrapolated(prev, prev2, test, pred), options,
+                                    max_move=0.5 * h, slope0=prev.slope)
+        except FoldFailed as exc:
+            h *= 0.5
+            if h < min_step:
+                return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
+                             f"{exc} (step {h:.1e} below the least)")
+            continue
+        new = _point(test, eq, s, slope, normal)
+        chord = _coords(test, eq) - p0
+        if float(np.dot(chord, t)) < TURN_COS * float(np.linalg.norm(chord)):
+            h *= 0.5  # the curve turns too much within the step: retry shorter
+            if h < min_step:
+                return out, (f"the {test.kind} curve turns too sharply to follow at st = {prev.st:.10g}, "
+                             f"phi = {prev.phi:.10g}")
+            continue
+        try:
+            landed = _landings(test, prev, new, marks, options)
+        except FoldFailed as exc:  # a requested value between them could not be landed on
+            h *= 0.5
+            if h < min_step:
+                return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
+                             f"{exc} (step {h:.1e} below the least)")
+            continue
+        out.extend(landed)
+        ends = [p for p in landed if (p.st in (marks.st_min, marks.st_max) and p.landed == "st")
+                or _symmetric(p)]
+        if ends:
+            return out[:out.index(ends[0]) + 1], SYMMETRIC if _symmetric(ends[0]) else ""
+        out.append(new)
+        travelled += float(np.linalg.norm(chord))
+        if prev2 is not None and travelled > 4 * h and float(np.linalg.norm(_coords(test, eq) - origin)) < h:
+            return out, f"the {test.kind} curve closes on itself"
+        t = _tangent_at_end(p0, _coords(test, eq), t)
+        prev2, prev = prev, new
+        h = min(max_step, h * 1.6)
+
+
+SYMMETRIC = "symmetric"  # a stop reason: the curve goes on as the mirror image of its past
+
+
+def _symmetric(p: CurvePoint) -> bool:
+    """A state its own image under phi -> 4 pi k - phi, Q -> -Q (phi = 2 pi k and Q = 0): a
+    curve through it goes on as the mirror image of the part before it."""
+    if p.landed != "phi":
+        return False
+    k = round(p.phi / (2 * PI))
+    return (abs(p.phi - 2 * PI * k) <= SYMMETRY_TOL * (1.0 + abs(p.phi))
+            and abs(p.Q) <= SYMMETRY_TOL * (1.0 + abs(p.T)))
+
+
+def _tangent_at_end(p0: np.ndarray, p1: np.ndarray, t0: np.ndarray) -> np.ndarray:
+    """The unit tangent at p1 of the circle through p0 and p1 tangent to t0 at p0 (the chord
+    turned by the angle it makes with t0): second order where the chord is only first."""
+    c = (p1 - p0) / np.linalg.norm(p1 - p0)
+    cos = float(np.clip(np.dot(c, t0), -1.0, 1.0))
+    t1 = 2.0 * cos * c - t0  # t0 reflected in the chord
+    return t1 / np.linalg.norm(t1)
+
+
+def _first_tangent(test: FoldTest, first: CurvePoint, options: SolverOptions) -> np.ndarray:
+    """Unit tangent (dst, dy) of the curve at its first point, st increasing:
+    normal to the gradient of sigma, both components by central differences."""
+    eq = first.eq
+    xy = _coords(test, eq)
+    d = 1e-5
+
+    def sig(x: float, y: float) -> float:
+        return _sigma(test, _equilibrium_at(test, x, y, eq, options))
+
+    g = np.array([(sig(xy[0] + d, xy[1]) - sig(xy[0] - d, xy[1])) / (2 * d),
+                  (sig(xy[0], xy[1] + d) - sig(xy[0], xy[1] - d)) / (2 * d)])
+    t = np.array([-g[1], g[0]])
+    if t[0] < 0:
+        t = -t
+    return t / np.linalg.norm(t)
+
+
+def _landings(test: FoldTest, a: CurvePoint, b: CurvePoint, marks: Marks,
+              options: SolverOptions) -> list[CurvePoint]:
+    """The curve points between a and b on every st mark and phi mark they bracket, in order."""
+    found: list[tuple[float, CurvePoint]] = []
+    lo, hi = sorted((a.st, b.st))
+    for s in sorted(set(marks.st) | {marks.st_min, marks.st_max}):
+        if s != a.st and (lo < s < hi or s == b.st):
+            r = (s - a.st) / (b.st - a.st)
+            found.append((r, _land_st(test, a, b, s, options)))
+    symmetric_phi: set[float] = set()
+    if test.y == "Q" and a.Q * b.Q <= 0.0 and a.Q != 0.0:
+        # the (st, Q) plane: a crossing of Q = 0 at phi = 2 pi k is a symmetric state, which
+        # the line Q = 0 finds exactly (phi is nearly flat along the curve there)
+        p = _land_q0(test, a, b, options)
+        if p is not None:
+            found.append(((0.0 - a.Q) / (b.Q - a.Q), p))
+            symmetric_phi.add(p.phi)
+    if marks.phi_step > 0:
+        k_lo, k_hi = sorted((a.phi / marks.phi_step, b.phi / marks.phi_step))
+        for k in range(math.floor(k_lo) + 1, math.floor(k_hi) + 1):
+            if k <= k_lo:
+                continue
+            target = k * marks.phi_step
+            if target in symmetric_phi:
+                continue
+            r = (target - a.phi) / (b.phi - a.phi)
+            p = _land_phi(test, a, b, target, options)
+            if p is not None:
+                found.append((r, p))
+    return [p for _, p in sorted(found, key=lambda rp: rp[0])]
+
+
+def _land_st(test: FoldTest, a: CurvePoint, b: CurvePoint, st: float, options: SolverOptions) -> CurvePoint:
+    """The curve point at exactly st, between a and b: sigma = 0 at fixed st."""
+    r = (st - a.st) / (b.st - a.st)
+    ya, yb = _coords(test, a.eq)[1], _coords(test, b.eq)[1]
+    xy = np.array([st, ya + r * (yb - ya)])
+    start = _extrapolated(b, a, test, xy)
+    normal = np.array([0.0, 1.0])
+    try:
+        eq, s, slope = _on_line(test, xy, normal, start, options, max_move=abs(yb - ya) + 1e-3)
+    except FoldFailed:
+        eq, s, slope = _on_line(test, xy, normal, a.eq if r < 0.5 else b.eq, options,
+                                max_move=abs(yb - ya) + 1e-3)
+    return _point(test, eq, s, slope, normal, landed="st")
+
+
+def _land_q0(test: FoldTest, a: CurvePoint, b: CurvePoint, options: SolverOptions) -> CurvePoint | None:
+    """The curve point at Q = 0 between a and b, if it is a symmetric state (phi a multiple of
+    2 pi to ``SYMMETRY_TOL``), landed as phi = 2 pi k."""
+    r = (0.0 - a.Q) / (b.Q - a.Q)
+    xy = np.array([a.st + r * (b.st - a.st), 0.0])
+    normal = np.array([1.0, 0.0])
+    try:
+        eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
+                                max_move=abs(b.st - a.st) + 1e-3)
+    except FoldFailed:
+        return None
+    k = round(eq.phi / (2 * PI))
+    if abs(eq.phi - 2 * PI * k) > SYMMETRY_TOL * (1.0 + abs(eq.phi)):
+        return None
+    return _point(test, eq, s, slope, normal, landed="phi")
+
+
+def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
+              options: SolverOptions) -> CurvePoint | None:
+    """The curve point at phi (exactly in the (st, phi) plane; by regula falsi along the
+    chord of a and b to ``LAND_TOL`` in the (st, Q) plane)."""
+    if test.y == "phi":
+        r = (phi - a.phi) / (b.phi - a.phi)
+        xy = np.array([a.st + r * (b.st - a.st), phi])
+        normal = np.array([1.0, 0.0])
+        try:
+            eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
+                                    max_move=abs(b.st - a.st) + 1e-3)
+        except FoldFailed:
+            return None
+        return _point(test, eq, s, slope, normal, landed="phi")
+    pa, pb = _coords(test, a.eq), _coords(test, b.eq)
+    chord = pb - pa
+    normal = np.array([-chord[1], chord[0]]) / np.linalg.norm(chord)
+    lo, hi, g_lo, g_hi = 0.0, 1.0, a.phi - phi, b.phi - phi
+    for _ in range(40):
+        r = lo - g_lo * (hi - lo) / (g_hi - g_lo)
+        xy = pa + r * chord
+        try:
+            eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
+                                    max_move=float(np.linalg.norm(chord)))
+        except FoldFailed:
+            return None
+        g = eq.phi - phi
+        if abs(g) <= LAND_TOL * (1.0 + abs(phi)):
+            return _point(test, eq, s, slope, normal, landed="phi")
+        if (g < 0) == (g_lo < 0):  # Illinois: halve the value kept at the end that stays
+            lo, g_lo = r, g
+            g_hi *= 0.5
+        else:
+            hi, g_hi = r, g
+            g_lo *= 0.5
+    return None
+
+
+# ------------------------------------------------------------------ seeds and whole charts
+def seeds_from_path(br: Any, options: SolverOptions) -> dict[str, list[Equilibrium]]:
+    """Equilibria next to each fold of each kind on a twist path (a Branch at fixed st): its
+    located torque maxima and minima, its phi-folds, and the rows between which dP/dst
+    changes sign."""
+    out: dict[str, list[Equilibrium]] = {k: [] for k in TESTS}
+    for sp in br.special_points:
+        if sp.kind in ("Q_max", "Q_min"):
+            out["Q_fold"].append(br.equilibrium(sp.index))
+        elif sp.kind == "fold":
+            out["phi_fold"].append(br.equilibrium(sp.index))
+    prev: tuple[Equilibrium, Response] | None = None
+    for i in range(len(br)):
+        try:
+            eq = br.equilibrium(i)
+            r = response(eq)
+        except (LoadError, ValueError, RuntimeError):
+            prev = None
+            continue
+        # dP/dst changes sign through zero, not through a pole at a phi-fold (where the
+        # compliance dphi/dQ changes sign too)
+        if (prev is not None and prev[1].dP_dst * r.dP_dst < 0 and prev[1].dphi_dQ * r.dphi_dQ > 0
+                and eq.status.name != "STRAIGHT"):
+            out["P_fold"].append(eq if abs(r.dP_dst) < abs(prev[1].dP_dst) else prev[0])
+        prev = (eq, r)
+    return out
+
+
+def _same(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-6 * (1.0 + abs(a))
+
+
+def _on_curve(p: CurvePoint, curve: Curve, mirror: bool = True) -> bool:
+    """Whether the state of p, or an image of it under the symmetries of the equilibria, lies
+    on the curve (landed at its st): phi -> phi + 4 pi k (the same end frame) and, with
+    ``mirror``, phi -> -phi, Q -> -Q (DESIGN.md section 4)."""
+    for q in curve.at(p.st):
+        if not _same(p.T, q.T):
+            continue
+        for sign in ((1.0, -1.0) if mirror else (1.0,)):
+            k = round((p.phi - sign * q.phi) / FOUR_PI)
+            if _same(p.Q, sign * q.Q) and _same(p.phi, sign * q.phi + k * FOUR_PI):
+                return True
+    return False
+
+
+def mirror_image(curve: Curve, index: int) -> Curve:
+    """The image of a curve under phi -> 4 pi - phi, Q -> -Q (its states are the mirror
+    images, not stored: ``eq`` of its points is that of the original point)."""
+    pts = [_image(p) for p in curve.points]
+    return Curve(curve.kind, curve.alpha, pts, curve.complete, list(curve.stops), 0.0,
+                 meta={**curve.meta, "image_of": index, "symmetry": "phi -> 4 pi - phi, Q -> -Q"})
+
+
+def _self_symmetric(curve: Curve) -> bool:
+    """Whether the curve is its own mirror image (it holds the image of its first landed point)."""
+    first = next((p for p in curve.points if p.landed == "st"), None)
+    if first is None:
+        return False
+    img = replace(first, phi=FOUR_PI - first.phi, Q=-first.Q)
+    return _on_curve(img, curve, mirror=False)
+
+
+def trace(test: FoldTest, seed: CurvePoint, marks: Marks, options: SolverOptions, **kw: Any) -> Curve:
+    """The whole curve through a seed point: followed both ways from it."""
+    t0 = time.perf_counter()
+    tangent = _first_tangent(test, seed, options)
+    up, stop_up = follow(test, seed, 1, marks, options, start_tangent=tangent, **kw)
+    closed = stop_up.endswith("closes on itself")
+    down, stop_down = ([], "") if closed else follow(test, seed, -1, marks, options,
+                                                     start_tangent=-tangent, **kw)
+    points = down[::-1] + [seed] + up
+    mirrored = 0
+    if stop_up == SYMMETRIC:  # beyond the symmetric state: the image of the curve so far, reversed
+        image = [_image(p, points[-1].phi) for p in points[-2::-1]]
+        mirrored = len(image) if stop_down != SYMMETRIC else len(image) - 1
+        points = points + image[:mirrored]
+        closed = stop_down == SYMMETRIC
+        stop_up = stop_down if stop_down != SYMMETRIC else ""
+        stop_down = ""
+    elif stop_down == SYMMETRIC:
+        image = [_image(p, points[0].phi) for p in points[1:][::-1]]
+        mirrored = len(image)
+        points = image + points
+        stop_down = ""
+    stops = [s for s in (stop_down, stop_up) if s and not s.endswith("closes on itself")]
+    return Curve(test.kind, seed.alpha, points, complete=not stops, stops=stops,
+                 seconds=time.perf_counter() - t0,
+                 meta={"closed": closed, "seed_st": seed.st, "mirrored_points": mirrored})
+
+
+def _image(p: CurvePoint, centre: float = 2 * PI) -> CurvePoint:
+    """The point of the mirror state (phi -> 2 centre - phi, Q -> -Q, centre a multiple of
+    2 pi); ``eq`` stays the original's."""
+    return replace(p, phi=2.0 * centre - p.phi, Q=-p.Q, dsigma_dphi=-p.dsigma_dphi, image=not p.image)
+
+
+def envelope(curves: Sequence[Curve], marks: Sequence[float]) -> Curve:
+    """Q_cr(st): at each st mark, the largest torque maximum among the Q_fold curves."""
+    points: list[CurvePoint] = []
+    for st in marks:
+        cands = [p for c in curves if c.kind == "Q_fold" for p in c.at(st) if p.extremum == "max"]
+        if cands:
+            best = max(cands, key=lambda p: p.Q)
+            if best.phi < 0:  # the same configuration, in the twist path's range phi >= 0
+                best = replace(best, phi=best.phi + FOUR_PI * math.ceil(-best.phi / FOUR_PI))
+            points.append(best)
+    alpha = curves[0].alpha if curves else math.nan
+    missing = [s for s in marks if s not in [p.st for p in points]]
+    stops = [f"no torque maximum found at st = {', '.join(f'{s:g}' for s in missing)}"] if missing else []
+    return Curve("Q_cr", alpha, points, complete=not missing, stops=stops, seconds=0.0)
+
+
+def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.0,), *,
+             options: SolverOptions | None = None, step: float = 0.1, st_max: float = 20.0) -> Curve:
+    """B1(alpha): the st where the planar branch phi = 0 (Q = 0) meets the phi_fold set, the
+    branch point from which the spatial branch leaves, landing on every alpha of ``alpha_at``.
+
+    At each alpha the planar state's torsional compliance dphi/dQ (zero at a singular
+    angle-controlled Jacobian) is solved for st by the secant method, from the previous
+    alpha's st extrapolated. Where B1 moves beyond ``st_max`` (as alpha falls, the planar
+    branch stays stable ever longer) the curve ends: a note says between which alpha."""
+    options = options or SolverOptions()
+    test = TESTS["phi_fold"]
+    t0 = time.perf_counter()
+    marks = sorted({float(a) for a in alpha_at} | {alpha_min, alpha_max})
+    start = min(max(1.0, alpha_min), alpha_max)
+    grid = _grid(alpha_min, alpha_max, marks, step, start)
+    points: list[CurvePoint] = []
+    stops: list[str] = []
+    notes: list[str] = []
+    for side in (grid[1], grid[0]):
+        prev: list[CurvePoint] = []
+        todo = list(side)
+        while todo:
+            interrupts.check()
+            a = todo[0]
+            st_guess = (3.0 if not prev else prev[-1].st if len(prev) == 1 else
+                        prev[-1].st + (a - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
+                        / (prev[-1].alpha - prev[-2].alpha))
+            if st_guess > st_max:
+                notes.append(f"B1 leaves the range st <= {st_max:g} between alpha = {prev[-1].alpha:g} "
+                             f"(st = {prev[-1].st:.6g}) and alpha = {a:g}")
+                break
+            try:
+                pt = _b1_at(test, a, st_guess, solve(max(st_guess, 1.0 + 1e-6), 0.0, a, options=options),
+                            options)
+            except FoldFailed as exc:
+                if prev and abs(a - prev[-1].alpha) > 1e-3:  # a shorter step in alpha
+                    todo.insert(0, 0.5 * (a + prev[-1].alpha))
+                    continue
+                stops.append(f"B1 stopped at alpha = {a:g}: {exc}")
+                break
+            if pt.st > st_max:
+                notes.append(f"B1 leaves the range st <= {st_max:g} between alpha = {prev[-1].alpha:g} "
+                             f"(st = {prev[-1].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})" if prev else
+                             f"B1 is beyond st = {st_max:g} at alpha = {a:g} (st = {pt.st:.6g})")
+                break
+            prev.append(pt)
+            todo.pop(0)
+        points.extend(prev if side is grid[1] else prev[::-1])
+    points.sort(key=lambda p: p.alpha)
+    uniq: list[CurvePoint] = []
+    for p in points:
+        if not uniq or p.alpha != uniq[-1].alpha:
+            uniq.append(p)
+    return Curve("B1", math.nan, uniq, complete=not stops, stops=stops, seconds=time.perf_counter() - t0,
+                 meta={"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": marks, "st_max": st_max,
+                       "notes": notes})
+
+
+def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
+          start: float) -> tuple[list[float], list[float]]:
+    """Values from start up to hi and down to lo, at most ``step`` apart, through every mark."""
+    def side(a: float, b: float) -> list[float]:
+        pts = sorted({a, b} | {m for m in marks if min(a, b) <= m <= max(a, b)})
+        out = [pts[0]]
+        for x in pts[1:]:
+            base = out[-1]
+            n = max(1, math.ceil((x - base) / step - 1e-12))
+            out.extend(round(base + (x - base) * (i + 1) / n, 12) for i in range(n - 1))
+            out.append(x)
+        return out
+    up = side(start, hi)
+    down = side(lo, start)[::-1]
+    return down, up
+
+
+def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options: SolverOptions) -> CurvePoint:
+    def at(st: float, guess: Equilibrium) -> tuple[Equilibrium, float]:
+        eq = solve(st, 0.0, alpha, guess=replace(guess, alpha=alpha, st=st), options=options, fallback=False)
+        if not eq.converged:  # far from the guess: from the planar closed form at st
+            eq = solve(st, 0.0, alpha, options=options)
+        if not eq.converged or abs(eq.Q) > 1e-8:
+            raise FoldFailed(f"no planar equilibrium at st = {st:.10g}: {eq.message}")
+        return eq, _sigma(test, eq)
+
+    a_st, (a_eq, a_s) = st0, at(st0, near)
+    b_st = st0 + 1e-4
+    b_eq, b_s = at(b_st, a_eq)
+    for _ in range(3 * MAX_SECANT):
+        slope = (b_s - a_s) / (b_st - a_st)
+        if slope == 0.0 or not math.isfinite(slope):
+            raise FoldFailed("the compliance does not change with st on the planar branch")
+        if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)) or abs(b_st - a_st) <= 1e-12 * b_st:
+            return CurvePoint(st=b_eq.st, phi=0.0, Q=b_eq.Q, T=b_eq.T, P=pull(b_eq), alpha=alpha,
+                              sigma=b_s, residual=b_eq.residual, converged=bool(b_eq.converged), eq=b_eq,
+                              landed="alpha")
+        step = max(-0.5, min(0.5, -b_s / slope))
+        a_st, a_eq, a_s = b_st, b_eq, b_s
+        b_st = b_st + step
+        if b_st <= 1.0:
+            raise FoldFailed("the secant left st > 1")
+        b_eq, b_s = at(b_st, a_eq)
+    raise FoldFailed(f"the secant on the planar compliance did not converge (|sigma| = {abs(b_s):.1e})")
+
+
+@dataclass
+class Chart:
+    """Every critical curve of one alpha over [st_min, st_max], and where they were seeded."""
+
+    alpha: float
+    curves: list[Curve]
+    seeds: list[float]
+    seconds: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def of(self, kind: str) -> list[Curve]:
+        return [c for c in self.curves if c.kind == kind]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"alpha": self.alpha, "seeds": self.seeds, "seconds": self.seconds, **self.meta,
+                "curves": [c.to_dict() for c in self.curves], "codim2": codim2(self)}
+
+
+def codim2(ch: Chart) -> list[dict[str, Any]]:
+    """The codimension-two points of the chart's curves, in curve order:
+
+    - ``cusp`` (Q_fold): a torque maximum meets a minimum, the curve turning back in st.
+      Located exactly where the meeting state is symmetric (phi = 2 pi k, Q = 0: the
+      maximum meets its own mirror image); otherwise bracketed by the two curve points
+      between which the extremum changes.
+    - ``end``: a curve stops inside the range at a singular point (its stop says why: most
+      often a fold of one control meets a fold of another, where the plane the curve is
+      continued in is singular).
+    - ``switch`` (Q_cr): the torque maximum changes branch between two st marks (bracketed).
+    """
+    out: list[dict[str, Any]] = []
+    for i, c in enumerate(ch.curves):
+        if c.meta.get("image_of") is not None:
+            continue
+        if c.kind == "Q_fold":
+            for a, b in zip(c.points, c.points[1:]):
+                if _symmetric(b) and a.extremum and a.extremum != _after(c, b).extremum:
+                    out.append({"kind": "cusp", "curve": i, "status": "converged", **_where(b)})
+                elif a.extremum and b.extremum and a.extremum != b.extremum and not _symmetric(a):
+                    out.append({"kind": "cusp", "curve": i, "status": "bracketed", **_where(a),
+                                "bracket": [_where(a), _where(b)]})
+        for stop in c.stops:
+            out.append({"kind": "end", "curve": i, "status": "stopped", "reason": stop})
+        if c.kind == "Q_cr":
+            for a, b in zip(c.points, c.points[1:]):
+                if _branch_of(ch, a) != _branch_of(ch, b):
+                    out.append({"kind": "switch", "curve": i, "status": "bracketed",
+                                "bracket": [_where(a), _where(b)]})
+    return out
+
+
+def _after(c: Curve, p: CurvePoint) -> CurvePoint:
+    i = c.points.index(p)
+    return c.points[i + 1] if i + 1 < len(c.points) else p
+
+
+def _where(p: CurvePoint) -> dict[str, float]:
+    return {"st": p.st, "phi": p.phi, "Q": p.Q, "T": p.T, "P": p.P}
+
+
+def _branch_of(ch: Chart, p: CurvePoint) -> int:
+    """The Q_fold curve a Q_cr point came from (its index in the chart)."""
+    for i, c in enumerate(ch.curves):
+        if c.kind == "Q_fold" and any(q.st == p.st and q.Q == p.Q and q.landed == "st" for q in c.points):
+            return i
+    return -1
+
+
+def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: Sequence[float] = (),
+          seed_at: Sequence[float] = (), kinds: Sequence[str] = ("Q_fold", "phi_fold", "P_fold"),
+          options: SolverOptions | None = None, phi_step: float = PI,
+          done: Callable[[float], Any] | None = None) -> Chart:
+    """The critical curves of the VAL elastica at alpha over st in [st_min, st_max].
+
+    Twist paths at the ``seed_at`` st (default: the ``at`` st, or the middle of the range)
+    give the seeds; each seed not on a curve already traced is refined and traced both ways.
+    Every curve lands on each st of ``at``, on both ends, and on phi = k ``phi_step``. The
+    ``Q_cr`` envelope is added when ``Q_fold`` is among the kinds."""
     st_min, _, alpha = validate_inputs(st_min, 0.0, alpha)
     st_max, _, _ = validate_inputs(st_max, 0.0, alpha)
     if not 1.0 < st_min < st_max:
         raise ValueError(f"need 1 < st_min < st_max, got st_min = {st_min:g}, st_max = {st_max:g}")
-    marks = sorted({float(validate_inputs(s, 0.0, alpha)[0]) for s in at} | {st_min, st_max})
-    outside = [s for s in marks if not st_min <= s <= st_max]
+    unknown = [k for k in kinds if k not in TESTS]
+    if unknown:
+        raise ValueError(f"unknown curve kind {unknown[0]!r}: choose from {', '.join(TESTS)}")
+    marks_st = sorted({float(validate_inputs(s, 0.0, alpha)[0]) for s in at} | {st_min, st_max})
+    outside = [s for s in marks_st if not st_min <= s <= st_max]
     if outside:
         raise ValueError(f"--at values must lie in [st_min, st_max] = [{st_min:g}, {st_max:g}], got "
                          f"{', '.join(f'{s:g}' for s in outside)}")
+    seeds = sorted({float(s) for s in seed_at} or set(at) or {0.5 * (st_min + st_max)})
+    bad = [s for s in seeds if not st_min <= s <= st_max]
+    if bad:
+        raise ValueError(f"seed st values must lie in [{st_min:g}, {st_max:g}], got "
+                         f"{', '.join(f'{s:g}' for s in bad)}")
+    marks = Marks(tuple(sorted(set(marks_st) | set(seeds))), st_min, st_max, phi_step)
     options = options or SolverOptions()
     t0 = time.perf_counter()
-    st0 = min(max(START_ST, st_min), st_max)
-    first = _start(st0, alpha, options)
-    lower, upper = [s for s in marks if s < st0][::-1], [s for s in marks if s > st0]
-    below, stop_lo = _follow(first, lower, -1, options, step, min_step, max_step)
-    above, stop_hi = _follow(first, upper, 1, options, step, min_step, max_step)
-    points = below[::-1] + [first] + above
-    stops = [s for s in (stop_lo, stop_hi) if s]
-    return Curve("Q_cr", alpha, points, complete=not stops, stops=stops,
-                 seconds=time.perf_counter() - t0,
-                 meta={"st_min": st_min, "st_max": st_max, "at": list(marks), "start_st": st0})
+    from .continuation import ContinuationOptions
+    from .studies import paper_direction, twist_path
 
-
-def _follow(first: CurvePoint, marks: list[float], direction: int, options: SolverOptions,
-            step: float, min_step: float, max_step: float) -> tuple[list[CurvePoint], str]:
-    """Continue the fold from ``first`` in st towards the marks (in order), landing on each.
-
-    Pseudo-arclength in the (st, phi) plane: predict along the secant of the last two points
-    (the equilibrium's unknowns extrapolated the same way), then solve sigma = 0 on the line
-    through the prediction normal to it (secant in the normal coordinate). Where the curve
-    is steep in phi (tight loops as st -> 1, phi ~ 1/(st - 1)) the corrector moves st at
-    nearly fixed phi, where it is flat it moves phi. A step that would pass the next mark is
-    shortened to land on it, with the corrector then at that st (natural in phi).
-    """
-    out: list[CurvePoint] = []
-    if not marks:
-        return out, ""
-    prev2: CurvePoint | None = None
-    prev = first
-    h = step  # arclength in (st, phi)
-    k = 0
-    t0 = _first_tangent(first, direction, options)
-    while k < len(marks):
+    curves: list[Curve] = []
+    failures: list[str] = []
+    for st in seeds:
         interrupts.check()
-        target = marks[k]
-        if prev2 is None:
-            t = t0
-        else:
-            t = np.array([prev.st - prev2.st, prev.phi - prev2.phi])
-            t /= np.linalg.norm(t)
-        if t[0] * direction <= 0:  # the curve turns back in st: a fold of the fold curve
-            return out, (f"the Q_cr curve turns back in st at st = {prev.st:.10g} (phi = {prev.phi:.10g}): "
-                         "a fold of the critical curve")
-        pred = np.array([prev.st, prev.phi]) + h * t
-        land = (pred[0] - target) * direction >= 0.0
-        try:
-            if land:  # natural parameter at the mark
-                r = (target - prev.st) / (pred[0] - prev.st)
-                pred = np.array([target, prev.phi + r * (pred[1] - prev.phi)])
-                eq, s = _fold_on_line(pred, np.array([0.0, 1.0]), prev, prev2, options)
-            else:
-                eq, s = _fold_on_line(pred, np.array([-t[1], t[0]]), prev, prev2, options)
-        except FoldFailed as exc:
-            h *= 0.5
-            if h < min_step:
-                return out, (f"the Q_cr curve stopped at st = {prev.st:.10g}: {exc} (step "
-                             f"{h:.1e} below the least)")
-            continue
-        if (eq.st - prev.st) * direction <= 0:
-            h *= 0.5
-            if h < min_step:
-                return out, f"the Q_cr curve turns back in st at st = {prev.st:.10g}"
-            continue
-        pt = _point(eq, s)
-        out.append(pt)
-        prev2, prev = prev, pt
-        if land:
-            k += 1
-        h = min(max_step, h * 2.0)
-    return out, ""
+        br = twist_path(st, alpha, both=False, direction=paper_direction(st),
+                        options=ContinuationOptions(solver=options), classify=False, topology=False)
+        for kind, eqs in seeds_from_path(br, options).items():
+            if kind not in kinds:
+                continue
+            test = TESTS[kind]
+            for eq in eqs:
+                try:
+                    seed = refine(test, eq, options, along="y")
+                except FoldFailed as exc:
+                    failures.append(f"a {kind} seed at st = {st:g}, phi = {eq.phi:.6g} could not be "
+                                    f"refined: {exc}")
+                    continue
+                if any(_on_curve(seed, c) for c in curves if c.kind == kind):
+                    continue
+                curve = trace(test, seed, marks, options)
+                curves.append(curve)
+                if not _self_symmetric(curve):
+                    curves.append(mirror_image(curve, len(curves) - 1))
+        if done is not None:
+            done(st)
+    if "Q_fold" in kinds:
+        curves.insert(0, envelope(curves, marks_st))
+    return Chart(alpha, curves, seeds, time.perf_counter() - t0,
+                 meta={"st_min": st_min, "st_max": st_max, "at": marks_st, "failures": failures})
 
 
-def _first_tangent(first: CurvePoint, direction: int, options: SolverOptions) -> np.ndarray:
-    """Unit tangent (dst, dphi) of the curve at its first point, towards ``direction`` in st:
-    dphi/dst = -(d sigma/d st) / (d sigma/d phi), both by central differences."""
-    d = 1e-5
-    eq = first.eq
 
-    def sig(st: float, phi: float) -> float:
-        e = solve(st, phi, eq.alpha, guess=eq, options=options, fallback=False)
-        if not e.converged:
-            raise FoldFailed(f"no equilibrium next to the first point: {e.message}")
-        return _sigma(e)
-
-    s_st = (sig(eq.st + d, eq.phi) - sig(eq.st - d, eq.phi)) / (2 * d)
-    s_phi = (sig(eq.st, eq.phi + d) - sig(eq.st, eq.phi - d)) / (2 * d)
-    t = np.array([1.0, -s_st / s_phi]) * direction
-    return t / np.linalg.norm(t)
+# ------------------------------------------------------------------ files
+CSV_COLUMNS = ("st", "phi", "Q", "T", "P", "alpha", "sigma", "residual", "converged", "landed", "extremum",
+               "image")
 
 
-def _fold_on_line(pred: np.ndarray, normal: np.ndarray, prev: CurvePoint, prev2: CurvePoint | None,
-                  options: SolverOptions) -> tuple[Equilibrium, float]:
-    """sigma = 0 on the line pred + tau normal of the (st, phi) plane: secant in tau, each
-    trial an equilibrium by Newton from the nearest trial (the first from the unknowns of the
-    last two curve points extrapolated to pred)."""
-    def at(tau: float, near: Equilibrium) -> tuple[Equilibrium, float]:
-        st, phi = pred + tau * normal
-        if st <= 1.0:
-            raise FoldFailed(f"the corrector left the range st > 1 (st = {st:.6g})")
-        eq = solve(float(st), float(phi), near.alpha, guess=near, options=options, fallback=False)
-        if not eq.converged:
-            raise FoldFailed(f"no equilibrium at st = {st:.10g}, phi = {phi:.10g}: {eq.message}")
-        return eq, _sigma(eq)
+def curve_csv(curve: Curve) -> str:
+    """The curve's points as CSV text (one row a point, in continuation order)."""
+    lines = [",".join(CSV_COLUMNS)]
+    for p in curve.points:
+        d = p.to_dict()
+        cells = []
+        for c in CSV_COLUMNS:
+            v = d.get(c)
+            cells.append("" if v is None else (repr(float(v)) if isinstance(v, float) else str(v).lower()
+                                               if isinstance(v, bool) else str(v)))
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
 
-    guess = prev.eq
-    if prev2 is not None and prev2.eq.segments == prev.eq.segments:
-        d = np.hypot(prev.st - prev2.st, prev.phi - prev2.phi)
-        r = float(np.hypot(pred[0] - prev.st, pred[1] - prev.phi) / d) if d > 0 else 0.0
-        u = prev.eq.unknowns + r * (prev.eq.unknowns - prev2.eq.unknowns)
-        from dataclasses import replace
 
-        guess = replace(prev.eq, unknowns=u, st=float(pred[0]), phi=float(pred[1]), left_null=None)
-    a_t, (a_eq, a_s) = 0.0, at(0.0, guess)
-    b_t = 1e-4
-    b_eq, b_s = at(b_t, a_eq)
-    for _ in range(MAX_SECANT):
-        slope = (b_s - a_s) / (b_t - a_t)
-        if slope == 0.0 or not math.isfinite(slope):
-            raise FoldFailed("the stiffness dQ/dphi does not change across the curve")
-        if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)):
-            return b_eq, b_s
-        step = -b_s / slope
-        if abs(step) > 0.5:
-            raise FoldFailed(f"the corrector would move {abs(step):.2g} off the prediction")
-        a_t, a_eq, a_s = b_t, b_eq, b_s
-        b_t = b_t + step
-        b_eq, b_s = at(b_t, a_eq)
-    raise FoldFailed(f"the secant iteration on dQ/dphi = 0 did not converge (|dQ/dphi| = {abs(b_s):.1e})")
+def curve_files(ch: Chart, csv_path: str | Path) -> dict[str, str]:
+    """File name (beside csv_path) of each curve, by its position: STEM_KIND[_N].csv."""
+    p = Path(csv_path)
+    stem = p.name[:-4] if p.name.lower().endswith(".csv") else p.name
+    counts: dict[str, int] = {}
+    for c in ch.curves:
+        counts[c.kind] = counts.get(c.kind, 0) + 1
+    seen: dict[str, int] = {}
+    names: dict[str, str] = {}
+    for i, c in enumerate(ch.curves):
+        seen[c.kind] = seen.get(c.kind, 0) + 1
+        suffix = f"_{seen[c.kind]}" if counts[c.kind] > 1 else ""
+        names[str(i)] = str(p.with_name(f"{stem}_{c.kind}{suffix}.csv"))
+    return names
+
+
+def write_chart(ch: Chart, csv_path: str | Path) -> list[Path]:
+    """One CSV per curve beside csv_path and the JSON sidecar csv_path.json (atomically, all
+    staged before any is replaced)."""
+    from . import output
+    from .files import sidecar_of, write_files
+
+    names = curve_files(ch, csv_path)
+    side = {**ch.to_dict(), "files": {names[str(i)]: c.kind for i, c in enumerate(ch.curves)}}
+    items: list[tuple[str | Path, Callable[[Any], Any]]] = []
+    for i, c in enumerate(ch.curves):
+        items.append((names[str(i)], _writer(curve_csv(c))))
+    items.append((sidecar_of(csv_path), _writer(output.to_json(side) + "\n")))
+    return write_files(items)
+
+
+def _writer(text: str) -> Callable[[Any], Any]:
+    return lambda fh: fh.write(text)

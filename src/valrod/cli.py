@@ -1120,6 +1120,153 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
     return EXIT_OK
 
 
+CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
+
+
+@main.command(many=("--at", "--seed-at", "--alpha-at"))
+@click.option("--st-min", type=REAL, default=1.2, show_default=True,
+              help="Smallest st = s_t/L of the curves (dimensionless, > 1).")
+@click.option("--st-max", type=REAL, default=20.0, show_default=True, help="Largest st of the curves.")
+@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
+@click.option("--at", "at", type=REAL, multiple=True, metavar="ST...",
+              help="st values every curve lands on exactly [default: the st of Table 2 in the range].")
+@click.option("--seed-at", "seed_at", type=REAL, multiple=True, metavar="ST...",
+              help="st of the twist paths whose folds start the curves [default: 2 5 10 in the range, "
+                   "else its middle].")
+@click.option("--curves", "curves", default="Q_cr,Q_fold,phi_fold,B1", show_default=True, metavar="LIST",
+              help="Which curves, comma-separated: Q_cr (the torque maximum, envelope of the Q_fold "
+                   "maxima), Q_fold (dQ/dphi = 0), phi_fold (phi-folds and st-limits), P_fold "
+                   "(dP/dst = 0), B1 (branch point of the planar branch over alpha).")
+@click.option("--alpha-min", type=REAL, default=0.3, show_default=True,
+              help="Smallest alpha of the B1 curve.")
+@click.option("--alpha-max", type=REAL, default=3.0, show_default=True, help="Largest alpha of the B1 curve.")
+@click.option("--alpha-at", "alpha_at", type=REAL, multiple=True, metavar="ALPHA...",
+              help="alpha values the B1 curve lands on exactly [default: 1].")
+@click.option("--out", default=None, metavar="PATH.csv",
+              help="Write one CSV per curve beside PATH (PATH_KIND[_N].csv) and the JSON sidecar "
+                   "PATH.json, atomically; the path is checked before computing.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the chart as JSON (curves, their points, stops, codimension-two points).")
+def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], seed_at: tuple[float, ...],
+          curves: str, alpha_min: float, alpha_max: float, alpha_at: tuple[float, ...], out: str | None,
+          as_json: bool) -> int:
+    """Critical curves in two parameters: the folds of every control continued in st.
+
+    Q_cr(st) is where the rod snaps under torque control, the phi_fold curve where it snaps
+    under angle control (read at fixed phi: the st-limits of the slackening paths), P_fold
+    where it snaps under pull control, B1(alpha) where the spatial branch leaves the planar
+    one. Every curve lands exactly on the --at st, on phi = k pi and on both ends.
+    """
+    import time
+
+    from . import chart as charts
+    from . import output
+    from .solver import validate_inputs
+
+    t0 = time.perf_counter()
+    kinds = [k.strip() for k in curves.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in CHART_CURVES]
+    if bad or not kinds:
+        _fail_usage("chart", f"--curves: unknown curve {bad[0]!r}; choose from {', '.join(CHART_CURVES)}"
+                    if bad else "--curves: no curve named")
+    try:
+        for name, v in (("--st-min", st_min), ("--st-max", st_max)):
+            validate_inputs(v, 0.0, alpha)
+            if v == 1.0:
+                raise ValueError(f"{name} must be > 1: at st = 1 the rod is straight")
+        if not st_min < st_max:
+            raise ValueError(f"--st-min {st_min:g} must be below --st-max {st_max:g}")
+        for a in (alpha_min, alpha_max, *alpha_at):
+            validate_inputs(2.0, 0.0, a)
+        if "B1" in kinds and not alpha_min < alpha_max:
+            raise ValueError(f"--alpha-min {alpha_min:g} must be below --alpha-max {alpha_max:g}")
+        outside = [a for a in alpha_at if not alpha_min <= a <= alpha_max]
+        if outside:
+            raise ValueError(f"--alpha-at values must lie in [{alpha_min:g}, {alpha_max:g}], "
+                             f"got {outside[0]:g}")
+    except ValueError as exc:
+        _fail_usage("chart", str(exc))
+    marks = list(at) or [s for s in TABLE2_ST if st_min <= s <= st_max]
+    seeds = (list(seed_at) or [s for s in (2.0, 5.0, 10.0) if st_min <= s <= st_max]
+             or [0.5 * (st_min + st_max)])
+    out_path = _out_path("chart", out, "chart.csv")
+    fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold")
+                  if k in kinds or (k == "Q_fold" and "Q_cr" in kinds)]
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(seeds), desc="chart", unit=" seeds", disable=not sys.stderr.isatty(),
+               file=sys.stderr)
+
+    def compute() -> Any:
+        ch = charts.chart(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds,
+                          done=lambda st: bar.update(1)) if fold_kinds else charts.Chart(alpha, [], [], 0.0)
+        if "Q_fold" not in kinds:
+            ch.curves = [c for c in ch.curves if c.kind != "Q_fold"]
+        if "Q_cr" not in kinds:
+            ch.curves = [c for c in ch.curves if c.kind != "Q_cr"]
+        if "B1" in kinds:
+            ch.curves.append(charts.b1_curve(alpha_min, alpha_max, list(alpha_at) or [1.0], st_max=st_max))
+        return ch
+
+    ch, code = _guarded("chart", bar, compute)
+    if ch is None:
+        return code
+    seconds = time.perf_counter() - t0
+    if out_path:
+        try:
+            written = charts.write_chart(ch, out_path)
+        except OSError as exc:
+            click.echo(f"valrod: error: {_write_error(exc, out_path)}", err=True)
+            return EXIT_FAILED
+    if as_json:
+        click.echo(output.to_json(ch.to_dict()))
+    else:
+        click.echo("\n".join(chart_tables(ch)))
+        if out_path:
+            click.echo(f"  wrote {plural(len(written) - 1, 'curve file')} beside {out_path} "
+                       f"and {written[-1]}")
+        click.echo(f"  {plural(len(ch.curves), 'curve')} in {seconds:.2f} s")
+    incomplete = [c for c in ch.curves if not c.complete]
+    if incomplete:
+        click.echo(f"valrod chart: {plural(len(incomplete), 'curve')} stopped before the end of the range: "
+                   + "; ".join(s for c in incomplete for s in c.stops), err=True)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+_CURVE_TITLES = {
+    "Q_cr": "Q_cr: torque maximum of the twist path (snap under torque control), the largest "
+            "Q_fold maximum",
+    "Q_fold": "Q_fold: dQ/dphi = 0 at fixed st (torque extrema of the twist paths)",
+    "phi_fold": "phi_fold: phi-folds of the twist paths = st-limits of the slackening paths",
+    "P_fold": "P_fold: dP/dst = 0 at fixed phi (snap under pull control)",
+    "B1": "B1: branch point of the planar branch (phi = 0) over alpha",
+}
+
+
+def chart_tables(ch: Any) -> list[str]:
+    """Per curve: its landed points (the requested st, phi = k pi, alpha) and its stops."""
+    lines = [f"critical curves (alpha = {ch.alpha:g}; Q in M1 L/EI, T and P in F L^2/EI, phi in rad)"]
+    for c in ch.curves:
+        pts = [p for p in c.points if p.landed]
+        extra = ""
+        if c.meta.get("image_of") is not None:
+            extra = f" (mirror image of curve {c.meta['image_of'] + 1}: phi -> 4 pi - phi, Q -> -Q)"
+        title = _CURVE_TITLES.get(c.kind, c.kind)
+        lines.append(f"{title}: {plural(len(c), 'point')}, {len(pts)} landed{extra}")
+        if c.kind == "B1":
+            rows = [[_fixed(p.alpha, 6), _fixed(p.st, 10), _fixed(p.T, 8)] for p in pts]
+            lines += format_table(["alpha", "st", "T"], rows)
+        else:
+            rows = [[p.landed, _fixed(p.st, 10), _fixed(p.phi, 8), _fixed(p.Q, 10), _fixed(p.T, 8),
+                     _fixed(p.P, 8), p.extremum] for p in pts]
+            lines += format_table(["at", "st", "phi", "Q", "T", "P", "extremum"], rows, left=(0, 6))
+        lines += [f"  stop: {s}" for s in c.stops]
+        lines += [f"  note: {s}" for s in c.meta.get("notes", [])]
+    return lines
+
+
 def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
     """The critical values (one row per st) and the phi-folds (one row per fold)."""
     lines = [f"critical values of the twist path (alpha = {alpha:g}; Q in M1 L/EI, T in F1 L^2/EI, "

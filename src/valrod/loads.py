@@ -129,6 +129,10 @@ class Response:
     dQ_dst: float
     dP_dphi: float
     dP_dst: float
+    dphi_dQ: float = math.nan
+    """The torsional compliance at fixed st, from its own bordered solve (phi free, Q row):
+    finite and zero where the angle-controlled Jacobian is singular (the phi-folds and the
+    st-folds, one curve in the (st, phi) plane), infinite at a torque extremum."""
 
     @property
     def stiffness(self) -> np.ndarray:
@@ -142,7 +146,7 @@ def response(eq: Equilibrium) -> Response:
     exact shooting Jacobian: J du = -dF/dlam with the phase condition, for lam = phi, st."""
     _need_state(eq, "the load response")
     if eq.status is Status.STRAIGHT:  # Q = phi / alpha; the axial force is indeterminate
-        return Response(1.0 / eq.alpha, 0.0, math.nan, math.nan)
+        return Response(1.0 / eq.alpha, 0.0, math.nan, math.nan, eq.alpha)
     u, n = eq.unknowns, eq.unknowns.size
     ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
     if not ev.ok or ev.jac_u is None or ev.end_sensitivity is None:
@@ -157,6 +161,13 @@ def response(eq: Equilibrium) -> Response:
     rhs[:n, 0] = -ev.jac_phi
     rhs[:n, 1] = -ev.jac_st
     du = np.linalg.solve(A, rhs)[:n]
+    M = np.zeros((n + 2, n + 2))  # the torque-controlled system: phi an unknown, Q fixed
+    M[:n + 1, :n + 1] = A
+    M[:n, n + 1] = ev.jac_phi
+    M[n + 1, 3] = 1.0
+    e = np.zeros(n + 2)
+    e[n + 1] = 1.0
+    dphi_dQ = float(np.linalg.solve(M, e)[n + 1])
     S = ev.end_sensitivity
     first = 0 if eq.segments == 1 else sh.N_CLAMP + sh.N_STATE * (eq.segments - 2)
     dy = S[:, :-1] @ du[first:first + S.shape[1] - 1]
@@ -166,7 +177,7 @@ def response(eq: Equilibrium) -> Response:
     dP[0] = 1.0
     dP[3:6] = (eq.alpha * y1[3], y1[4], y1[5])
     dPdphi, dPdst = dP @ dy
-    return Response(float(du[3, 0]), float(du[3, 1]), float(dPdphi), float(dPdst))
+    return Response(float(du[3, 0]), float(du[3, 1]), float(dPdphi), float(dPdst), dphi_dQ)
 
 
 @dataclass(frozen=True)
