@@ -500,6 +500,61 @@ def case_solve_cmd(args) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------
+# case (chart): issue 11, the Q_cr curve against critical at as many st as the curve has
+# ---------------------------------------------------------------------------
+CHART_ST = (1.2, 20.0)  # the range of the Q_cr curve (st < 1.2: tight loops, see docs/chart.md)
+CHART_SAMPLE_ST = (1.2, 1.5, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0)  # critical's paths, timed
+CHART_TARGET = 30.0  # seconds, the whole default `valrod chart`
+
+
+def _run_json(cmd: list[str]) -> tuple[float, Any, int]:
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, env=_user_env())
+    wall = time.perf_counter() - t0
+    try:
+        data = json.loads(p.stdout) if p.stdout.strip() else None
+    except ValueError:
+        data = None
+    return wall, data, p.returncode
+
+
+def case_chart(args) -> list[dict]:
+    """The Q_cr curve over st in CHART_ST (whole `valrod chart --curves Q_cr` process) against
+    `valrod critical` (whole process) at CHART_SAMPLE_ST, scaled to as many st values as the
+    curve has computed points; and the whole default `valrod chart`."""
+    lo, hi = CHART_ST
+    exe = valrod_script()
+    wall_c, data, rc = _run_json(exe + ["chart", "--st-min", str(lo), "--st-max", str(hi), "--curves", "Q_cr",
+                                        "--json"])
+    if data is None:
+        raise RuntimeError("valrod chart --curves Q_cr failed (exit %d)" % rc)
+    fold = [c for c in data["curves"] if c["kind"] == "Q_fold" and c.get("image_of") is None]
+    computed = sorted({p["st"] for c in fold for p in c["points"] if not p["image"]})
+    q_cr = {p["st"]: p["Q"] for p in data["curves"][0]["points"]}
+    wall_k, rows, rc_k = _run_json(exe + ["critical", "--st", *map(str, CHART_SAMPLE_ST), "--json"])
+    if rows is None:
+        raise RuntimeError("valrod critical failed (exit %d)" % rc_k)
+    per_path = wall_k / len(CHART_SAMPLE_ST)
+    agree = max((rel(q_cr[r["st"]], r["Q_cr"]) for r in rows if r["st"] in q_cr), default=NAN)
+    out = [row("chart", "chart", "valrod chart --curves Q_cr", wall_c, len(computed),
+               note="st in [%g, %g]: %d computed curve points (distinct st), whole process; exit %d; "
+                    "Q_cr against critical where both have it: max rel. difference %.1e"
+                    % (lo, hi, len(computed), rc, agree),
+               n_st=len(computed), agree=agree),
+           row("chart", "chart", "valrod critical (scaled)", per_path * len(computed), len(computed),
+               note="%d paths timed, whole process %.1f s (%.2f s a path), scaled to %d st"
+                    % (len(CHART_SAMPLE_ST), wall_k, per_path, len(computed)), per_path=per_path)]
+    wall_d, data_d, rc_d = _run_json(exe + ["chart", "--json"])
+    curves = [] if data_d is None else data_d["curves"]
+    out.append(row("chart", "chart-default", "valrod chart (default)", wall_d,
+                   sum(len(c["points"]) for c in curves),
+                   note="whole process; %d curves, exit %d; target %.0f s"
+                        % (len(curves), rc_d, CHART_TARGET),
+                   exit=rc_d))
+    return out
+
+
+# ---------------------------------------------------------------------------
 # output: table, ratios, targets
 # ---------------------------------------------------------------------------
 def fmt(v: Any, spec: str) -> str:
@@ -614,6 +669,17 @@ def targets(rows: list[dict]) -> list[tuple[str, str, str]]:
         if r:
             out.append(("%s < 0.5 s" % name, "PASS" if r["wall"] < 0.5 else "FAIL",
                         "%.3f s" % r["wall"]))
+    cq, ck = find("chart", "valrod chart --curves"), find("chart", "valrod critical (scaled)")
+    if cq and ck:
+        sp = ck["wall"] / cq["wall"]
+        out.append(("(chart) Q_cr curve >= 10x faster than critical at as many st",
+                    "PASS" if sp >= 10 else "FAIL", "%.1fx (%.1f s vs %.1f s for %d st)"
+                    % (sp, cq["wall"], ck["wall"], cq["n_st"])))
+    cd = find("chart", "valrod chart (default)")
+    if cd:
+        out.append(("(chart) whole default valrod chart < %.0f s" % CHART_TARGET,
+                    "PASS" if cd["wall"] < CHART_TARGET else "FAIL",
+                    "%.1f s, exit %d" % (cd["wall"], cd["exit"])))
     return out
 
 
@@ -675,8 +741,8 @@ def clean(o: Any) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="a,b,c,d,import,solve-cmd,sweep",
-                    help="comma-separated subset of a,b,c,d,import,solve-cmd,sweep (default: all)")
+    ap.add_argument("--cases", default="a,b,c,d,import,solve-cmd,sweep,chart",
+                    help="comma-separated subset of a,b,c,d,import,solve-cmd,sweep,chart (default: all)")
     ap.add_argument("--no-auto", dest="auto", action="store_false", help="skip AUTO-07p")
     ap.add_argument("--no-baseline", dest="baseline", action="store_false",
                     help="skip the scipy shooting baseline")
@@ -691,7 +757,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also print cProfile top 10 (tottime) of one run of b and c (jobs=1)")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
-    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import", "solve-cmd", "sweep")]
+    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import", "solve-cmd", "sweep", "chart")]
     if bad:
         ap.error("unknown case %r" % bad[0])
 
@@ -725,13 +791,15 @@ def main(argv: list[str] | None = None) -> int:
             rows += case_solve_cmd(args)
         elif c == "sweep":
             rows += case_sweep(args)
+        elif c == "chart":
+            rows += case_chart(args)
         print("case %s done in %.1f s" % (c, time.perf_counter() - t_case), flush=True)
     print("\nall cases in %.1f s\n" % (time.perf_counter() - t0))
     print_table(rows)
     print_ratios(rows)
     tg = targets(rows)
     if tg:
-        print("\nTargets (issues 5 and 13)")
+        print("\nTargets (issues 5, 8, 11 and 13)")
         for name, verdict, detail in tg:
             print("  %-4s %-72s %s" % (verdict, name, detail))
     if args.profile:

@@ -69,15 +69,16 @@ class FoldTest:
     """One kind of fold: its test function, and the plane (st, y) it is continued in."""
 
     kind: str
-    y: str  # "phi" or "Q": the second imposed quantity of the plane
+    y: str  # "phi", "Q" or "T": the second imposed quantity of the plane
     sigma: Callable[[Response], float]
     meaning: str
+    alt: str = ""  # a second plane, tried where the first one is singular
 
 
 TESTS = {
     "Q_fold": FoldTest("Q_fold", "phi", lambda r: r.dQ_dphi, "dQ/dphi = 0 at fixed st (torque control)"),
     "phi_fold": FoldTest("phi_fold", "Q", lambda r: r.dphi_dQ,
-                         "dphi/dQ = 0 at fixed st (angle control; st-limits at fixed phi)"),
+                         "dphi/dQ = 0 at fixed st (angle control; st-limits at fixed phi)", alt="T"),
     "P_fold": FoldTest("P_fold", "phi", lambda r: r.dP_dst, "dP/dst = 0 at fixed phi (pull control)"),
 }
 
@@ -151,7 +152,7 @@ class Curve:
 
 # ------------------------------------------------------------------ equilibria in a plane
 def _coords(test: FoldTest, eq: Equilibrium) -> np.ndarray:
-    return np.array([eq.st, eq.phi if test.y == "phi" else eq.Q])
+    return np.array([eq.st, eq.phi if test.y == "phi" else eq.Q if test.y == "Q" else eq.T])
 
 
 def _equilibrium_at(test: FoldTest, st: float, y: float, near: Equilibrium,
@@ -163,21 +164,18 @@ def _equilibrium_at(test: FoldTest, st: float, y: float, near: Equilibrium,
     if test.y == "phi":
         eq = solve(st, y, near.alpha, guess=near, options=options, fallback=False)
     else:
-        t_u = np.zeros(near.unknowns.size)
-        t_u[3] = 1.0
-        u_pred = near.unknowns.copy()
-        u_pred[3] = y
-        eq = _torque_row(near, st, y, options)
+        eq = _torque_row(near, st, y, options, load=test.y)
     if not eq.converged:
         raise FoldFailed(f"no equilibrium at st = {st:.10g}, {test.y} = {y:.10g}: {eq.message}")
     return eq
 
 
 def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
-                segments: int | None = None) -> Equilibrium:
-    """Newton at (st, Q) with phi free (the row M1(0) = Q), from ``near``: its phase condition
-    and unfolding direction from ``near``, on its mesh or a finer one (``segments``, else as
-    many as the axial force needs, ``shooting.segments_for``)."""
+                segments: int | None = None, load: str = "Q") -> Equilibrium:
+    """Newton at (st, Q) with phi free (the row M1(0) = Q; with ``load`` "T" the row
+    F1(1) = T instead), from ``near``: its phase condition and unfolding direction from
+    ``near``, on its mesh or a finer one (``segments``, else as many as the axial force
+    needs, ``shooting.segments_for``)."""
     u0 = near.unknowns.copy()
     seg = segments or max(near.segments, sh.segments_for(float(np.linalg.norm(u0[0:3])), st))
     w = near.left_null if near.left_null is not None and near.left_null.size == u0.size else None
@@ -193,20 +191,41 @@ def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
         if not ev.ok or ev.jac_u is None:
             raise FoldFailed(f"the Jacobian at st = {st:.10g} could not be computed: {ev.message}")
         w = left_null_vector(ev.jac_u)
-    t_u = np.zeros(n)
-    t_u[3] = 1.0
-    u_pred = u0.copy()
-    u_pred[3] = Q
-    bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", t_u=t_u, t_lam=0.0,
-                     u_pred=u_pred, lam_pred=near.phi)
+    if load == "Q":
+        t_u = np.zeros(n)
+        t_u[3] = 1.0
+        u_pred = u0.copy()
+        u_pred[3] = Q
+        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", t_u=t_u, t_lam=0.0,
+                         u_pred=u_pred, lam_pred=near.phi)
+    else:
+        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi",
+                         row=_tension_row(Q, seg, n))
     opts = replace(options, segments=seg)
     res = newton(u0, st, near.phi, near.alpha, seg, bord, opts)
     eq = equilibrium_from(res, near.alpha, opts)
     if not eq.converged and res.residual <= 10 * options.tol and segments is None and seg < 64:
         # the bordered system met the tolerance but the state's own residual did not (the
         # conditioning of the shooting on this mesh): once more on a mesh twice as fine
-        return _torque_row(near, st, Q, options, segments=min(64, 2 * seg))
+        return _torque_row(near, st, Q, options, segments=min(64, 2 * seg), load=load)
     return eq
+
+
+def _tension_row(T: float, segments: int, n: int) -> Callable[[sh.Evaluation], tuple[float, Any, float]]:
+    """The row F1(1) - T = 0 of a bordered Newton with phi free (``Bordering.row``); the end
+    state does not depend on phi, only the end conditions do."""
+    first = 0 if segments == 1 else sh.N_CLAMP + sh.N_STATE * (segments - 2)
+
+    def row(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, float]:
+        value = float(ev.ends[-1][0]) - T
+        S = ev.end_sensitivity
+        if S is None:
+            return value, None, 0.0
+        d_u = np.zeros(n)
+        d_u[first:first + S.shape[1] - 1] = S[0, :-1]
+        return value, d_u, 0.0
+
+    return row
 
 
 def _sigma(test: FoldTest, eq: Equilibrium) -> float:
@@ -230,7 +249,9 @@ def _extrapolated(prev: CurvePoint, prev2: CurvePoint | None, test: FoldTest, xy
     r = float(np.dot(xy - b, b - a) / d**2)
     u = prev.eq.unknowns + r * (prev.eq.unknowns - prev2.eq.unknowns)
     phi = prev.eq.phi + r * (prev.eq.phi - prev2.eq.phi)
-    return replace(prev.eq, unknowns=u, st=float(xy[0]), phi=float(phi), left_null=None)
+    # keep the unfolding direction of prev: next to a phi-fold the smallest singular vector of
+    # the Jacobian is the fold's, not the symmetry's, and would make the bordered system singular
+    return replace(prev.eq, unknowns=u, st=float(xy[0]), phi=float(phi))
 
 
 def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equilibrium,
@@ -316,6 +337,7 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
     h = step
     origin = _coords(test, first.eq)
     travelled = 0.0
+    switched_at: CurvePoint | None = None
     while True:
         interrupts.check()
         p0 = _coords(test, prev.eq)
@@ -326,6 +348,19 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
                                     max_move=0.5 * h, slope0=prev.slope)
         except FoldFailed as exc:
             h *= 0.5
+            if h < min_step and test.alt and switched_at is not prev:
+                # singular in this plane: go on in the other one, from the same point
+                test = replace(test, y=test.alt, alt=test.y)
+                try:
+                    t = _reoriented(test, prev, prev2, t, options)
+                except FoldFailed as exc2:
+                    return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = "
+                                 f"{prev.phi:.10g}: {exc}; in the (st, {test.y}) plane: {exc2}")
+                prev = replace(prev, slope=math.nan)
+                switched_at = prev
+                origin = _coords(test, first.eq)
+                h = step
+                continue
             if h < min_step:
                 return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
                              f"{exc} (step {h:.1e} below the least)")
@@ -371,6 +406,18 @@ def _symmetric(p: CurvePoint) -> bool:
     k = round(p.phi / (2 * PI))
     return (abs(p.phi - 2 * PI * k) <= SYMMETRY_TOL * (1.0 + abs(p.phi))
             and abs(p.Q) <= SYMMETRY_TOL * (1.0 + abs(p.T)))
+
+
+def _reoriented(test: FoldTest, prev: CurvePoint, prev2: CurvePoint | None, t_old: np.ndarray,
+                options: SolverOptions) -> np.ndarray:
+    """The unit tangent at prev in the plane of ``test``, pointing the way the curve went:
+    along the chord from prev2 to prev in the new coordinates (or, without prev2, the st
+    direction of the old tangent)."""
+    t = _first_tangent(test, prev, options)
+    if prev2 is not None:
+        chord = _coords(test, prev.eq) - _coords(test, prev2.eq)
+        return t if float(np.dot(t, chord)) >= 0 else -t
+    return t if t[0] * t_old[0] >= 0 else -t
 
 
 def _tangent_at_end(p0: np.ndarray, p1: np.ndarray, t0: np.ndarray) -> np.ndarray:

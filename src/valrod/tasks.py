@@ -9,8 +9,9 @@ files. Path tasks also return their :class:`~valrod.branch.Branch` under ``"bran
 
 ``TASKS`` is the registry that ``valrod sweep TASK`` and ``valrod.sweep("TASK", ...)``
 read: per task its function, its inputs (name, kind, default, help) and a check of the
-inputs that runs before any work. Not yet registered: ``chart`` (issue 11); a chart task
-is added with one :class:`Task` entry (a function of st/alpha/... returning its numbers).
+inputs that runs before any work. Not yet registered: ``chart`` (issue 11; for now the
+command ``valrod chart``); a chart task is added with one :class:`Task` entry (a function
+of st/alpha/... returning its numbers).
 """
 
 from __future__ import annotations
