@@ -528,24 +528,29 @@ def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
     pa, pb = _coords(test, a.eq), _coords(test, b.eq)
     chord = pb - pa
     normal = np.array([-chord[1], chord[0]]) / np.linalg.norm(chord)
-    lo, hi, g_lo, g_hi = 0.0, 1.0, a.phi - phi, b.phi - phi
-    for _ in range(40):
-        r = lo - g_lo * (hi - lo) / (g_hi - g_lo)
+    # secant iteration on g(r) = phi - target along the chord (r = 0 at a, 1 at b), each
+    # trial a corrector from the last one; g is smooth, so it converges superlinearly
+    pts = [(0.0, a.phi - phi, a.eq, a.slope), (1.0, b.phi - phi, b.eq, b.slope)]
+    r = -pts[0][1] / (pts[1][1] - pts[0][1])
+    for _ in range(MAX_SECANT):
+        if not -0.5 <= r <= 1.5:
+            return None
         xy = pa + r * chord
+        near = min(pts, key=lambda q: abs(q[0] - r))
+        start = near[2] if near[2] is not a.eq and near[2] is not b.eq else _extrapolated(b, a, test, xy)
         try:
-            eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
-                                    max_move=float(np.linalg.norm(chord)))
+            eq, s, slope = _on_line(test, xy, normal, start, options,
+                                    max_move=float(np.linalg.norm(chord)), slope0=near[3])
         except FoldFailed:
             return None
         g = eq.phi - phi
         if abs(g) <= LAND_TOL * (1.0 + abs(phi)):
             return _point(test, eq, s, slope, normal, landed="phi")
-        if (g < 0) == (g_lo < 0):  # Illinois: halve the value kept at the end that stays
-            lo, g_lo = r, g
-            g_hi *= 0.5
-        else:
-            hi, g_hi = r, g
-            g_lo *= 0.5
+        pts = sorted(pts, key=lambda q: abs(q[1]))[:1] + [(r, g, eq, slope)]
+        (r0, g0, _, _), (r1, g1, _, _) = pts
+        if g1 == g0:
+            return None
+        r = r1 - g1 * (r1 - r0) / (g1 - g0)
     return None
 
 
@@ -951,3 +956,53 @@ def write_chart(ch: Chart, csv_path: str | Path) -> list[Path]:
 
 def _writer(text: str) -> Callable[[Any], Any]:
     return lambda fh: fh.write(text)
+
+
+# ------------------------------------------------------------------ on several cores
+def _part(kinds: Sequence[str], kwargs: dict[str, Any]) -> Chart:
+    """One group of curve kinds (a worker's share of ``chart_on_workers``)."""
+    return chart(kinds=kinds, **kwargs)
+
+
+def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *,
+                     at: Sequence[float] = (), seed_at: Sequence[float] = (),
+                     kinds: Sequence[str] = ("Q_fold", "phi_fold"), b1: dict[str, Any] | None = None,
+                     workers: int = 2, options: SolverOptions | None = None,
+                     done: Callable[[str], Any] | None = None) -> Chart:
+    """``chart`` with each kind of curve (and the B1 curve, ``b1``: the keyword arguments of
+    ``b1_curve``) computed in its own worker process (``valrod.runner``, ``workers`` at a
+    time); the curves are merged in the order of ``kinds``, B1 last. The seed paths are
+    computed by every worker that needs them."""
+    from . import runner
+
+    common = {"st_min": st_min, "st_max": st_max, "alpha": alpha, "at": tuple(at), "seed_at": tuple(seed_at),
+              "options": options}
+    calls: list[tuple[Any, dict[str, Any]]] = [(_part, {"kinds": (k,), "kwargs": common}) for k in kinds]
+    if b1 is not None:
+        calls.append((b1_curve, {**b1, "options": options}))
+    names = [*kinds, *(["B1"] if b1 is not None else [])]
+    t0 = time.perf_counter()
+    out = runner.run(calls, workers=max(1, workers),
+                     done=(lambda i, oc: done(names[i])) if done is not None else None)
+    failed = [oc for oc in out if not oc.ok]
+    if failed:
+        raise RuntimeError(f"a chart worker failed: {failed[0].error}")
+    curves: list[Curve] = []
+    seeds: list[float] = []
+    failures: list[str] = []
+    meta: dict[str, Any] = {}
+    for oc in out:
+        part = oc.outputs
+        if isinstance(part, Curve):
+            curves.append(part)
+            continue
+        offset = len(curves)
+        for c in part.curves:
+            if c.meta.get("image_of") is not None:
+                c.meta["image_of"] += offset
+            curves.append(c)
+        seeds = part.seeds
+        failures += part.meta.get("failures", [])
+        meta = part.meta
+    return Chart(alpha, curves, seeds, time.perf_counter() - t0,
+                 meta={**meta, "failures": failures, "workers": workers})

@@ -1131,8 +1131,8 @@ CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
 @click.option("--at", "at", type=REAL, multiple=True, metavar="ST...",
               help="st values every curve lands on exactly [default: the st of Table 2 in the range].")
 @click.option("--seed-at", "seed_at", type=REAL, multiple=True, metavar="ST...",
-              help="st of the twist paths whose folds start the curves [default: 2 5 10 in the range, "
-                   "else its middle].")
+              help="st of the twist paths whose folds start the curves [default: 2 and 10 in the "
+                   "range, else its middle].")
 @click.option("--curves", "curves", default="Q_cr,Q_fold,phi_fold,B1", show_default=True, metavar="LIST",
               help="Which curves, comma-separated: Q_cr (the torque maximum, envelope of the Q_fold "
                    "maxima), Q_fold (dQ/dphi = 0), phi_fold (phi-folds and st-limits), P_fold "
@@ -1147,9 +1147,11 @@ CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
                    "PATH.json, atomically; the path is checked before computing.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the chart as JSON (curves, their points, stops, codimension-two points).")
+@click.option("--workers", type=Count(1, 1024), default=None,
+              help="Worker processes, one kind of curve each [default: the number of cores].")
 def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], seed_at: tuple[float, ...],
           curves: str, alpha_min: float, alpha_max: float, alpha_at: tuple[float, ...], out: str | None,
-          as_json: bool) -> int:
+          as_json: bool, workers: int | None) -> int:
     """Critical curves in two parameters: the folds of every control continued in st.
 
     Q_cr(st) is where the rod snaps under torque control, the phi_fold curve where it snaps
@@ -1187,7 +1189,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     except ValueError as exc:
         _fail_usage("chart", str(exc))
     marks = list(at) or [s for s in TABLE2_ST if st_min <= s <= st_max]
-    seeds = (list(seed_at) or [s for s in (2.0, 5.0, 10.0) if st_min <= s <= st_max]
+    seeds = (list(seed_at) or [s for s in (2.0, 10.0) if st_min <= s <= st_max]
              or [0.5 * (st_min + st_max)])
     out_path = _out_path("chart", out, "chart.csv")
     fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold")
@@ -1195,18 +1197,33 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
 
     from tqdm import tqdm
 
-    bar = tqdm(total=len(seeds), desc="chart", unit=" seeds", disable=not sys.stderr.isatty(),
-               file=sys.stderr)
+    bar = tqdm(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves",
+               disable=not sys.stderr.isatty(), file=sys.stderr)
+
+    b1: dict[str, Any] | None = ({"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": list(alpha_at) or [1.0],
+           "st_max": st_max} if "B1" in kinds else None)
+    n_parts = len(fold_kinds) + (b1 is not None)
 
     def compute() -> Any:
-        ch = charts.chart(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds,
-                          done=lambda st: bar.update(1)) if fold_kinds else charts.Chart(alpha, [], [], 0.0)
-        if "Q_fold" not in kinds:
-            ch.curves = [c for c in ch.curves if c.kind != "Q_fold"]
-        if "Q_cr" not in kinds:
-            ch.curves = [c for c in ch.curves if c.kind != "Q_cr"]
-        if "B1" in kinds:
-            ch.curves.append(charts.b1_curve(alpha_min, alpha_max, list(alpha_at) or [1.0], st_max=st_max))
+        n = min(workers or os.cpu_count() or 1, n_parts)
+        if n > 1:
+            ch = charts.chart_on_workers(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds,
+                                         b1=b1, workers=n, done=lambda name: bar.update(1))
+        else:
+            ch = (charts.chart(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds)
+                  if fold_kinds else charts.Chart(alpha, [], [], 0.0))
+            if b1 is not None:
+                ch.curves.append(charts.b1_curve(**b1))
+        keep = {id(c) for c in ch.curves if (c.kind != "Q_fold" or "Q_fold" in kinds)
+                and (c.kind != "Q_cr" or "Q_cr" in kinds)}
+        if len(keep) != len(ch.curves):  # drop the unasked, renumber the images
+            index = {id(c): i for i, c in enumerate(c for c in ch.curves if id(c) in keep)}
+            old = list(ch.curves)
+            ch.curves = [c for c in old if id(c) in keep]
+            for c in ch.curves:
+                if c.meta.get("image_of") is not None:
+                    src = old[c.meta["image_of"]]
+                    c.meta["image_of"] = index.get(id(src))
         return ch
 
     ch, code = _guarded("chart", bar, compute)
