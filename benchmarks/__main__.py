@@ -524,8 +524,8 @@ def case_chart(args) -> list[dict]:
     curve has computed points; and the whole default `valrod chart`."""
     lo, hi = CHART_ST
     exe = valrod_script()
-    wall_c, data, rc = _run_json(exe + ["chart", "--st-min", str(lo), "--st-max", str(hi), "--curves", "Q_cr",
-                                        "--json"])
+    wall_c, data, rc = _run_json(exe + ["chart", "--st-min", str(lo), "--st-max", str(hi),
+                                        "--curves", "Q_cr,Q_fold", "--json"])
     if data is None:
         raise RuntimeError("valrod chart --curves Q_cr failed (exit %d)" % rc)
     fold = [c for c in data["curves"] if c["kind"] == "Q_fold" and c.get("image_of") is None]
@@ -536,7 +536,7 @@ def case_chart(args) -> list[dict]:
         raise RuntimeError("valrod critical failed (exit %d)" % rc_k)
     per_path = wall_k / len(CHART_SAMPLE_ST)
     agree = max((rel(q_cr[r["st"]], r["Q_cr"]) for r in rows if r["st"] in q_cr), default=NAN)
-    out = [row("chart", "chart", "valrod chart --curves Q_cr", wall_c, len(computed),
+    out = [row("chart", "chart", "valrod chart --curves Q_cr,Q_fold", wall_c, len(computed),
                note="st in [%g, %g]: %d computed curve points (distinct st), whole process; exit %d; "
                     "Q_cr against critical where both have it: max rel. difference %.1e"
                     % (lo, hi, len(computed), rc, agree),

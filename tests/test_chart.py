@@ -215,3 +215,19 @@ def test_q_cr_curve_matches_critical_at_every_table2_st() -> None:
     rows = {r["st"]: r for r in critical(list(TABLE2_ST))}
     for st in TABLE2_ST:
         assert q_cr[st].Q == pytest.approx(rows[st]["Q_cr"], rel=1e-8), st
+
+
+def test_chart_figure_draws_every_curve(small_chart) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from valrod import plots
+
+    fig = plots.chart_figure(small_chart)
+    left, right = fig.axes[0], fig.axes[1]
+    n_fold = sum(1 for c in small_chart.curves if c.kind == "phi_fold")
+    styles = [ln.get_linestyle() for ln in left.lines]
+    assert styles.count("-") == n_fold and "--" in styles and ":" in styles
+    markers = [ln for ln in right.lines if ln.get_marker() == "o"]
+    q_cr = small_chart.of("Q_cr")[0]
+    assert len(markers) == 1 and list(markers[0].get_ydata()) == [p.Q for p in q_cr.points]

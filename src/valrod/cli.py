@@ -1200,8 +1200,10 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     bar = tqdm(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves",
                disable=not sys.stderr.isatty(), file=sys.stderr)
 
-    b1: dict[str, Any] | None = ({"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": list(alpha_at) or [1.0],
-           "st_max": st_max} if "B1" in kinds else None)
+    b1: dict[str, Any] | None = None
+    if "B1" in kinds:
+        b1 = {"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": list(alpha_at) or [1.0],
+              "st_max": st_max}
     n_parts = len(fold_kinds) + (b1 is not None)
 
     def compute() -> Any:

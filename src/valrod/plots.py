@@ -841,3 +841,67 @@ def _row_titles(items: Sequence[Equilibrium | Shape]) -> list[str]:
             head += rf" $\bar s_t = {it.st:.4g}$" if by_st else rf" $\phi(1) = {_pi_text(it.phi)}$"
         out.append(head)
     return out
+
+
+# ---------------------------------------------------------------------------- critical curves
+def chart_figure(ch: Any, fig: Figure | None = None) -> Figure:
+    """The stability chart of a ``valrod.chart.Chart``: left, the fold curves in the (st, phi)
+    plane (phi-folds solid, torque maxima dashed, minima dotted, cusps marked); right,
+    Q_cr(st) along the torque maxima with the landed values marked, and T_max(st), the
+    closed-form tension of the planar loop (the largest axial force on the twist path)."""
+    from . import closed_form
+
+    fig = fig or plt.figure(figsize=(11.0, 4.4))
+    ax, aq = fig.subplots(1, 2)
+    styles = {"phi_fold": ("0.1", "-"), "P_fold": ("tab:green", "-.")}
+    drawn: set[str] = set()
+    for c in ch.curves:
+        if c.kind in styles:
+            color, ls = styles[c.kind]
+            st, phi = c.column("st"), c.column("phi")
+            ax.plot(st, phi, color=color, ls=ls, lw=1.2, label=None if c.kind in drawn else c.kind)
+            drawn.add(c.kind)
+        elif c.kind == "Q_fold":
+            for ext, ls in (("max", "--"), ("min", ":")):
+                pts = [(p.st, p.phi, p.Q) if p.extremum == ext else (math.nan, math.nan, math.nan)
+                       for p in c.points]
+                arr = np.array(pts, dtype=float)
+                label = f"torque {ext}imum" if ext not in drawn else None
+                ax.plot(arr[:, 0], arr[:, 1], color="tab:blue", ls=ls, lw=1.0, label=label)
+                drawn.add(ext)
+                if ext == "max":
+                    aq.plot(arr[:, 0], arr[:, 2], color="tab:blue", lw=0.8, alpha=0.5)
+    from .chart import codim2
+
+    cusps = [d for d in codim2(ch) if d["kind"] == "cusp" and d["status"] == "converged"]
+    if cusps:
+        ax.plot([d["st"] for d in cusps], [d["phi"] for d in cusps], "kD", ms=5, label="cusp")
+    for a in (ax, aq):
+        a.set_xscale("log")
+        a.xaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
+        a.xaxis.set_minor_formatter(ticker.FormatStrFormatter("%g"))
+    ax.set_xlabel(r"$\bar s_t$")
+    ax.set_ylabel(r"$\phi$ (rad)")
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(pi_formatter))
+    ax.yaxis.set_major_locator(ticker.MultipleLocator(2 * math.pi))
+    ax.set_title("fold curves")
+    ax.legend(fontsize=8, loc="best")
+    q_cr = next((c for c in ch.curves if c.kind == "Q_cr"), None)
+    if q_cr is not None and len(q_cr):
+        aq.plot(q_cr.column("st"), q_cr.column("Q"), "o", color="tab:blue", ms=4, label=r"$\bar Q_{cr}$")
+    lo = min((float(np.nanmin(c.column("st"))) for c in ch.curves if len(c) and c.kind != "B1"), default=1.2)
+    hi = max((float(np.nanmax(c.column("st"))) for c in ch.curves if len(c) and c.kind != "B1"), default=20.0)
+    grid = np.geomspace(lo, hi, 200)
+    at = aq.twinx()
+    at.plot(grid, [closed_form.planar_loop_axial_force(s) for s in grid], color="tab:red", lw=1.0,
+            label=r"$\bar T_{\max}$ (planar loop)")
+    at.set_yscale("log")
+    at.set_ylabel(r"$\bar T_{\max}$", color="tab:red")
+    aq.set_yscale("log")
+    aq.set_xlabel(r"$\bar s_t$")
+    aq.set_ylabel(r"$\bar Q_{cr}$", color="tab:blue")
+    aq.set_title("critical torque and largest axial force")
+    handles = aq.get_legend_handles_labels()[0] + at.get_legend_handles_labels()[0]
+    aq.legend(handles=handles, fontsize=8, loc="upper right")
+    fig.tight_layout()
+    return fig
