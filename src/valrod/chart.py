@@ -497,16 +497,24 @@ def _land_st(test: FoldTest, a: CurvePoint, b: CurvePoint, st: float, options: S
 def _land_q0(test: FoldTest, a: CurvePoint, b: CurvePoint, options: SolverOptions) -> CurvePoint | None:
     """The curve point at Q = 0 between a and b, if it is a symmetric state (phi a multiple of
     2 pi to ``SYMMETRY_TOL``), landed as phi = 2 pi k."""
-    r = (0.0 - a.Q) / (b.Q - a.Q)
-    xy = np.array([a.st + r * (b.st - a.st), 0.0])
+    p = _at_fixed_y(test, a, b, 0.0, options)
+    if p is None or abs(p.phi - 2 * PI * round(p.phi / (2 * PI))) > SYMMETRY_TOL * (1.0 + abs(p.phi)):
+        return None
+    return p
+
+
+def _at_fixed_y(test: FoldTest, a: CurvePoint, b: CurvePoint, y: float,
+                options: SolverOptions) -> CurvePoint | None:
+    """The curve point between a and b where the plane's second coordinate is y (sigma = 0
+    solved along st at that y), landed as "phi"; None if the corrector fails."""
+    ya, yb = _coords(test, a.eq)[1], _coords(test, b.eq)[1]
+    r = (y - ya) / (yb - ya)
+    xy = np.array([a.st + r * (b.st - a.st), y])
     normal = np.array([1.0, 0.0])
     try:
         eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
                                 max_move=abs(b.st - a.st) + 1e-3)
     except FoldFailed:
-        return None
-    k = round(eq.phi / (2 * PI))
-    if abs(eq.phi - 2 * PI * k) > SYMMETRY_TOL * (1.0 + abs(eq.phi)):
         return None
     return _point(test, eq, s, slope, normal, landed="phi")
 
@@ -516,15 +524,7 @@ def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
     """The curve point at phi (exactly in the (st, phi) plane; by regula falsi along the
     chord of a and b to ``LAND_TOL`` in the (st, Q) plane)."""
     if test.y == "phi":
-        r = (phi - a.phi) / (b.phi - a.phi)
-        xy = np.array([a.st + r * (b.st - a.st), phi])
-        normal = np.array([1.0, 0.0])
-        try:
-            eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
-                                    max_move=abs(b.st - a.st) + 1e-3)
-        except FoldFailed:
-            return None
-        return _point(test, eq, s, slope, normal, landed="phi")
+        return _at_fixed_y(test, a, b, phi, options)
     pa, pb = _coords(test, a.eq), _coords(test, b.eq)
     chord = pb - pa
     normal = np.array([-chord[1], chord[0]]) / np.linalg.norm(chord)
