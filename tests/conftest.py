@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-import numpy as np
+from valrod import _blas
+from valrod._entry import pin_blas_threads
+
+# BLAS on one thread before numpy loads, as the ``valrod`` command runs (valrod._entry): the
+# st = 1.05 twist path is sensitive to the round-off of a threaded BLAS (a known issue, see
+# the closing note of session 6), and the tests check what the command computes
+if pin_blas_threads():
+    _blas.pinned_to_one_thread()
+
+import numpy as np  # noqa: E402
 import pytest
 
 from valrod.branch import Branch

@@ -231,3 +231,16 @@ def test_chart_figure_draws_every_curve(small_chart) -> None:
     markers = [ln for ln in right.lines if ln.get_marker() == "o"]
     q_cr = small_chart.of("Q_cr")[0]
     assert len(markers) == 1 and list(markers[0].get_ydata()) == [p.Q for p in q_cr.points]
+
+
+def test_q_cr_does_not_depend_on_alpha_and_phi_shifts_by_the_twist() -> None:
+    # an isotropic rod's centreline depends on the torque only: the equations of the shape
+    # hold Q, not alpha, and the sleeve angle is the twist alpha Q st plus a part of the
+    # shape (the writhe), so Q_cr(st) is the same for every alpha and its phi moves by
+    # (alpha - 1) Q_cr st (the relation is not built into the chart)
+    base = chart.chart(1.9, 2.3, at=(2.0, 2.2), seed_at=(2.0,), kinds=("Q_fold",), alpha=1.0)
+    other = chart.chart(1.9, 2.3, at=(2.0, 2.2), seed_at=(2.0,), kinds=("Q_fold",), alpha=1.7)
+    for p, q in zip(base.of("Q_cr")[0].points, other.of("Q_cr")[0].points):
+        assert p.st == q.st
+        assert q.Q == pytest.approx(p.Q, rel=1e-9)
+        assert q.phi - p.phi == pytest.approx(0.7 * p.Q * p.st, rel=1e-8)

@@ -521,8 +521,8 @@ def _at_fixed_y(test: FoldTest, a: CurvePoint, b: CurvePoint, y: float,
 
 def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
               options: SolverOptions) -> CurvePoint | None:
-    """The curve point at phi (exactly in the (st, phi) plane; by regula falsi along the
-    chord of a and b to ``LAND_TOL`` in the (st, Q) plane)."""
+    """The curve point at phi (exactly in the (st, phi) plane; in the others by the secant
+    method along the chord of a and b, to ``LAND_TOL``)."""
     if test.y == "phi":
         return _at_fixed_y(test, a, b, phi, options)
     pa, pb = _coords(test, a.eq), _coords(test, b.eq)
@@ -840,7 +840,7 @@ def _branch_of(ch: Chart, p: CurvePoint) -> int:
 
 
 def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: Sequence[float] = (),
-          seed_at: Sequence[float] = (), kinds: Sequence[str] = ("Q_fold", "phi_fold", "P_fold"),
+          seed_at: Sequence[float] = (), kinds: Sequence[str] = ("Q_fold", "phi_fold"),
           options: SolverOptions | None = None, phi_step: float = PI,
           done: Callable[[float], Any] | None = None) -> Chart:
     """The critical curves of the VAL elastica at alpha over st in [st_min, st_max].
