@@ -555,7 +555,8 @@ def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
 
 
 # ------------------------------------------------------------------ seeds and whole charts
-def seeds_from_path(br: Any, options: SolverOptions) -> dict[str, list[Equilibrium]]:
+def seeds_from_path(br: Any, options: SolverOptions,
+                    kinds: Sequence[str] = tuple(TESTS)) -> dict[str, list[Equilibrium]]:
     """Equilibria next to each fold of each kind on a twist path (a Branch at fixed st): its
     located torque maxima and minima, its phi-folds, and the rows between which dP/dst
     changes sign."""
@@ -566,7 +567,7 @@ def seeds_from_path(br: Any, options: SolverOptions) -> dict[str, list[Equilibri
         elif sp.kind == "fold":
             out["phi_fold"].append(br.equilibrium(sp.index))
     prev: tuple[Equilibrium, Response] | None = None
-    for i in range(len(br)):
+    for i in range(len(br) if "P_fold" in kinds else 0):  # a response per row: only when asked
         try:
             eq = br.equilibrium(i)
             r = response(eq)
@@ -878,7 +879,7 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
         interrupts.check()
         br = twist_path(st, alpha, both=False, direction=paper_direction(st),
                         options=ContinuationOptions(solver=options), classify=False, topology=False)
-        for kind, eqs in seeds_from_path(br, options).items():
+        for kind, eqs in seeds_from_path(br, options, kinds).items():
             if kind not in kinds:
                 continue
             test = TESTS[kind]
