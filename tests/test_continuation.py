@@ -319,3 +319,15 @@ def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:
     assert not ct._reverses(before, step)
     assert ct._reverses(before, -step)
     assert not ct._reverses(None, -step)
+
+
+def test_the_loop_tension_is_located_where_a_milestone_lands_on_it(twist2_forward: Branch) -> None:
+    """dT/ds vanishes at the loop (phi = 2 pi, a milestone): a step that lands there leaves
+    the test function at rounding on that row, and the sign change across it (from the
+    last value that was not noise) still makes the row the path's T_max."""
+    loops = [sp for sp in twist2_forward.special_points if sp.kind == "T_max"]
+    assert len(loops) == 1
+    sp = loops[0]
+    assert abs(sp.phi - 2 * math.pi) < 1e-6
+    assert abs(sp.T / cf.planar_loop_axial_force(2.0) - 1.0) < 1e-9
+    assert sp.T == pytest.approx(float(np.max(twist2_forward["T"])), rel=1e-12)

@@ -154,6 +154,8 @@ def test_solve_is_mirror_symmetric(st: float, phi: float, alpha: float) -> None:
 
 def test_solve_all_lists_a_degenerate_crossing_once() -> None:
     # st = 3, phi = 2 pi: folds A and C merge into the loop state there; several path rows
-    # meet it, one state is listed
+    # meet it, one state is listed. There phi - 2 pi grows like Q^3 along the path, so a
+    # state solved at phi = 2 pi to a residual of 1e-12 has Q = 0 only to about 1e-4 (the
+    # cube root of the residual; it comes out at 3e-5 or 1e-6 by the row it starts from)
     listed = solve_all(3.0, 2 * math.pi)
-    assert len(listed) == 1 and abs(listed[0].eq.Q) < 1e-5
+    assert len(listed) == 1 and abs(listed[0].eq.Q) < 1e-4
