@@ -47,10 +47,6 @@ class ContinuationOptions:
     step by step, so an unbounded path costs no list of milestones.
     max_dlam: largest change of the control in one step (resolution of the curves).
     max_turn: largest angle (rad) between successive tangents before a step is rejected.
-    bend: start each step's Newton from the tangent predictor plus the path's bend
-    (``_second_order_start``): one iteration less per step where the path is smooth; off
-    by default (under high tension, st = 1.15, the bent starts change the points visited
-    enough that the path stops past its loop).
     """
 
     step: float = 0.05
@@ -65,7 +61,6 @@ class ContinuationOptions:
     milestone_spacing: float | None = None
     stop_at_planar: tuple[float, ...] = ()
     max_force: float = math.inf
-    bend: bool = False
     locate: tuple[str, ...] = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point")
     locate_tol: float = 1e-10
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -329,64 +324,6 @@ def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOption
                      det_log=c.det_log, arclength=prev.arclength + h)
 
 
-def _secant(prev: PathPoint, u: np.ndarray, lam: float) -> np.ndarray:
-    """The step prev -> (u, lam) in the path's observables (lambda, Q, T)."""
-    return np.array([lam - prev.lam, u[3] - prev.eq.unknowns[3], u[0] - prev.eq.unknowns[0]])
-
-
-def _reverses(last: np.ndarray | None, step: np.ndarray) -> bool:
-    """True if a step goes back along the previous one in (lambda, Q, T): their dot
-    product negative, with at least two of the three moving the other way. A fold turns
-    lambda back and an extremum Q or T, one at a time; at st = 50 (Q ~ 0.2, T ~ 0.01) phi
-    outweighs Q and T in the dot product and a phi-fold alone would look like a reversal.
-    The observables, not the unknowns: a tight loop's slide along the rod (a soft
-    direction) moves on steadily in the unknowns while the state goes back."""
-    if last is None:
-        return False
-    return float(last @ step) < 0.0 and int(np.sum(last * step < 0.0)) >= 2
-
-
-def _second_order_start(prev: PathPoint, bend: tuple[np.ndarray, float] | None, h: float
-                        ) -> tuple[np.ndarray, float] | None:
-    """Where Newton starts a step of arclength h: the tangent predictor plus the bend of
-    the path, (h^2 / 2) dt/ds with dt/ds from the last two tangents (``bend``), or None (the
-    tangent predictor) where there is none. The point sought is the same; its error falls
-    from O(h^2) to O(h^3), one Newton iteration less at the steps of a twist path. Not
-    where the point has soft directions: their noise in the tangents is no bend."""
-    if bend is None or bend[0].size != prev.tangent_u.size:
-        return None
-    q = 0.5 * h * h
-    return (prev.eq.unknowns + h * prev.tangent_u + q * bend[0],
-            prev.lam + h * prev.tangent_lam + q * bend[1])
-
-
-BEND_TURN = 0.25  # rad: the largest turn between two tangents extrapolated by _bend
-
-
-def _bend(before: PathPoint, point: PathPoint, h: float) -> tuple[np.ndarray, float] | None:
-    """dt/ds between two successive points an arclength h apart, or None where the tangent
-    is not smooth enough to extrapolate: across a remesh, or a turn above ``BEND_TURN``
-    (the tangent noise of a tight loop's slide mode turns it by more)."""
-    if before.tangent_u.size != point.tangent_u.size or not h > 0.0:
-        return None
-    if _turn_angle(before, point.tangent_u, point.tangent_lam) > BEND_TURN:
-        return None
-    return ((point.tangent_u - before.tangent_u) / h, (point.tangent_lam - before.tangent_lam) / h)
-
-
-def _along(c: _Corrected, step: np.ndarray) -> _Corrected:
-    """c with its tangent pointing the way the step to it went, in (lambda, Q, T): turned
-    back if it points against the step (``_reverses``).
-
-    The extended solve orients the new tangent by the old one (t_old.v = 1); where the old
-    one is mostly a soft direction that sign is noise (st = 1.05 past its loop: the new
-    tangent turned all of lambda, Q and T back on a step that went forward). A flipped
-    tangent flips the sign of the determinant det [J; t] with it."""
-    if not _reverses(step, np.array([c.tangent_lam, c.tangent_u[3], c.tangent_u[0]])):
-        return c
-    return replace(c, tangent_u=-c.tangent_u, tangent_lam=-c.tangent_lam, det_sign=-c.det_sign)
-
-
 def _turn_angle(a: PathPoint, tu: np.ndarray, tl: float,
                 soft: np.ndarray | None = None) -> float:
     """Angle between the tangent of ``a`` and (tu, tl), both taken without the soft
@@ -459,11 +396,6 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
     targets = sorted(set(opts.milestones) | set(opts.stop_at_planar)
                      | {v for v in (lo, hi) if math.isfinite(v)})
     count = 1
-    last_secant: np.ndarray | None = None  # of the step that reached prev, (lam, Q, T)
-    last_step: tuple[np.ndarray, float] | None = None  # the same as a unit (u, lam) tangent
-    on_secant = False  # prev's tangent was replaced by last_step (see below)
-    bend: tuple[np.ndarray, float] | None = None  # dt/ds at prev (_bend)
-    before: dict[str, float] = {}  # the last test values that were not noise
     while count < opts.max_points:
         interrupts.check()  # a stop signal ends the path here (see valrod.interrupts)
         h = min(h, opts.max_step)
@@ -482,16 +414,14 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         c = None
         if landing is not None:
             c = _correct(prev, w, h, opts, lam_fixed=landing)
-            c = None if c is None else _along(c, _secant(prev, c.res.u, _lam_of(c, parameter)))
             if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
                 c = None
             if c is None and h > 4 * opts.min_step:
                 h *= 0.5
                 continue
         if c is None:
-            c = _correct(prev, w, h, opts, start=_second_order_start(prev, bend, h))
+            c = _correct(prev, w, h, opts)
             landing = None
-            c = None if c is None else _along(c, _secant(prev, c.res.u, _lam_of(c, parameter)))
             if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
                 c = None
             # never step beyond a bound without landing on it
@@ -499,24 +429,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
                 lam_new = c.res.st if parameter == "st" else c.res.phi
                 if not lo - 1e-12 <= lam_new <= hi + 1e-12:
                     c = None
-        step = None if c is None else _secant(prev, c.res.u, _lam_of(c, parameter))
-        if step is not None and _reverses(last_secant, step):
-            # prev's tangent is mostly a soft direction (a tight loop's slide, st = 1.05 at
-            # T = 4400): its arclength row measured the step along noise, and the corrector
-            # went back along the path. Step along the secant that reached prev instead
-            c = None
-            if not on_secant and last_step is not None:
-                prev = replace(prev, tangent_u=last_step[0], tangent_lam=last_step[1])
-                on_secant = True
-                bend = None
-                continue
         if c is None:
-            if bend is not None:
-                # the bend is an extrapolation: retry the step from the tangent predictor
-                # before shortening it (under high tension, st = 1.15 past its loop, the
-                # bent start sent Newton astray where the tangent's did not)
-                bend = None
-                continue
             h *= 0.5
             if h < opts.min_step:
                 reason.append(StopReason(
@@ -530,7 +443,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         if landing is not None:
             point.special = "milestone"
             point.special_status = "converged"
-        for sp in _locate_specials(prev, c, h_eff, w, opts, before):
+        for sp in _locate_specials(prev, c, h_eff, w, opts):
             sp.index = count
             count += 1
             yield sp
@@ -554,13 +467,6 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             w = point.eq.left_null
         yield point
         count += 1
-        before.update(_test_values(c))
-        bend = (_bend(prev, point, h_eff) if opts.bend and not on_secant
-                and (c.soft is None or not c.soft.shape[0]) else None)
-        last_secant = _secant(prev, point.eq.unknowns, point.lam)
-        last_step = (_normalise(point.eq.unknowns - prev.eq.unknowns, point.lam - prev.lam)
-                     if point.eq.unknowns.size == prev.eq.unknowns.size else None)
-        on_secant = False
         iters = c.res.iterations
         if iters <= 2:
             h *= 1.6
@@ -601,26 +507,14 @@ _TESTS = {
 }
 
 
-def _test_values(c: _Corrected) -> dict[str, float]:
-    """The test functions at c that are not noise (see ``_locate_specials``)."""
-    n = c.res.u.size
-    soft = c.soft if c.soft is not None else np.zeros((0, n + 1))
-    tu, tl = _without(soft, c.tangent_u, c.tangent_lam)
-    return {name: v for name, f in _TESTS.items() if abs(v := f(tu, tl)) >= _NOISE}
-
-
 def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
-                     opts: ContinuationOptions, before: dict[str, float] | None = None
-                     ) -> list[PathPoint]:
+                     opts: ContinuationOptions) -> list[PathPoint]:
     """Special points between prev and the corrected point c, located and sorted by arclength.
 
     A sign change of a test function along the step brackets a special point: the
     tangent's lambda component (fold of the continued parameter), dQ/ds and dT/ds
     (extrema of Q and T), the determinant of the extended Jacobian (branch point). Each
-    is located by regula falsi (Illinois) on the arclength from prev. A milestone prev
-    where a test function is noise and whose sign differs on either side of it (``before``:
-    the last values that were not noise) is itself the special point: the path landed on
-    it (the loop's T_max at phi = 2 pi).
+    is located by regula falsi (Illinois) on the arclength from prev.
     """
     found: list[PathPoint] = []
     n = c.res.u.size
@@ -630,17 +524,15 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
     for name, f in _TESTS.items():
         a = f(*_without(soft, prev.tangent_u, prev.tangent_lam))
         b = f(*_without(soft, c.tangent_u, c.tangent_lam))
-        kinds = {"fold": ("fold", "fold"), "Q": ("Q_max", "Q_min"), "T": ("T_max", "T_min")}[name]
-        if (abs(a) < _NOISE and abs(b) >= _NOISE and prev.special == "milestone" and before
-                and name in before and (before[name] > 0) != (b > 0)):
-            kind = kinds[0] if before[name] > 0 else kinds[1]
-            if kind in opts.locate:
-                found.append(replace(prev, special=kind, special_status="converged", info={}))
-            continue
         # test functions that vanish identically (dQ/ds on a planar branch) are noise
         if abs(a) < _NOISE or abs(b) < _NOISE or (a > 0) == (b > 0):
             continue
-        kind = kinds[0] if a > 0 else kinds[1]
+        if name == "fold":
+            kind = "fold"
+        elif name == "Q":
+            kind = "Q_max" if a > 0 else "Q_min"
+        else:
+            kind = "T_max" if a > 0 else "T_min"
         if kind not in opts.locate:
             continue
 

@@ -365,10 +365,8 @@ def twist_path_options(st: float, bounds: tuple[float, float],
     multiple of pi, steps scaled by the loop tension); with ``ReturnToPlanar`` as the stop,
     every caller follows the same path."""
     base = options or ContinuationOptions()
-    scale = _step_scale(st)
-    # the bent predictor where the path is smooth: not for tight loops (T_max > 100)
     return replace(base, bounds=bounds, milestone_spacing=math.pi, stop_at_planar=(),
-                   max_step=base.max_step * scale, bend=base.bend or scale == 1.0)
+                   max_step=base.max_step * _step_scale(st))
 
 
 def _window_edge(name: str, value: float | None) -> float | None:
