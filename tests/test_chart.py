@@ -166,6 +166,19 @@ def test_mirror_images_are_torque_extrema_of_the_path(small_chart) -> None:
         assert min(abs(p.Q - q) for q in extrema) <= 1e-9 * (1 + abs(p.Q)), (p.Q, extrema)
 
 
+def test_each_mirror_image_names_the_curve_it_mirrors(small_chart) -> None:
+    # image_of is an index into the chart's curves: Q_cr put first used to leave every one
+    # pointing at the curve before its own
+    images = [c for c in small_chart.curves if c.meta.get("image_of") is not None]
+    assert images
+    for c in images:
+        src = small_chart.curves[c.meta["image_of"]]
+        assert src.kind == c.kind and src.meta.get("image_of") is None and len(src) == len(c)
+        for p, q in zip(c.points, src.points, strict=True):
+            assert p.st == q.st and p.Q == -q.Q and p.T == q.T
+            assert abs(p.phi - (4 * math.pi - q.phi)) < 1e-12 * (1 + abs(q.phi))
+
+
 def test_chart_input_errors() -> None:
     with pytest.raises(ValueError, match="st_min < st_max"):
         chart.chart(3.0, 2.0)

@@ -609,6 +609,12 @@ def mirror_image(curve: Curve, index: int) -> Curve:
                  meta={**curve.meta, "image_of": index, "symmetry": "phi -> 4 pi - phi, Q -> -Q"})
 
 
+def _shifted(curve: Curve, offset: int) -> Curve:
+    """The curve with ``image_of`` moved by offset (the curves before it in a list grew)."""
+    i = curve.meta.get("image_of")
+    return curve if i is None else replace(curve, meta={**curve.meta, "image_of": i + offset})
+
+
 def _self_symmetric(curve: Curve) -> bool:
     """Whether the curve is its own mirror image (it holds the image of its first landed point)."""
     first = next((p for p in curve.points if p.landed == "st"), None)
@@ -898,8 +904,8 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
                     curves.append(mirror_image(curve, len(curves) - 1))
         if done is not None:
             done(st)
-    if "Q_fold" in kinds:
-        curves.insert(0, envelope(curves, marks_st))
+    if "Q_fold" in kinds:  # Q_cr first: the images point one further
+        curves = [envelope(curves, marks_st)] + [_shifted(c, 1) for c in curves]
     return Chart(alpha, curves, seeds, time.perf_counter() - t0,
                  meta={"st_min": st_min, "st_max": st_max, "at": marks_st, "failures": failures})
 
@@ -997,11 +1003,7 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
         if isinstance(part, Curve):
             curves.append(part)
             continue
-        offset = len(curves)
-        for c in part.curves:
-            if c.meta.get("image_of") is not None:
-                c.meta["image_of"] += offset
-            curves.append(c)
+        curves += [_shifted(c, len(curves)) for c in part.curves]
         seeds = part.seeds
         failures += part.meta.get("failures", [])
         meta = part.meta
