@@ -179,6 +179,27 @@ def test_each_mirror_image_names_the_curve_it_mirrors(small_chart) -> None:
             assert abs(p.phi - (4 * math.pi - q.phi)) < 1e-12 * (1 + abs(q.phi))
 
 
+def test_a_chart_of_some_kinds_keeps_their_curves_and_images(small_chart) -> None:
+    images = [c for c in small_chart.curves if c.meta.get("image_of") is not None]
+    assert images  # the fixture has mirror images to renumber
+    for kinds in (["Q_fold"], ["Q_cr"], ["phi_fold", "Q_cr"], [c.kind for c in images[:1]]):
+        sub = small_chart.only(kinds)
+        assert [c.kind for c in sub.curves] == [c.kind for c in small_chart.curves if c.kind in kinds]
+        for c, orig in zip(sub.curves, [c for c in small_chart.curves if c.kind in kinds], strict=True):
+            j = orig.meta.get("image_of")
+            if j is None:
+                assert c is orig
+                continue
+            i = c.meta["image_of"]
+            src = small_chart.curves[j]
+            assert (i is None) == (src.kind not in kinds)
+            assert i is None or sub.curves[i] is src
+    # the chart itself is left as it was
+    assert [c.meta.get("image_of") for c in images] == [c.meta.get("image_of") for c in small_chart.curves
+                                                         if c.meta.get("image_of") is not None]
+    assert small_chart.only([]).curves == []
+
+
 def test_chart_input_errors() -> None:
     with pytest.raises(ValueError, match="st_min < st_max"):
         chart.chart(3.0, 2.0)

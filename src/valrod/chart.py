@@ -791,6 +791,16 @@ class Chart:
     def of(self, kind: str) -> list[Curve]:
         return [c for c in self.curves if c.kind == kind]
 
+    def only(self, kinds: Sequence[str]) -> Chart:
+        """The chart with the curves of ``kinds`` alone, in their order; each mirror image
+        points at its curve's new index (``image_of``; None if that curve was left out)."""
+        keep = [c for c in self.curves if c.kind in kinds]
+        index = {id(c): i for i, c in enumerate(keep)}
+        curves = [c if c.meta.get("image_of") is None else
+                  replace(c, meta={**c.meta, "image_of": index.get(id(self.curves[c.meta["image_of"]]))})
+                  for c in keep]
+        return replace(self, curves=curves)
+
     def to_dict(self) -> dict[str, Any]:
         return {"alpha": self.alpha, "seeds": self.seeds, "seconds": self.seconds, **self.meta,
                 "curves": [c.to_dict() for c in self.curves], "codim2": codim2(self)}

@@ -1216,17 +1216,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                   if fold_kinds else charts.Chart(alpha, [], [], 0.0))
             if b1 is not None:
                 ch.curves.append(charts.b1_curve(**b1))
-        keep = {id(c) for c in ch.curves if (c.kind != "Q_fold" or "Q_fold" in kinds)
-                and (c.kind != "Q_cr" or "Q_cr" in kinds)}
-        if len(keep) != len(ch.curves):  # drop the unasked, renumber the images
-            index = {id(c): i for i, c in enumerate(c for c in ch.curves if id(c) in keep)}
-            old = list(ch.curves)
-            ch.curves = [c for c in old if id(c) in keep]
-            for c in ch.curves:
-                if c.meta.get("image_of") is not None:
-                    src = old[c.meta["image_of"]]
-                    c.meta["image_of"] = index.get(id(src))
-        return ch
+        return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
 
     ch, code = _guarded("chart", bar, compute)
     if ch is None:
