@@ -5,9 +5,9 @@ from __future__ import annotations
 from valrod import _blas
 from valrod._entry import pin_blas_threads
 
-# BLAS on one thread before numpy loads, as the ``valrod`` command runs (valrod._entry): the
-# st = 1.05 twist path is sensitive to the round-off of a threaded BLAS (a known issue, see
-# the closing note of session 6), and the tests check what the command computes
+# BLAS on one thread before numpy loads, as the ``valrod`` command runs (valrod._entry), so
+# that the tests check what the command computes (a threaded BLAS changes round-off only:
+# tests/test_critical_range.py runs the st = 1.05 path, the most sensitive, with two threads)
 if pin_blas_threads():
     _blas.pinned_to_one_thread()
 

@@ -293,3 +293,30 @@ def test_milestones_are_generated_lazily() -> None:
     assert _lattice_crossing(math.pi, 3.2, math.pi) is None  # not the start itself
     assert _lattice_crossing(7.0, 6.0, math.pi) == 2 * math.pi
     assert _lattice_crossing(0.1, 0.2, math.pi) is None
+
+
+def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:
+    """The guards against a path retracing itself (st = 1.05, where a tangent mostly along
+    the loop's slide mode pointed backwards): a tangent turned against the secant in
+    (phi, Q, T) is flipped back, with the determinant's sign, and a step back along the
+    previous one is a reversal; along a regular path neither fires."""
+    from dataclasses import replace
+
+    from valrod import continuation as ct
+
+    pts = list(trace(solve(2.0, 0.0), "phi", 1, ContinuationOptions(max_points=4)))
+    a, b = pts[1], pts[2]
+    c = ct._correct(a, a.eq.left_null, b.step_size, ContinuationOptions())
+    assert c is not None
+    step = ct._secant(a, c.res.u, c.res.phi)
+    assert step[0] > 0.0  # phi grows from the start in direction +1
+    assert ct._along(c, step) is c
+    back = replace(c, tangent_u=-c.tangent_u, tangent_lam=-c.tangent_lam, det_sign=-c.det_sign)
+    fixed = ct._along(back, step)
+    assert np.array_equal(fixed.tangent_u, c.tangent_u) and fixed.tangent_lam == c.tangent_lam
+    assert fixed.det_sign == c.det_sign
+    before = ct._secant(pts[0], a.eq.unknowns, a.eq.phi)
+    assert not ct._reverses(before, step)
+    assert ct._reverses(before, -step)
+    assert not ct._reverses(None, -step)
+

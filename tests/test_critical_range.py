@@ -103,3 +103,27 @@ def test_critical_values_over_the_range_of_alpha(alpha: float) -> None:
     shift = (alpha - 1.0) * one["Q_cr"] * st
     assert abs(c["phi_at_Q_cr"] - one["phi_at_Q_cr"] - shift) < 1e-7
     assert abs(c["T_max"] - one["T_max"]) < 1e-8 * one["T_max"]
+
+
+@pytest.mark.slow
+def test_st_1p05_does_not_depend_on_the_blas_thread_count() -> None:
+    """With a two-thread OpenBLAS the st = 1.05 path used to retrace itself from a point
+    past its fold A (a tangent 99.5 % along the loop's slide mode pointed backwards): 6
+    phi-folds instead of 2. The command run with two threads now gives the one-thread
+    values, whole path (no ``retraced`` stop, no values by symmetry)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-m", "valrod", "critical", "--st", "1.05", "--json"],
+                         env=env, capture_output=True, text=True, timeout=900, check=True)
+    two = json.loads(out.stdout)[0]
+    one = _critical(1.05)
+    assert two["complete"] and two["note"] is None and one["note"] is None
+    _check_against_closed_form(two)
+    assert abs(two["Q_cr"] - one["Q_cr"]) <= 1e-8 * one["Q_cr"]
+    for f, g in zip(two["phi_folds"], one["phi_folds"], strict=True):
+        assert abs(f["phi"] - g["phi"]) <= 1e-7 * (1.0 + abs(g["phi"]))
+        assert abs(f["Q"] - g["Q"]) <= 1e-7 * (1.0 + abs(g["Q"]))

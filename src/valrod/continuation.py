@@ -324,6 +324,36 @@ def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOption
                      det_log=c.det_log, arclength=prev.arclength + h)
 
 
+def _secant(prev: PathPoint, u: np.ndarray, lam: float) -> np.ndarray:
+    """The step prev -> (u, lam) in the path's observables (lambda, Q, T)."""
+    return np.array([lam - prev.lam, u[3] - prev.eq.unknowns[3], u[0] - prev.eq.unknowns[0]])
+
+
+def _reverses(last: np.ndarray | None, step: np.ndarray) -> bool:
+    """True if a step goes back along the previous one in (lambda, Q, T): their dot
+    product negative, with at least two of the three moving the other way. A fold turns
+    lambda back and an extremum Q or T, one at a time; at st = 50 (Q ~ 0.2, T ~ 0.01) phi
+    outweighs Q and T in the dot product and a phi-fold alone would look like a reversal.
+    The observables, not the unknowns: a tight loop's slide along the rod (a soft
+    direction) moves on steadily in the unknowns while the state goes back."""
+    if last is None:
+        return False
+    return float(last @ step) < 0.0 and int(np.sum(last * step < 0.0)) >= 2
+
+
+def _along(c: _Corrected, step: np.ndarray) -> _Corrected:
+    """c with its tangent pointing the way the step to it went, in (lambda, Q, T): turned
+    back if it points against the step (``_reverses``).
+
+    The extended solve orients the new tangent by the old one (t_old.v = 1); where the old
+    one is mostly a soft direction that sign is noise (st = 1.05 past its loop: the new
+    tangent turned all of lambda, Q and T back on a step that went forward). A flipped
+    tangent flips the sign of the determinant det [J; t] with it."""
+    if not _reverses(step, np.array([c.tangent_lam, c.tangent_u[3], c.tangent_u[0]])):
+        return c
+    return replace(c, tangent_u=-c.tangent_u, tangent_lam=-c.tangent_lam, det_sign=-c.det_sign)
+
+
 def _turn_angle(a: PathPoint, tu: np.ndarray, tl: float,
                 soft: np.ndarray | None = None) -> float:
     """Angle between the tangent of ``a`` and (tu, tl), both taken without the soft
@@ -396,6 +426,9 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
     targets = sorted(set(opts.milestones) | set(opts.stop_at_planar)
                      | {v for v in (lo, hi) if math.isfinite(v)})
     count = 1
+    last_secant: np.ndarray | None = None  # of the step that reached prev, (lam, Q, T)
+    last_step: tuple[np.ndarray, float] | None = None  # the same as a unit (u, lam) tangent
+    on_secant = False  # prev's tangent was replaced by last_step (see below)
     while count < opts.max_points:
         interrupts.check()  # a stop signal ends the path here (see valrod.interrupts)
         h = min(h, opts.max_step)
@@ -414,6 +447,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         c = None
         if landing is not None:
             c = _correct(prev, w, h, opts, lam_fixed=landing)
+            c = None if c is None else _along(c, _secant(prev, c.res.u, _lam_of(c, parameter)))
             if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
                 c = None
             if c is None and h > 4 * opts.min_step:
@@ -422,6 +456,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         if c is None:
             c = _correct(prev, w, h, opts)
             landing = None
+            c = None if c is None else _along(c, _secant(prev, c.res.u, _lam_of(c, parameter)))
             if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
                 c = None
             # never step beyond a bound without landing on it
@@ -429,6 +464,16 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
                 lam_new = c.res.st if parameter == "st" else c.res.phi
                 if not lo - 1e-12 <= lam_new <= hi + 1e-12:
                     c = None
+        step = None if c is None else _secant(prev, c.res.u, _lam_of(c, parameter))
+        if step is not None and _reverses(last_secant, step):
+            # prev's tangent is mostly a soft direction (a tight loop's slide, st = 1.05 at
+            # T = 4400): its arclength row measured the step along noise, and the corrector
+            # went back along the path. Step along the secant that reached prev instead
+            c = None
+            if not on_secant and last_step is not None:
+                prev = replace(prev, tangent_u=last_step[0], tangent_lam=last_step[1])
+                on_secant = True
+                continue
         if c is None:
             h *= 0.5
             if h < opts.min_step:
@@ -467,6 +512,10 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             w = point.eq.left_null
         yield point
         count += 1
+        last_secant = step  # in observables: the same across a remesh
+        last_step = (_normalise(point.eq.unknowns - prev.eq.unknowns, point.lam - prev.lam)
+                     if point.eq.unknowns.size == prev.eq.unknowns.size else None)
+        on_secant = False
         iters = c.res.iterations
         if iters <= 2:
             h *= 1.6
