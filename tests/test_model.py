@@ -121,3 +121,40 @@ def test_rotation_matrix_against_axis_angle() -> None:
     p = model.twist_quaternion(0.7)
     np.testing.assert_allclose(model.rotation_matrix(model.quat_mul(p, q)),
                                model.rotation_matrix(p) @ model.rotation_matrix(q), atol=1e-15)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(F=st_.tuples(finite, finite, finite), M=st_.tuples(finite, finite, finite),
+       q=st_.tuples(finite, finite, finite, finite).filter(lambda q: np.linalg.norm(q) > 0.2),
+       r=st_.tuples(finite, finite, finite), st=st_.floats(1.0, 5.0), alpha=st_.floats(0.3, 3.0))
+def test_frame_sensitivity_is_the_integrated_variational_flow(F, M, q, r, st, alpha) -> None:  # type: ignore[no-untyped-def]
+    """d y(1) / d(q(0), r(0)) from the two ends alone equals the seven integrated columns,
+    also off the unit sphere (the shooting unknowns' q need not be unit)."""
+    y0 = np.concatenate((F, M, q, r))
+    z0 = np.zeros(kern.NZ)
+    z0[:13] = y0
+    for c in range(13):
+        z0[13 + 13 * c + c] = 1.0
+    z1, _, _, status = kern.integrate(z0, 0.0, 0.5, st, alpha, kern.NCOL, 1e-10, 1e-12,
+                                      np.empty(20_001), 0, 20_000, kern.NCOL - 1)
+    assert status == kern.STATUS_OK
+    V = z1[13:].reshape(kern.NCOL, 13).T
+    A = model.frame_sensitivity(y0, z1[:13])
+    scale = 1.0 + np.max(np.abs(V[:, 6:13]))
+    np.testing.assert_allclose(A, V[:, 6:13], atol=1e-11 * scale)
+    assert np.all(A[:6] == 0.0)  # F and M do not depend on the frame or the position
+
+
+def test_frame_sensitivity_matches_finite_differences_of_scipy_flow() -> None:
+    """Against an independent integrator: central differences of scipy's DOP853 flow."""
+    y0 = np.concatenate(([-3.0, 0.5, 0.2], [0.4, -1.1, 2.0], [0.9, 0.3, -0.4, 0.2], [0.1, -0.2, 0.3]))
+    st, alpha = 2.2, 1.4
+
+    def flow(y: np.ndarray) -> np.ndarray:
+        return solve_ivp(lambda s, x: model.rhs(x, st, alpha), (0.0, 0.6), y, method="DOP853",
+                         rtol=1e-13, atol=1e-14).y[:, -1]
+
+    y1 = flow(y0)
+    h = 1e-6
+    fd = np.column_stack([(flow(y0 + h * e) - flow(y0 - h * e)) / (2 * h) for e in np.eye(13)[6:13]])
+    np.testing.assert_allclose(model.frame_sensitivity(y0, y1), fd, atol=1e-7)

@@ -129,6 +129,57 @@ def _right_mul_matrix(q: Array) -> Array:
     return np.array([[q0, -q1, -q2, -q3], [q1, q0, q3, -q2], [q2, -q3, q0, q1], [q3, q2, -q1, q0]])
 
 
+def frame_sensitivity(y0: Array, y1: Array) -> Array:
+    """d y1 / d(q(s0), r(s0)), (13, 7), of the flow y0 -> y1 of one segment, from its ends.
+
+    F and M do not depend on the frame or the position (their equations hold in the body
+    frame), q' is linear in q and commutes with left multiplication, and r' = R(q) e1 with
+    R of q / |q|: so q1 = q0 (x) p and r1 = r0 + R(q0) D with p and D set by F(s0), M(s0)
+    alone. The same holds step by step for a Runge-Kutta flow on a fixed grid, so this is
+    also the derivative of the discrete flow that integrating the variational equations
+    would give, without integrating its seven columns.
+    """
+    # scalar arithmetic: called for every segment of every Jacobian, where numpy's
+    # per-call overhead on 3- and 4-vectors cost more than the integration it saves
+    a0, a1, a2, a3 = (float(v) for v in y0[6:10])
+    b0, b1, b2, b3 = (float(v) for v in y1[6:10])
+    n2 = a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3
+    # p = conj(q0) (x) q1 / |q0|^2
+    p0 = (a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3) / n2
+    p1 = (a0 * b1 - a1 * b0 - a2 * b3 + a3 * b2) / n2
+    p2 = (a0 * b2 + a1 * b3 - a2 * b0 - a3 * b1) / n2
+    p3 = (a0 * b3 - a1 * b2 + a2 * b1 - a3 * b0) / n2
+    r0, r1, r2 = (float(y1[k] - y0[k]) for k in (10, 11, 12))  # R(q0) D
+    # D = R(q0)^T (r1 - r0), R2 the unnormalised rotation matrix (R = R2 / |q0|^2)
+    d0 = ((a0 * a0 + a1 * a1 - a2 * a2 - a3 * a3) * r0 + 2 * (a1 * a2 + a0 * a3) * r1
+          + 2 * (a1 * a3 - a0 * a2) * r2) / n2
+    d1 = (2 * (a1 * a2 - a0 * a3) * r0 + (a0 * a0 - a1 * a1 + a2 * a2 - a3 * a3) * r1
+          + 2 * (a2 * a3 + a0 * a1) * r2) / n2
+    d2 = (2 * (a1 * a3 + a0 * a2) * r0 + 2 * (a2 * a3 - a0 * a1) * r1
+          + (a0 * a0 - a1 * a1 - a2 * a2 + a3 * a3) * r2) / n2
+    # gradient of R2(q) D = (a0^2 - |a|^2) D + 2 (a.D) a + 2 a0 a x D, a = (a1, a2, a3),
+    # then of R(q) D = R2(q) D / |q|^2: subtract 2 q (R D) and divide by |q|^2
+    ad = a1 * d0 + a2 * d1 + a3 * d2
+    cx, cy, cz = a2 * d2 - a3 * d1, a3 * d0 - a1 * d2, a1 * d1 - a2 * d0  # a x D
+    g = (
+        (2 * (a0 * d0 + cx), 2 * (-d0 * a1 + ad + a1 * d0), 2 * (-d0 * a2 + a1 * d1 + a0 * d2),
+         2 * (-d0 * a3 + a1 * d2 - a0 * d1)),
+        (2 * (a0 * d1 + cy), 2 * (-d1 * a1 + a2 * d0 - a0 * d2), 2 * (-d1 * a2 + ad + a2 * d1),
+         2 * (-d1 * a3 + a2 * d2 + a0 * d0)),
+        (2 * (a0 * d2 + cz), 2 * (-d2 * a1 + a3 * d0 + a0 * d1), 2 * (-d2 * a2 + a3 * d1 - a0 * d0),
+         2 * (-d2 * a3 + ad + a3 * d2)),
+    )
+    q = (a0, a1, a2, a3)
+    rr = (r0, r1, r2)
+    pos = [[(g[i][k] - 2.0 * rr[i] * q[k]) / n2 for k in range(4)] for i in range(3)]
+    out = np.zeros((N_STATE, 7))
+    # dq1/dq0: right multiplication by p
+    out[6:10, 0:4] = ((p0, -p1, -p2, -p3), (p1, p0, p3, -p2), (p2, -p3, p0, p1), (p3, p2, -p1, p0))
+    out[10:13, 0:4] = pos
+    out[10, 4] = out[11, 5] = out[12, 6] = 1.0
+    return out
+
+
 def symmetry_generator(y: Array) -> Array:
     """Infinitesimal rotation of a state (or stack of states) about the x axis.
 

@@ -21,13 +21,15 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import _compiled as kern
-from .model import N_STATE, clamp_state, symmetry_generator
+from .model import N_STATE, clamp_state, frame_sensitivity, symmetry_generator
 
 N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)
 N_END = 6  # end conditions at s = 1
@@ -83,8 +85,40 @@ def n_unknowns(segments: int) -> int:
 
 
 def uniform_nodes(segments: int) -> np.ndarray:
-    """Nodes 0 = s_0 < ... < s_N = 1, equally spaced."""
-    return np.linspace(0.0, 1.0, segments + 1)
+    """Nodes 0 = s_0 < ... < s_N = 1, equally spaced (a read-only array)."""
+    return _nodes(segments)
+
+
+@functools.lru_cache(maxsize=128)
+def _nodes(segments: int) -> np.ndarray:
+    nodes = np.linspace(0.0, 1.0, segments + 1)
+    nodes.flags.writeable = False
+    return nodes
+
+
+@functools.lru_cache(maxsize=4)
+def _seeded(nvar: int) -> np.ndarray:
+    """The augmented start z0 of a segment with nvar unit sensitivity columns and a zero
+    st column, state left zero (read-only: copied and filled per segment)."""
+    ncol = nvar + 1 if nvar else 0
+    z0 = np.zeros(N_STATE * (1 + ncol))
+    for c in range(nvar):
+        z0[N_STATE + N_STATE * c + c] = 1.0
+    z0.flags.writeable = False
+    return z0
+
+
+# DOP853's record of steps of an adaptive integration, reused by the evaluations of a
+# thread (allocating 400 kB per evaluation cost a page-fault storm)
+_step_buffer = threading.local()
+
+
+def _buffer(size: int) -> np.ndarray:
+    buf: np.ndarray | None = getattr(_step_buffer, "array", None)
+    if buf is None or buf.size < size:
+        buf = np.empty(size)
+        _step_buffer.array = buf
+    return buf
 
 
 def segments_for(force_norm: float, st: float, growth_per_segment: float = 3.0) -> int:
@@ -212,17 +246,17 @@ def evaluate(
     V: list[np.ndarray] = []
     new_grids: list[np.ndarray] = []
     nfev = 0
-    buf = np.empty(integration.max_steps + 2) if grids is None else np.empty(0)
+    buf = _buffer(integration.max_steps + 2) if grids is None else np.empty(0)
+    # sensitivities integrated: to F and M at the segment's start (the clamp unknowns on
+    # the first segment) and to st (last column); those to the start's q and r follow
+    # from the ends (model.frame_sensitivity)
+    nvar = N_CLAMP if jacobian else 0
+    ncol = nvar + 1 if jacobian else 0
+    stcol = ncol - 1
+    seeded = _seeded(nvar)
     for j in range(segments):
-        # sensitivities: to the 6 clamp unknowns on the first segment, to all 13 start
-        # components elsewhere, and to st (last column)
-        nvar = (N_CLAMP if j == 0 else N_STATE) if jacobian else 0
-        ncol = nvar + 1 if jacobian else 0
-        z0 = np.zeros(N_STATE * (1 + ncol))
+        z0 = seeded.copy()
         z0[:N_STATE] = starts[j]
-        for c in range(nvar):
-            z0[N_STATE + N_STATE * c + c] = 1.0
-        stcol = ncol - 1
         if grids is not None:
             g = grids[j]
             z1, ng, fe, status = kern.integrate(
@@ -247,7 +281,11 @@ def evaluate(
             )
         ends[j] = z1[:N_STATE]
         if jacobian:
-            V.append(z1[N_STATE:].reshape(ncol, N_STATE).T)
+            Vj = z1[N_STATE:].reshape(ncol, N_STATE).T
+            if j > 0:
+                Vj = np.concatenate((Vj[:, :N_CLAMP], frame_sensitivity(starts[j], ends[j]),
+                                     Vj[:, N_CLAMP:]), axis=1)
+            V.append(Vj)
 
     _count(nfev)
     residual = np.empty(n)
