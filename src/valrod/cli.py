@@ -581,11 +581,32 @@ def _describe_all(st: float, phi: float, alpha: float, found: list[Any]) -> str:
 
 
 # ---------------------------------------------------------------------------- studies
-def _progress(desc: str) -> Any:
-    """A tqdm bar on stderr when it is a terminal; otherwise nothing is printed."""
+class _NoBar:
+    """The progress bar when stderr is not a terminal: prints nothing (and spares the
+    tqdm import, ~50 ms of every scripted run)."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _bar(**kwargs: Any) -> Any:
+    """A tqdm bar on stderr when it is a terminal; otherwise one that prints nothing."""
+    if not sys.stderr.isatty():
+        return _NoBar()
     from tqdm import tqdm
 
-    bar = tqdm(desc=desc, unit=" pts", disable=not sys.stderr.isatty(), leave=False, file=sys.stderr)
+    return tqdm(file=sys.stderr, **kwargs)
+
+
+def _progress(desc: str) -> Any:
+    """A bar of points on stderr when it is a terminal, and its per-point update."""
+    bar = _bar(desc=desc, unit=" pts", leave=False)
 
     def update(point: Any) -> None:
         bar.update(1)
@@ -1063,10 +1084,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
 
     st_list = list(sts) or list(TABLE2_ST)
     t0 = time.perf_counter()
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(st_list), desc="critical", unit=" paths", disable=not sys.stderr.isatty(),
-               file=sys.stderr)
+    bar = _bar(total=len(st_list), desc="critical", unit=" paths")
     from .interrupts import Interrupted, signal_name
 
     stopped: Interrupted | None = None
@@ -1195,10 +1213,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold")
                   if k in kinds or (k == "Q_fold" and "Q_cr" in kinds)]
 
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves",
-               disable=not sys.stderr.isatty(), file=sys.stderr)
+    bar = _bar(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves")
 
     b1: dict[str, Any] | None = None
     if "B1" in kinds:
@@ -1386,8 +1401,6 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
     """Recompute the paper's table and figures (PNG, SVG, CSV data, report.md/html)."""
     import time
 
-    from tqdm import tqdm
-
     from . import reproduce as rep
 
     t0 = time.perf_counter()
@@ -1397,8 +1410,7 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
     if bad:
         _fail_usage("reproduce", f"unknown figure {bad[0]!r}; choose from {', '.join(figs)}")
     needed = {n for f in (only or figs) for n in figs[f].needs}
-    bar = tqdm(total=len(needed), desc="reproduce", unit=" datasets", disable=not sys.stderr.isatty(),
-               file=sys.stderr)
+    bar = _bar(total=len(needed), desc="reproduce", unit=" datasets")
 
     def advance(name: str) -> None:
         bar.update(1)
