@@ -176,13 +176,11 @@ def case_b(args, state: dict) -> list[dict]:
                         fold_error([f["phi"] for f in cv["phi_folds"]], ref["folds"]),
                         note="Q_cr %.10f, %d folds, %d shooting evaluations"
                         % (cv["Q_cr"], len(cv["phi_folds"]), cnt["evaluations"])))
-    rows.append(_twist_process(args, ref))
+    rows += _twist_process_and_auto(args, ref)
     rows.append(row("b", "b", "valrod tight (reference)", ref["wall"], ref["points"], ref["newton"],
                     ref["rhs"], 0.0, 0.0, reference=True,
                     note="Q_cr %.12f; rtol 1e-12, atol 1e-14, tol 1e-11, locate_tol 1e-12"
                     % ref["Q_cr"]))
-    if args.auto:
-        rows += _auto_b(args, ref)
     if args.baseline:
         from benchmarks.baseline_shooting import run_baseline_twist
         try:
@@ -202,50 +200,71 @@ def case_b(args, state: dict) -> list[dict]:
 TWIST_CLI = ["twist", "--st", "2", "--phi-min", "0", "--phi-max", "4pi", "--json"]
 
 
-def _twist_process(args, ref: dict) -> dict:
+def _twist_process_once(cmd: list[str]) -> tuple[float, float, str]:
+    """(wall, CPU, stdout) of one fresh `valrod twist` process."""
+    before = os.times()
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    return wall, _child_cpu(before, os.times()), p.stdout
+
+
+def _auto_once() -> tuple[float, dict | None, float]:
+    """(wall, result, Newton iterations) of one AUTO-07p run of the twist path (run 1 and
+    run 2); result None if AUTO-07p is not installed (its report is printed)."""
+    from benchmarks.auto.run_auto import report, run_auto_twist
+    workdir = tempfile.mkdtemp(prefix="valrod_bench_auto_")
+    try:
+        res = run_auto_twist(st=2.0, phi_max=FOUR_PI, ntst=50, ncol=4, keep_dir=workdir)
+        if res.get("skipped"):
+            print(report(res))
+            return NAN, None, NAN
+        run2 = "run2_wall_time" in res
+        return res["wall_time"] + res.get("run2_wall_time", 0.0), res, _auto_iterations(workdir, run2)
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _twist_process_and_auto(args, ref: dict) -> list[dict]:
     """The whole `valrod twist --st 2 --phi-min 0 --phi-max 4pi --json` process as a user runs
-    it (imports, kernel cache load, path, stability of every row, JSON), median of repeat."""
+    it (imports, kernel cache load, path, stability of every row, JSON) and AUTO-07p's run of
+    the same path, alternated run by run (the machine's speed drifts by up to 2x within
+    minutes, which a block of one and then a block of the other turns into a ratio); medians
+    of repeat, and the median of the ratios of each pair."""
     cmd = valrod_script() + TWIST_CLI
-    walls, cpus, out = [], [], ""
+    walls, cpus, out, auto_walls, res, newton = [], [], "", [], None, NAN
     for _ in range(max(1, args.repeat)):
-        before = os.times()
-        t0 = time.perf_counter()
-        p = subprocess.run(cmd, check=True, capture_output=True, text=True)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(_child_cpu(before, os.times()))
-        out = p.stdout
+        wall, cpu, out = _twist_process_once(cmd)
+        walls.append(wall)
+        cpus.append(cpu)
+        if args.auto:
+            a_wall, a_res, a_newton = _auto_once()
+            if a_res is None:
+                args.auto = False
+            else:
+                auto_walls.append(a_wall)
+                res, newton = a_res, a_newton
     side = json.loads(out)
     q = max((sp for sp in side["special_points"] if sp["kind"] == "Q_max"), key=lambda sp: sp["Q"])
     folds = [sp["phi"] for sp in side["special_points"] if sp["kind"] == "fold"]
-    return row("b", "b", "valrod twist process", statistics.median(walls), side["points"],
-               err1=rel(q["Q"], ref["Q_cr"]), err2=fold_error(folds, ref["folds"]),
-               note="fresh process, median of %d (CPU median %.3f s, kernels %s): valrod %s "
-               "(with stability of every row)" % (max(1, args.repeat), statistics.median(cpus),
-                                                   kernel_backend(), " ".join(TWIST_CLI)),
-               cpu=statistics.median(cpus))
-
-
-def _auto_b(args, ref: dict) -> list[dict]:
-    from benchmarks.auto.run_auto import report, run_auto_twist
-    walls, res = [], None
-    for _ in range(max(1, args.repeat)):
-        workdir = tempfile.mkdtemp(prefix="valrod_bench_auto_")
-        try:
-            res = run_auto_twist(st=2.0, phi_max=FOUR_PI, ntst=50, ncol=4, keep_dir=workdir)
-            if res.get("skipped"):
-                print(report(res))
-                return []
-            run2 = "run2_wall_time" in res
-            walls.append(res["wall_time"] + res.get("run2_wall_time", 0.0))
-            newton = _auto_iterations(workdir, run2)
-        finally:
-            shutil.rmtree(workdir, ignore_errors=True)
-    points = res["points"] + res.get("run2_points", 0)
-    return [row("b", "b", "AUTO-07p", statistics.median(walls), points, newton, NAN,
-                rel(res["Q_cr"], ref["Q_cr"]),
-                fold_error([f["phi"] for f in res["folds"]], ref["folds"]), baseline=True,
-                note="NTST 50 NCOL 4, 1 thread; run 1 (path, %d pts) + run 2 (Q_cr fold, %d pts); "
-                     "compile not timed; rhs n/a" % (res["points"], res.get("run2_points", 0)))]
+    pairs = [a / v for a, v in zip(auto_walls, walls)]
+    rows = [row("b", "b", "valrod twist process", statistics.median(walls), side["points"],
+                err1=rel(q["Q"], ref["Q_cr"]), err2=fold_error(folds, ref["folds"]),
+                note="fresh process, median of %d (CPU median %.3f s, kernels %s): valrod %s "
+                "(with stability of every row)%s" % (
+                    max(1, args.repeat), statistics.median(cpus), kernel_backend(), " ".join(TWIST_CLI),
+                    "; alternated with AUTO-07p, ratio of each pair %s" % " ".join("%.2f" % r for r in pairs)
+                    if pairs else ""),
+                cpu=statistics.median(cpus),
+                pair_ratio=statistics.median(pairs) if pairs else NAN)]
+    if res is not None:
+        points = res["points"] + res.get("run2_points", 0)
+        rows.append(row("b", "b", "AUTO-07p", statistics.median(auto_walls), points, newton, NAN,
+                        rel(res["Q_cr"], ref["Q_cr"]),
+                        fold_error([f["phi"] for f in res["folds"]], ref["folds"]), baseline=True,
+                        note="NTST 50 NCOL 4, 1 thread; run 1 (path, %d pts) + run 2 (Q_cr fold, %d pts); "
+                             "compile not timed; rhs n/a" % (res["points"], res.get("run2_points", 0))))
+    return rows
 
 
 # ---------------------------------------------------------------------------
@@ -625,10 +644,11 @@ def targets(rows: list[dict]) -> list[tuple[str, str, str]]:
         out.append(("(b) >= 5x less wall time than AUTO-07p", "SKIP", "AUTO-07p not measured"))
     vp = find("b", "valrod twist process")
     if vp and a:
-        sp = a["wall"] / vp["wall"]
+        sp = vp["pair_ratio"]  # alternated runs: the machine's drift cancels in each pair
         out.append(("(b) whole `valrod twist` process >= 5x less wall time than AUTO-07p",
-                    "PASS" if sp >= 5 else "FAIL", "speedup %.1fx (%.3f s vs %.3f s)"
-                    % (sp, vp["wall"], a["wall"])))
+                    "PASS" if sp >= 5 else "FAIL",
+                    "speedup %.1fx (median of the alternated pairs; medians %.3f s vs %.3f s, %.1fx)"
+                    % (sp, vp["wall"], a["wall"], a["wall"] / vp["wall"])))
     c = find("c", "valrod critical jobs=default")
     if c:
         out.append(("(c) critical, ten st of Table 2, < 10 s", "PASS" if c["wall"] < 10 else "FAIL",
