@@ -354,6 +354,27 @@ def _along(c: _Corrected, step: np.ndarray) -> _Corrected:
     return replace(c, tangent_u=-c.tangent_u, tangent_lam=-c.tangent_lam, det_sign=-c.det_sign)
 
 
+def _oriented(prev: PathPoint, c: _Corrected, opts: ContinuationOptions) -> _Corrected | None:
+    """c with its tangent pointing the way the step to it went (``_along``), or None if that
+    tangent turned by more than max_turn from prev's.
+
+    Where c has a soft direction (a tight loop's slide) its tangent from the extended
+    solve can be mostly that direction with a noise-set sign, turned away from the path
+    while the step itself went on smoothly (st = 1.05 at T = 6350: every step down to
+    min_step converged along prev's tangent, and each new tangent pointed back). There the
+    secant prev -> c, if it keeps within max_turn of prev's tangent, is c's tangent."""
+    lam = _lam_of(c, prev.parameter)
+    c = _along(c, _secant(prev, c.res.u, lam))
+    if _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) <= opts.max_turn:
+        return c
+    if c.soft is None or c.soft.shape[0] == 0 or prev.tangent_u.size != c.res.u.size:
+        return None
+    su, sl = _normalise(c.res.u - prev.eq.unknowns, lam - prev.lam)
+    if _turn_angle(prev, su, sl, c.soft) > opts.max_turn:
+        return None
+    return replace(c, tangent_u=su, tangent_lam=sl)
+
+
 def _turn_angle(a: PathPoint, tu: np.ndarray, tl: float,
                 soft: np.ndarray | None = None) -> float:
     """Angle between the tangent of ``a`` and (tu, tl), both taken without the soft
@@ -447,18 +468,14 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         c = None
         if landing is not None:
             c = _correct(prev, w, h, opts, lam_fixed=landing)
-            c = None if c is None else _along(c, _secant(prev, c.res.u, _lam_of(c, parameter)))
-            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
-                c = None
+            c = None if c is None else _oriented(prev, c, opts)
             if c is None and h > 4 * opts.min_step:
                 h *= 0.5
                 continue
         if c is None:
             c = _correct(prev, w, h, opts)
             landing = None
-            c = None if c is None else _along(c, _secant(prev, c.res.u, _lam_of(c, parameter)))
-            if c is not None and _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) > opts.max_turn:
-                c = None
+            c = None if c is None else _oriented(prev, c, opts)
             # never step beyond a bound without landing on it
             if c is not None:
                 lam_new = c.res.st if parameter == "st" else c.res.phi
