@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -320,3 +321,25 @@ def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:
     assert ct._reverses(before, -step)
     assert not ct._reverses(None, -step)
 
+
+
+def _compression(eq: Any) -> float:
+    return -eq.T
+
+
+def test_an_event_is_located_where_its_quantity_falls_to_its_level() -> None:
+    """The generic event (continuation.Event): the first state along the path where -T falls
+    to 5, i.e. T = -5, located by regula falsi to the solver's accuracy, once per direction."""
+    from valrod.continuation import ContinuationOptions, Event
+    from valrod.studies import twist_path
+
+    ev = Event(kind="contact", quantity=_compression, level=5.0, name="compression")
+    br = twist_path(2.0, both=False, classify=False, topology=False,
+                    options=ContinuationOptions(events=(ev,)))
+    met = [sp for sp in br.special_points if sp.kind == "contact"]
+    assert len(met) == 1 and met[0].status == "converged"
+    assert abs(met[0].T + 5.0) < 1e-9 and met[0].info["compression_level"] == 5.0
+    # it is the first crossing: every row before it is more compressed
+    assert np.all(-br["T"][: met[0].index] > 5.0)
+    with pytest.raises(ValueError, match="kind"):
+        Event(kind="nonsense", quantity=_compression, level=1.0, name="x")

@@ -38,6 +38,30 @@ from .solver import (
 
 
 @dataclass(frozen=True)
+class Event:
+    """A special point where a scalar quantity of the state falls to a level for the first
+    time along a path (e.g. the thickness of the centreline to the rod's radius: contact).
+
+    ``quantity(eq)`` must be continuous along a path and picklable (a module-level
+    function); it is evaluated at every point and kept in ``PathPoint.values[name]``. The
+    crossing is located by the same regula falsi as the other special points, to
+    ``locate_tol`` in arclength; the special point is of kind ``kind``, with ``level`` in
+    its info under ``name + "_level"``, with what ``describe(eq)`` adds.
+    """
+
+    kind: str
+    quantity: Callable[[Equilibrium], float]
+    level: float
+    name: str
+    describe: Callable[[Equilibrium], dict[str, float]] | None = None  # facts for its info
+
+    def __post_init__(self) -> None:
+        if self.kind not in SPECIAL_KINDS:
+            raise ValueError(f"unknown special point kind {self.kind!r}; known: {SPECIAL_KINDS}")
+        _set(self, "level", positive_real(f"the level of {self.name}", self.level))
+
+
+@dataclass(frozen=True)
 class ContinuationOptions:
     """Step control and stopping rules; lengths are arclengths in the weighted norm.
 
@@ -64,6 +88,7 @@ class ContinuationOptions:
     locate: tuple[str, ...] = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point")
     locate_tol: float = 1e-10
     solver: SolverOptions = field(default_factory=SolverOptions)
+    events: tuple[Event, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("step", "min_step", "max_step", "max_dlam", "max_turn", "locate_tol"):
@@ -90,6 +115,9 @@ class ContinuationOptions:
              integer("target_iterations", self.target_iterations, 1, 1000))
         if not isinstance(self.solver, SolverOptions):
             raise ValueError(f"solver must be a SolverOptions, got {self.solver!r}")
+        _set(self, "events", tuple(self.events))
+        if not all(isinstance(e, Event) for e in self.events):
+            raise ValueError(f"events must be Event objects, got {self.events!r}")
         unknown = set(self.locate) - set(SPECIAL_KINDS)
         if unknown:
             raise ValueError(f"unknown special point kind(s) {sorted(unknown)}; known: {SPECIAL_KINDS}")
@@ -108,7 +136,7 @@ def _finite_tuple(name: str, values: object) -> tuple[float, ...]:
 
 
 SPECIAL_KINDS = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point", "planar", "endpoint",
-                 "milestone")
+                 "milestone", "contact")
 
 
 @dataclass
@@ -133,6 +161,7 @@ class PathPoint:
     arclength: float = 0.0
     bracket: tuple[float, float] | None = None
     info: dict[str, float] = field(default_factory=dict)  # extra facts for the special point
+    values: dict[str, float] = field(default_factory=dict)  # the events' quantities here
 
     @property
     def lam(self) -> float:
@@ -433,6 +462,9 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
     else:
         prev = start_point(start, parameter, direction)
     prev.index = 0
+    events = list(opts.events)
+    pending = list(events)  # the events not met yet along this path
+    _evaluate_events(prev, events)
     yield prev
     w = prev.eq.left_null
     if w is None:
@@ -505,7 +537,18 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         if landing is not None:
             point.special = "milestone"
             point.special_status = "converged"
-        for sp in _locate_specials(prev, c, h_eff, w, opts):
+        _evaluate_events(point, events)
+        specials = _locate_specials(prev, c, h_eff, w, opts)
+        for sp in specials:
+            _evaluate_events(sp, events)
+        for e in [e for e in pending if _crossed(e, prev, point)]:
+            pending.remove(e)
+            met = _locate_event(e, prev, c, h_eff, w, opts)
+            if met is not None:
+                _evaluate_events(met, events)
+                specials.append(met)
+        specials.sort(key=lambda p: p.arclength)
+        for sp in specials:
             sp.index = count
             count += 1
             yield sp
@@ -557,6 +600,51 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         prev = point
     points = f"{opts.max_points} point" + ("" if opts.max_points == 1 else "s")
     reason.append(StopReason("max_points", f"stopped after {points} (max_points)"))
+
+
+def _evaluate_events(p: PathPoint, events: list[Event]) -> None:
+    """The quantities of the events at p, into p.values (NaN where one cannot be computed,
+    which brackets nothing)."""
+    for e in events:
+        if e.name not in p.values:
+            try:
+                p.values[e.name] = float(e.quantity(p.eq))
+            except (RuntimeError, ValueError, FloatingPointError):
+                p.values[e.name] = math.nan
+
+
+def _crossed(e: Event, a: PathPoint, b: PathPoint) -> bool:
+    """True if e's quantity falls through its level from a to b."""
+    fa, fb = a.values.get(e.name, math.nan), b.values.get(e.name, math.nan)
+    return fa > e.level >= fb
+
+
+def _locate_event(e: Event, prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
+                  opts: ContinuationOptions) -> PathPoint | None:
+    """The point between prev and c where e's quantity equals its level."""
+    alpha = prev.eq.alpha
+
+    def tau(cc: _Corrected) -> float:
+        try:
+            return float(e.quantity(equilibrium_from(cc.res, alpha, opts.solver))) - e.level
+        except (RuntimeError, ValueError, FloatingPointError):
+            return math.nan
+
+    fa = prev.values[e.name] - e.level
+    fb = tau(c)
+    if not (fa > 0 >= fb):
+        return None
+    sp = _regula_falsi(prev, w, h, fa, fb, tau, opts, e.kind, c)
+    if sp is None:
+        return None
+    _evaluate_events(sp, [e])
+    sp.info[e.name + "_level"] = e.level
+    if e.describe is not None:
+        try:
+            sp.info.update(e.describe(sp.eq))
+        except (RuntimeError, ValueError, FloatingPointError):
+            pass
+    return sp
 
 
 def _arclength_between(prev: PathPoint, u: np.ndarray, lam: float) -> float:
