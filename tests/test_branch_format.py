@@ -111,8 +111,9 @@ def test_extra_columns_of_a_study_follow_the_standard_ones(tmp_path: Path) -> No
 
 
 def test_study_branches_have_the_topology_columns_and_old_files_do_not(tmp_path: Path) -> None:
-    """Tw, Wr, Lk follow the standard columns of a study's file (blank where the writhe is
-    undefined) and read back bit for bit; files from before them load without them."""
+    """Tw, Wr, Lk, thickness and P follow the standard columns of a study's file (Wr blank
+    where the writhe is undefined) and read back bit for bit; files from before them load
+    without them."""
     from valrod.studies import twist_path
     from valrod.topology import columns
 
@@ -120,15 +121,15 @@ def test_study_branches_have_the_topology_columns_and_old_files_do_not(tmp_path:
     br.columns["Wr"][1] = math.nan  # as at a crossing
     br.to_csv(tmp_path / "t.csv")
     header = _rows(tmp_path / "t.csv")[0]
-    assert header == [*ROW_COLUMNS, "Tw", "Wr", "Lk", "P"]
+    assert header == [*ROW_COLUMNS, "Tw", "Wr", "Lk", "thickness", "P"]
     assert _rows(tmp_path / "t.csv")[2][header.index("Wr")] == ""
     back = Branch.read_csv(tmp_path / "t.csv")
-    for c in ("Tw", "Wr", "Lk", "P"):
+    for c in ("Tw", "Wr", "Lk", "thickness", "P"):
         np.testing.assert_array_equal(back[c], br[c])
     np.testing.assert_allclose(back["Lk"][2:], columns([br.equilibrium(i) for i in range(2, len(br))])["Lk"],
                                atol=1e-10)
     for old in (TWIST_V1, CLAMPED_V1):
-        assert not {"Tw", "Wr", "Lk", "P"} & set(Branch.read_csv(old).columns)
+        assert not {"Tw", "Wr", "Lk", "thickness", "P"} & set(Branch.read_csv(old).columns)
 
 
 def test_a_row_of_a_rewritten_old_file_re_solves_in_place(written: Path) -> None:

@@ -444,6 +444,7 @@ def test_plurals(monkeypatch: pytest.MonkeyPatch) -> None:
 
     # a stand-in state has no centreline: its topology line is not what this test is about
     monkeypatch.setattr(cli_module, "_topology_line", lambda eq: "  Tw ...")
+    monkeypatch.setattr(cli_module, "_contact_line", lambda eq, radius: "  thickness ...")
     monkeypatch.setattr(cli_module, "_load_lines", lambda eq: ["  P ...", "  U ..."])
 
     assert [plural(n, "figure") for n in (0, 1, 2)] == ["0 figures", "1 figure", "2 figures"]

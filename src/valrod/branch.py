@@ -53,7 +53,7 @@ ROW_COLUMNS = ("step", "phi", "phi_reduced", "st", "Q", "T", "stable", "stabilit
                "arclength", "step_size", "iterations", "segments", "stable_fold_rule")
 DERIVED_COLUMNS = ("phi_reduced",)
 INTEGER_COLUMNS = ("step", "iterations", "segments")  # written as whole numbers: 3, not 3.0
-FLAG_COLUMNS = ("stable", "stable_fold_rule")  # 1, 0 or empty (unknown)
+FLAG_COLUMNS = ("stable", "stable_fold_rule", "penetrating")  # 1, 0 or empty (unknown)
 UNKNOWNS_HEAD = ("step", "segments")  # the unknowns file: these, then u0, u1, ...
 
 TWO_PI = 2.0 * math.pi

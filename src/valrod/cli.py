@@ -272,6 +272,12 @@ def _fail_usage(command: str, message: str) -> None:
 _ST_HELP = "Arc-length ratio st = s_t/L: rod length over the span (dimensionless, >= 1)."
 _PHI_HELP = "Twist angle of the sleeve in rad; multiples of pi may be written 2pi, -4pi, pi/2."
 _ALPHA_HELP = "Stiffness ratio alpha = EI/GJ, bending over torsional stiffness (dimensionless, > 0)."
+_SHAPES_HELP = ("Write the shape of each special point to DIR/KIND_ROW.csv (KIND: fold, Q_max, contact, "
+                "...; ROW: its row in the branch file), in the columns of solve --shape; DIR is created "
+                "[default: not written].")
+_RADIUS_HELP = ("Radius of the rod, in units of the span L (0 < R < 0.5): where the centreline's "
+                "thickness (Gonzalez-Maddocks) falls to R the rod touches itself (docs/contact.md) "
+                "[default: a rod without thickness].")
 _JSON_HELP = "Print the JSON sidecar (inputs, settings, stop reason, special points) instead of tables."
 _MAX_POINTS_HELP = ("Most points the path may have (a count); a path that needs more stops there, "
                     "incomplete (exit code 1).")
@@ -393,10 +399,11 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 @click.option("--all", "list_all", is_flag=True,
               help="List every equilibrium at (st, phi) on the whole twist path (one 4 pi period of "
                    "configurations), each with its stability and where the path meets it.")
+@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP)
 def solve(st: float | None, phi: float | None, pull: float | None, torque: float | None, alpha: float,
           as_json: bool,
           shape_path: str | None, points: int, segments: int | None, tol: float, rtol: float,
-          max_iter: int, along_path: bool, list_all: bool) -> int:
+          max_iter: int, along_path: bool, list_all: bool, radius: float | None) -> int:
     """One equilibrium at (st, phi), or at (st, Q) with --Q: prints the torque Q, the axial
     force T, the pull P, the strain energy U and its stability.
 
@@ -425,6 +432,10 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     phi = 0.0 if phi is None else phi
     st = math.nan if st is None else st  # free under pull control (checked above)
     try:
+        if radius is not None:
+            from .contact import check_radius
+
+            check_radius(radius)
         options = _solver_options(segments, tol, rtol, max_iter)
         if pull is not None:
             from .loads import solve_at_pull
@@ -455,7 +466,8 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     if list_all:
         if as_json:
             click.echo(output.to_json({"st": st, "phi": phi, "alpha": alpha,
-                                       "equilibria": [{**pe.to_dict(), **_topology_keys(pe.eq)}
+                                       "equilibria": [{**pe.to_dict(), **_topology_keys(pe.eq),
+                                                       **_contact_keys(pe.eq, radius)}
                                                       for pe in found]}))
         else:
             click.echo(_describe_all(st, phi, alpha, found))
@@ -469,9 +481,10 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
             click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
             return EXIT_FAILED
     if as_json:
-        click.echo(output.to_json({**eq.to_dict(), **_load_keys(eq, control, feed), **_topology_keys(eq)}))
+        click.echo(output.to_json({**eq.to_dict(), **_load_keys(eq, control, feed), **_topology_keys(eq),
+                                   **_contact_keys(eq, radius)}))
     elif eq.success:
-        click.echo(_describe(eq, control, feed))
+        click.echo(_describe(eq, control, feed, radius))
         if shape_path:
             click.echo(f"shape written to {shape_path} ({plural(points, 'point')})")
     if not eq.success:
@@ -504,6 +517,41 @@ def _topology_keys(eq: Any) -> dict[str, float | None]:
     return topology(eq).to_dict()
 
 
+def _contact_keys(eq: Any, radius: float | None) -> dict[str, Any]:
+    """thickness (and with a radius, whether the rod overlaps itself) for --json; null
+    where undefined (not an equilibrium)."""
+    from .contact import thickness
+
+    keys: dict[str, Any] = {"thickness": None, "thickness_kind": None, "thickness_s1": None,
+                            "thickness_s2": None}
+    th = thickness(eq) if eq.success else None
+    if th is not None:
+        keys.update(th.to_dict())
+    if radius is not None:
+        keys["radius"] = radius
+        keys["penetrating"] = None if th is None else bool(th.value < radius)
+    return keys
+
+
+def _contact_line(eq: Any, radius: float | None) -> str:
+    from .contact import thickness
+
+    th = thickness(eq)
+    if not math.isfinite(th.value):
+        return "  thickness: unbounded (the straight rod)"
+    if th.kind == "pair":
+        where = (f"half the distance of the closest points s = {th.s1:.10g} and {th.s2:.10g}, "
+                 f"whose chord is normal to the rod at both")
+    else:
+        where = f"the local radius of curvature at s = {th.s1:.10g}"
+    line = f"  thickness (/L) = {th.value:.10g}: {where}"
+    if radius is not None:
+        touch = ("overlaps itself" if th.value < radius else
+                 "does not touch itself" if th.value > radius else "touches itself")
+        line += f"\n  a rod of radius {radius:g} L {touch}"
+    return line
+
+
 def _topology_line(eq: Any) -> str:
     from .topology import topology
 
@@ -523,7 +571,7 @@ def _load_lines(eq: Any) -> list[str]:
             f"  U (strain energy, L/EI)    = {strain_energy(eq):.12g}"]
 
 
-def _describe(eq: Any, control: str = "angle", feed: str = "length") -> str:
+def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: float | None = None) -> str:
     from .loads import stability_under
 
     if control == "torque":
@@ -539,6 +587,7 @@ def _describe(eq: Any, control: str = "angle", feed: str = "length") -> str:
         lines.append(f"  T (axial force, F1 L^2/EI) = {eq.T:.12g}")
         lines += _load_lines(eq)
         lines.append(_topology_line(eq))
+        lines.append(_contact_line(eq, radius))
         if (control, feed) != ("angle", "length"):
             cs = stability_under(eq, control, feed)
             word, detail = _stable_word(cs.stable), cs.message
@@ -617,16 +666,42 @@ def _progress(desc: str) -> Any:
 
 
 def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_json: bool,
-                      summary: Callable[[Any], str] | None = None) -> int:
-    """Run compute(progress) under a progress bar; one-line errors; report the branch."""
+                      summary: Callable[[Any], str] | None = None, shapes: str | None = None) -> int:
+    """Run compute(progress) under a progress bar; one-line errors; report the branch (and
+    write the shape of each special point into ``shapes``, a directory)."""
     import time
 
+    if shapes is not None and Path(shapes).exists() and not Path(shapes).is_dir():
+        _fail_usage(name, f"--shapes: {shapes} exists and is not a directory")
     t0 = time.perf_counter()
     bar, update = _progress(desc)
     br, code = _guarded(name, bar, lambda: compute(update))
     if br is None:
         return code
+    if shapes is not None:
+        try:
+            written = _write_special_shapes(br, Path(shapes))
+        except OSError as exc:
+            click.echo(f"valrod {name}: error: {_write_error(exc, shapes)}", err=True)
+            return EXIT_FAILED
+        except RuntimeError as exc:  # a special point that cannot be re-solved
+            click.echo(f"valrod {name}: {exc}", err=True)
+            return EXIT_FAILED
+        if not as_json:
+            click.echo(f"  wrote the shapes of {plural(written, 'special point')} to {shapes}")
     return _report_branch(br, out, as_json, time.perf_counter() - t0, summary)
+
+
+def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
+    """The centreline and state of each special point of br as a shape CSV (the columns of
+    ``solve --shape``), named KIND_ROW.csv (row: its row in the branch file)."""
+    from . import output
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for sp in br.special_points:
+        shape = br.equilibrium(sp.index).shape(points)
+        output.write_shape_csv(folder / f"{sp.kind}_{sp.index}.csv", shape.s, shape.states)
+    return len(br.special_points)
 
 
 def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
@@ -862,8 +937,12 @@ def _branch_summary(br: Any, values: list[Column] | None = None, title: str | No
               help="How the sleeve's rotation is imposed when the rows are classified: the angle phi "
                    "(the paper's), or a dead torque Q (stability then changes at the torque extrema, "
                    "not at the phi-folds; docs/controls.md).")
+@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " Each direction's first "
+              "contact is the special point 'contact'; the rows beyond it are marked penetrating.")
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
-          out: str | None, as_json: bool, max_points: int, step: float, control: str) -> int:
+          out: str | None, as_json: bool, max_points: int, step: float, control: str,
+          radius: float | None, shapes: str | None) -> int:
     """Slackening-twist path: twist the planar buckled rod at fixed st, both directions.
 
     Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
@@ -875,7 +954,7 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
     return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
         st, alpha, phi_min, phi_max, phi_limit=phi_limit,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None, control=control), out, as_json)
+        topology=out is not None, control=control, radius=radius), out, as_json, shapes=shapes)
 
 
 @main.command()
@@ -897,8 +976,12 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
               help="How the sleeve's feed is imposed when the rows are classified: the length st, or "
                    "the pull P = F1(1) + W(1) (stability then changes at the extrema of P, not at the "
                    "folds of st; docs/controls.md).")
+@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact is the "
+              "special point 'contact'; the rows beyond it are marked penetrating.")
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
-            out: str | None, as_json: bool, max_points: int, step: float, feed: str) -> int:
+            out: str | None, as_json: bool, max_points: int, step: float, feed: str,
+            radius: float | None, shapes: str | None) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
     out = _out_path("slacken", out)
     from .studies import slacken_path
@@ -906,7 +989,7 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None, feed=feed), out, as_json)
+        topology=out is not None, feed=feed, radius=radius), out, as_json, shapes=shapes)
 
 
 @main.command()
@@ -1069,9 +1152,11 @@ TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 @click.option("--max-points", type=Count(1, 10_000_000), default=20_000,
               help="Point budget of each twist path (a count); a path cut short has no critical "
                    "values (exit code 1).")
+@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " Each row then says where the "
+              "rod first touches itself and which critical values the twist reaches before that.")
 def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int | None, jobs: int | None,
              scheduler: str | None, dask_local: int | None, connect_timeout: float,
-             max_points: int) -> int:
+             max_points: int, radius: float | None) -> int:
     """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2).
 
     A path that does not return to the planar state has no critical values: its row says
@@ -1094,7 +1179,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
         try:
             return critical_study(st_list, alpha, jobs=n_workers, executor=executor,
                                   options=_continuation_options(max_points, 0.05),
-                                  done=lambda r: bar.update(1))
+                                  done=lambda r: bar.update(1), radius=radius)
         except Interrupted as exc:  # keep the rows that finished
             if not exc.partial:
                 raise
@@ -1104,6 +1189,10 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
     from .solver import validate_inputs
 
     try:  # bad input before a cluster is reached or started
+        if radius is not None:
+            from .contact import check_radius
+
+            check_radius(radius)
         for st in st_list:
             validate_inputs(st, 0.0, alpha)
             if st == 1.0:
@@ -1318,6 +1407,24 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
         lines += format_table(["st", "phi", "phi mod 4 pi", "Q", "T", "status"], folds, left=(5,))
         lines += legend("status", STATUS_WORDS, {f[-1] for f in folds})
     lines += [f"note at st = {r['st']:g}: {r['note']}" for r in rows if r.get("note")]
+    contact = [r for r in rows if "radius" in r and r.get("complete")]
+    if contact:
+        lines.append(f"self-contact of a rod of radius {contact[0]['radius']:g} L (the first along the "
+                     "path; 'yes': the twist reaches the value before the rod touches itself)")
+        table = []
+        for r in contact:
+            c = r["contact"]
+            yes = {True: "yes", False: "no"}
+            before_folds = " ".join(yes[f["before_contact"]] for f in r["phi_folds"]) or "-"
+            if c is None:
+                table.append([f"{r['st']:g}", "none", "-", "-", "-", yes[r["Q_cr_before_contact"]],
+                              yes[r["T_max_before_contact"]], before_folds])
+            else:
+                table.append([f"{r['st']:g}", _fixed(c["phi"], 8), _fixed(c["Q"], 8), _fixed(c["T"], 6),
+                              f"{c.get('s1', math.nan):.6f} {c.get('s2', math.nan):.6f}",
+                              yes[r["Q_cr_before_contact"]], yes[r["T_max_before_contact"]], before_folds])
+        lines += format_table(["st", "phi at contact", "Q", "T", "s1 s2", "Q_cr first", "T_max first",
+                               "folds first"], table, left=(4,))
     return lines
 
 
@@ -1496,7 +1603,8 @@ def _sweep_command(name: str) -> click.Command:
     params: list[click.Parameter] = []
     for inp in task.inputs:
         kind = {"real": "numbers", "angle": "angles in rad (4pi, pi/2 allowed)", "count": "whole numbers"}
-        default = "required" if inp.required else f"default: {inp.default:g}"
+        default = ("required" if inp.required else "default: none" if inp.default is None
+                   else f"default: {inp.default:g}")
         params.append(click.Option([opts[inp.name]], multiple=True, type=str, metavar="VALUE...",
                                    help=f"{inp.help} One or more {kind[inp.kind]} or ranges "
                                         f"START:STOP:STEP [{default}]."))

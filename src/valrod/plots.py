@@ -231,14 +231,46 @@ def _interval_state(a: float, b: float) -> str:
     return _state(b) if math.isnan(a) else _state(a)
 
 
+#: Colour of the rows beyond a rod's first self-contact (``penetrating``), whatever the branch's.
+PENETRATING_COLOR = "0.65"
+
+
+def penetrating_runs(penetrating: np.ndarray) -> list[tuple[bool, int, int]]:
+    """(penetrating, first row, last row) of the maximal runs of intervals between rows that
+    are, or are not, beyond a first contact (an interval is if either of its rows is);
+    consecutive runs share their boundary row."""
+    pen = np.asarray(penetrating, float) == 1.0
+    n = pen.size
+    if n < 2:
+        return [(bool(pen[0]), 0, 0)] if n else []
+    iv = pen[:-1] | pen[1:]  # interval k joins rows k and k + 1
+    runs: list[tuple[bool, int, int]] = []
+    start = 0
+    for k in range(1, n):
+        if k == n - 1 or iv[k] != iv[start]:
+            runs.append((bool(iv[start]), start, k))
+            start = k
+    return runs
+
+
 def _draw_branch(ax: Axes, br: Branch, x: str, y: str, bid: int, color: Any, label: str | None,
                  line_kw: dict[str, Any], smooth: bool) -> None:
+    """The branch by stability (``STYLE``); rows beyond a first self-contact (the column
+    ``penetrating`` of a study with a rod radius) in ``PENETRATING_COLOR``."""
     stable = br.columns.get("stable", np.full(len(br), np.nan))
-    pts = smooth_curve(stable, br[x], br[y]) if smooth else (stable, br[x], br[y])
-    for k, (state, xs, ys) in enumerate(stability_runs(*pts)):
-        ax.plot(xs, ys, color=color, gid=f"{_GID}{bid}:{state}",
-                label=label if (k == 0 and label) else "_nolegend_",
-                **{"linewidth": 1.4, **line_kw, **STYLE[state]})
+    X, Y = np.asarray(br[x], float), np.asarray(br[y], float)
+    pieces = penetrating_runs(br.columns["penetrating"]) if "penetrating" in br.columns else \
+        [(False, 0, len(br) - 1)]
+    labelled = False
+    for beyond, a, b in pieces:
+        cut = slice(a, b + 1)
+        pts = smooth_curve(stable[cut], X[cut], Y[cut]) if smooth else (stable[cut], X[cut], Y[cut])
+        for state, xs, ys in stability_runs(*pts):
+            show = label if (label and not labelled and not beyond) else "_nolegend_"
+            labelled = labelled or show != "_nolegend_"
+            ax.plot(xs, ys, color=PENETRATING_COLOR if beyond else color,
+                    gid=f"{_GID}{bid}:{'penetrating:' if beyond else ''}{state}", label=show,
+                    **{"linewidth": 1.4, **line_kw, **STYLE[state]})
 
 
 def _draw_specials(ax: Axes, br: Branch, x: str, y: str, color: Any, annotate: bool,
@@ -386,6 +418,9 @@ def _legends(ax: Axes) -> None:
         if any(str(ln.get_gid()).endswith(":" + state) and in_view(ln, ax) for ln in lines):
             handles.append(Line2D([], [], color="0.2", linewidth=1.0, **STYLE[state]))
             texts.append(STYLE_NAMES[state])
+    if any(":penetrating:" in str(ln.get_gid()) and in_view(ln, ax) for ln in lines):
+        handles.append(Line2D([], [], color=PENETRATING_COLOR, linewidth=3.0))
+        texts.append("beyond first contact")
     ax.legend(handles, texts, loc="best", fontsize="small", handlelength=2.4)
 
 
@@ -649,6 +684,49 @@ def topology(branch: Branch, ax: Axes | None = None, **line_kw: Any) -> Axes:
     ax.xaxis.set_major_locator(PiLocator())
     ax.xaxis.set_major_formatter(ticker.FuncFormatter(pi_formatter))
     ax.legend(fontsize="small", loc="best")
+    return ax
+
+
+def contact_onset(rows: Sequence[Mapping[str, Any]], ax: Axes | None = None) -> Axes:
+    """Snap or contact first (rows of ``valrod.contact.onset_chart``): against st, the twist
+    phi at which a rod of each radius first touches itself along the twist path, with the
+    path's phi-folds (snap-through under angle control) and its torque maximum Q_cr
+    (snap-through under torque control) on the same axes.
+
+    phi is taken modulo 4 pi (the same configuration); a filled marker is a contact that
+    comes before both snaps along the path, an open one a contact after them.
+    """
+    if not rows:
+        raise ValueError("rows is empty: compute them with valrod.contact.onset_chart")
+    ax = ax if ax is not None else plt.figure().add_subplot()
+    four_pi = 4.0 * math.pi
+    st = np.array([float(r["st"]) for r in rows])
+    radii = sorted({float(k) for r in rows for k in r["contact"]})
+    for j, rad in enumerate(radii):
+        phi = np.array([np.nan if r["contact"].get(rad) is None else float(r["contact"][rad]) % four_pi
+                        for r in rows])
+        first = np.array([bool(r["contact_first"].get(rad)) for r in rows])
+        color = f"C{j % 10}"
+        ax.plot(st, phi, color=color, linewidth=1.2, gid=f"valrod-contact:{rad:g}",
+                label=f"contact, r = {rad:g} L")
+        ax.plot(st[first], phi[first], linestyle="none", marker="o", color=color, markersize=5,
+                label="_nolegend_")
+        ax.plot(st[~first], phi[~first], linestyle="none", marker="o", markerfacecolor="white",
+                color=color, markersize=5, label="_nolegend_")
+    fs = [(float(r["st"]), float(f) % four_pi) for r in rows for f in r["folds"]]
+    if fs:
+        ax.plot(*zip(*fs), linestyle="none", marker="s", color="0.15", markersize=5,
+                gid="valrod-contact:folds", label="phi-fold (snap, angle control)")
+    qs = [(float(r["st"]), float(r["phi_at_Q_cr"]) % four_pi) for r in rows if r["phi_at_Q_cr"] is not None]
+    if qs:
+        ax.plot(*zip(*qs), linestyle="none", marker="^", color="0.15", markersize=6,
+                gid="valrod-contact:Q_cr", label="torque maximum Q_cr (snap, torque control)")
+    ax.set_xlabel(AXIS_LABELS.get("st", "st"))
+    ax.set_ylabel(r"$\phi$ mod $4\pi$")
+    ax.yaxis.set_major_locator(PiLocator())
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(pi_formatter))
+    ax.set_title("first self-contact (filled: before both snaps along the path)", fontsize="small")
+    ax.legend(fontsize="small", loc="center left", bbox_to_anchor=(1.02, 0.5))
     return ax
 
 

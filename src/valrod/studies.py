@@ -159,6 +159,13 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     if topology and interrupts.pending() is None:
         from . import topology as topo
         cols.update(topo.columns(p.eq for p in rows))
+    if any("thickness" in p.values for p in rows) or (topology and interrupts.pending() is None):
+        from .contact import thickness_value
+
+        cols["thickness"] = np.array([p.values["thickness"] if "thickness" in p.values
+                                      else thickness_value(p.eq) for p in rows])
+    if "radius" in meta.get("inputs", {}):
+        cols["penetrating"] = _penetrating(rows, sign_of_half, arclength)
     if pull is not None:
         cols["P"] = pull
     specials: list[SpecialPoint] = []
@@ -182,6 +189,21 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     meta = {**meta, "stability_disagreements": disagree}
     return Branch(parameter=parameter, alpha=rows[0].eq.alpha, columns=cols,
                   unknowns=[p.eq.unknowns.copy() for p in rows], special_points=specials, meta=meta)
+
+
+def _penetrating(rows: list[PathPoint], sign_of_half: list[int], arclength: np.ndarray) -> np.ndarray:
+    """1 for the rows of each half beyond its first contact (the free path there passes
+    through the rod's own volume), else 0."""
+    out = np.zeros(len(rows))
+    for sign in (-1, 1):
+        at = [abs(arclength[i]) for i, p in enumerate(rows)
+              if p.special == "contact" and sign_of_half[i] == sign]
+        if at:
+            first = min(at)
+            for i in range(len(rows)):
+                if sign_of_half[i] == sign and abs(arclength[i]) > first:
+                    out[i] = 1.0
+    return out
 
 
 def _special_name(p: PathPoint, i: int, n: int) -> str:
@@ -359,6 +381,15 @@ def _step_scale(st: float) -> float:
     return max(1.0, 16.0 / (st - 1.0) ** 2 / 100.0)
 
 
+def with_contact(options: ContinuationOptions, radius: float | None) -> ContinuationOptions:
+    """options with the event of first self-contact of a rod of this radius (None: as is)."""
+    if radius is None:
+        return options
+    from .contact import contact_event
+
+    return replace(options, events=(*options.events, contact_event(radius)))
+
+
 def twist_path_options(st: float, bounds: tuple[float, float],
                        options: ContinuationOptions | None = None) -> ContinuationOptions:
     """The continuation settings of a twist path at st within ``bounds`` (landing on every
@@ -386,7 +417,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                phi_max: float | None = None, *, phi_limit: float | None = None,
                both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
                progress: Progress | None = None, classify: bool = True,
-               topology: bool = True, control: str = "angle") -> Branch:
+               topology: bool = True, control: str = "angle", radius: float | None = None) -> Branch:
     """Slackening-twist path at fixed st through the planar shape at phi = 0.
 
     Each direction is followed through its torque maximum, its phi-folds and its loop until
@@ -396,8 +427,11 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     (None or +-inf: none) stop a direction earlier when it reaches them (a complete stop).
     ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st)``); reaching it
     is an incomplete stop, never a result. ``classify``: the direct stability test of
-    every row; ``topology``: the columns Tw, Wr, Lk and P (``assemble``); ``control``: "angle"
-    (phi imposed, the paper's) or "torque" (a dead torque: rows classified under it).
+    every row; ``topology``: the columns Tw, Wr, Lk, thickness and P (``assemble``);
+    ``control``: "angle" (phi imposed, the paper's) or "torque" (a dead torque: rows
+    classified under it). ``radius``: the rod's radius (units of L): each direction's first
+    self-contact is a located special point ``contact`` and the rows beyond it are marked
+    ``penetrating`` (``valrod.contact``).
     """
     st, _, alpha = validate_inputs(st, 0.0, alpha)
     if control not in ("angle", "torque"):
@@ -416,7 +450,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
             raise ValueError(f"phi_limit (safety cap on |phi|) must be > 0, got {phi_limit!r}")
     lo = max(lo_user, -cap) if lo_user is not None else -cap
     hi = min(hi_user, cap) if hi_user is not None else cap
-    opts = twist_path_options(st, (lo, hi), options)
+    opts = with_contact(twist_path_options(st, (lo, hi), options), radius)
     t0 = time.perf_counter()
     start = solve(st, 0.0, alpha, options=opts.solver)
     if not start.converged:
@@ -437,18 +471,21 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                            "phi_limit": cap}, opts, stops, time.perf_counter() - t0)
     if control != "angle":
         meta["inputs"]["control"] = control
+    if radius is not None:
+        meta["inputs"]["radius"] = radius
     return assemble("phi", alpha, halves, meta, classify, topology, control)
 
 
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
                  *, st_min: float = 1.001, max_force: float = 600.0,
                  options: ContinuationOptions | None = None, progress: Progress | None = None,
-                 classify: bool = True, topology: bool = True, feed: str = "length") -> Branch:
+                 classify: bool = True, topology: bool = True, feed: str = "length",
+                 radius: float | None = None) -> Branch:
     """Twist-slackening path at fixed phi: twist the nearly straight rod at st_start to
     phi, then continue in st up to st_max, through a fold of st if there is one (the
     path then returns towards smaller st on the upper branch until st_min or |F| >
     max_force). ``feed``: "length" (st imposed) or "pull" (rows classified with the pull
-    P imposed, ``assemble``).
+    P imposed, ``assemble``). ``radius``: as for ``twist_path``, on the path in st.
     """
     if feed not in ("length", "pull"):
         raise ValueError(f"feed must be 'length' or 'pull', got {feed!r}")
@@ -470,8 +507,8 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
             raise RuntimeError(f"could not twist the rod at st = {st_start:g} to phi = {phi:g}: "
                                f"{stop.message}")
         eq = pts[-1].eq
-    opts = replace(base, bounds=(st_min, st_max), max_force=max_force,
-                   milestones=tuple(sorted(set(base.milestones) | {st_start})))
+    opts = with_contact(replace(base, bounds=(st_min, st_max), max_force=max_force,
+                                milestones=tuple(sorted(set(base.milestones) | {st_start}))), radius)
     pts, stop = _follow(eq, "st", 1, opts, progress)
     stops.append(stop)
     meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
@@ -479,6 +516,8 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
                  time.perf_counter() - t0)
     if feed != "length":
         meta["inputs"]["feed"] = feed
+    if radius is not None:
+        meta["inputs"]["radius"] = radius
     return assemble("st", alpha, [pts], meta, classify, topology, "pull" if feed == "pull" else "angle")
 
 
@@ -528,8 +567,10 @@ def _near(p: PathPoint, q: PathPoint, tol: float = 1e-4) -> bool:
 
 def critical(st_values: list[float], alpha: float = 1.0, *, options: ContinuationOptions | None = None,
              jobs: int | None = None, done: Callable[[dict[str, Any]], None] | None = None,
-             executor: Any = None) -> list[dict[str, Any]]:
-    """Q_cr, T_max and the phi-folds of the twist path at each st (paper Table 2).
+             executor: Any = None, radius: float | None = None) -> list[dict[str, Any]]:
+    """Q_cr, T_max and the phi-folds of the twist path at each st (paper Table 2); with a
+    rod ``radius``, also its first self-contact and which values come before it
+    (``critical_values``).
 
     The twist path is odd in phi (Q(-phi) = -Q(phi)), so one direction, which runs
     through the whole period O-A-B-C-D, carries every value; the paper's direction is
@@ -550,7 +591,8 @@ def critical(st_values: list[float], alpha: float = 1.0, *, options: Continuatio
         if st == 1.0:
             raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     workers = max(1, min(jobs or os.cpu_count() or 1, len(st_values)))
-    calls = [("critical", {"st": float(st), "alpha": float(alpha), "options": options}) for st in st_values]
+    calls = [("critical", {"st": float(st), "alpha": float(alpha), "options": options,
+                           **({} if radius is None else {"radius": float(radius)})}) for st in st_values]
     try:
         out = runner.run(calls, executor=executor, workers=workers,
                          done=lambda i, oc: done(_critical_row(st_values[i], alpha, oc)) if done else None)
@@ -624,6 +666,8 @@ def critical_values(br: Branch) -> dict[str, Any]:
         iq = int(np.argmin(Q[:last]))
         q_cr, phi_q = -float(Q[iq]), 2 * loop.phi - float(phi[iq])
     q_special = {sp.index: sp for sp in br.special_points if sp.kind in ("Q_max", "Q_min")}
+    contact = _contact_keys(br, {"Q_cr": iq if loop is None or iq < last else None, "T_max": it},
+                            folds, last)
     return {
         "st": float(br["st"][0]),
         "alpha": br.alpha,
@@ -639,7 +683,38 @@ def critical_values(br: Branch) -> dict[str, Any]:
         "reason": None,
         "note": note,
         "seconds": br.meta.get("seconds"),
+        **contact,
     }
+
+
+def _contact_keys(br: Branch, rows: dict[str, int | None], folds: list[dict[str, Any]],
+                  last: int) -> dict[str, Any]:
+    """With a rod radius (``twist_path(radius=...)``): the first self-contact along the path
+    (``contact``: its phi, Q, T, arc lengths and point, or None if the rod never touches
+    itself) and, per critical value, whether the twist reaches it before that contact
+    (``Q_cr_before_contact``, ``T_max_before_contact``, ``before_contact`` in each fold;
+    values from the path's symmetry lie beyond its loop, after any contact). Empty
+    without a radius."""
+    radius = br.meta.get("inputs", {}).get("radius")
+    if radius is None:
+        return {}
+    sp = next((p for p in sorted(br.special_points, key=lambda p: p.index) if p.kind == "contact"), None)
+    at = math.inf if sp is None else sp.index
+
+    def before(i: int | None) -> bool:
+        return i is not None and i < at
+
+    fold_rows = [p.index for p in sorted(br.special_points, key=lambda p: p.index)
+                 if p.kind == "fold" and p.index < last]
+    for f, i in zip(folds, fold_rows + [None] * (len(folds) - len(fold_rows))):
+        f["before_contact"] = before(i)
+    out: dict[str, Any] = {"radius": float(radius), "contact": None}
+    if sp is not None:
+        out["contact"] = {"phi": sp.phi, "Q": sp.Q, "T": sp.T, "status": sp.status,
+                          **{k: sp.info[k] for k in ("s1", "s2", "x", "y", "z") if k in sp.info}}
+    out["Q_cr_before_contact"] = before(rows["Q_cr"])
+    out["T_max_before_contact"] = before(rows["T_max"])
+    return out
 
 
 def _loop_before_retrace(br: Branch) -> SpecialPoint | None:

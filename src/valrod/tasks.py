@@ -69,7 +69,7 @@ class Task:
                 out[inp.name] = _number(self.name, inp, case[inp.name])
             elif inp.required:
                 raise ValueError(f"task {self.name} needs {inp.name} in every case")
-            else:
+            elif inp.default is not None:  # an optional input not given stays out of the case
                 out[inp.name] = inp.default
         if self.check is not None:
             self.check(out)
@@ -101,12 +101,14 @@ def _options(max_points: int, step: float, milestones: Sequence[float] = ()) -> 
 
 
 def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
-                  options: Any = None) -> dict[str, Any]:
+                  radius: float | None = None, options: Any = None) -> dict[str, Any]:
     """Q_cr, T_max and the phi-folds of the twist path at st (one row of ``valrod critical
     --json``; ``complete`` False with a ``reason`` when the path did not complete).
 
     The path runs one direction, the paper's O-A-B-C-D (``studies.paper_direction``),
-    unclassified; ``options`` (a ContinuationOptions) replaces max_points and step.
+    unclassified; ``options`` (a ContinuationOptions) replaces max_points and step. With a
+    rod ``radius`` (units of L) the row also says where the rod first touches itself and
+    which values come before that (``studies.critical_values``).
     """
     from .studies import critical_values, paper_direction, twist_path
 
@@ -114,7 +116,7 @@ def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, st
     opts = options if options is not None else _options(max_points, step)
     try:
         br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=opts,
-                        classify=False, topology=False)
+                        classify=False, topology=False, radius=radius)
     except RuntimeError as exc:  # no planar start: a row that says why
         from .studies import _not_reached
 
@@ -189,6 +191,10 @@ def _check_twist(c: Mapping[str, Any]) -> None:
     if c["st"] == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     _options(c["max_points"], c["step"])
+    if c.get("radius") is not None:
+        from .contact import check_radius
+
+        check_radius(c["radius"])
 
 
 def _check_slacken(c: Mapping[str, Any]) -> None:
@@ -231,7 +237,9 @@ _PATH_OUT = tuple(k for k in _PATH_KEYS) + ("branch",)
 TASKS: dict[str, Task] = {
     "critical": Task("critical", critical_task, (
         Input("st", "real", help=_ST), Input("alpha", "real", 1.0, _ALPHA),
-        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP)),
+        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP),
+        Input("radius", "real", None, "Rod radius r, in units of L (> 0): where the rod first touches "
+                                      "itself, and which critical values come before.")),
         "Q_cr, T_max and the phi-folds of the twist path (valrod critical)", _CRITICAL_OUT, _check_twist,
         extra=("options",)),
     "twist": Task("twist", twist_task, (
