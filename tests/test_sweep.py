@@ -94,8 +94,10 @@ def test_grid_is_the_product_with_defaults_and_checked_inputs() -> None:
                        ({"st": [float("nan")]}, "NaN"), ({"st": [2], "radius": [1]}, "radius")]:
         with pytest.raises(ValueError, match=word):
             sweeps.expand("critical", grid)
-    with pytest.raises(ValueError, match="unknown task 'chart'"):
-        sweeps.expand("chart", {"st": [2]})
+    with pytest.raises(ValueError, match="unknown task 'atlas'"):
+        sweeps.expand("atlas", {"st": [2]})
+    with pytest.raises(ValueError, match="st_min 5 must be below st_max 4"):
+        sweeps.expand("chart", {"st_min": [5], "st_max": [4]})
 
 
 @pytest.mark.parametrize("args, word", [
@@ -177,6 +179,35 @@ def test_critical_sweep_rows_are_the_critical_command_rows(tmp_path: Path,
         assert df[key][0] == row[key], key
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert {"st", "alpha", "Q_cr", "T_max", "phi_folds"} <= set(header)
+
+
+def test_chart_sweep_rows_are_the_chart_command_curves(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """A chart per stiffness ratio: the sweep's curves are those of valrod chart (same
+    curves, marks and seeds); Q_cr does not depend on alpha (the torque maximum of the
+    twist path is alpha-free, its phi shifts by (alpha - 1) Q_cr st)."""
+    out = tmp_path / "sw"
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["sweep", "chart", "--alpha", "1", "1.5", "--st-min", "4", "--st-max", "5",
+                  "--out", str(out), "--workers", "1", "--json"])
+    so, err = capsys.readouterr()
+    assert ex.value.code == 0, err
+    assert json.loads(so)["ran"] == 2
+    with pytest.raises(SystemExit):
+        cli.main(["chart", "--st-min", "4", "--st-max", "5", "--curves", "Q_cr,Q_fold,phi_fold", "--json",
+                  "--workers", "1"])
+    ref = json.loads(capsys.readouterr()[0])
+    df = valrod.sweep.load(out).sort_values("alpha")
+    one = df[df.alpha == 1.0].iloc[0]
+    assert one["complete"] and one["seeds"] == ref["seeds"]
+    assert [c["kind"] for c in one["curves"]] == [c["kind"] for c in ref["curves"]]
+    for a, b in zip(one["curves"], ref["curves"]):
+        assert [p["st"] for p in a["points"]] == [p["st"] for p in b["points"]]
+        assert [p["Q"] for p in a["points"]] == [p["Q"] for p in b["points"]]
+    q_cr = {row.alpha: next(c for c in row.curves if c["kind"] == "Q_cr") for row in df.itertuples()}
+    for p, q in zip(q_cr[1.0]["points"], q_cr[1.5]["points"]):
+        assert abs(p["Q"] - q["Q"]) < 1e-8 * abs(p["Q"])
+        assert abs(q["phi"] - p["phi"] - 0.5 * p["Q"] * p["st"]) < 1e-6
 
 
 def test_cases_cut_short_are_kept_and_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -317,7 +348,7 @@ def test_work_is_counted_per_call_not_in_a_global() -> None:
 
 def test_valrod_sweep_is_callable_and_has_load() -> None:
     assert callable(valrod.sweep) and valrod.sweep.load is sweeps.load
-    assert set(tasks.CLI_TASKS) <= set(tasks.TASKS) and "chart" not in tasks.TASKS
+    assert set(tasks.CLI_TASKS) <= set(tasks.TASKS) and "chart" in tasks.CLI_TASKS
     from valrod import cli
 
     assert cli.SWEEP_TASKS == tasks.CLI_TASKS  # the CLI names them without importing tasks

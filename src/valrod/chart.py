@@ -856,6 +856,19 @@ def _branch_of(ch: Chart, p: CurvePoint) -> int:
     return -1
 
 
+def default_marks(st_min: float, st_max: float) -> list[float]:
+    """The st a chart lands on unless told: those of the paper's Table 2 in the range."""
+    from .paper import TABLE2_ST
+
+    return [s for s in TABLE2_ST if st_min <= s <= st_max]
+
+
+def default_seeds(st_min: float, st_max: float) -> list[float]:
+    """The st of the twist paths that seed a chart unless told: 2 and 10 where in the range
+    (one path each side of st = 3, where the folds change character), else the middle."""
+    return [s for s in (2.0, 10.0) if st_min <= s <= st_max] or [0.5 * (st_min + st_max)]
+
+
 def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: Sequence[float] = (),
           seed_at: Sequence[float] = (), kinds: Sequence[str] = ("Q_fold", "phi_fold"),
           options: SolverOptions | None = None, phi_step: float = PI,

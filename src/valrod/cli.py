@@ -1295,9 +1295,8 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                              f"got {outside[0]:g}")
     except ValueError as exc:
         _fail_usage("chart", str(exc))
-    marks = list(at) or [s for s in TABLE2_ST if st_min <= s <= st_max]
-    seeds = (list(seed_at) or [s for s in (2.0, 10.0) if st_min <= s <= st_max]
-             or [0.5 * (st_min + st_max)])
+    marks = list(at) or charts.default_marks(st_min, st_max)
+    seeds = list(seed_at) or charts.default_seeds(st_min, st_max)
     out_path = _out_path("chart", out, "chart.csv")
     fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold")
                   if k in kinds or (k == "Q_fold" and "Q_cr" in kinds)]
@@ -1562,7 +1561,7 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
 
 
 # ---------------------------------------------------------------------------- sweep
-SWEEP_TASKS = ("critical", "twist", "slacken", "solve")  # valrod.tasks.CLI_TASKS, not imported here
+SWEEP_TASKS = ("critical", "twist", "slacken", "solve", "chart")  # valrod.tasks.CLI_TASKS, not imported here
 
 
 class _SweepGroup(click.Group):

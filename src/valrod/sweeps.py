@@ -521,7 +521,7 @@ def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]
           retry_failed: bool = False) -> SweepResult:
     """Run ``task`` for every case of ``grid``, one result file per case in ``out``.
 
-    task: a name of ``valrod.tasks.TASKS`` ("critical", "twist", "slacken", "solve",
+    task: a name of ``valrod.tasks.TASKS`` ("critical", "twist", "slacken", "solve", "chart",
     "clamped") or a :class:`~valrod.tasks.Task`. grid: input -> value or list of values
     (their product), or a list of cases. executor: a ``concurrent.futures.Executor`` or a
     ``dask.distributed.Client``; without one, a pool of ``workers`` local processes (default:

@@ -9,9 +9,7 @@ files. Path tasks also return their :class:`~valrod.branch.Branch` under ``"bran
 
 ``TASKS`` is the registry that ``valrod sweep TASK`` and ``valrod.sweep("TASK", ...)``
 read: per task its function, its inputs (name, kind, default, help) and a check of the
-inputs that runs before any work. Not yet registered: ``chart`` (issue 11; for now the
-command ``valrod chart``); a chart task is added with one :class:`Task` entry (a function
-of st/alpha/... returning its numbers).
+inputs that runs before any work.
 """
 
 from __future__ import annotations
@@ -169,6 +167,22 @@ def slacken_task(phi: float, alpha: float = 1.0, *, st_start: float = 1.01, st_m
     return path_outputs(br)
 
 
+def chart_task(alpha: float = 1.0, st_min: float = 1.2, st_max: float = 20.0) -> dict[str, Any]:
+    """The critical curves Q_cr, Q_fold and phi_fold over [st_min, st_max] at alpha (``valrod
+    chart --curves Q_cr,Q_fold,phi_fold --json`` with its default marks and seeds): keys
+    ``curves``, ``codim2``, ``seeds``, ``seconds`` and ``complete`` (every curve reached the
+    ends of its range or a physical end)."""
+    from . import chart as charts
+
+    kinds = ("Q_cr", "Q_fold", "phi_fold")
+    st_min, st_max, alpha = float(st_min), float(st_max), float(alpha)
+    ch = charts.chart(st_min, st_max, alpha, at=charts.default_marks(st_min, st_max),
+                      seed_at=charts.default_seeds(st_min, st_max), kinds=("Q_fold", "phi_fold"))
+    out = ch.only(kinds).to_dict()
+    out["complete"] = all(c.complete for c in ch.curves)
+    return out
+
+
 def clamped_task(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0) -> dict[str, Any]:
     """The fixed-length clamped rod (``valrod clamped``): sidecar keys and branch."""
     from .studies import clamped_rod_path
@@ -214,6 +228,17 @@ def _check_solve(c: Mapping[str, Any]) -> None:
     from .solver import validate_inputs
 
     validate_inputs(c["st"], c["phi"], c["alpha"])
+
+
+def _check_chart(c: Mapping[str, Any]) -> None:
+    from .solver import validate_inputs
+
+    for name in ("st_min", "st_max"):
+        validate_inputs(c[name], 0.0, c["alpha"])
+        if c[name] == 1.0:
+            raise ValueError(f"{name} must be > 1: at st = 1 the rod is straight")
+    if not c["st_min"] < c["st_max"]:
+        raise ValueError(f"st_min {c['st_min']:g} must be below st_max {c['st_max']:g}")
 
 
 def _check_clamped(c: Mapping[str, Any]) -> None:
@@ -266,11 +291,16 @@ TASKS: dict[str, Task] = {
         Input("st_max", "real", 10.0, "Largest rod length over span st = l/L."),
         Input("phi", "angle", 0.0, _PHI), Input("alpha", "real", 1.0, _ALPHA)),
         "the fixed-length clamped rod (valrod clamped)", _PATH_OUT, _check_clamped),
-    # "chart": issue 11 (not yet written): Task("chart", chart_task, (Input("alpha", ...), ...))
+    "chart": Task("chart", chart_task, (
+        Input("alpha", "real", 1.0, _ALPHA),
+        Input("st_min", "real", 1.2, "Smallest st of the curves (> 1)."),
+        Input("st_max", "real", 20.0, "Largest st of the curves.")),
+        "the critical curves Q_cr, Q_fold and phi_fold over st (valrod chart)",
+        ("complete", "curves", "codim2", "seeds", "seconds"), _check_chart),
 }
 
 #: the tasks ``valrod sweep`` offers on the command line (clamped runs from Python and reproduce)
-CLI_TASKS = ("critical", "twist", "slacken", "solve")
+CLI_TASKS = ("critical", "twist", "slacken", "solve", "chart")
 
 
 def get(name: str) -> Task:
