@@ -889,6 +889,10 @@ def special_points_table(br: Any, values: list[Column]) -> list[str]:
         lines += legend("status", STATUS_WORDS, statuses)
         lines += _wrap("row: the point's row in the CSV of --out, from 0 (switch --row takes it)"
                        + ("; (loop): a planar shape with no inflection point" if loop else ""))
+        if any(sp.kind == "contact" for sp in br.special_points):
+            lines += _wrap(f"contact: where a rod of radius {inputs.get('radius', 0.0):g} L first touches "
+                           "itself (thickness = radius); the rows beyond it are marked penetrating: the "
+                           "free path there passes through the rod")
     return lines
 
 
