@@ -671,25 +671,19 @@ def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_js
     write the shape of each special point into ``shapes``, a directory)."""
     import time
 
-    if shapes is not None and Path(shapes).exists() and not Path(shapes).is_dir():
-        _fail_usage(name, f"--shapes: {shapes} exists and is not a directory")
+    _check_shapes_dir(name, shapes)
     t0 = time.perf_counter()
     bar, update = _progress(desc)
     br, code = _guarded(name, bar, lambda: compute(update))
     if br is None:
         return code
-    if shapes is not None:
-        try:
-            written = _write_special_shapes(br, Path(shapes))
-        except OSError as exc:
-            click.echo(f"valrod {name}: error: {_write_error(exc, shapes)}", err=True)
-            return EXIT_FAILED
-        except RuntimeError as exc:  # a special point that cannot be re-solved
-            click.echo(f"valrod {name}: {exc}", err=True)
-            return EXIT_FAILED
-        if not as_json:
-            click.echo(f"  wrote the shapes of {plural(written, 'special point')} to {shapes}")
-    return _report_branch(br, out, as_json, time.perf_counter() - t0, summary)
+    return _report_branch(br, out, as_json, time.perf_counter() - t0, summary, shapes)
+
+
+def _check_shapes_dir(name: str, shapes: str | None) -> None:
+    """Exit 2 with one line if --shapes names something that is not a directory."""
+    if shapes is not None and Path(shapes).exists() and not Path(shapes).is_dir():
+        _fail_usage(name, f"--shapes: {shapes} exists and is not a directory")
 
 
 def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
@@ -731,12 +725,24 @@ def _continuation_options(max_points: int, step: float) -> Any:
 
 
 def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
-                   summary: Callable[[Any], str] | None = None) -> int:
-    """Write the branch (if --out), print its summary (or the sidecar with --json), and
-    return the exit code: 1 for a path that did not complete, 128 + signal if stopped."""
+                   summary: Callable[[Any], str] | None = None, shapes: str | None = None) -> int:
+    """Write the branch (if --out) and the shapes of its special points (if --shapes),
+    print its summary (or the sidecar with --json), and return the exit code: 1 for a path
+    that did not complete, 128 + signal if stopped."""
     from . import output
     from .files import unknowns_of
 
+    name = br.meta.get("study", "")
+    written = 0
+    if shapes is not None:
+        try:
+            written = _write_special_shapes(br, Path(shapes))
+        except OSError as exc:
+            click.echo(f"valrod {name}: error: {_write_error(exc, shapes)}", err=True)
+            return EXIT_FAILED
+        except RuntimeError as exc:  # a special point that cannot be re-solved
+            click.echo(f"valrod {name}: {exc}", err=True)
+            return EXIT_FAILED
     if out:
         try:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
@@ -752,6 +758,8 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
             click.echo(f"  stop: {s['message']}")
         if out:
             click.echo(f"  wrote {csv_path} ({plural(len(br), 'row')}), {unknowns_of(csv_path)} and {side}")
+        if shapes is not None:
+            click.echo(f"  wrote the shapes of {plural(written, 'special point')} to {shapes}")
         click.echo(f"  {plural(len(br), 'point')} in {seconds:.2f} s")
     from . import interrupts
 
@@ -1006,7 +1014,11 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
                    "(or the control increasing, where Q does not move), -1 = the other way.")
 @click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
 @click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
-def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool) -> int:
+@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact on the new "
+              "branch is the special point 'contact'; the rows beyond it are marked penetrating.")
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
+def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool,
+           radius: float | None, shapes: str | None) -> int:
     """Follow the other branch at a branch point of a path written by --out.
 
     BRANCH_FILE is the CSV of a path (its .json sidecar beside it), e.g. the one of
@@ -1017,6 +1029,7 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
     from .branch import Branch
     from .studies import branch_from_point
 
+    _check_shapes_dir("switch", shapes)
     t0 = time.perf_counter()
     try:
         br = Branch.read_csv(_branch_file(branch_file))
@@ -1032,7 +1045,7 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
         elif row not in rows:
             raise ValueError(f"--row {row} of {branch_file} is not a branch point (it is "
                              f"{br['special'][row] or 'a regular point'}); {where}")
-        new = branch_from_point(br, row, int(direction), topology=out is not None)
+        new = branch_from_point(br, row, int(direction), topology=out is not None, radius=radius)
     except ValueError as exc:
         _fail_usage("switch", str(exc))
         return EXIT_USAGE
@@ -1041,7 +1054,7 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
         return EXIT_FAILED
     source = next(sp for sp in br.special_points if sp.index == row and sp.kind == "branch_point")
     return _report_branch(new, out, as_json, time.perf_counter() - t0,
-                          lambda b: _switch_summary(b, br, branch_file, source, int(direction)))
+                          lambda b: _switch_summary(b, br, branch_file, source, int(direction)), shapes)
 
 
 def _branch_file(name: str) -> str:
@@ -1470,7 +1483,11 @@ def _clamped_summary(br: Any, samples: int = 12) -> str:
 @click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
 @click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
 @click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
-def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool) -> int:
+@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact is the "
+              "special point 'contact'; the rows beyond it are marked penetrating.")
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
+def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool,
+            radius: float | None, shapes: str | None) -> int:
     """Fixed-length clamped rod with end shortening controlled (the paper's Fig. 1 comparison).
 
     Printed in fixed-length scaling (rod length l: T l^2/EI, Q l/EI, end shortening d)
@@ -1480,16 +1497,17 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
 
     from .studies import clamped_rod_path
 
+    _check_shapes_dir("clamped", shapes)
     t0 = time.perf_counter()
     try:
-        br = clamped_rod_path(st_max, phi, alpha)
+        br = clamped_rod_path(st_max, phi, alpha, radius=radius)
     except ValueError as exc:
         _fail_usage("clamped", str(exc))
         return EXIT_USAGE
     except RuntimeError as exc:
         click.echo(f"valrod clamped: {exc}", err=True)
         return EXIT_FAILED
-    return _report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary)
+    return _report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary, shapes)
 
 
 # the names of valrod.reproduce.figures(), listed here so that --help needs no numerics

@@ -537,8 +537,9 @@ def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
 def branch_from_point(branch: Branch, index: int, direction: int = 1,
                       bounds: tuple[float, float] | None = None,
                       options: ContinuationOptions | None = None, progress: Progress | None = None,
-                      classify: bool = True, topology: bool = True) -> Branch:
-    """Switch at the branch point in row ``index`` of ``branch`` and follow the other branch."""
+                      classify: bool = True, topology: bool = True, radius: float | None = None) -> Branch:
+    """Switch at the branch point in row ``index`` of ``branch`` and follow the other branch
+    (``radius``: as for ``twist_path``)."""
     from .continuation import start_point
 
     if branch.columns["special"][index] != "branch_point":
@@ -548,11 +549,14 @@ def branch_from_point(branch: Branch, index: int, direction: int = 1,
     p = start_point(eq, branch.parameter, 1)
     sw = switch_branch(p, direction)
     lo_hi = bounds or (1.001, 10.0) if branch.parameter == "st" else bounds or (-8 * math.pi, 8 * math.pi)
-    opts = replace(base, bounds=lo_hi, locate=tuple(k for k in base.locate if k != "branch_point"))
+    locate = tuple(k for k in base.locate if k != "branch_point")
+    opts = with_contact(replace(base, bounds=lo_hi, locate=locate), radius)
     t0 = time.perf_counter()
     pts, stop = _follow(sw, branch.parameter, direction, opts, progress)
     meta = _meta("branch_switch", {"from": branch.meta.get("inputs"), "row": index,
                                    "direction": direction}, opts, [stop], time.perf_counter() - t0)
+    if radius is not None:
+        meta["inputs"]["radius"] = radius
     # test functions change sign right at the branch point as the new path leaves it;
     # what is located there is the branch point itself, already known
     for p in pts[1:]:
@@ -731,7 +735,7 @@ def _loop_before_retrace(br: Branch) -> SpecialPoint | None:
 
 
 def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
-                     options: ContinuationOptions | None = None) -> Branch:
+                     options: ContinuationOptions | None = None, radius: float | None = None) -> Branch:
     """Fixed-length clamped rod (length l) with its end-shortening controlled.
 
     The same boundary-value problem as the VAL rod, rescaled by the rod's own length:
@@ -743,7 +747,7 @@ def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
     if not st_max > 1.01:  # also nan
         raise ValueError(f"st_max must be > 1.01 (the path starts at st = 1.01, nearly straight), "
                          f"got {st_max:g}")
-    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options)
+    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options, radius=radius)
     st = br["st"]
     br.columns["end_shortening"] = 1.0 - 1.0 / st
     br.columns["T_fixed"] = br["T"] * st**2
