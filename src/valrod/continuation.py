@@ -634,7 +634,15 @@ def _locate_event(e: Event, prev: PathPoint, c: _Corrected, h: float, w: np.ndar
     fb = tau(c)
     if not (fa > 0 >= fb):
         return None
-    sp = _regula_falsi(prev, w, h, fa, fb, tau, opts, e.kind, c)
+    # on states solved and integrated to 1e-12 where they can be: a quantity that changes
+    # slowly along the path (the thickness before a tight loop, dphi/dthickness ~ 500 at
+    # st = 1.2) carries the states' 1e-10 error into its location (2e-8 in phi there)
+    solver = opts.solver
+    tight = replace(opts, solver=replace(solver, tol=min(solver.tol, 1e-12), rtol=min(solver.rtol, 1e-12),
+                                         atol=min(solver.atol, 1e-14)))
+    sp = _regula_falsi(prev, w, h, fa, fb, tau, tight, e.kind, c)
+    if sp is None or sp.special_status != "converged":
+        sp = _regula_falsi(prev, w, h, fa, fb, tau, opts, e.kind, c) or sp
     if sp is None:
         return None
     _evaluate_events(sp, [e])
