@@ -10,12 +10,17 @@ overlaps itself. The thickness of an open curve in the sense of Gonzalez and Mad
   rod at both ends (a double critical point of the distance |r(s1) - r(s2)|): a tube
   thicker than that touches itself across the chord.
 
-``thickness(eq)`` finds both: the curvature maximum by a bounded Brent search about the
+``thickness(eq)`` finds both: the curvature maximum by Newton on d(k^2)/ds = 0 from the
 largest sampled curvature, the pairs from the local minima of the distance on a sampling
 (pairs beside the diagonal s1 = s2 excluded: those shrink to 0 with the spacing, and are the
 curvature's business), each refined by Newton on the two arc lengths until the chord is
 normal to both tangents to rounding. The sampling is fine enough to resolve a loop under
-the state's tension (a loop's size is about 1/sqrt(|F|) L).
+the state's tension (a loop's size is about 1/sqrt(|F|) L). A crossing (the planar loop)
+has thickness 0.
+
+``contact_event(r)`` is the continuation event of first contact (``Event``): the
+thickness falls to r. ``onset_chart`` compares that contact with the snaps of the twist
+path over st.
 
 Arc lengths s are in [0, 1] (fractions of the rod's length st L), positions in units of L.
 """
@@ -35,7 +40,7 @@ MIN_SAMPLES, MAX_SAMPLES = 401, 20_001
 # Two points of the centreline closer than this (units of L) are a crossing: the distance's
 # gradient vanishes there whatever the chord's direction, which is then rounding
 CROSSING = 1e-10
-# Distance rows per block of the pairwise search (bounds its memory to ~40 MB)
+# Distance rows per block of the pairwise search (its memory: BLOCK x samples doubles, 40 MB)
 BLOCK = 256
 
 
