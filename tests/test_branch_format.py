@@ -111,13 +111,13 @@ def test_extra_columns_of_a_study_follow_the_standard_ones(tmp_path: Path) -> No
 
 
 def test_study_branches_have_the_topology_columns_and_old_files_do_not(tmp_path: Path) -> None:
-    """Tw, Wr, Lk, thickness and P follow the standard columns of a study's file (Wr blank
-    where the writhe is undefined) and read back bit for bit; files from before them load
-    without them."""
+    """Tw, Wr, Lk, thickness (asked for) and P follow the standard columns of a study's file
+    (Wr blank where the writhe is undefined) and read back bit for bit; files from before
+    them load without them; without thickness=True or a radius there is no thickness."""
     from valrod.studies import twist_path
     from valrod.topology import columns
 
-    br = twist_path(2.0, phi_min=-1.0, phi_max=1.0, classify=False)
+    br = twist_path(2.0, phi_min=-1.0, phi_max=1.0, classify=False, thickness=True)
     br.columns["Wr"][1] = math.nan  # as at a crossing
     br.to_csv(tmp_path / "t.csv")
     header = _rows(tmp_path / "t.csv")[0]
@@ -130,6 +130,7 @@ def test_study_branches_have_the_topology_columns_and_old_files_do_not(tmp_path:
                                atol=1e-10)
     for old in (TWIST_V1, CLAMPED_V1):
         assert not {"Tw", "Wr", "Lk", "thickness", "P"} & set(Branch.read_csv(old).columns)
+    assert "thickness" not in twist_path(2.0, phi_min=-0.5, phi_max=0.5, classify=False).columns
 
 
 def test_a_row_of_a_rewritten_old_file_re_solves_in_place(written: Path) -> None:

@@ -966,7 +966,8 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
     return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
         st, alpha, phi_min, phi_max, phi_limit=phi_limit,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None, control=control, radius=radius), out, as_json, shapes=shapes)
+        topology=out is not None, control=control, radius=radius, thickness=out is not None), out,
+        as_json, shapes=shapes)
 
 
 @main.command()
@@ -1001,7 +1002,8 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None, feed=feed, radius=radius), out, as_json, shapes=shapes)
+        topology=out is not None, feed=feed, radius=radius, thickness=out is not None), out, as_json,
+        shapes=shapes)
 
 
 @main.command()
@@ -1045,7 +1047,8 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
         elif row not in rows:
             raise ValueError(f"--row {row} of {branch_file} is not a branch point (it is "
                              f"{br['special'][row] or 'a regular point'}); {where}")
-        new = branch_from_point(br, row, int(direction), topology=out is not None, radius=radius)
+        new = branch_from_point(br, row, int(direction), topology=out is not None, radius=radius,
+                                thickness=out is not None)
     except ValueError as exc:
         _fail_usage("switch", str(exc))
         return EXIT_USAGE
@@ -1500,7 +1503,7 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
     _check_shapes_dir("clamped", shapes)
     t0 = time.perf_counter()
     try:
-        br = clamped_rod_path(st_max, phi, alpha, radius=radius)
+        br = clamped_rod_path(st_max, phi, alpha, radius=radius, thickness=out is not None)
     except ValueError as exc:
         _fail_usage("clamped", str(exc))
         return EXIT_USAGE

@@ -78,14 +78,16 @@ def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
 
 def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
              meta: dict[str, Any], classify: bool = True, topology: bool = True,
-             control: str = "angle") -> Branch:
+             control: str = "angle", thickness: bool = False) -> Branch:
     """Join paths that start at the same point (the first reversed) into one Branch.
 
     Computes the direct stability of each row, the fold-rule stability propagated from
     the start, the special-point list (folds, extrema, branch points, planar states,
     endpoints) and, with ``topology``, the derived columns of each row: twist, writhe and
     link (Tw, Wr, Lk: ``valrod.topology``; Wr and Lk blank where the centreline passes
-    through itself) and the pull P conjugate to st (``valrod.loads``).
+    through itself) and the pull P conjugate to st (``valrod.loads``). The column
+    ``thickness`` (``valrod.contact``) comes with ``thickness`` or a rod radius (then the
+    rows carry it already), and ``penetrating`` with the radius.
 
     ``control`` "torque" (a path in phi): ``stable`` is the stability with the torque
     imposed (``loads.stability_under``) and the fold rule flips at the torque extrema, the
@@ -159,7 +161,7 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     if topology and interrupts.pending() is None:
         from . import topology as topo
         cols.update(topo.columns(p.eq for p in rows))
-    if any("thickness" in p.values for p in rows) or (topology and interrupts.pending() is None):
+    if any("thickness" in p.values for p in rows) or (thickness and interrupts.pending() is None):
         from .contact import thickness_value
 
         cols["thickness"] = np.array([p.values["thickness"] if "thickness" in p.values
@@ -417,7 +419,8 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                phi_max: float | None = None, *, phi_limit: float | None = None,
                both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
                progress: Progress | None = None, classify: bool = True,
-               topology: bool = True, control: str = "angle", radius: float | None = None) -> Branch:
+               topology: bool = True, control: str = "angle", radius: float | None = None,
+               thickness: bool = False) -> Branch:
     """Slackening-twist path at fixed st through the planar shape at phi = 0.
 
     Each direction is followed through its torque maximum, its phi-folds and its loop until
@@ -427,7 +430,8 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     (None or +-inf: none) stop a direction earlier when it reaches them (a complete stop).
     ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st)``); reaching it
     is an incomplete stop, never a result. ``classify``: the direct stability test of
-    every row; ``topology``: the columns Tw, Wr, Lk, thickness and P (``assemble``);
+    every row; ``topology``: the columns Tw, Wr, Lk and P, ``thickness`` the column
+    thickness (``assemble``; about 5 ms a row);
     ``control``: "angle" (phi imposed, the paper's) or "torque" (a dead torque: rows
     classified under it). ``radius``: the rod's radius (units of L): each direction's first
     self-contact is a located special point ``contact`` and the rows beyond it are marked
@@ -473,19 +477,19 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
         meta["inputs"]["control"] = control
     if radius is not None:
         meta["inputs"]["radius"] = radius
-    return assemble("phi", alpha, halves, meta, classify, topology, control)
+    return assemble("phi", alpha, halves, meta, classify, topology, control, thickness)
 
 
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
                  *, st_min: float = 1.001, max_force: float = 600.0,
                  options: ContinuationOptions | None = None, progress: Progress | None = None,
                  classify: bool = True, topology: bool = True, feed: str = "length",
-                 radius: float | None = None) -> Branch:
+                 radius: float | None = None, thickness: bool = False) -> Branch:
     """Twist-slackening path at fixed phi: twist the nearly straight rod at st_start to
     phi, then continue in st up to st_max, through a fold of st if there is one (the
     path then returns towards smaller st on the upper branch until st_min or |F| >
     max_force). ``feed``: "length" (st imposed) or "pull" (rows classified with the pull
-    P imposed, ``assemble``). ``radius``: as for ``twist_path``, on the path in st.
+    P imposed, ``assemble``). ``radius``, ``thickness``: as for ``twist_path``.
     """
     if feed not in ("length", "pull"):
         raise ValueError(f"feed must be 'length' or 'pull', got {feed!r}")
@@ -518,7 +522,8 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
         meta["inputs"]["feed"] = feed
     if radius is not None:
         meta["inputs"]["radius"] = radius
-    return assemble("st", alpha, [pts], meta, classify, topology, "pull" if feed == "pull" else "angle")
+    return assemble("st", alpha, [pts], meta, classify, topology, "pull" if feed == "pull" else "angle",
+                    thickness)
 
 
 def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
@@ -537,9 +542,10 @@ def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
 def branch_from_point(branch: Branch, index: int, direction: int = 1,
                       bounds: tuple[float, float] | None = None,
                       options: ContinuationOptions | None = None, progress: Progress | None = None,
-                      classify: bool = True, topology: bool = True, radius: float | None = None) -> Branch:
+                      classify: bool = True, topology: bool = True, radius: float | None = None,
+                      thickness: bool = False) -> Branch:
     """Switch at the branch point in row ``index`` of ``branch`` and follow the other branch
-    (``radius``: as for ``twist_path``)."""
+    (``radius``, ``thickness``: as for ``twist_path``)."""
     from .continuation import start_point
 
     if branch.columns["special"][index] != "branch_point":
@@ -562,7 +568,7 @@ def branch_from_point(branch: Branch, index: int, direction: int = 1,
     for p in pts[1:]:
         if p.special and p.special != "milestone" and _near(p, pts[0]):
             p.special = ""
-    return assemble(branch.parameter, branch.alpha, [pts], meta, classify, topology)
+    return assemble(branch.parameter, branch.alpha, [pts], meta, classify, topology, thickness=thickness)
 
 
 def _near(p: PathPoint, q: PathPoint, tol: float = 1e-4) -> bool:
@@ -735,7 +741,8 @@ def _loop_before_retrace(br: Branch) -> SpecialPoint | None:
 
 
 def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
-                     options: ContinuationOptions | None = None, radius: float | None = None) -> Branch:
+                     options: ContinuationOptions | None = None, radius: float | None = None,
+                     thickness: bool = False) -> Branch:
     """Fixed-length clamped rod (length l) with its end-shortening controlled.
 
     The same boundary-value problem as the VAL rod, rescaled by the rod's own length:
@@ -747,7 +754,8 @@ def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
     if not st_max > 1.01:  # also nan
         raise ValueError(f"st_max must be > 1.01 (the path starts at st = 1.01, nearly straight), "
                          f"got {st_max:g}")
-    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options, radius=radius)
+    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options, radius=radius,
+                      thickness=thickness)
     st = br["st"]
     br.columns["end_shortening"] = 1.0 - 1.0 / st
     br.columns["T_fixed"] = br["T"] * st**2
