@@ -425,3 +425,21 @@ def test_sweep_command_on_a_dask_local_cluster(tmp_path: Path) -> None:
     assert code == 0, err
     assert json.loads(stdout)["ran"] == 3
     assert (valrod.sweep.load(tmp_path / "sw").case_status == "done").all()
+
+
+def test_path_sweeps_take_a_rod_radius(tmp_path: Path) -> None:
+    """--radius on the path tasks: the twist sweep's contact is the twist command's, and a
+    bad radius is refused before any work."""
+    from valrod.studies import twist_path
+
+    res = valrod.sweep("twist", {"st": 2.0, "radius": [0.02, 0.05]}, workers=1, out=tmp_path / "sw",
+                       progress=False)
+    assert res.failed == 0
+    df = valrod.sweep.load(tmp_path / "sw").sort_values("radius")
+    for row in df.itertuples():
+        got = [sp for sp in row.special_points if sp["kind"] == "contact"]
+        ref = [sp for sp in twist_path(2.0, radius=row.radius, classify=False, topology=False).special_points
+               if sp.kind == "contact"]
+        assert [sp["phi"] for sp in got] == [sp.phi for sp in ref] and len(got) == 2
+    with pytest.raises(ValueError, match="radius"):
+        sweeps.expand("slacken", {"phi": 3.0, "radius": [0.0]})

@@ -134,36 +134,38 @@ def path_outputs(br: Any) -> dict[str, Any]:
 
 
 def twist_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
-               direction: str | int = "both", milestones: Sequence[float] = (), classify: bool = True,
-               options: Any = None) -> dict[str, Any]:
+               radius: float | None = None, direction: str | int = "both", milestones: Sequence[float] = (),
+               classify: bool = True, options: Any = None) -> dict[str, Any]:
     """The slackening-twist path at st (``valrod twist --st ST``): its sidecar keys (complete,
     points, stop, special_points, ...) and the branch.
 
     direction: "both" (the default, as the command), "paper" (the paper's one direction
-    O-A-B-C-D) or +1 / -1.
+    O-A-B-C-D) or +1 / -1. radius: a rod radius (``twist --radius``: the first contact and
+    the penetrating rows).
     """
     from .studies import paper_direction, twist_path
 
     st, alpha = float(st), float(alpha)
     opts = options if options is not None else _options(max_points, step, milestones)
     if direction == "both":
-        br = twist_path(st, alpha, options=opts, classify=classify)
+        br = twist_path(st, alpha, options=opts, classify=classify, radius=radius)
     else:
         d = paper_direction(st) if direction == "paper" else int(direction)
-        br = twist_path(st, alpha, both=False, direction=d, options=opts, classify=classify)
+        br = twist_path(st, alpha, both=False, direction=d, options=opts, classify=classify, radius=radius)
     return path_outputs(br)
 
 
 def slacken_task(phi: float, alpha: float = 1.0, *, st_start: float = 1.01, st_max: float = 10.0,
                  st_min: float = 1.001, max_force: float = 600.0, max_points: int = 20_000,
-                 step: float = 0.05, milestones: Sequence[float] = (), classify: bool = True,
-                 options: Any = None) -> dict[str, Any]:
-    """The twist-slackening path at phi (``valrod slacken --phi PHI``): sidecar keys and branch."""
+                 step: float = 0.05, radius: float | None = None, milestones: Sequence[float] = (),
+                 classify: bool = True, options: Any = None) -> dict[str, Any]:
+    """The twist-slackening path at phi (``valrod slacken --phi PHI``, with ``--radius``
+    where given): sidecar keys and branch."""
     from .studies import slacken_path
 
     opts = options if options is not None else _options(max_points, step, milestones)
     br = slacken_path(float(phi), float(alpha), float(st_start), float(st_max), st_min=float(st_min),
-                      max_force=float(max_force), options=opts, classify=classify)
+                      max_force=float(max_force), options=opts, classify=classify, radius=radius)
     return path_outputs(br)
 
 
@@ -205,6 +207,10 @@ def _check_twist(c: Mapping[str, Any]) -> None:
     if c["st"] == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     _options(c["max_points"], c["step"])
+    _check_radius(c)
+
+
+def _check_radius(c: Mapping[str, Any]) -> None:
     if c.get("radius") is not None:
         from .contact import check_radius
 
@@ -222,6 +228,7 @@ def _check_slacken(c: Mapping[str, Any]) -> None:
     if not c["max_force"] > 0:
         raise ValueError(f"max_force must be > 0, got {c['max_force']:g}")
     _options(c["max_points"], c["step"])
+    _check_radius(c)
 
 
 def _check_solve(c: Mapping[str, Any]) -> None:
@@ -255,6 +262,8 @@ _ALPHA = "Stiffness ratio alpha = EI/GJ (dimensionless, > 0)."
 _PHI = "Twist angle in rad; multiples of pi may be written 2pi, pi/2."
 _MAX_POINTS = "Point budget of each path (a count)."
 _STEP = "First continuation step (pseudo-arclength, dimensionless)."
+_RADIUS = Input("radius", "real", None, "Rod radius r, in units of L (> 0): where the rod first touches "
+                                       "itself along the path.")
 _CRITICAL_OUT = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "Q_cr_status", "T_max", "phi_at_T_max",
                  "phi_folds", "points", "complete", "reason", "note", "seconds")
 _PATH_OUT = tuple(k for k in _PATH_KEYS) + ("branch",)
@@ -269,7 +278,7 @@ TASKS: dict[str, Task] = {
         extra=("options",)),
     "twist": Task("twist", twist_task, (
         Input("st", "real", help=_ST), Input("alpha", "real", 1.0, _ALPHA),
-        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP)),
+        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP), _RADIUS),
         "the slackening-twist path, both directions (valrod twist)", _PATH_OUT, _check_twist,
         extra=("direction", "milestones", "classify", "options")),
     "slacken": Task("slacken", slacken_task, (
@@ -278,7 +287,7 @@ TASKS: dict[str, Task] = {
         Input("st_max", "real", 10.0, "Largest st: the path stops there."),
         Input("st_min", "real", 1.001, "Stop below this st on the upper branch after a fold."),
         Input("max_force", "real", 600.0, "Stop when |F| exceeds this (EI/L^2)."),
-        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP)),
+        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP), _RADIUS),
         "the twist-slackening path (valrod slacken)", _PATH_OUT, _check_slacken,
         extra=("milestones", "classify", "options")),
     "solve": Task("solve", solve_task, (
