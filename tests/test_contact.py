@@ -219,3 +219,25 @@ def test_plots_draw_the_rows_beyond_contact_in_grey() -> None:
     drawn_grey = np.concatenate([ln.get_xdata() for ln in grey])
     assert all(np.min(np.abs(drawn_grey - p)) < 1e-12 for p in phi_beyond)
     assert "beyond first contact" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_a_rod_thicker_than_its_planar_shape_is_in_contact_from_the_start() -> None:
+    """Radius above the planar shape's thickness (0.2011 at st = 2): the contact is the start
+    itself (status 'at start'), every row is penetrating, no critical value comes first."""
+    r = 0.25
+    assert thickness(valrod.solve(2.0, 0.0)).value < r
+    br = twist_path(2.0, classify=False, topology=False, radius=r)
+    start = [sp for sp in br.special_points if sp.kind == "contact"]
+    assert len(start) == 1 and start[0].status == "at start" and start[0].phi == 0.0
+    assert np.all(br["penetrating"] == 1.0)
+    c = critical_values(twist_path(2.0, both=False, classify=False, topology=False, radius=r))
+    assert c["contact"]["status"] == "at start"
+    assert not c["Q_cr_before_contact"] and not any(f["before_contact"] for f in c["phi_folds"])
+
+
+def test_cli_straight_rod_with_a_radius_says_it_does_not_touch() -> None:
+    res = run_cli("solve", "--st", "1", "--phi", "1", "--radius", "0.1")
+    assert res.returncode == 0, res.stderr
+    assert "thickness: unbounded" in res.stdout and "does not touch itself" in res.stdout
+    out = json.loads(run_cli("solve", "--st", "1", "--phi", "1", "--radius", "0.1", "--json").stdout)
+    assert out["thickness"] is None and out["penetrating"] is False

@@ -538,12 +538,13 @@ def _contact_line(eq: Any, radius: float | None) -> str:
 
     th = thickness(eq)
     if not math.isfinite(th.value):
-        return "  thickness: unbounded (the straight rod)"
+        return "  thickness: unbounded (the straight rod)" + (
+            f"\n  a rod of radius {radius:g} L does not touch itself" if radius is not None else "")
     if th.kind == "pair":
-        where = (f"half the distance of the closest points s = {th.s1:.10g} and {th.s2:.10g}, "
-                 f"whose chord is normal to the rod at both")
+        where = (f"half the distance of the closest points s = {th.s1:.10g} and {th.s2:.10g} "
+                 f"(fractions of the rod's length), whose chord is normal to the rod at both")
     else:
-        where = f"the local radius of curvature at s = {th.s1:.10g}"
+        where = f"the local radius of curvature at s = {th.s1:.10g} (a fraction of the rod's length)"
     line = f"  thickness (/L) = {th.value:.10g}: {where}"
     if radius is not None:
         touch = ("overlaps itself" if th.value < radius else
@@ -607,6 +608,7 @@ def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: flo
     else:
         lines.append("  T (axial force)            = not determined")
         lines.append(_topology_line(eq))
+        lines.append(_contact_line(eq, radius))
         lines.append(f"  {eq.message}")
     return "\n".join(lines)
 
@@ -815,7 +817,8 @@ STABILITY_WORDS = {
     "not classified": "not tested (the study was stopped)",
 }
 STATUS_WORDS = {"converged": "located to tolerance",
-                "bracketed": "only enclosed between two rows (its bracket is in the sidecar)"}
+                "bracketed": "only enclosed between two rows (its bracket is in the sidecar)",
+                "at start": "met where the path starts (a rod that overlaps itself before any load)"}
 
 
 def _inputs_text(inputs: dict[str, Any]) -> str:
@@ -1428,22 +1431,24 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
     lines += [f"note at st = {r['st']:g}: {r['note']}" for r in rows if r.get("note")]
     contact = [r for r in rows if "radius" in r and r.get("complete")]
     if contact:
-        lines.append(f"self-contact of a rod of radius {contact[0]['radius']:g} L (the first along the "
-                     "path; 'yes': the twist reaches the value before the rod touches itself)")
+        lines += _wrap(f"self-contact of a rod of radius {contact[0]['radius']:g} L (the first along the "
+                       "path; s1, s2: where on the rod, as fractions of its length; 'yes': the twist "
+                       "reaches the value before the rod touches itself; folds in the order of the "
+                       "fold table)")
         table = []
         for r in contact:
             c = r["contact"]
             yes = {True: "yes", False: "no"}
             before_folds = " ".join(yes[f["before_contact"]] for f in r["phi_folds"]) or "-"
+            first = [yes[r["Q_cr_before_contact"]], yes[r["T_max_before_contact"]], before_folds]
             if c is None:
-                table.append([f"{r['st']:g}", "none", "-", "-", "-", yes[r["Q_cr_before_contact"]],
-                              yes[r["T_max_before_contact"]], before_folds])
+                table.append([f"{r['st']:g}", "none", "-", "-", "-", "-", "-", *first])
             else:
-                table.append([f"{r['st']:g}", _fixed(c["phi"], 8), _fixed(c["Q"], 8), _fixed(c["T"], 6),
-                              f"{c.get('s1', math.nan):.6f} {c.get('s2', math.nan):.6f}",
-                              yes[r["Q_cr_before_contact"]], yes[r["T_max_before_contact"]], before_folds])
-        lines += format_table(["st", "phi at contact", "Q", "T", "s1 s2", "Q_cr first", "T_max first",
-                               "folds first"], table, left=(4,))
+                table.append([f"{r['st']:g}", _fixed(c["phi"], 8), _fixed(c["Q"], 10), _fixed(c["T"], 8),
+                              f"{c.get('s1', math.nan):.6f}", f"{c.get('s2', math.nan):.6f}",
+                              c["status"], *first])
+        lines += format_table(["st", "phi at contact", "Q", "T", "s1", "s2", "status", "Q_cr first",
+                               "T_max first", "folds first"], table, left=(6, 9))
     return lines
 
 

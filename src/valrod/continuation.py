@@ -465,6 +465,9 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
     events = list(opts.events)
     pending = list(events)  # the events not met yet along this path
     _evaluate_events(prev, events)
+    for e in [e for e in pending if prev.values.get(e.name, math.nan) <= e.level]:
+        pending.remove(e)  # met already where the path starts: the start is that point
+        _mark_at_start(prev, e)
     yield prev
     w = prev.eq.left_null
     if w is None:
@@ -611,6 +614,20 @@ def _evaluate_events(p: PathPoint, events: list[Event]) -> None:
                 p.values[e.name] = float(e.quantity(p.eq))
             except (RuntimeError, ValueError, FloatingPointError):
                 p.values[e.name] = math.nan
+
+
+def _mark_at_start(p: PathPoint, e: Event) -> None:
+    """The start p as the point of event e, met there already (status ``at start``): a rod
+    that overlaps itself before any twist. A start that is another special point keeps
+    that name, with the event's facts in its info."""
+    if p.special in ("", "endpoint"):
+        p.special, p.special_status = e.kind, "at start"
+    p.info[e.name + "_level"] = e.level
+    if e.describe is not None:
+        try:
+            p.info.update(e.describe(p.eq))
+        except (RuntimeError, ValueError, FloatingPointError):
+            pass
 
 
 def _crossed(e: Event, a: PathPoint, b: PathPoint) -> bool:

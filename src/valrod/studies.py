@@ -195,8 +195,11 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
 
 def _penetrating(rows: list[PathPoint], sign_of_half: list[int], arclength: np.ndarray) -> np.ndarray:
     """1 for the rows of each half beyond its first contact (the free path there passes
-    through the rod's own volume), else 0."""
+    through the rod's own volume), else 0; every row when the rod overlaps itself already
+    at the start (a contact ``at start``)."""
     out = np.zeros(len(rows))
+    if any(p.special == "contact" and p.special_status == "at start" for p in rows):
+        return np.ones(len(rows))
     for sign in (-1, 1):
         at = [abs(arclength[i]) for i, p in enumerate(rows)
               if p.special == "contact" and sign_of_half[i] == sign]

@@ -262,8 +262,8 @@ _ALPHA = "Stiffness ratio alpha = EI/GJ (dimensionless, > 0)."
 _PHI = "Twist angle in rad; multiples of pi may be written 2pi, pi/2."
 _MAX_POINTS = "Point budget of each path (a count)."
 _STEP = "First continuation step (pseudo-arclength, dimensionless)."
-_RADIUS = Input("radius", "real", None, "Rod radius r, in units of L (> 0): where the rod first touches "
-                                       "itself along the path.")
+_RADIUS = Input("radius", "real", None, "Rod radius r, in units of the span L (0 < r < 0.5): where the "
+                                       "rod first touches itself along the path.")
 _CRITICAL_OUT = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "Q_cr_status", "T_max", "phi_at_T_max",
                  "phi_folds", "points", "complete", "reason", "note", "seconds")
 _PATH_OUT = tuple(k for k in _PATH_KEYS) + ("branch",)
@@ -272,8 +272,8 @@ TASKS: dict[str, Task] = {
     "critical": Task("critical", critical_task, (
         Input("st", "real", help=_ST), Input("alpha", "real", 1.0, _ALPHA),
         Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP),
-        Input("radius", "real", None, "Rod radius r, in units of L (> 0): where the rod first touches "
-                                      "itself, and which critical values come before.")),
+        Input("radius", "real", None, "Rod radius r, in units of the span L (0 < r < 0.5): where the "
+                                      "rod first touches itself, and which critical values come before.")),
         "Q_cr, T_max and the phi-folds of the twist path (valrod critical)", _CRITICAL_OUT, _check_twist,
         extra=("options",)),
     "twist": Task("twist", twist_task, (
