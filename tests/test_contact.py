@@ -241,3 +241,13 @@ def test_cli_straight_rod_with_a_radius_says_it_does_not_touch() -> None:
     assert "thickness: unbounded" in res.stdout and "does not touch itself" in res.stdout
     out = json.loads(run_cli("solve", "--st", "1", "--phi", "1", "--radius", "0.1", "--json").stdout)
     assert out["thickness"] is None and out["penetrating"] is False
+
+
+def test_onset_chart_puts_every_radius_thicker_than_the_start_at_the_start() -> None:
+    """At st = 7 the planar shape's lobes cross (thickness 0): every rod touches itself
+    before any twist, whatever its radius."""
+    from valrod.contact import onset_chart
+
+    (row,) = onset_chart([7.0], radii=(0.005, 0.05))
+    assert row["contact"] == {0.005: 0.0, 0.05: 0.0}
+    assert row["contact_first"] == {0.005: True, 0.05: True}

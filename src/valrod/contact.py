@@ -299,6 +299,12 @@ def onset_chart(st_values: Any, radii: Any = (0.005, 0.01, 0.02, 0.05), alpha: f
                         topology=False)
         c = critical_values(br)
         met = {sp.info["thickness_level"]: sp for sp in br.special_points if sp.kind == "contact"}
+        # the start can carry one special point: the radii it is thinner than all meet there
+        start = next((sp for sp in br.special_points if sp.index == 0), None)
+        if start is not None and br["thickness"][0] <= max(radii):
+            for r in radii:
+                if br["thickness"][0] <= r:
+                    met[r] = start
         loop = next((sp.index for sp in br.special_points if sp.kind == "planar" and sp.info.get("loop")),
                     len(br))
         folds = [sp for sp in br.special_points if sp.kind == "fold" and sp.index < loop]
