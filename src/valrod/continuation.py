@@ -546,7 +546,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             _evaluate_events(sp, events)
         for e in [e for e in pending if _crossed(e, prev, point)]:
             pending.remove(e)
-            met = _locate_event(e, prev, c, h_eff, w, opts)
+            met = _locate_event(e, prev, c, point, h_eff, w, opts)
             if met is not None:
                 _evaluate_events(met, events)
                 specials.append(met)
@@ -622,6 +622,11 @@ def _mark_at_start(p: PathPoint, e: Event) -> None:
     that name, with the event's facts in its info."""
     if p.special in ("", "endpoint"):
         p.special, p.special_status = e.kind, "at start"
+    _record_facts(p, e)
+
+
+def _record_facts(p: PathPoint, e: Event) -> None:
+    """Event e's level and what its ``describe`` says of p's state, into p.info."""
     p.info[e.name + "_level"] = e.level
     if e.describe is not None:
         try:
@@ -636,9 +641,10 @@ def _crossed(e: Event, a: PathPoint, b: PathPoint) -> bool:
     return fa > e.level >= fb
 
 
-def _locate_event(e: Event, prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
-                  opts: ContinuationOptions) -> PathPoint | None:
-    """The point between prev and c where e's quantity equals its level."""
+def _locate_event(e: Event, prev: PathPoint, c: _Corrected, point: PathPoint, h: float,
+                  w: np.ndarray, opts: ContinuationOptions) -> PathPoint | None:
+    """The point between prev and c (``point``, with its events' values) where e's
+    quantity equals its level."""
     alpha = prev.eq.alpha
 
     def tau(cc: _Corrected) -> float:
@@ -648,7 +654,7 @@ def _locate_event(e: Event, prev: PathPoint, c: _Corrected, h: float, w: np.ndar
             return math.nan
 
     fa = prev.values[e.name] - e.level
-    fb = tau(c)
+    fb = point.values[e.name] - e.level
     if not (fa > 0 >= fb):
         return None
     # on states solved and integrated to 1e-12 where they can be: a quantity that changes
@@ -663,12 +669,7 @@ def _locate_event(e: Event, prev: PathPoint, c: _Corrected, h: float, w: np.ndar
     if sp is None:
         return None
     _evaluate_events(sp, [e])
-    sp.info[e.name + "_level"] = e.level
-    if e.describe is not None:
-        try:
-            sp.info.update(e.describe(sp.eq))
-        except (RuntimeError, ValueError, FloatingPointError):
-            pass
+    _record_facts(sp, e)
     return sp
 
 
