@@ -224,6 +224,54 @@ def is_spurious_end(y1: np.ndarray, phi: float) -> bool:
     return bool(y1[6] * np.cos(phi / 2) + y1[7] * np.sin(phi / 2) < 0.0)
 
 
+@dataclass
+class SegmentFlow:
+    """One segment integrated: its end state, d(end)/d(start, st) (13 x 14; 13 x 7 with
+    only the F and M columns of the start), the step grid and the work."""
+
+    end: np.ndarray
+    sensitivity: np.ndarray | None
+    grid: np.ndarray
+    nfev: int
+    status: int
+
+
+def flow(start: np.ndarray, s0: float, s1: float, st: float, alpha: float, integration: Integration,
+         grid: np.ndarray | None = None, jacobian: bool = True, frame: bool = True) -> SegmentFlow:
+    """Integrate the rod equations from ``start`` at s0 to s1 (rate st), on ``grid`` if given
+    (replayed) or on steps DOP853 chooses (recorded in the result).
+
+    The sensitivities to F and M at the start and to st are integrated; with ``frame`` those
+    to the start's q and r follow from the ends (``model.frame_sensitivity``).
+    """
+    # sensitivities integrated: to F and M at the start and to st (last column)
+    nvar = N_CLAMP if jacobian else 0
+    ncol = nvar + 1 if jacobian else 0
+    z0 = _seeded(nvar).copy()
+    z0[:N_STATE] = start
+    if grid is not None:
+        z1, ng, fe, status = kern.integrate(z0, s0, s1, st, alpha, ncol, integration.rtol,
+                                            integration.atol, grid, grid.size,
+                                            integration.max_steps, ncol - 1)
+        used = grid
+    else:
+        buf = _buffer(integration.max_steps + 2)
+        z1, ng, fe, status = kern.integrate(z0, s0, s1, st, alpha, ncol, integration.rtol,
+                                            integration.atol, buf, 0, integration.max_steps,
+                                            ncol - 1)
+        used = buf[:ng].copy()
+    if status == kern.STATUS_OK and not np.all(np.isfinite(z1)):
+        status = kern.STATUS_NOT_FINITE
+    end = z1[:N_STATE].copy()
+    sens = None
+    if jacobian and status == kern.STATUS_OK:
+        sens = z1[N_STATE:].reshape(ncol, N_STATE).T
+        if frame:
+            sens = np.concatenate((sens[:, :N_CLAMP], frame_sensitivity(start, end), sens[:, N_CLAMP:]),
+                                  axis=1)
+    return SegmentFlow(end, sens, used, fe, status)
+
+
 def evaluate(
     u: np.ndarray,
     st: float,
@@ -246,46 +294,21 @@ def evaluate(
     V: list[np.ndarray] = []
     new_grids: list[np.ndarray] = []
     nfev = 0
-    buf = _buffer(integration.max_steps + 2) if grids is None else np.empty(0)
-    # sensitivities integrated: to F and M at the segment's start (the clamp unknowns on
-    # the first segment) and to st (last column); those to the start's q and r follow
-    # from the ends (model.frame_sensitivity)
-    nvar = N_CLAMP if jacobian else 0
-    ncol = nvar + 1 if jacobian else 0
-    stcol = ncol - 1
-    seeded = _seeded(nvar)
     for j in range(segments):
-        z0 = seeded.copy()
-        z0[:N_STATE] = starts[j]
-        if grids is not None:
-            g = grids[j]
-            z1, ng, fe, status = kern.integrate(
-                z0, nodes[j], nodes[j + 1], st, alpha, ncol, integration.rtol,
-                integration.atol, g, g.size, integration.max_steps, stcol,
-            )
-            new_grids.append(g)
-        else:
-            z1, ng, fe, status = kern.integrate(
-                z0, nodes[j], nodes[j + 1], st, alpha, ncol, integration.rtol,
-                integration.atol, buf, 0, integration.max_steps, stcol,
-            )
-            new_grids.append(buf[:ng].copy())
-        nfev += fe
-        if status == kern.STATUS_OK and not np.all(np.isfinite(z1)):
-            status = kern.STATUS_NOT_FINITE
-        if status != kern.STATUS_OK:
-            reason = kern.status_message(status)
+        seg = flow(starts[j], nodes[j], nodes[j + 1], st, alpha, integration,
+                   None if grids is None else grids[j], jacobian, frame=j > 0)
+        new_grids.append(seg.grid)
+        nfev += seg.nfev
+        if seg.status != kern.STATUS_OK:
+            reason = kern.status_message(seg.status)
             return Evaluation(
                 residual=np.full(n, np.nan), ends=ends, grids=new_grids, nfev=nfev,
                 ok=False, message=f"{reason} on segment {j + 1} of {segments}",
             )
-        ends[j] = z1[:N_STATE]
+        ends[j] = seg.end
         if jacobian:
-            Vj = z1[N_STATE:].reshape(ncol, N_STATE).T
-            if j > 0:
-                Vj = np.concatenate((Vj[:, :N_CLAMP], frame_sensitivity(starts[j], ends[j]),
-                                     Vj[:, N_CLAMP:]), axis=1)
-            V.append(Vj)
+            assert seg.sensitivity is not None
+            V.append(seg.sensitivity)
 
     _count(nfev)
     residual = np.empty(n)
