@@ -251,3 +251,15 @@ def test_onset_chart_puts_every_radius_thicker_than_the_start_at_the_start() -> 
     (row,) = onset_chart([7.0], radii=(0.005, 0.05))
     assert row["contact"] == {0.005: 0.0, 0.05: 0.0}
     assert row["contact_first"] == {0.005: True, 0.05: True}
+
+
+def test_a_branch_with_a_contact_reads_back(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from valrod.branch import Branch
+
+    res = run_cli("twist", "--st", "3", "--phi-min", "0", "--phi-max", "8", "--radius", "0.02",
+                  "--out", str(tmp_path / "t.csv"))
+    assert res.returncode == 0, res.stderr
+    br = Branch.read_csv(tmp_path / "t.csv")
+    (sp,) = br.specials("contact")
+    assert sp.phi == br["phi"][sp.index] and abs(br["thickness"][sp.index] - 0.02) < 1e-9
+    assert sp.info["s1"] < sp.info["s2"]

@@ -313,7 +313,8 @@ def _check_paths(path: Path, side: Path) -> None:
 
 _FINITE = ("step", "arclength", "phi", "phi_reduced", "st", "Q", "T", "iterations", "step_size", "segments")
 _FLAGS = FLAG_COLUMNS
-_KINDS = {"fold", "branch_point", "Q_max", "Q_min", "T_max", "T_min", "planar", "endpoint"}
+_KINDS = {"fold", "branch_point", "Q_max", "Q_min", "T_max", "T_min", "planar", "endpoint", "contact",
+          "contact_lost", "second_contact", "contact_at_end"}
 _STUDY_PARAMETER = {"twist": "phi", "slacken": "st", "clamped_rod": "st"}
 MAX_SEGMENTS = 256
 
