@@ -160,6 +160,8 @@ class Branch:
 
         ValueError for a row index out of range or a row whose st, phi or segment count is
         not usable; a row with non-finite unknowns gives a failed Equilibrium (BAD_GUESS).
+        A row of a path continued past contact (s1 given) is re-solved as the contact state
+        it is (``point_contact.ContactState``).
         """
         from .solver import Equilibrium, SolverOptions, Status, solve
 
@@ -167,6 +169,10 @@ class Branch:
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not -n <= i < n:
             raise ValueError(f"row must be an integer in [{-n}, {n}), got {i!r}")
         i = int(i) % n
+        if is_contact_row(self.columns, i):
+            from .past_contact import contact_state_of
+
+            return contact_state_of(self, i)
         for name in ("st", "phi", "segments"):
             v = float(self.columns[name][i])
             if not math.isfinite(v):
@@ -314,9 +320,15 @@ def _check_paths(path: Path, side: Path) -> None:
 _FINITE = ("step", "arclength", "phi", "phi_reduced", "st", "Q", "T", "iterations", "step_size", "segments")
 _FLAGS = FLAG_COLUMNS
 _KINDS = {"fold", "branch_point", "Q_max", "Q_min", "T_max", "T_min", "planar", "endpoint", "contact",
-          "contact_lost", "second_contact", "contact_at_end"}
+          "contact_lost", "second_contact", "contact_spreads", "contact_at_end"}
 _STUDY_PARAMETER = {"twist": "phi", "slacken": "st", "clamped_rod": "st"}
 MAX_SEGMENTS = 256
+
+
+def is_contact_row(cols: dict[str, np.ndarray], i: int) -> bool:
+    """Row i is a state with a point contact (its s1 is given): its unknowns are the
+    contact system's, three more than a free state's (s1, s2, f)."""
+    return "s1" in cols and math.isfinite(float(cols["s1"][i]))
 
 
 def unknowns_for(segments: int) -> int:
@@ -576,7 +588,8 @@ def _unknowns_rows(upath: Path, path: Path, cols: dict[str, np.ndarray],
             if not (is_number(fields[j]) and float(fields[j]) == col[i]):
                 raise ValueError(f"{upath} line {line}: {name} = {show(fields[j])}, but {path.name} line "
                                  f"{i + 2} has {name} = {cell(name, col[i])} (the files of two runs mixed?)")
-        unknowns.append(_parse_unknowns(upath, line, fields[len(UNKNOWNS_HEAD):], int(segments[i]), width))
+        unknowns.append(_parse_unknowns(upath, line, fields[len(UNKNOWNS_HEAD):], int(segments[i]), width,
+                                        3 if is_contact_row(cols, i) else 0))
     if len(unknowns) < n:
         raise ValueError(f"{upath} line {line + 1}: the file ends after {len(unknowns)} rows, "
                          f"{path.name} has {n} (cut short?)")
@@ -655,8 +668,9 @@ def _parse_row(path: Path, line: int, names: list[str], fields: list[str]) -> di
     return row
 
 
-def _parse_unknowns(path: Path, line: int, fields: list[str], segments: int, width: int) -> np.ndarray:
-    n = unknowns_for(segments)
+def _parse_unknowns(path: Path, line: int, fields: list[str], segments: int, width: int,
+                    extra: int = 0) -> np.ndarray:
+    n = unknowns_for(segments) + extra
     if n > width:
         raise ValueError(f"{path} line {line}: {segments} segments need {n} unknowns, the header has "
                          f"u0..u{width - 1}")

@@ -900,7 +900,12 @@ def special_points_table(br: Any, values: list[Column]) -> list[str]:
         lines += legend("status", STATUS_WORDS, statuses)
         lines += _wrap("row: the point's row in the CSV of --out, from 0 (switch --row takes it)"
                        + ("; (loop): a planar shape with no inflection point" if loop else ""))
-        if any(sp.kind == "contact" for sp in br.special_points):
+        if any(sp.kind == "contact" for sp in br.special_points) and inputs.get("contact"):
+            lines += _wrap(f"contact: where a rod of radius {inputs.get('radius', 0.0):g} L first touches "
+                           "itself (thickness = radius); past it the path goes on with the rod pressing on "
+                           "itself at one point (rows with f_contact > 0, s1, s2), whose stability is the "
+                           "fold rule's from the Morse index at the contact (no direct test there)")
+        elif any(sp.kind == "contact" for sp in br.special_points):
             lines += _wrap(f"contact: where a rod of radius {inputs.get('radius', 0.0):g} L first touches "
                            "itself (thickness = radius); the rows beyond it are marked penetrating: the "
                            "free path there passes through the rod")
@@ -954,10 +959,14 @@ def _branch_summary(br: Any, values: list[Column] | None = None, title: str | No
                    "not at the phi-folds; docs/controls.md).")
 @click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " Each direction's first "
               "contact is the special point 'contact'; the rows beyond it are marked penetrating.")
+@click.option("--contact", is_flag=True,
+              help="With --radius: go on past each first contact with the rod pressing on itself at one "
+                   "point (rows with f_contact, s1, s2), until the contact is lost, spreads or meets "
+                   "another, or a bound (docs/contact.md).")
 @click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float, control: str,
-          radius: float | None, shapes: str | None) -> int:
+          radius: float | None, contact: bool, shapes: str | None) -> int:
     """Slackening-twist path: twist the planar buckled rod at fixed st, both directions.
 
     Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
@@ -969,8 +978,8 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
     return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
         st, alpha, phi_min, phi_max, phi_limit=phi_limit,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None, control=control, radius=radius, thickness=out is not None), out,
-        as_json, shapes=shapes)
+        topology=out is not None, control=control, radius=radius, thickness=out is not None,
+        contact=contact), out, as_json, shapes=shapes)
 
 
 @main.command()

@@ -40,6 +40,8 @@ MIN_SAMPLES, MAX_SAMPLES = 401, 20_001
 # Two points of the centreline closer than this (units of L) are a crossing: the distance's
 # gradient vanishes there whatever the chord's direction, which is then rounding
 CROSSING = 1e-10
+# A refined pair this close (in s1 + s2) to an excluded pair is that pair
+EXCLUDED = 1e-6
 # Distance rows per block of the pairwise search (its memory: BLOCK x samples doubles, 40 MB)
 BLOCK = 256
 
@@ -203,9 +205,10 @@ def _refine_pair(eq: Any, s1: float, s2: float, max_iter: int = 30
     return s1, s2, y[0, 10:13], y[1, 10:13]
 
 
-def thickness(eq: Any, samples: int | None = None) -> Thickness:
+def thickness(eq: Any, samples: int | None = None, exclude: tuple[float, float] | None = None) -> Thickness:
     """Thickness of the centreline of eq (Gonzalez and Maddocks), to rounding; infinite for
-    the straight rod (st = 1: no curvature, no pair)."""
+    the straight rod (st = 1: no curvature, no pair). ``exclude``: a pair (s1, s2) left out
+    (a contact already made: the thickness elsewhere)."""
     if eq.st == 1.0:
         far = (math.nan, math.nan, math.nan)
         return Thickness(math.inf, "curvature", math.nan, math.nan, far, far, math.inf, math.nan, math.inf)
@@ -221,6 +224,8 @@ def thickness(eq: Any, samples: int | None = None) -> Thickness:
         if found is None:
             continue
         s1, s2, p1, p2 = found
+        if exclude is not None and abs(s1 - exclude[0]) + abs(s2 - exclude[1]) < EXCLUDED:
+            continue
         dist = float(np.linalg.norm(p1 - p2))
         if best is None or dist < best[0]:
             best = (dist, s1, s2, p1, p2)

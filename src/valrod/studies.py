@@ -36,6 +36,9 @@ from .continuation import (
 )
 from .solver import Equilibrium, solve, validate_inputs
 
+# stops of a path continued past contact that end it by its physics (past_contact)
+COMPLETE_STOPS = ("contact_lost", "second_contact", "contact_spreads", "contact_at_end")
+
 Progress = Callable[[PathPoint], None]
 
 TWO_PI = 2.0 * math.pi
@@ -302,7 +305,7 @@ def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
                                        "bounds", "locate_tol")},
                      "solver": {k: getattr(options.solver, k) for k in ("tol", "rtol", "atol", "max_iter")}},
         "stop": [{"kind": s.kind, "message": s.message} for s in stops],
-        "complete": all(s.kind in ("bound", "planar", "max_force") for s in stops),
+        "complete": all(s.kind in ("bound", "planar", "max_force", *COMPLETE_STOPS) for s in stops),
         "seconds": seconds,
         "valrod_version": __version__,
     }
@@ -423,7 +426,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
                progress: Progress | None = None, classify: bool = True,
                topology: bool = True, control: str = "angle", radius: float | None = None,
-               thickness: bool = False) -> Branch:
+               thickness: bool = False, contact: bool = False) -> Branch:
     """Slackening-twist path at fixed st through the planar shape at phi = 0.
 
     Each direction is followed through its torque maximum, its phi-folds and its loop until
@@ -438,11 +441,19 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     ``control``: "angle" (phi imposed, the paper's) or "torque" (a dead torque: rows
     classified under it). ``radius``: the rod's radius (units of L): each direction's first
     self-contact is a located special point ``contact`` and the rows beyond it are marked
-    ``penetrating`` (``valrod.contact``).
+    ``penetrating`` (``valrod.contact``). With ``contact`` (needs the radius) each direction
+    goes on past its first contact on the branch with one point contact instead
+    (``valrod.past_contact``): its rows carry f_contact, s1 and s2 and end where the contact
+    is lost, a second contact appears, a contact point reaches an end, or at the phi bound.
     """
     st, _, alpha = validate_inputs(st, 0.0, alpha)
     if control not in ("angle", "torque"):
         raise ValueError(f"control must be 'angle' or 'torque', got {control!r}")
+    if contact and radius is None:
+        raise ValueError("continuing past contact (contact=True, --contact) needs the rod's radius "
+                         "(--radius)")
+    if contact and control != "angle":
+        raise ValueError("continuing past contact is classified with phi imposed only (control 'angle')")
     if st == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     lo_user, hi_user = _window_edge("phi_min", phi_min), _window_edge("phi_max", phi_max)
@@ -462,7 +473,9 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     start = solve(st, 0.0, alpha, options=opts.solver)
     if not start.converged:
         raise RuntimeError(f"no planar start at st = {st:g}: {start.message}")
-    halves, stops = [], []
+    halves: list[list[PathPoint]] = []
+    stops: list[StopReason] = []
+    beyond: dict[int, Any] = {}
     for d in ((1, -1) if both else (direction,)):
         if (d > 0 and hi_user == 0.0) or (d < 0 and lo_user == 0.0):
             continue
@@ -472,6 +485,15 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
             stop = StopReason("safety_cap", f"reached the safety cap |phi| = {cap:g} at Q = "
                                             f"{pts[-1].eq.Q:.6g}, T = {pts[-1].eq.T:.6g} before "
                                             "returning to the planar state (raise phi_limit)")
+        if contact and interrupts.pending() is None:
+            from .past_contact import continue_half
+
+            assert radius is not None
+            pts, path, contact_stop = continue_half(pts, radius, (lo, hi), max(1, opts.max_points - len(pts)),
+                                                    progress)
+            if path is not None and len(path.points) > 1:
+                beyond[1 if not halves else -1] = path  # the first half's rows follow the start's
+            stop = contact_stop or stop
         halves.append(pts)
         stops.append(stop)
     meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
@@ -480,7 +502,14 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
         meta["inputs"]["control"] = control
     if radius is not None:
         meta["inputs"]["radius"] = radius
-    return assemble("phi", alpha, halves, meta, classify, topology, control, thickness)
+    if contact:
+        meta["inputs"]["contact"] = True
+    br = assemble("phi", alpha, halves, meta, classify, topology, control, thickness)
+    if beyond:
+        from .past_contact import join
+
+        br = join(br, beyond, topology)
+    return br
 
 
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,

@@ -1,0 +1,262 @@
+"""Issue 12, section 3: the path past first contact, with one frictionless point contact.
+
+Truths from outside the contact solver: the free path (the contact branch must start on it
+at the onset, with f = 0, and rejoin it where f returns to 0), the energy identity
+Q = dU/dphi (finite differences of the strain energy along the contact branch: the contact
+force does no work on a chord of fixed length), an independent integrator (scipy's DOP853
+across the force jumps, from the clamp to the sleeve), the contact's own geometry (chord
+2r, normal to both tangents), a brute-force closest approach on a fine sampling (where the
+contact spreads), the Calugareanu identity (the rod never passes through itself on the
+contact branch) and the Jacobian against central differences.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st_
+
+from valrod import point_contact as pc
+from valrod.branch import Branch
+from valrod.model import rhs, rotation_matrix, twist_quaternion
+from valrod.solver import SolverOptions
+from valrod.studies import twist_path
+
+RADIUS = 0.02
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "valrod", *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+def _onset(st: float, options: SolverOptions | None = None) -> tuple[object, pc.ContactState]:
+    """The free path's first contact (a PathPoint-like special point and its equilibrium) and
+    the contact state built on it."""
+    br = twist_path(st, both=False, radius=RADIUS, classify=False, topology=False)
+    (sp,) = br.specials("contact")
+    eq = br.equilibrium(sp.index)
+    if options is not None:
+        eq = replace(eq, options=options)
+    return sp, pc.onset_state(eq, RADIUS, sp.info["s1"], sp.info["s2"], options)
+
+
+@pytest.fixture(scope="module")
+def st3() -> tuple[object, pc.ContactState, pc.ContactPath]:
+    sp, onset = _onset(3.0)
+    return sp, onset, pc.follow_contact(onset, 0)
+
+
+def test_the_onset_is_the_free_state_with_no_force(st3) -> None:  # type: ignore[no-untyped-def]
+    sp, onset, _ = st3
+    assert onset.converged and onset.f == 0.0
+    assert abs(onset.phi - sp.phi) == 0.0 and abs(onset.Q - sp.Q) < 1e-9 and abs(onset.T - sp.T) < 1e-9
+    assert abs(onset.chord["chord_error"]) < 1e-9
+
+
+def test_contact_rows_press_on_a_chord_of_2r_normal_to_the_rod(st3) -> None:  # type: ignore[no-untyped-def]
+    _, _, path = st3
+    assert len(path.points) > 20
+    for p in path.points:
+        s = p.state
+        assert s.converged and s.residual < 1e-10 and abs(s.unfolding) < 1e-10
+        assert s.f >= 0.0
+        c = pc.chord_facts(s)
+        assert abs(c["chord_error"]) < 1e-9 and abs(c["cos1"]) < 1e-9 and abs(c["cos2"]) < 1e-9
+        assert 0.0 < s.s1 < s.s2 < 1.0
+    assert max(p.state.f for p in path.points) > 10.0  # far past the onset
+
+
+def _independent_end(s: pc.ContactState) -> np.ndarray:
+    """r(1) and q(1) from scipy's DOP853 across the two force jumps, from F(0), M(0)."""
+    from scipy.integrate import solve_ivp
+
+    y = np.concatenate((s.unknowns[0:6], [1.0, 0, 0, 0], [0.0, 0, 0]))
+    pts = s.shape(np.array([s.s1, s.s2])).states
+    n = (pts[1, 10:13] - pts[0, 10:13]) / np.linalg.norm(pts[1, 10:13] - pts[0, 10:13])
+    for a, b, sign in ((0.0, s.s1, 1.0), (s.s1, s.s2, -1.0), (s.s2, 1.0, 0.0)):
+        sol = solve_ivp(lambda _s, z: rhs(z, s.st, s.alpha), (a, b), y, method="DOP853", rtol=1e-12,
+                        atol=1e-13)
+        y = sol.y[:, -1].copy()
+        if sign:  # n(s+) = n(s-) + sign f n in space; F = R^T n in the body frame
+            R = rotation_matrix(y[6:10] / np.linalg.norm(y[6:10]))
+            y[0:3] += sign * s.f * (R.T @ n)
+    return y
+
+
+def test_an_independent_integrator_meets_the_sleeve(st3) -> None:  # type: ignore[no-untyped-def]
+    _, _, path = st3
+    for p in path.points[5::10]:
+        y = _independent_end(p.state)
+        q = twist_quaternion(p.state.phi)
+        assert np.max(np.abs(y[10:13] - [1.0, 0.0, 0.0])) < 1e-7
+        assert min(np.max(np.abs(y[6:10] - q)), np.max(np.abs(y[6:10] + q))) < 1e-7
+
+
+def test_torque_is_the_derivative_of_the_energy_on_the_contact_branch(st3) -> None:  # type: ignore[no-untyped-def]
+    _, _, path = st3
+    checked = 0
+    for p in path.points[2:-2]:
+        slope = p.dQ / p.tangent_lam
+        if abs(p.tangent_lam) < 0.05 or not math.isfinite(slope):
+            continue  # near a fold phi +- h may have no neighbour on the branch
+        U = []
+        for h in (-1e-4, 1e-4):
+            guess = p.state.unknowns + h / p.tangent_lam * p.tangent_x
+            s = pc.solve_contact(guess, p.state.st, p.state.phi + h, p.state.alpha, RADIUS, p.state.mesh)
+            assert s.converged
+            U.append(pc.strain_energy(s))
+        dU = (U[1] - U[0]) / 2e-4
+        assert abs(dU - p.state.Q) <= 1e-6 * max(1.0, abs(p.state.Q))
+        checked += 1
+    assert checked >= 10
+
+
+def test_the_branch_leaves_with_f_growing_and_rejoins_the_free_path_where_f_is_0(st3) -> None:  # type: ignore[no-untyped-def]
+    sp, onset, path = st3
+    mid = path.points[len(path.points) // 3].state
+    back = pc.follow_contact(mid, 0, direction=-1)
+    assert back.stop_kind == "contact_lost"
+    end = back.points[-1].state
+    assert abs(end.f) < 1e-9
+    assert abs(end.phi - sp.phi) < 1e-8 and abs(end.Q - sp.Q) < 1e-8 and abs(end.T - sp.T) < 1e-8
+    assert abs(end.s1 - onset.s1) < 1e-6 and abs(end.s2 - onset.s2) < 1e-6
+
+
+def test_the_path_stops_where_the_contact_spreads(st3) -> None:  # type: ignore[no-untyped-def]
+    _, _, path = st3
+    assert path.stop_kind == "contact_spreads"
+    end = path.points[-1]
+    assert abs(pc.contact_stiffness(end.state)) < 1e-9
+    before = path.points[-2].state
+
+    def closest_near(s: pc.ContactState, w: float = 0.03, n: int = 1501) -> float:
+        a = s.shape(np.linspace(s.s1 - w, s.s1 + w, n)).position
+        b = s.shape(np.linspace(s.s2 - w, s.s2 + w, n)).position
+        return float(np.min(np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)))
+
+    # before: the contact pair is the closest around it (to the sampling's resolution)
+    assert closest_near(before) > 2 * RADIUS - 1e-7
+    # beyond (the same branch, the spreading test off): nearby points closer than 2r
+    more = pc.follow_contact(end.state, 1, pc.ContactOptions(second_contact=False, max_points=6),
+                             direction=1 if end.state.f >= before.f else -1)
+    beyond = more.points[-1].state
+    assert pc.contact_stiffness(beyond) < 0 and closest_near(beyond) < 2 * RADIUS - 1e-6
+
+
+def test_contact_rows_keep_the_link_of_the_free_path(st3) -> None:  # type: ignore[no-untyped-def]
+    from valrod import topology as topo
+
+    _, _, path = st3
+    for p in path.points[::8]:
+        t = topo.topology(p.state, tol=1e-9)
+        assert not t.crossing
+        off = t.Lk - p.state.phi / (2 * math.pi)
+        # the curvature's derivative jumps at s1 and s2, which slows the writhe's extrapolation
+        assert abs(off - round(off)) < 1e-6 and round(off) == 0
+
+
+def test_stability_at_the_onset_and_along_the_branch() -> None:
+    # st = 3: the rod touches itself on the stable stretch before Q_cr; the onset is stable
+    # and the gap opens when the points are pushed apart (a . H^-1 . a > 0 for H > 0: this
+    # also checks the sign of the force jumps, which with f >= 0 must push apart)
+    sp, onset = _onset(3.0)
+    c = pc.gap_compliance(onset)
+    assert c > 0 and pc.onset_index(0, c) == 0
+    # st = 2: the contact comes after the fold A, on the unstable stretch (index 1); pushing the
+    # points apart brings them together, and the contact holds the rod: index 0
+    sp2, onset2 = _onset(2.0)
+    assert onset2.phi > 7.0
+    c2 = pc.gap_compliance(onset2)
+    assert c2 < 0 and pc.onset_index(1, c2) == 0
+    path = pc.follow_contact(onset2, 0)
+    index = pc.stability_along(path)
+    folds = [i for i, p in enumerate(path.points) if p.special == "fold"]
+    assert folds, "the contact branch at st = 2 turns back in phi"
+    k = folds[0]
+    # before the fold Q falls steeply (dQ/dphi -> -inf on the stable side): index 0 -> 1
+    assert set(index[1:k]) == {0} and index[k + 1] == 1
+    assert path.points[k - 1].dQ / path.points[k - 1].tangent_lam < 0
+
+
+@pytest.mark.slow
+def test_the_spreading_point_is_located_to_1e_8_against_tight_tolerances(st3) -> None:  # type: ignore[no-untyped-def]
+    _, _, path = st3
+    tight = SolverOptions(tol=1e-12, rtol=1e-12, atol=1e-14)
+    _, onset = _onset(3.0, tight)
+    p2 = pc.follow_contact(onset, 0)
+    assert p2.stop_kind == "contact_spreads"
+    assert abs(p2.points[-1].state.phi - path.points[-1].state.phi) < 1e-8
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(k=st_.integers(0, 10_000), scale=st_.floats(1e-6, 1e-2), seed=st_.integers(0, 2**31))
+def test_the_jacobian_is_the_derivative_of_the_residual(st3, k: int, scale: float, seed: int) -> None:  # type: ignore[no-untyped-def]
+    _, _, path = st3
+    s = path.points[k % len(path.points)].state
+    rng = np.random.default_rng(seed)
+    x = s.unknowns + scale * rng.standard_normal(s.unknowns.size) * np.maximum(1.0, np.abs(s.unknowns)) * 1e-2
+    integ = s.options.integration
+    ev = pc.evaluate(x, s.st, s.phi, s.alpha, RADIUS, s.mesh, integ)
+    assert ev.ok and ev.jac is not None
+    d = rng.standard_normal(x.size)
+    d /= np.linalg.norm(d)
+    h = 1e-6
+    up = pc.evaluate(x + h * d, s.st, s.phi, s.alpha, RADIUS, s.mesh, integ, ev.grids, jacobian=False)
+    down = pc.evaluate(x - h * d, s.st, s.phi, s.alpha, RADIUS, s.mesh, integ, ev.grids, jacobian=False)
+    fd = (up.residual - down.residual) / (2 * h)
+    exact = ev.jac @ d
+    assert np.max(np.abs(fd - exact)) <= 1e-6 * max(1.0, float(np.max(np.abs(exact))))
+    for name, jac, dp in (("st", ev.jac_st, "st"), ("phi", ev.jac_phi, "phi")):
+        args = {"st": s.st, "phi": s.phi}
+        hi = {**args, dp: args[dp] + h}
+        lo = {**args, dp: args[dp] - h}
+        r_hi = pc.evaluate(x, hi["st"], hi["phi"], s.alpha, RADIUS, s.mesh, integ, ev.grids, jacobian=False)
+        r_lo = pc.evaluate(x, lo["st"], lo["phi"], s.alpha, RADIUS, s.mesh, integ, ev.grids, jacobian=False)
+        fd_p = (r_hi.residual - r_lo.residual) / (2 * h)
+        assert jac is not None
+        assert np.max(np.abs(fd_p - jac)) <= 1e-6 * max(1.0, float(np.max(np.abs(jac)))), name
+
+
+def test_a_finer_mesh_gives_the_same_contact_state(st3) -> None:  # type: ignore[no-untyped-def]
+    _, _, path = st3
+    s = path.points[len(path.points) // 2].state
+    fine = pc.Mesh(tuple(2 * k for k in s.mesh.pieces))  # type: ignore[arg-type]
+    nodes = fine.nodes(s.s1, s.s2)[:-1]
+    from valrod import shooting as sh
+
+    x0 = np.concatenate((sh.pack(s.shape(nodes).states), s.unknowns[-3:]))
+    f2 = pc.solve_contact(x0, s.st, s.phi, s.alpha, RADIUS, fine)
+    assert f2.converged
+    assert abs(f2.f - s.f) < 1e-8 * max(1.0, s.f) and abs(f2.Q - s.Q) < 1e-9 and abs(f2.s1 - s.s1) < 1e-9
+
+
+def test_cli_twist_past_contact_and_its_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    res = run_cli("twist", "--st", "3", "--phi-min", "0", "--radius", "0.02", "--contact", "--out",
+                  str(tmp_path / "c.csv"), "--json")
+    assert res.returncode == 0, res.stderr
+    side = json.loads(res.stdout)
+    assert side["complete"] and side["stop"][0]["kind"] == "contact_spreads"
+    kinds = [p["kind"] for p in side["special_points"]]
+    assert kinds.index("contact") < kinds.index("contact_spreads")
+    br = Branch.read_csv(tmp_path / "c.csv")
+    rows = np.flatnonzero(np.isfinite(br["s1"]))
+    assert rows.size > 20 and np.all(br["f_contact"][rows] >= 0) and np.all(br["f_contact"][:rows[0]] == 0)
+    assert np.all(np.abs(br["thickness"][rows] - 0.02) < 1e-9) and not np.any(br["penetrating"])
+    i = int(rows[len(rows) // 2])
+    again = br.equilibrium(i)
+    assert isinstance(again, pc.ContactState) and again.converged
+    assert abs(again.f - br["f_contact"][i]) < 1e-8 * max(1.0, br["f_contact"][i])
+    assert abs(again.s1 - br["s1"][i]) < 1e-10 and abs(again.Q - br["Q"][i]) < 1e-10
+
+
+def test_cli_contact_needs_a_radius() -> None:
+    bad = run_cli("twist", "--st", "3", "--contact")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--radius" in bad.stderr
