@@ -260,3 +260,26 @@ def test_cli_twist_past_contact_and_its_file(tmp_path) -> None:  # type: ignore[
 def test_cli_contact_needs_a_radius() -> None:
     bad = run_cli("twist", "--st", "3", "--contact")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--radius" in bad.stderr
+
+
+def test_slacken_past_contact_has_the_pull_as_minus_the_energy_derivative() -> None:
+    from valrod.studies import slacken_path
+
+    br = slacken_path(3 * math.pi, radius=RADIUS, contact=True, st_max=2.5, classify=False, topology=False)
+    assert br.meta["complete"] and br.meta["stop"][0]["kind"] == "bound"
+    (sp,) = br.specials("contact")
+    rows = np.flatnonzero(np.isfinite(br["s1"]))
+    assert rows.size > 10 and rows[0] == sp.index + 1  # the contact rows follow the onset
+    assert np.all(br["f_contact"][rows] > 0) and abs(br["st"][rows[-1]] - 2.5) < 1e-12
+    for i in rows[2:-2:max(1, rows.size // 6)]:
+        s = br.equilibrium(int(i))
+        assert s.converged and abs(s.f - br["f_contact"][i]) < 1e-8 * max(1.0, s.f)
+        U = []
+        for h in (-1e-5, 1e-5):
+            n = pc.solve_contact(s.unknowns, s.st + h, s.phi, s.alpha, RADIUS, s.mesh)
+            assert n.converged
+            U.append(pc.strain_energy(n))
+        # P = -dU/dst: the sleeve feeds rod against the pull; the contact does no work
+        assert abs(-(U[1] - U[0]) / 2e-5 - s.P) <= 1e-6 * max(1.0, abs(s.P))
+        c = pc.chord_facts(s)
+        assert abs(c["chord_error"]) < 1e-9 and max(abs(c["cos1"]), abs(c["cos2"])) < 1e-9

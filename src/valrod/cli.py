@@ -272,6 +272,9 @@ def _fail_usage(command: str, message: str) -> None:
 _ST_HELP = "Arc-length ratio st = s_t/L: rod length over the span (dimensionless, >= 1)."
 _PHI_HELP = "Twist angle of the sleeve in rad; multiples of pi may be written 2pi, -4pi, pi/2."
 _ALPHA_HELP = "Stiffness ratio alpha = EI/GJ, bending over torsional stiffness (dimensionless, > 0)."
+_CONTACT_HELP = ("With --radius: go on past each first contact with the rod pressing on itself at one "
+                 "point (rows with f_contact, s1, s2), until the contact is lost, spreads or meets "
+                 "another, or a bound (docs/contact.md).")
 _SHAPES_HELP = ("Write the shape of each special point to DIR/KIND_ROW.csv (KIND: fold, Q_max, contact, "
                 "...; ROW: its row in the branch file), in the columns of solve --shape; DIR is created "
                 "[default: not written].")
@@ -959,10 +962,7 @@ def _branch_summary(br: Any, values: list[Column] | None = None, title: str | No
                    "not at the phi-folds; docs/controls.md).")
 @click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " Each direction's first "
               "contact is the special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--contact", is_flag=True,
-              help="With --radius: go on past each first contact with the rod pressing on itself at one "
-                   "point (rows with f_contact, s1, s2), until the contact is lost, spreads or meets "
-                   "another, or a bound (docs/contact.md).")
+@click.option("--contact", is_flag=True, help=_CONTACT_HELP)
 @click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float, control: str,
@@ -1003,10 +1003,11 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
                    "folds of st; docs/controls.md).")
 @click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact is the "
               "special point 'contact'; the rows beyond it are marked penetrating.")
+@click.option("--contact", is_flag=True, help=_CONTACT_HELP)
 @click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
             out: str | None, as_json: bool, max_points: int, step: float, feed: str,
-            radius: float | None, shapes: str | None) -> int:
+            radius: float | None, contact: bool, shapes: str | None) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
     out = _out_path("slacken", out)
     from .studies import slacken_path
@@ -1014,8 +1015,8 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
         options=_continuation_options(max_points, step), progress=update,
-        topology=out is not None, feed=feed, radius=radius, thickness=out is not None), out, as_json,
-        shapes=shapes)
+        topology=out is not None, feed=feed, radius=radius, thickness=out is not None, contact=contact),
+        out, as_json, shapes=shapes)
 
 
 @main.command()

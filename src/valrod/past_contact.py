@@ -37,7 +37,8 @@ def first_contact(points: list[PathPoint]) -> int | None:
 
 
 def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, float], max_points: int,
-                  progress: Any = None) -> tuple[list[PathPoint], pc.ContactPath | None, StopReason | None]:
+                  progress: Any = None, parameter: str = "phi"
+                  ) -> tuple[list[PathPoint], pc.ContactPath | None, StopReason | None]:
     """(the free points up to the first contact, the contact path from there, its stop) for
     one direction of a free path; the half unchanged and None, None if it meets no contact
     to continue from."""
@@ -45,18 +46,19 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
     if i is None:
         return points, None, None
     p = points[i]
+    where = f"{parameter} = {p.lam:.10g}"
     if p.info.get("curvature_contact"):
         return points[: i + 1], None, StopReason(
-            "contact_curvature", f"the first contact at phi = {p.eq.phi:.10g} is the rod's sharpest bend "
-            "reaching the radius (the tube folds over itself): no point contact to continue on")
+            "contact_curvature", f"the first contact at {where} is the rod's sharpest bend reaching the "
+            "radius (the tube folds over itself): no point contact to continue on")
     onset = pc.onset_state(p.eq, radius, float(p.info["s1"]), float(p.info["s2"]))
     if not onset.converged:
-        return points[: i + 1], None, StopReason("contact_failed", f"the contact system at the onset "
-                                                 f"phi = {p.eq.phi:.10g} did not converge: {onset.message}")
+        return points[: i + 1], None, StopReason(
+            "contact_failed", f"the contact system at the onset {where} did not converge: {onset.message}")
     free = p.eq.stability()
     index = pc.onset_index(free.index if free.stable is not None else None, pc.gap_compliance(onset))
     path = pc.follow_contact(onset, index, pc.ContactOptions(bounds=bounds, max_points=max_points),
-                             progress=progress)
+                             parameter, progress=progress)
     kind = "bound" if path.stop_kind == "endpoint" else path.stop_kind
     return points[: i + 1], path, StopReason(kind, path.stop_message)
 
@@ -99,9 +101,7 @@ def _rows(path: pc.ContactPath, sign: int, step0: float, arc0: float, names: lis
 
         cols["thickness"] = np.array([thickness_value(p.state) for p in pts])
     if "P" in names:
-        from .loads import pull
-
-        cols["P"] = np.array([pull(p.state) for p in pts])  # type: ignore[arg-type]  # duck-typed state
+        cols["P"] = np.array([p.state.P for p in pts])
     if topology and "Tw" in names and interrupts.pending() is None:
         from . import topology as topo
 

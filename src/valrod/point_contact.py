@@ -36,6 +36,7 @@ import numpy as np
 from . import _compiled as kern
 from . import interrupts
 from . import shooting as sh
+from .loads import energy_density
 from .model import N_STATE, rhs
 from .solver import Equilibrium, Factored, Shape, SolverOptions, Status
 
@@ -242,7 +243,8 @@ def _scaled_norm(res: np.ndarray, x: np.ndarray, mesh: Mesh) -> float:
 class ContactState:
     """One equilibrium with a point contact (or the record of a failed attempt).
 
-    st, phi, alpha, Q, T as for ``Equilibrium`` (T = F1 at the sleeve); radius: the rod's
+    st, phi, alpha, Q, T as for ``Equilibrium`` (T = F1 at the sleeve), P = F1(1) + W(1) the
+    pull conjugate to st (``valrod.loads``); radius: the rod's
     radius r (units of L); s1 < s2: the arc lengths in contact; f: the contact force
     (EI/L^2); ``unknowns`` the shooting unknowns on ``mesh`` followed by s1, s2, f.
     """
@@ -259,6 +261,7 @@ class ContactState:
     unfolding: float
     iterations: int
     T: float = math.nan
+    P: float = math.nan
     nfev: int = 0
     options: SolverOptions = field(default_factory=SolverOptions)
     chord: dict[str, float] = field(default_factory=dict)
@@ -484,11 +487,11 @@ def _newton(x0: np.ndarray, params: dict[str, float], alpha: float, radius: floa
 
 
 def _state(res: _Solved, alpha: float, radius: float, mesh: Mesh, options: SolverOptions) -> ContactState:
+    end = res.ev.ends[-1] if res.ev.ok else np.full(N_STATE, np.nan)
     return ContactState(st=res.params["st"], phi=res.params["phi"], alpha=alpha, radius=radius, mesh=mesh,
                         unknowns=res.x.copy(), status=res.status, message=res.message, residual=res.norm,
-                        unfolding=res.unfolding, iterations=res.iterations,
-                        T=float(res.ev.ends[-1][0]) if res.ev.ok else math.nan, nfev=res.ev.nfev,
-                        options=options)
+                        unfolding=res.unfolding, iterations=res.iterations, T=float(end[0]),
+                        P=float(end[0]) + energy_density(end, alpha), nfev=res.ev.nfev, options=options)
 
 
 def _unfolding_direction(J: np.ndarray | None) -> np.ndarray:
@@ -841,19 +844,27 @@ def _first_crossing(prev: ContactPoint, c: ContactPoint, h: float, crossed: list
     return best[1], best[2]
 
 
-def stability_along(path: ContactPath, parameter: str = "phi") -> list[int | None]:
-    """Morse index of every point of a contact path (phi and st imposed): the onset's index,
-    changed at each fold of the parameter by Maddocks' rule in the distinguished diagram
-    (parameter, conjugate load). Near a simple fold the slope dQ/dphi = -(b.v)^2/sigma
-    has the sign opposite to the critical eigenvalue sigma: the side where Q falls steeply
-    has one fewer negative direction. ``None`` where the index is not known."""
+def conjugate_load(state: ContactState, parameter: str) -> float:
+    """dU/d(parameter) along the equilibria: Q for phi, -P for st (``valrod.loads``)."""
+    return state.Q if parameter == "phi" else -state.P
+
+
+def stability_along(path: ContactPath) -> list[int | None]:
+    """Morse index of every point of a contact path (phi and st imposed): the start's index,
+    changed at each fold of the parameter lam by Maddocks' rule in the distinguished diagram
+    (lam, mu = dU/dlam: Q for phi, -P for st). Near a simple fold the slope
+    dmu/dlam = -(b.v)^2/sigma has the sign opposite to the critical eigenvalue sigma: the
+    side where mu falls steeply has one fewer negative direction. ``None`` where the index
+    is not known."""
     out: list[int | None] = []
     index = path.start_index
     pts = path.points
     for i, p in enumerate(pts):
         if p.special == "fold" and index is not None and i > 0:
-            before = pts[i - 1]
-            slope = before.dQ / before.tangent_lam if before.tangent_lam != 0 else math.nan
+            a, b = pts[max(i - 2, 0)], pts[i - 1]  # two points on the side before the fold
+            dlam = b.lam - a.lam
+            slope = ((conjugate_load(b.state, b.parameter) - conjugate_load(a.state, a.parameter)) / dlam
+                     if dlam != 0 else math.nan)
             if math.isnan(slope):
                 index = None
             else:

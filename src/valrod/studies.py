@@ -449,11 +449,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     st, _, alpha = validate_inputs(st, 0.0, alpha)
     if control not in ("angle", "torque"):
         raise ValueError(f"control must be 'angle' or 'torque', got {control!r}")
-    if contact and radius is None:
-        raise ValueError("continuing past contact (contact=True, --contact) needs the rod's radius "
-                         "(--radius)")
-    if contact and control != "angle":
-        raise ValueError("continuing past contact is classified with phi imposed only (control 'angle')")
+    _check_contact(contact, radius, control != "angle")
     if st == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     lo_user, hi_user = _window_edge("phi_min", phi_min), _window_edge("phi_max", phi_max)
@@ -516,15 +512,17 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
                  *, st_min: float = 1.001, max_force: float = 600.0,
                  options: ContinuationOptions | None = None, progress: Progress | None = None,
                  classify: bool = True, topology: bool = True, feed: str = "length",
-                 radius: float | None = None, thickness: bool = False) -> Branch:
+                 radius: float | None = None, thickness: bool = False, contact: bool = False) -> Branch:
     """Twist-slackening path at fixed phi: twist the nearly straight rod at st_start to
     phi, then continue in st up to st_max, through a fold of st if there is one (the
     path then returns towards smaller st on the upper branch until st_min or |F| >
     max_force). ``feed``: "length" (st imposed) or "pull" (rows classified with the pull
-    P imposed, ``assemble``). ``radius``, ``thickness``: as for ``twist_path``.
+    P imposed, ``assemble``). ``radius``, ``thickness``, ``contact``: as for ``twist_path``
+    (the contact branch continued in st, its folds those of st in the (st, -P) diagram).
     """
     if feed not in ("length", "pull"):
         raise ValueError(f"feed must be 'length' or 'pull', got {feed!r}")
+    _check_contact(contact, radius, feed != "length")
     st_start, phi, alpha = validate_inputs(st_start, phi, alpha)
     if not 1.0 < st_min <= st_start < st_max:
         raise ValueError(f"need 1 < st_min <= st_start < st_max, got {st_min:g}, {st_start:g}, {st_max:g}")
@@ -546,6 +544,14 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     opts = with_contact(replace(base, bounds=(st_min, st_max), max_force=max_force,
                                 milestones=tuple(sorted(set(base.milestones) | {st_start}))), radius)
     pts, stop = _follow(eq, "st", 1, opts, progress)
+    path = None
+    if contact and interrupts.pending() is None:
+        from .past_contact import continue_half
+
+        assert radius is not None
+        pts, path, contact_stop = continue_half(pts, radius, (st_min, st_max),
+                                                max(1, opts.max_points - len(pts)), progress, parameter="st")
+        stop = contact_stop or stop
     stops.append(stop)
     meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
                              "st_min": st_min, "max_force": max_force}, opts, stops,
@@ -554,8 +560,25 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
         meta["inputs"]["feed"] = feed
     if radius is not None:
         meta["inputs"]["radius"] = radius
-    return assemble("st", alpha, [pts], meta, classify, topology, "pull" if feed == "pull" else "angle",
-                    thickness)
+    if contact:
+        meta["inputs"]["contact"] = True
+    br = assemble("st", alpha, [pts], meta, classify, topology, "pull" if feed == "pull" else "angle",
+                  thickness)
+    if path is not None and len(path.points) > 1:
+        from .past_contact import join
+
+        br = join(br, {1: path}, topology)
+    return br
+
+
+def _check_contact(contact: bool, radius: float | None, other_control: bool) -> None:
+    """ValueError unless a path continued past contact has a radius and st, phi imposed."""
+    if contact and radius is None:
+        raise ValueError("continuing past contact (contact=True, --contact) needs the rod's radius "
+                         "(--radius)")
+    if contact and other_control:
+        raise ValueError("a path continued past contact is classified with st and phi imposed only "
+                         "(not with --control torque or --feed pull)")
 
 
 def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
