@@ -263,3 +263,24 @@ def test_a_branch_with_a_contact_reads_back(tmp_path) -> None:  # type: ignore[n
     (sp,) = br.specials("contact")
     assert sp.phi == br["phi"][sp.index] and abs(br["thickness"][sp.index] - 0.02) < 1e-9
     assert sp.info["s1"] < sp.info["s2"]
+
+
+def test_cli_critical_shapes_writes_each_path_s_special_points(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from valrod.output import read_shape_csv
+
+    res = run_cli("critical", "--st", "2", "3", "--radius", "0.02", "--json", "--shapes", str(tmp_path / "s"))
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(res.stdout)
+    assert all("shapes" not in r for r in rows)  # the shapes go to files, not into the JSON
+    names = {p.name for p in (tmp_path / "s").iterdir()}
+    for r in rows:
+        (c,) = [n for n in names if n.startswith(f"st{r['st']:g}_contact_")]
+        s, states = read_shape_csv(tmp_path / "s" / c)
+        # the contact shape's closest pair (brute force on its 201 points) is the row's contact
+        P = states[:, 10:13]
+        d = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+        i, j = np.triu_indices(len(s), k=20)
+        k = int(np.argmin(d[i, j]))
+        assert abs(d[i[k], j[k]] - 0.04) < 1e-3
+        assert abs(s[i[k]] - r["contact"]["s1"]) < 1e-2
+        assert any(n.startswith(f"st{r['st']:g}_Q_max_") for n in names)

@@ -696,11 +696,7 @@ def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
     ``solve --shape``), named KIND_ROW.csv (row: its row in the branch file)."""
     from . import output
 
-    folder.mkdir(parents=True, exist_ok=True)
-    for sp in br.special_points:
-        shape = br.equilibrium(sp.index).shape(points)
-        output.write_shape_csv(folder / f"{sp.kind}_{sp.index}.csv", shape.s, shape.states)
-    return len(br.special_points)
+    return output.write_shapes(folder, output.special_shapes(br, points))
 
 
 def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
@@ -1187,9 +1183,12 @@ TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
                    "values (exit code 1).")
 @click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " Each row then says where the "
               "rod first touches itself and which critical values the twist reaches before that.")
+@click.option("--shapes", type=str, default=None, metavar="DIR",
+              help="Write the shape of each special point of each path to DIR/stST_KIND_ROW.csv (ROW: "
+                   "its row along the path from phi = 0), in the columns of 'solve --shape'.")
 def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int | None, jobs: int | None,
              scheduler: str | None, dask_local: int | None, connect_timeout: float,
-             max_points: int, radius: float | None) -> int:
+             max_points: int, radius: float | None, shapes: str | None) -> int:
     """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2).
 
     A path that does not return to the planar state has no critical values: its row says
@@ -1212,7 +1211,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
         try:
             return critical_study(st_list, alpha, jobs=n_workers, executor=executor,
                                   options=_continuation_options(max_points, 0.05),
-                                  done=lambda r: bar.update(1), radius=radius)
+                                  done=lambda r: bar.update(1), radius=radius, shapes=shapes is not None)
         except Interrupted as exc:  # keep the rows that finished
             if not exc.partial:
                 raise
@@ -1221,6 +1220,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
 
     from .solver import validate_inputs
 
+    _check_shapes_dir("critical", shapes)
     try:  # bad input before a cluster is reached or started
         if radius is not None:
             from .contact import check_radius
@@ -1237,11 +1237,22 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
         rows, code = _guarded("critical", bar, compute)
     if rows is None:
         return code
+    written = 0
+    for r in rows:
+        path_shapes = r.pop("shapes", None)
+        if shapes is not None and path_shapes:
+            try:
+                written += output.write_shapes(shapes, path_shapes, prefix=f"st{r['st']:g}_")
+            except OSError as exc:
+                click.echo(f"valrod critical: error: {_write_error(exc, shapes)}", err=True)
+                return EXIT_FAILED
     failed = [r for r in rows if "error" in r]
     if as_json:
         click.echo(output.to_json(rows))
     else:
         click.echo("\n".join(critical_tables(rows, alpha)))
+        if shapes is not None:
+            click.echo(f"wrote the shapes of {plural(written, 'special point')} to {shapes}")
         click.echo(f"{plural(len(rows), 'path')} in {time.perf_counter() - t0:.2f} s")
     if stopped is not None:
         click.echo(f"valrod critical: interrupted by {signal_name(stopped.signum)}; kept the "

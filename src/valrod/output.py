@@ -42,6 +42,27 @@ def write_shape_csv(path: str | Path, s: np.ndarray, states: np.ndarray) -> Path
     return path
 
 
+def special_shapes(br: Any, points: int = 201) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(KIND_ROW, s, states) of each special point of the branch ``br``, each re-solved from
+    its row (its row in the branch file; a contact row as the contact state it is)."""
+    out = []
+    for sp in br.special_points:
+        shape = br.equilibrium(sp.index).shape(points)
+        out.append((f"{sp.kind}_{sp.index}", shape.s, shape.states))
+    return out
+
+
+def write_shapes(folder: str | Path, shapes: list[tuple[str, np.ndarray, np.ndarray]],
+                 prefix: str = "") -> int:
+    """Write each (name, s, states) of ``shapes`` to folder/PREFIXname.csv (created if need
+    be); returns how many."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, s, states in shapes:
+        write_shape_csv(folder / f"{prefix}{name}.csv", s, states)
+    return len(shapes)
+
+
 def read_shape_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a shape CSV written by write_shape_csv: (s, states (n, 13)).
 

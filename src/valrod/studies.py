@@ -632,10 +632,11 @@ def _near(p: PathPoint, q: PathPoint, tol: float = 1e-4) -> bool:
 
 def critical(st_values: list[float], alpha: float = 1.0, *, options: ContinuationOptions | None = None,
              jobs: int | None = None, done: Callable[[dict[str, Any]], None] | None = None,
-             executor: Any = None, radius: float | None = None) -> list[dict[str, Any]]:
+             executor: Any = None, radius: float | None = None, shapes: bool = False) -> list[dict[str, Any]]:
     """Q_cr, T_max and the phi-folds of the twist path at each st (paper Table 2); with a
     rod ``radius``, also its first self-contact and which values come before it
-    (``critical_values``).
+    (``critical_values``); with ``shapes``, the shapes of each path's special points
+    (``tasks.critical_task``).
 
     The twist path is odd in phi (Q(-phi) = -Q(phi)), so one direction, which runs
     through the whole period O-A-B-C-D, carries every value; the paper's direction is
@@ -657,7 +658,8 @@ def critical(st_values: list[float], alpha: float = 1.0, *, options: Continuatio
             raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     workers = max(1, min(jobs or os.cpu_count() or 1, len(st_values)))
     calls = [("critical", {"st": float(st), "alpha": float(alpha), "options": options,
-                           **({} if radius is None else {"radius": float(radius)})}) for st in st_values]
+                           **({} if radius is None else {"radius": float(radius)}),
+                           **({"shapes": True} if shapes else {})}) for st in st_values]
     try:
         out = runner.run(calls, executor=executor, workers=workers,
                          done=lambda i, oc: done(_critical_row(st_values[i], alpha, oc)) if done else None)

@@ -99,9 +99,11 @@ def _options(max_points: int, step: float, milestones: Sequence[float] = ()) -> 
 
 
 def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
-                  radius: float | None = None, options: Any = None) -> dict[str, Any]:
+                  radius: float | None = None, options: Any = None, shapes: bool = False) -> dict[str, Any]:
     """Q_cr, T_max and the phi-folds of the twist path at st (one row of ``valrod critical
-    --json``; ``complete`` False with a ``reason`` when the path did not complete).
+    --json``; ``complete`` False with a ``reason`` when the path did not complete). With
+    ``shapes`` the row also has "shapes": (KIND_ROW, s, states) of each special point of
+    the path (``output.special_shapes``), for ``critical --shapes`` to write.
 
     The path runs one direction, the paper's O-A-B-C-D (``studies.paper_direction``),
     unclassified; ``options`` (a ContinuationOptions) replaces max_points and step. With a
@@ -119,7 +121,12 @@ def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, st
         from .studies import _not_reached
 
         return _not_reached(st, alpha, str(exc), points=0, seconds=None)
-    return critical_values(br)
+    row = critical_values(br)
+    if shapes:
+        from .output import special_shapes
+
+        row["shapes"] = special_shapes(br)
+    return row
 
 
 _PATH_KEYS = ("study", "parameter", "complete", "points", "stop", "special_points",
