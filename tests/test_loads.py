@@ -250,7 +250,7 @@ def test_cli_solve_under_pull_control() -> None:
     d = json.loads(res.stdout)
     assert d["st"] == pytest.approx(1.5, abs=1e-9) and d["feed"] == "pull"
     assert d["P"] == pytest.approx(P, abs=1e-9)
-    for args, word in ((("--P", "1", "--st", "2"), "--st"), (("--P", "1", "--Q", "1"), "--Q"),
+    for args, word in ((("--P", "1", "--st", "2"), "--st"), (("--P", "1", "--Q", "1", "--phi", "1"), "--phi"),
                        (("--phi", "1",), "--st is required")):
         bad = _cli("solve", *args)
         assert bad.returncode == 2 and word in bad.stderr and bad.stderr.strip().count("\n") == 0
@@ -318,3 +318,40 @@ def test_slackening_path_under_pull_control_direct_test_and_fold_rule_agree() ->
     assert br.meta["inputs"]["feed"] == "pull"
     res = _cli("slacken", "--phi", "1", "--feed", "pull", "--st-max", "4")
     assert res.returncode == 0 and "P and phi imposed" in res.stdout
+
+
+# ---------------------------------------------------------------------------- pull and torque
+@pytest.mark.parametrize(("st", "phi"), [(1.5, 3.0), (2.5, 1.0), (4.0, -2.0)])
+def test_pull_and_torque_control_returns_the_controlled_state(st: float, phi: float) -> None:
+    """Both loads imposed (st and phi free): the state found has the imposed P and Q and is
+    the angle/length-controlled equilibrium at its own st and phi."""
+    eq0 = solve(st, phi)
+    P, Q = loads.pull(eq0), eq0.Q
+    eq = loads.solve_at_loads(P, Q)
+    assert eq.converged, eq.message
+    assert loads.pull(eq) == pytest.approx(P, abs=1e-9) and eq.Q == pytest.approx(Q, abs=1e-9)
+    again = solve(eq.st, eq.phi, guess=eq)
+    assert again.converged
+    assert again.Q == pytest.approx(eq.Q, abs=1e-9) and again.T == pytest.approx(eq.T, abs=1e-9)
+    assert np.max(np.abs(again.shape(51).position - eq.shape(51).position)) < 1e-9
+    assert eq.reached["control"] == "torque" and eq.reached["feed"] == "pull"
+    # stability under both loads: Haynsworth on the 2x2 stiffness, as the message says
+    cs = loads.stability_under(eq, "torque", "pull")
+    assert eq.reached["stable_under_loads"] == cs.stable
+
+
+def test_cli_solve_under_pull_and_torque() -> None:
+    eq0 = solve(2.5, 1.0)
+    P = loads.pull(eq0)
+    res = _cli("solve", "--P", repr(P), "--Q", repr(eq0.Q), "--json")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["P"] == pytest.approx(P, abs=1e-9) and d["Q"] == pytest.approx(eq0.Q, abs=1e-9)
+    assert d["control"] == "torque" and d["feed"] == "pull" and d["stable_under_control"] in (True, False)
+
+
+@pytest.mark.slow  # every entry of the families is tried: five slackening paths
+def test_cli_solve_with_a_torque_beyond_every_family_fails_in_one_line() -> None:
+    P = loads.pull(solve(2.5, 1.0))
+    far = _cli("solve", "--P", repr(P), "--Q", "300")
+    assert far.returncode == 1 and far.stderr.strip().count("\n") == 0 and "ranges over" in far.stderr

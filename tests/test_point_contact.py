@@ -283,3 +283,38 @@ def test_slacken_past_contact_has_the_pull_as_minus_the_energy_derivative() -> N
         assert abs(-(U[1] - U[0]) / 2e-5 - s.P) <= 1e-6 * max(1.0, abs(s.P))
         c = pc.chord_facts(s)
         assert abs(c["chord_error"]) < 1e-9 and max(abs(c["cos1"]), abs(c["cos2"])) < 1e-9
+
+
+def test_cli_contact_budget_cap_and_a_rod_touching_at_the_start(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # the free half stops at its contact: the budget left is the contact branch's
+    res = run_cli("twist", "--st", "3", "--phi-min", "0", "--radius", "0.02", "--contact", "--max-points",
+                  "60", "--out", str(tmp_path / "b.csv"), "--json")
+    assert res.returncode == 1, res.stderr
+    side = json.loads(res.stdout)
+    assert side["points"] == 60 and side["stop"][0]["kind"] == "max_points"
+    br = Branch.read_csv(tmp_path / "b.csv")
+    rows = int(np.isfinite(br["s1"]).sum())
+    assert rows == 60 - 1 - br.specials("contact")[0].index
+    assert f"after {rows} points of the contact branch" in side["stop"][0]["message"]
+    # the safety cap on the contact branch is an incomplete stop, as on the free path
+    cap = run_cli("twist", "--st", "3", "--phi-min", "0", "--radius", "0.02", "--contact", "--phi-limit", "8",
+                  "--json")
+    assert cap.returncode == 1 and json.loads(cap.stdout)["stop"][0]["kind"] == "safety_cap"
+    # a rod already overlapping itself has no first contact to continue past
+    bad = run_cli("twist", "--st", "5", "--radius", "0.12", "--contact")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "at the start" in bad.stderr
+    # a path that never reaches its contact still has the contact columns
+    short = run_cli("twist", "--st", "3", "--phi-min", "0", "--phi-max", "5", "--radius", "0.02", "--contact",
+                    "--out", str(tmp_path / "s.csv"))
+    assert short.returncode == 0, short.stderr
+    s = Branch.read_csv(tmp_path / "s.csv")
+    assert np.all(s["f_contact"] == 0) and np.all(np.isnan(s["s1"]))
+
+
+def test_a_contact_at_the_start_reads_back(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    res = run_cli("twist", "--st", "5", "--phi-min", "-1", "--phi-max", "1", "--radius", "0.12", "--out",
+                  str(tmp_path / "a.csv"))
+    assert res.returncode == 0, res.stderr
+    br = Branch.read_csv(tmp_path / "a.csv")
+    (sp,) = br.specials("contact")
+    assert sp.status == "at start" and np.all(br["penetrating"] == 1)

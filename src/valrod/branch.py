@@ -426,8 +426,9 @@ def _check_special(side: Path, k: int, sp: Any, points: int) -> None:
             raise ValueError(f"{where}: {key} must be a number or null, not {show(v)}")
     if sp.get("stable") not in (True, False, None):
         raise ValueError(f"{where}: stable must be true, false or null, not {show(sp.get('stable'))}")
-    if sp["status"] not in ("converged", "bracketed"):
-        raise ValueError(f"{where}: status must be 'converged' or 'bracketed', not {show(sp['status'])}")
+    if sp["status"] not in ("converged", "bracketed", "at start"):
+        raise ValueError(f"{where}: status must be 'converged', 'bracketed' or 'at start', not "
+                         f"{show(sp['status'])}")
     b = sp.get("bracket")
     if b is not None and not (isinstance(b, list) and len(b) == 2 and all(_is_num(x) for x in b)):
         raise ValueError(f"{where}: bracket must be null or two numbers, not {show(b)}")

@@ -369,9 +369,9 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 @click.option("--phi", type=ANGLE, default=None, help=_PHI_HELP + " [default: 0, or free with --Q]")
 @click.option("--P", "pull", type=REAL, default=None,
               help="Pull imposed at the sleeve, P = F1(1) + W(1) in L^2/EI, the force conjugate to st "
-                   "(pull control: st is free and found; not with --st or --Q). The state returned is "
-                   "the one of the slackening path at phi that is stable under pull control "
-                   "[default: st imposed].")
+                   "(pull control: st is free and found; not with --st). The state returned is the one "
+                   "of the slackening path at phi that is stable under pull control; with --Q too, the "
+                   "one reached by raising the torque from 0 at this pull [default: st imposed].")
 @click.option("--Q", "torque", type=REAL, default=None,
               help="Torque imposed by the sleeve, M1 L/EI (torque control: phi is free and found; not "
                    "with --phi). The state returned is the one of the twist path that is stable under "
@@ -424,9 +424,8 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
         _fail_usage("solve", "--Q imposes the torque and leaves phi free: it cannot be combined "
                              f"with {given}")
         return EXIT_USAGE
-    if pull is not None and (st is not None or torque is not None or along_path or list_all):
-        given = {st is not None: "--st", along_path: "--path", list_all: "--all",
-                 torque is not None: "--Q (torque and pull both imposed is not available yet)"}[True]
+    if pull is not None and (st is not None or along_path or list_all):
+        given = {st is not None: "--st", along_path: "--path", list_all: "--all"}[True]
         _fail_usage("solve", f"--P imposes the pull and leaves st free: it cannot be combined with {given}")
         return EXIT_USAGE
     if st is None and pull is None:
@@ -440,7 +439,11 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
 
             check_radius(radius)
         options = _solver_options(segments, tol, rtol, max_iter)
-        if pull is not None:
+        if pull is not None and torque is not None:
+            from .loads import solve_at_loads
+
+            eq = solve_at_loads(pull, torque, alpha, options=options)
+        elif pull is not None:
             from .loads import solve_at_pull
 
             eq = solve_at_pull(pull, phi, alpha, options=options)
@@ -578,7 +581,11 @@ def _load_lines(eq: Any) -> list[str]:
 def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: float | None = None) -> str:
     from .loads import stability_under
 
-    if control == "torque":
+    if control == "torque" and feed == "pull":
+        lines = [f"VAL elastica at P = {eq.reached.get('P_imposed', math.nan):g} and Q = "
+                 f"{eq.reached.get('Q_imposed', eq.Q):g} imposed (pull and torque control), alpha = "
+                 f"{eq.alpha:g}: st = {eq.st:.12g}, phi = {eq.phi:.12g} rad"]
+    elif control == "torque":
         lines = [f"VAL elastica at st = {eq.st:g}, Q = {eq.reached.get('Q_imposed', eq.Q):g} imposed "
                  f"(torque control), alpha = {eq.alpha:g}: phi = {eq.phi:.12g} rad"]
     elif feed == "pull":
@@ -597,7 +604,8 @@ def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: flo
             word, detail = _stable_word(cs.stable), cs.message
             if detail.startswith(word + ": "):
                 detail = detail[len(word) + 2:]
-            how = ("torque control (st and Q imposed)" if control == "torque"
+            how = ("pull and torque control (P and Q imposed)" if control == "torque" and feed == "pull"
+                   else "torque control (st and Q imposed)" if control == "torque"
                    else "pull control (P and phi imposed)")
             lines.append(f"  {word} under {how}: {detail}")
         word, detail = _stable_word(eq.stable), eq.stability().message
@@ -766,9 +774,11 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
 
     sig = interrupts.pending()
     if sig is not None:
-        click.echo(f"valrod {br.meta.get('study', '')}: interrupted by {interrupts.signal_name(sig)}; "
-                   f"{plural(len(br), 'point')} computed so far"
-                   + (f" kept in {out} (complete: false)" if out else ""), err=True)
+        done = bool(br.meta.get("complete"))  # the signal came after the last point
+        click.echo(f"valrod {br.meta.get('study', '')}: interrupted by {interrupts.signal_name(sig)}"
+                   + (f" after the study finished; its {plural(len(br), 'point')} are"
+                      if done else f"; {plural(len(br), 'point')} computed so far")
+                   + (f" kept in {out} (complete: {'true' if done else 'false'})" if out else ""), err=True)
         return 128 + sig
     if not br.meta.get("complete", True):
         click.echo("valrod: the path did not complete; every point computed so far was kept"
@@ -851,14 +861,16 @@ def path_halves(br: Any) -> list[tuple[str, list[Any]]]:
     lam = br[br.parameter]
     start = min(range(len(br)), key=lambda i: abs(step[i]))
 
-    def label(end: int) -> str:
-        rel = ">" if lam[end] > lam[start] else "<" if lam[end] < lam[start] else "="
+    def label(first: int) -> str:
+        # named by the way the half leaves the start (at st > 3 a half that leaves towards
+        # phi > 0 turns back at a fold near phi = 0.8 and ends at phi = -4 pi)
+        rel = ">" if lam[first] > lam[start] else "<" if lam[first] < lam[start] else "="
         return (f"{br.parameter} {rel} {lam[start]:g} half, in path order from "
                 f"{br.parameter} = {lam[start]:g}")
 
     ahead = sorted((sp for sp in sps if step[sp.index] >= 0), key=lambda sp: step[sp.index])
     back = sorted((sp for sp in sps if step[sp.index] < 0), key=lambda sp: -step[sp.index])
-    return [(label(len(br) - 1), ahead), (label(0), back)]
+    return [(label(min(start + 1, len(br) - 1)), ahead), (label(max(start - 1, 0)), back)]
 
 
 Column = tuple[str, Callable[[Any, Any], str]]  # header, cell(branch, special point)
@@ -903,7 +915,8 @@ def special_points_table(br: Any, values: list[Column]) -> list[str]:
             lines += _wrap(f"contact: where a rod of radius {inputs.get('radius', 0.0):g} L first touches "
                            "itself (thickness = radius); past it the path goes on with the rod pressing on "
                            "itself at one point (rows with f_contact > 0, s1, s2), whose stability is the "
-                           "fold rule's from the Morse index at the contact (no direct test there)")
+                           "fold rule's from the Morse index at the contact (no direct test there); held by "
+                           "its contact the rod can be stable where the free state at the contact is not")
         elif any(sp.kind == "contact" for sp in br.special_points):
             lines += _wrap(f"contact: where a rod of radius {inputs.get('radius', 0.0):g} L first touches "
                            "itself (thickness = radius); the rows beyond it are marked penetrating: the "
@@ -1185,7 +1198,8 @@ TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
               "rod first touches itself and which critical values the twist reaches before that.")
 @click.option("--shapes", type=str, default=None, metavar="DIR",
               help="Write the shape of each special point of each path to DIR/stST_KIND_ROW.csv (ROW: "
-                   "its row along the path from phi = 0), in the columns of 'solve --shape'.")
+                   "its row along the path from phi = 0), in the columns of 'solve --shape' "
+                   "[default: not written].")
 def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int | None, jobs: int | None,
              scheduler: str | None, dask_local: int | None, connect_timeout: float,
              max_points: int, radius: float | None, shapes: str | None) -> int:

@@ -31,6 +31,7 @@ from .solver import (
     PHI_MAX,
     Bordering,
     Equilibrium,
+    Factored,
     SolverOptions,
     Status,
     _failed,
@@ -422,3 +423,189 @@ def _land_on_pull(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float
     else:
         u0, st0 = b.unknowns.copy(), b.st
     return _land(u0, st0, b.phi, b, options, free="st", row=_pull_row(P, b.alpha, b.segments, u0.size))
+
+
+# ---------------------------------------------------------------------------- pull and torque
+def _torque_row(Q: float, n: int) -> Any:
+    """The row M1 - Q = 0 of a bordered Newton with phi free (``Bordering.more``). M1 is
+    constant along an isotropic rod, exactly so in the integration (M1' = 0 term by term),
+    so the end of the first segment carries the unknown u[3]."""
+    d_u = np.zeros(n)
+    d_u[3] = 1.0
+
+    def row(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, dict[str, float]]:
+        return float(ev.ends[0][3]) - Q, d_u, {}
+
+    return row
+
+
+# The family of equilibria at constant pull: its point budget per direction, its bounds
+# (a twist beyond which the family is not followed, rad), and the step control (arclength in
+# the norm sqrt(|du|^2/n + dphi^2 + dst^2); largest turn of the tangent per step, rad)
+_FAMILY_POINTS = 600
+_FAMILY_PHI = 60.0
+_FAMILY_STEP = (0.05, 1e-6, 2.0)  # first, smallest, largest
+_FAMILY_TURN = 0.3
+_STRAIGHT = 1e-5  # st - 1 below which the family has reached the straight rod
+_ENTRY_PHI = tuple(k * math.pi for k in range(5))  # where a family at constant pull is entered
+
+
+@dataclass
+class _FamilyPoint:
+    u: np.ndarray
+    st: float
+    phi: float
+    tangent: np.ndarray  # (u, phi, st), unit in the arclength norm
+    w: np.ndarray
+    arclength: float
+
+
+def _more_row(name: str, row: Any) -> Any:
+    """A ``Bordering.row`` (value, d/du, d/d its control) as a row of ``Bordering.more``
+    (value, d/du, {control: d/dcontrol})."""
+    def more(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, dict[str, float]]:
+        value, d_u, d_lam = row(ev)
+        return value, d_u, {name: d_lam}
+
+    return more
+
+
+def _family_tangent(lu: Factored, n: int, previous: np.ndarray | None) -> np.ndarray:
+    """The unit tangent (u, phi, st) of the constant-pull family from the factored bordered
+    matrix [J w J_phi J_st; g; arclength row; pull row] (its arclength row is row n + 1)."""
+    rhs = np.zeros(lu.dr.size)
+    rhs[n + 1] = 1.0
+    z = lu.solve(rhs)
+    t = np.concatenate((z[:n], [z[n + 1], z[n + 2]]))
+    t /= math.sqrt(float(t[:n] @ t[:n]) / n + t[n] ** 2 + t[n + 1] ** 2)
+    if previous is not None and _dot(t, previous, n) < 0:
+        t = -t
+    return t
+
+
+def _dot(a: np.ndarray, b: np.ndarray, n: int) -> float:
+    return float(a[:n] @ b[:n]) / n + float(a[n:] @ b[n:])
+
+
+def _pull_family(start: Equilibrium, P: float, direction: int, options: SolverOptions, st_max: float,
+                 Q: float) -> tuple[list[_FamilyPoint], list[int], str]:
+    """The equilibria at pull P through ``start``, followed by pseudo-arclength in phi (st
+    free with the pull row) in ``direction`` of phi: (points, indices i after which Q
+    crosses the target Q, why it stopped)."""
+    n, alpha, segs = start.unknowns.size, start.alpha, start.segments
+    more = (("st", _more_row("st", _pull_row(P, alpha, segs, n))),)
+    ev = sh.evaluate(start.unknowns, start.st, start.phi, alpha, segs, options.integration)
+    if not ev.ok or ev.jac_u is None:
+        return [], [], f"could not start: {ev.message}"
+    w = left_null_vector(ev.jac_u)
+    b = Bordering(u_ref=start.unknowns, g=sh.phase_direction(start.unknowns), w=w, free="phi",
+                  t_u=np.zeros(n), t_lam=1.0, u_pred=start.unknowns, lam_pred=start.phi, more=more)
+    from .solver import _bordered_matrix, _left_null_from_lu
+
+    t = _family_tangent(Factored.of(_bordered_matrix(ev, b)), n, None)
+    if t[n] * direction < 0:
+        t = -t
+    pts = [_FamilyPoint(start.unknowns.copy(), start.st, start.phi, t, w, 0.0)]
+    crossings: list[int] = []
+    h, h_min, h_max = _FAMILY_STEP
+    why = f"reached its budget of {_FAMILY_POINTS} points"
+    while len(pts) < _FAMILY_POINTS:
+        a = pts[-1]
+        u_p, phi_p, st_p = a.u + h * a.tangent[:n], a.phi + h * a.tangent[n], a.st + h * a.tangent[n + 1]
+        c = None
+        if st_p > 1.0:
+            bord = Bordering(u_ref=u_p, g=sh.phase_direction(u_p), w=a.w, free="phi", t_u=a.tangent[:n] / n,
+                             t_lam=a.tangent[n], u_pred=u_p, lam_pred=phi_p, more=more)
+            res = newton(u_p, st_p, phi_p, alpha, segs, bord, options)
+            if res.status is Status.CONVERGED and res.lu is not None and res.st > 1.0:
+                tt = _family_tangent(res.lu, n, a.tangent)
+                if math.acos(max(-1.0, min(1.0, _dot(tt, a.tangent, n)))) <= _FAMILY_TURN:
+                    c = _FamilyPoint(res.u.copy(), res.st, res.phi, tt, _left_null_from_lu(res.lu, n),
+                                     a.arclength + h)
+        if c is None:
+            h *= 0.5
+            if h < h_min:
+                why = (f"reached the straight rod (st = 1) at phi = {a.phi:.10g}" if a.st - 1.0 < _STRAIGHT
+                       else f"found no equilibrium within a step of {h_min:g} beyond phi = {a.phi:.10g}, "
+                            f"st = {a.st:.10g}")
+                break
+            continue
+        pts.append(c)
+        if (a.u[3] - Q) * (c.u[3] - Q) <= 0.0 and a.u[3] != c.u[3]:
+            crossings.append(len(pts) - 2)
+        if res.iterations <= 3:
+            h = min(1.5 * h, h_max)
+        if c.st >= st_max or abs(c.phi) >= _FAMILY_PHI:
+            why = f"left st <= {st_max:g}, |phi| <= {_FAMILY_PHI:g} at phi = {c.phi:.10g}, st = {c.st:.10g}"
+            break
+    return pts, crossings, why
+
+
+def solve_at_loads(P: float, Q: float, alpha: float = 1.0, *, options: SolverOptions | None = None,
+                   st_max: float = 10.0, raise_on_failure: bool = False) -> Equilibrium:
+    """The equilibrium under an imposed pull P and torque Q, st and phi both free.
+
+    The equilibria at pull P form families in phi. One is entered at the state at P of the
+    slackening path at phi = 0 (the planar state, ``solve_at_pull(P, 0)``), or where P is
+    beyond that path's range, at pi, 2 pi, 3 pi or 4 pi, and followed both ways in phi by
+    pseudo-arclength (st free with the pull row), through its folds, up to st_max or
+    |phi| = 60. Each crossing of Q is landed on by Newton with the pull and torque rows; the
+    crossing nearest the entry (along the family) that is stable under both loads
+    (``stability_under(eq, "torque", "pull")``) is returned, else the nearest crossing (its
+    message says it is unstable). No crossing: a failed Equilibrium (or RuntimeError) gives
+    the range of Q on the families followed.
+    """
+    P = check_number("P", P, meaning="pull at the sleeve, L^2/EI")
+    Q = check_number("Q", Q, meaning="torque M1 L/EI")
+    _, _, alpha = validate_inputs(1.0, 0.0, alpha)
+    options = options or SolverOptions()
+    reached: dict[str, Any] = {"reached_by": "equilibria at constant pull, torque row", "control": "torque",
+                               "feed": "pull", "P_imposed": P, "Q_imposed": Q}
+    found: list[tuple[float, Equilibrium, ControlStability]] = []
+    q_lo, q_hi = math.inf, -math.inf
+    stops, entries = [], []
+    for phi0 in _ENTRY_PHI:
+        start = solve_at_pull(P, phi0, alpha, options=options, st_max=st_max)
+        if not start.success:
+            continue
+        entries.append(f"{phi0 / math.pi:g} pi" if phi0 else "0")
+        opts = replace(options, segments=start.segments)
+        for d in (1, -1):
+            pts, crossings, why = _pull_family(start, P, d, opts, st_max, Q)
+            stops.append(why)
+            q_lo = min([q_lo, *(float(p.u[3]) for p in pts)])
+            q_hi = max([q_hi, *(float(p.u[3]) for p in pts)])
+            for i in crossings:
+                eq = _land_on_loads(pts[i], pts[i + 1], P, Q, start, opts)
+                if eq.success and not any(_same_state(eq, o) for _, o, _ in found):
+                    found.append((pts[i].arclength, eq, stability_under(eq, "torque", "pull")))
+        if found:
+            break
+    reached["crossings"] = len(found)
+    if not found:
+        where = (f"on the families of equilibria at this pull entered at phi = {', '.join(entries)} Q ranges "
+                 f"over [{q_lo:.10g}, {q_hi:.10g}] (followed until they {'; '.join(stops)})" if entries else
+                 f"no slackening path at phi = 0, pi, ..., 4 pi reaches P = {P:g} (st up to {st_max:g})")
+        message = f"no equilibrium at pull P = {P:g} has Q = {Q:g}: {where}"
+        none = _failed(math.nan, math.nan, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+        none.reached = reached
+        return none
+    found.sort(key=lambda x: x[0])
+    _, eq, cs = next((f for f in found if f[2].stable), found[0])
+    reached["stable_under_loads"] = cs.stable
+    if not cs.stable:
+        eq.message = (f"{eq.message}; no crossing of Q = {Q:g} at pull P = {P:g} is stable under both loads: "
+                      f"this one is {cs.message}")
+    eq.reached = reached
+    return eq
+
+
+def _land_on_loads(a: _FamilyPoint, b: _FamilyPoint, P: float, Q: float, near: Equilibrium,
+                   options: SolverOptions) -> Equilibrium:
+    """Newton with the pull and torque rows, st and phi free, from the family between a
+    and b, then the state re-solved at its st and phi (a plain equilibrium)."""
+    r = (Q - a.u[3]) / (b.u[3] - a.u[3])
+    u0 = (1 - r) * a.u + r * b.u
+    n = u0.size
+    return _land(u0, (1 - r) * a.st + r * b.st, (1 - r) * a.phi + r * b.phi, near, options, free="st",
+                 row=_pull_row(P, near.alpha, near.segments, n), more=(("phi", _torque_row(Q, n)),))

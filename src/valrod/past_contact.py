@@ -30,6 +30,19 @@ from .continuation import PathPoint, StopReason
 CONTACT_COLUMNS = ("f_contact", "s1", "s2")
 
 
+class UntilContact:
+    """A free half's stop at its first located contact (where ``continue_half`` takes
+    over), and otherwise ``then``'s."""
+
+    def __init__(self, then: Any = None) -> None:
+        self.then = then
+
+    def __call__(self, p: PathPoint) -> StopReason | None:
+        if p.special == "contact" and p.special_status != "at start":
+            return StopReason("contact", f"first contact at {p.parameter} = {p.lam:.10g}")
+        return self.then(p) if self.then is not None else None
+
+
 def first_contact(points: list[PathPoint]) -> int | None:
     """Row of the first located contact of a free half (None: none, or met at its start)."""
     return next((i for i, p in enumerate(points) if p.special == "contact"
@@ -46,6 +59,10 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
     if i is None:
         return points, None, None
     p = points[i]
+    if max_points < 1:
+        return points[: i + 1], None, StopReason(
+            "max_points", f"stopped at the first contact ({parameter} = {p.lam:.10g}): the point budget "
+            "(max_points) leaves no point for the contact branch")
     where = f"{parameter} = {p.lam:.10g}"
     if p.info.get("curvature_contact"):
         return points[: i + 1], None, StopReason(
@@ -57,7 +74,7 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
             "contact_failed", f"the contact system at the onset {where} did not converge: {onset.message}")
     free = p.eq.stability()
     index = pc.onset_index(free.index if free.stable is not None else None, pc.gap_compliance(onset))
-    path = pc.follow_contact(onset, index, pc.ContactOptions(bounds=bounds, max_points=max_points),
+    path = pc.follow_contact(onset, index, pc.ContactOptions(bounds=bounds, max_points=max_points + 1),
                              parameter, progress=progress)
     kind = "bound" if path.stop_kind == "endpoint" else path.stop_kind
     return points[: i + 1], path, StopReason(kind, path.stop_message)
@@ -74,6 +91,9 @@ def _rows(path: pc.ContactPath, sign: int, step0: float, arc0: float, names: lis
     index = pc.stability_along(path)[1:]
     n = len(pts)
     stable = np.array([math.nan if k is None else float(k == 0) for k in index])
+    stopped = interrupts.pending() is not None  # as the free rows: not classified
+    if stopped:
+        stable[:] = math.nan
     cols: dict[str, np.ndarray] = {
         "step": step0 + sign * np.arange(1, n + 1, dtype=float),
         "arclength": arc0 + sign * np.array([p.arclength for p in pts]),
@@ -84,8 +104,9 @@ def _rows(path: pc.ContactPath, sign: int, step0: float, arc0: float, names: lis
         "iterations": np.array([p.state.iterations for p in pts], dtype=float),
         "step_size": np.array([p.step_size for p in pts]),
         "stable": stable,
-        "stability_status": np.array(["marginal" if p.special == "fold" else "undecided" if k is None
-                                      else "fold rule" for p, k in zip(pts, index)], dtype=object),
+        "stability_status": np.array(["not classified" if stopped else "marginal" if p.special == "fold"
+                                      else "undecided" if k is None else "fold rule"
+                                      for p, k in zip(pts, index)], dtype=object),
         "stable_fold_rule": stable.copy(),
         "special": np.array([p.special if p.special not in ("", "start") else
                              ("endpoint" if i == n - 1 else "") for i, p in enumerate(pts)], dtype=object),
@@ -146,7 +167,7 @@ def join(br: Branch, paths: dict[int, pc.ContactPath], topology: bool) -> Branch
         for i, p in found:
             row = nb - 1 - i if sign < 0 else (base or 0) + i
             s = p.state
-            info = {"s1": s.s1, "s2": s.s2, "f_contact": s.f, "radius": s.radius, **(s.chord or {})}
+            info = {"s1": s.s1, "s2": s.s2, "f_contact": s.f, "radius": s.radius, **(s.chord or {}), **p.info}
             specials.append(SpecialPoint(kind=str(cols["special"][row]), index=row, st=s.st, phi=s.phi, Q=s.Q,
                                          T=s.T, stable=None if math.isnan(cols["stable"][row]) else
                                          bool(cols["stable"][row]), status="converged",

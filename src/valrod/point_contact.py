@@ -732,7 +732,9 @@ def follow_contact(start: ContactState, start_index: int | None = None, options:
         quantities["second_contact"] = lambda p: second_contact_gap(p.state)
         quantities["contact_spreads"] = lambda p: contact_stiffness(p.state)
     values = {k: q(first) for k, q in quantities.items()}
-    stop_kind, stop_message = "max_points", f"reached the point budget of {o.max_points} points"
+    stop_kind = "max_points"
+    stop_message = (f"stopped after {o.max_points - 1} points of the contact branch (the point budget, "
+                    "max_points)")
     try:
         while len(points) < o.max_points:
             prev = points[-1]
@@ -757,10 +759,18 @@ def follow_contact(start: ContactState, start_index: int | None = None, options:
             located = None
             if crossed:
                 located = _first_crossing(prev, c, h, crossed, quantities, values, new, corrected)
+                if located is None:  # never step over an event unlocated (f < 0 would follow)
+                    stop_kind = "locate_failed"
+                    stop_message = (f"could not locate the {' or '.join(crossed)} between {parameter} = "
+                                    f"{prev.lam:.10g} and {c.lam:.10g}")
+                    break
             if located is not None:
                 kind, p = located
                 if kind == "Q_extremum":
                     p.special = "Q_max" if _is_max(prev.dQ, p) else "Q_min"
+                elif kind == "second_contact":
+                    p.special = kind
+                    p.info = _second_pair(p.state)
                 elif kind in ("bound_hi", "bound_lo"):
                     p.special = "endpoint"
                 else:
@@ -792,6 +802,15 @@ _SIGN_CHANGES = ("fold", "Q_extremum")
 
 def _is_max(dq_before: float, p: ContactPoint) -> bool:
     return dq_before > 0
+
+
+def _second_pair(state: ContactState) -> dict[str, float]:
+    """Where the rod touches itself a second time: the pair (or the bend) of the thickness
+    away from the first contact."""
+    from .contact import thickness
+
+    th = thickness(state, exclude=(state.s1, state.s2))
+    return {"second_s1": th.s1, "second_s2": th.s2, "second_curvature": float(th.kind == "curvature")}
 
 
 def _stop_message(p: ContactPoint, parameter: str) -> str:

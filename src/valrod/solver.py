@@ -147,6 +147,9 @@ class Bordering:
     t_u.(u - u_pred) + t_lam (lam - lam_pred) = 0. A nonlinear row (an imposed load, e.g.
     the pull at the sleeve) is given instead as ``row(evaluation)`` -> (value, d/du, d/dlam),
     the derivatives only needed (and only computed) when the evaluation has a Jacobian.
+    ``more`` frees further controls, each with its row: (name, row(evaluation) -> (value,
+    d/du, {control: d/dcontrol})), e.g. st and phi both free under an imposed pull and
+    torque.
     """
 
     u_ref: np.ndarray
@@ -158,6 +161,13 @@ class Bordering:
     u_pred: np.ndarray | None = None
     lam_pred: float = 0.0
     row: Callable[[sh.Evaluation], tuple[float, np.ndarray | None, float]] | None = None
+    more: tuple[tuple[str, Callable[[sh.Evaluation], tuple[float, np.ndarray | None, dict[str, float]]]],
+                ...] = ()
+
+    @property
+    def controls(self) -> list[str]:
+        """The free controls, in the order of their columns after u and mu."""
+        return ([self.free] if self.free else []) + [name for name, _ in self.more]
 
 
 # Bordered systems up to this size (8 segments) are solved by numpy (no scipy import),
@@ -406,11 +416,20 @@ class NewtonResult:
 def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
     assert ev.jac_u is not None and ev.jac_st is not None and ev.jac_phi is not None
     n = ev.jac_u.shape[0]
-    extra = 2 if b.free else 1
+    free = b.controls
+    extra = 1 + len(free)
     A = np.zeros((n + extra, n + extra))
     A[:n, :n] = ev.jac_u
     A[:n, n] = b.w
     A[n, :n] = b.g
+    for k, (name, row) in enumerate(b.more):
+        i = n + 1 + len(free) - len(b.more) + k
+        A[:n, i] = ev.jac_st if name == "st" else ev.jac_phi
+        _, d_u, d_par = row(ev)
+        assert d_u is not None
+        A[i, :n] = d_u
+        for j, c in enumerate(free):
+            A[i, n + 1 + j] = d_par.get(c, 0.0)
     if b.free:
         A[:n, n + 1] = ev.jac_st if b.free == "st" else ev.jac_phi
         if b.row is not None:
@@ -433,6 +452,7 @@ def _bordered_residual(ev: sh.Evaluation, u: np.ndarray, mu: float, lam: float,
     elif b.free:
         assert b.t_u is not None and b.u_pred is not None
         extra.append(float(b.t_u @ (u - b.u_pred) + b.t_lam * (lam - b.lam_pred)))
+    extra += [float(row(ev)[0]) for _, row in b.more]
     return np.concatenate((ev.residual + mu * b.w, extra))
 
 
@@ -632,8 +652,8 @@ def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float
     trial_u = u + dx[: u.size]
     trial_mu = mu + dx[u.size]
     trial_p = dict(params)
-    if b.free:
-        trial_p[b.free] += dx[u.size + 1]
+    for k, name in enumerate(b.controls):
+        trial_p[name] += dx[u.size + 1 + k]
     if trial_p["st"] < 1.0:
         return None
     ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, False)
@@ -655,8 +675,8 @@ def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndar
         trial_u = u + step * dx[: u.size]
         trial_mu = mu + step * dx[u.size]
         trial_p = dict(params)
-        if b.free:
-            trial_p[b.free] += step * dx[u.size + 1]
+        for k, name in enumerate(b.controls):
+            trial_p[name] += step * dx[u.size + 1 + k]
         if trial_p["st"] >= 1.0:
             ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, jacobian)
             if ev_t.ok and (norm_t < norm or norm_t <= options.tol):

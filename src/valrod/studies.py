@@ -449,7 +449,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     st, _, alpha = validate_inputs(st, 0.0, alpha)
     if control not in ("angle", "torque"):
         raise ValueError(f"control must be 'angle' or 'torque', got {control!r}")
-    _check_contact(contact, radius, control != "angle")
+    _check_contact(contact, radius, "--control torque" if control != "angle" else None)
     if st == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     lo_user, hi_user = _window_edge("phi_min", phi_min), _window_edge("phi_max", phi_max)
@@ -469,27 +469,34 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     start = solve(st, 0.0, alpha, options=opts.solver)
     if not start.converged:
         raise RuntimeError(f"no planar start at st = {st:g}: {start.message}")
+    if contact:
+        _check_clear_at_start(start, radius)
     halves: list[list[PathPoint]] = []
     stops: list[StopReason] = []
     beyond: dict[int, Any] = {}
     for d in ((1, -1) if both else (direction,)):
         if (d > 0 and hi_user == 0.0) or (d < 0 and lo_user == 0.0):
             continue
-        pts, stop = _follow(start, "phi", d, opts, progress, until=ReturnToPlanar())
-        if stop.kind == "bound" and math.isfinite(cap) and abs(abs(pts[-1].eq.phi) - cap) <= 1e-12 \
-                and pts[-1].eq.phi != (hi_user if d > 0 else lo_user):
-            stop = StopReason("safety_cap", f"reached the safety cap |phi| = {cap:g} at Q = "
-                                            f"{pts[-1].eq.Q:.6g}, T = {pts[-1].eq.T:.6g} before "
-                                            "returning to the planar state (raise phi_limit)")
-        if contact and interrupts.pending() is None:
-            from .past_contact import continue_half
+        until: Callable[[PathPoint], StopReason | None] = ReturnToPlanar()
+        if contact:
+            from .past_contact import UntilContact, continue_half
 
+            until = UntilContact(until)
+        pts, stop = _follow(start, "phi", d, opts, progress, until=until)
+        last: Any = pts[-1].eq  # the path's last state, free or with a contact
+        if contact and interrupts.pending() is None:
             assert radius is not None
-            pts, path, contact_stop = continue_half(pts, radius, (lo, hi), max(1, opts.max_points - len(pts)),
+            pts, path, contact_stop = continue_half(pts, radius, (lo, hi), opts.max_points - len(pts),
                                                     progress)
             if path is not None and len(path.points) > 1:
                 beyond[1 if not halves else -1] = path  # the first half's rows follow the start's
+                last = path.points[-1].state
             stop = contact_stop or stop
+        if stop.kind == "bound" and math.isfinite(cap) and abs(abs(last.phi) - cap) <= 1e-12 \
+                and last.phi != (hi_user if d > 0 else lo_user):
+            stop = StopReason("safety_cap", f"reached the safety cap |phi| = {cap:g} at Q = "
+                                            f"{last.Q:.6g}, T = {last.T:.6g} before "
+                                            "returning to the planar state (raise phi_limit)")
         halves.append(pts)
         stops.append(stop)
     meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
@@ -501,7 +508,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     if contact:
         meta["inputs"]["contact"] = True
     br = assemble("phi", alpha, halves, meta, classify, topology, control, thickness)
-    if beyond:
+    if contact:  # the contact columns even where no contact row was computed
         from .past_contact import join
 
         br = join(br, beyond, topology)
@@ -522,7 +529,7 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     """
     if feed not in ("length", "pull"):
         raise ValueError(f"feed must be 'length' or 'pull', got {feed!r}")
-    _check_contact(contact, radius, feed != "length")
+    _check_contact(contact, radius, "--feed pull" if feed != "length" else None)
     st_start, phi, alpha = validate_inputs(st_start, phi, alpha)
     if not 1.0 < st_min <= st_start < st_max:
         raise ValueError(f"need 1 < st_min <= st_start < st_max, got {st_min:g}, {st_start:g}, {st_max:g}")
@@ -541,17 +548,22 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
             raise RuntimeError(f"could not twist the rod at st = {st_start:g} to phi = {phi:g}: "
                                f"{stop.message}")
         eq = pts[-1].eq
+    if contact:
+        _check_clear_at_start(eq, radius)
     opts = with_contact(replace(base, bounds=(st_min, st_max), max_force=max_force,
                                 milestones=tuple(sorted(set(base.milestones) | {st_start}))), radius)
-    pts, stop = _follow(eq, "st", 1, opts, progress)
     path = None
-    if contact and interrupts.pending() is None:
-        from .past_contact import continue_half
+    if contact:
+        from .past_contact import UntilContact, continue_half
 
-        assert radius is not None
-        pts, path, contact_stop = continue_half(pts, radius, (st_min, st_max),
-                                                max(1, opts.max_points - len(pts)), progress, parameter="st")
-        stop = contact_stop or stop
+        pts, stop = _follow(eq, "st", 1, opts, progress, until=UntilContact())
+        if interrupts.pending() is None:
+            assert radius is not None
+            pts, path, contact_stop = continue_half(pts, radius, (st_min, st_max), opts.max_points - len(pts),
+                                                    progress, parameter="st")
+            stop = contact_stop or stop
+    else:
+        pts, stop = _follow(eq, "st", 1, opts, progress)
     stops.append(stop)
     meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
                              "st_min": st_min, "max_force": max_force}, opts, stops,
@@ -564,21 +576,34 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
         meta["inputs"]["contact"] = True
     br = assemble("st", alpha, [pts], meta, classify, topology, "pull" if feed == "pull" else "angle",
                   thickness)
-    if path is not None and len(path.points) > 1:
+    if contact:
         from .past_contact import join
 
-        br = join(br, {1: path}, topology)
+        br = join(br, {1: path} if path is not None and len(path.points) > 1 else {}, topology)
     return br
 
 
-def _check_contact(contact: bool, radius: float | None, other_control: bool) -> None:
-    """ValueError unless a path continued past contact has a radius and st, phi imposed."""
+def _check_contact(contact: bool, radius: float | None, other_control: str | None) -> None:
+    """ValueError unless a path continued past contact has a radius and st, phi imposed
+    (``other_control``: the option that imposes another control, if given)."""
     if contact and radius is None:
-        raise ValueError("continuing past contact (contact=True, --contact) needs the rod's radius "
-                         "(--radius)")
+        raise ValueError("--contact (contact=True) needs the rod's radius: --radius R (radius=R)")
     if contact and other_control:
-        raise ValueError("a path continued past contact is classified with st and phi imposed only "
-                         "(not with --control torque or --feed pull)")
+        raise ValueError(f"--contact classifies with st and phi imposed only: it cannot be combined "
+                         f"with {other_control}")
+
+
+def _check_clear_at_start(eq: Equilibrium, radius: float | None) -> None:
+    """ValueError if a rod of this radius already overlaps itself at the path's start: there
+    is no first contact to continue past."""
+    from .contact import thickness_value
+
+    assert radius is not None
+    th = thickness_value(eq)
+    if th <= radius:
+        raise ValueError(f"a rod of radius {radius:g} L overlaps itself at the start of the path (st = "
+                         f"{eq.st:g}, phi = {eq.phi:g}: thickness {th:.6g} L): there is no first contact to "
+                         "continue past (without --contact the free path is followed, every row penetrating)")
 
 
 def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
