@@ -483,7 +483,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
 
             until = UntilContact(until)
         pts, stop = _follow(start, "phi", d, opts, progress, until=until)
-        last: Any = pts[-1].eq  # the path's last state, free or with a contact
+        last: Any = pts[-1].eq if pts else None  # the path's last state, free or with a contact
         if contact and interrupts.pending() is None:
             assert radius is not None
             pts, path, contact_stop = continue_half(pts, radius, (lo, hi), opts.max_points - len(pts),
@@ -492,8 +492,8 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                 beyond[1 if not halves else -1] = path  # the first half's rows follow the start's
                 last = path.points[-1].state
             stop = contact_stop or stop
-        if stop.kind == "bound" and math.isfinite(cap) and abs(abs(last.phi) - cap) <= 1e-12 \
-                and last.phi != (hi_user if d > 0 else lo_user):
+        at_cap = last is not None and math.isfinite(cap) and abs(abs(last.phi) - cap) <= 1e-12
+        if stop.kind == "bound" and at_cap and last.phi != (hi_user if d > 0 else lo_user):
             stop = StopReason("safety_cap", f"reached the safety cap |phi| = {cap:g} at Q = "
                                             f"{last.Q:.6g}, T = {last.T:.6g} before "
                                             "returning to the planar state (raise phi_limit)")
