@@ -278,3 +278,52 @@ def test_q_cr_does_not_depend_on_alpha_and_phi_shifts_by_the_twist() -> None:
         assert p.st == q.st
         assert q.Q == pytest.approx(p.Q, rel=1e-9)
         assert q.phi - p.phi == pytest.approx(0.7 * p.Q * p.st, rel=1e-8)
+
+
+def _stable_at(st: float, phi: float) -> int:
+    from valrod.equilibria import solve_all
+
+    return sum(1 for pe in solve_all(st, phi) if pe.eq.stable)
+
+
+def _count_at(row: dict, phi: float) -> int:  # type: ignore[type-arg]
+    from valrod.chart import reduce_phi
+
+    r = reduce_phi(phi)
+    return next(iv["count"] for iv in row["intervals"] if iv["lo"] < r <= iv["hi"])
+
+
+def test_stable_counts_agree_with_every_equilibrium_solved_on_its_own() -> None:
+    """The region counts of the stability chart against solve_all, which lands on every
+    equilibrium of the twist path at (st, phi) and tests each one directly."""
+    from valrod.chart import stable_counts
+
+    (row,) = stable_counts([2.0])
+    assert row["complete"] and len(row["folds"]) == 2
+    # away from phi = 0 by more than the fold C: bistable; near the planar state: one
+    for phi in (0.7, 5.0, -8.0):
+        assert _count_at(row, phi) == _stable_at(2.0, phi), phi
+    assert {iv["count"] for iv in row["intervals"]} == {1, 2}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("st", [1.5, 4.0, 8.0])
+def test_stable_counts_agree_with_solve_all_over_st(st: float) -> None:
+    from valrod.chart import stable_counts
+
+    (row,) = stable_counts([st])
+    for iv in row["intervals"]:
+        for phi in (iv["lo"] + 0.3 * (iv["hi"] - iv["lo"]), iv["lo"] + 0.7 * (iv["hi"] - iv["lo"])):
+            assert _count_at(row, phi) == _stable_at(st, phi), (st, phi)
+
+
+def test_cli_chart_figure_is_drawn_and_bad_paths_are_refused(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    res = subprocess.run([sys.executable, "-m", "valrod", "chart", "--st-min", "1.8", "--st-max", "2.6",
+                          "--curves", "phi_fold", "--at", "2", "--seed-at", "2", "--count-at", "2",
+                          "--figure", str(tmp_path / "c.svg")], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "c.svg").read_text()
+    assert text.lstrip().startswith("<?xml") and "stable equilibria" in res.stdout
+    bad = subprocess.run([sys.executable, "-m", "valrod", "chart", "--figure", str(tmp_path / "c.txt")],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and ".png" in bad.stderr

@@ -1032,3 +1032,71 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
         meta = part.meta
     return Chart(alpha, curves, seeds, time.perf_counter() - t0,
                  meta={**meta, "failures": failures, "workers": workers})
+
+
+# ------------------------------------------------------------------ stable counts
+FOUR_PI = 4.0 * PI
+# st of the twist paths that count the stable equilibria of the chart's regions unless told
+# (off st = 3, where the planar branch has its branch point B1 at phi = 0)
+COUNT_AT = (1.3, 1.6, 2.0, 2.5, 3.5, 5.0, 8.0, 14.0)
+
+
+def reduce_phi(phi: float) -> float:
+    """phi - 4 pi k in (-2 pi, 2 pi]: equilibria at phi and phi + 4 pi are the same
+    configurations (DESIGN.md section 3)."""
+    r = math.fmod(phi + 2 * PI, FOUR_PI)
+    r = r + FOUR_PI if r <= 0 else r
+    return r - 2 * PI
+
+
+def stable_counts(st_values: Sequence[float], alpha: float = 1.0, *, options: SolverOptions | None = None,
+                  min_width: float = 1e-6) -> list[dict[str, Any]]:
+    """Per st: the phi-folds of the twist path (reduced to (-2 pi, 2 pi]) and, on each
+    interval between them, the number of stable equilibria (st and phi imposed) that the
+    twist path has there.
+
+    One direction of the path runs through a whole period of its configurations (O to D,
+    which is O again), so each equilibrium at reduced phi is one crossing of phi + 4 pi k
+    by that path; a crossing counts if the rows around it are stable (the direct test,
+    ``studies.assemble``; a fold row takes its neighbour's). Rows: ``st``, ``folds`` (the
+    reduced fold phis, sorted), ``intervals`` ([{"lo", "hi", "count"}], covering
+    (-2 pi, 2 pi]) and ``complete`` (the path returned to the planar state).
+    """
+    from .continuation import ContinuationOptions
+    from .studies import paper_direction, twist_path
+
+    rows = []
+    for st in st_values:
+        interrupts.check()
+        st_, _, alpha_ = validate_inputs(st, 0.0, alpha)
+        br = twist_path(st_, alpha_, both=False, direction=paper_direction(st_),
+                        options=ContinuationOptions(solver=options or SolverOptions()), topology=False)
+        phi = br["phi"]
+        stable = np.array(br["stable"], dtype=float)
+        for i in np.flatnonzero(np.isnan(stable)):  # fold and branch-point rows: a neighbour's
+            j = i + 1 if i + 1 < len(stable) and not math.isnan(stable[i + 1]) else i - 1
+            stable[i] = stable[j] if 0 <= j < len(stable) else math.nan
+        folds = sorted({reduce_phi(sp.phi) for sp in br.special_points if sp.kind == "fold"})
+        edges = [-2 * PI, *[f for f in folds if -2 * PI < f < 2 * PI], 2 * PI]
+        intervals = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            if hi - lo < min_width:
+                continue
+            mid = 0.5 * (lo + hi)
+            intervals.append({"lo": lo, "hi": hi, "count": _stable_crossings(phi, stable, mid)})
+        rows.append({"st": st_, "folds": folds, "intervals": intervals,
+                     "complete": bool(br.meta.get("complete"))})
+    return rows
+
+
+def _stable_crossings(phi: np.ndarray, stable: np.ndarray, target: float) -> int:
+    """Crossings of phi = target + 4 pi k along the path between two stable rows."""
+    count = 0
+    k_lo = math.floor((float(np.min(phi)) - target) / FOUR_PI)
+    k_hi = math.ceil((float(np.max(phi)) - target) / FOUR_PI)
+    for k in range(k_lo, k_hi + 1):
+        t = target + FOUR_PI * k
+        d = phi - t
+        cross = np.flatnonzero(d[:-1] * d[1:] < 0)
+        count += int(np.sum((stable[cross] == 1.0) & (stable[cross + 1] == 1.0)))
+    return count

@@ -1314,9 +1314,16 @@ CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
               help="Print the chart as JSON (curves, their points, stops, codimension-two points).")
 @click.option("--workers", type=Count(1, 1024), default=None,
               help="Worker processes, one kind of curve each [default: the number of cores].")
+@click.option("--figure", "figure", default=None, metavar="PATH",
+              help="Draw the stability chart to PATH (.png, .svg or .pdf): the fold curves in (st, phi "
+                   "mod 4 pi), each region labelled by its number of stable equilibria (from the twist "
+                   "paths at the --count-at st), and Q_cr(st), T_max(st) [default: not drawn].")
+@click.option("--count-at", "count_at", type=REAL, multiple=True, metavar="ST...",
+              help="st of the twist paths that count the stable equilibria of each region of --figure "
+                   "[default: 1.3 1.6 2 2.5 3.5 5 8 14, those in the range].")
 def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], seed_at: tuple[float, ...],
           curves: str, alpha_min: float, alpha_max: float, alpha_at: tuple[float, ...], out: str | None,
-          as_json: bool, workers: int | None) -> int:
+          as_json: bool, workers: int | None, figure: str | None, count_at: tuple[float, ...]) -> int:
     """Critical curves in two parameters: the folds of every control continued in st.
 
     Q_cr(st) is where the rod snaps under torque control, the phi_fold curve where it snaps
@@ -1356,6 +1363,20 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     marks = list(at) or charts.default_marks(st_min, st_max)
     seeds = list(seed_at) or charts.default_seeds(st_min, st_max)
     out_path = _out_path("chart", out, "chart.csv")
+    counted = (list(count_at) or [s for s in charts.COUNT_AT if st_min <= s <= st_max]
+               or [0.5 * (st_min + st_max)])
+    if figure is not None:
+        if Path(figure).suffix.lower() not in (".png", ".svg", ".pdf"):
+            _fail_usage("chart", f"--figure {figure}: the file must end in .png, .svg or .pdf")
+        if Path(figure).parent.exists() and not Path(figure).parent.is_dir():
+            _fail_usage("chart", f"--figure {figure}: {Path(figure).parent} is not a directory")
+        try:
+            for s in counted:
+                validate_inputs(s, 0.0, alpha)
+                if s == 1.0:
+                    raise ValueError("--count-at: st must be > 1 (at st = 1 the rod is straight)")
+        except ValueError as exc:
+            _fail_usage("chart", str(exc))
     fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold")
                   if k in kinds or (k == "Q_fold" and "Q_cr" in kinds)]
 
@@ -1382,6 +1403,16 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     ch, code = _guarded("chart", bar, compute)
     if ch is None:
         return code
+    if figure is not None:
+        bar2 = _bar(total=1, desc="stable counts", unit=" figure")
+        counts, code = _guarded("chart", bar2, lambda: charts.stable_counts(counted, alpha))
+        if counts is None:
+            return code
+        try:
+            _write_figure(ch, counts, figure)
+        except OSError as exc:
+            click.echo(f"valrod: error: {_write_error(exc, figure)}", err=True)
+            return EXIT_FAILED
     seconds = time.perf_counter() - t0
     if out_path:
         try:
@@ -1396,6 +1427,9 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         if out_path:
             click.echo(f"  wrote {plural(len(written) - 1, 'curve file')} beside {out_path} "
                        f"and {written[-1]}")
+        if figure is not None:
+            click.echo(f"  wrote the stability chart to {figure} (stable equilibria counted at st = "
+                       f"{', '.join(f'{s:g}' for s in counted)})")
         click.echo(f"  {plural(len(ch.curves), 'curve')} in {seconds:.2f} s")
     incomplete = [c for c in ch.curves if not c.complete]
     if incomplete:
@@ -1403,6 +1437,22 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                    + "; ".join(s for c in incomplete for s in c.stops), err=True)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _write_figure(ch: Any, counts: Any, path: str) -> None:
+    """The stability chart with its region counts, written atomically (format by suffix)."""
+    from functools import partial
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from . import plots
+    from .files import write_files
+
+    fig = plots.chart_figure(ch, counts=counts)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    write_files([(Path(path), partial(fig.savefig, format=Path(path).suffix[1:].lower(), dpi=200))],
+                binary=True)
 
 
 _CURVE_TITLES = {

@@ -922,11 +922,23 @@ def _row_titles(items: Sequence[Equilibrium | Shape]) -> list[str]:
 
 
 # ---------------------------------------------------------------------------- critical curves
-def chart_figure(ch: Any, fig: Figure | None = None) -> Figure:
+def _wrapped(st: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A curve with phi reduced to (-2 pi, 2 pi], broken (NaN) where the reduction wraps."""
+    from .chart import reduce_phi
+
+    r = np.array([reduce_phi(float(p)) if math.isfinite(p) else math.nan for p in phi])
+    jumps = np.flatnonzero(np.abs(np.diff(r)) > 2 * math.pi) + 1
+    return np.insert(np.asarray(st, float), jumps, math.nan), np.insert(r, jumps, math.nan)
+
+
+def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figure:
     """The stability chart of a ``valrod.chart.Chart``: left, the fold curves in the (st, phi)
-    plane (phi-folds solid, torque maxima dashed, minima dotted, cusps marked); right,
-    Q_cr(st) along the torque maxima with the landed values marked, and T_max(st), the
-    closed-form tension of the planar loop (the largest axial force on the twist path)."""
+    plane with phi reduced to (-2 pi, 2 pi] (the equilibria at phi and phi + 4 pi are the same
+    configurations; phi-folds solid, torque maxima dashed, minima dotted, cusps marked), each
+    region labelled by its number of stable equilibria where ``counts``
+    (``chart.stable_counts``) is given; right, Q_cr(st) along the torque maxima with the
+    values marked (the st of Table 2 by default), and T_max(st), the closed-form tension of the
+    planar loop (the largest axial force on the twist path), marked at the same st."""
     from . import closed_form
 
     fig = fig or plt.figure(figsize=(11.0, 4.4))
@@ -936,8 +948,8 @@ def chart_figure(ch: Any, fig: Figure | None = None) -> Figure:
     for c in ch.curves:
         if c.kind in styles:
             color, ls = styles[c.kind]
-            st, phi = c.column("st"), c.column("phi")
-            ax.plot(st, phi, color=color, ls=ls, lw=1.2, label=None if c.kind in drawn else c.kind)
+            ax.plot(*_wrapped(c.column("st"), c.column("phi")), color=color, ls=ls, lw=1.2,
+                    label=None if c.kind in drawn else c.kind)
             drawn.add(c.kind)
         elif c.kind == "Q_fold":
             for ext, ls in (("max", "--"), ("min", ":")):
@@ -945,15 +957,24 @@ def chart_figure(ch: Any, fig: Figure | None = None) -> Figure:
                        for p in c.points]
                 arr = np.array(pts, dtype=float)
                 label = f"torque {ext}imum" if ext not in drawn else None
-                ax.plot(arr[:, 0], arr[:, 1], color="tab:blue", ls=ls, lw=1.0, label=label)
+                ax.plot(*_wrapped(arr[:, 0], arr[:, 1]), color="tab:blue", ls=ls, lw=0.9, label=label)
                 drawn.add(ext)
                 if ext == "max":
                     aq.plot(arr[:, 0], arr[:, 2], color="tab:blue", lw=0.8, alpha=0.5)
-    from .chart import codim2
+    from .chart import codim2, reduce_phi
 
     cusps = [d for d in codim2(ch) if d["kind"] == "cusp" and d["status"] == "converged"]
     if cusps:
-        ax.plot([d["st"] for d in cusps], [d["phi"] for d in cusps], "kD", ms=5, label="cusp")
+        ax.plot([d["st"] for d in cusps], [reduce_phi(d["phi"]) for d in cusps], "kD", ms=5, label="cusp")
+    for row in counts or ():
+        for iv in row["intervals"]:
+            if iv["hi"] - iv["lo"] > 0.25:
+                ax.text(row["st"], 0.5 * (iv["lo"] + iv["hi"]), str(iv["count"]), ha="center",
+                        va="center", fontsize=8,
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "0.6", "lw": 0.5})
+    if counts:
+        ax.plot([], [], " ", label="n: stable equilibria")
+    ax.set_ylim(-2 * math.pi, 2 * math.pi)
     for a in (ax, aq):
         a.set_xscale("log")
         a.xaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
@@ -962,17 +983,21 @@ def chart_figure(ch: Any, fig: Figure | None = None) -> Figure:
     ax.set_ylabel(r"$\phi$ (rad)")
     ax.yaxis.set_major_formatter(ticker.FuncFormatter(pi_formatter))
     ax.yaxis.set_major_locator(ticker.MultipleLocator(2 * math.pi))
-    ax.set_title("fold curves")
-    ax.legend(fontsize=8, loc="best")
+    ax.set_title(r"fold curves ($\phi$ mod $4\pi$)" + (": stable equilibria per region" if counts else ""))
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, frameon=False)
     q_cr = next((c for c in ch.curves if c.kind == "Q_cr"), None)
     if q_cr is not None and len(q_cr):
         aq.plot(q_cr.column("st"), q_cr.column("Q"), "o", color="tab:blue", ms=4, label=r"$\bar Q_{cr}$")
+
     lo = min((float(np.nanmin(c.column("st"))) for c in ch.curves if len(c) and c.kind != "B1"), default=1.2)
     hi = max((float(np.nanmax(c.column("st"))) for c in ch.curves if len(c) and c.kind != "B1"), default=20.0)
     grid = np.geomspace(lo, hi, 200)
     at = aq.twinx()
     at.plot(grid, [closed_form.planar_loop_axial_force(s) for s in grid], color="tab:red", lw=1.0,
             label=r"$\bar T_{\max}$ (planar loop)")
+    marks = [s for s in ch.meta.get("at", []) if lo <= s <= hi]
+    if marks:  # at the landed st (the st of Table 2 by default), as Q_cr is
+        at.plot(marks, [closed_form.planar_loop_axial_force(s) for s in marks], "s", color="tab:red", ms=3.5)
     at.set_yscale("log")
     at.set_ylabel(r"$\bar T_{\max}$", color="tab:red")
     aq.set_yscale("log")
