@@ -118,9 +118,7 @@ def _rows(path: pc.ContactPath, sign: int, step0: float, arc0: float, names: lis
     if "penetrating" in names:
         cols["penetrating"] = np.zeros(n)
     if "thickness" in names:
-        from .contact import thickness_value
-
-        cols["thickness"] = np.array([thickness_value(p.state) for p in pts])
+        cols["thickness"] = np.array([pc.state_thickness(p.state) for p in pts])
     if "P" in names:
         cols["P"] = np.array([p.state.P for p in pts])
     if topology and "Tw" in names and interrupts.pending() is None:

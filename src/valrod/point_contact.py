@@ -265,6 +265,7 @@ class ContactState:
     nfev: int = 0
     options: SolverOptions = field(default_factory=SolverOptions)
     chord: dict[str, float] = field(default_factory=dict)
+    _elsewhere: Any = field(default=None, repr=False, compare=False)  # thickness away from the contact
 
     @property
     def segments(self) -> int:
@@ -544,12 +545,26 @@ def strain_energy(state: Any, panels: int = 16) -> float:
     return 0.5 * state.st * float(w @ (state.alpha * M[:, 0] ** 2 + M[:, 1] ** 2 + M[:, 2] ** 2))
 
 
+def thickness_elsewhere(state: ContactState) -> Any:
+    """``contact.Thickness`` of the rod away from its contact pair (computed once a state)."""
+    from .contact import thickness
+
+    if state._elsewhere is None:
+        state._elsewhere = thickness(state, exclude=(state.s1, state.s2))
+    return state._elsewhere
+
+
+def state_thickness(state: ContactState) -> float:
+    """The thickness of a contact state: half its chord (r, to the solver's tolerance) or the
+    thickness away from the contact, whichever is smaller."""
+    y = state.shape(np.array([state.s1, state.s2])).states
+    return min(0.5 * float(np.linalg.norm(y[1, 10:13] - y[0, 10:13])), thickness_elsewhere(state).value)
+
+
 def second_contact_gap(state: ContactState) -> float:
     """Thickness of the rod away from its contact pair, minus r: it falls to 0 where the
     rod touches itself a second time (or folds over itself at its sharpest bend)."""
-    from .contact import thickness
-
-    return thickness(state, exclude=(state.s1, state.s2)).value - state.radius
+    return float(thickness_elsewhere(state).value) - state.radius
 
 
 def contact_stiffness(state: ContactState) -> float:
@@ -807,9 +822,7 @@ def _is_max(dq_before: float, p: ContactPoint) -> bool:
 def _second_pair(state: ContactState) -> dict[str, float]:
     """Where the rod touches itself a second time: the pair (or the bend) of the thickness
     away from the first contact."""
-    from .contact import thickness
-
-    th = thickness(state, exclude=(state.s1, state.s2))
+    th = thickness_elsewhere(state)
     return {"second_s1": th.s1, "second_s2": th.s2, "second_curvature": float(th.kind == "curvature")}
 
 
