@@ -1605,7 +1605,8 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
 
 # the names of valrod.reproduce.figures(), listed here so that --help needs no numerics
 # (tests/test_cli.py checks that the two lists agree)
-FIGURES = ("fig1", "fig4a", "fig4b", "fig5", "fig6a", "fig6b", "fig7", "fig8", "fig9", "fig10", "table2")
+FIGURES = ("fig1", "fig4a", "fig4b", "fig5", "fig6a", "fig6b", "fig7", "fig8", "fig9", "fig10", "table2",
+           "chart")
 
 
 @main.command(many=("--only",))

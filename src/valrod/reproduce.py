@@ -84,12 +84,39 @@ def dataset_recipes() -> dict[str, tuple[Any, dict[str, Any]]]:
     r["clamped"] = ("clamped", {"st_max": 10.0})
     for st in sorted(set(TABLE2_ST + FIG7_EXTRA_ST)):
         r[f"critical_st{st:g}"] = ("critical", {"st": st})
+    for kind in CHART_KINDS:
+        r[f"chart_{kind}"] = (_chart_part, {"kind": kind})
+    for st in COUNT_ST:
+        r[f"counts_st{st:g}"] = (_count_row, {"st": st})
     return r
 
 
-def dataset_value(outputs: dict[str, Any]) -> Any:
-    """The dataset a task's outputs give: the branch of a path task, else the outputs (a row)."""
-    return outputs["branch"] if "branch" in outputs else outputs
+# The stability chart (not in the paper, issue 11): its curves over st in CHART_RANGE, each
+# kind its own dataset, and the stable equilibria counted at COUNT_ST
+CHART_RANGE = (1.2, 20.0)
+CHART_KINDS = ("Q_fold", "phi_fold")
+COUNT_ST = (1.3, 1.6, 2.0, 2.5, 3.5, 5.0, 8.0, 14.0)
+
+
+def _chart_part(kind: str) -> Any:
+    """The chart's curves of one kind over CHART_RANGE, landing on the st of Table 2."""
+    from .chart import chart, default_marks, default_seeds
+
+    lo, hi = CHART_RANGE
+    return chart(lo, hi, at=default_marks(lo, hi), seed_at=default_seeds(lo, hi), kinds=(kind,))
+
+
+def _count_row(st: float) -> dict[str, Any]:
+    """The stable equilibria per region at st (``chart.stable_counts``)."""
+    from .chart import stable_counts
+
+    return stable_counts([st])[0]
+
+
+def dataset_value(outputs: Any) -> Any:
+    """The dataset a task's outputs give: the branch of a path task, else the outputs (a row,
+    or a chart)."""
+    return outputs["branch"] if isinstance(outputs, dict) and "branch" in outputs else outputs
 
 
 # ------------------------------------------------------------------ figures
@@ -381,7 +408,32 @@ def figures() -> dict[str, Figure]:
                         lambda d, o: _draw_shapes(d, o, "fig10", "slacken_phi3pi", _fig10_picks)),
         "table2": Figure("table2", "Q_cr is the largest torque of the twist path, T_max its largest tension "
                          "(the planar loop)", tuple(f"critical_st{st:g}" for st in TABLE2_ST), _draw_table2),
+        "chart": Figure("chart", "not in the paper: the stability chart. Left, the fold curves in (st, phi "
+                        "mod 4 pi), every region labelled by its number of stable equilibria (st and phi "
+                        f"imposed, counted from the twist paths at st = {_list(COUNT_ST)}); right, Q_cr(st) "
+                        "and T_max(st), marked at the st of Table 2 (valrod chart --figure)",
+                        (*(f"chart_{k}" for k in CHART_KINDS), *(f"counts_st{st:g}" for st in COUNT_ST)),
+                        _draw_chart),
     }
+
+
+def _draw_chart(data: dict[str, Any], out: Path) -> dict[str, Any]:
+    from . import plots
+    from .chart import Chart, _shifted
+
+    parts = [data[f"chart_{k}"] for k in CHART_KINDS]
+    curves: list[Any] = []
+    for part in parts:
+        curves += [_shifted(c, len(curves)) for c in part.curves]
+    ch = Chart(parts[0].alpha, curves, parts[0].seeds, sum(p.seconds for p in parts),
+               meta=dict(parts[0].meta))
+    counts = [data[f"counts_st{st:g}"] for st in COUNT_ST]
+    fig = plots.chart_figure(ch, counts=counts)
+    _save(fig, out, "chart", layout=False)
+    q_cr = ch.of("Q_cr")[0] if ch.of("Q_cr") else None
+    return {"Q_cr": {f"st = {p.st:g}": p.Q for p in q_cr.points} if q_cr is not None else {},
+            "stable equilibria": {f"st = {r['st']:g}": [iv["count"] for iv in r["intervals"]]
+                                  for r in counts}}
 
 
 def _list(values: Sequence[float]) -> str:
@@ -457,10 +509,13 @@ def _write_rows(path: Path, br: Branch, rows: list[int], titles: list[str]) -> N
 
 
 def _store(out: Path, name: str, value: Any) -> None:
+    from .chart import Chart, write_chart
     from .output import to_json
 
     if isinstance(value, Branch):
         value.to_csv(out / "data" / f"{name}.csv")
+    elif isinstance(value, Chart):
+        write_chart(value, out / "data" / f"{name}.csv")
     else:
         write_text(out / "data" / f"{name}.json", to_json(value))
 
@@ -594,8 +649,8 @@ def _files_of(out: Path, name: str) -> list[Path]:
 
 
 def _heaviest_first(names: list[str]) -> list[str]:
-    weight = {"twist_st1.25": 10, "critical_st1.2": 10, "slacken_phi3pi": 8, "slacken_phi4pi": 8,
-              "critical_st1.5": 6, "twist_st1.5": 6}
+    weight = {"chart_Q_fold": 12, "chart_phi_fold": 12, "twist_st1.25": 10, "critical_st1.2": 10,
+              "slacken_phi3pi": 8, "slacken_phi4pi": 8, "critical_st1.5": 6, "twist_st1.5": 6}
     return sorted(names, key=lambda n: -weight.get(n, 1))
 
 
