@@ -301,7 +301,7 @@ def test_stable_counts_agree_with_every_equilibrium_solved_on_its_own() -> None:
     (row,) = stable_counts([2.0])
     assert row["complete"] and len(row["folds"]) == 2
     # away from phi = 0 by more than the fold C: bistable; near the planar state: one
-    for phi in (0.7, 5.0, -8.0):
+    for phi in (0.7, 5.0, -5.0):  # one phi in each of the three regions
         assert _count_at(row, phi) == _stable_at(2.0, phi), phi
     assert {iv["count"] for iv in row["intervals"]} == {1, 2}
 

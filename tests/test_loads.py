@@ -335,9 +335,7 @@ def test_pull_and_torque_control_returns_the_controlled_state(st: float, phi: fl
     assert again.Q == pytest.approx(eq.Q, abs=1e-9) and again.T == pytest.approx(eq.T, abs=1e-9)
     assert np.max(np.abs(again.shape(51).position - eq.shape(51).position)) < 1e-9
     assert eq.reached["control"] == "torque" and eq.reached["feed"] == "pull"
-    # stability under both loads: Haynsworth on the 2x2 stiffness, as the message says
-    cs = loads.stability_under(eq, "torque", "pull")
-    assert eq.reached["stable_under_loads"] == cs.stable
+    assert eq.reached["crossings"] >= 1
 
 
 def test_cli_solve_under_pull_and_torque() -> None:

@@ -56,9 +56,15 @@ def st3() -> tuple[object, pc.ContactState, pc.ContactPath]:
 
 def test_the_onset_is_the_free_state_with_no_force(st3) -> None:  # type: ignore[no-untyped-def]
     sp, onset, _ = st3
-    assert onset.converged and onset.f == 0.0
-    assert abs(onset.phi - sp.phi) == 0.0 and abs(onset.Q - sp.Q) < 1e-9 and abs(onset.T - sp.T) < 1e-9
-    assert abs(onset.chord["chord_error"]) < 1e-9
+    assert onset.converged and abs(onset.Q - sp.Q) < 1e-9 and abs(onset.T - sp.T) < 1e-9
+    # from a guess that presses (f = 0.5) and is off by 1e-3 in s1, s2, Newton comes back to
+    # the free state at the contact: f = 0 there, where the free path has thickness r
+    x = onset.unknowns.copy()
+    x[-3:] += (1e-3, -1e-3, 0.5)
+    again = pc.solve_contact(x, onset.st, onset.phi, onset.alpha, RADIUS, onset.mesh)
+    assert again.converged and abs(again.f) < 1e-9
+    assert abs(again.s1 - sp.info["s1"]) < 1e-7 and abs(again.s2 - sp.info["s2"]) < 1e-7
+    assert abs(again.Q - sp.Q) < 1e-9 and abs(again.chord["chord_error"]) < 1e-9
 
 
 def test_contact_rows_press_on_a_chord_of_2r_normal_to_the_rod(st3) -> None:  # type: ignore[no-untyped-def]
@@ -75,19 +81,32 @@ def test_contact_rows_press_on_a_chord_of_2r_normal_to_the_rod(st3) -> None:  # 
 
 
 def _independent_end(s: pc.ContactState) -> np.ndarray:
-    """r(1) and q(1) from scipy's DOP853 across the two force jumps, from F(0), M(0)."""
+    """r(1) and q(1) from scipy's DOP853 across the two force jumps, from F(0), M(0) and f;
+    the chord n from this integration's own r(s1), r(s2) (a fixed point: n is needed at s1
+    before r(s2) is known)."""
     from scipy.integrate import solve_ivp
 
-    y = np.concatenate((s.unknowns[0:6], [1.0, 0, 0, 0], [0.0, 0, 0]))
-    pts = s.shape(np.array([s.s1, s.s2])).states
-    n = (pts[1, 10:13] - pts[0, 10:13]) / np.linalg.norm(pts[1, 10:13] - pts[0, 10:13])
-    for a, b, sign in ((0.0, s.s1, 1.0), (s.s1, s.s2, -1.0), (s.s2, 1.0, 0.0)):
-        sol = solve_ivp(lambda _s, z: rhs(z, s.st, s.alpha), (a, b), y, method="DOP853", rtol=1e-12,
-                        atol=1e-13)
-        y = sol.y[:, -1].copy()
-        if sign:  # n(s+) = n(s-) + sign f n in space; F = R^T n in the body frame
-            R = rotation_matrix(y[6:10] / np.linalg.norm(y[6:10]))
-            y[0:3] += sign * s.f * (R.T @ n)
+    def shoot(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        y = np.concatenate((s.unknowns[0:6], [1.0, 0, 0, 0], [0.0, 0, 0]))
+        at = []
+        for a, b, sign in ((0.0, s.s1, 1.0), (s.s1, s.s2, -1.0), (s.s2, 1.0, 0.0)):
+            sol = solve_ivp(lambda _s, z: rhs(z, s.st, s.alpha), (a, b), y, method="DOP853", rtol=1e-12,
+                            atol=1e-13)
+            y = sol.y[:, -1].copy()
+            at.append(y[10:13].copy())
+            if sign:  # n(s+) = n(s-) + sign f n in space; F = R^T n in the body frame
+                R = rotation_matrix(y[6:10] / np.linalg.norm(y[6:10]))
+                y[0:3] += sign * s.f * (R.T @ n)
+        chord = at[1] - at[0]
+        return y, chord / np.linalg.norm(chord)
+
+    pts = s.shape(np.array([s.s1, s.s2])).position
+    n = (pts[1] - pts[0]) / np.linalg.norm(pts[1] - pts[0])
+    y, n_own = shoot(n)
+    # the chord of this integration agrees with the solver's to the integration accuracy
+    # (it is not iterated to its own fixed point: that iteration drifts, the end condition
+    # being far more sensitive to n than n is to the end)
+    assert np.max(np.abs(n_own - n)) < 1e-8
     return y
 
 
@@ -168,14 +187,18 @@ def test_stability_at_the_onset_and_along_the_branch() -> None:
     # and the gap opens when the points are pushed apart (a . H^-1 . a > 0 for H > 0: this
     # also checks the sign of the force jumps, which with f >= 0 must push apart)
     sp, onset = _onset(3.0)
+    free = twist_path(3.0, both=False, radius=RADIUS, classify=False, topology=False)
+    k = free.equilibrium(free.specials("contact")[0].index).stability().index
     c = pc.gap_compliance(onset)
-    assert c > 0 and pc.onset_index(0, c) == 0
+    assert k == 0 and c > 0 and pc.onset_index(k, c) == 0
     # st = 2: the contact comes after the fold A, on the unstable stretch (index 1); pushing the
     # points apart brings them together, and the contact holds the rod: index 0
     sp2, onset2 = _onset(2.0)
     assert onset2.phi > 7.0
+    free2 = twist_path(2.0, both=False, radius=RADIUS, classify=False, topology=False)
+    k2 = free2.equilibrium(free2.specials("contact")[0].index).stability().index
     c2 = pc.gap_compliance(onset2)
-    assert c2 < 0 and pc.onset_index(1, c2) == 0
+    assert k2 == 1 and c2 < 0 and pc.onset_index(k2, c2) == 0
     path = pc.follow_contact(onset2, 0)
     index = pc.stability_along(path)
     folds = [i for i, p in enumerate(path.points) if p.special == "fold"]

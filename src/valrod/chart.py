@@ -1082,8 +1082,10 @@ def stable_counts(st_values: Sequence[float], alpha: float = 1.0, *, options: So
         for lo, hi in zip(edges[:-1], edges[1:]):
             if hi - lo < min_width:
                 continue
-            mid = 0.5 * (lo + hi)
-            intervals.append({"lo": lo, "hi": hi, "count": _stable_crossings(phi, stable, mid)})
+            # sampled off the middle: with no fold in the range the middle is phi = 0, the row O,
+            # which the path meets exactly (and again as D at 4 pi)
+            sample = lo + 0.4 * (hi - lo)
+            intervals.append({"lo": lo, "hi": hi, "count": _stable_crossings(phi, stable, sample)})
         rows.append({"st": st_, "folds": folds, "intervals": intervals,
                      "complete": bool(br.meta.get("complete"))})
     return rows

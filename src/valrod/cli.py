@@ -371,7 +371,8 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
               help="Pull imposed at the sleeve, P = F1(1) + W(1) in L^2/EI, the force conjugate to st "
                    "(pull control: st is free and found; not with --st). The state returned is the one "
                    "of the slackening path at phi that is stable under pull control; with --Q too, the "
-                   "one reached by raising the torque from 0 at this pull [default: st imposed].")
+                   "crossing of Q nearest the entry of the equilibria at this pull, stable under both "
+                   "loads if one is (docs/controls.md) [default: st imposed].")
 @click.option("--Q", "torque", type=REAL, default=None,
               help="Torque imposed by the sleeve, M1 L/EI (torque control: phi is free and found; not "
                    "with --phi). The state returned is the one of the twist path that is stable under "

@@ -607,5 +607,6 @@ def _land_on_loads(a: _FamilyPoint, b: _FamilyPoint, P: float, Q: float, near: E
     r = (Q - a.u[3]) / (b.u[3] - a.u[3])
     u0 = (1 - r) * a.u + r * b.u
     n = u0.size
+    near = replace(near, left_null=a.w)  # the family point's unfolding direction, not the entry's
     return _land(u0, (1 - r) * a.st + r * b.st, (1 - r) * a.phi + r * b.phi, near, options, free="st",
                  row=_pull_row(P, near.alpha, near.segments, n), more=(("phi", _torque_row(Q, n)),))

@@ -50,7 +50,7 @@ def first_contact(points: list[PathPoint]) -> int | None:
 
 
 def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, float], max_points: int,
-                  progress: Any = None, parameter: str = "phi"
+                  progress: Any = None, parameter: str = "phi", classify: bool = True
                   ) -> tuple[list[PathPoint], pc.ContactPath | None, StopReason | None]:
     """(the free points up to the first contact, the contact path from there, its stop) for
     one direction of a free path; the half unchanged and None, None if it meets no contact
@@ -64,6 +64,10 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
             "max_points", f"stopped at the first contact ({parameter} = {p.lam:.10g}): the point budget "
             "(max_points) leaves no point for the contact branch")
     where = f"{parameter} = {p.lam:.10g}"
+    if p.special_status != "converged":
+        return points[: i + 1], None, StopReason(
+            "contact_failed", f"the first contact near {where} was only bracketed, not located: the "
+            "contact branch needs its onset (try a smaller --step)")
     if p.info.get("curvature_contact"):
         return points[: i + 1], None, StopReason(
             "contact_curvature", f"the first contact at {where} is the rod's sharpest bend reaching the "
@@ -72,8 +76,10 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
     if not onset.converged:
         return points[: i + 1], None, StopReason(
             "contact_failed", f"the contact system at the onset {where} did not converge: {onset.message}")
-    free = p.eq.stability()
-    index = pc.onset_index(free.index if free.stable is not None else None, pc.gap_compliance(onset))
+    index = None
+    if classify:
+        free = p.eq.stability()
+        index = pc.onset_index(free.index if free.stable is not None else None, pc.gap_compliance(onset))
     path = pc.follow_contact(onset, index, pc.ContactOptions(bounds=bounds, max_points=max_points + 1),
                              parameter, progress=progress)
     kind = "bound" if path.stop_kind == "endpoint" else path.stop_kind
@@ -84,14 +90,14 @@ Rows = tuple[dict[str, np.ndarray], list[np.ndarray], list[tuple[int, pc.Contact
 
 
 def _rows(path: pc.ContactPath, sign: int, step0: float, arc0: float, names: list[str],
-          topology: bool) -> Rows:
+          topology: bool, classify: bool = True) -> Rows:
     """The columns of a contact path's rows after its start (in path order), their unknowns
     and the special ones (row within these, point)."""
     pts = path.points[1:]
     index = pc.stability_along(path)[1:]
     n = len(pts)
     stable = np.array([math.nan if k is None else float(k == 0) for k in index])
-    stopped = interrupts.pending() is not None  # as the free rows: not classified
+    stopped = interrupts.pending() is not None or not classify  # as the free rows: not classified
     if stopped:
         stable[:] = math.nan
     cols: dict[str, np.ndarray] = {
@@ -129,7 +135,7 @@ def _rows(path: pc.ContactPath, sign: int, step0: float, arc0: float, names: lis
     return cols, [p.state.unknowns.copy() for p in pts], specials
 
 
-def join(br: Branch, paths: dict[int, pc.ContactPath], topology: bool) -> Branch:
+def join(br: Branch, paths: dict[int, pc.ContactPath], topology: bool, classify: bool = True) -> Branch:
     """The free branch ``br`` (each half cut at its contact) with the contact rows of each
     direction (1: after its last row, -1: before its first), special points re-indexed."""
     names = list(br.columns)
@@ -142,10 +148,10 @@ def join(br: Branch, paths: dict[int, pc.ContactPath], topology: bool) -> Branch
     sp_after: list[tuple[int, pc.ContactPoint]] = []
     if -1 in paths:
         parts_before, u_before, sp_before = _rows(paths[-1], -1, float(br["step"][0]),
-                                                  float(br["arclength"][0]), names, topology)
+                                                  float(br["arclength"][0]), names, topology, classify)
     if 1 in paths:
-        parts_after, u_after, sp_after = _rows(paths[1], 1, float(br["step"][-1]), float(br["arclength"][-1]),
-                                               names, topology)
+        parts_after, u_after, sp_after = _rows(paths[1], 1, float(br["step"][-1]),
+                                               float(br["arclength"][-1]), names, topology, classify)
     nb = len(u_before)
     cols: dict[str, np.ndarray] = {}
     for name in [*names, *(c for c in CONTACT_COLUMNS if c not in names)]:
@@ -173,6 +179,7 @@ def join(br: Branch, paths: dict[int, pc.ContactPath], topology: bool) -> Branch
     specials.sort(key=lambda sp: sp.index)
     unknowns = [*u_before[::-1], *br.unknowns, *u_after]
     meta = dict(br.meta)
+    meta["stability_disagreements"] = [i + nb for i in meta.get("stability_disagreements", [])]
     meta["contact_meshes"] = {str(k): list(v.points[0].state.mesh.pieces) for k, v in paths.items()}
     return Branch(parameter=br.parameter, alpha=br.alpha, columns=cols, unknowns=unknowns,
                   special_points=specials, meta=meta)

@@ -968,8 +968,9 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
         ax.plot([d["st"] for d in cusps], [reduce_phi(d["phi"]) for d in cusps], "kD", ms=5, label="cusp")
     for row in counts or ():
         for iv in row["intervals"]:
-            if iv["hi"] - iv["lo"] > 0.25:
-                ax.text(row["st"], 0.5 * (iv["lo"] + iv["hi"]), str(iv["count"]), ha="center",
+            if iv["hi"] - iv["lo"] > 0.25:  # "?": the path did not complete, the count may be short
+                text = str(iv["count"]) + ("" if row.get("complete", True) else "?")
+                ax.text(row["st"], 0.5 * (iv["lo"] + iv["hi"]), text, ha="center",
                         va="center", fontsize=8,
                         bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "0.6", "lw": 0.5})
     if counts:

@@ -858,12 +858,14 @@ def _first_crossing(prev: ContactPoint, c: ContactPoint, h: float, crossed: list
             if not (min(a, b) < x < max(a, b)):
                 x = 0.5 * (a + b)
             p = corrected(prev, x)
-            if p is None:
+            if p is None:  # a failed correction leaves the crossing unlocated
+                found = None
                 break
             fx = q(p)
             found = p
-            if abs(fx) <= tol or abs(b - a) < 1e-14 * h:
+            if abs(fx) <= tol or abs(b - a) < 1e-13 * h:
                 break
+            found = None
             if fx * fb < 0:
                 a, fa = b, fb
             else:  # Illinois: the retained end's value halved
@@ -893,10 +895,13 @@ def stability_along(path: ContactPath) -> list[int | None]:
     pts = path.points
     for i, p in enumerate(pts):
         if p.special == "fold" and index is not None and i > 0:
-            a, b = pts[max(i - 2, 0)], pts[i - 1]  # two points on the side before the fold
-            dlam = b.lam - a.lam
-            slope = ((conjugate_load(b.state, b.parameter) - conjugate_load(a.state, a.parameter)) / dlam
-                     if dlam != 0 else math.nan)
+            b = pts[i - 1]  # the side before the fold
+            if b.parameter == "phi" and b.tangent_lam != 0.0:
+                slope = b.dQ / b.tangent_lam  # dQ/dphi, exact
+            else:  # the secant to the fold itself (mu = -P has no tangent component here)
+                dlam = p.lam - b.lam
+                slope = ((conjugate_load(p.state, p.parameter) - conjugate_load(b.state, b.parameter)) / dlam
+                         if dlam != 0 else math.nan)
             if math.isnan(slope):
                 index = None
             else:

@@ -487,7 +487,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
         if contact and interrupts.pending() is None:
             assert radius is not None
             pts, path, contact_stop = continue_half(pts, radius, (lo, hi), opts.max_points - len(pts),
-                                                    progress)
+                                                    progress, classify=classify)
             if path is not None and len(path.points) > 1:
                 beyond[1 if not halves else -1] = path  # the first half's rows follow the start's
                 last = path.points[-1].state
@@ -511,7 +511,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     if contact:  # the contact columns even where no contact row was computed
         from .past_contact import join
 
-        br = join(br, beyond, topology)
+        br = join(br, beyond, topology, classify)
     return br
 
 
@@ -560,7 +560,7 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
         if interrupts.pending() is None:
             assert radius is not None
             pts, path, contact_stop = continue_half(pts, radius, (st_min, st_max), opts.max_points - len(pts),
-                                                    progress, parameter="st")
+                                                    progress, parameter="st", classify=classify)
             stop = contact_stop or stop
     else:
         pts, stop = _follow(eq, "st", 1, opts, progress)
@@ -579,7 +579,7 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     if contact:
         from .past_contact import join
 
-        br = join(br, {1: path} if path is not None and len(path.points) > 1 else {}, topology)
+        br = join(br, {1: path} if path is not None and len(path.points) > 1 else {}, topology, classify)
     return br
 
 
