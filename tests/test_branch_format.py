@@ -459,3 +459,21 @@ def test_mutated_format_2_files_are_read_or_refused_in_one_line(data: st.DataObj
         else:  # what loads is whole: every row has its unknowns, matched by step and segments
             assert len(br.unknowns) == len(br) and all(u.size == 6 + 13 * (int(s) - 1)
                                                        for u, s in zip(br.unknowns, br["segments"]))
+
+
+def test_a_row_is_re_solved_with_the_settings_of_its_branch(tmp_path: Path) -> None:
+    """Branch.equilibrium uses the solver settings the sidecar records, in any process."""
+    from valrod.continuation import ContinuationOptions
+    from valrod.solver import SolverOptions
+    from valrod.studies import twist_path
+
+    tight = SolverOptions(tol=1e-12, rtol=1e-12, atol=1e-14)
+    br = twist_path(2.0, both=False, phi_max=2.0, options=ContinuationOptions(solver=tight), classify=False,
+                    topology=False)
+    br.to_csv(tmp_path / "t.csv")
+    back = Branch.read_csv(tmp_path / "t.csv")
+    eq = back.equilibrium(len(back) // 2)
+    assert eq.converged and eq.options.tol == 1e-12 and eq.options.rtol == 1e-12 and eq.residual <= 1e-12
+    # a branch that records no settings re-solves with the defaults
+    back.meta.pop("settings")
+    assert back.equilibrium(1).options.tol == SolverOptions().tol

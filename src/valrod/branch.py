@@ -163,7 +163,7 @@ class Branch:
         A row of a path continued past contact (s1 given) is re-solved as the contact state
         it is (``point_contact.ContactState``).
         """
-        from .solver import Equilibrium, SolverOptions, Status, solve
+        from .solver import Equilibrium, Status, solve
 
         n = len(self)
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not -n <= i < n:
@@ -190,8 +190,21 @@ class Branch:
             message="stored", residual=0.0, unfolding=0.0, iterations=0, segments=seg,
             unknowns=self.unknowns[i].copy(),
         )
-        return solve(guess.st, guess.phi, self.alpha, guess=guess,
-                     options=SolverOptions(segments=seg))
+        return solve(guess.st, guess.phi, self.alpha, guess=guess, options=self.solver_options(seg))
+
+    def solver_options(self, segments: int | None = None) -> Any:
+        """The solver settings the branch was computed with (its sidecar's settings.solver:
+        tol, rtol, atol, max_iter), the defaults for a branch that records none, on
+        ``segments`` segments."""
+        from .solver import SolverOptions
+
+        given = self.meta.get("settings", {}).get("solver", {})
+        keep = {k: given[k] for k in ("tol", "rtol", "atol", "max_iter")
+                if isinstance(given.get(k), (int, float)) and not isinstance(given.get(k), bool)}
+        try:
+            return SolverOptions(segments=segments, **keep)
+        except ValueError as exc:
+            raise ValueError(f"the branch's solver settings {keep} are not usable: {exc}") from None
 
     # ------------------------------------------------------------------ files
     def to_csv(self, path: str | Path) -> tuple[Path, Path]:

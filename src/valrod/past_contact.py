@@ -204,4 +204,4 @@ def contact_state_of(br: Branch, i: int) -> pc.ContactState | None:
         raise ValueError(f"row {i} is a contact row, but the branch has no radius in its inputs")
     mesh = pc.Mesh(tuple(int(k) for k in meshes[key]))  # type: ignore[arg-type]
     return pc.solve_contact(br.unknowns[i].copy(), float(br.columns["st"][i]), float(br.columns["phi"][i]),
-                            br.alpha, float(radius), mesh)
+                            br.alpha, float(radius), mesh, br.solver_options())
