@@ -317,6 +317,7 @@ def test_stable_counts_agree_with_solve_all_over_st(st: float) -> None:
             assert _count_at(row, phi) == _stable_at(st, phi), (st, phi)
 
 
+@pytest.mark.slow  # a chart and a classified path (about 10 s on 2 cores)
 def test_cli_chart_figure_is_drawn_and_bad_paths_are_refused(tmp_path) -> None:  # type: ignore[no-untyped-def]
     res = subprocess.run([sys.executable, "-m", "valrod", "chart", "--st-min", "1.8", "--st-max", "2.6",
                           "--curves", "phi_fold", "--at", "2", "--seed-at", "2", "--count-at", "2",

@@ -285,6 +285,7 @@ def test_cli_contact_needs_a_radius() -> None:
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--radius" in bad.stderr
 
 
+@pytest.mark.slow  # a slackening path to its contact and on to st = 2.5 (over 10 s on 2 cores)
 def test_slacken_past_contact_has_the_pull_as_minus_the_energy_derivative() -> None:
     from valrod.studies import slacken_path
 
@@ -308,6 +309,7 @@ def test_slacken_past_contact_has_the_pull_as_minus_the_energy_derivative() -> N
         assert abs(c["chord_error"]) < 1e-9 and max(abs(c["cos1"]), abs(c["cos2"])) < 1e-9
 
 
+@pytest.mark.slow  # four CLI runs (over 10 s on 2 cores)
 def test_cli_contact_budget_cap_and_a_rod_touching_at_the_start(tmp_path) -> None:  # type: ignore[no-untyped-def]
     # the free half stops at its contact: the budget left is the contact branch's
     res = run_cli("twist", "--st", "3", "--phi-min", "0", "--radius", "0.02", "--contact", "--max-points",
