@@ -159,3 +159,11 @@ def test_solve_all_lists_a_degenerate_crossing_once() -> None:
     # cube root of the residual; it comes out at 3e-5 or 1e-6 by the row it starts from)
     listed = solve_all(3.0, 2 * math.pi)
     assert len(listed) == 1 and abs(listed[0].eq.Q) < 1e-4
+
+
+def test_a_state_a_hair_past_the_start_is_listed() -> None:
+    """Found by the slow property test: at st = 4 the twist path leaves O towards phi < 0 and
+    comes back to D = 4 pi from above, so the planar state at phi = 1e-8 is met only within
+    the landing tolerance of D (relative to 4 pi), which was skipped as 'O again'."""
+    eq = check_state(4.0, 1e-8, 1.0)
+    assert eq.converged and is_listed(eq)

@@ -144,8 +144,9 @@ def solve_all(st: float, phi: float, alpha: float = 1.0, *,
     for k in range(k0, k1 + 1):
         t = phi + FOUR_PI * k
         for i in _crossing_rows(P, t):
-            if i == len(br) - 1 and len(br) > 1:
-                continue  # D is O again
+            if i == len(br) - 1 and len(br) > 1 and P[i] == t:
+                continue  # D is O again (met within the tolerance but not on it, it is landed:
+                # its neighbour O is then not within the tolerance of t, which is relative)
             landed = _land(br, i, t, phi, options)
             if landed is None or not landed.converged:
                 raise RuntimeError(f"could not land on phi = {t:g} next to row {i} of the twist path "
