@@ -87,13 +87,15 @@ def pull_column(states: Any) -> np.ndarray:
 
 
 def strain_energy(eq: Equilibrium, rtol: float = ENERGY_RTOL, max_panels: int = 1024) -> float:
-    """U L/EI of the equilibrium: composite 8-point Gauss-Legendre on every shooting segment,
-    the panels doubled until two levels agree to ``rtol`` (LoadError if they never do)."""
+    """U L/EI of the equilibrium (or of a ``point_contact.ContactState``, whose segment ends
+    include s1 and s2, where the curvature's derivative jumps): composite 8-point
+    Gauss-Legendre on every shooting segment, the panels doubled until two levels agree to
+    ``rtol`` (LoadError if they never do)."""
     _need_state(eq, "the strain energy U")
     if eq.status is Status.STRAIGHT:
         return 0.5 * eq.st * eq.alpha * eq.Q ** 2
     x, wq = _GAUSS
-    nodes = sh.uniform_nodes(eq.segments)
+    nodes = eq.nodes
     previous = math.nan
     panels = 4
     while panels <= max_panels:

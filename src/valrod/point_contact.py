@@ -36,7 +36,7 @@ import numpy as np
 from . import _compiled as kern
 from . import interrupts
 from . import shooting as sh
-from .loads import energy_density
+from .loads import energy_density, strain_energy  # strain_energy: U of a contact state too
 from .model import N_STATE, rhs
 from .solver import Equilibrium, Factored, Shape, SolverOptions, Status
 
@@ -528,21 +528,6 @@ def solve_contact(x0: np.ndarray, st: float, phi: float, alpha: float, radius: f
     if out.converged:
         out.chord = chord_facts(out)
     return out
-
-
-def strain_energy(state: Any, panels: int = 16) -> float:
-    """U L/EI of a contact state (or an equilibrium): Gauss-Legendre on every shooting
-    segment, whose ends include s1 and s2, where the curvature's derivative jumps."""
-    x, wq = np.polynomial.legendre.leggauss(8)
-    nodes = state.nodes if hasattr(state, "mesh") else sh.uniform_nodes(state.segments)
-    edges = np.concatenate([np.linspace(a, b, panels + 1)[:-1] for a, b in zip(nodes[:-1], nodes[1:])]
-                           + [nodes[-1:]])
-    half = 0.5 * np.diff(edges)
-    mid = 0.5 * (edges[:-1] + edges[1:])
-    s = (mid[:, None] + half[:, None] * x[None, :]).ravel()
-    w = (half[:, None] * wq[None, :]).ravel()
-    M = state.shape(s).states[:, 3:6]
-    return 0.5 * state.st * float(w @ (state.alpha * M[:, 0] ** 2 + M[:, 1] ** 2 + M[:, 2] ** 2))
 
 
 def thickness_elsewhere(state: ContactState) -> Any:

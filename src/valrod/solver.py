@@ -804,6 +804,11 @@ class Equilibrium:
         """M(0), body = space frame at the clamp."""
         return self.unknowns[3:6].copy()
 
+    @property
+    def nodes(self) -> np.ndarray:
+        """The shooting nodes 0 = s_0 < ... < s_N = 1 (equally spaced)."""
+        return sh.uniform_nodes(self.segments)
+
     def node_states(self) -> np.ndarray:
         """State at the start of each shooting segment, (segments, 13)."""
         return sh.node_states(self.unknowns, self.segments)
