@@ -58,26 +58,17 @@ def row(case: str, group: str, tool: str, wall: float, points: float = NAN, newt
                 newton=newton, rhs=rhs, err1=err1, err2=err2, baseline=baseline, note=note, **extra)
 
 
-def reset_counters() -> None:
-    from valrod import shooting
-    for k in shooting.counters:
-        shooting.counters[k] = 0
-
-
-def counters() -> dict[str, int]:
-    from valrod import shooting
-    return dict(shooting.counters)
-
-
 def timed(fn: Callable[[], Any], repeat: int) -> tuple[float, Any, dict[str, int]]:
     """Median wall time of `repeat` calls; result and work counters of the last call."""
     walls, res, cnt = [], None, {}
+    from valrod import shooting
+
     for _ in range(max(1, repeat)):
-        reset_counters()
-        t0 = time.perf_counter()
-        res = fn()
-        walls.append(time.perf_counter() - t0)
-        cnt = counters()
+        with shooting.counting() as work:
+            t0 = time.perf_counter()
+            res = fn()
+            walls.append(time.perf_counter() - t0)
+        cnt = work.to_dict()
     return statistics.median(walls), res, cnt
 
 

@@ -233,11 +233,12 @@ def test_path_work_is_bounded() -> None:  # computes its own path: it counts the
     (measured 114 points, 564 shooting evaluations, 3.1e5 rhs evaluations)."""
     from valrod import shooting
 
-    shooting.counters.update(evaluations=0, rhs=0)
-    br = twist_path(2.0, both=False, classify=False)
+    with shooting.counting() as work:
+        br = twist_path(2.0, both=False, classify=False)
     assert len(br) < 200
-    assert shooting.counters["evaluations"] < 900
-    assert shooting.counters["rhs"] < 600_000
+    assert work.evaluations < 900
+    assert work.rhs < 600_000
+    assert br.meta["work"] == work.to_dict()  # the branch carries the work that made it
 
 
 def test_fixed_length_clamped_rod_is_the_rescaled_planar_elastica() -> None:

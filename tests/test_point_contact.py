@@ -228,16 +228,16 @@ def test_the_jacobian_is_the_derivative_of_the_residual(st3, k: int, scale: floa
     x = s.unknowns + scale * rng.standard_normal(s.unknowns.size) * np.maximum(1.0, np.abs(s.unknowns)) * 1e-2
     integ = s.options.integration
     ev = pc.evaluate(x, s.st, s.phi, s.alpha, RADIUS, s.mesh, integ)
-    assert ev.ok and ev.jac is not None
+    assert ev.ok and ev.jac_u is not None
     d = rng.standard_normal(x.size)
     d /= np.linalg.norm(d)
     h = 1e-6
     up = pc.evaluate(x + h * d, s.st, s.phi, s.alpha, RADIUS, s.mesh, integ, ev.grids, jacobian=False)
     down = pc.evaluate(x - h * d, s.st, s.phi, s.alpha, RADIUS, s.mesh, integ, ev.grids, jacobian=False)
     fd = (up.residual - down.residual) / (2 * h)
-    exact = ev.jac @ d
+    exact = ev.jac_u @ d
     assert np.max(np.abs(fd - exact)) <= 1e-6 * max(1.0, float(np.max(np.abs(exact))))
-    for name, jac, dp in (("st", ev.jac_st, "st"), ("phi", ev.jac_phi, "phi")):
+    for name, jac, dp in (("st", ev.column("st"), "st"), ("phi", ev.column("phi"), "phi")):
         args = {"st": s.st, "phi": s.phi}
         hi = {**args, dp: args[dp] + h}
         lo = {**args, dp: args[dp] - h}

@@ -126,8 +126,8 @@ def test_jacobian_matches_finite_differences(spatial_equilibria) -> None:  # typ
     np.testing.assert_allclose(ev.jac_u, fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
     fd_st = (res(u, eq.st + h, eq.phi) - res(u, eq.st - h, eq.phi)) / (2 * h)
     fd_phi = (res(u, eq.st, eq.phi + h) - res(u, eq.st, eq.phi - h)) / (2 * h)
-    np.testing.assert_allclose(ev.jac_st, fd_st, atol=1e-6 * max(1.0, np.abs(fd_st).max()))
-    np.testing.assert_allclose(ev.jac_phi, fd_phi, atol=1e-8)
+    np.testing.assert_allclose(ev.column("st"), fd_st, atol=1e-6 * max(1.0, np.abs(fd_st).max()))
+    np.testing.assert_allclose(ev.column("phi"), fd_phi, atol=1e-8)
 
 
 @pytest.mark.parametrize("key", [(1.2, 2.0), (2.0, 1.5), (5.0, 0.8)])

@@ -34,6 +34,7 @@ from .files import (
     show,
     write_files,
 )
+from .kinds import Special
 from .output import to_json
 
 FORMAT_VERSION = 2  # of the branch files; a sidecar without format_version is format 1
@@ -80,12 +81,13 @@ def reduce_phi(phi: Any) -> Any:
 class SpecialPoint:
     """A special point of a path; ``index`` is its row in the branch.
 
-    kind: fold (of the continued parameter), branch_point, Q_max, Q_min, T_max, T_min,
-    planar, endpoint. status: "converged" if located to tolerance, "bracketed" if only
-    enclosed between two rows. bracket: the path arclengths that enclose it.
+    kind: a ``kinds.Special`` (fold of the continued parameter, branch_point, Q_max, ...; a
+    string given is converted, ValueError if it is not one). status: "converged" if located
+    to tolerance, "bracketed" if only enclosed between two rows. bracket: the path
+    arclengths that enclose it.
     """
 
-    kind: str
+    kind: Special
     index: int
     st: float
     phi: float
@@ -96,6 +98,9 @@ class SpecialPoint:
     arclength: float
     bracket: tuple[float, float] | None = None
     info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.kind = Special(self.kind)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -332,8 +337,7 @@ def _check_paths(path: Path, side: Path) -> None:
 
 _FINITE = ("step", "arclength", "phi", "phi_reduced", "st", "Q", "T", "iterations", "step_size", "segments")
 _FLAGS = FLAG_COLUMNS
-_KINDS = {"fold", "branch_point", "Q_max", "Q_min", "T_max", "T_min", "planar", "endpoint", "contact",
-          "contact_lost", "second_contact", "contact_spreads", "contact_at_end"}
+_KINDS = set(Special) - {Special.MILESTONE}  # milestones are rows, not special points
 _STUDY_PARAMETER = {"twist": "phi", "slacken": "st", "clamped_rod": "st"}
 MAX_SEGMENTS = 256
 

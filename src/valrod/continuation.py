@@ -22,6 +22,8 @@ import numpy as np
 from . import interrupts
 from . import shooting as sh
 from ._blas import single_threaded
+from .kinds import Special, Stop
+from .problem import VAL
 from .solver import (
     Bordering,
     Equilibrium,
@@ -32,8 +34,8 @@ from .solver import (
     _set,
     equilibrium_from,
     integer,
-    newton,
     positive_real,
+    solve_system,
 )
 
 
@@ -135,8 +137,9 @@ def _finite_tuple(name: str, values: object) -> tuple[float, ...]:
     return out
 
 
-SPECIAL_KINDS = ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point", "planar", "endpoint",
-                 "milestone", "contact")
+# the special points of a free path (the contact branch adds the other kinds.Special)
+SPECIAL_KINDS = tuple(Special(k) for k in ("fold", "Q_max", "Q_min", "T_max", "T_min", "branch_point",
+                                            "planar", "endpoint", "milestone", "contact"))
 
 
 @dataclass
@@ -169,21 +172,25 @@ class PathPoint:
 
     @property
     def dQ(self) -> float:
-        """dQ/ds along the path (Q = M1(0) is the unknown u[3])."""
-        return float(self.tangent_u[3])
+        """dQ/ds along the path (Q = M1(0), an unknown)."""
+        return VAL.outputs["Q"].of(self.tangent_u)
 
     @property
     def dT(self) -> float:
-        """dT/ds along the path (T = F1(0) is the unknown u[0])."""
-        return float(self.tangent_u[0])
+        """dT/ds along the path (T = F1(0), an unknown)."""
+        return VAL.outputs["T"].of(self.tangent_u)
 
 
 @dataclass
 class StopReason:
-    """Why a path ended: a bound, the point budget, or a failure (with where)."""
+    """Why a path ended: a bound, the point budget, or a failure (with where). ``kind`` is a
+    ``kinds.Stop`` (a string given is converted, ValueError if it is not one)."""
 
-    kind: str  # "bound", "max_points", "step_too_small", "stopped"
+    kind: Stop
     message: str
+
+    def __post_init__(self) -> None:
+        self.kind = Stop(self.kind)
 
 
 def _weighted_norm(du: np.ndarray, dlam: float) -> float:
@@ -271,7 +278,7 @@ def _augmented_null_space(eq: Equilibrium, parameter: str, what: str) -> tuple[n
     A = np.zeros((n + 1, n + 2))
     A[:n, :n] = ev.jac_u
     A[:n, n] = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
-    A[:n, n + 1] = ev.jac_st if parameter == "st" else ev.jac_phi
+    A[:n, n + 1] = ev.column(parameter)
     A[n, :n] = sh.phase_direction(u)
     D = np.ones(n + 2)
     D[:n] = 1.0 / math.sqrt(n)
@@ -320,11 +327,11 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
                       t_u=prev.tangent_u / u_pred.size, t_lam=prev.tangent_lam,
                       u_pred=u_pred, lam_pred=lam_pred)
     u0, lam0 = (u_pred, lam_pred) if start is None else start
-    st = lam0 if p == "st" else eq.st
-    phi = lam0 if p == "phi" else eq.phi
-    if p == "st" and st < 1.0:
+    params = {"st": eq.st, "phi": eq.phi, p: lam0}
+    if VAL.inadmissible(params):
         return None
-    res = newton(u0, st, phi, eq.alpha, eq.segments, b, options.solver, min_iter)
+    system = sh.Shooting(VAL, eq.alpha, eq.segments, options.solver.integration)
+    res = solve_system(system, u0, params, b, options.solver, min_iter)
     if res.status is not Status.CONVERGED or res.lu is None:
         return None
     n = res.u.size
@@ -355,7 +362,8 @@ def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOption
 
 def _secant(prev: PathPoint, u: np.ndarray, lam: float) -> np.ndarray:
     """The step prev -> (u, lam) in the path's observables (lambda, Q, T)."""
-    return np.array([lam - prev.lam, u[3] - prev.eq.unknowns[3], u[0] - prev.eq.unknowns[0]])
+    Q, T = VAL.outputs["Q"], VAL.outputs["T"]
+    return np.array([lam - prev.lam, Q.of(u) - Q.of(prev.eq.unknowns), T.of(u) - T.of(prev.eq.unknowns)])
 
 
 def _reverses(last: np.ndarray | None, step: np.ndarray) -> bool:
@@ -435,8 +443,7 @@ def start_point(eq: Equilibrium, parameter: str, direction: int) -> PathPoint:
         w = eq.left_null if eq.left_null is not None else None
         if w is not None:
             trial = _correct(p, w, 1e-2, ContinuationOptions(solver=eq.options))
-            if trial is not None and (trial.res.st if parameter == "st" else trial.res.phi) * direction \
-                    < p.lam * direction:
+            if trial is not None and trial.res.params[parameter] * direction < p.lam * direction:
                 p = replace(p, tangent_u=-tu, tangent_lam=-tl)
     return p
 
@@ -513,7 +520,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             c = None if c is None else _oriented(prev, c, opts)
             # never step beyond a bound without landing on it
             if c is not None:
-                lam_new = c.res.st if parameter == "st" else c.res.phi
+                lam_new = c.res.params[parameter]
                 if not lo - 1e-12 <= lam_new <= hi + 1e-12:
                     c = None
         step = None if c is None else _secant(prev, c.res.u, _lam_of(c, parameter))
@@ -530,12 +537,12 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             h *= 0.5
             if h < opts.min_step:
                 reason.append(StopReason(
-                    "step_too_small",
+                    Stop.STEP_TOO_SMALL,
                     f"continuation stopped at {parameter} = {prev.lam:.10g} (Q = {prev.eq.Q:.6g}, "
                     f"T = {prev.eq.T:.6g}): no corrector converged down to step {opts.min_step:g}"))
                 return
             continue
-        h_eff = _arclength_between(prev, c.res.u, c.res.st if parameter == "st" else c.res.phi)
+        h_eff = _arclength_between(prev, c.res.u, c.res.params[parameter])
         point = _point(c, prev, h_eff, opts)
         if landing is not None:
             point.special = "milestone"
@@ -560,7 +567,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             # extremum next to the milestone rather than on it
             target = next((t for t in opts.stop_at_planar if abs(sp.lam - t) < 1e-6), None)
             if target is not None and is_planar(sp.eq):
-                reason.append(StopReason("planar", f"returned to a planar state at {parameter} = "
+                reason.append(StopReason(Stop.PLANAR, f"returned to a planar state at {parameter} = "
                                                    f"{target:g}"))
                 return
             why = until(sp) if until is not None else None
@@ -587,14 +594,14 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         elif iters > opts.target_iterations + 1:
             h *= 0.6
         if landing is not None and landing in (lo, hi):
-            reason.append(StopReason("bound", f"reached the bound {parameter} = {landing:g}"))
+            reason.append(StopReason(Stop.BOUND, f"reached the bound {parameter} = {landing:g}"))
             return
         if float(np.linalg.norm(point.eq.unknowns[0:3])) > opts.max_force:
-            reason.append(StopReason("max_force", f"|F| exceeded max_force = {opts.max_force:g} at "
+            reason.append(StopReason(Stop.MAX_FORCE, f"|F| exceeded max_force = {opts.max_force:g} at "
                                      f"{parameter} = {point.lam:.10g} (T = {point.eq.T:.6g})"))
             return
         if landing is not None and landing in opts.stop_at_planar and is_planar(point.eq):
-            reason.append(StopReason("planar", f"returned to a planar state at {parameter} = {landing:g}"))
+            reason.append(StopReason(Stop.PLANAR, f"returned to a planar state at {parameter} = {landing:g}"))
             return
         why = until(point) if until is not None else None
         if why is not None:
@@ -602,7 +609,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
             return
         prev = point
     points = f"{opts.max_points} point" + ("" if opts.max_points == 1 else "s")
-    reason.append(StopReason("max_points", f"stopped after {points} (max_points)"))
+    reason.append(StopReason(Stop.MAX_POINTS, f"stopped after {points} (max_points)"))
 
 
 def _evaluate_events(p: PathPoint, events: list[Event]) -> None:
@@ -682,8 +689,8 @@ _NOISE = 1e-12
 
 _TESTS = {
     "fold": lambda tu, tl: tl,
-    "Q": lambda tu, tl: float(tu[3]),
-    "T": lambda tu, tl: float(tu[0]),
+    "Q": lambda tu, tl: VAL.outputs["Q"].of(tu),
+    "T": lambda tu, tl: VAL.outputs["T"].of(tu),
 }
 
 
@@ -805,7 +812,7 @@ def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float
     polished = _correct(prev, w, x, opts, start=(cc.res.u, _lam_of(cc, prev.parameter)), min_iter=1)
     if polished is not None:
         cc = polished
-    h_eff = _arclength_between(prev, cc.res.u, cc.res.st if prev.parameter == "st" else cc.res.phi)
+    h_eff = _arclength_between(prev, cc.res.u, cc.res.params[prev.parameter])
     p = _point(cc, prev, h_eff, opts)
     p.special = kind
     p.special_status = status
@@ -815,7 +822,7 @@ def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float
 
 def _lam_of(c: _Corrected, parameter: str) -> float:
     """The continued parameter's value at a corrected point."""
-    return float(c.res.st if parameter == "st" else c.res.phi)
+    return float(c.res.params[parameter])
 
 
 def _maybe_remesh(point: PathPoint, opts: ContinuationOptions) -> PathPoint:
@@ -874,7 +881,7 @@ def run(start: Equilibrium, parameter: str, direction: int = 1,
     """All points of ``trace`` in a list, with the reason it stopped."""
     stop: list[StopReason] = []
     pts = list(trace(start, parameter, direction, options, stop))
-    return pts, (stop[0] if stop else StopReason("stopped", "stopped"))
+    return pts, (stop[0] if stop else StopReason(Stop.STOPPED, "stopped"))
 
 
 def milestones_between(lo: float, hi: float, spacing: float) -> Iterator[float]:

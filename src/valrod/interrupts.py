@@ -185,9 +185,10 @@ def note(message: str) -> None:
 def stop_reason(signum: int, parameter: str, last: Any, started: bool = True) -> Any:
     """The StopReason of a path ended by a signal (kind "interrupted", naming it)."""
     from .continuation import StopReason
+    from .kinds import Stop
 
     name = signal_name(signum)
     if not started:
-        return StopReason("interrupted", f"interrupted by {name} before this direction began")
+        return StopReason(Stop.INTERRUPTED, f"interrupted by {name} before this direction began")
     where = f" at {parameter} = {last.lam:.10g}" if last is not None else ""
-    return StopReason("interrupted", f"interrupted by {name}{where}; the points so far are kept")
+    return StopReason(Stop.INTERRUPTED, f"interrupted by {name}{where}; the points so far are kept")

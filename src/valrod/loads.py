@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from . import shooting as sh
+from .problem import VAL
 from .solver import (
     PHI_MAX,
     Bordering,
@@ -159,15 +160,14 @@ def response(eq: Equilibrium) -> Response:
     A[:n, :n] = ev.jac_u
     A[:n, n] = w
     A[n, :n] = sh.phase_direction(u)
-    assert ev.jac_phi is not None and ev.jac_st is not None
     rhs = np.zeros((n + 1, 2))
-    rhs[:n, 0] = -ev.jac_phi
-    rhs[:n, 1] = -ev.jac_st
+    rhs[:n, 0] = -ev.column("phi")
+    rhs[:n, 1] = -ev.column("st")
     du = np.linalg.solve(A, rhs)[:n]
     M = np.zeros((n + 2, n + 2))  # the torque-controlled system: phi an unknown, Q fixed
     M[:n + 1, :n + 1] = A
-    M[:n, n + 1] = ev.jac_phi
-    M[n + 1, 3] = 1.0
+    M[:n, n + 1] = ev.column("phi")
+    M[n + 1, VAL.outputs["Q"].index] = 1.0
     e = np.zeros(n + 2)
     e[n + 1] = 1.0
     dphi_dQ = float(np.linalg.solve(M, e)[n + 1])

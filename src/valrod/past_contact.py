@@ -26,6 +26,7 @@ from . import interrupts
 from . import point_contact as pc
 from .branch import Branch, SpecialPoint
 from .continuation import PathPoint, StopReason
+from .kinds import Special, Stop
 
 CONTACT_COLUMNS = ("f_contact", "s1", "s2")
 
@@ -39,7 +40,7 @@ class UntilContact:
 
     def __call__(self, p: PathPoint) -> StopReason | None:
         if p.special == "contact" and p.special_status != "at start":
-            return StopReason("contact", f"first contact at {p.parameter} = {p.lam:.10g}")
+            return StopReason(Stop.CONTACT, f"first contact at {p.parameter} = {p.lam:.10g}")
         return self.then(p) if self.then is not None else None
 
 
@@ -61,28 +62,28 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
     p = points[i]
     if max_points < 1:
         return points[: i + 1], None, StopReason(
-            "max_points", f"stopped at the first contact ({parameter} = {p.lam:.10g}): the point budget "
+            Stop.MAX_POINTS, f"stopped at the first contact ({parameter} = {p.lam:.10g}): the point budget "
             "(max_points) leaves no point for the contact branch")
     where = f"{parameter} = {p.lam:.10g}"
     if p.special_status != "converged":
         return points[: i + 1], None, StopReason(
-            "contact_failed", f"the first contact near {where} was only bracketed, not located: the "
+            Stop.CONTACT_FAILED, f"the first contact near {where} was only bracketed, not located: the "
             "contact branch needs its onset (try a smaller --step)")
     if p.info.get("curvature_contact"):
         return points[: i + 1], None, StopReason(
-            "contact_curvature", f"the first contact at {where} is the rod's sharpest bend reaching the "
+            Stop.CONTACT_CURVATURE, f"the first contact at {where} is the rod's sharpest bend reaching the "
             "radius (the tube folds over itself): no point contact to continue on")
     onset = pc.onset_state(p.eq, radius, float(p.info["s1"]), float(p.info["s2"]))
     if not onset.converged:
         return points[: i + 1], None, StopReason(
-            "contact_failed", f"the contact system at the onset {where} did not converge: {onset.message}")
+            Stop.CONTACT_FAILED, f"the contact system at the onset {where} did not converge: {onset.message}")
     index = None
     if classify:
         free = p.eq.stability()
         index = pc.onset_index(free.index if free.stable is not None else None, pc.gap_compliance(onset))
     path = pc.follow_contact(onset, index, pc.ContactOptions(bounds=bounds, max_points=max_points + 1),
                              parameter, progress=progress)
-    kind = "bound" if path.stop_kind == "endpoint" else path.stop_kind
+    kind = Stop.BOUND if path.stop_kind == "endpoint" else Stop(path.stop_kind)
     return points[: i + 1], path, StopReason(kind, path.stop_message)
 
 
@@ -172,9 +173,9 @@ def join(br: Branch, paths: dict[int, pc.ContactPath], topology: bool, classify:
             row = nb - 1 - i if sign < 0 else (base or 0) + i
             s = p.state
             info = {"s1": s.s1, "s2": s.s2, "f_contact": s.f, "radius": s.radius, **(s.chord or {}), **p.info}
-            specials.append(SpecialPoint(kind=str(cols["special"][row]), index=row, st=s.st, phi=s.phi, Q=s.Q,
-                                         T=s.T, stable=None if math.isnan(cols["stable"][row]) else
-                                         bool(cols["stable"][row]), status="converged",
+            stable = None if math.isnan(cols["stable"][row]) else bool(cols["stable"][row])
+            specials.append(SpecialPoint(kind=Special(str(cols["special"][row])), index=row, st=s.st,
+                                         phi=s.phi, Q=s.Q, T=s.T, stable=stable, status="converged",
                                          arclength=float(cols["arclength"][row]), info=info))
     specials.sort(key=lambda sp: sp.index)
     unknowns = [*u_before[::-1], *br.unknowns, *u_after]

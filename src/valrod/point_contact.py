@@ -27,7 +27,7 @@ Scaled as everywhere: lengths by the span L, forces by EI/L^2 (f too), s in [0, 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,7 +38,8 @@ from . import interrupts
 from . import shooting as sh
 from .loads import energy_density, strain_energy  # strain_energy: U of a contact state too
 from .model import N_STATE, rhs
-from .solver import Equilibrium, Factored, Shape, SolverOptions, Status
+from .problem import VAL
+from .solver import Bordering, Equilibrium, Factored, NewtonResult, Shape, SolverOptions, Status, solve_system
 
 __all__ = ["Mesh", "ContactState", "ContactPoint", "ContactPath", "onset_state", "solve_contact",
            "follow_contact", "strain_energy", "second_contact_gap", "END_MARGIN"]
@@ -124,21 +125,6 @@ def _terms_jacobian(v: np.ndarray, radius: float) -> np.ndarray:
     return np.asarray(_terms(z, radius).imag.T / _COMPLEX_STEP)
 
 
-@dataclass
-class ContactEvaluation:
-    """Residual of the contact system at x and (optionally) its exact derivatives."""
-
-    residual: np.ndarray
-    ends: np.ndarray
-    jac: np.ndarray | None = None
-    jac_st: np.ndarray | None = None
-    jac_phi: np.ndarray | None = None
-    grids: list[np.ndarray] = field(default_factory=list)
-    nfev: int = 0
-    ok: bool = True
-    message: str = ""
-
-
 def _node_cols(j: int) -> slice:
     return slice(0, sh.N_CLAMP) if j == 0 else slice(sh.N_CLAMP + N_STATE * (j - 1), sh.N_CLAMP + N_STATE * j)
 
@@ -150,7 +136,7 @@ def _contact_vector(starts: np.ndarray, mesh: Mesh, f: float) -> np.ndarray:
 
 def evaluate(x: np.ndarray, st: float, phi: float, alpha: float, radius: float, mesh: Mesh,
              integration: sh.Integration, grids: list[np.ndarray] | None = None,
-             jacobian: bool = True) -> ContactEvaluation:
+             jacobian: bool = True) -> sh.Evaluation:
     """Integrate every segment and assemble the residual (and Jacobian) of the contact
     system at x (module docstring)."""
     N = mesh.segments
@@ -159,7 +145,7 @@ def evaluate(x: np.ndarray, st: float, phi: float, alpha: float, radius: float, 
     ends = np.empty((N, N_STATE))
     s1, s2, f = (float(v) for v in x[nu:])
     if not (0.0 < s1 < s2 < 1.0) or not np.all(np.isfinite(x)):
-        return ContactEvaluation(np.full(n, np.nan), ends, ok=False,
+        return sh.Evaluation(np.full(n, np.nan), ends, ok=False,
                                  message=f"the contact points left the rod (s1 = {s1:g}, s2 = {s2:g})")
     nodes = mesh.nodes(s1, s2)
     ell = np.diff(nodes)
@@ -173,7 +159,7 @@ def evaluate(x: np.ndarray, st: float, phi: float, alpha: float, radius: float, 
         new_grids.append(seg.grid)
         nfev += seg.nfev
         if seg.status != kern.STATUS_OK:
-            return ContactEvaluation(np.full(n, np.nan), ends, grids=new_grids, nfev=nfev, ok=False,
+            return sh.Evaluation(np.full(n, np.nan), ends, grids=new_grids, nfev=nfev, ok=False,
                                      message=f"{kern.status_message(seg.status)} on segment {j + 1} of {N}")
         ends[j] = seg.end
         if jacobian:
@@ -190,7 +176,7 @@ def evaluate(x: np.ndarray, st: float, phi: float, alpha: float, radius: float, 
     residual[N_STATE * (c2 - 1): N_STATE * (c2 - 1) + 3] += terms[3:6]
     residual[nu - sh.N_END: nu] = sh.end_residual(ends[-1], phi)
     residual[nu:] = terms[6:9]
-    ev = ContactEvaluation(residual, ends, grids=new_grids, nfev=nfev)
+    ev = sh.Evaluation(residual, ends, grids=new_grids, nfev=nfev)
     if not jacobian:
         return ev
     J = np.zeros((n, n))
@@ -222,7 +208,7 @@ def evaluate(x: np.ndarray, st: float, phi: float, alpha: float, radius: float, 
         J[np.ix_(np.arange(first, first + 3), var_cols)] += block
     for arr in (J, Jst):  # subnormals from planar states slow LAPACK down (shooting.evaluate)
         arr[np.abs(arr) < 1e-200] = 0.0
-    ev.jac, ev.jac_st, ev.jac_phi = J, Jst, Jphi
+    ev.jac_u, ev.columns = J, {"st": Jst, "phi": Jphi}
     return ev
 
 
@@ -359,140 +345,51 @@ def chord_facts(state: ContactState) -> dict[str, float]:
 
 
 # ------------------------------------------------------------------ Newton
-@dataclass
-class _Rows:
-    """The bordering of one solve: phase condition g.(x - x_ref) = 0, unfolding column w,
-    and (continuation) the arclength row t_x.(x - x_pred) + t_lam (lam - lam_pred) = 0."""
+@dataclass(frozen=True)
+class ContactSystem:
+    """The contact system (module docstring) on ``mesh`` for a rod of radius ``radius``
+    (alpha = EI/GJ): what ``solver.solve_system`` iterates on, controls st and phi."""
 
-    x_ref: np.ndarray
-    g: np.ndarray
-    w: np.ndarray
-    free: str | None = None
-    t_x: np.ndarray | None = None
-    t_lam: float = 0.0
-    x_pred: np.ndarray | None = None
-    lam_pred: float = 0.0
+    alpha: float
+    radius: float
+    mesh: Mesh
+    integration: sh.Integration
 
+    @property
+    def segments(self) -> int:
+        return self.mesh.segments
 
-@dataclass
-class _Solved:
-    x: np.ndarray
-    mu: float
-    params: dict[str, float]
-    ev: ContactEvaluation
-    lu: Factored | None
-    norm: float
-    iterations: int
-    status: Status
-    message: str
-    unfolding: float = math.nan
+    def evaluate(self, x: np.ndarray, params: Mapping[str, float], grids: list[np.ndarray] | None,
+                 jacobian: bool = True) -> sh.Evaluation:
+        return evaluate(x, params["st"], params["phi"], self.alpha, self.radius, self.mesh,
+                        self.integration, grids, jacobian)
 
+    def scaled_norm(self, residual: np.ndarray, x: np.ndarray) -> float:
+        return _scaled_norm(residual, x, self.mesh)
 
-def _matrix(ev: ContactEvaluation, b: _Rows) -> np.ndarray:
-    assert ev.jac is not None and ev.jac_st is not None and ev.jac_phi is not None
-    n = ev.jac.shape[0]
-    extra = 2 if b.free else 1
-    A = np.zeros((n + extra, n + extra))
-    A[:n, :n] = ev.jac
-    A[:n, n] = b.w
-    A[n, :n] = b.g
-    if b.free:
-        assert b.t_x is not None
-        A[:n, n + 1] = ev.jac_st if b.free == "st" else ev.jac_phi
-        A[n + 1, :n] = b.t_x
-        A[n + 1, n + 1] = b.t_lam
-    return A
+    def residual_weights(self, x: np.ndarray) -> np.ndarray:
+        nu = sh.n_unknowns(self.mesh.segments)
+        return np.concatenate((sh.residual_weights(x[:nu], self.mesh.segments), np.ones(x.size - nu)))
 
+    def spurious(self, ev: sh.Evaluation, params: Mapping[str, float]) -> bool:
+        return VAL.spurious(ev.ends[-1], params)
 
-def _full_residual(ev: ContactEvaluation, x: np.ndarray, mu: float, params: dict[str, float],
-                   b: _Rows) -> np.ndarray:
-    extra = [float(b.g @ (x - b.x_ref))]
-    if b.free:
-        assert b.t_x is not None and b.x_pred is not None
-        extra.append(float(b.t_x @ (x - b.x_pred) + b.t_lam * (params[b.free] - b.lam_pred)))
-    return np.concatenate((ev.residual + mu * b.w, extra))
+    def inadmissible(self, params: Mapping[str, float]) -> str | None:
+        return VAL.inadmissible(params)
 
 
 def _newton(x0: np.ndarray, params: dict[str, float], alpha: float, radius: float, mesh: Mesh,
-            b: _Rows, options: SolverOptions) -> _Solved:
-    """Bordered Newton with the exact Jacobian and a halving line search. The step grid is
-    DOP853's while the residual is large, replayed below ``options.freeze_below``, and
-    chosen afresh at the solution, where convergence is checked again."""
-    integ = options.integration
-    x, mu, params = x0.copy(), 0.0, dict(params)
-    nfev = 0
-
-    def at(v: np.ndarray, m: float, p: dict[str, float], grids: list[np.ndarray] | None
-           ) -> tuple[ContactEvaluation, np.ndarray, float]:
-        nonlocal nfev
-        e = evaluate(v, p["st"], p["phi"], alpha, radius, mesh, integ, grids)
-        nfev += e.nfev
-        if not e.ok:
-            return e, np.empty(0), math.inf
-        F = _full_residual(e, v, m, p, b)
-        nrm = max(_scaled_norm(F[: v.size], v, mesh), float(np.max(np.abs(F[v.size:]))))
-        return e, F, nrm if math.isfinite(nrm) else math.inf
-
-    def done(status: Status, message: str, it: int, nrm: float, e: ContactEvaluation,
-             lu: Factored | None = None, unfold: float = math.nan) -> _Solved:
-        return _Solved(x, mu, params, e, lu, nrm, it, status, message, unfold)
-
-    ev, F, norm = at(x, mu, params, None)
-    fresh = True  # the grid of ev was chosen for this iterate
-    refreshes = 0
-    for it in range(options.max_iter + 1):
-        if not ev.ok:
-            return done(Status.INTEGRATION_FAILED, ev.message, it, math.inf, ev)
-        if norm <= options.tol:
-            if not fresh and refreshes < 3:
-                refreshes += 1
-                ev, F, norm = at(x, mu, params, None)
-                fresh = True
-                continue
-            lu = Factored.of(_matrix(ev, b))
-            plain = _scaled_norm(ev.residual, x, mesh)
-            unfold = mu * _scaled_norm(b.w, x, mesh)
-            if plain <= options.tol and abs(unfold) <= options.tol:
-                return done(Status.CONVERGED, "converged", it, plain, ev, lu, unfold)
-            return done(Status.NOT_EQUILIBRIUM, f"{Status.NOT_EQUILIBRIUM.value}: residual {plain:.2e}, "
-                        f"unfolding {unfold:.2e}", it, plain, ev, lu, unfold)
-        if it == options.max_iter:
-            break
-        interrupts.check()
-        try:
-            fac = Factored.of(_matrix(ev, b))
-            dz = fac.solve(-F) if not fac.ill_conditioned() else fac.solve_truncated(-F)
-        except (np.linalg.LinAlgError, ValueError):
-            return done(Status.SINGULAR, "singular bordered Jacobian", it, norm, ev)
-        if not np.all(np.isfinite(dz)):
-            return done(Status.SINGULAR, "singular bordered Jacobian", it, norm, ev)
-        grids = ev.grids if norm < options.freeze_below else None
-        step = 1.0
-        for _ in range(10):
-            xt = x + step * dz[: x.size]
-            mt = mu + step * dz[x.size]
-            pt = dict(params)
-            if b.free:
-                pt[b.free] = params[b.free] + step * dz[x.size + 1]
-            et, Ft, nt = at(xt, mt, pt, grids)
-            if et.ok and nt < norm:
-                break
-            step *= 0.5
-        else:
-            return done(Status.STALLED, f"Newton stalled at residual {norm:.2e} after {it} iterations", it,
-                        norm, ev)
-        x, mu, params, ev, F, norm = xt, mt, pt, et, Ft, nt
-        fresh = grids is None
-    return done(Status.MAX_ITERATIONS, f"no convergence in {options.max_iter} iterations (residual "
-                f"{norm:.2e})", options.max_iter, norm, ev)
+            b: Bordering, options: SolverOptions) -> NewtonResult:
+    return solve_system(ContactSystem(alpha, radius, mesh, options.integration), x0, params, b, options)
 
 
-def _state(res: _Solved, alpha: float, radius: float, mesh: Mesh, options: SolverOptions) -> ContactState:
-    end = res.ev.ends[-1] if res.ev.ok else np.full(N_STATE, np.nan)
+def _state(res: NewtonResult, alpha: float, radius: float, mesh: Mesh,
+           options: SolverOptions) -> ContactState:
+    end = res.ends[-1] if res.ends is not None else np.full(N_STATE, np.nan)
     return ContactState(st=res.params["st"], phi=res.params["phi"], alpha=alpha, radius=radius, mesh=mesh,
-                        unknowns=res.x.copy(), status=res.status, message=res.message, residual=res.norm,
+                        unknowns=res.u.copy(), status=res.status, message=res.message, residual=res.residual,
                         unfolding=res.unfolding, iterations=res.iterations, T=float(end[0]),
-                        P=float(end[0]) + energy_density(end, alpha), nfev=res.ev.nfev, options=options)
+                        P=float(end[0]) + energy_density(end, alpha), nfev=res.nfev, options=options)
 
 
 def _unfolding_direction(J: np.ndarray | None) -> np.ndarray:
@@ -522,7 +419,7 @@ def solve_contact(x0: np.ndarray, st: float, phi: float, alpha: float, radius: f
     if not ev.ok:
         return ContactState(st, phi, alpha, radius, mesh, x0.copy(), Status.INTEGRATION_FAILED, ev.message,
                             math.inf, math.nan, 0, options=opts)
-    b = _Rows(x_ref=x0.copy(), g=_phase_row(x0, mesh), w=_unfolding_direction(ev.jac))
+    b = Bordering(u_ref=x0.copy(), g=_phase_row(x0, mesh), w=_unfolding_direction(ev.jac_u))
     res = _newton(x0, {"st": st, "phi": phi}, alpha, radius, mesh, b, opts)
     out = _state(res, alpha, radius, mesh, opts)
     if out.converged:
@@ -608,14 +505,14 @@ class ContactPath:
     start_index: int | None
 
 
-def _tangent(ev: ContactEvaluation, b: _Rows, free: str, t_old: np.ndarray | None) -> np.ndarray:
+def _tangent(ev: sh.Evaluation, b: Bordering, free: str, t_old: np.ndarray | None) -> np.ndarray:
     """Unit tangent (x, lam) of the solution curve: the null vector of [J w J_lam; g 0 0],
     oriented along t_old (or as SVD gives it)."""
-    assert ev.jac is not None and ev.jac_phi is not None and ev.jac_st is not None
-    n = ev.jac.shape[0]
+    assert ev.jac_u is not None
+    n = ev.jac_u.shape[0]
     A = np.zeros((n + 1, n + 2))
-    A[:n, :n] = ev.jac
-    A[:n, n] = ev.jac_st if free == "st" else ev.jac_phi
+    A[:n, :n] = ev.jac_u
+    A[:n, n] = ev.column(free)
     A[:n, n + 1] = b.w
     A[n, :n] = b.g
     _, _, Vt = np.linalg.svd(A)
@@ -643,17 +540,18 @@ def gap_compliance(state: ContactState) -> float:
     opts = state.options
     ev = evaluate(state.unknowns, state.st, state.phi, state.alpha, state.radius, state.mesh,
                   opts.integration)
-    assert ev.jac is not None
+    assert ev.jac_u is not None
+    J = ev.jac_u
     nu = sh.n_unknowns(state.segments)
     # the free rows and the shooting unknowns, bordered by the symmetry as in a free solve
     A = np.zeros((nu + 1, nu + 1))
-    A[:nu, :nu] = ev.jac[:nu, :nu]
-    A[:nu, nu] = _unfolding_direction(ev.jac[:nu, :nu])
+    A[:nu, :nu] = J[:nu, :nu]
+    A[:nu, nu] = _unfolding_direction(J[:nu, :nu])
     A[nu, :nu] = _phase_row(state.unknowns, state.mesh)[:nu]
     rhs = np.zeros(nu + 1)
-    rhs[:nu] = -ev.jac[:nu, nu + 2]
+    rhs[:nu] = -J[:nu, nu + 2]
     du = Factored.of(A).solve(rhs)[:nu]
-    return float(ev.jac[nu, :nu] @ du + ev.jac[nu, nu + 2])
+    return float(J[nu, :nu] @ du + J[nu, nu + 2])
 
 
 @dataclass(frozen=True)
@@ -695,8 +593,8 @@ def follow_contact(start: ContactState, start_index: int | None = None, options:
     opts = start.options
     mesh, alpha, radius = start.mesh, start.alpha, start.radius
     ev = evaluate(start.unknowns, start.st, start.phi, alpha, radius, mesh, opts.integration)
-    w = _unfolding_direction(ev.jac)
-    b = _Rows(x_ref=start.unknowns.copy(), g=_phase_row(start.unknowns, mesh), w=w)
+    w = _unfolding_direction(ev.jac_u)
+    b = Bordering(u_ref=start.unknowns.copy(), g=_phase_row(start.unknowns, mesh), w=w)
     t = _tangent(ev, b, parameter, None)
     if t[-2] * direction < 0:  # f is the last unknown of x, then lam
         t = -t
@@ -709,15 +607,16 @@ def follow_contact(start: ContactState, start_index: int | None = None, options:
         z_x = st0.unknowns + hh * prev.tangent_x
         lam = getattr(st0, parameter) + hh * prev.tangent_lam
         params = {"st": st0.st, "phi": st0.phi, parameter: lam}
-        rows = _Rows(x_ref=z_x, g=_phase_row(z_x, mesh), w=prev.w, free=parameter, t_x=prev.tangent_x,
-                     t_lam=prev.tangent_lam, x_pred=z_x, lam_pred=lam)
+        rows = Bordering(u_ref=z_x, g=_phase_row(z_x, mesh), w=prev.w, free=parameter, t_u=prev.tangent_x,
+                         t_lam=prev.tangent_lam, u_pred=z_x, lam_pred=lam)
         res = _newton(z_x, params, alpha, radius, mesh, rows, opts)
         if res.status is not Status.CONVERGED:
             return None
         stt = _state(res, alpha, radius, mesh, opts)
-        tt = _tangent(res.ev, rows, parameter, np.concatenate((prev.tangent_x, [prev.tangent_lam])))
+        assert res.evaluation is not None
+        tt = _tangent(res.evaluation, rows, parameter, np.concatenate((prev.tangent_x, [prev.tangent_lam])))
         return ContactPoint(stt, tt[:-1], float(tt[-1]), prev.arclength + hh, hh,
-                            _unfolding_direction(res.ev.jac), parameter=parameter)
+                            _unfolding_direction(res.evaluation.jac_u), parameter=parameter)
 
     lo, hi = o.bounds
     quantities = {

@@ -30,17 +30,17 @@ import numpy as np
 
 from . import _compiled as kern
 from .model import N_STATE, clamp_state, frame_sensitivity, symmetry_generator
+from .problem import VAL, Params, Problem
 
 N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)
 N_END = 6  # end conditions at s = 1
 
 
 # Work counters: shooting evaluations and right-hand-side evaluations of the integrator
-# (each counts the state and its sensitivities once). ``counters`` is the running total of
-# this process (kept for the benchmarks); the work of one computation is counted with
-# ``counting()``, which is per call (a context variable, so threads of one worker process
-# that run different tasks count apart) and returned with each sweep result.
-counters = {"evaluations": 0, "rhs": 0}
+# (each counts the state and its sensitivities once). The work of one computation is
+# counted with ``counting()``, which is per call (a context variable, so threads of one
+# worker process that run different tasks count apart): no process-wide total. Studies
+# keep theirs in ``Branch.meta["work"]``, sweeps with each result.
 
 
 @dataclass
@@ -70,8 +70,6 @@ def counting() -> Iterator[WorkStats]:
 
 
 def _count(nfev: int) -> None:
-    counters["evaluations"] += 1
-    counters["rhs"] += nfev
     w = _work.get()
     while w is not None:
         w.evaluations += 1
@@ -174,19 +172,28 @@ class IntegrationError(RuntimeError):
 
 @dataclass
 class Evaluation:
-    """Residual of the shooting system at u, and (optionally) its exact derivatives."""
+    """Residual of a shooting system at u, and (optionally) its exact derivatives:
+    ``jac_u`` with respect to the unknowns and ``columns[c]`` with respect to each control c."""
 
     residual: np.ndarray
     ends: np.ndarray  # (segments, 13): state at the end of each segment
     jac_u: np.ndarray | None = None
-    jac_st: np.ndarray | None = None
-    jac_phi: np.ndarray | None = None
-    # d(state at s = 1) / d(start of the last segment, st): (13, 7 or 14), the last column st
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+    # d(state at s = 1) / d(start of the last segment, rate): (13, 7 or 14), the last column
+    # the rate (st for the VAL problem)
     end_sensitivity: np.ndarray | None = None
     grids: list[np.ndarray] = field(default_factory=list)
     nfev: int = 0
     ok: bool = True
     message: str = ""
+
+    def column(self, control: str) -> np.ndarray:
+        """d residual / d control (computed with the Jacobian)."""
+        try:
+            return self.columns[control]
+        except KeyError:
+            raise ValueError(f"no derivative with respect to {control!r} in this evaluation "
+                             f"(it has {', '.join(self.columns) or 'none'})") from None
 
 
 @dataclass(frozen=True)
@@ -199,29 +206,19 @@ class Integration:
 
 
 def end_residual(y1: np.ndarray, phi: float) -> np.ndarray:
-    """The six end conditions at the sleeve (position and three rotation conditions)."""
-    c, s = np.cos(phi / 2), np.sin(phi / 2)
-    return np.array(
-        [y1[10] - 1.0, y1[11], y1[12], y1[8], y1[9], y1[7] * c - y1[6] * s]
-    )
+    """The six end conditions of the VAL problem at the sleeve (``problem.VAL``)."""
+    return VAL.end_residual(y1, {"phi": phi})
 
 
 def end_residual_jacobian(y1: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
     """d(end_residual)/dy(1), 6x13, and d/dphi, (6,)."""
-    c, s = np.cos(phi / 2), np.sin(phi / 2)
-    B = np.zeros((N_END, N_STATE))
-    B[0, 10] = B[1, 11] = B[2, 12] = 1.0
-    B[3, 8] = B[4, 9] = 1.0
-    B[5, 6] = -s
-    B[5, 7] = c
-    dphi = np.zeros(N_END)
-    dphi[5] = -0.5 * (y1[7] * s + y1[6] * c)
-    return B, dphi
+    B, d = VAL.end_jacobian(y1, {"phi": phi})
+    return B, d["phi"]
 
 
 def is_spurious_end(y1: np.ndarray, phi: float) -> bool:
     """True if q(1) = -(sleeve quaternion): the rotation phi + 2 pi, not phi."""
-    return bool(y1[6] * np.cos(phi / 2) + y1[7] * np.sin(phi / 2) < 0.0)
+    return VAL.spurious(y1, {"phi": phi})
 
 
 @dataclass
@@ -282,7 +279,23 @@ def evaluate(
     grids: list[np.ndarray] | None = None,
     jacobian: bool = True,
 ) -> Evaluation:
-    """Integrate every segment and assemble the residual (and Jacobian) at u.
+    """``evaluate_problem`` for the VAL problem at (st, phi)."""
+    return evaluate_problem(VAL, u, {"st": st, "phi": phi}, alpha, segments, integration, grids,
+                            jacobian)
+
+
+def evaluate_problem(
+    problem: Problem,
+    u: np.ndarray,
+    params: Params,
+    alpha: float,
+    segments: int,
+    integration: Integration,
+    grids: list[np.ndarray] | None = None,
+    jacobian: bool = True,
+) -> Evaluation:
+    """Integrate every segment and assemble the residual (and Jacobian) of ``problem`` at u
+    and its controls ``params``.
 
     With ``grids`` the recorded steps are replayed; without, DOP853 chooses them and the
     new grids are returned in the evaluation.
@@ -294,8 +307,9 @@ def evaluate(
     V: list[np.ndarray] = []
     new_grids: list[np.ndarray] = []
     nfev = 0
+    rate = problem.rate(params)
     for j in range(segments):
-        seg = flow(starts[j], nodes[j], nodes[j + 1], st, alpha, integration,
+        seg = flow(starts[j], nodes[j], nodes[j + 1], rate, alpha, integration,
                    None if grids is None else grids[j], jacobian, frame=j > 0)
         new_grids.append(seg.grid)
         nfev += seg.nfev
@@ -314,15 +328,14 @@ def evaluate(
     residual = np.empty(n)
     for j in range(segments - 1):
         residual[N_STATE * j : N_STATE * (j + 1)] = ends[j] - starts[j + 1]
-    residual[n - N_END :] = end_residual(ends[-1], phi)
+    residual[n - N_END :] = problem.end_residual(ends[-1], params)
     ev = Evaluation(residual=residual, ends=ends, grids=new_grids, nfev=nfev)
     if not jacobian:
         return ev
 
     J = np.zeros((n, n))
-    Jst = np.zeros(n)
-    Jphi = np.zeros(n)
-    B, dphi = end_residual_jacobian(ends[-1], phi)
+    J_rate = np.zeros(n)
+    B, d_end = problem.end_jacobian(ends[-1], params)
     for j in range(segments):
         cols = slice(0, N_CLAMP) if j == 0 else slice(N_CLAMP + N_STATE * (j - 1), N_CLAMP + N_STATE * j)
         dstart = V[j][:, :-1]
@@ -331,16 +344,23 @@ def evaluate(
             J[rows, cols] = dstart
             next_cols = slice(N_CLAMP + N_STATE * j, N_CLAMP + N_STATE * (j + 1))
             J[rows, next_cols] -= np.eye(N_STATE)
-            Jst[rows] = V[j][:, -1]
+            J_rate[rows] = V[j][:, -1]
         else:
             rows = slice(n - N_END, n)
             J[rows, cols] = B @ dstart
-            Jst[rows] = B @ V[j][:, -1]
-    Jphi[n - N_END :] = dphi
+            J_rate[rows] = B @ V[j][:, -1]
     # Planar states give subnormal entries that slow LAPACK down by orders of magnitude.
-    for arr in (J, Jst):
+    for arr in (J, J_rate):
         arr[np.abs(arr) < 1e-200] = 0.0
-    ev.jac_u, ev.jac_st, ev.jac_phi = J, Jst, Jphi
+    columns: dict[str, np.ndarray] = {}
+    for c in problem.control_names:
+        k = problem.rate_derivative.get(c, 0.0)
+        col = J_rate if k == 1.0 else k * J_rate
+        if c in d_end:
+            col = col.copy() if k == 1.0 else col
+            col[n - N_END :] += d_end[c]
+        columns[c] = col
+    ev.jac_u, ev.columns = J, columns
     ev.end_sensitivity = V[-1]
     return ev
 
@@ -366,6 +386,34 @@ def scaled_norm(residual: np.ndarray, u: np.ndarray, segments: int) -> float:
     if not residual.size:
         return 0.0
     return float(np.max(np.abs(residual) * residual_weights(u, segments)))
+
+
+@dataclass(frozen=True)
+class Shooting:
+    """The multiple-shooting system of ``problem`` for a free rod (alpha = EI/GJ) on
+    ``segments`` equal segments: what ``solver.solve_system`` iterates on."""
+
+    problem: Problem
+    alpha: float
+    segments: int
+    integration: Integration
+
+    def evaluate(self, x: np.ndarray, params: Params, grids: list[np.ndarray] | None,
+                 jacobian: bool = True) -> Evaluation:
+        return evaluate_problem(self.problem, x, params, self.alpha, self.segments,
+                                self.integration, grids, jacobian)
+
+    def scaled_norm(self, residual: np.ndarray, x: np.ndarray) -> float:
+        return scaled_norm(residual, x, self.segments)
+
+    def residual_weights(self, x: np.ndarray) -> np.ndarray:
+        return residual_weights(x, self.segments)
+
+    def spurious(self, ev: Evaluation, params: Params) -> bool:
+        return self.problem.spurious(ev.ends[-1], params)
+
+    def inadmissible(self, params: Params) -> str | None:
+        return self.problem.inadmissible(params)
 
 
 def remesh(u: np.ndarray, st: float, alpha: float, old: int, new: int,

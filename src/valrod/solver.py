@@ -17,9 +17,9 @@ from __future__ import annotations
 import enum
 import math
 import numbers
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from . import interrupts
 from . import shooting as sh
 from ._blas import single_threaded
 from .model import N_STATE, invariants
+from .problem import VAL, Problem
 
 CONTROLS = ("st", "phi")
 
@@ -395,12 +396,12 @@ class Factored:
 
 @dataclass
 class NewtonResult:
-    """Raw result of a bordered Newton solve (library internal)."""
+    """Raw result of a bordered Newton solve (library internal): the unknowns u, the
+    unfolding parameter mu and the controls ``params`` (the free ones as solved)."""
 
     u: np.ndarray
     mu: float
-    st: float
-    phi: float
+    params: dict[str, float]
     residual: float
     iterations: int
     status: Status
@@ -412,9 +413,17 @@ class NewtonResult:
     evaluation: sh.Evaluation | None = None
     unfolding: float = math.nan  # mu w in the scaled residual norm (signed like mu)
 
+    @property
+    def st(self) -> float:
+        return self.params["st"]
+
+    @property
+    def phi(self) -> float:
+        return self.params["phi"]
+
 
 def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
-    assert ev.jac_u is not None and ev.jac_st is not None and ev.jac_phi is not None
+    assert ev.jac_u is not None
     n = ev.jac_u.shape[0]
     free = b.controls
     extra = 1 + len(free)
@@ -424,14 +433,14 @@ def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
     A[n, :n] = b.g
     for k, (name, row) in enumerate(b.more):
         i = n + 1 + len(free) - len(b.more) + k
-        A[:n, i] = ev.jac_st if name == "st" else ev.jac_phi
+        A[:n, i] = ev.column(name)
         _, d_u, d_par = row(ev)
         assert d_u is not None
         A[i, :n] = d_u
         for j, c in enumerate(free):
             A[i, n + 1 + j] = d_par.get(c, 0.0)
     if b.free:
-        A[:n, n + 1] = ev.jac_st if b.free == "st" else ev.jac_phi
+        A[:n, n + 1] = ev.column(b.free)
         if b.row is not None:
             _, d_u, d_lam = b.row(ev)
             assert d_u is not None
@@ -461,6 +470,26 @@ def _bordered_residual(ev: sh.Evaluation, u: np.ndarray, mu: float, lam: float,
 _GRID_REUSE = 1e-2
 
 
+class System(Protocol):
+    """A discretised boundary-value problem that ``newton`` solves: a residual of the
+    unknowns x and the controls, with its exact Jacobian (``shooting.Shooting`` for a free rod,
+    ``point_contact.ContactSystem`` for one in contact)."""
+
+    @property
+    def segments(self) -> int: ...
+
+    def evaluate(self, x: np.ndarray, params: Mapping[str, float], grids: list[np.ndarray] | None,
+                 jacobian: bool = True) -> sh.Evaluation: ...
+
+    def scaled_norm(self, residual: np.ndarray, x: np.ndarray) -> float: ...
+
+    def residual_weights(self, x: np.ndarray) -> np.ndarray: ...
+
+    def spurious(self, ev: sh.Evaluation, params: Mapping[str, float]) -> bool: ...
+
+    def inadmissible(self, params: Mapping[str, float]) -> str | None: ...
+
+
 @single_threaded
 def newton(
     u0: np.ndarray,
@@ -472,8 +501,23 @@ def newton(
     options: SolverOptions,
     min_iter: int = 0,
 ) -> NewtonResult:
-    """Bordered Newton iteration from u0 with the exact Jacobian (at least ``min_iter``
-    steps, so that a start already within tolerance is still polished).
+    """``solve_system`` for the free VAL rod on ``segments`` segments at (st, phi)."""
+    system = sh.Shooting(VAL, alpha, segments, options.integration)
+    return solve_system(system, u0, {"st": st, "phi": phi}, bordering, options, min_iter)
+
+
+@single_threaded
+def solve_system(
+    system: System,
+    u0: np.ndarray,
+    params: Mapping[str, float],
+    bordering: Bordering,
+    options: SolverOptions,
+    min_iter: int = 0,
+) -> NewtonResult:
+    """Bordered Newton iteration on ``system`` from u0 at the controls ``params`` (those
+    that ``bordering`` frees are unknowns too), with the exact Jacobian (at least
+    ``min_iter`` steps, so that a start already within tolerance is still polished).
 
     The step grid is chosen by DOP853 while the residual is large and frozen once it
     is below ``options.freeze_below``; if Newton then moved the solution by more than 1%
@@ -481,27 +525,26 @@ def newton(
     on it, so the reported residual belongs to a grid adapted to the solution.
     """
     b = bordering
-    integ = options.integration
     u = u0.copy()
     mu = 0.0
-    params = {"st": st, "phi": phi}
+    params = dict(params)
+    segments = system.segments
     nfev = 0
 
     def evaluate_at(v: np.ndarray, m: float, p: dict[str, float], grids: list[np.ndarray] | None,
                     jacobian: bool = True) -> tuple[sh.Evaluation, np.ndarray, float]:
         nonlocal nfev
-        e = sh.evaluate(v, p["st"], p["phi"], alpha, segments, integ, grids, jacobian)
+        e = system.evaluate(v, p, grids, jacobian)
         nfev += e.nfev
         if not e.ok:
             return e, np.empty(0), math.inf
         lam = p[b.free] if b.free else 0.0
         F = _bordered_residual(e, v, m, lam, b)
-        nrm = max(sh.scaled_norm(F[: v.size], v, segments), float(np.max(np.abs(F[v.size :]))))
+        nrm = max(system.scaled_norm(F[: v.size], v), float(np.max(np.abs(F[v.size :]))))
         return e, F, nrm if math.isfinite(nrm) else math.inf
 
     def failure(status: Status, message: str, it: int, nrm: float) -> NewtonResult:
-        return NewtonResult(u, mu, params["st"], params["phi"], nrm, it, status, message,
-                            segments, nfev)
+        return NewtonResult(u, mu, dict(params), nrm, it, status, message, segments, nfev)
 
     ev, F, norm = evaluate_at(u, mu, params, None)
     if not ev.ok:
@@ -544,16 +587,16 @@ def newton(
             # the unfolding term mu w measured in the residual's own scaled norm: the
             # discrete flow breaks the symmetry at the level of the integration error,
             # which grows with the loads as the continuity rows do
-            plain = sh.scaled_norm(ev.residual, u, segments)
-            unfold = mu * sh.scaled_norm(b.w, u, segments)
+            plain = system.scaled_norm(ev.residual, u)
+            unfold = mu * system.scaled_norm(b.w, u)
             status, message = Status.CONVERGED, "converged"
             if not (plain <= options.tol and abs(unfold) <= options.tol):
                 status = Status.NOT_EQUILIBRIUM
                 message = (f"{Status.NOT_EQUILIBRIUM.value}: end-condition residual {plain:.2e}, "
                            f"unfolding {unfold:.2e} (parameter {mu:.2e}; tolerance {options.tol:.0e})")
-            elif sh.is_spurious_end(ev.ends[-1], params["phi"]):
+            elif system.spurious(ev, params):
                 status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
-            return NewtonResult(u, mu, params["st"], params["phi"], plain, it, status,
+            return NewtonResult(u, mu, dict(params), plain, it, status,
                                 message, segments, nfev, lu, ev.ends, ev, unfold)
         interrupts.check()  # a safe point: between iterations, outside the kernels
         if it >= options.max_iter:
@@ -563,7 +606,7 @@ def newton(
         freeze = norm < options.freeze_below
         if chord is not None:
             step = _chord_step(chord, u, mu, params, F, norm, b, ev.grids if freeze else None,
-                               options, evaluate_at)
+                               options, evaluate_at, system)
             if step is not None:
                 if freeze and not frozen:
                     grid_u = u.copy()
@@ -603,7 +646,7 @@ def newton(
         for kind in steps:
             if kind == "weighted":
                 wts = np.ones(F.size)
-                wts[: u.size] = sh.residual_weights(u, segments)
+                wts[: u.size] = system.residual_weights(u)
                 dx = fac.solve_truncated_weighted(-F, wts)
             elif kind == "truncated" and steps[0] != "truncated":
                 dx = fac.solve_truncated(-F)
@@ -613,7 +656,7 @@ def newton(
             # norm theta^2: if that is above tol, another step follows, which can reuse
             # this Jacobian, so the trials are evaluated without one
             cheap = kind == "full" and theta < _CHORD and norm * theta * theta > options.tol
-            found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at,
+            found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at, system,
                                  halvings=3 if kind == "full" else 8, jacobian=not cheap)
             if found is not None:
                 break
@@ -643,7 +686,7 @@ _CHORD = 1e-2
 
 def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float], F: np.ndarray,
                 norm: float, b: Bordering, grids: list[np.ndarray] | None, options: SolverOptions,
-                evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]]
+                evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]], system: System,
                 ) -> tuple[Any, ...] | None:
     """One step with a reused factorisation, residual only; None unless it halves the residual."""
     dx = fac.solve(-F)
@@ -654,7 +697,7 @@ def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float
     trial_p = dict(params)
     for k, name in enumerate(b.controls):
         trial_p[name] += dx[u.size + 1 + k]
-    if trial_p["st"] < 1.0:
+    if system.inadmissible(trial_p):
         return None
     ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, False)
     if not ev_t.ok or not (norm_t < 0.5 * norm or norm_t <= options.tol):
@@ -664,7 +707,7 @@ def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float
 
 def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndarray, norm: float,
                  b: Bordering, grids: list[np.ndarray] | None, options: SolverOptions,
-                 evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]],
+                 evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]], system: System,
                  halvings: int = 8, jacobian: bool = True) -> tuple[Any, ...] | None:
     """Backtracking along dx until the residual decreases (steps capped at half the
     solution's own size); the trials' Jacobians only if ``jacobian``."""
@@ -677,7 +720,7 @@ def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndar
         trial_p = dict(params)
         for k, name in enumerate(b.controls):
             trial_p[name] += step * dx[u.size + 1 + k]
-        if trial_p["st"] >= 1.0:
+        if not system.inadmissible(trial_p):
             ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, jacobian)
             if ev_t.ok and (norm_t < norm or norm_t <= options.tol):
                 return trial_u, trial_mu, trial_p, ev_t, F_t, norm_t
@@ -1156,14 +1199,39 @@ def planar_guess(st: float, segments: int, integration: sh.Integration | None = 
 
 def _solve_from(u0: np.ndarray, st: float, phi: float, alpha: float, segments: int,
                 w: np.ndarray | None, options: SolverOptions) -> NewtonResult:
+    return solve_problem(VAL, {"st": st, "phi": phi}, alpha, u0, segments, options, w)
+
+
+def solve_problem(problem: Problem, params: Mapping[str, float], alpha: float = 1.0,
+                  u0: np.ndarray | None = None, segments: int = 4, options: SolverOptions | None = None,
+                  unfolding: np.ndarray | None = None) -> NewtonResult:
+    """Equilibrium of ``problem`` at its controls ``params`` (alpha = EI/GJ), by Newton from
+    the shooting unknowns u0 (default: the problem's guess) on ``segments`` equal segments:
+    phase condition through u0, unfolding column ``unfolding`` or the left null vector of the
+    Jacobian at u0. The raw result; its ``status`` says whether it converged, in the
+    problem's own scaling (``problem.output(name, result.u)``)."""
+    options = options or SolverOptions()
+    missing = [c for c in problem.control_names if c not in params]
+    if missing:
+        raise ValueError(f"{problem.name}: no value for the control{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(missing)}")
+    bad = problem.inadmissible(params)
+    if bad:
+        raise ValueError(f"{problem.name}: {bad}")
+    if u0 is None:
+        u0 = problem.guess(params, segments, options.integration)
+    elif u0.size != sh.n_unknowns(segments):
+        raise ValueError(f"u0 has {u0.size} unknowns; {segments} segments need {sh.n_unknowns(segments)}")
+    system = sh.Shooting(problem, alpha, segments, options.integration)
     g = sh.phase_direction(u0)
+    w = unfolding
     if w is None or w.size != u0.size:
-        ev = sh.evaluate(u0, st, phi, alpha, segments, options.integration)
+        ev = system.evaluate(u0, params, None)
         if not ev.ok or ev.jac_u is None:
-            return NewtonResult(u0, 0.0, st, phi, math.inf, 0, Status.INTEGRATION_FAILED,
+            return NewtonResult(u0, 0.0, dict(params), math.inf, 0, Status.INTEGRATION_FAILED,
                                 ev.message, segments, ev.nfev)
         w = left_null_vector(ev.jac_u)
-    return newton(u0, st, phi, alpha, segments, Bordering(u_ref=u0, g=g, w=w), options)
+    return solve_system(system, u0, params, Bordering(u_ref=u0, g=g, w=w), options)
 
 
 # A residual that stops decreasing below this is at the round-off of the shooting

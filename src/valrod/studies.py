@@ -16,6 +16,7 @@ applied from the start point's classification as a cross-check (DESIGN.md sectio
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__, interrupts
+from . import shooting as sh
 from .branch import Branch, SpecialPoint
 from .continuation import (
     ContinuationOptions,
@@ -34,10 +36,11 @@ from .continuation import (
     switch_branch,
     trace,
 )
+from .kinds import Stop
+from .problem import VAL
 from .solver import Equilibrium, solve, validate_inputs
 
 # stops of a path continued past contact that end it by its physics (past_contact)
-COMPLETE_STOPS = ("contact_lost", "second_contact", "contact_spreads", "contact_at_end")
 
 Progress = Callable[[PathPoint], None]
 
@@ -76,7 +79,7 @@ def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
                 progress(p)
     except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
         return points, interrupts.stop_reason(exc.signum, parameter, points[-1] if points else None)
-    return points, (stop[0] if stop else StopReason("stopped", "stopped"))
+    return points, (stop[0] if stop else StopReason(Stop.STOPPED, "stopped"))
 
 
 def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
@@ -295,17 +298,32 @@ def _fold_rule(rows: list[PathPoint], direct: np.ndarray, start: int, fold_rows:
     return out
 
 
+def with_work(study: Callable[..., Branch]) -> Callable[..., Branch]:
+    """The study, with the shooting work it did kept in its branch's ``meta["work"]``
+    (evaluations and right-hand sides, ``shooting.counting``)."""
+
+    @functools.wraps(study)
+    def counted(*args: Any, **kwargs: Any) -> Branch:
+        with sh.counting() as work:
+            br = study(*args, **kwargs)
+        br.meta["work"] = work.to_dict()
+        return br
+
+    return counted
+
+
 def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
           stops: list[StopReason], seconds: float) -> dict[str, Any]:
     return {
         "study": study,
+        "problem": VAL.key,  # problem.PROBLEMS: the boundary-value problem its rows solve
         "inputs": inputs,
         "settings": {"continuation": {k: getattr(options, k) for k in
                                       ("step", "max_step", "max_dlam", "max_turn", "max_points",
                                        "bounds", "locate_tol")},
                      "solver": {k: getattr(options.solver, k) for k in ("tol", "rtol", "atol", "max_iter")}},
         "stop": [{"kind": s.kind, "message": s.message} for s in stops],
-        "complete": all(s.kind in ("bound", "planar", "max_force", *COMPLETE_STOPS) for s in stops),
+        "complete": all(s.kind.complete for s in stops),
         "seconds": seconds,
         "valrod_version": __version__,
     }
@@ -358,17 +376,17 @@ class ReturnToPlanar:
             if self.loop_phi is None:
                 self.loop_phi = phi
             elif abs(phi - self.loop_phi) < 1e-6 and self.away > RETRACE_AWAY:
-                return StopReason("retraced", f"the path came back to its loop at phi = {self.loop_phi:g} "
+                return StopReason(Stop.RETRACED, f"the path came back to its loop at phi = {self.loop_phi:g} "
                                               f"(T = {p.eq.T:.6g}) after leaving it: it turned back on "
                                               "itself, its points beyond the loop are not one path")
             return None
         if self.loop_phi is None:
             return None  # the start O (or a point next to it)
         if abs(k * TWO_PI - self.start_phi) < 1e-6:
-            return StopReason("retraced", f"the path came back to its start at phi = {self.start_phi:g} "
+            return StopReason(Stop.RETRACED, f"the path came back to its start at phi = {self.start_phi:g} "
                                           f"after the loop at phi = {self.loop_phi:g}: it turned back on "
                                           "itself instead of reaching D")
-        return StopReason("planar", f"returned to the planar state at phi = {k * TWO_PI:g} (point D) "
+        return StopReason(Stop.PLANAR, f"returned to the planar state at phi = {k * TWO_PI:g} (point D) "
                                     f"after the loop at phi = {self.loop_phi:g}")
 
 
@@ -421,6 +439,7 @@ def _window_edge(name: str, value: float | None) -> float | None:
     return v if math.isfinite(v) else None
 
 
+@with_work
 def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
                phi_max: float | None = None, *, phi_limit: float | None = None,
                both: bool = True, direction: int = 1, options: ContinuationOptions | None = None,
@@ -494,7 +513,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
             stop = contact_stop or stop
         at_cap = last is not None and math.isfinite(cap) and abs(abs(last.phi) - cap) <= 1e-12
         if stop.kind == "bound" and at_cap and last.phi != (hi_user if d > 0 else lo_user):
-            stop = StopReason("safety_cap", f"reached the safety cap |phi| = {cap:g} at Q = "
+            stop = StopReason(Stop.SAFETY_CAP, f"reached the safety cap |phi| = {cap:g} at Q = "
                                             f"{last.Q:.6g}, T = {last.T:.6g} before "
                                             "returning to the planar state (raise phi_limit)")
         halves.append(pts)
@@ -515,6 +534,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     return br
 
 
+@with_work
 def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max: float = 10.0,
                  *, st_min: float = 1.001, max_force: float = 600.0,
                  options: ContinuationOptions | None = None, progress: Progress | None = None,
@@ -619,6 +639,7 @@ def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
     return first_on_twist_path(st, phi, alpha, options=base.solver).eq
 
 
+@with_work
 def branch_from_point(branch: Branch, index: int, direction: int = 1,
                       bounds: tuple[float, float] | None = None,
                       options: ContinuationOptions | None = None, progress: Progress | None = None,
@@ -822,6 +843,7 @@ def _loop_before_retrace(br: Branch) -> SpecialPoint | None:
                  if sp.kind == "planar" and sp.info.get("loop")), None)
 
 
+@with_work
 def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
                      options: ContinuationOptions | None = None, radius: float | None = None,
                      thickness: bool = False) -> Branch:

@@ -1,0 +1,63 @@
+"""The kinds of special point on a path and the reasons a path stops, as enumerations.
+
+Both are string enumerations: a member equals its value ("fold" == Special.FOLD), which is
+what branch files, JSON and the CLI's tables carry, so files written before the enumerations
+read the same. Building one from an unknown string is a ValueError that lists the known
+values: a misspelt kind cannot pass silently.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class Special(enum.StrEnum):
+    """A special point of a path (``PathPoint.special``, ``SpecialPoint.kind``)."""
+
+    FOLD = "fold"  # the control turns back (a limit point)
+    BRANCH_POINT = "branch_point"  # the extended Jacobian's determinant changes sign
+    Q_MAX = "Q_max"
+    Q_MIN = "Q_min"
+    T_MAX = "T_max"
+    T_MIN = "T_min"
+    PLANAR = "planar"  # the path returns to a planar state (the paper's D, or the loop)
+    ENDPOINT = "endpoint"  # a bound of the control, or the start of a path
+    MILESTONE = "milestone"  # a control value landed on exactly
+    CONTACT = "contact"  # the rod first touches itself (thickness = radius)
+    CONTACT_LOST = "contact_lost"  # the contact force returns to zero
+    SECOND_CONTACT = "second_contact"  # the rod touches itself away from the contact
+    CONTACT_SPREADS = "contact_spreads"  # beside the contact the tubes come closer than 2r
+    CONTACT_AT_END = "contact_at_end"  # a contact point reaches the clamp or the sleeve
+
+
+class Stop(enum.StrEnum):
+    """Why a path (one direction of a study) stopped (``StopReason.kind``)."""
+
+    BOUND = "bound"
+    PLANAR = "planar"
+    MAX_FORCE = "max_force"
+    RETRACED = "retraced"  # came back to its own start or loop
+    CONTACT = "contact"  # a free half cut at its first contact, where the contact branch goes on
+    CONTACT_LOST = "contact_lost"
+    SECOND_CONTACT = "second_contact"
+    CONTACT_SPREADS = "contact_spreads"
+    CONTACT_AT_END = "contact_at_end"
+    MAX_POINTS = "max_points"
+    SAFETY_CAP = "safety_cap"
+    STEP_TOO_SMALL = "step_too_small"
+    LOCATE_FAILED = "locate_failed"
+    CONTACT_FAILED = "contact_failed"
+    CONTACT_CURVATURE = "contact_curvature"
+    INTERRUPTED = "interrupted"
+    STOPPED = "stopped"  # the generator was closed by its caller
+
+    @property
+    def complete(self) -> bool:
+        """True if a path that stops here has been followed as far as it goes (the study is
+        complete), False for a budget, a failure or an interrupt."""
+        return self in _COMPLETE
+
+
+# a retraced twist path is a loop closed on itself, which ``studies`` reports on its own
+_COMPLETE = frozenset({Stop.BOUND, Stop.PLANAR, Stop.MAX_FORCE, Stop.CONTACT_LOST, Stop.SECOND_CONTACT,
+                       Stop.CONTACT_SPREADS, Stop.CONTACT_AT_END})

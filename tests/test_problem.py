@@ -1,0 +1,130 @@
+"""The rod problem as a value: the fixed-length clamped rod solved by the same shooting and
+Newton as the VAL elastica, against the closed form and against the VAL rescaling."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st_
+
+import valrod
+from valrod import closed_form
+from valrod import shooting as sh
+from valrod.problem import FIXED_LENGTH, PROBLEMS, VAL, fixed_length_unknowns, problem_named
+from valrod.solver import SolverOptions, Status, solve_problem
+
+TIGHT = SolverOptions(tol=1e-12, rtol=1e-13, atol=1e-14)
+
+
+def _fixed_guess(d: float, segments: int) -> np.ndarray:
+    """The problem's own start: the planar VAL start at st = 1/(1 - d), rescaled."""
+    return FIXED_LENGTH.guess({"d": d, "phi": 0.0}, segments, sh.Integration())
+
+
+@pytest.mark.parametrize("d", [0.01, 0.2, 0.5, 0.8])
+def test_fixed_length_planar_force_is_the_elastica_closed_form(d: float) -> None:
+    # the clamped-clamped Euler elastica of length l pushed in by d l: T l^2/EI = -16 K(m)^2
+    # with d = 2 (1 - E(m)/K(m)) (first symmetric mode), from scipy's elliptic functions
+    from scipy import optimize, special
+
+    m = optimize.brentq(lambda m: 2.0 * (1.0 - special.ellipe(m) / special.ellipk(m)) - d, 1e-12, 0.999,
+                        xtol=1e-15)
+    res = solve_problem(FIXED_LENGTH, {"d": d, "phi": 0.0}, 1.0, _fixed_guess(d, 4) * 1.01, 4, TIGHT)
+    assert res.status is Status.CONVERGED, res.message
+    # from the problem's own guess, without one given
+    plain = solve_problem(FIXED_LENGTH, {"d": d, "phi": 0.0}, segments=4, options=TIGHT)
+    assert plain.status is Status.CONVERGED, plain.message
+    assert FIXED_LENGTH.output("T", plain.u) == pytest.approx(FIXED_LENGTH.output("T", res.u), rel=1e-10)
+    T = FIXED_LENGTH.output("T", res.u)
+    assert T == pytest.approx(-16.0 * special.ellipk(m) ** 2, rel=1e-9)
+    assert abs(FIXED_LENGTH.output("Q", res.u)) < 1e-10
+    # the same force from closed_form's VAL scaling: T_l = T_L st^2
+    st = 1.0 / (1.0 - d)
+    assert T == pytest.approx(closed_form.planar_axial_force(st) * st**2, rel=1e-9)
+
+
+@pytest.mark.parametrize(("st", "phi"), [(1.5, 2.0), (2.5, 6.0), (4.0, -3.0)])
+def test_fixed_length_spatial_state_is_the_rescaled_val_state(st: float, phi: float) -> None:
+    eq = valrod.solve(st, phi, options=TIGHT)
+    assert eq.converged
+    u0 = fixed_length_unknowns(eq.unknowns, st)
+    start = u0 + 1e-3 * np.sin(np.arange(u0.size))  # off the solution, not along the symmetry
+    res = solve_problem(FIXED_LENGTH, {"d": 1.0 - 1.0 / st, "phi": phi}, eq.alpha, start, eq.segments, TIGHT)
+    assert res.status is Status.CONVERGED, res.message
+    assert FIXED_LENGTH.output("Q", res.u) == pytest.approx(eq.Q * st, rel=1e-9, abs=1e-12)
+    assert FIXED_LENGTH.output("T", res.u) == pytest.approx(eq.T * st**2, rel=1e-9)
+    # the shape, up to the rotation about x that the phase condition leaves free: the
+    # distance of each node from the axis and its x coordinate
+    a = sh.node_states(res.u, eq.segments)
+    b = sh.node_states(u0, eq.segments)
+    np.testing.assert_allclose(a[:, 10], b[:, 10], atol=1e-9)
+    np.testing.assert_allclose(np.hypot(a[:, 11], a[:, 12]), np.hypot(b[:, 11], b[:, 12]), atol=1e-9)
+
+
+@settings(max_examples=15, deadline=None)
+@given(d=st_.floats(0.02, 0.7), phi=st_.floats(-8.0, 8.0), alpha=st_.floats(0.3, 3.0),
+       seed=st_.integers(0, 2**31 - 1))
+def test_fixed_length_control_columns_are_the_derivatives(d: float, phi: float, alpha: float,
+                                                         seed: int) -> None:
+    # d residual / d control by central differences, at an arbitrary (non-equilibrium) state
+    rng = np.random.default_rng(seed)
+    u = _fixed_guess(d, 3) + 0.05 * rng.standard_normal(sh.n_unknowns(3))
+    integ = sh.Integration(rtol=1e-12, atol=1e-13)
+    system = sh.Shooting(FIXED_LENGTH, alpha, 3, integ)
+    ev = system.evaluate(u, {"d": d, "phi": phi}, None)
+    assert ev.ok
+    for name, h in (("d", 1e-6), ("phi", 1e-6)):
+        p_hi = {"d": d, "phi": phi, name: (d if name == "d" else phi) + h}
+        p_lo = {"d": d, "phi": phi, name: (d if name == "d" else phi) - h}
+        fd = (system.evaluate(u, p_hi, ev.grids, False).residual
+              - system.evaluate(u, p_lo, ev.grids, False).residual) / (2 * h)
+        np.testing.assert_allclose(ev.column(name), fd, atol=1e-7 * max(1.0, float(np.abs(fd).max())))
+
+
+def test_fixed_length_spurious_root_is_the_rotation_by_phi_plus_two_pi() -> None:
+    # the straight rod twisted uniformly by phi + 2 pi ends at q(1) = -(sleeve quaternion of phi)
+    phi = 1.3
+    turn = phi + 2.0 * math.pi
+    y1 = np.zeros(13)
+    y1[6:8] = math.cos(turn / 2), math.sin(turn / 2)
+    y1[10] = 0.9
+    params = {"d": 0.1, "phi": phi}
+    assert np.max(np.abs(FIXED_LENGTH.end_residual(y1, params))) < 1e-15
+    assert FIXED_LENGTH.spurious(y1, params)
+    y1[6:8] = math.cos(phi / 2), math.sin(phi / 2)
+    assert not FIXED_LENGTH.spurious(y1, params)
+
+
+def test_problems_name_their_controls_loads_and_bad_values() -> None:
+    assert VAL.control_names == ("st", "phi")
+    assert FIXED_LENGTH.control_names == ("d", "phi")
+    assert (VAL.control("st").load, VAL.control("phi").load) == ("pull", "torque")
+    assert list(PROBLEMS.values()) == [VAL, FIXED_LENGTH]
+    assert pickle.loads(pickle.dumps(FIXED_LENGTH)) is FIXED_LENGTH  # crosses to workers by its key
+    with pytest.raises(ValueError, match="the problems are val, fixed_length"):
+        problem_named("ring")
+    with pytest.raises(ValueError, match="controls are st, phi"):
+        VAL.control("d")
+    assert VAL.inadmissible({"st": 0.9, "phi": 0.0}) is not None
+    assert VAL.inadmissible({"st": math.nan, "phi": 0.0}) is not None
+    assert FIXED_LENGTH.inadmissible({"d": 1.0, "phi": 0.0}) is not None
+    assert FIXED_LENGTH.inadmissible({"d": -0.1, "phi": 0.0}) is not None
+    assert FIXED_LENGTH.inadmissible({"d": 0.3, "phi": 0.0}) is None
+    with pytest.raises(ValueError, match="no value for the control d"):
+        solve_problem(FIXED_LENGTH, {"phi": 0.0}, 1.0, _fixed_guess(0.2, 2), 2)
+    with pytest.raises(ValueError, match="end shortening d = 1.5"):
+        solve_problem(FIXED_LENGTH, {"d": 1.5, "phi": 0.0}, 1.0, _fixed_guess(0.2, 2), 2)
+    with pytest.raises(ValueError, match="u0 has 19 unknowns; 3 segments need 32"):
+        solve_problem(FIXED_LENGTH, {"d": 0.2, "phi": 0.0}, 1.0, _fixed_guess(0.2, 2), 3)
+
+
+def test_val_problem_through_the_generic_solver_is_solve() -> None:
+    eq = valrod.solve(2.0, 4.0, options=TIGHT)
+    res = solve_problem(VAL, {"st": 2.0, "phi": 4.0}, 1.0, eq.unknowns * (1 + 1e-4), eq.segments, TIGHT)
+    assert res.status is Status.CONVERGED
+    assert VAL.output("Q", res.u) == pytest.approx(eq.Q, rel=1e-10)
+    assert VAL.output("T", res.u) == pytest.approx(eq.T, rel=1e-10)
