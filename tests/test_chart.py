@@ -218,7 +218,10 @@ def test_cli_chart_json_and_files(tmp_path) -> None:
     kinds = [c["kind"] for c in d["curves"]]
     assert kinds[0] == "Q_cr" and "Q_fold" in kinds
     q_cr = d["curves"][0]["points"]
-    assert [p["st"] for p in q_cr] == [1.9, 2.0, 2.5, 2.6]
+    assert [p["st"] for p in q_cr if p["landed"] == "st"] == [1.9, 2.0, 2.5, 2.6]
+    # the change of branch between 2.5 and 2.6, located (test_q_cr_switch_is_located)
+    assert [p["landed"] for p in q_cr if p["landed"] != "st"] == ["switch", "switch"]
+    assert [c["status"] for c in d["codim2"] if c["kind"] == "switch"] == ["converged"]
     assert set(q_cr[0]) >= {"st", "phi", "Q", "T", "P", "alpha"}
     assert "codim2" in d
     side = json.loads((tmp_path / "c.json").read_text())
@@ -264,7 +267,15 @@ def test_chart_figure_draws_every_curve(small_chart) -> None:
     assert styles.count("-") == n_fold and "--" in styles and ":" in styles
     markers = [ln for ln in right.lines if ln.get_marker() == "o"]
     q_cr = small_chart.of("Q_cr")[0]
-    assert len(markers) == 1 and list(markers[0].get_ydata()) == [p.Q for p in q_cr.points]
+    assert len(markers) == 1
+    assert list(markers[0].get_ydata()) == [p.Q for p in q_cr.points if p.landed != "switch"]
+    stars = [ln for ln in right.lines if ln.get_marker() == "*"]
+    assert [list(ln.get_ydata()) for ln in stars] == (
+        [[p.Q for p in q_cr.points if p.landed == "switch"]] if q_cr.meta.get("switches") else [])
+    # the branches of torque maxima: lines through every Q_cr point but the switch's
+    branches = [ln for ln in right.lines if ln.get_label() == "torque maxima" or
+                (ln.get_marker() in ("None", "") and ln.get_color() == "tab:blue")]
+    assert branches
 
 
 def test_q_cr_does_not_depend_on_alpha_and_phi_shifts_by_the_twist() -> None:
@@ -328,3 +339,27 @@ def test_cli_chart_figure_is_drawn_and_bad_paths_are_refused(tmp_path) -> None: 
     bad = subprocess.run([sys.executable, "-m", "valrod", "chart", "--figure", str(tmp_path / "c.txt")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and ".png" in bad.stderr
+
+
+def test_q_cr_switch_is_located_where_the_twist_paths_torque_maximum_changes_branch() -> None:
+    # Q_cr(st) is the larger of two torque maxima of the twist path between st = 2.5 and 3;
+    # where they are equal it jumps from one to the other. Checked against critical, which
+    # takes the largest torque maximum along whole twist paths
+    from valrod.studies import critical
+
+    ch = chart.chart(2.45, 2.65, at=(2.5, 2.6), seed_at=(2.5,), kinds=("Q_fold",))
+    switches = [c for c in chart.codim2(ch) if c["kind"] == "switch"]
+    assert len(switches) == 1 and switches[0]["status"] == "converged", switches
+    sw = switches[0]
+    st = sw["st"]
+    assert 2.5 < st < 2.6
+    before, after = sw["before"], sw["after"]
+    assert abs(before["Q"] - after["Q"]) <= 1e-10 * abs(before["Q"])
+    assert abs(before["phi"] - after["phi"]) > 1.0  # two different states
+    q_cr = ch.of("Q_cr")[0]
+    pair = [p for p in q_cr.points if p.landed == "switch"]
+    assert len(pair) == 2 and all(p.converged and p.extremum == "max" for p in pair)
+    at, below, above = critical([st, st - 1e-3, st + 1e-3])
+    assert at["Q_cr"] == pytest.approx(sw["Q"], rel=1e-8)
+    assert below["phi_at_Q_cr"] == pytest.approx(before["phi"], abs=0.05)
+    assert above["phi_at_Q_cr"] == pytest.approx(after["phi"], abs=0.05)

@@ -44,6 +44,7 @@ import numpy as np
 from . import interrupts
 from . import shooting as sh
 from .loads import LoadError, Response, pull, response
+from .locate import illinois
 from .solver import (
     Bordering,
     Equilibrium,
@@ -665,13 +666,156 @@ def envelope(curves: Sequence[Curve], marks: Sequence[float]) -> Curve:
         cands = [p for c in curves if c.kind == "Q_fold" for p in c.at(st) if p.extremum == "max"]
         if cands:
             best = max(cands, key=lambda p: p.Q)
-            if best.phi < 0:  # the same configuration, in the twist path's range phi >= 0
-                best = replace(best, phi=best.phi + FOUR_PI * math.ceil(-best.phi / FOUR_PI))
-            points.append(best)
+            points.append(_in_twist_range(best))  # the same configuration, phi >= 0
     alpha = curves[0].alpha if curves else math.nan
     missing = [s for s in marks if s not in [p.st for p in points]]
     stops = [f"no torque maximum found at st = {', '.join(f'{s:g}' for s in missing)}"] if missing else []
     return Curve("Q_cr", alpha, points, complete=not missing, stops=stops, seconds=0.0)
+
+
+# ------------------------------------------------------------------ Q_cr switches
+SWITCH_TOL = 1e-10  # relative: a located switch's st is known to this (Illinois in st)
+MAX_SWITCH = 40
+
+
+def _point_on(curve: Curve, p: CurvePoint) -> int | None:
+    """The index in ``curve`` of the point landed at p's st with p's Q (an envelope point)."""
+    return next((i for i, q in enumerate(curve.points)
+                 if q.landed == "st" and q.st == p.st and q.Q == p.Q), None)
+
+
+def _max_run(curve: Curve, i: int, towards: float) -> list[CurvePoint]:
+    """The torque maxima of ``curve`` from its point i on, in continuation order, while st
+    moves towards ``towards`` (until the extremum changes, st turns back, or it passes). A
+    point landed on phi = k pi, which does not tell a maximum from a minimum, is taken with
+    its neighbours."""
+    pts = curve.points
+    start = pts[i]
+
+    def is_max(p: CurvePoint) -> bool:
+        return p.extremum == "max" or (p.landed == "phi" and not p.extremum)
+
+    for step in (1, -1):
+        run = [start]
+        j = i + step
+        while 0 <= j < len(pts) and is_max(pts[j]):
+            q = pts[j]
+            if (q.st - run[-1].st) * (towards - start.st) <= 0.0:
+                break
+            run.append(q)
+            if (q.st - towards) * (start.st - towards) <= 0.0:
+                break
+            j += step
+        if len(run) > 1:
+            return run
+    return [start]
+
+
+def _on_run(run: list[CurvePoint], st: float, options: SolverOptions) -> CurvePoint | None:
+    """The torque maximum of a run of curve points at exactly st (None outside the run): landed
+    between the two points that bracket it (on the computed state for an image point, then
+    mirrored, the centre of its mirror being halfway between its phi and its state's)."""
+    for a, b in zip(run, run[1:]):
+        if min(a.st, b.st) <= st <= max(a.st, b.st) and a.image == b.image:
+            if st == a.st and a.landed:
+                return a
+            p = _land_st(TESTS["Q_fold"], a, b, st, options)
+            if a.image:
+                p = _image(p, 0.5 * (a.phi + a.eq.phi))
+            return replace(p, landed="switch")
+    return None
+
+
+def locate_switch(curves: Sequence[Curve], a: CurvePoint, b: CurvePoint,
+                  options: SolverOptions) -> tuple[CurvePoint, CurvePoint] | None:
+    """Where Q_cr changes branch between its points a and b (from different Q_fold curves):
+    the st at which the two branches' torque maxima are equal, by the Illinois method on
+    Q_a(st) - Q_b(st), each value two landings at fixed st. Returns the two maxima there (a's
+    branch, b's branch), or None if the branches do not overlap in st with a sign change."""
+    def runs() -> tuple[list[CurvePoint], list[CurvePoint]] | None:
+        found = []
+        for p, other in ((a, b), (b, a)):
+            for c in curves:
+                if c.kind != "Q_fold":
+                    continue
+                i = _point_on(c, p)
+                if i is not None:
+                    found.append(_max_run(c, i, other.st))
+                    break
+            else:
+                return None
+        return found[0], found[1]
+
+    pair = runs()
+    if pair is None:
+        return None
+    ra, rb = pair
+    lo = max(min(p.st for p in ra), min(p.st for p in rb))
+    hi = min(max(p.st for p in ra), max(p.st for p in rb))
+    if not lo < hi:
+        return None
+    # a first bracket from the curves' own points (linear in st between them), then exact
+    knots = sorted({p.st for p in ra + rb if lo <= p.st <= hi} | {lo, hi})
+
+    def linear(run: list[CurvePoint], st: float) -> float:
+        pts = sorted(run, key=lambda p: p.st)
+        return float(np.interp(st, [p.st for p in pts], [p.Q for p in pts]))
+
+    g_lin = [linear(ra, s) - linear(rb, s) for s in knots]
+    k = next((k for k in range(len(knots) - 1) if g_lin[k] * g_lin[k + 1] <= 0.0), None)
+    if k is None:
+        return None
+
+    Pair = tuple[CurvePoint, CurvePoint]
+
+    def trial(st: float, lo: Pair | None, hi: Pair | None) -> tuple[float, Pair] | None:
+        try:
+            pa, pb = _on_run(ra, st, options), _on_run(rb, st, options)
+        except FoldFailed:
+            return None
+        if pa is None or pb is None:
+            return None
+        return pa.Q - pb.Q, (pa, pb)
+
+    x0, x1 = knots[k], knots[k + 1]
+    e0, e1 = trial(x0, None, None), trial(x1, None, None)
+    if e0 is None or e1 is None or e0[0] * e1[0] > 0.0:
+        return None
+    root = illinois(trial, x0, e0[0], x1, e1[0], xtol=SWITCH_TOL * (1.0 + abs(x1)), max_iter=MAX_SWITCH,
+                    pa=e0[1], pb=e1[1], retry_midpoint=False)
+    return root.payload if root.converged else None
+
+
+def with_switches(q_cr: Curve, curves: Sequence[Curve], options: SolverOptions) -> Curve:
+    """Q_cr with every change of branch between consecutive points located (``locate_switch``):
+    the two maxima at the switch are inserted (``landed`` "switch") and listed in
+    ``meta["switches"]``; a switch that could not be located is listed as bracketed."""
+    points: list[CurvePoint] = []
+    switches: list[dict[str, Any]] = []
+    for a, b in zip(q_cr.points, q_cr.points[1:]):
+        points.append(a)
+        if _branch_of_curves(curves, a) == _branch_of_curves(curves, b):
+            continue
+        found = locate_switch(curves, a, b, options)
+        if found is None:
+            switches.append({"status": "bracketed", "bracket": [_where(a), _where(b)]})
+            continue
+        pa, pb = (_in_twist_range(p) for p in found)
+        switches.append({"status": "converged", "st": pa.st, "Q": pa.Q, "Q_difference": pa.Q - pb.Q,
+                         "before": _where(pa), "after": _where(pb), "bracket": [_where(a), _where(b)]})
+        points += [pa, pb]
+    if q_cr.points:
+        points.append(q_cr.points[-1])
+    return replace(q_cr, points=points, meta={**q_cr.meta, "switches": switches})
+
+
+def _in_twist_range(p: CurvePoint) -> CurvePoint:
+    """The same configuration with phi >= 0 (phi + 4 pi k), as the envelope lists it."""
+    return p if p.phi >= 0 else replace(p, phi=p.phi + FOUR_PI * math.ceil(-p.phi / FOUR_PI))
+
+
+def _branch_of_curves(curves: Sequence[Curve], p: CurvePoint) -> int:
+    return next((i for i, c in enumerate(curves) if c.kind == "Q_fold" and _point_on(c, p) is not None), -1)
 
 
 def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.0,), *,
@@ -831,8 +975,11 @@ def codim2(ch: Chart) -> list[dict[str, Any]]:
                                 "bracket": [_where(a), _where(b)]})
         for stop in c.stops:
             out.append({"kind": "end", "curve": i, "status": "stopped", "reason": stop})
-        if c.kind == "Q_cr":
-            for a, b in zip(c.points, c.points[1:]):
+        if c.kind == "Q_cr" and "switches" in c.meta:
+            out += [{"kind": "switch", "curve": i, **sw} for sw in c.meta["switches"]]
+        elif c.kind == "Q_cr":
+            marks = [p for p in c.points if p.landed == "st"]
+            for a, b in zip(marks, marks[1:]):
                 if _branch_of(ch, a) != _branch_of(ch, b):
                     out.append({"kind": "switch", "curve": i, "status": "bracketed",
                                 "bracket": [_where(a), _where(b)]})
@@ -928,7 +1075,8 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
         if done is not None:
             done(st)
     if "Q_fold" in kinds:  # Q_cr first: the images point one further
-        curves = [envelope(curves, marks_st)] + [_shifted(c, 1) for c in curves]
+        q_cr = with_switches(envelope(curves, marks_st), curves, options)
+        curves = [q_cr] + [_shifted(c, 1) for c in curves]
     return Chart(alpha, curves, seeds, time.perf_counter() - t0,
                  meta={"st_min": st_min, "st_max": st_max, "at": marks_st, "failures": failures})
 

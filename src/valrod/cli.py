@@ -1485,7 +1485,19 @@ def chart_tables(ch: Any) -> list[str]:
             lines += format_table(["at", "st", "phi", "Q", "T", "P", "extremum"], rows, left=(0, 6))
         lines += [f"  stop: {s}" for s in c.stops]
         lines += [f"  note: {s}" for s in c.meta.get("notes", [])]
+        lines += [_switch_line(sw) for sw in c.meta.get("switches", [])]
     return lines
+
+
+def _switch_line(sw: dict[str, Any]) -> str:
+    """One line on a change of branch of Q_cr (chart.with_switches)."""
+    if sw["status"] != "converged":
+        a, b = sw["bracket"]
+        return (f"  switch: the torque maximum changes branch between st = {a['st']:.10g} and "
+                f"{b['st']:.10g} (not located)")
+    return (f"  switch: at st = {sw['st']:.10f} the torque maximum changes branch, from phi = "
+            f"{sw['before']['phi']:.8f} to {sw['after']['phi']:.8f} (the two maxima equal: "
+            f"Q = {sw['Q']:.10f})")
 
 
 def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:

@@ -23,6 +23,7 @@ from . import interrupts
 from . import shooting as sh
 from ._blas import single_threaded
 from .kinds import Special, Stop
+from .locate import illinois
 from .problem import VAL
 from .solver import (
     Bordering,
@@ -758,64 +759,42 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
 def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float,
                   tau: Callable[[_Corrected], float], opts: ContinuationOptions,
                   kind: str, end: _Corrected, max_iter: int = 40) -> PathPoint | None:
-    """Zero of tau(arclength) in (0, h), Illinois variant of regula falsi.
+    """Zero of tau(arclength) in (0, h) by ``locate.illinois``.
 
     ``end`` is the corrected point at h. Each trial point's Newton starts from the line
     between the two corrected points that bracket it (error O(width^2), so the late trials
     start within rounding of the answer) rather than from the tangent at prev.
     """
-    a, b = 0.0, h
-    ua, la = prev.eq.unknowns, prev.lam
-    ub, lb = end.res.u, _lam_of(end, prev.parameter)
-    best: tuple[float, _Corrected] | None = None
-    side = 0
-    status = "bracketed"
-    tol = opts.locate_tol * max(1.0, h)
-    for _ in range(max_iter):
-        x = (a * fb - b * fa) / (fb - fa)
-        if not (a < x < b):
-            x = 0.5 * (a + b)
-        r = (x - a) / (b - a)
+    param = prev.parameter
+    # a bracket end: (arclength, unknowns, lam, its corrected point); None is prev itself
+    End = tuple[float, np.ndarray, float, _Corrected]
+
+    def trial(x: float, lo: End | None, hi: End | None) -> tuple[float, End] | None:
+        a_, ua, la = (0.0, prev.eq.unknowns, prev.lam) if lo is None else lo[:3]
+        b_, ub, lb = (h, end.res.u, _lam_of(end, param)) if hi is None else hi[:3]
+        r = (x - a_) / (b_ - a_)
         cc = _correct(prev, w, x, opts, start=((1 - r) * ua + r * ub, (1 - r) * la + r * lb))
         if cc is None:
             cc = _correct(prev, w, x, opts)  # from the tangent predictor after all
         if cc is None:
-            x = 0.5 * (a + b)
-            cc = _correct(prev, w, x, opts)
-            if cc is None:
-                break
+            return None
         fx = tau(cc)
-        best = (x, cc)
-        if fx == 0.0 or abs(fx) < 1e-13 or (b - a) < tol:
-            status = "converged"
-            break
-        if (fx > 0) == (fa > 0):
-            a, fa = x, fx
-            ua, la = cc.res.u, _lam_of(cc, prev.parameter)
-            if side == -1:
-                fb *= 0.5
-            side = -1
-        else:
-            b, fb = x, fx
-            ub, lb = cc.res.u, _lam_of(cc, prev.parameter)
-            if side == +1:
-                fa *= 0.5
-            side = +1
-        if (b - a) < tol:
-            status = "converged"
-            break
-    if best is None:
+        return (fx, (x, cc.res.u, _lam_of(cc, param), cc)) if math.isfinite(fx) else None
+
+    root = illinois(trial, 0.0, fa, h, fb, xtol=opts.locate_tol * max(1.0, h), gtol=1e-13,
+                    max_iter=max_iter, pa=None, pb=(h, end.res.u, _lam_of(end, param), end))
+    if root.payload is None:
         return None
-    x, cc = best
+    x, cc = root.x, root.payload[3]
     # a trial that started within tolerance stopped there: one Newton step more for the
     # special point itself
-    polished = _correct(prev, w, x, opts, start=(cc.res.u, _lam_of(cc, prev.parameter)), min_iter=1)
+    polished = _correct(prev, w, x, opts, start=(cc.res.u, _lam_of(cc, param)), min_iter=1)
     if polished is not None:
         cc = polished
-    h_eff = _arclength_between(prev, cc.res.u, cc.res.params[prev.parameter])
+    h_eff = _arclength_between(prev, cc.res.u, cc.res.params[param])
     p = _point(cc, prev, h_eff, opts)
     p.special = kind
-    p.special_status = status
+    p.special_status = "converged" if root.converged else "bracketed"
     p.bracket = (prev.arclength, prev.arclength + h)
     return p
 

@@ -931,6 +931,18 @@ def _wrapped(st: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.insert(np.asarray(st, float), jumps, math.nan), np.insert(r, jumps, math.nan)
 
 
+def _max_runs(curve: Any) -> list[list[Any]]:
+    """The stretches of a Q_fold curve along which it is a torque maximum with Q > 0 (those
+    that can be Q_cr), in continuation order."""
+    runs: list[list[Any]] = [[]]
+    for p in curve.points:
+        if (p.extremum == "max" or (p.landed == "phi" and not p.extremum)) and p.Q > 0:
+            runs[-1].append(p)
+        elif runs[-1]:
+            runs.append([])
+    return [r for r in runs if len(r) > 1]
+
+
 def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figure:
     """The stability chart of a ``valrod.chart.Chart``: left, the fold curves in the (st, phi)
     plane with phi reduced to (-2 pi, 2 pi] (the equilibria at phi and phi + 4 pi are the same
@@ -987,8 +999,22 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
     ax.set_title(r"fold curves ($\phi$ mod $4\pi$)" + (": stable equilibria per region" if counts else ""))
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, frameon=False)
     q_cr = next((c for c in ch.curves if c.kind == "Q_cr"), None)
+    branch_drawn = False
+    for c in ch.curves:  # the branches of torque maxima that Q_cr is the envelope of
+        if c.kind != "Q_fold":
+            continue
+        for run in _max_runs(c):
+            aq.plot([p.st for p in run], [p.Q for p in run], color="tab:blue", lw=0.8, alpha=0.45,
+                    label=None if branch_drawn else "torque maxima")
+            branch_drawn = True
     if q_cr is not None and len(q_cr):
-        aq.plot(q_cr.column("st"), q_cr.column("Q"), "o", color="tab:blue", ms=4, label=r"$\bar Q_{cr}$")
+        marks_q = [p for p in q_cr.points if p.landed != "switch"]
+        aq.plot([p.st for p in marks_q], [p.Q for p in marks_q], "o", color="tab:blue", ms=4,
+                label=r"$\bar Q_{cr}$")
+        switch = [p for p in q_cr.points if p.landed == "switch"]
+        if switch:
+            aq.plot([p.st for p in switch], [p.Q for p in switch], "*", color="black", ms=8,
+                    label=r"$\bar Q_{cr}$ changes branch")
 
     lo = min((float(np.nanmin(c.column("st"))) for c in ch.curves if len(c) and c.kind != "B1"), default=1.2)
     hi = max((float(np.nanmax(c.column("st"))) for c in ch.curves if len(c) and c.kind != "B1"), default=20.0)
@@ -1006,6 +1032,6 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
     aq.set_ylabel(r"$\bar Q_{cr}$", color="tab:blue")
     aq.set_title("critical torque and largest axial force")
     handles = aq.get_legend_handles_labels()[0] + at.get_legend_handles_labels()[0]
-    aq.legend(handles=handles, fontsize=8, loc="upper right")
+    aq.legend(handles=handles, fontsize=8, loc="lower left")
     fig.tight_layout()
     return fig

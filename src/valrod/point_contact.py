@@ -37,6 +37,7 @@ from . import _compiled as kern
 from . import interrupts
 from . import shooting as sh
 from .loads import energy_density, strain_energy  # strain_energy: U of a contact state too
+from .locate import illinois
 from .model import N_STATE, rhs
 from .problem import VAL
 from .solver import Bordering, Equilibrium, Factored, NewtonResult, Shape, SolverOptions, Status, solve_system
@@ -729,32 +730,21 @@ def _stop_message(p: ContactPoint, parameter: str) -> str:
 def _first_crossing(prev: ContactPoint, c: ContactPoint, h: float, crossed: list[str],
                     quantities: dict[str, Any], before: dict[str, float], after: dict[str, float],
                     corrected: Any) -> tuple[str, ContactPoint] | None:
-    """The crossing nearest to prev along the step, located by the Illinois method on the
-    step length: (kind, point), or None if none could be located."""
+    """The crossing nearest to prev along the step, located by ``locate.illinois`` on the
+    step length: (kind, point), or None if none could be located (a failed correction
+    leaves its crossing unlocated)."""
     best: tuple[float, str, ContactPoint] | None = None
     for kind in crossed:
         q = quantities[kind]
-        a, fa, b, fb = 0.0, before[kind], h, after[kind]
-        tol = 1e-12 * max(1.0, abs(fa), abs(fb))
-        found: ContactPoint | None = None
-        for _ in range(60):
-            x = b - fb * (b - a) / (fb - fa)
-            if not (min(a, b) < x < max(a, b)):
-                x = 0.5 * (a + b)
+
+        def trial(x: float, lo: Any, hi: Any, q: Any = q) -> tuple[float, ContactPoint] | None:
             p = corrected(prev, x)
-            if p is None:  # a failed correction leaves the crossing unlocated
-                found = None
-                break
-            fx = q(p)
-            found = p
-            if abs(fx) <= tol or abs(b - a) < 1e-13 * h:
-                break
-            found = None
-            if fx * fb < 0:
-                a, fa = b, fb
-            else:  # Illinois: the retained end's value halved
-                fa *= 0.5
-            b, fb = x, fx
+            return None if p is None else (q(p), p)
+
+        fa, fb = before[kind], after[kind]
+        root = illinois(trial, 0.0, fa, h, fb, xtol=1e-13 * h, gtol=1e-12 * max(1.0, abs(fa), abs(fb)),
+                        retry_midpoint=False)
+        found = root.payload if root.converged else None
         if found is not None and (best is None or found.step_size < best[0]):
             best = (found.step_size, kind, found)
     if best is None:
