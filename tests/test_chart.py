@@ -272,10 +272,13 @@ def test_chart_figure_draws_every_curve(small_chart) -> None:
     stars = [ln for ln in right.lines if ln.get_marker() == "*"]
     assert [list(ln.get_ydata()) for ln in stars] == (
         [[p.Q for p in q_cr.points if p.landed == "switch"]] if q_cr.meta.get("switches") else [])
-    # the branches of torque maxima: lines through every Q_cr point but the switch's
-    branches = [ln for ln in right.lines if ln.get_label() == "torque maxima" or
-                (ln.get_marker() in ("None", "") and ln.get_color() == "tab:blue")]
-    assert branches
+    # the branches of torque maxima: one line per stretch of maxima with Q > 0, through
+    # every Q_cr point
+    runs = [r for c in small_chart.of("Q_fold") for r in plots._max_runs(c)]
+    branches = [ln for ln in right.lines if ln.get_marker() in ("None", "") and ln.get_color() == "tab:blue"]
+    assert len(branches) == len(runs) > 0
+    drawn = {(float(x), float(y)) for ln in branches for x, y in zip(ln.get_xdata(), ln.get_ydata())}
+    assert all((p.st, p.Q) in drawn for p in q_cr.points if p.landed == "st")
 
 
 def test_q_cr_does_not_depend_on_alpha_and_phi_shifts_by_the_twist() -> None:
@@ -354,7 +357,7 @@ def test_q_cr_switch_is_located_where_the_twist_paths_torque_maximum_changes_bra
     st = sw["st"]
     assert 2.5 < st < 2.6
     before, after = sw["before"], sw["after"]
-    assert abs(before["Q"] - after["Q"]) <= 1e-10 * abs(before["Q"])
+    assert abs(before["Q"] - after["Q"]) <= 1e-11 * abs(before["Q"])
     assert abs(before["phi"] - after["phi"]) > 1.0  # two different states
     q_cr = ch.of("Q_cr")[0]
     pair = [p for p in q_cr.points if p.landed == "switch"]

@@ -32,12 +32,12 @@ def test_illinois_finds_the_zero_of_smooth_monotone_functions(root, steep, left,
          "cubic": lambda x: (x - root) ** 3 + steep * (x - root),
          "exp": lambda x: math.expm1(steep * (x - root))}[kind]
     a, b = root - left, root + right
-    r = illinois(_plain(f), a, f(a), b, f(b), xtol=1e-12, gtol=0.0, pa=a, pb=b)
+    r = illinois(_plain(f), a, f(a), b, f(b), xtol=1e-12, gtol=1e-13, pa=a, pb=b)
     assert r.converged
     assert abs(r.x - root) <= 1e-9 * (1.0 + abs(root)) or abs(f(r.x)) <= 1e-12
     assert r.lo <= root + 1e-12 and root - 1e-12 <= r.hi  # the root stays bracketed
     assert r.payload == r.x
-    assert r.trials <= 60
+    assert r.trials <= 45  # plain regula falsi takes hundreds on the steep exponentials
 
 
 def test_illinois_is_superlinear_on_a_smooth_function() -> None:
@@ -68,3 +68,18 @@ def test_a_trial_that_fails_stops_the_search_unconverged_or_retries_the_midpoint
 def test_not_a_bracket_is_refused() -> None:
     with pytest.raises(ValueError, match="not a bracket"):
         illinois(_plain(lambda x: x), 1.0, 1.0, 2.0, 2.0, xtol=1e-9)
+
+
+def test_an_end_at_the_zero_is_returned_with_its_payload() -> None:
+    r = illinois(lambda x, lo, hi: (-x, x), 0.0, 0.0, 1.0, -1.0, xtol=1e-12)
+    assert r.converged and r.x == 0.0 and r.payload is None and r.trials == 0
+    r = illinois(lambda x, lo, hi: (-x, x), 1.0, -1.0, 0.0, 0.0, xtol=1e-12, pb="zero")
+    assert r.converged and r.x == 0.0 and r.payload == "zero"
+
+
+def test_an_unconverged_search_keeps_its_bracket_and_last_trial() -> None:
+    f = lambda x: math.tanh(3.0 * (x - 0.4))  # noqa: E731
+    r = illinois(_plain(f), 0.0, f(0.0), 1.0, f(1.0), xtol=1e-15, max_iter=3)
+    assert not r.converged and r.trials == 3
+    assert 0.0 <= r.lo <= 0.4 <= r.hi <= 1.0 and r.lo <= r.x <= r.hi
+    assert r.payload == r.x

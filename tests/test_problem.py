@@ -15,7 +15,7 @@ import valrod
 from valrod import closed_form
 from valrod import shooting as sh
 from valrod.problem import FIXED_LENGTH, PROBLEMS, VAL, fixed_length_unknowns, problem_named
-from valrod.solver import SolverOptions, Status, solve_problem
+from valrod.solver import SolverOptions, Status, planar_guess, solve_problem
 
 TIGHT = SolverOptions(tol=1e-12, rtol=1e-13, atol=1e-14)
 
@@ -57,12 +57,17 @@ def test_fixed_length_spatial_state_is_the_rescaled_val_state(st: float, phi: fl
     assert res.status is Status.CONVERGED, res.message
     assert FIXED_LENGTH.output("Q", res.u) == pytest.approx(eq.Q * st, rel=1e-9, abs=1e-12)
     assert FIXED_LENGTH.output("T", res.u) == pytest.approx(eq.T * st**2, rel=1e-9)
-    # the shape, up to the rotation about x that the phase condition leaves free: the
-    # distance of each node from the axis and its x coordinate
+    # the shape and the loads at every node, up to the rotation about x that the phase
+    # condition leaves free: x and the distance from the axis, F1 and |F|, M1 and |M|,
+    # against the VAL state's own nodes scaled by hand (F st^2, M st, r / st)
     a = sh.node_states(res.u, eq.segments)
-    b = sh.node_states(u0, eq.segments)
-    np.testing.assert_allclose(a[:, 10], b[:, 10], atol=1e-9)
-    np.testing.assert_allclose(np.hypot(a[:, 11], a[:, 12]), np.hypot(b[:, 11], b[:, 12]), atol=1e-9)
+    b = sh.node_states(eq.unknowns, eq.segments)
+    np.testing.assert_allclose(a[:, 10], b[:, 10] / st, atol=1e-9)
+    np.testing.assert_allclose(np.hypot(a[:, 11], a[:, 12]), np.hypot(b[:, 11], b[:, 12]) / st, atol=1e-9)
+    for k, scale in ((0, st**2), (3, st)):  # F1, M1
+        np.testing.assert_allclose(a[:, k], b[:, k] * scale, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(a[:, k:k + 3], axis=1),
+                                   np.linalg.norm(b[:, k:k + 3], axis=1) * scale, rtol=1e-9, atol=1e-9)
 
 
 @settings(max_examples=15, deadline=None)
@@ -128,3 +133,36 @@ def test_val_problem_through_the_generic_solver_is_solve() -> None:
     assert res.status is Status.CONVERGED
     assert VAL.output("Q", res.u) == pytest.approx(eq.Q, rel=1e-10)
     assert VAL.output("T", res.u) == pytest.approx(eq.T, rel=1e-10)
+
+
+def test_a_control_in_both_the_rate_and_the_end_conditions_has_both_in_its_column() -> None:
+    # a made-up problem: the rod's length 2c (rate 2c, d rate/dc = 2) pushed to x = c at the
+    # sleeve; its c column must be d/dc of the residual through the flow and the end row
+    import dataclasses
+
+    from valrod.problem import Control
+
+    def end(y1, p):
+        return np.array([y1[10] - p["c"], y1[11], y1[12], y1[8], y1[9],
+                         y1[7] * math.cos(p["phi"] / 2) - y1[6] * math.sin(p["phi"] / 2)])
+
+    def end_jac(y1, p):
+        B, d = VAL.end_jacobian(y1, p)
+        dc = np.zeros(6)
+        dc[0] = -1.0
+        return B, {"phi": d["phi"], "c": dc}
+
+    made_up = dataclasses.replace(VAL, key="made_up", controls=(Control("c", "c", "-", "-"), VAL.controls[1]),
+                                  rate=lambda p: 2.0 * p["c"], rate_derivative={"c": 2.0},
+                                  end_residual=end, end_jacobian=end_jac)
+    u = planar_guess(2.4, 3) + 0.02 * np.cos(np.arange(sh.n_unknowns(3)))
+    system = sh.Shooting(made_up, 1.3, 3, sh.Integration(rtol=1e-12, atol=1e-13))
+    p0 = {"c": 1.2, "phi": 0.7}
+    ev = system.evaluate(u, p0, None)
+    for name in ("c", "phi"):
+        h = 1e-6
+        hi = system.evaluate(u, {**p0, name: p0[name] + h}, ev.grids, False).residual
+        lo = system.evaluate(u, {**p0, name: p0[name] - h}, ev.grids, False).residual
+        fd = (hi - lo) / (2 * h)
+        np.testing.assert_allclose(ev.column(name), fd, atol=1e-7 * max(1.0, float(np.abs(fd).max())))
+    assert np.any(ev.column("c")[:-6] != 0.0) and ev.column("c")[-6] != 0.0  # both parts there

@@ -674,7 +674,7 @@ def envelope(curves: Sequence[Curve], marks: Sequence[float]) -> Curve:
 
 
 # ------------------------------------------------------------------ Q_cr switches
-SWITCH_TOL = 1e-10  # relative: a located switch's st is known to this (Illinois in st)
+SWITCH_TOL = 1e-12  # relative: the two maxima at a located switch agree to this (Illinois in st)
 MAX_SWITCH = 40
 
 
@@ -684,21 +684,21 @@ def _point_on(curve: Curve, p: CurvePoint) -> int | None:
                  if q.landed == "st" and q.st == p.st and q.Q == p.Q), None)
 
 
+def on_maximum(p: CurvePoint) -> bool:
+    """Whether a Q_fold point is on a stretch of torque maxima (a point landed on phi = k pi
+    does not tell a maximum from a minimum: it is taken with its neighbours)."""
+    return p.extremum == "max" or (p.landed == "phi" and not p.extremum)
+
+
 def _max_run(curve: Curve, i: int, towards: float) -> list[CurvePoint]:
     """The torque maxima of ``curve`` from its point i on, in continuation order, while st
-    moves towards ``towards`` (until the extremum changes, st turns back, or it passes). A
-    point landed on phi = k pi, which does not tell a maximum from a minimum, is taken with
-    its neighbours."""
+    moves towards ``towards`` (until the extremum changes, st turns back, or it passes)."""
     pts = curve.points
     start = pts[i]
-
-    def is_max(p: CurvePoint) -> bool:
-        return p.extremum == "max" or (p.landed == "phi" and not p.extremum)
-
     for step in (1, -1):
         run = [start]
         j = i + step
-        while 0 <= j < len(pts) and is_max(pts[j]):
+        while 0 <= j < len(pts) and on_maximum(pts[j]):
             q = pts[j]
             if (q.st - run[-1].st) * (towards - start.st) <= 0.0:
                 break
@@ -718,7 +718,7 @@ def _on_run(run: list[CurvePoint], st: float, options: SolverOptions) -> CurvePo
     for a, b in zip(run, run[1:]):
         if min(a.st, b.st) <= st <= max(a.st, b.st) and a.image == b.image:
             if st == a.st and a.landed:
-                return a
+                return replace(a, landed="switch")
             p = _land_st(TESTS["Q_fold"], a, b, st, options)
             if a.image:
                 p = _image(p, 0.5 * (a.phi + a.eq.phi))
@@ -781,8 +781,9 @@ def locate_switch(curves: Sequence[Curve], a: CurvePoint, b: CurvePoint,
     e0, e1 = trial(x0, None, None), trial(x1, None, None)
     if e0 is None or e1 is None or e0[0] * e1[0] > 0.0:
         return None
-    root = illinois(trial, x0, e0[0], x1, e1[0], xtol=SWITCH_TOL * (1.0 + abs(x1)), max_iter=MAX_SWITCH,
-                    pa=e0[1], pb=e1[1], retry_midpoint=False)
+    scale = 1.0 + abs(e0[1][0].Q)
+    root = illinois(trial, x0, e0[0], x1, e1[0], xtol=1e-3 * SWITCH_TOL * (1.0 + abs(x1)),
+                    gtol=SWITCH_TOL * scale, max_iter=MAX_SWITCH, pa=e0[1], pb=e1[1], retry_midpoint=False)
     return root.payload if root.converged else None
 
 

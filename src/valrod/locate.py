@@ -44,20 +44,20 @@ def illinois(g: Callable[[float, T | None, T | None], tuple[float, T] | None], a
     or None where it cannot be evaluated (then the midpoint is tried once if
     ``retry_midpoint``, else the search stops, unconverged); p_lo, p_hi are the payloads of
     the current bracket's ends (``pa``, ``pb`` at the start). Converged when |g| <= gtol, g = 0,
-    or the bracket is narrower than xtol.
+    or the bracket is narrower than xtol; an end where g is 0 is returned at once, with the
+    payload given for it.
     """
     if not (ga * gb <= 0.0):
         raise ValueError(f"not a bracket: g({a:g}) = {ga:g} and g({b:g}) = {gb:g} have the same sign")
     lo, glo, plo, hi, ghi, phi_ = (a, ga, pa, b, gb, pb) if a <= b else (b, gb, pb, a, ga, pa)
+    if glo == 0.0 or ghi == 0.0:  # an end is the zero (its payload as given, None if none)
+        x, p = (lo, plo) if glo == 0.0 else (hi, phi_)
+        return Root(x, 0.0, p, True, lo, hi, 0)
     best: tuple[float, float, T] | None = None
-    side = 0  # -1: lo was kept last time, +1: hi was
+    side = 0  # -1: lo was replaced last time (hi kept), +1: hi was
     trials = 0
     for _ in range(max_iter):
         interrupts.check()
-        if glo == 0.0 and plo is not None:
-            return Root(lo, 0.0, plo, True, lo, hi, trials)
-        if ghi == 0.0 and phi_ is not None:
-            return Root(hi, 0.0, phi_, True, lo, hi, trials)
         x = (lo * ghi - hi * glo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
         if not (lo < x < hi) or not math.isfinite(x):
             x = 0.5 * (lo + hi)

@@ -934,9 +934,11 @@ def _wrapped(st: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _max_runs(curve: Any) -> list[list[Any]]:
     """The stretches of a Q_fold curve along which it is a torque maximum with Q > 0 (those
     that can be Q_cr), in continuation order."""
+    from .chart import on_maximum
+
     runs: list[list[Any]] = [[]]
     for p in curve.points:
-        if (p.extremum == "max" or (p.landed == "phi" and not p.extremum)) and p.Q > 0:
+        if on_maximum(p) and p.Q > 0:
             runs[-1].append(p)
         elif runs[-1]:
             runs.append([])
@@ -971,8 +973,6 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
                 label = f"torque {ext}imum" if ext not in drawn else None
                 ax.plot(*_wrapped(arr[:, 0], arr[:, 1]), color="tab:blue", ls=ls, lw=0.9, label=label)
                 drawn.add(ext)
-                if ext == "max":
-                    aq.plot(arr[:, 0], arr[:, 2], color="tab:blue", lw=0.8, alpha=0.5)
     from .chart import codim2, reduce_phi
 
     cusps = [d for d in codim2(ch) if d["kind"] == "cusp" and d["status"] == "converged"]

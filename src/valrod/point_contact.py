@@ -378,6 +378,11 @@ class ContactSystem:
     def inadmissible(self, params: Mapping[str, float]) -> str | None:
         return VAL.inadmissible(params)
 
+    def moved(self, x: np.ndarray, x_grid: np.ndarray) -> bool:
+        """Any move: s1 and s2 set every segment's rate, so a grid replayed after they moved
+        is not the integration of the solution's own segments (checked again, fresh)."""
+        return not np.array_equal(x, x_grid)
+
 
 def _newton(x0: np.ndarray, params: dict[str, float], alpha: float, radius: float, mesh: Mesh,
             b: Bordering, options: SolverOptions) -> NewtonResult:

@@ -19,7 +19,8 @@ and phi; lengths by the span L, forces by EI/L^2, moments by EI/L; rate st). ``F
 the classical clamped rod of fixed length l whose end is pushed in by d and turned by phi
 (lengths by l, forces by EI/l^2, moments by EI/l; rate 1). The two are the same equilibria
 seen in two scalings (st = 1/(1 - d), T_l = T st^2, Q_l = Q st): a test of the solver's
-genericity and of the rescaling that ``studies.clamped_rod_path`` uses.
+genericity, and of the rescaling by which ``studies.clamped_rod_path`` reports the
+fixed-length loads of a VAL path.
 
 Both have the rotational symmetry about the x axis (``model.symmetry_generator``), which
 makes every shooting Jacobian singular and is removed by the phase condition and the

@@ -431,8 +431,11 @@ def _draw_chart(data: dict[str, Any], out: Path) -> dict[str, Any]:
     fig = plots.chart_figure(ch, counts=counts)
     _save(fig, out, "chart", layout=False)
     q_cr = ch.of("Q_cr")[0] if ch.of("Q_cr") else None
-    return {"Q_cr": {(f"st = {p.st:g}" if p.landed != "switch" else f"switch at st = {p.st:.10g}"): p.Q
-                     for p in q_cr.points} if q_cr is not None else {},
+    values: dict[str, float] = {}
+    for p in q_cr.points if q_cr is not None else []:
+        # the two states at a switch have the same st and Q: one entry, the first
+        values.setdefault(f"st = {p.st:g}" if p.landed != "switch" else f"switch at st = {p.st:.10g}", p.Q)
+    return {"Q_cr": values,
             "stable equilibria": {f"st = {r['st']:g}": [iv["count"] for iv in r["intervals"]]
                                   for r in counts}}
 

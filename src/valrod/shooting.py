@@ -23,7 +23,7 @@ import contextlib
 import contextvars
 import functools
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -143,17 +143,20 @@ def pack(states: np.ndarray) -> np.ndarray:
     return np.concatenate((states[0, 0:6], states[1:].ravel()))
 
 
-def phase_direction(u_ref: np.ndarray) -> np.ndarray:
-    """Unit generator of the symmetry orbit through u_ref (the phase-condition row).
+def phase_direction(u_ref: np.ndarray,
+                    generator: Callable[[np.ndarray], np.ndarray] = symmetry_generator) -> np.ndarray:
+    """Unit generator of the symmetry orbit through u_ref (the phase-condition row); the
+    symmetry's ``generator`` acts on states (..., 13) (a problem's ``symmetry``; the rotation
+    about x by default).
 
     The condition g.(u - u_ref) = 0 fixes the rotation about x. It is regular for every
     non-straight shape because the interior nodes carry the whole rod, not only the
     clamp moment (which vanishes on tight loops).
     """
     g = np.empty_like(u_ref)
-    g[0:6] = symmetry_generator(np.concatenate((u_ref[0:6], np.zeros(7))))[0:6]
+    g[0:6] = generator(np.concatenate((u_ref[0:6], np.zeros(7))))[0:6]
     if u_ref.size > N_CLAMP:
-        g[N_CLAMP:] = symmetry_generator(u_ref[N_CLAMP:].reshape(-1, N_STATE)).ravel()
+        g[N_CLAMP:] = generator(u_ref[N_CLAMP:].reshape(-1, N_STATE)).ravel()
     norm = np.linalg.norm(g)
     if not np.isfinite(norm):
         raise ValueError("the reference state is not finite: the phase condition is undefined")
@@ -388,6 +391,11 @@ def scaled_norm(residual: np.ndarray, u: np.ndarray, segments: int) -> float:
     return float(np.max(np.abs(residual) * residual_weights(u, segments)))
 
 
+# A step grid chosen by DOP853 for one trajectory serves any trajectory within this
+# relative distance of it (its local error estimates change by about as much).
+GRID_REUSE = 1e-2
+
+
 @dataclass(frozen=True)
 class Shooting:
     """The multiple-shooting system of ``problem`` for a free rod (alpha = EI/GJ) on
@@ -414,6 +422,11 @@ class Shooting:
 
     def inadmissible(self, params: Params) -> str | None:
         return self.problem.inadmissible(params)
+
+    def moved(self, x: np.ndarray, x_grid: np.ndarray) -> bool:
+        """A step grid chosen by DOP853 for one trajectory serves any within 1% of it (its
+        local error estimates change by about as much)."""
+        return float(np.max(np.abs(x - x_grid))) > GRID_REUSE * (1.0 + float(np.max(np.abs(x))))
 
 
 def remesh(u: np.ndarray, st: float, alpha: float, old: int, new: int,

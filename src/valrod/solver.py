@@ -29,8 +29,6 @@ from ._blas import single_threaded
 from .model import N_STATE, invariants
 from .problem import VAL, Problem
 
-CONTROLS = ("st", "phi")
-
 # Residual and integrator tolerances above this do not give an equilibrium to plotting
 # accuracy: they are refused as bad input.
 MAX_TOLERANCE = 1e-4
@@ -415,11 +413,12 @@ class NewtonResult:
 
     @property
     def st(self) -> float:
-        return self.params["st"]
+        """The VAL control st (nan for a problem without one)."""
+        return self.params.get("st", math.nan)
 
     @property
     def phi(self) -> float:
-        return self.params["phi"]
+        return self.params.get("phi", math.nan)
 
 
 def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
@@ -465,11 +464,6 @@ def _bordered_residual(ev: sh.Evaluation, u: np.ndarray, mu: float, lam: float,
     return np.concatenate((ev.residual + mu * b.w, extra))
 
 
-# A step grid chosen by DOP853 for one trajectory serves any trajectory within this
-# relative distance of it (its local error estimates change by about as much).
-_GRID_REUSE = 1e-2
-
-
 class System(Protocol):
     """A discretised boundary-value problem that ``newton`` solves: a residual of the
     unknowns x and the controls, with its exact Jacobian (``shooting.Shooting`` for a free rod,
@@ -488,6 +482,11 @@ class System(Protocol):
     def spurious(self, ev: sh.Evaluation, params: Mapping[str, float]) -> bool: ...
 
     def inadmissible(self, params: Mapping[str, float]) -> str | None: ...
+
+    def moved(self, x: np.ndarray, x_grid: np.ndarray) -> bool:
+        """Whether the solution x is far enough from x_grid, the iterate whose integration
+        chose the replayed step grid, that convergence must be checked again on a new one."""
+        ...
 
 
 @single_threaded
@@ -568,8 +567,7 @@ def solve_system(
                 return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
             continue
         if norm <= options.tol and it >= min_iter:
-            moved = float(np.max(np.abs(u - grid_u))) > _GRID_REUSE * (1.0 + float(np.max(np.abs(u))))
-            if frozen and moved and refreshes < 3:
+            if frozen and system.moved(u, grid_u) and refreshes < 3:
                 # converged on a replayed grid: check again on a grid adapted to this solution
                 refreshes += 1
                 ev, F, norm = evaluate_at(u, mu, params, None)
@@ -1223,7 +1221,7 @@ def solve_problem(problem: Problem, params: Mapping[str, float], alpha: float = 
     elif u0.size != sh.n_unknowns(segments):
         raise ValueError(f"u0 has {u0.size} unknowns; {segments} segments need {sh.n_unknowns(segments)}")
     system = sh.Shooting(problem, alpha, segments, options.integration)
-    g = sh.phase_direction(u0)
+    g = sh.phase_direction(u0, problem.symmetry)
     w = unfolding
     if w is None or w.size != u0.size:
         ev = system.evaluate(u0, params, None)
