@@ -366,3 +366,20 @@ def test_q_cr_switch_is_located_where_the_twist_paths_torque_maximum_changes_bra
     assert at["Q_cr"] == pytest.approx(sw["Q"], rel=1e-8)
     assert below["phi_at_Q_cr"] == pytest.approx(before["phi"], abs=0.05)
     assert above["phi_at_Q_cr"] == pytest.approx(after["phi"], abs=0.05)
+
+
+def test_counts_from_a_figure_path_are_the_charts_counts() -> None:
+    # reproduce counts the stable equilibria on the twist paths its figures compute (the
+    # twist task, paper direction, with topology): the same rows as stable_counts' own paths
+    from valrod import reproduce
+    from valrod.studies import twist_path
+
+    task, inputs = reproduce.dataset_recipes()["twist_st2.5"]
+    from valrod.runner import execute
+
+    outcome = execute(task, inputs)
+    assert outcome.ok, outcome.error
+    row = chart.counts_on_path(reproduce.dataset_value(outcome.outputs))
+    assert row == chart.stable_counts([2.5])[0]
+    with pytest.raises(ValueError, match="classified"):
+        chart.counts_on_path(twist_path(2.5, both=False, classify=False, topology=False))

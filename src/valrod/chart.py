@@ -1220,24 +1220,32 @@ def stable_counts(st_values: Sequence[float], alpha: float = 1.0, *, options: So
         st_, _, alpha_ = validate_inputs(st, 0.0, alpha)
         br = twist_path(st_, alpha_, both=False, direction=paper_direction(st_),
                         options=ContinuationOptions(solver=options or SolverOptions()), topology=False)
-        phi = br["phi"]
-        stable = np.array(br["stable"], dtype=float)
-        for i in np.flatnonzero(np.isnan(stable)):  # fold and branch-point rows: a neighbour's
-            j = i + 1 if i + 1 < len(stable) and not math.isnan(stable[i + 1]) else i - 1
-            stable[i] = stable[j] if 0 <= j < len(stable) else math.nan
-        folds = sorted({reduce_phi(sp.phi) for sp in br.special_points if sp.kind == "fold"})
-        edges = [-2 * PI, *[f for f in folds if -2 * PI < f < 2 * PI], 2 * PI]
-        intervals = []
-        for lo, hi in zip(edges[:-1], edges[1:]):
-            if hi - lo < min_width:
-                continue
-            # sampled off the middle: with no fold in the range the middle is phi = 0, the row O,
-            # which the path meets exactly (and again as D at 4 pi)
-            sample = lo + 0.4 * (hi - lo)
-            intervals.append({"lo": lo, "hi": hi, "count": _stable_crossings(phi, stable, sample)})
-        rows.append({"st": st_, "folds": folds, "intervals": intervals,
-                     "complete": bool(br.meta.get("complete"))})
+        rows.append(counts_on_path(br, min_width))
     return rows
+
+
+def counts_on_path(br: Any, min_width: float = 1e-6) -> dict[str, Any]:
+    """``stable_counts``'s row from a classified twist path already computed (one direction,
+    the paper's: e.g. a path of ``valrod reproduce``'s figures)."""
+    if "stable" not in br.columns or bool(np.all(np.isnan(np.asarray(br["stable"], dtype=float)))):
+        raise ValueError("counting stable equilibria needs a classified twist path (classify=True)")
+    phi = br["phi"]
+    stable = np.array(br["stable"], dtype=float)
+    for i in np.flatnonzero(np.isnan(stable)):  # fold and branch-point rows: a neighbour's
+        j = i + 1 if i + 1 < len(stable) and not math.isnan(stable[i + 1]) else i - 1
+        stable[i] = stable[j] if 0 <= j < len(stable) else math.nan
+    folds = sorted({reduce_phi(sp.phi) for sp in br.special_points if sp.kind == "fold"})
+    edges = [-2 * PI, *[f for f in folds if -2 * PI < f < 2 * PI], 2 * PI]
+    intervals = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        if hi - lo < min_width:
+            continue
+        # sampled off the middle: with no fold in the range the middle is phi = 0, the row O,
+        # which the path meets exactly (and again as D at 4 pi)
+        sample = lo + 0.4 * (hi - lo)
+        intervals.append({"lo": lo, "hi": hi, "count": _stable_crossings(phi, stable, sample)})
+    return {"st": float(br.meta["inputs"]["st"]), "folds": folds, "intervals": intervals,
+            "complete": bool(br.meta.get("complete"))}
 
 
 def _stable_crossings(phi: np.ndarray, stable: np.ndarray, target: float) -> int:

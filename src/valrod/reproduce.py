@@ -86,8 +86,6 @@ def dataset_recipes() -> dict[str, tuple[Any, dict[str, Any]]]:
         r[f"critical_st{st:g}"] = ("critical", {"st": st})
     for kind in CHART_KINDS:
         r[f"chart_{kind}"] = (_chart_part, {"kind": kind})
-    for st in COUNT_ST:
-        r[f"counts_st{st:g}"] = (_count_row, {"st": st})
     return r
 
 
@@ -95,7 +93,8 @@ def dataset_recipes() -> dict[str, tuple[Any, dict[str, Any]]]:
 # kind its own dataset, and the stable equilibria counted at COUNT_ST
 CHART_RANGE = (1.2, 20.0)
 CHART_KINDS = ("Q_fold", "phi_fold")
-COUNT_ST = (1.3, 1.6, 2.0, 2.5, 3.5, 5.0, 8.0, 14.0)
+# counted on the (classified, paper-direction) twist paths that Figs. 4-6 compute anyway
+COUNT_ST = tuple(sorted(set(FIG4A_ST + FIG4B_ST)))
 
 
 def _chart_part(kind: str) -> Any:
@@ -104,13 +103,6 @@ def _chart_part(kind: str) -> Any:
 
     lo, hi = CHART_RANGE
     return chart(lo, hi, at=default_marks(lo, hi), seed_at=default_seeds(lo, hi), kinds=(kind,))
-
-
-def _count_row(st: float) -> dict[str, Any]:
-    """The stable equilibria per region at st (``chart.stable_counts``)."""
-    from .chart import stable_counts
-
-    return stable_counts([st])[0]
 
 
 def dataset_value(outputs: Any) -> Any:
@@ -412,7 +404,7 @@ def figures() -> dict[str, Figure]:
                         "mod 4 pi), every region labelled by its number of stable equilibria (st and phi "
                         f"imposed, counted from the twist paths at st = {_list(COUNT_ST)}); right, Q_cr(st) "
                         "and T_max(st), marked at the st of Table 2 (valrod chart --figure)",
-                        (*(f"chart_{k}" for k in CHART_KINDS), *(f"counts_st{st:g}" for st in COUNT_ST)),
+                        (*(f"chart_{k}" for k in CHART_KINDS), *(f"twist_st{st:g}" for st in COUNT_ST)),
                         _draw_chart),
     }
 
@@ -427,7 +419,9 @@ def _draw_chart(data: dict[str, Any], out: Path) -> dict[str, Any]:
         curves += [_shifted(c, len(curves)) for c in part.curves]
     ch = Chart(parts[0].alpha, curves, parts[0].seeds, sum(p.seconds for p in parts),
                meta=dict(parts[0].meta))
-    counts = [data[f"counts_st{st:g}"] for st in COUNT_ST]
+    from .chart import counts_on_path
+
+    counts = [counts_on_path(data[f"twist_st{st:g}"]) for st in COUNT_ST]
     fig = plots.chart_figure(ch, counts=counts)
     _save(fig, out, "chart", layout=False)
     q_cr = ch.of("Q_cr")[0] if ch.of("Q_cr") else None
