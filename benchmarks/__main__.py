@@ -95,6 +95,7 @@ def tight_options():
 def warm_up() -> float:
     """Load (or compile) the numba kernels: one small solve and one short path."""
     from valrod.solver import solve
+
     from valrod.studies import twist_path
     t0 = time.perf_counter()
     solve(2.0, 0.5)
@@ -461,7 +462,7 @@ def _child_cpu(before: os.times_result, after: os.times_result) -> float:
 
 def kernel_backend() -> str:
     """Which kernels valrod runs here: "aot" (compiled module, no numba import) or "jit"."""
-    from valrod import _compiled
+    from valrod.kernels import compiled as _compiled
     return _compiled.backend()
 
 

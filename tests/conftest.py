@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from valrod import _blas
 from valrod._entry import pin_blas_threads
+from valrod.kernels import blas as _blas
 
 # BLAS on one thread before numpy loads, as the ``valrod`` command runs (valrod._entry), so
 # that the tests check what the command computes (a threaded BLAS changes round-off only:
@@ -13,9 +13,9 @@ if pin_blas_threads():
 
 import numpy as np  # noqa: E402
 import pytest
-
 from valrod.branch import Branch
 from valrod.solver import Equilibrium, solve
+
 from valrod.studies import twist_path
 
 

@@ -21,12 +21,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-
-from valrod import _aot, _compiled
-from valrod import _kernels as jit
-from valrod import _stability_kernels as jit_sk
-from valrod import shooting as sh
 from valrod.solver import solve
+
+from valrod import shooting as sh
+from valrod.kernels import aot as _aot
+from valrod.kernels import compiled as _compiled
+from valrod.kernels import integrate as jit
+from valrod.kernels import stability as jit_sk
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 RTOL = 1e-14
@@ -138,8 +139,9 @@ def test_conjugate_sweep_same_as_jit(native: Any, equilibria: list[Any],
 
 
 def test_writhe_sum_same_as_jit(native: Any, equilibria: list[Any]) -> None:
-    from valrod import _topology_kernels as jit_tk
     from valrod.topology import E_X, sampling
+
+    from valrod.kernels import topology as jit_tk
 
     for eq in equilibria:
         P = np.ascontiguousarray(eq.shape(sampling(128)).position)
@@ -167,7 +169,8 @@ def test_facade_converts_inputs_and_refuses_foreign_buffers(native: Any) -> None
 
 _MODULES = """
 import json, sys
-from valrod import cli, _compiled
+from valrod.kernels import compiled as _compiled
+from valrod import cli
 sys.argv = ["valrod", "solve", "--st", "2", "--phi", "1"]
 try:
     cli.main()
@@ -188,7 +191,7 @@ def test_warm_solve_process_never_imports_numba(native: Any) -> None:
     out, err = _solve_process()
     assert out["backend"] == "aot" and err == ""
     assert [m for m in out["modules"] if m.split(".")[0] in ("numba", "llvmlite")] == []
-    assert "valrod._kernels" not in out["modules"]
+    assert "valrod.kernels.integrate" not in out["modules"]
 
 
 def test_valrod_jit_forces_numba(native: Any) -> None:
@@ -265,7 +268,7 @@ def test_build_child_refuses_a_foreign_identity(tmp_path: Path) -> None:
 _CONCURRENT = textwrap.dedent("""
     import shutil, sys, time
     from pathlib import Path
-    from valrod import _aot
+    from valrod.kernels import aot as _aot
     cache, good, log, lock = Path(sys.argv[1]), sys.argv[2], Path(sys.argv[3]), sys.argv[4]
     ident = _aot.identity()
     def fake_compiler(work, ident, timeout):

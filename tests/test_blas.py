@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from threadpoolctl import threadpool_info
 
-from valrod._blas import single_threaded_blas
 from valrod._entry import BLAS_THREAD_VARIABLES
+from valrod.kernels.blas import single_threaded_blas
 
 
 def _blas_threads() -> list[int]:

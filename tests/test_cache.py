@@ -75,7 +75,7 @@ def test_uncached_when_nothing_is_writable(tmp_path: Path) -> None:
     mod = tmp_path / "tiny.py"
     mod.write_text(_TINY)
     res = _run(_UNWRITABLE + f"import sys; sys.path.insert(0, {str(tmp_path)!r})\n"
-               + "from valrod import _kernels\nimport tiny\nprint(tiny.twice(2.0))",
+               + "from valrod.kernels import integrate\nimport tiny\nprint(tiny.twice(2.0))",
                {"HOME": "/nonexistent", "TMPDIR": "/nonexistent/tmp", "XDG_CACHE_HOME": "",
                 "BLOCKED": os.pathsep.join([PKG, "/nonexistent", str(tmp_path), "/tmp", "/var/tmp",
                                             "/usr/tmp", os.getcwd()])})
@@ -90,7 +90,7 @@ def test_corrupt_cache_entry_is_removed_and_recompiled(tmp_path: Path) -> None:
     mod = tmp_path / "tiny.py"
     mod.write_text(_TINY)
     cache = tmp_path / "cache"
-    code = (f"import sys; sys.path.insert(0, {str(tmp_path)!r})\nfrom valrod import _kernels\n"
+    code = (f"import sys; sys.path.insert(0, {str(tmp_path)!r})\nfrom valrod.kernels import integrate\n"
             "import tiny\nprint(tiny.twice(2.0))")
     env = {"NUMBA_CACHE_DIR": str(cache)}
     first = _run(code, env)

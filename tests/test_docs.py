@@ -366,13 +366,13 @@ def test_every_command_is_documented() -> None:
 def test_import_valrod_is_light_and_reaches_every_submodule() -> None:
     code = ("import json, sys, valrod\n"
             "light = sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'scipy', 'matplotlib'))\n"
-            "trace = valrod.continuation.trace\n"
+            "trace = valrod.paths.continuation.trace\n"
             "print(json.dumps({'light': light, 'trace': trace.__module__,"
             " 'studies': valrod.studies.twist_path.__module__}))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=300)
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
-    assert out == {"light": [], "trace": "valrod.continuation", "studies": "valrod.studies"}
+    assert out == {"light": [], "trace": "valrod.paths.continuation", "studies": "valrod.studies.loading"}
 
 
 @pytest.mark.parametrize(("shown", "got", "same"), [

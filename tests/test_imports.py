@@ -53,7 +53,7 @@ def test_commands_import_no_scipy_submodule_nor_matplotlib(args: list[str]) -> N
     assert out["exit"] == 0
     # a study shows a progress bar (tqdm); nothing needs scipy or matplotlib
     assert _heavy(out["modules"], allowed=("tqdm",) if args[0] == "twist" else ()) == []
-    assert "valrod._compiled" in out["modules"]  # the test does exercise the command
+    assert "valrod.kernels.compiled" in out["modules"]  # the test does exercise the command
 
 
 def test_stability_kernels_load_without_scipy():

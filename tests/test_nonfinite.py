@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import valrod
-from valrod import _kernels as kern
 from valrod.branch import Branch
 from valrod.continuation import ContinuationOptions
 from valrod.solver import Equilibrium, SolverOptions, Status, _failure_advice, solve
+
+import valrod
+from valrod.kernels import integrate as kern
 
 BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "1e150": 1e150}
 # positions in the st = 2, phi = 1 unknowns (3 segments): F1(0), M2(0), q0 and x of node 2,
@@ -37,11 +37,12 @@ CHILD = textwrap.dedent(r'''
     import faulthandler, json, math, sys, time
     import numpy as np
     from dataclasses import replace
-    from valrod import _compiled as kern, _kernels as jit, shooting as sh
+    from valrod.kernels import compiled as kern, integrate as jit
+    from valrod import shooting as sh
     from valrod.branch import Branch
     from valrod.solver import SolverOptions, solve
     from valrod.stability import stability
-    from valrod.studies import _stability_of
+    from valrod.studies.loading import _stability_of
 
     LIMIT = float(sys.argv[1])
     BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "1e150": 1e150}
@@ -452,6 +453,7 @@ def test_one_table_of_kernel_statuses():
     assert all(kern.status_message(c) for c in codes)
     assert "unknown" in kern.status_message(99)
     import valrod.shooting
+
     import valrod.stability
 
     for mod in (valrod.shooting, valrod.stability):  # no private tables of their own

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from valrod import _dop853_tableau as tab
-from valrod import _kernels as kern
+from valrod.kernels import dop853_tableau as tab
+from valrod.kernels import integrate as kern
 
 
 def test_tableau_equals_scipy_bit_for_bit() -> None:
@@ -32,7 +32,7 @@ def test_kernels_import_without_scipy() -> None:
     import subprocess
     import sys
 
-    code = ("import sys; import valrod._kernels, valrod._dop853_tableau; "
+    code = ("import sys; import valrod.kernels.integrate, valrod.kernels.dop853_tableau; "
             "print(any(m == 'scipy.integrate' or m.startswith('scipy.integrate.') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                          env=_env())

@@ -1,10 +1,10 @@
 """The ``valrod`` command (and ``python -m valrod``): BLAS on one thread, then the CLI.
 
-valrod's matrices are small (``valrod._blas``), so in its own process OpenBLAS's threads
+valrod's matrices are small (``valrod.kernels.blas``), so in its own process OpenBLAS's threads
 buy nothing; started one per core when numpy loads, they cost ~0.1 s of CPU and some
 wall time of every command on a loaded machine. Before numpy is imported the thread
 counts can simply be set: the variables below are set to 1 unless the user has set one
-of them (then the user's choice holds and ``valrod._blas`` limits the threads per solve).
+of them (then the user's choice holds and ``valrod.kernels.blas`` limits the threads per solve).
 Child processes (pool workers) inherit them.
 """
 
@@ -28,10 +28,10 @@ def pin_blas_threads() -> bool:
 
 def main() -> None:
     """Entry point of the ``valrod`` console script."""
-    from . import _blas
+    from valrod.kernels import blas as _blas
 
     if pin_blas_threads():
         _blas.pinned_to_one_thread()
-    from .cli import main as cli_main
+    from valrod.cli import main as cli_main
 
     cli_main(prog_name="valrod")

@@ -28,7 +28,7 @@ class _OneLineErrors(click.Group):
     """A click group whose usage errors are a single line, never a traceback."""
 
     def main(self, args: Any = None, prog_name: str | None = None, **extra: Any) -> Any:  # type: ignore[override]
-        from . import interrupts
+        from valrod import interrupts
 
         try:
             # SIGINT/SIGTERM/SIGHUP only set a flag; studies stop at the next safe point
@@ -297,11 +297,11 @@ _OUT_HELP = ("Write the path as PATH.csv (one row per point), its solver unknown
 
 def _out_path(command: str, out: str | None, default_name: str = "branch.csv", sidecar: bool = True
               ) -> str | None:
-    """--out / --shape by valrod's rules (valrod.files.check_output), before any computation;
+    """--out / --shape by valrod's rules (valrod.io.files.check_output), before any computation;
     bad input is one error line and exit 2."""
     if out is None:
         return None
-    from .files import check_output
+    from valrod.io.files import check_output
 
     try:
         return str(check_output(out, default_name, sidecar))
@@ -339,11 +339,11 @@ def _start_numba_without_blas_probe() -> None:
     answered "no BLAS" and those two fall back to numba's plain loop. Any other BLAS or LAPACK
     use in compiled code checks again when it is compiled and finds the real scipy, since the
     stand-in is removed at once. If anything goes wrong the normal import runs. Nothing to do
-    when the ahead-of-time compiled kernels run (``valrod._aot``): numba is not imported then.
+    when the ahead-of-time compiled kernels run (``valrod.kernels.aot``): numba is not imported then.
     """
     if "numba.np.arraymath" in sys.modules or _BLAS_PROBE in sys.modules:
         return
-    from . import _aot
+    from valrod.kernels import aot as _aot
 
     if _aot.expects_native():
         return
@@ -358,7 +358,7 @@ def _start_numba_without_blas_probe() -> None:
 
 
 def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int = 40) -> Any:
-    from .solver import SolverOptions
+    from valrod.equilibrium.solver import SolverOptions
 
     return SolverOptions(segments=segments, tol=tol, rtol=rtol, max_iter=max_iter)
 
@@ -414,8 +414,8 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     Newton starts from the planar buckled shape; if that fails, the equilibrium that a
     quasi-static twist from phi = 0 reaches first is found along the twist path (the
     output says so)."""
-    from . import output
-    from .solver import solve as solve_equilibrium
+    from valrod.equilibrium.solver import solve as solve_equilibrium
+    from valrod.io import output
 
     shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
     control = "angle" if torque is None else "torque"
@@ -436,30 +436,30 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     st = math.nan if st is None else st  # free under pull control (checked above)
     try:
         if radius is not None:
-            from .contact import check_radius
+            from valrod.geometry.contact import check_radius
 
             check_radius(radius)
         options = _solver_options(segments, tol, rtol, max_iter)
         if pull is not None and torque is not None:
-            from .loads import solve_at_loads
+            from valrod.equilibrium.loads import solve_at_loads
 
             eq = solve_at_loads(pull, torque, alpha, options=options)
         elif pull is not None:
-            from .loads import solve_at_pull
+            from valrod.equilibrium.loads import solve_at_pull
 
             eq = solve_at_pull(pull, phi, alpha, options=options)
         elif torque is not None:
-            from .loads import solve_at_torque
+            from valrod.equilibrium.loads import solve_at_torque
 
             eq = solve_at_torque(st, torque, alpha, options=options)
         elif list_all:
-            from .equilibria import solve_all
+            from valrod.equilibrium.equilibria import solve_all
 
             found = solve_all(st, phi, alpha, options=options)
             if shape_path:
                 raise ValueError("--shape writes one state; it cannot be combined with --all")
         elif along_path:
-            from .equilibria import first_on_twist_path
+            from valrod.equilibrium.equilibria import first_on_twist_path
 
             eq = first_on_twist_path(st, phi, alpha, options=options).eq
         else:
@@ -503,7 +503,7 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
 def _load_keys(eq: Any, control: str, feed: str) -> dict[str, Any]:
     """P and U of a state for --json (null where undefined), and under torque or pull
     control the controls and the stability under them."""
-    from .loads import pull, stability_under, strain_energy
+    from valrod.equilibrium.loads import pull, stability_under, strain_energy
 
     ok = eq.success and eq.T == eq.T
     keys: dict[str, Any] = {"P": pull(eq) if ok else None, "U": strain_energy(eq) if eq.success else None}
@@ -517,7 +517,7 @@ def _load_keys(eq: Any, control: str, feed: str) -> dict[str, Any]:
 def _topology_keys(eq: Any) -> dict[str, float | None]:
     """Tw, Wr, Lk of a state for --json (null where undefined: not an equilibrium, or a
     centreline that passes through itself)."""
-    from .topology import topology
+    from valrod.geometry.topology import topology
 
     if not eq.success:
         return {"Tw": None, "Wr": None, "Lk": None}
@@ -527,7 +527,7 @@ def _topology_keys(eq: Any) -> dict[str, float | None]:
 def _contact_keys(eq: Any, radius: float | None) -> dict[str, Any]:
     """thickness (and with a radius, whether the rod overlaps itself) for --json; null
     where undefined (not an equilibrium)."""
-    from .contact import thickness
+    from valrod.geometry.contact import thickness
 
     keys: dict[str, Any] = {"thickness": None, "thickness_kind": None, "thickness_s1": None,
                             "thickness_s2": None}
@@ -541,7 +541,7 @@ def _contact_keys(eq: Any, radius: float | None) -> dict[str, Any]:
 
 
 def _contact_line(eq: Any, radius: float | None) -> str:
-    from .contact import thickness
+    from valrod.geometry.contact import thickness
 
     th = thickness(eq)
     if not math.isfinite(th.value):
@@ -561,7 +561,7 @@ def _contact_line(eq: Any, radius: float | None) -> str:
 
 
 def _topology_line(eq: Any) -> str:
-    from .topology import topology
+    from valrod.geometry.topology import topology
 
     t = topology(eq)
     if t.crossing:
@@ -573,14 +573,14 @@ def _topology_line(eq: Any) -> str:
 
 
 def _load_lines(eq: Any) -> list[str]:
-    from .loads import pull, strain_energy
+    from valrod.equilibrium.loads import pull, strain_energy
 
     return [f"  P (pull, -dU/dst, L^2/EI)  = {pull(eq):.12g}",
             f"  U (strain energy, L/EI)    = {strain_energy(eq):.12g}"]
 
 
 def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: float | None = None) -> str:
-    from .loads import stability_under
+    from valrod.equilibrium.loads import stability_under
 
     if control == "torque" and feed == "pull":
         lines = [f"VAL elastica at P = {eq.reached.get('P_imposed', math.nan):g} and Q = "
@@ -703,7 +703,7 @@ def _check_shapes_dir(name: str, shapes: str | None) -> None:
 def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
     """The centreline and state of each special point of br as a shape CSV (the columns of
     ``solve --shape``), named KIND_ROW.csv (row: its row in the branch file)."""
-    from . import output
+    from valrod.io import output
 
     return output.write_shapes(folder, output.special_shapes(br, points))
 
@@ -711,7 +711,7 @@ def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
 def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
     """(result, EXIT_OK), or (None, exit code) after one error line: ValueError is bad
     input (2), RuntimeError a computation that could not go on (1). Closes the bar."""
-    from . import interrupts
+    from valrod import interrupts
 
     try:
         return compute(), EXIT_OK
@@ -729,7 +729,7 @@ def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
 
 
 def _continuation_options(max_points: int, step: float) -> Any:
-    from .continuation import ContinuationOptions
+    from valrod.paths.continuation import ContinuationOptions
 
     return ContinuationOptions(max_points=max_points, step=step)
 
@@ -739,8 +739,8 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
     """Write the branch (if --out) and the shapes of its special points (if --shapes),
     print its summary (or the sidecar with --json), and return the exit code: 1 for a path
     that did not complete, 128 + signal if stopped."""
-    from . import output
-    from .files import unknowns_of
+    from valrod.io import output
+    from valrod.io.files import unknowns_of
 
     name = br.meta.get("study", "")
     written = 0
@@ -771,7 +771,7 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
         if shapes is not None:
             click.echo(f"  wrote the shapes of {plural(written, 'special point')} to {shapes}")
         click.echo(f"  {plural(len(br), 'point')} in {seconds:.2f} s")
-    from . import interrupts
+    from valrod import interrupts
 
     sig = interrupts.pending()
     if sig is not None:
@@ -982,7 +982,7 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
     Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
     reaches them, with their stability."""
     out = _out_path("twist", out)
-    from .studies import twist_path
+    from valrod.studies import twist_path
 
     # Tw, Wr, Lk of every row are columns of the branch file only: computed when written
     return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
@@ -1020,7 +1020,7 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
             radius: float | None, contact: bool, shapes: str | None) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
     out = _out_path("slacken", out)
-    from .studies import slacken_path
+    from valrod.studies import slacken_path
 
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
@@ -1051,8 +1051,8 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
     out = _out_path("switch", out)
     import time
 
-    from .branch import Branch
-    from .studies import branch_from_point
+    from valrod.paths.branch import Branch
+    from valrod.studies import branch_from_point
 
     _check_shapes_dir("switch", shapes)
     t0 = time.perf_counter()
@@ -1117,7 +1117,7 @@ CONNECT_TIMEOUT = 5.0  # seconds to reach a Dask scheduler before --scheduler is
 
 def _where_options(f: Callable[..., Any]) -> Callable[..., Any]:
     """--workers N | --scheduler ADDRESS | --dask-local N (and the older --jobs N, hidden):
-    where the command's tasks run (valrod.runner)."""
+    where the command's tasks run (valrod.studies.runner)."""
     options = [
         click.option("--workers", type=Count(1, 1024), default=None,
                      help="Local worker processes (a count) [default: the number of cores]."),
@@ -1142,7 +1142,7 @@ def _where_options(f: Callable[..., Any]) -> Callable[..., Any]:
 @contextlib.contextmanager
 def _where(command: str, workers: int | None, jobs: int | None, scheduler: str | None,
            dask_local: int | None, timeout: float) -> Any:
-    """(executor or None, workers) for valrod.runner.run; bad or exclusive choices and an
+    """(executor or None, workers) for valrod.studies.runner.run; bad or exclusive choices and an
     unreachable scheduler are one error line and exit 2. Closes what it started."""
     given = [name for name, v in (("--workers", workers), ("--jobs", jobs), ("--scheduler", scheduler),
                                   ("--dask-local", dask_local)) if v is not None]
@@ -1153,7 +1153,7 @@ def _where(command: str, workers: int | None, jobs: int | None, scheduler: str |
                              "a Dask scheduler or a local Dask cluster")
     if not (math.isfinite(timeout) and timeout > 0):
         _fail_usage(command, f"--connect-timeout must be a positive number of seconds, got {timeout:g}")
-    from . import runner
+    from valrod.studies import runner
 
     if scheduler is not None:
         if not scheduler.strip():
@@ -1211,13 +1211,13 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
     """
     import time
 
-    from . import output
-    from .studies import critical as critical_study
+    from valrod.io import output
+    from valrod.studies import critical as critical_study
 
     st_list = list(sts) or list(TABLE2_ST)
     t0 = time.perf_counter()
     bar = _bar(total=len(st_list), desc="critical", unit=" paths")
-    from .interrupts import Interrupted, signal_name
+    from valrod.interrupts import Interrupted, signal_name
 
     stopped: Interrupted | None = None
 
@@ -1233,12 +1233,12 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
             stopped = exc
             return exc.partial
 
-    from .solver import validate_inputs
+    from valrod.equilibrium.solver import validate_inputs
 
     _check_shapes_dir("critical", shapes)
     try:  # bad input before a cluster is reached or started
         if radius is not None:
-            from .contact import check_radius
+            from valrod.geometry.contact import check_radius
 
             check_radius(radius)
         for st in st_list:
@@ -1334,9 +1334,9 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     """
     import time
 
-    from . import chart as charts
-    from . import output
-    from .solver import validate_inputs
+    from valrod.equilibrium.solver import validate_inputs
+    from valrod.io import output
+    from valrod.studies import chart as charts
 
     t0 = time.perf_counter()
     kinds = [k.strip() for k in curves.split(",") if k.strip()]
@@ -1447,8 +1447,8 @@ def _write_figure(ch: Any, counts: Any, path: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    from . import plots
-    from .files import write_files
+    from valrod import plots
+    from valrod.io.files import write_files
 
     fig = plots.chart_figure(ch, counts=counts)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -1601,7 +1601,7 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
     out = _out_path("clamped", out)
     import time
 
-    from .studies import clamped_rod_path
+    from valrod.studies import clamped_rod_path
 
     _check_shapes_dir("clamped", shapes)
     t0 = time.perf_counter()
@@ -1616,7 +1616,7 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
     return _report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary, shapes)
 
 
-# the names of valrod.reproduce.figures(), listed here so that --help needs no numerics
+# the names of valrod.paper.reproduce.figures(), listed here so that --help needs no numerics
 # (tests/test_cli.py checks that the two lists agree)
 FIGURES = ("fig1", "fig4a", "fig4b", "fig5", "fig6a", "fig6b", "fig7", "fig8", "fig9", "fig10", "table2",
            "chart")
@@ -1636,7 +1636,7 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
     """Recompute the paper's table and figures (PNG, SVG, CSV data, report.md/html)."""
     import time
 
-    from . import reproduce as rep
+    from valrod.paper import reproduce as rep
 
     t0 = time.perf_counter()
     figs = rep.figures()
@@ -1651,7 +1651,7 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
         bar.update(1)
         bar.set_postfix_str(name)
 
-    from .interrupts import Interrupted
+    from valrod.interrupts import Interrupted
 
     try:
         rep.check_output_dir(Path(out), force)
@@ -1690,11 +1690,11 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
 
 
 # ---------------------------------------------------------------------------- sweep
-SWEEP_TASKS = ("critical", "twist", "slacken", "solve", "chart")  # valrod.tasks.CLI_TASKS, not imported here
+SWEEP_TASKS = ("critical", "twist", "slacken", "solve", "chart")  # studies.tasks.CLI_TASKS, not imported
 
 
 class _SweepGroup(click.Group):
-    """The sweep subcommands, built from valrod.tasks only when one is asked for (the
+    """The sweep subcommands, built from valrod.studies.tasks only when one is asked for (the
     registry's import is ~10 ms that no other command needs)."""
 
     command_class = Command
@@ -1724,7 +1724,7 @@ def sweep() -> None:
 
 
 def _sweep_command(name: str) -> click.Command:
-    from .tasks import TASKS
+    from valrod.studies.tasks import TASKS
 
     task = TASKS[name]
     opts = {inp.name: "--" + inp.name.replace("_", "-") for inp in task.inputs}
@@ -1761,8 +1761,9 @@ def _sweep_command(name: str) -> click.Command:
 def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_failed: bool,
                workers: int | None, jobs: int | None, scheduler: str | None, dask_local: int | None,
                connect_timeout: float, axes: dict[str, tuple[str, ...]]) -> int:
-    from . import output, sweeps
-    from .tasks import TASKS
+    from valrod.io import output
+    from valrod.studies import sweeps
+    from valrod.studies.tasks import TASKS
 
     command = f"sweep {name}"
     task = TASKS[name]

@@ -9,7 +9,7 @@ with 128 + the signal number (130, 143, 129).
 ``Interrupted`` is a BaseException (like KeyboardInterrupt), so the ``except Exception``
 of a solver fallback never swallows it.
 
-Worker processes (the local pool of ``valrod.runner``) ignore SIGINT themselves, die
+Worker processes (the local pool of ``valrod.studies.runner``) ignore SIGINT themselves, die
 with their parent (PR_SET_PDEATHSIG where available, and a watcher thread on the parent
 pid), and are terminated when the parent stops for any reason.
 """
@@ -184,8 +184,8 @@ def note(message: str) -> None:
 
 def stop_reason(signum: int, parameter: str, last: Any, started: bool = True) -> Any:
     """The StopReason of a path ended by a signal (kind "interrupted", naming it)."""
-    from .continuation import StopReason
-    from .kinds import Stop
+    from valrod.paths.continuation import StopReason
+    from valrod.paths.kinds import Stop
 
     name = signal_name(signum)
     if not started:

@@ -38,9 +38,9 @@ from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.interpolate import Akima1DInterpolator
 
-from .branch import Branch, SpecialPoint
-from .model import rotation_matrix
-from .solver import Equilibrium, Shape
+from valrod.equilibrium.solver import Equilibrium, Shape
+from valrod.paths.branch import Branch, SpecialPoint
+from valrod.rod.equations import rotation_matrix
 
 __all__ = ["STYLE", "STYLE_NAMES", "AXIS_LABELS", "special_label", "load_deflection", "smooth_curve",
            "tidy", "place_labels", "label_point", "in_view", "rod_3d", "rod_row", "rod_grid", "box_limits",
@@ -647,7 +647,7 @@ def topology(branch: Branch, ax: Axes | None = None, **line_kw: Any) -> Axes:
     Calugareanu-White-Fuller theorem puts Lk on them); a vertical dotted line marks each
     row where the centreline passes through itself (the planar loop: Wr undefined, and
     jumping by 2 across it). A branch without the columns Tw, Wr, Lk (files written before
-    them) gets them computed from its rows (``valrod.topology.branch_columns``).
+    them) gets them computed from its rows (``valrod.geometry.topology.branch_columns``).
     """
     if branch.parameter != "phi":
         raise ValueError(f"the topology plot is against phi: this branch is continued in "
@@ -657,7 +657,7 @@ def topology(branch: Branch, ax: Axes | None = None, **line_kw: Any) -> Axes:
             raise ValueError(f"{key!r} is set by the plot (stability and quantity)")
     cols = dict(branch.columns)
     if not all(k in cols for k in TOPOLOGY_CURVES):
-        from .topology import branch_columns
+        from valrod.geometry.topology import branch_columns
 
         cols.update(branch_columns(branch))
     ax = ax if ax is not None else plt.figure().add_subplot()
@@ -688,7 +688,7 @@ def topology(branch: Branch, ax: Axes | None = None, **line_kw: Any) -> Axes:
 
 
 def contact_onset(rows: Sequence[Mapping[str, Any]], ax: Axes | None = None) -> Axes:
-    """Snap or contact first (rows of ``valrod.contact.onset_chart``): against st, the twist
+    """Snap or contact first (rows of ``valrod.geometry.contact.onset_chart``): against st, the twist
     phi at which a rod of each radius first touches itself along the twist path, with the
     path's phi-folds (snap-through under angle control) and its torque maximum Q_cr
     (snap-through under torque control) on the same axes.
@@ -697,7 +697,7 @@ def contact_onset(rows: Sequence[Mapping[str, Any]], ax: Axes | None = None) -> 
     comes before both snaps along the path, an open one a contact after them.
     """
     if not rows:
-        raise ValueError("rows is empty: compute them with valrod.contact.onset_chart")
+        raise ValueError("rows is empty: compute them with valrod.geometry.contact.onset_chart")
     ax = ax if ax is not None else plt.figure().add_subplot()
     four_pi = 4.0 * math.pi
     st = np.array([float(r["st"]) for r in rows])
@@ -924,7 +924,7 @@ def _row_titles(items: Sequence[Equilibrium | Shape]) -> list[str]:
 # ---------------------------------------------------------------------------- critical curves
 def _wrapped(st: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A curve with phi reduced to (-2 pi, 2 pi], broken (NaN) where the reduction wraps."""
-    from .chart import reduce_phi
+    from valrod.studies.chart import reduce_phi
 
     r = np.array([reduce_phi(float(p)) if math.isfinite(p) else math.nan for p in phi])
     jumps = np.flatnonzero(np.abs(np.diff(r)) > 2 * math.pi) + 1
@@ -934,7 +934,7 @@ def _wrapped(st: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _max_runs(curve: Any) -> list[list[Any]]:
     """The stretches of a Q_fold curve along which it is a torque maximum with Q > 0 (those
     that can be Q_cr), in continuation order."""
-    from .chart import on_maximum
+    from valrod.studies.chart import on_maximum
 
     runs: list[list[Any]] = [[]]
     for p in curve.points:
@@ -946,14 +946,14 @@ def _max_runs(curve: Any) -> list[list[Any]]:
 
 
 def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figure:
-    """The stability chart of a ``valrod.chart.Chart``: left, the fold curves in the (st, phi)
+    """The stability chart of a ``valrod.studies.chart.Chart``: left, the fold curves in the (st, phi)
     plane with phi reduced to (-2 pi, 2 pi] (the equilibria at phi and phi + 4 pi are the same
     configurations; phi-folds solid, torque maxima dashed, minima dotted, cusps marked), each
     region labelled by its number of stable equilibria where ``counts``
     (``chart.stable_counts``) is given; right, Q_cr(st) along the torque maxima with the
     values marked (the st of Table 2 by default), and T_max(st), the closed-form tension of the
     planar loop (the largest axial force on the twist path), marked at the same st."""
-    from . import closed_form
+    from valrod.rod import closed_form
 
     fig = fig or plt.figure(figsize=(11.0, 4.4))
     ax, aq = fig.subplots(1, 2)
@@ -973,7 +973,7 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
                 label = f"torque {ext}imum" if ext not in drawn else None
                 ax.plot(*_wrapped(arr[:, 0], arr[:, 1]), color="tab:blue", ls=ls, lw=0.9, label=label)
                 drawn.add(ext)
-    from .chart import codim2, reduce_phi
+    from valrod.studies.chart import codim2, reduce_phi
 
     cusps = [d for d in codim2(ch) if d["kind"] == "cusp" and d["status"] == "converged"]
     if cusps:

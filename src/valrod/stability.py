@@ -35,11 +35,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _compiled as kern
-from . import shooting as sh
-from ._blas import single_threaded
-from .model import N_STATE
-from .solver import Equilibrium, Status
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import Equilibrium, Status
+from valrod.kernels import compiled as kern
+from valrod.kernels.blas import single_threaded
+from valrod.rod.equations import N_STATE
 
 __all__ = ["StabilityResult", "stability", "MARGINAL"]
 

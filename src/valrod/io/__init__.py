@@ -1,0 +1,7 @@
+"""Files: atomic writes and validated reads (``files``), tables, JSON and shape files
+(``output``).
+"""
+
+from valrod import lazy_submodules
+
+__getattr__ = lazy_submodules(__name__, ('files', 'output'))

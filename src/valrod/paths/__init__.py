@@ -1,0 +1,8 @@
+"""Paths of equilibria: pseudo-arclength continuation with its events (``continuation``),
+the kinds of special points and of stops (``kinds``), the root finder that locates them
+(``locate``) and the branch, the column store a path is returned and saved as (``branch``).
+"""
+
+from valrod import lazy_submodules
+
+__getattr__ = lazy_submodules(__name__, ('branch', 'continuation', 'kinds', 'locate'))

@@ -1,0 +1,1261 @@
+"""Critical curves: the folds of every control, continued in two parameters (issue 11).
+
+A fold of a control is where one of its stiffnesses vanishes along the equilibria. Each kind
+of curve is the zero set of one test function sigma, computed at an equilibrium from one
+bordered linear solve with the exact shooting Jacobian (``loads.response``):
+
+- ``Q_fold``: sigma = dQ/dphi at fixed st. Its maxima (d sigma/d phi < 0) are the torque
+  maxima of the twist paths, where the rod snaps under torque control; the global one at
+  each st is the paper's Q_cr (the curve ``Q_cr``, the envelope of the maxima). Where a
+  maximum meets a minimum the curve turns back in st: a cusp of the twist path's Q(phi).
+- ``phi_fold``: sigma = dphi/dQ at fixed st, zero where the angle-controlled Jacobian is
+  singular: the phi-folds of the twist paths (snap-through under angle control) and, read
+  the other way, the st-limits of the slackening paths at fixed phi (``st_fold``).
+  The same set contains the branch points of the planar branch (``B1``).
+- ``P_fold``: sigma = dP/dst at fixed phi: folds under pull control.
+
+A curve lives in a plane of two imposed quantities in which its equilibria are regular:
+(st, phi) for ``Q_fold`` and ``P_fold``, (st, Q) for ``phi_fold`` (phi is singular there, so
+Q is imposed with phi free: the torque-controlled system). It is the zero set of the
+minimally augmented system F(u; x, y) = 0, sigma(u; x, y) = 0, continued by
+pseudo-arclength in the plane: predict along the secant of the last two points (the
+equilibrium's unknowns extrapolated the same way), then solve sigma = 0 on the line normal
+to the secant through the prediction (secant iteration in the normal coordinate, each trial
+an equilibrium by Newton from the nearest one). Every requested st, every phi = k pi and
+both ends of the st range are landed on exactly. A point is converged only if its
+equilibrium residual is within the solver tolerance and |sigma| within ``FOLD_TOL`` of the
+scale of its change across the curve.
+
+Curves start from seeds: the torque maxima, phi-folds and pull folds of twist paths
+computed at sample st (``seed_at``); a seed that lies on a curve already traced is skipped.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from valrod import interrupts
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.loads import LoadError, Response, pull, response
+from valrod.equilibrium.solver import (
+    Bordering,
+    Equilibrium,
+    SolverOptions,
+    equilibrium_from,
+    left_null_vector,
+    newton,
+    solve,
+    validate_inputs,
+)
+from valrod.paths.locate import illinois
+
+FOLD_TOL = 1e-10  # |sigma| / (1 + |d sigma / d tau|) of a converged curve point
+MAX_SECANT = 14
+LAND_TOL = 1e-12  # relative: a curve point landed on phi = k pi has |phi - k pi| below this
+PI = math.pi
+SYMMETRY_TOL = 1e-9  # a state with |phi - 2 pi k| and |Q| below this is its own mirror image
+FOUR_PI = 4.0 * math.pi
+TURN_COS = math.cos(0.2)  # a step is retried shorter if the curve turns more than 0.2 rad in it
+
+
+@dataclass(frozen=True)
+class FoldTest:
+    """One kind of fold: its test function, and the plane (st, y) it is continued in."""
+
+    kind: str
+    y: str  # "phi", "Q" or "T": the second imposed quantity of the plane
+    sigma: Callable[[Response], float]
+    meaning: str
+    alt: str = ""  # a second plane, tried where the first one is singular
+
+
+TESTS = {
+    "Q_fold": FoldTest("Q_fold", "phi", lambda r: r.dQ_dphi, "dQ/dphi = 0 at fixed st (torque control)"),
+    "phi_fold": FoldTest("phi_fold", "Q", lambda r: r.dphi_dQ,
+                         "dphi/dQ = 0 at fixed st (angle control; st-limits at fixed phi)", alt="T"),
+    "P_fold": FoldTest("P_fold", "phi", lambda r: r.dP_dst, "dP/dst = 0 at fixed phi (pull control)"),
+}
+
+
+class FoldFailed(RuntimeError):
+    """A curve point could not be computed (says why)."""
+
+
+@dataclass
+class CurvePoint:
+    """One point of a critical curve: the fold's state and its loads (scaled as everywhere).
+
+    ``dsigma_dphi`` (Q_fold only) tells a torque maximum (< 0) from a minimum (> 0)."""
+
+    st: float
+    phi: float
+    Q: float
+    T: float
+    P: float
+    alpha: float
+    sigma: float
+    residual: float
+    converged: bool
+    eq: Equilibrium = field(repr=False, compare=False)
+    landed: str = ""  # "st" or "phi" when the point was landed on a requested value
+    dsigma_dphi: float = math.nan
+    slope: float = field(default=math.nan, repr=False, compare=False)  # d sigma / d tau across the curve
+    image: bool = False  # the mirror image of a computed state (``eq`` is that state)
+
+    @property
+    def extremum(self) -> str:
+        if not math.isfinite(self.dsigma_dphi) or self.dsigma_dphi == 0.0:
+            return ""
+        return "max" if self.dsigma_dphi < 0 else "min"
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {"st": self.st, "phi": self.phi, "Q": self.Q, "T": self.T, "P": self.P, "alpha": self.alpha,
+             "sigma": self.sigma, "residual": self.residual, "converged": self.converged,
+             "landed": self.landed or None, "image": self.image}
+        if self.extremum:
+            d["extremum"] = self.extremum
+        return d
+
+
+@dataclass
+class Curve:
+    """A critical curve: its kind, its points in continuation order, and how each end ended."""
+
+    kind: str
+    alpha: float
+    points: list[CurvePoint]
+    complete: bool
+    stops: list[str]
+    seconds: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def column(self, name: str) -> np.ndarray:
+        return np.array([getattr(p, name) for p in self.points], dtype=float)
+
+    def at(self, st: float) -> list[CurvePoint]:
+        """The points landed on exactly this st (a curve may cross an st more than once)."""
+        return [p for p in self.points if p.st == st and p.landed == "st"]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "alpha": self.alpha, "complete": self.complete, "stops": self.stops,
+                "seconds": self.seconds, **self.meta, "points": [p.to_dict() for p in self.points]}
+
+
+# ------------------------------------------------------------------ equilibria in a plane
+def _coords(test: FoldTest, eq: Equilibrium) -> np.ndarray:
+    return np.array([eq.st, eq.phi if test.y == "phi" else eq.Q if test.y == "Q" else eq.T])
+
+
+def _equilibrium_at(test: FoldTest, st: float, y: float, near: Equilibrium,
+                    options: SolverOptions) -> Equilibrium:
+    """The equilibrium at (st, y) nearest ``near`` (Newton from it): y = phi, or y = Q with phi
+    free (the torque row), the state then re-solved at its phi."""
+    if st <= 1.0:
+        raise FoldFailed(f"the corrector left the range st > 1 (st = {st:.6g})")
+    if test.y == "phi":
+        eq = solve(st, y, near.alpha, guess=near, options=options, fallback=False)
+    else:
+        eq = _torque_row(near, st, y, options, load=test.y)
+    if not eq.converged:
+        raise FoldFailed(f"no equilibrium at st = {st:.10g}, {test.y} = {y:.10g}: {eq.message}")
+    return eq
+
+
+def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
+                segments: int | None = None, load: str = "Q") -> Equilibrium:
+    """Newton at (st, Q) with phi free (the row M1(0) = Q; with ``load`` "T" the row
+    F1(1) = T instead), from ``near``: its phase condition and unfolding direction from
+    ``near``, on its mesh or a finer one (``segments``, else as many as the axial force
+    needs, ``shooting.segments_for``)."""
+    u0 = near.unknowns.copy()
+    seg = segments or max(near.segments, sh.segments_for(float(np.linalg.norm(u0[0:3])), st))
+    w = near.left_null if near.left_null is not None and near.left_null.size == u0.size else None
+    if seg != near.segments:
+        try:
+            u0 = sh.remesh(u0, near.st, near.alpha, near.segments, seg, options.integration)
+        except sh.IntegrationError as exc:
+            raise FoldFailed(f"the state at st = {near.st:.10g} could not be remeshed: {exc}") from exc
+        w = None
+    n = u0.size
+    if w is None:
+        ev = sh.evaluate(u0, st, near.phi, near.alpha, seg, options.integration)
+        if not ev.ok or ev.jac_u is None:
+            raise FoldFailed(f"the Jacobian at st = {st:.10g} could not be computed: {ev.message}")
+        w = left_null_vector(ev.jac_u)
+    if load == "Q":
+        t_u = np.zeros(n)
+        t_u[3] = 1.0
+        u_pred = u0.copy()
+        u_pred[3] = Q
+        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", t_u=t_u, t_lam=0.0,
+                         u_pred=u_pred, lam_pred=near.phi)
+    else:
+        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi",
+                         row=_tension_row(Q, seg, n))
+    opts = replace(options, segments=seg)
+    res = newton(u0, st, near.phi, near.alpha, seg, bord, opts)
+    eq = equilibrium_from(res, near.alpha, opts)
+    if not eq.converged and res.residual <= 10 * options.tol and segments is None and seg < 64:
+        # the bordered system met the tolerance but the state's own residual did not (the
+        # conditioning of the shooting on this mesh): once more on a mesh twice as fine
+        return _torque_row(near, st, Q, options, segments=min(64, 2 * seg), load=load)
+    return eq
+
+
+def _tension_row(T: float, segments: int, n: int) -> Callable[[sh.Evaluation], tuple[float, Any, float]]:
+    """The row F1(1) - T = 0 of a bordered Newton with phi free (``Bordering.row``); the end
+    state does not depend on phi, only the end conditions do."""
+    first = 0 if segments == 1 else sh.N_CLAMP + sh.N_STATE * (segments - 2)
+
+    def row(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, float]:
+        value = float(ev.ends[-1][0]) - T
+        S = ev.end_sensitivity
+        if S is None:
+            return value, None, 0.0
+        d_u = np.zeros(n)
+        d_u[first:first + S.shape[1] - 1] = S[0, :-1]
+        return value, d_u, 0.0
+
+    return row
+
+
+def _sigma(test: FoldTest, eq: Equilibrium) -> float:
+    try:
+        value = test.sigma(response(eq))
+    except (LoadError, np.linalg.LinAlgError) as exc:
+        raise FoldFailed(f"the test function of {test.kind} could not be computed: {exc}") from exc
+    if not math.isfinite(value):
+        raise FoldFailed(f"the test function of {test.kind} is not finite at st = {eq.st:.10g}")
+    return value
+
+
+def _extrapolated(prev: CurvePoint, prev2: CurvePoint | None, test: FoldTest, xy: np.ndarray) -> Equilibrium:
+    """A start for Newton at xy: the unknowns of the last two curve points extrapolated."""
+    if prev2 is None or prev2.eq.segments != prev.eq.segments:
+        return prev.eq
+    a, b = _coords(test, prev2.eq), _coords(test, prev.eq)
+    d = float(np.linalg.norm(b - a))
+    if d == 0.0:
+        return prev.eq
+    r = float(np.dot(xy - b, b - a) / d**2)
+    u = prev.eq.unknowns + r * (prev.eq.unknowns - prev2.eq.unknowns)
+    phi = prev.eq.phi + r * (prev.eq.phi - prev2.eq.phi)
+    # keep the unfolding direction of prev: next to a phi-fold the smallest singular vector of
+    # the Jacobian is the fold's, not the symmetry's, and would make the bordered system singular
+    return replace(prev.eq, unknowns=u, st=float(xy[0]), phi=float(phi))
+
+
+def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equilibrium,
+             options: SolverOptions, max_move: float = 0.5,
+             slope0: float = math.nan) -> tuple[Equilibrium, float, float]:
+    """sigma = 0 on the line origin + tau normal: secant in tau, each trial an equilibrium by
+    Newton from the nearest trial; the first step by Newton with ``slope0`` (the slope at the
+    last curve point) when given. Returns (state, sigma, d sigma / d tau)."""
+    def at(tau: float, near: Equilibrium) -> tuple[Equilibrium, float]:
+        x, y = origin + tau * normal
+        eq = _equilibrium_at(test, float(x), float(y), near, options)
+        return eq, _sigma(test, eq)
+
+    a_t = 0.0
+    a_eq, a_s = at(a_t, start)
+    b_t = 1e-4 * (1.0 + abs(float(np.dot(origin, normal))) * 1e-2)
+    if math.isfinite(slope0) and slope0 != 0.0:
+        if abs(a_s) <= FOLD_TOL * (1.0 + abs(slope0)):
+            return a_eq, a_s, slope0
+        b_t = -a_s / slope0
+        if not 1e-9 < abs(b_t) <= max_move:
+            b_t = math.copysign(min(max(abs(b_t), 1e-6), max_move), b_t)
+    b_eq, b_s = at(b_t, a_eq)
+    for _ in range(MAX_SECANT):
+        interrupts.check()
+        slope = (b_s - a_s) / (b_t - a_t)
+        if slope == 0.0 or not math.isfinite(slope):
+            raise FoldFailed(f"the test function of {test.kind} does not change across the curve")
+        if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)):
+            return b_eq, b_s, slope
+        step = -b_s / slope
+        if abs(b_t + step) > max_move:
+            raise FoldFailed(f"the corrector would move {abs(b_t + step):.2g} off the prediction")
+        a_t, a_eq, a_s = b_t, b_eq, b_s
+        b_t = b_t + step
+        b_eq, b_s = at(b_t, a_eq)
+    raise FoldFailed(f"the secant iteration on sigma = 0 ({test.kind}) did not converge "
+                     f"(|sigma| = {abs(b_s):.1e})")
+
+
+def _point(test: FoldTest, eq: Equilibrium, sigma: float, slope: float, normal: np.ndarray,
+           landed: str = "") -> CurvePoint:
+    # d sigma/d phi: the gradient of sigma is normal to the curve, so its phi part is the
+    # slope across the curve times the normal's phi part (meaningful in the (st, phi) plane)
+    ds_dphi = slope * float(normal[1]) / float(np.dot(normal, normal)) if test.kind == "Q_fold" else math.nan
+    return CurvePoint(st=eq.st, phi=eq.phi, Q=eq.Q, T=eq.T, P=pull(eq), alpha=eq.alpha, sigma=sigma,
+                      residual=eq.residual, converged=bool(eq.converged), eq=eq, landed=landed,
+                      dsigma_dphi=ds_dphi, slope=slope)
+
+
+def refine(test: FoldTest, eq: Equilibrium, options: SolverOptions, along: str = "y") -> CurvePoint:
+    """The curve point next to the equilibrium ``eq``: sigma = 0 solved along the line of the
+    plane through it in which only ``along`` ("y" at fixed st, or "st" at fixed y) moves."""
+    xy = _coords(test, eq)
+    normal = np.array([0.0, 1.0]) if along == "y" else np.array([1.0, 0.0])
+    found, s, slope = _on_line(test, xy, normal, eq, options)
+    return _point(test, found, s, slope, normal, landed="st" if along == "y" else "")
+
+
+# ------------------------------------------------------------------ continuation of a curve
+@dataclass(frozen=True)
+class Marks:
+    """Values a curve lands on: st marks (and the range's ends), phi = k pi."""
+
+    st: tuple[float, ...]
+    st_min: float
+    st_max: float
+    phi_step: float = PI  # phi marks k * phi_step (0: none)
+
+
+def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, options: SolverOptions,
+           step: float = 0.05, min_step: float = 1e-7, max_step: float = 1.0,
+           start_tangent: np.ndarray | None = None) -> tuple[list[CurvePoint], str]:
+    """Continue the curve from ``first`` along ``direction`` (+1: st increasing at the start)
+    until it leaves [st_min, st_max] (landing on the end) or closes on itself. Returns the
+    points after ``first`` (landed marks included, in order) and why it stopped ("" for
+    leaving the range; a closed curve says so)."""
+    out: list[CurvePoint] = []
+    prev2: CurvePoint | None = None
+    prev = first
+    t = start_tangent if start_tangent is not None else direction * _first_tangent(test, first, options)
+    t = t / np.linalg.norm(t)
+    h = step
+    origin = _coords(test, first.eq)
+    travelled = 0.0
+    switched_at: CurvePoint | None = None
+    while True:
+        interrupts.check()
+        p0 = _coords(test, prev.eq)
+        pred = p0 + h * t
+        normal = np.array([-t[1], t[0]])
+        try:
+            eq, s, slope = _on_line(test, pred, normal, _extrapolated(prev, prev2, test, pred), options,
+                                    max_move=0.5 * h, slope0=prev.slope)
+        except FoldFailed as exc:
+            h *= 0.5
+            if h < min_step and test.alt and switched_at is not prev:
+                # singular in this plane: go on in the other one, from the same point
+                test = replace(test, y=test.alt, alt=test.y)
+                try:
+                    t = _reoriented(test, prev, prev2, t, options)
+                except FoldFailed as exc2:
+                    return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = "
+                                 f"{prev.phi:.10g}: {exc}; in the (st, {test.y}) plane: {exc2}")
+                prev = replace(prev, slope=math.nan)
+                switched_at = prev
+                origin = _coords(test, first.eq)
+                h = step
+                continue
+            if h < min_step:
+                return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
+                             f"{exc} (step {h:.1e} below the least)")
+            continue
+        new = _point(test, eq, s, slope, normal)
+        chord = _coords(test, eq) - p0
+        if float(np.dot(chord, t)) < TURN_COS * float(np.linalg.norm(chord)):
+            h *= 0.5  # the curve turns too much within the step: retry shorter
+            if h < min_step:
+                return out, (f"the {test.kind} curve turns too sharply to follow at st = {prev.st:.10g}, "
+                             f"phi = {prev.phi:.10g}")
+            continue
+        try:
+            landed = _landings(test, prev, new, marks, options)
+        except FoldFailed as exc:  # a requested value between them could not be landed on
+            h *= 0.5
+            if h < min_step:
+                return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
+                             f"{exc} (step {h:.1e} below the least)")
+            continue
+        out.extend(landed)
+        ends = [p for p in landed if (p.st in (marks.st_min, marks.st_max) and p.landed == "st")
+                or _symmetric(p)]
+        if ends:
+            return out[:out.index(ends[0]) + 1], SYMMETRIC if _symmetric(ends[0]) else ""
+        out.append(new)
+        travelled += float(np.linalg.norm(chord))
+        if prev2 is not None and travelled > 4 * h and float(np.linalg.norm(_coords(test, eq) - origin)) < h:
+            return out, f"the {test.kind} curve closes on itself"
+        t = _tangent_at_end(p0, _coords(test, eq), t)
+        prev2, prev = prev, new
+        h = min(max_step, h * 1.6)
+
+
+SYMMETRIC = "symmetric"  # a stop reason: the curve goes on as the mirror image of its past
+
+
+def _symmetric(p: CurvePoint) -> bool:
+    """A state its own image under phi -> 4 pi k - phi, Q -> -Q (phi = 2 pi k and Q = 0): a
+    curve through it goes on as the mirror image of the part before it."""
+    if p.landed != "phi":
+        return False
+    k = round(p.phi / (2 * PI))
+    return (abs(p.phi - 2 * PI * k) <= SYMMETRY_TOL * (1.0 + abs(p.phi))
+            and abs(p.Q) <= SYMMETRY_TOL * (1.0 + abs(p.T)))
+
+
+def _reoriented(test: FoldTest, prev: CurvePoint, prev2: CurvePoint | None, t_old: np.ndarray,
+                options: SolverOptions) -> np.ndarray:
+    """The unit tangent at prev in the plane of ``test``, pointing the way the curve went:
+    along the chord from prev2 to prev in the new coordinates (or, without prev2, the st
+    direction of the old tangent)."""
+    t = _first_tangent(test, prev, options)
+    if prev2 is not None:
+        chord = _coords(test, prev.eq) - _coords(test, prev2.eq)
+        return t if float(np.dot(t, chord)) >= 0 else -t
+    return t if t[0] * t_old[0] >= 0 else -t
+
+
+def _tangent_at_end(p0: np.ndarray, p1: np.ndarray, t0: np.ndarray) -> np.ndarray:
+    """The unit tangent at p1 of the circle through p0 and p1 tangent to t0 at p0 (the chord
+    turned by the angle it makes with t0): second order where the chord is only first."""
+    c = (p1 - p0) / np.linalg.norm(p1 - p0)
+    cos = float(np.clip(np.dot(c, t0), -1.0, 1.0))
+    t1 = 2.0 * cos * c - t0  # t0 reflected in the chord
+    return t1 / np.linalg.norm(t1)
+
+
+def _first_tangent(test: FoldTest, first: CurvePoint, options: SolverOptions) -> np.ndarray:
+    """Unit tangent (dst, dy) of the curve at its first point, st increasing:
+    normal to the gradient of sigma, both components by central differences."""
+    eq = first.eq
+    xy = _coords(test, eq)
+    d = 1e-5
+
+    def sig(x: float, y: float) -> float:
+        return _sigma(test, _equilibrium_at(test, x, y, eq, options))
+
+    g = np.array([(sig(xy[0] + d, xy[1]) - sig(xy[0] - d, xy[1])) / (2 * d),
+                  (sig(xy[0], xy[1] + d) - sig(xy[0], xy[1] - d)) / (2 * d)])
+    t = np.array([-g[1], g[0]])
+    if t[0] < 0:
+        t = -t
+    return t / np.linalg.norm(t)
+
+
+def _landings(test: FoldTest, a: CurvePoint, b: CurvePoint, marks: Marks,
+              options: SolverOptions) -> list[CurvePoint]:
+    """The curve points between a and b on every st mark and phi mark they bracket, in order."""
+    found: list[tuple[float, CurvePoint]] = []
+    lo, hi = sorted((a.st, b.st))
+    for s in sorted(set(marks.st) | {marks.st_min, marks.st_max}):
+        if s != a.st and (lo < s < hi or s == b.st):
+            r = (s - a.st) / (b.st - a.st)
+            found.append((r, _land_st(test, a, b, s, options)))
+    symmetric_phi: set[float] = set()
+    if test.y == "Q" and a.Q * b.Q <= 0.0 and a.Q != 0.0:
+        # the (st, Q) plane: a crossing of Q = 0 at phi = 2 pi k is a symmetric state, which
+        # the line Q = 0 finds exactly (phi is nearly flat along the curve there)
+        p = _land_q0(test, a, b, options)
+        if p is not None:
+            found.append(((0.0 - a.Q) / (b.Q - a.Q), p))
+            symmetric_phi.add(p.phi)
+    if marks.phi_step > 0:
+        k_lo, k_hi = sorted((a.phi / marks.phi_step, b.phi / marks.phi_step))
+        for k in range(math.floor(k_lo) + 1, math.floor(k_hi) + 1):
+            if k <= k_lo:
+                continue
+            target = k * marks.phi_step
+            if target in symmetric_phi:
+                continue
+            r = (target - a.phi) / (b.phi - a.phi)
+            p = _land_phi(test, a, b, target, options)
+            if p is not None:
+                found.append((r, p))
+    return [p for _, p in sorted(found, key=lambda rp: rp[0])]
+
+
+def _land_st(test: FoldTest, a: CurvePoint, b: CurvePoint, st: float, options: SolverOptions) -> CurvePoint:
+    """The curve point at exactly st, between a and b: sigma = 0 at fixed st."""
+    r = (st - a.st) / (b.st - a.st)
+    ya, yb = _coords(test, a.eq)[1], _coords(test, b.eq)[1]
+    xy = np.array([st, ya + r * (yb - ya)])
+    start = _extrapolated(b, a, test, xy)
+    normal = np.array([0.0, 1.0])
+    try:
+        eq, s, slope = _on_line(test, xy, normal, start, options, max_move=abs(yb - ya) + 1e-3)
+    except FoldFailed:
+        eq, s, slope = _on_line(test, xy, normal, a.eq if r < 0.5 else b.eq, options,
+                                max_move=abs(yb - ya) + 1e-3)
+    return _point(test, eq, s, slope, normal, landed="st")
+
+
+def _land_q0(test: FoldTest, a: CurvePoint, b: CurvePoint, options: SolverOptions) -> CurvePoint | None:
+    """The curve point at Q = 0 between a and b, if it is a symmetric state (phi a multiple of
+    2 pi to ``SYMMETRY_TOL``), landed as phi = 2 pi k."""
+    p = _at_fixed_y(test, a, b, 0.0, options)
+    if p is None or abs(p.phi - 2 * PI * round(p.phi / (2 * PI))) > SYMMETRY_TOL * (1.0 + abs(p.phi)):
+        return None
+    return p
+
+
+def _at_fixed_y(test: FoldTest, a: CurvePoint, b: CurvePoint, y: float,
+                options: SolverOptions) -> CurvePoint | None:
+    """The curve point between a and b where the plane's second coordinate is y (sigma = 0
+    solved along st at that y), landed as "phi"; None if the corrector fails."""
+    ya, yb = _coords(test, a.eq)[1], _coords(test, b.eq)[1]
+    r = (y - ya) / (yb - ya)
+    xy = np.array([a.st + r * (b.st - a.st), y])
+    normal = np.array([1.0, 0.0])
+    try:
+        eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
+                                max_move=abs(b.st - a.st) + 1e-3)
+    except FoldFailed:
+        return None
+    return _point(test, eq, s, slope, normal, landed="phi")
+
+
+def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
+              options: SolverOptions) -> CurvePoint | None:
+    """The curve point at phi (exactly in the (st, phi) plane; in the others by the secant
+    method along the chord of a and b, to ``LAND_TOL``)."""
+    if test.y == "phi":
+        return _at_fixed_y(test, a, b, phi, options)
+    pa, pb = _coords(test, a.eq), _coords(test, b.eq)
+    chord = pb - pa
+    normal = np.array([-chord[1], chord[0]]) / np.linalg.norm(chord)
+    # secant iteration on g(r) = phi - target along the chord (r = 0 at a, 1 at b), each
+    # trial a corrector from the last one; g is smooth, so it converges superlinearly
+    pts = [(0.0, a.phi - phi, a.eq, a.slope), (1.0, b.phi - phi, b.eq, b.slope)]
+    r = -pts[0][1] / (pts[1][1] - pts[0][1])
+    for _ in range(MAX_SECANT):
+        if not -0.5 <= r <= 1.5:
+            return None
+        xy = pa + r * chord
+        near = min(pts, key=lambda q: abs(q[0] - r))
+        start = near[2] if near[2] is not a.eq and near[2] is not b.eq else _extrapolated(b, a, test, xy)
+        try:
+            eq, s, slope = _on_line(test, xy, normal, start, options,
+                                    max_move=float(np.linalg.norm(chord)), slope0=near[3])
+        except FoldFailed:
+            return None
+        g = eq.phi - phi
+        if abs(g) <= LAND_TOL * (1.0 + abs(phi)):
+            return _point(test, eq, s, slope, normal, landed="phi")
+        pts = sorted(pts, key=lambda q: abs(q[1]))[:1] + [(r, g, eq, slope)]
+        (r0, g0, _, _), (r1, g1, _, _) = pts
+        if g1 == g0:
+            return None
+        r = r1 - g1 * (r1 - r0) / (g1 - g0)
+    return None
+
+
+# ------------------------------------------------------------------ seeds and whole charts
+def seeds_from_path(br: Any, options: SolverOptions,
+                    kinds: Sequence[str] = tuple(TESTS)) -> dict[str, list[Equilibrium]]:
+    """Equilibria next to each fold of each kind on a twist path (a Branch at fixed st): its
+    located torque maxima and minima, its phi-folds, and the rows between which dP/dst
+    changes sign."""
+    out: dict[str, list[Equilibrium]] = {k: [] for k in TESTS}
+    for sp in br.special_points:
+        if sp.kind in ("Q_max", "Q_min"):
+            out["Q_fold"].append(br.equilibrium(sp.index))
+        elif sp.kind == "fold":
+            out["phi_fold"].append(br.equilibrium(sp.index))
+    prev: tuple[Equilibrium, Response] | None = None
+    for i in range(len(br) if "P_fold" in kinds else 0):  # a response per row: only when asked
+        try:
+            eq = br.equilibrium(i)
+            r = response(eq)
+        except (LoadError, ValueError, RuntimeError):
+            prev = None
+            continue
+        # dP/dst changes sign through zero, not through a pole at a phi-fold (where the
+        # compliance dphi/dQ changes sign too)
+        if (prev is not None and prev[1].dP_dst * r.dP_dst < 0 and prev[1].dphi_dQ * r.dphi_dQ > 0
+                and eq.status.name != "STRAIGHT"):
+            out["P_fold"].append(eq if abs(r.dP_dst) < abs(prev[1].dP_dst) else prev[0])
+        prev = (eq, r)
+    return out
+
+
+def _same(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-6 * (1.0 + abs(a))
+
+
+def _on_curve(p: CurvePoint, curve: Curve, mirror: bool = True) -> bool:
+    """Whether the state of p, or an image of it under the symmetries of the equilibria, lies
+    on the curve (landed at its st): phi -> phi + 4 pi k (the same end frame) and, with
+    ``mirror``, phi -> -phi, Q -> -Q (DESIGN.md section 4)."""
+    for q in curve.at(p.st):
+        if not _same(p.T, q.T):
+            continue
+        for sign in ((1.0, -1.0) if mirror else (1.0,)):
+            k = round((p.phi - sign * q.phi) / FOUR_PI)
+            if _same(p.Q, sign * q.Q) and _same(p.phi, sign * q.phi + k * FOUR_PI):
+                return True
+    return False
+
+
+def mirror_image(curve: Curve, index: int) -> Curve:
+    """The image of a curve under phi -> 4 pi - phi, Q -> -Q (its states are the mirror
+    images, not stored: ``eq`` of its points is that of the original point)."""
+    pts = [_image(p) for p in curve.points]
+    return Curve(curve.kind, curve.alpha, pts, curve.complete, list(curve.stops), 0.0,
+                 meta={**curve.meta, "image_of": index, "symmetry": "phi -> 4 pi - phi, Q -> -Q"})
+
+
+def _shifted(curve: Curve, offset: int) -> Curve:
+    """The curve with ``image_of`` moved by offset (the curves before it in a list grew)."""
+    i = curve.meta.get("image_of")
+    return curve if i is None else replace(curve, meta={**curve.meta, "image_of": i + offset})
+
+
+def _self_symmetric(curve: Curve) -> bool:
+    """Whether the curve is its own mirror image (it holds the image of its first landed point)."""
+    first = next((p for p in curve.points if p.landed == "st"), None)
+    if first is None:
+        return False
+    img = replace(first, phi=FOUR_PI - first.phi, Q=-first.Q)
+    return _on_curve(img, curve, mirror=False)
+
+
+def trace(test: FoldTest, seed: CurvePoint, marks: Marks, options: SolverOptions, **kw: Any) -> Curve:
+    """The whole curve through a seed point: followed both ways from it."""
+    t0 = time.perf_counter()
+    tangent = _first_tangent(test, seed, options)
+    up, stop_up = follow(test, seed, 1, marks, options, start_tangent=tangent, **kw)
+    closed = stop_up.endswith("closes on itself")
+    down, stop_down = ([], "") if closed else follow(test, seed, -1, marks, options,
+                                                     start_tangent=-tangent, **kw)
+    points = down[::-1] + [seed] + up
+    mirrored = 0
+    if stop_up == SYMMETRIC:  # beyond the symmetric state: the image of the curve so far, reversed
+        image = [_image(p, points[-1].phi) for p in points[-2::-1]]
+        mirrored = len(image) if stop_down != SYMMETRIC else len(image) - 1
+        points = points + image[:mirrored]
+        closed = stop_down == SYMMETRIC
+        stop_up = stop_down if stop_down != SYMMETRIC else ""
+        stop_down = ""
+    elif stop_down == SYMMETRIC:
+        image = [_image(p, points[0].phi) for p in points[1:][::-1]]
+        mirrored = len(image)
+        points = image + points
+        stop_down = ""
+    stops = [s for s in (stop_down, stop_up) if s and not s.endswith("closes on itself")]
+    return Curve(test.kind, seed.alpha, points, complete=not stops, stops=stops,
+                 seconds=time.perf_counter() - t0,
+                 meta={"closed": closed, "seed_st": seed.st, "mirrored_points": mirrored})
+
+
+def _image(p: CurvePoint, centre: float = 2 * PI) -> CurvePoint:
+    """The point of the mirror state (phi -> 2 centre - phi, Q -> -Q, centre a multiple of
+    2 pi); ``eq`` stays the original's."""
+    return replace(p, phi=2.0 * centre - p.phi, Q=-p.Q, dsigma_dphi=-p.dsigma_dphi, image=not p.image)
+
+
+def envelope(curves: Sequence[Curve], marks: Sequence[float]) -> Curve:
+    """Q_cr(st): at each st mark, the largest torque maximum among the Q_fold curves."""
+    points: list[CurvePoint] = []
+    for st in marks:
+        cands = [p for c in curves if c.kind == "Q_fold" for p in c.at(st) if p.extremum == "max"]
+        if cands:
+            best = max(cands, key=lambda p: p.Q)
+            points.append(_in_twist_range(best))  # the same configuration, phi >= 0
+    alpha = curves[0].alpha if curves else math.nan
+    missing = [s for s in marks if s not in [p.st for p in points]]
+    stops = [f"no torque maximum found at st = {', '.join(f'{s:g}' for s in missing)}"] if missing else []
+    return Curve("Q_cr", alpha, points, complete=not missing, stops=stops, seconds=0.0)
+
+
+# ------------------------------------------------------------------ Q_cr switches
+SWITCH_TOL = 1e-12  # relative: the two maxima at a located switch agree to this (Illinois in st)
+MAX_SWITCH = 40
+
+
+def _point_on(curve: Curve, p: CurvePoint) -> int | None:
+    """The index in ``curve`` of the point landed at p's st with p's Q (an envelope point)."""
+    return next((i for i, q in enumerate(curve.points)
+                 if q.landed == "st" and q.st == p.st and q.Q == p.Q), None)
+
+
+def on_maximum(p: CurvePoint) -> bool:
+    """Whether a Q_fold point is on a stretch of torque maxima (a point landed on phi = k pi
+    does not tell a maximum from a minimum: it is taken with its neighbours)."""
+    return p.extremum == "max" or (p.landed == "phi" and not p.extremum)
+
+
+def _max_run(curve: Curve, i: int, towards: float) -> list[CurvePoint]:
+    """The torque maxima of ``curve`` from its point i on, in continuation order, while st
+    moves towards ``towards`` (until the extremum changes, st turns back, or it passes)."""
+    pts = curve.points
+    start = pts[i]
+    for step in (1, -1):
+        run = [start]
+        j = i + step
+        while 0 <= j < len(pts) and on_maximum(pts[j]):
+            q = pts[j]
+            if (q.st - run[-1].st) * (towards - start.st) <= 0.0:
+                break
+            run.append(q)
+            if (q.st - towards) * (start.st - towards) <= 0.0:
+                break
+            j += step
+        if len(run) > 1:
+            return run
+    return [start]
+
+
+def _on_run(run: list[CurvePoint], st: float, options: SolverOptions) -> CurvePoint | None:
+    """The torque maximum of a run of curve points at exactly st (None outside the run): landed
+    between the two points that bracket it (on the computed state for an image point, then
+    mirrored, the centre of its mirror being halfway between its phi and its state's)."""
+    for a, b in zip(run, run[1:]):
+        if min(a.st, b.st) <= st <= max(a.st, b.st) and a.image == b.image:
+            if st == a.st and a.landed:
+                return replace(a, landed="switch")
+            p = _land_st(TESTS["Q_fold"], a, b, st, options)
+            if a.image:
+                p = _image(p, 0.5 * (a.phi + a.eq.phi))
+            return replace(p, landed="switch")
+    return None
+
+
+def locate_switch(curves: Sequence[Curve], a: CurvePoint, b: CurvePoint,
+                  options: SolverOptions) -> tuple[CurvePoint, CurvePoint] | None:
+    """Where Q_cr changes branch between its points a and b (from different Q_fold curves):
+    the st at which the two branches' torque maxima are equal, by the Illinois method on
+    Q_a(st) - Q_b(st), each value two landings at fixed st. Returns the two maxima there (a's
+    branch, b's branch), or None if the branches do not overlap in st with a sign change."""
+    def runs() -> tuple[list[CurvePoint], list[CurvePoint]] | None:
+        found = []
+        for p, other in ((a, b), (b, a)):
+            for c in curves:
+                if c.kind != "Q_fold":
+                    continue
+                i = _point_on(c, p)
+                if i is not None:
+                    found.append(_max_run(c, i, other.st))
+                    break
+            else:
+                return None
+        return found[0], found[1]
+
+    pair = runs()
+    if pair is None:
+        return None
+    ra, rb = pair
+    lo = max(min(p.st for p in ra), min(p.st for p in rb))
+    hi = min(max(p.st for p in ra), max(p.st for p in rb))
+    if not lo < hi:
+        return None
+    # a first bracket from the curves' own points (linear in st between them), then exact
+    knots = sorted({p.st for p in ra + rb if lo <= p.st <= hi} | {lo, hi})
+
+    def linear(run: list[CurvePoint], st: float) -> float:
+        pts = sorted(run, key=lambda p: p.st)
+        return float(np.interp(st, [p.st for p in pts], [p.Q for p in pts]))
+
+    g_lin = [linear(ra, s) - linear(rb, s) for s in knots]
+    k = next((k for k in range(len(knots) - 1) if g_lin[k] * g_lin[k + 1] <= 0.0), None)
+    if k is None:
+        return None
+
+    Pair = tuple[CurvePoint, CurvePoint]
+
+    def trial(st: float, lo: Pair | None, hi: Pair | None) -> tuple[float, Pair] | None:
+        try:
+            pa, pb = _on_run(ra, st, options), _on_run(rb, st, options)
+        except FoldFailed:
+            return None
+        if pa is None or pb is None:
+            return None
+        return pa.Q - pb.Q, (pa, pb)
+
+    x0, x1 = knots[k], knots[k + 1]
+    e0, e1 = trial(x0, None, None), trial(x1, None, None)
+    if e0 is None or e1 is None or e0[0] * e1[0] > 0.0:
+        return None
+    scale = 1.0 + abs(e0[1][0].Q)
+    root = illinois(trial, x0, e0[0], x1, e1[0], xtol=1e-3 * SWITCH_TOL * (1.0 + abs(x1)),
+                    gtol=SWITCH_TOL * scale, max_iter=MAX_SWITCH, pa=e0[1], pb=e1[1], retry_midpoint=False)
+    return root.payload if root.converged else None
+
+
+def with_switches(q_cr: Curve, curves: Sequence[Curve], options: SolverOptions) -> Curve:
+    """Q_cr with every change of branch between consecutive points located (``locate_switch``):
+    the two maxima at the switch are inserted (``landed`` "switch") and listed in
+    ``meta["switches"]``; a switch that could not be located is listed as bracketed."""
+    points: list[CurvePoint] = []
+    switches: list[dict[str, Any]] = []
+    for a, b in zip(q_cr.points, q_cr.points[1:]):
+        points.append(a)
+        if _branch_of_curves(curves, a) == _branch_of_curves(curves, b):
+            continue
+        found = locate_switch(curves, a, b, options)
+        if found is None:
+            switches.append({"status": "bracketed", "bracket": [_where(a), _where(b)]})
+            continue
+        pa, pb = (_in_twist_range(p) for p in found)
+        switches.append({"status": "converged", "st": pa.st, "Q": pa.Q, "Q_difference": pa.Q - pb.Q,
+                         "before": _where(pa), "after": _where(pb), "bracket": [_where(a), _where(b)]})
+        points += [pa, pb]
+    if q_cr.points:
+        points.append(q_cr.points[-1])
+    return replace(q_cr, points=points, meta={**q_cr.meta, "switches": switches})
+
+
+def _in_twist_range(p: CurvePoint) -> CurvePoint:
+    """The same configuration with phi >= 0 (phi + 4 pi k), as the envelope lists it."""
+    return p if p.phi >= 0 else replace(p, phi=p.phi + FOUR_PI * math.ceil(-p.phi / FOUR_PI))
+
+
+def _branch_of_curves(curves: Sequence[Curve], p: CurvePoint) -> int:
+    return next((i for i, c in enumerate(curves) if c.kind == "Q_fold" and _point_on(c, p) is not None), -1)
+
+
+def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.0,), *,
+             options: SolverOptions | None = None, step: float = 0.1, st_max: float = 20.0) -> Curve:
+    """B1(alpha): the st where the planar branch phi = 0 (Q = 0) meets the phi_fold set, the
+    branch point from which the spatial branch leaves, landing on every alpha of ``alpha_at``.
+
+    At each alpha the planar state's torsional compliance dphi/dQ (zero at a singular
+    angle-controlled Jacobian) is solved for st by the secant method, from the previous
+    alpha's st extrapolated. Where B1 moves beyond ``st_max`` (as alpha falls, the planar
+    branch stays stable ever longer) the curve ends: a note says between which alpha."""
+    options = options or SolverOptions()
+    test = TESTS["phi_fold"]
+    t0 = time.perf_counter()
+    marks = sorted({float(a) for a in alpha_at} | {alpha_min, alpha_max})
+    start = min(max(1.0, alpha_min), alpha_max)
+    grid = _grid(alpha_min, alpha_max, marks, step, start)
+    points: list[CurvePoint] = []
+    stops: list[str] = []
+    notes: list[str] = []
+    for side in (grid[1], grid[0]):
+        prev: list[CurvePoint] = []
+        todo = list(side)
+        while todo:
+            interrupts.check()
+            a = todo[0]
+            st_guess = (3.0 if not prev else prev[-1].st if len(prev) == 1 else
+                        prev[-1].st + (a - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
+                        / (prev[-1].alpha - prev[-2].alpha))
+            if st_guess > st_max:
+                notes.append(f"B1 leaves the range st <= {st_max:g} between alpha = {prev[-1].alpha:g} "
+                             f"(st = {prev[-1].st:.6g}) and alpha = {a:g}")
+                break
+            try:
+                pt = _b1_at(test, a, st_guess, solve(max(st_guess, 1.0 + 1e-6), 0.0, a, options=options),
+                            options)
+            except FoldFailed as exc:
+                if prev and abs(a - prev[-1].alpha) > 1e-3:  # a shorter step in alpha
+                    todo.insert(0, 0.5 * (a + prev[-1].alpha))
+                    continue
+                stops.append(f"B1 stopped at alpha = {a:g}: {exc}")
+                break
+            if pt.st > st_max:
+                notes.append(f"B1 leaves the range st <= {st_max:g} between alpha = {prev[-1].alpha:g} "
+                             f"(st = {prev[-1].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})" if prev else
+                             f"B1 is beyond st = {st_max:g} at alpha = {a:g} (st = {pt.st:.6g})")
+                break
+            prev.append(pt)
+            todo.pop(0)
+        points.extend(prev if side is grid[1] else prev[::-1])
+    points.sort(key=lambda p: p.alpha)
+    uniq: list[CurvePoint] = []
+    for p in points:
+        if not uniq or p.alpha != uniq[-1].alpha:
+            uniq.append(p)
+    return Curve("B1", math.nan, uniq, complete=not stops, stops=stops, seconds=time.perf_counter() - t0,
+                 meta={"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": marks, "st_max": st_max,
+                       "notes": notes})
+
+
+def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
+          start: float) -> tuple[list[float], list[float]]:
+    """Values from start up to hi and down to lo, at most ``step`` apart, through every mark."""
+    def side(a: float, b: float) -> list[float]:
+        pts = sorted({a, b} | {m for m in marks if min(a, b) <= m <= max(a, b)})
+        out = [pts[0]]
+        for x in pts[1:]:
+            base = out[-1]
+            n = max(1, math.ceil((x - base) / step - 1e-12))
+            out.extend(round(base + (x - base) * (i + 1) / n, 12) for i in range(n - 1))
+            out.append(x)
+        return out
+    up = side(start, hi)
+    down = side(lo, start)[::-1]
+    return down, up
+
+
+def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options: SolverOptions) -> CurvePoint:
+    def at(st: float, guess: Equilibrium) -> tuple[Equilibrium, float]:
+        eq = solve(st, 0.0, alpha, guess=replace(guess, alpha=alpha, st=st), options=options, fallback=False)
+        if not eq.converged:  # far from the guess: from the planar closed form at st
+            eq = solve(st, 0.0, alpha, options=options)
+        if not eq.converged or abs(eq.Q) > 1e-8:
+            raise FoldFailed(f"no planar equilibrium at st = {st:.10g}: {eq.message}")
+        return eq, _sigma(test, eq)
+
+    a_st, (a_eq, a_s) = st0, at(st0, near)
+    b_st = st0 + 1e-4
+    b_eq, b_s = at(b_st, a_eq)
+    for _ in range(3 * MAX_SECANT):
+        slope = (b_s - a_s) / (b_st - a_st)
+        if slope == 0.0 or not math.isfinite(slope):
+            raise FoldFailed("the compliance does not change with st on the planar branch")
+        if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)) or abs(b_st - a_st) <= 1e-12 * b_st:
+            return CurvePoint(st=b_eq.st, phi=0.0, Q=b_eq.Q, T=b_eq.T, P=pull(b_eq), alpha=alpha,
+                              sigma=b_s, residual=b_eq.residual, converged=bool(b_eq.converged), eq=b_eq,
+                              landed="alpha")
+        step = max(-0.5, min(0.5, -b_s / slope))
+        a_st, a_eq, a_s = b_st, b_eq, b_s
+        b_st = b_st + step
+        if b_st <= 1.0:
+            raise FoldFailed("the secant left st > 1")
+        b_eq, b_s = at(b_st, a_eq)
+    raise FoldFailed(f"the secant on the planar compliance did not converge (|sigma| = {abs(b_s):.1e})")
+
+
+@dataclass
+class Chart:
+    """Every critical curve of one alpha over [st_min, st_max], and where they were seeded."""
+
+    alpha: float
+    curves: list[Curve]
+    seeds: list[float]
+    seconds: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def of(self, kind: str) -> list[Curve]:
+        return [c for c in self.curves if c.kind == kind]
+
+    def only(self, kinds: Sequence[str]) -> Chart:
+        """The chart with the curves of ``kinds`` alone, in their order; each mirror image
+        points at its curve's new index (``image_of``; None if that curve was left out)."""
+        keep = [c for c in self.curves if c.kind in kinds]
+        index = {id(c): i for i, c in enumerate(keep)}
+        curves = [c if c.meta.get("image_of") is None else
+                  replace(c, meta={**c.meta, "image_of": index.get(id(self.curves[c.meta["image_of"]]))})
+                  for c in keep]
+        return replace(self, curves=curves)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"alpha": self.alpha, "seeds": self.seeds, "seconds": self.seconds, **self.meta,
+                "curves": [c.to_dict() for c in self.curves], "codim2": codim2(self)}
+
+
+def codim2(ch: Chart) -> list[dict[str, Any]]:
+    """The codimension-two points of the chart's curves, in curve order:
+
+    - ``cusp`` (Q_fold): a torque maximum meets a minimum, the curve turning back in st.
+      Located exactly where the meeting state is symmetric (phi = 2 pi k, Q = 0: the
+      maximum meets its own mirror image); otherwise bracketed by the two curve points
+      between which the extremum changes.
+    - ``end``: a curve stops inside the range at a singular point (its stop says why: most
+      often a fold of one control meets a fold of another, where the plane the curve is
+      continued in is singular).
+    - ``switch`` (Q_cr): the torque maximum changes branch between two st marks (bracketed).
+    """
+    out: list[dict[str, Any]] = []
+    for i, c in enumerate(ch.curves):
+        if c.meta.get("image_of") is not None:
+            continue
+        if c.kind == "Q_fold":
+            for a, b in zip(c.points, c.points[1:]):
+                if _symmetric(b) and a.extremum and a.extremum != _after(c, b).extremum:
+                    out.append({"kind": "cusp", "curve": i, "status": "converged", **_where(b)})
+                elif a.extremum and b.extremum and a.extremum != b.extremum and not _symmetric(a):
+                    out.append({"kind": "cusp", "curve": i, "status": "bracketed", **_where(a),
+                                "bracket": [_where(a), _where(b)]})
+        for stop in c.stops:
+            out.append({"kind": "end", "curve": i, "status": "stopped", "reason": stop})
+        if c.kind == "Q_cr" and "switches" in c.meta:
+            out += [{"kind": "switch", "curve": i, **sw} for sw in c.meta["switches"]]
+        elif c.kind == "Q_cr":
+            marks = [p for p in c.points if p.landed == "st"]
+            for a, b in zip(marks, marks[1:]):
+                if _branch_of(ch, a) != _branch_of(ch, b):
+                    out.append({"kind": "switch", "curve": i, "status": "bracketed",
+                                "bracket": [_where(a), _where(b)]})
+    return out
+
+
+def _after(c: Curve, p: CurvePoint) -> CurvePoint:
+    i = c.points.index(p)
+    return c.points[i + 1] if i + 1 < len(c.points) else p
+
+
+def _where(p: CurvePoint) -> dict[str, float]:
+    return {"st": p.st, "phi": p.phi, "Q": p.Q, "T": p.T, "P": p.P}
+
+
+def _branch_of(ch: Chart, p: CurvePoint) -> int:
+    """The Q_fold curve a Q_cr point came from (its index in the chart)."""
+    for i, c in enumerate(ch.curves):
+        if c.kind == "Q_fold" and any(q.st == p.st and q.Q == p.Q and q.landed == "st" for q in c.points):
+            return i
+    return -1
+
+
+def default_marks(st_min: float, st_max: float) -> list[float]:
+    """The st a chart lands on unless told: those of the paper's Table 2 in the range."""
+    from valrod.paper.published import TABLE2_ST
+
+    return [s for s in TABLE2_ST if st_min <= s <= st_max]
+
+
+def default_seeds(st_min: float, st_max: float) -> list[float]:
+    """The st of the twist paths that seed a chart unless told: 2 and 10 where in the range
+    (one path each side of st = 3, where the folds change character), else the middle."""
+    return [s for s in (2.0, 10.0) if st_min <= s <= st_max] or [0.5 * (st_min + st_max)]
+
+
+def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: Sequence[float] = (),
+          seed_at: Sequence[float] = (), kinds: Sequence[str] = ("Q_fold", "phi_fold"),
+          options: SolverOptions | None = None, phi_step: float = PI,
+          done: Callable[[float], Any] | None = None) -> Chart:
+    """The critical curves of the VAL elastica at alpha over st in [st_min, st_max].
+
+    Twist paths at the ``seed_at`` st (default: the ``at`` st, or the middle of the range)
+    give the seeds; each seed not on a curve already traced is refined and traced both ways.
+    Every curve lands on each st of ``at``, on both ends, and on phi = k ``phi_step``. The
+    ``Q_cr`` envelope is added when ``Q_fold`` is among the kinds."""
+    st_min, _, alpha = validate_inputs(st_min, 0.0, alpha)
+    st_max, _, _ = validate_inputs(st_max, 0.0, alpha)
+    if not 1.0 < st_min < st_max:
+        raise ValueError(f"need 1 < st_min < st_max, got st_min = {st_min:g}, st_max = {st_max:g}")
+    unknown = [k for k in kinds if k not in TESTS]
+    if unknown:
+        raise ValueError(f"unknown curve kind {unknown[0]!r}: choose from {', '.join(TESTS)}")
+    marks_st = sorted({float(validate_inputs(s, 0.0, alpha)[0]) for s in at} | {st_min, st_max})
+    outside = [s for s in marks_st if not st_min <= s <= st_max]
+    if outside:
+        raise ValueError(f"--at values must lie in [st_min, st_max] = [{st_min:g}, {st_max:g}], got "
+                         f"{', '.join(f'{s:g}' for s in outside)}")
+    seeds = sorted({float(s) for s in seed_at} or set(at) or {0.5 * (st_min + st_max)})
+    bad = [s for s in seeds if not st_min <= s <= st_max]
+    if bad:
+        raise ValueError(f"seed st values must lie in [{st_min:g}, {st_max:g}], got "
+                         f"{', '.join(f'{s:g}' for s in bad)}")
+    marks = Marks(tuple(sorted(set(marks_st) | set(seeds))), st_min, st_max, phi_step)
+    options = options or SolverOptions()
+    t0 = time.perf_counter()
+    from valrod.paths.continuation import ContinuationOptions
+    from valrod.studies.loading import paper_direction, twist_path
+
+    curves: list[Curve] = []
+    failures: list[str] = []
+    for st in seeds:
+        interrupts.check()
+        br = twist_path(st, alpha, both=False, direction=paper_direction(st),
+                        options=ContinuationOptions(solver=options), classify=False, topology=False)
+        for kind, eqs in seeds_from_path(br, options, kinds).items():
+            if kind not in kinds:
+                continue
+            test = TESTS[kind]
+            for eq in eqs:
+                try:
+                    seed = refine(test, eq, options, along="y")
+                except FoldFailed as exc:
+                    failures.append(f"a {kind} seed at st = {st:g}, phi = {eq.phi:.6g} could not be "
+                                    f"refined: {exc}")
+                    continue
+                if any(_on_curve(seed, c) for c in curves if c.kind == kind):
+                    continue
+                curve = trace(test, seed, marks, options)
+                curves.append(curve)
+                if not _self_symmetric(curve):
+                    curves.append(mirror_image(curve, len(curves) - 1))
+        if done is not None:
+            done(st)
+    if "Q_fold" in kinds:  # Q_cr first: the images point one further
+        q_cr = with_switches(envelope(curves, marks_st), curves, options)
+        curves = [q_cr] + [_shifted(c, 1) for c in curves]
+    return Chart(alpha, curves, seeds, time.perf_counter() - t0,
+                 meta={"st_min": st_min, "st_max": st_max, "at": marks_st, "failures": failures})
+
+
+
+# ------------------------------------------------------------------ files
+CSV_COLUMNS = ("st", "phi", "Q", "T", "P", "alpha", "sigma", "residual", "converged", "landed", "extremum",
+               "image")
+
+
+def curve_csv(curve: Curve) -> str:
+    """The curve's points as CSV text (one row a point, in continuation order)."""
+    lines = [",".join(CSV_COLUMNS)]
+    for p in curve.points:
+        d = p.to_dict()
+        cells = []
+        for c in CSV_COLUMNS:
+            v = d.get(c)
+            cells.append("" if v is None else (repr(float(v)) if isinstance(v, float) else str(v).lower()
+                                               if isinstance(v, bool) else str(v)))
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
+
+
+def curve_files(ch: Chart, csv_path: str | Path) -> dict[str, str]:
+    """File name (beside csv_path) of each curve, by its position: STEM_KIND[_N].csv."""
+    p = Path(csv_path)
+    stem = p.name[:-4] if p.name.lower().endswith(".csv") else p.name
+    counts: dict[str, int] = {}
+    for c in ch.curves:
+        counts[c.kind] = counts.get(c.kind, 0) + 1
+    seen: dict[str, int] = {}
+    names: dict[str, str] = {}
+    for i, c in enumerate(ch.curves):
+        seen[c.kind] = seen.get(c.kind, 0) + 1
+        suffix = f"_{seen[c.kind]}" if counts[c.kind] > 1 else ""
+        names[str(i)] = str(p.with_name(f"{stem}_{c.kind}{suffix}.csv"))
+    return names
+
+
+def write_chart(ch: Chart, csv_path: str | Path) -> list[Path]:
+    """One CSV per curve beside csv_path and the JSON sidecar csv_path.json (atomically, all
+    staged before any is replaced)."""
+    from valrod.io import output
+    from valrod.io.files import sidecar_of, write_files
+
+    names = curve_files(ch, csv_path)
+    side = {**ch.to_dict(), "files": {names[str(i)]: c.kind for i, c in enumerate(ch.curves)}}
+    items: list[tuple[str | Path, Callable[[Any], Any]]] = []
+    for i, c in enumerate(ch.curves):
+        items.append((names[str(i)], _writer(curve_csv(c))))
+    items.append((sidecar_of(csv_path), _writer(output.to_json(side) + "\n")))
+    return write_files(items)
+
+
+def _writer(text: str) -> Callable[[Any], Any]:
+    return lambda fh: fh.write(text)
+
+
+# ------------------------------------------------------------------ on several cores
+def _part(kinds: Sequence[str], kwargs: dict[str, Any]) -> Chart:
+    """One group of curve kinds (a worker's share of ``chart_on_workers``)."""
+    return chart(kinds=kinds, **kwargs)
+
+
+def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *,
+                     at: Sequence[float] = (), seed_at: Sequence[float] = (),
+                     kinds: Sequence[str] = ("Q_fold", "phi_fold"), b1: dict[str, Any] | None = None,
+                     workers: int = 2, options: SolverOptions | None = None,
+                     done: Callable[[str], Any] | None = None) -> Chart:
+    """``chart`` with each kind of curve (and the B1 curve, ``b1``: the keyword arguments of
+    ``b1_curve``) computed in its own worker process (``valrod.studies.runner``, ``workers`` at a
+    time); the curves are merged in the order of ``kinds``, B1 last. The seed paths are
+    computed by every worker that needs them."""
+    from valrod.studies import runner
+
+    common = {"st_min": st_min, "st_max": st_max, "alpha": alpha, "at": tuple(at), "seed_at": tuple(seed_at),
+              "options": options}
+    calls: list[tuple[Any, dict[str, Any]]] = [(_part, {"kinds": (k,), "kwargs": common}) for k in kinds]
+    if b1 is not None:
+        calls.append((b1_curve, {**b1, "options": options}))
+    names = [*kinds, *(["B1"] if b1 is not None else [])]
+    t0 = time.perf_counter()
+    out = runner.run(calls, workers=max(1, workers),
+                     done=(lambda i, oc: done(names[i])) if done is not None else None)
+    failed = [oc for oc in out if not oc.ok]
+    if failed:
+        raise RuntimeError(f"a chart worker failed: {failed[0].error}")
+    curves: list[Curve] = []
+    seeds: list[float] = []
+    failures: list[str] = []
+    meta: dict[str, Any] = {}
+    for oc in out:
+        part = oc.outputs
+        if isinstance(part, Curve):
+            curves.append(part)
+            continue
+        curves += [_shifted(c, len(curves)) for c in part.curves]
+        seeds = part.seeds
+        failures += part.meta.get("failures", [])
+        meta = part.meta
+    return Chart(alpha, curves, seeds, time.perf_counter() - t0,
+                 meta={**meta, "failures": failures, "workers": workers})
+
+
+# ------------------------------------------------------------------ stable counts
+FOUR_PI = 4.0 * PI
+# st of the twist paths that count the stable equilibria of the chart's regions unless told
+# (off st = 3, where the planar branch has its branch point B1 at phi = 0)
+COUNT_AT = (1.3, 1.6, 2.0, 2.5, 3.5, 5.0, 8.0, 14.0)
+
+
+def reduce_phi(phi: float) -> float:
+    """phi - 4 pi k in (-2 pi, 2 pi]: equilibria at phi and phi + 4 pi are the same
+    configurations (DESIGN.md section 3)."""
+    r = math.fmod(phi + 2 * PI, FOUR_PI)
+    r = r + FOUR_PI if r <= 0 else r
+    return r - 2 * PI
+
+
+def stable_counts(st_values: Sequence[float], alpha: float = 1.0, *, options: SolverOptions | None = None,
+                  min_width: float = 1e-6) -> list[dict[str, Any]]:
+    """Per st: the phi-folds of the twist path (reduced to (-2 pi, 2 pi]) and, on each
+    interval between them, the number of stable equilibria (st and phi imposed) that the
+    twist path has there.
+
+    One direction of the path runs through a whole period of its configurations (O to D,
+    which is O again), so each equilibrium at reduced phi is one crossing of phi + 4 pi k
+    by that path; a crossing counts if the rows around it are stable (the direct test,
+    ``studies.assemble``; a fold row takes its neighbour's). Rows: ``st``, ``folds`` (the
+    reduced fold phis, sorted), ``intervals`` ([{"lo", "hi", "count"}], covering
+    (-2 pi, 2 pi]) and ``complete`` (the path returned to the planar state).
+    """
+    from valrod.paths.continuation import ContinuationOptions
+    from valrod.studies.loading import paper_direction, twist_path
+
+    rows = []
+    for st in st_values:
+        interrupts.check()
+        st_, _, alpha_ = validate_inputs(st, 0.0, alpha)
+        br = twist_path(st_, alpha_, both=False, direction=paper_direction(st_),
+                        options=ContinuationOptions(solver=options or SolverOptions()), topology=False)
+        rows.append(counts_on_path(br, min_width))
+    return rows
+
+
+def counts_on_path(br: Any, min_width: float = 1e-6) -> dict[str, Any]:
+    """``stable_counts``'s row from a classified twist path already computed (one direction,
+    the paper's: e.g. a path of ``valrod reproduce``'s figures)."""
+    if "stable" not in br.columns or bool(np.all(np.isnan(np.asarray(br["stable"], dtype=float)))):
+        raise ValueError("counting stable equilibria needs a classified twist path (classify=True)")
+    phi = br["phi"]
+    stable = np.array(br["stable"], dtype=float)
+    for i in np.flatnonzero(np.isnan(stable)):  # fold and branch-point rows: a neighbour's
+        j = i + 1 if i + 1 < len(stable) and not math.isnan(stable[i + 1]) else i - 1
+        stable[i] = stable[j] if 0 <= j < len(stable) else math.nan
+    folds = sorted({reduce_phi(sp.phi) for sp in br.special_points if sp.kind == "fold"})
+    edges = [-2 * PI, *[f for f in folds if -2 * PI < f < 2 * PI], 2 * PI]
+    intervals = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        if hi - lo < min_width:
+            continue
+        # sampled off the middle: with no fold in the range the middle is phi = 0, the row O,
+        # which the path meets exactly (and again as D at 4 pi)
+        sample = lo + 0.4 * (hi - lo)
+        intervals.append({"lo": lo, "hi": hi, "count": _stable_crossings(phi, stable, sample)})
+    return {"st": float(br.meta["inputs"]["st"]), "folds": folds, "intervals": intervals,
+            "complete": bool(br.meta.get("complete"))}
+
+
+def _stable_crossings(phi: np.ndarray, stable: np.ndarray, target: float) -> int:
+    """Crossings of phi = target + 4 pi k along the path between two stable rows."""
+    count = 0
+    k_lo = math.floor((float(np.min(phi)) - target) / FOUR_PI)
+    k_hi = math.ceil((float(np.max(phi)) - target) / FOUR_PI)
+    for k in range(k_lo, k_hi + 1):
+        t = target + FOUR_PI * k
+        d = phi - t
+        cross = np.flatnonzero(d[:-1] * d[1:] < 0)
+        count += int(np.sum((stable[cross] == 1.0) & (stable[cross + 1] == 1.0)))
+    return count

@@ -1,0 +1,330 @@
+"""Where tasks run: this process, a local process pool, or any executor (a Dask cluster).
+
+``run(calls, executor=..., workers=...)`` is the one runner behind ``valrod critical``,
+``valrod reproduce`` and ``valrod sweep``. Each call is ``(task, inputs)``: a registered
+task name (``valrod.studies.tasks.TASKS``) or a picklable top-level function, and its keyword
+inputs. In the worker, :func:`execute` runs it and returns an :class:`Outcome`: the
+outputs, or the error and traceback of a task that raised (the other calls go on), with
+the work done (wall time, shooting evaluations, right-hand sides) counted for that call
+alone (``valrod.equilibrium.shooting.counting``), never read from a global.
+
+Where: ``executor`` is any ``concurrent.futures.Executor`` (used as given, not shut down),
+or a ``dask.distributed.Client`` (its executor; the kernels are loaded on every worker as
+it starts, by a worker plugin); without one, ``workers`` > 1 starts a local process pool
+whose workers load the kernels once as they start, die with this process and ignore
+SIGINT (``valrod.interrupts``); a pool worker that dies (killed, out of memory) is
+replaced and its calls run again, up to ``RETRIES`` times each. ``workers`` = 1 runs the
+calls here, one after the other.
+
+A stop signal (``valrod.interrupts``) stops the run at once: what has not started is
+cancelled, the pool is terminated, and ``Interrupted`` is raised with ``partial`` =
+{index: outcome} of the calls that finished.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from valrod import interrupts
+
+Call = tuple[Any, dict[str, Any]]  # (task name or function, keyword inputs)
+RETRIES = 2  # reruns of a call whose pool worker died
+
+
+@dataclass
+class Outcome:
+    """What one call gave: ``status`` "done" with ``outputs``, or "failed" with ``error``
+    ("Type: message"), ``error_type``, ``message`` and the ``traceback`` text; ``stats``:
+    seconds (wall), cpu_seconds (of the worker process), evaluations, rhs, worker
+    (host:pid)."""
+
+    status: str
+    outputs: Any = None
+    error: str | None = None
+    error_type: str | None = None
+    message: str | None = None
+    traceback: str | None = None
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "done"
+
+
+def _resolve(task: Any) -> Callable[..., Any]:
+    if isinstance(task, str):
+        from valrod.studies.tasks import get
+
+        return get(task).function
+    return task  # type: ignore[no-any-return]
+
+
+def execute(task: Any, inputs: dict[str, Any]) -> Outcome:
+    """Run one call (in a worker or here) and return its Outcome; an exception raised by
+    the task is its failed outcome, never raised (stop requests, BaseExceptions, are)."""
+    import traceback
+
+    from valrod.equilibrium.shooting import counting
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    with counting() as work:
+        try:
+            out = _resolve(task)(**inputs)
+        except Exception as exc:  # the case failed: record it, the sweep goes on
+            stats = {"seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
+                     **work.to_dict(), "worker": worker}
+            return Outcome("failed", error=f"{type(exc).__name__}: {exc}", error_type=type(exc).__name__,
+                           message=str(exc), traceback=traceback.format_exc(), stats=stats)
+    return Outcome("done", outputs=out, stats={"seconds": time.perf_counter() - t0,
+                                               "cpu_seconds": time.process_time() - c0, **work.to_dict(),
+                                               "worker": worker})
+
+
+def _worker_died(exc: BaseException) -> Outcome:
+    return Outcome("failed", error=f"the worker process died running this case ({exc}); it was "
+                                   f"tried {RETRIES + 1} times", error_type="WorkerDied",
+                   message=str(exc))
+
+
+# ---------------------------------------------------------------------------- pools
+def pool_init(parent: int, warm: bool) -> None:
+    """Initializer of valrod's pool workers: interrupt rules, then the kernels loaded once."""
+    interrupts.worker_init(parent)
+    if warm:
+        from valrod.studies.tasks import warm_up
+
+        try:
+            warm_up()
+        except Exception:  # noqa: BLE001 - a failed warm-up shows again in the first task
+            pass
+
+
+def local_pool(workers: int, warm: bool = True) -> Any:
+    """A process pool of valrod workers (see ``pool_init``)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, initializer=pool_init, initargs=(os.getpid(), warm))
+
+
+def is_dask_client(obj: Any) -> bool:
+    return type(obj).__name__ == "Client" and hasattr(obj, "get_executor") and hasattr(obj, "scheduler_info")
+
+
+class _WarmUp:
+    """Dask worker plugin: when a worker starts (also one that joins later) stop its
+    statistical profiler (see WORKER_CONFIG) and load the kernels, in a thread beside the
+    worker's event loop, so that no task compiles or loads them."""
+
+    name = "valrod-warm-up"
+    idempotent = True
+
+    def setup(self, worker: Any) -> Any:
+        import asyncio
+
+        from valrod.studies.tasks import warm_up
+
+        for name in ("profile", "profile-cycle"):
+            pc = getattr(worker, "periodic_callbacks", {}).get(name)
+            if pc is not None:
+                pc.stop()
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            warm_up()
+            return None
+        return loop.run_in_executor(None, warm_up)
+
+    def teardown(self, worker: Any) -> None:
+        pass
+
+    def transition(self, key: Any, start: Any, finish: Any, **kwargs: Any) -> None:
+        pass
+
+
+def dask_executor(client: Any, warm: bool = True) -> Any:
+    """The concurrent.futures executor of a Dask client, with the warm-up plugin registered."""
+    if warm:
+        plugin: Any = _WarmUp()
+        try:
+            from distributed.diagnostics.plugin import WorkerPlugin
+
+            class _Plugin(_WarmUp, WorkerPlugin):
+                pass
+
+            plugin = _Plugin()
+        except ImportError:  # pragma: no cover
+            pass
+        register = getattr(client, "register_plugin", None) or client.register_worker_plugin
+        register(plugin, name=_WarmUp.name)
+    return client.get_executor(pure=False)
+
+
+def connect(address: str, timeout: float = 5.0) -> Any:
+    """A Dask client of the scheduler at address; ValueError (one line) if there is none
+    within ``timeout`` seconds or distributed is not installed."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs dask's distributed: pip install 'valrod[dask]'") from None
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+
+    try:  # a malformed address before a Client exists (a half-made one complains at exit)
+        scheme, location = parse_address(address)
+        try:
+            from distributed.comm.registry import backends
+            known = sorted(backends)
+        except ImportError:  # pragma: no cover
+            known = ["inproc", "tcp", "tls", "ucx", "ws", "wss"]
+        if scheme not in known:
+            raise ValueError(f"unknown scheme {scheme!r} (known: {', '.join(known)})")
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{address!r} is not a scheduler address (write tcp://HOST:PORT): {exc}") from None
+    try:
+        return Client(address, timeout=f"{timeout}s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"cannot reach the Dask scheduler at {address} within {timeout:g} s: "
+                         f"{msg}") from None
+
+
+#: Dask worker settings for valrod's tasks: no statistical profiler (a thread that samples
+#: the task's stack every 10 ms, which slows valrod's Python-heavy continuation by ~30 %)
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
+def local_cluster(workers: int) -> Any:
+    """A Dask LocalCluster of ``workers`` single-threaded processes and its client (the
+    caller closes both: ``client.close(); cluster.close()``)."""
+    import logging
+
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ValueError("--dask-local needs dask's distributed: pip install 'valrod[dask]'") from None
+    import dask
+
+    with dask.config.set(WORKER_CONFIG):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster, set_as_default=False), cluster
+
+
+# ---------------------------------------------------------------------------- runner
+def run(calls: Sequence[Call], *, executor: Any = None, workers: int | None = None,
+        done: Callable[[int, Outcome], None] | None = None, warm: bool = True, poll: float = 0.1
+        ) -> list[Outcome]:
+    """Outcomes of the calls, in order (see the module docstring); ``done(i, outcome)`` is
+    called here as each finishes, in the order they finish."""
+    results: dict[int, Outcome] = {}
+
+    def finish(i: int, oc: Outcome) -> None:
+        results[i] = oc
+        if done is not None:
+            done(i, oc)
+
+    n = min(int(workers or 1), len(calls))
+    if executor is None and n <= 1:
+        _run_here(calls, results, finish)
+    elif executor is None:
+        _run_pool(calls, n, results, finish, warm, poll)
+    else:
+        if is_dask_client(executor):
+            executor = dask_executor(executor, warm)
+        _run_executor(calls, executor, results, finish, poll)
+    return [results[i] for i in range(len(calls))]
+
+
+def _run_here(calls: Sequence[Call], results: dict[int, Outcome], finish: Callable[[int, Outcome], None]
+              ) -> None:
+    for i, (task, inputs) in enumerate(calls):
+        if interrupts.pending() is not None:
+            raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
+        try:
+            oc = execute(task, inputs)
+        except interrupts.Interrupted as exc:
+            raise interrupts.Interrupted(exc.signum, partial=dict(results)) from None
+        if interrupts.pending() is not None:  # stopped inside the call: not a finished one
+            raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
+        finish(i, oc)
+
+
+def _wait(futures: Any, poll: float, results: dict[int, Outcome]) -> Iterator[Any]:
+    """Futures as they finish; Interrupted on a stop signal."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    todo = set(futures)
+    while todo:
+        if interrupts.pending() is not None:
+            raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
+        finished, todo = wait(todo, timeout=poll, return_when=FIRST_COMPLETED)
+        yield from finished
+
+
+def _run_pool(calls: Sequence[Call], workers: int, results: dict[int, Outcome],
+              finish: Callable[[int, Outcome], None], warm: bool, poll: float) -> None:
+    from concurrent.futures.process import BrokenProcessPool
+
+    tries = dict.fromkeys(range(len(calls)), 0)
+    todo = list(range(len(calls)))
+    while todo:
+        pool = local_pool(workers, warm)
+        futs: dict[Any, int] = {}
+        clean = False
+        broken: list[int] = []
+        try:
+            futs = {pool.submit(execute, *calls[i]): i for i in todo}
+            for f in _wait(futs, poll, results):
+                i = futs[f]
+                try:
+                    oc = f.result()
+                except BrokenProcessPool as exc:  # a worker died: this call runs again
+                    if interrupts.pending() is not None:
+                        continue  # killed by the same signal as this process
+                    tries[i] += 1
+                    if tries[i] > RETRIES:
+                        finish(i, _worker_died(exc))
+                    else:
+                        broken.append(i)
+                    continue
+                except Exception as exc:  # noqa: BLE001 - e.g. an input that cannot be pickled
+                    oc = Outcome("failed", error=f"{type(exc).__name__}: {exc}",
+                                 error_type=type(exc).__name__, message=str(exc))
+                finish(i, oc)
+            if interrupts.pending() is not None:
+                raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
+            clean = True
+        finally:
+            if clean and not broken:
+                pool.shutdown(wait=True)
+            else:
+                interrupts.stop_pool(pool, list(futs))
+        todo = sorted(broken)
+
+
+def _run_executor(calls: Sequence[Call], executor: Any, results: dict[int, Outcome],
+                  finish: Callable[[int, Outcome], None], poll: float) -> None:
+    """On a caller's executor (Dask's retries a task whose worker died on another worker)."""
+    futs: dict[Any, int] = {}
+    try:
+        futs = {executor.submit(execute, *c): i for i, c in enumerate(calls)}
+        for f in _wait(futs, poll, results):
+            i = futs[f]
+            try:
+                oc = f.result()
+            except Exception as exc:  # noqa: BLE001 - lost by the executor (a Dask KilledWorker)
+                oc = Outcome("failed", error=f"{type(exc).__name__}: {exc}", error_type=type(exc).__name__,
+                             message=str(exc))
+            finish(i, oc)
+    except BaseException:
+        for f in futs:
+            f.cancel()
+        raise

@@ -1,0 +1,393 @@
+"""Public task functions: one study for one set of inputs, pure and picklable.
+
+A task is a top-level function of plain keyword inputs (numbers) that returns a dict of
+outputs named as its command's ``--json`` names them. The same functions run ``valrod
+critical``, ``valrod reproduce`` and ``valrod sweep``, in this process, in a local process
+pool or on a Dask cluster (``valrod.studies.runner``); they read no global state and write no
+files. Path tasks also return their :class:`~valrod.paths.branch.Branch` under ``"branch"``
+(a sweep writes it to ``DIR/branches/`` and keeps the file name).
+
+``TASKS`` is the registry that ``valrod sweep TASK`` and ``valrod.sweep("TASK", ...)``
+read: per task its function, its inputs (name, kind, default, help) and a check of the
+inputs that runs before any work.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+REQUIRED: Any = object()  # default of an input that every case must give
+
+
+@dataclass(frozen=True)
+class Input:
+    """One input of a task: its keyword (also the JSON key and CSV column), its kind
+    ("real", "angle" in rad, "count" a whole number), default and help text."""
+
+    name: str
+    kind: str
+    default: Any = REQUIRED
+    help: str = ""
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+
+@dataclass(frozen=True)
+class Task:
+    """A sweepable task: ``function(**inputs) -> dict of outputs``.
+
+    ``check(inputs)`` raises ValueError (one line, naming the input) for a case that
+    cannot run; ``outputs`` lists the output keys in the order of the results table
+    (other keys the function returns follow them).
+    """
+
+    name: str
+    function: Callable[..., dict[str, Any]]
+    inputs: tuple[Input, ...]
+    summary: str
+    outputs: tuple[str, ...] = ()
+    check: Callable[[Mapping[str, Any]], None] | None = None
+    extra: tuple[str, ...] = field(default=())  # keyword-only arguments not swept (library use)
+
+    def normalize(self, case: Mapping[str, Any]) -> dict[str, Any]:
+        """The case with every input present (defaults filled), as float or int, checked."""
+        known = {i.name for i in self.inputs}
+        unknown = [k for k in case if k not in known]
+        if unknown:
+            raise ValueError(f"task {self.name} has no input {unknown[0]!r}; its inputs are "
+                             f"{', '.join(sorted(known))}")
+        out: dict[str, Any] = {}
+        for inp in self.inputs:
+            if inp.name in case:
+                out[inp.name] = _number(self.name, inp, case[inp.name])
+            elif inp.required:
+                raise ValueError(f"task {self.name} needs {inp.name} in every case")
+            elif inp.default is not None:  # an optional input not given stays out of the case
+                out[inp.name] = inp.default
+        if self.check is not None:
+            self.check(out)
+        return out
+
+
+def _number(task: str, inp: Input, value: Any) -> float | int:
+    import numbers
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{task}: {inp.name} must be a number, got {value!r}")
+    if inp.kind == "count":
+        f = float(value)
+        if isinstance(value, numbers.Integral) or f.is_integer():
+            return int(f) if abs(f) < 2**53 else int(str(value))
+        raise ValueError(f"{task}: {inp.name} must be a whole number, got {value!r}")
+    v = float(value)
+    if math.isnan(v):
+        raise ValueError(f"{task}: {inp.name} is NaN")
+    return v
+
+
+# ---------------------------------------------------------------------------- tasks
+def _options(max_points: int, step: float, milestones: Sequence[float] = ()) -> Any:
+    from valrod.paths.continuation import ContinuationOptions
+
+    return ContinuationOptions(max_points=int(max_points), step=float(step),
+                               milestones=tuple(float(m) for m in milestones))
+
+
+def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
+                  radius: float | None = None, options: Any = None, shapes: bool = False) -> dict[str, Any]:
+    """Q_cr, T_max and the phi-folds of the twist path at st (one row of ``valrod critical
+    --json``; ``complete`` False with a ``reason`` when the path did not complete). With
+    ``shapes`` the row also has "shapes": (KIND_ROW, s, states) of each special point of
+    the path (``output.special_shapes``), for ``critical --shapes`` to write.
+
+    The path runs one direction, the paper's O-A-B-C-D (``studies.paper_direction``),
+    unclassified; ``options`` (a ContinuationOptions) replaces max_points and step. With a
+    rod ``radius`` (units of L) the row also says where the rod first touches itself and
+    which values come before that (``studies.critical_values``).
+    """
+    from valrod.studies.loading import critical_values, paper_direction, twist_path
+
+    st, alpha = float(st), float(alpha)
+    opts = options if options is not None else _options(max_points, step)
+    try:
+        br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=opts,
+                        classify=False, topology=False, radius=radius)
+    except RuntimeError as exc:  # no planar start: a row that says why
+        from valrod.studies.loading import _not_reached
+
+        return _not_reached(st, alpha, str(exc), points=0, seconds=None)
+    row = critical_values(br)
+    if shapes:
+        from valrod.io.output import special_shapes
+
+        row["shapes"] = special_shapes(br)
+    return row
+
+
+_PATH_KEYS = ("study", "parameter", "complete", "points", "stop", "special_points",
+              "stability_disagreements", "seconds")
+
+
+def path_outputs(br: Any) -> dict[str, Any]:
+    """The outputs of a path task: the sidecar keys of its ``--json`` that are not inputs
+    or settings, and the branch itself under "branch"."""
+    side = br.sidecar()
+    return {**{k: side.get(k) for k in _PATH_KEYS}, "branch": br}
+
+
+def twist_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
+               radius: float | None = None, direction: str | int = "both", milestones: Sequence[float] = (),
+               classify: bool = True, options: Any = None) -> dict[str, Any]:
+    """The slackening-twist path at st (``valrod twist --st ST``): its sidecar keys (complete,
+    points, stop, special_points, ...) and the branch.
+
+    direction: "both" (the default, as the command), "paper" (the paper's one direction
+    O-A-B-C-D) or +1 / -1. radius: a rod radius (``twist --radius``: the first contact and
+    the penetrating rows).
+    """
+    from valrod.studies.loading import paper_direction, twist_path
+
+    st, alpha = float(st), float(alpha)
+    opts = options if options is not None else _options(max_points, step, milestones)
+    if direction == "both":
+        br = twist_path(st, alpha, options=opts, classify=classify, radius=radius)
+    else:
+        d = paper_direction(st) if direction == "paper" else int(direction)
+        br = twist_path(st, alpha, both=False, direction=d, options=opts, classify=classify, radius=radius)
+    return path_outputs(br)
+
+
+def slacken_task(phi: float, alpha: float = 1.0, *, st_start: float = 1.01, st_max: float = 10.0,
+                 st_min: float = 1.001, max_force: float = 600.0, max_points: int = 20_000,
+                 step: float = 0.05, radius: float | None = None, milestones: Sequence[float] = (),
+                 classify: bool = True, options: Any = None) -> dict[str, Any]:
+    """The twist-slackening path at phi (``valrod slacken --phi PHI``, with ``--radius``
+    where given): sidecar keys and branch."""
+    from valrod.studies.loading import slacken_path
+
+    opts = options if options is not None else _options(max_points, step, milestones)
+    br = slacken_path(float(phi), float(alpha), float(st_start), float(st_max), st_min=float(st_min),
+                      max_force=float(max_force), options=opts, classify=classify, radius=radius)
+    return path_outputs(br)
+
+
+def chart_task(alpha: float = 1.0, st_min: float = 1.2, st_max: float = 20.0) -> dict[str, Any]:
+    """The critical curves Q_cr, Q_fold and phi_fold over [st_min, st_max] at alpha (``valrod
+    chart --curves Q_cr,Q_fold,phi_fold --json`` with its default marks and seeds): keys
+    ``curves``, ``codim2``, ``seeds``, ``seconds`` and ``complete`` (every curve reached the
+    ends of its range or a physical end)."""
+    from valrod.studies import chart as charts
+
+    kinds = ("Q_cr", "Q_fold", "phi_fold")
+    st_min, st_max, alpha = float(st_min), float(st_max), float(alpha)
+    ch = charts.chart(st_min, st_max, alpha, at=charts.default_marks(st_min, st_max),
+                      seed_at=charts.default_seeds(st_min, st_max), kinds=("Q_fold", "phi_fold"))
+    out = ch.only(kinds).to_dict()
+    out["complete"] = all(c.complete for c in ch.curves)
+    return out
+
+
+def clamped_task(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0) -> dict[str, Any]:
+    """The fixed-length clamped rod (``valrod clamped``): sidecar keys and branch."""
+    from valrod.studies.loading import clamped_rod_path
+
+    return path_outputs(clamped_rod_path(float(st_max), float(phi), float(alpha)))
+
+
+def solve_task(st: float, phi: float = 0.0, alpha: float = 1.0) -> dict[str, Any]:
+    """One equilibrium at (st, phi) (``valrod solve --json``: Q, T, converged, stable, ...)."""
+    from valrod.equilibrium.solver import solve
+
+    return solve(float(st), float(phi), float(alpha)).to_dict()
+
+
+# ---------------------------------------------------------------------------- checks
+def _check_twist(c: Mapping[str, Any]) -> None:
+    from valrod.equilibrium.solver import validate_inputs
+
+    validate_inputs(c["st"], 0.0, c["alpha"])
+    if c["st"] == 1.0:
+        raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
+    _options(c["max_points"], c["step"])
+    _check_radius(c)
+
+
+def _check_radius(c: Mapping[str, Any]) -> None:
+    if c.get("radius") is not None:
+        from valrod.geometry.contact import check_radius
+
+        check_radius(c["radius"])
+
+
+def _check_slacken(c: Mapping[str, Any]) -> None:
+    from valrod.equilibrium.solver import validate_inputs
+
+    validate_inputs(c["st_start"], c["phi"], c["alpha"])
+    if not 1.0 < c["st_min"] <= c["st_start"] < c["st_max"]:
+        raise ValueError(f"need 1 < st_min <= st_start < st_max, got {c['st_min']:g}, "
+                         f"{c['st_start']:g}, {c['st_max']:g}")
+    validate_inputs(c["st_max"], c["phi"], c["alpha"])
+    if not c["max_force"] > 0:
+        raise ValueError(f"max_force must be > 0, got {c['max_force']:g}")
+    _options(c["max_points"], c["step"])
+    _check_radius(c)
+
+
+def _check_solve(c: Mapping[str, Any]) -> None:
+    from valrod.equilibrium.solver import validate_inputs
+
+    validate_inputs(c["st"], c["phi"], c["alpha"])
+
+
+def _check_chart(c: Mapping[str, Any]) -> None:
+    from valrod.equilibrium.solver import validate_inputs
+
+    for name in ("st_min", "st_max"):
+        validate_inputs(c[name], 0.0, c["alpha"])
+        if c[name] == 1.0:
+            raise ValueError(f"{name} must be > 1: at st = 1 the rod is straight")
+    if not c["st_min"] < c["st_max"]:
+        raise ValueError(f"st_min {c['st_min']:g} must be below st_max {c['st_max']:g}")
+
+
+def _check_clamped(c: Mapping[str, Any]) -> None:
+    from valrod.equilibrium.solver import validate_inputs
+
+    validate_inputs(1.01, c["phi"], c["alpha"])
+    if not c["st_max"] > 1.01:
+        raise ValueError(f"st_max must be > 1.01 (the path starts at st = 1.01, nearly straight), "
+                         f"got {c['st_max']:g}")
+
+
+_ST = "Arc-length ratio st = s_t/L (dimensionless, > 1)."
+_ALPHA = "Stiffness ratio alpha = EI/GJ (dimensionless, > 0)."
+_PHI = "Twist angle in rad; multiples of pi may be written 2pi, pi/2."
+_MAX_POINTS = "Point budget of each path (a count)."
+_STEP = "First continuation step (pseudo-arclength, dimensionless)."
+_RADIUS = Input("radius", "real", None, "Rod radius r, in units of the span L (0 < r < 0.5): where the "
+                                       "rod first touches itself along the path.")
+_CRITICAL_OUT = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "Q_cr_status", "T_max", "phi_at_T_max",
+                 "phi_folds", "points", "complete", "reason", "note", "seconds")
+_PATH_OUT = tuple(k for k in _PATH_KEYS) + ("branch",)
+
+TASKS: dict[str, Task] = {
+    "critical": Task("critical", critical_task, (
+        Input("st", "real", help=_ST), Input("alpha", "real", 1.0, _ALPHA),
+        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP),
+        Input("radius", "real", None, "Rod radius r, in units of the span L (0 < r < 0.5): where the "
+                                      "rod first touches itself, and which critical values come before.")),
+        "Q_cr, T_max and the phi-folds of the twist path (valrod critical)", _CRITICAL_OUT, _check_twist,
+        extra=("options",)),
+    "twist": Task("twist", twist_task, (
+        Input("st", "real", help=_ST), Input("alpha", "real", 1.0, _ALPHA),
+        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP), _RADIUS),
+        "the slackening-twist path, both directions (valrod twist)", _PATH_OUT, _check_twist,
+        extra=("direction", "milestones", "classify", "options")),
+    "slacken": Task("slacken", slacken_task, (
+        Input("phi", "angle", help=_PHI), Input("alpha", "real", 1.0, _ALPHA),
+        Input("st_start", "real", 1.01, "Nearly straight st at which the rod is twisted to phi first."),
+        Input("st_max", "real", 10.0, "Largest st: the path stops there."),
+        Input("st_min", "real", 1.001, "Stop below this st on the upper branch after a fold."),
+        Input("max_force", "real", 600.0, "Stop when |F| exceeds this (EI/L^2)."),
+        Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP), _RADIUS),
+        "the twist-slackening path (valrod slacken)", _PATH_OUT, _check_slacken,
+        extra=("milestones", "classify", "options")),
+    "solve": Task("solve", solve_task, (
+        Input("st", "real", help="Arc-length ratio st = s_t/L (dimensionless, >= 1)."),
+        Input("phi", "angle", 0.0, _PHI), Input("alpha", "real", 1.0, _ALPHA)),
+        "one equilibrium at (st, phi) (valrod solve)",
+        ("Q", "T", "converged", "status", "stable", "residual", "unfolding", "iterations", "segments"),
+        _check_solve),
+    "clamped": Task("clamped", clamped_task, (
+        Input("st_max", "real", 10.0, "Largest rod length over span st = l/L."),
+        Input("phi", "angle", 0.0, _PHI), Input("alpha", "real", 1.0, _ALPHA)),
+        "the fixed-length clamped rod (valrod clamped)", _PATH_OUT, _check_clamped),
+    "chart": Task("chart", chart_task, (
+        Input("alpha", "real", 1.0, _ALPHA),
+        Input("st_min", "real", 1.2, "Smallest st of the curves (> 1)."),
+        Input("st_max", "real", 20.0, "Largest st of the curves.")),
+        "the critical curves Q_cr, Q_fold and phi_fold over st (valrod chart)",
+        ("complete", "curves", "codim2", "seeds", "seconds"), _check_chart),
+}
+
+#: the tasks ``valrod sweep`` offers on the command line (clamped runs from Python and reproduce)
+CLI_TASKS = ("critical", "twist", "slacken", "solve", "chart")
+
+
+def get(name: str) -> Task:
+    """The registered task of that name; ValueError naming the known ones."""
+    try:
+        return TASKS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown task {name!r}; choose from {', '.join(TASKS)}") from None
+
+
+def warm_up() -> None:
+    """Load (or, the first time, compile into the shared cache) the numba kernels in this
+    process: a small solve and its stability test. Worker processes call it once at start,
+    so that no task pays for it; the first process on a machine with an empty cache
+    compiles while the others wait for it and then load the result (``_compile_lock``)."""
+    with _compile_lock():
+        from valrod.equilibrium.solver import solve
+
+        solve(2.0, 0.5).stability()
+
+
+def _kernels_cached() -> bool:
+    """True if numba's cache holds entries of both kernel modules (where
+    ``_numba_cache.configure`` put it: beside the package, or under NUMBA_CACHE_DIR)."""
+    import os
+    from pathlib import Path
+
+    pkg = Path(__file__).resolve().parent
+    dirs = [pkg / "__pycache__"]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        dirs.insert(0, Path(os.environ["NUMBA_CACHE_DIR"]) / str(pkg).lstrip(os.sep))
+    for d in dirs:
+        try:
+            names = os.listdir(d)
+        except OSError:
+            continue
+        if any(n.startswith("_kernels.") and n.endswith(".nbi") for n in names) and \
+                any(n.startswith("_stability_kernels.") and n.endswith(".nbi") for n in names):
+            return True
+    return False
+
+
+def _compile_lock() -> Any:
+    """An exclusive lock (a file in the temporary directory, per user) held while the
+    kernels load when the cache is empty, so that one process compiles and the others
+    then load; nothing when the cache has the kernels (they load in parallel) or where
+    file locks are not available."""
+    import contextlib
+    import os
+    import tempfile
+
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return contextlib.nullcontext()
+    if _kernels_cached():
+        return contextlib.nullcontext()
+
+    @contextlib.contextmanager
+    def held() -> Any:
+        uid = getattr(os, "getuid", lambda: "user")()
+        path = os.path.join(tempfile.gettempdir(), f"valrod-kernels-{uid}.lock")
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+        except OSError:
+            yield
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
+    return held()

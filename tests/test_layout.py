@@ -1,0 +1,128 @@
+"""The package is laid out by concept; the modules' earlier flat names still import, each as
+the moved module itself (valrod._MOVED)."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import valrod
+
+PACKAGE = Path(valrod.__file__).resolve().parent
+TOP_MODULES = {"__init__", "__main__", "_entry", "cli", "interrupts", "plots", "stability"}
+SUBPACKAGES = ("equilibrium", "geometry", "io", "kernels", "paper", "paths", "rod", "studies")
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(PACKAGE.parent) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def test_top_level_holds_only_the_entry_points_and_subpackages() -> None:
+    top = {p.stem for p in PACKAGE.glob("*.py")}
+    assert top == TOP_MODULES
+    dirs = {p.name for p in PACKAGE.iterdir() if p.is_dir() and p.name != "__pycache__"}
+    assert dirs == set(SUBPACKAGES)
+    for d in dirs:
+        assert (PACKAGE / d / "__init__.py").is_file()
+
+
+def test_every_moved_module_exists_where_the_table_says() -> None:
+    for old, new in valrod._MOVED.items():
+        path = PACKAGE.joinpath(*new.split(".")[1:]).with_suffix(".py")
+        assert path.is_file(), (old, new)
+        assert not (PACKAGE / f"{old}.py").exists(), old
+
+
+@pytest.mark.parametrize("old", sorted(valrod._MOVED))
+def test_an_old_name_is_the_moved_module_itself(old: str) -> None:
+    new = importlib.import_module(valrod._MOVED[old])
+    assert importlib.import_module(f"valrod.{old}") is new
+    assert getattr(valrod, old) is new
+    # its own name and spec, so that pickles, reload and workers see one module
+    assert new.__name__ == valrod._MOVED[old]
+    assert new.__spec__ is not None and new.__spec__.name == new.__name__
+    assert sys.modules[f"valrod.{old}"] is new
+
+
+def test_patching_an_old_name_patches_the_moved_module(monkeypatch: pytest.MonkeyPatch) -> None:
+    from valrod.studies import chart as new
+
+    monkeypatch.setattr("valrod.chart.MAX_SECANT", 3)
+    assert new.MAX_SECANT == 3
+
+
+def test_old_and_new_names_in_a_fresh_process() -> None:
+    """Imported first by an old name, then by the new one (and the reverse): one module."""
+    code = """
+import json, importlib, pickle
+import valrod
+from valrod.shooting import evaluate          # old name first
+import valrod.equilibrium.shooting as new
+import valrod.paths.continuation as cont       # new name first
+from valrod import continuation
+from valrod.studies import twist_path          # the loading processes, re-exported
+out = {
+    "same_first_old": evaluate is new.evaluate,
+    "same_first_new": continuation is cont,
+    "trace_lazy": valrod.paths.continuation.trace is cont.trace,
+    "twist": twist_path.__module__,
+    "table2": list(valrod.paper.TABLE2_ST)[:2],
+    "pickled": pickle.loads(pickle.dumps(valrod.studies.tasks.get)).__module__,
+}
+print(json.dumps(out))
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=_env())
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out == {"same_first_old": True, "same_first_new": True, "trace_lazy": True,
+                   "twist": "valrod.studies.loading", "table2": [1.2, 2.0],
+                   "pickled": "valrod.studies.tasks"}
+
+
+@pytest.mark.parametrize("package", [p for p in SUBPACKAGES if p != "kernels"])
+def test_a_subpackage_names_its_modules_lazily(package: str) -> None:
+    pkg = importlib.import_module(f"valrod.{package}")
+    modules = sorted(p.stem for p in (PACKAGE / package).glob("*.py") if p.stem != "__init__")
+    for name in modules:
+        assert getattr(pkg, name) is importlib.import_module(f"valrod.{package}.{name}")
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        pkg.nothing_here  # noqa: B018
+
+
+def test_an_unknown_name_is_still_an_import_error() -> None:
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("valrod.no_such_module")
+    with pytest.raises(AttributeError):
+        valrod.no_such_module  # noqa: B018
+
+
+def test_re_exported_namespaces_are_their_modules_public_names() -> None:
+    from valrod import paper, studies
+    from valrod.paper import published
+    from valrod.studies import loading
+
+    assert set(studies.__all__) == set(loading.__all__)
+    for name in loading.__all__:
+        assert getattr(studies, name) is getattr(loading, name)
+    public = {n for n, v in vars(loading).items()
+              if not n.startswith("_") and getattr(v, "__module__", None) == loading.__name__}
+    assert public <= set(loading.__all__)  # nothing public of the module left out
+    for name in published.__all__:
+        assert getattr(paper, name) is getattr(published, name)
+
+
+def test_a_moved_class_pickles_under_its_new_name() -> None:
+    from valrod.paths.kinds import Special
+
+    data = pickle.dumps(Special.FOLD)
+    assert b"valrod.paths.kinds" in data
+    assert pickle.loads(data) is Special.FOLD
