@@ -17,10 +17,10 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
+from valrod.continuation import ContinuationOptions  # noqa: E402
 
 from valrod import plots  # noqa: E402
 from valrod import reproduce as rep  # noqa: E402
-from valrod.continuation import ContinuationOptions  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -193,6 +193,7 @@ def test_every_figure_renders_without_overlapping_text_or_unused_styles(tmp_path
         plt.close(fig)
 
     monkeypatch.setattr(rep, "_save", check)
-    rep.run(tmp_path, only=[f for f in rep.figures() if f != "table2"])
+    # in this process (jobs=1): pool workers would draw with the real _save
+    rep.run(tmp_path, only=[f for f in rep.figures() if f != "table2"], jobs=1)
     assert set(checked) == {f for f in rep.figures() if f != "table2"}
     assert {k: v for k, v in checked.items() if v != ([], [])} == {}

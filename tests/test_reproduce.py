@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from valrod.branch import Branch
 
 from valrod import reproduce as rep
-from valrod.branch import Branch
 
 
 def _nonempty(p: Path) -> bool:
@@ -41,6 +41,17 @@ def test_only_computes_what_the_figure_needs_and_keeps_the_others(tmp_path: Path
     # fig1: VAL softening, fixed length hardening
     cl = Branch.read_csv(tmp_path / "data" / "clamped.csv")
     assert np.all(np.diff(np.abs(cl["T"])) < 0) and np.all(np.diff(np.abs(cl["T_fixed"])) > 0)
+
+
+def test_figures_drawn_on_the_workers_are_those_drawn_here(tmp_path: Path) -> None:
+    """With workers, each figure is drawn by a worker as soon as its datasets are in: the same
+    numbers and files as drawn in this process."""
+    here = rep.run(tmp_path / "here", only=["fig1"], jobs=1)
+    pool = rep.run(tmp_path / "pool", only=["fig1"], jobs=2)
+    assert pool.numbers == here.numbers and pool.numbers["fig1"]
+    for ext in rep.FIGURE_FORMATS:
+        assert _nonempty(tmp_path / "pool" / f"fig1.{ext}")
+    assert [p.name for p in pool.files] == [p.name for p in here.files]
 
 
 def test_a_directory_of_other_files_is_refused_unless_forced(tmp_path: Path) -> None:

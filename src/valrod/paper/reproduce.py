@@ -593,8 +593,10 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
     data: dict[str, Any] = {}
     seconds: dict[str, float] = {}
     workers = max(1, jobs if jobs is not None else (os.cpu_count() or 1))
+    numbers: dict[str, Any] = {}
     try:
-        _compute(recipes, needed, workers, data, seconds, progress, executor)
+        _compute(recipes, needed, workers, data, seconds, progress, executor,
+                 draw=[(f, figs[f].needs) for f in chosen], out=out, numbers=numbers)
     except interrupts.Interrupted as exc:
         # keep the datasets that finished; the rest is not computed
         for n in needed:
@@ -606,9 +608,8 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
         _store(out, n, data[n])
     from valrod.io.output import to_json
 
-    numbers = {}
+    numbers = {f: numbers[f] for f in chosen}  # in the figures' order
     for f in chosen:
-        numbers[f] = figs[f].draw(data, out)
         write_text(out / "data" / f"numbers_{f}.json", to_json(numbers[f]))
     for n in needed:
         write_text(out / "data" / f"seconds_{n}.json", to_json(seconds[n]))
@@ -622,22 +623,50 @@ def run(out: str | Path = "reproduce", only: Sequence[str] | None = None, jobs: 
 
 def _compute(recipes: dict[str, tuple[Any, dict[str, Any]]], needed: list[str], workers: int,
              data: dict[str, Any], seconds: dict[str, float], progress: Callable[[str], None] | None,
-             executor: Any = None) -> None:
-    """Fill data/seconds with the needed datasets (valrod.studies.runner.run); Interrupted on a
-    stop signal (what finished stays in data); a dataset whose task raised raises its
-    error here (RuntimeError, with the task's message)."""
+             executor: Any = None, draw: Sequence[tuple[str, Sequence[str]]] = (), out: Path = Path("."),
+             numbers: dict[str, Any] | None = None) -> None:
+    """Fill data/seconds with the needed datasets (valrod.studies.runner.run) and draw each
+    figure of ``draw`` (name, datasets it needs) into ``out`` on the same workers as soon as
+    its datasets are in, its numbers into ``numbers``. Interrupted on a stop signal (what
+    finished stays in data); a dataset or figure whose task raised raises its error here
+    (RuntimeError, with the task's message)."""
     from valrod.studies import runner
 
     order = _heaviest_first(needed) if workers > 1 or executor is not None else list(needed)
+    waiting = list(draw)
+    drawn: list[str] = []  # the figure of each call after the datasets'
 
     def done(i: int, oc: runner.Outcome) -> None:
+        name = order[i] if i < len(order) else drawn[i - len(order)]
         if not oc.ok:
-            raise RuntimeError(f"dataset {order[i]}: {oc.error}")
-        data[order[i]], seconds[order[i]] = dataset_value(oc.outputs), oc.stats["seconds"]
+            what = "dataset" if i < len(order) else "figure"
+            raise RuntimeError(f"{what} {name}: {oc.error}")
+        if i >= len(order):
+            if numbers is not None:
+                numbers[name] = oc.outputs
+            return
+        data[name], seconds[name] = dataset_value(oc.outputs), oc.stats["seconds"]
         if progress:
-            progress(order[i])
+            progress(name)
 
-    runner.run([recipes[n] for n in order], executor=executor, workers=workers, done=done)
+    def then(i: int, oc: runner.Outcome) -> list[runner.Call]:
+        ready = [item for item in waiting if all(n in data for n in item[1])]
+        for item in ready:
+            waiting.remove(item)
+            drawn.append(item[0])
+        return [(draw_figure, {"name": f, "out": str(out), "data": {n: data[n] for n in needs}})
+                for f, needs in ready]
+
+    runner.run([recipes[n] for n in order], executor=executor, workers=workers, done=done, then=then)
+
+
+def draw_figure(name: str, out: str, data: dict[str, Any]) -> dict[str, Any]:
+    """Draw one figure from its datasets into the directory ``out`` (a task for the workers:
+    matplotlib's Agg backend); its numbers for the report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    return figures()[name].draw(data, Path(out))
 
 
 def _files_of(out: Path, name: str) -> list[Path]:

@@ -16,6 +16,10 @@ SIGINT (``valrod.interrupts``); a pool worker that dies (killed, out of memory) 
 replaced and its calls run again, up to ``RETRIES`` times each. ``workers`` = 1 runs the
 calls here, one after the other.
 
+``then(i, outcome)``, called as each call finishes, may return more calls, run by the same
+workers as soon as they are free (``valrod reproduce`` draws each figure once its datasets
+are in, while others still compute).
+
 A stop signal (``valrod.interrupts``) stops the run at once: what has not started is
 cancelled, the pool is terminated, and ``Interrupted`` is raised with ``partial`` =
 {index: outcome} of the calls that finished.
@@ -28,6 +32,7 @@ import socket
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 from valrod import interrupts
@@ -220,16 +225,24 @@ def local_cluster(workers: int) -> Any:
 
 # ---------------------------------------------------------------------------- runner
 def run(calls: Sequence[Call], *, executor: Any = None, workers: int | None = None,
-        done: Callable[[int, Outcome], None] | None = None, warm: bool = True, poll: float = 0.1
-        ) -> list[Outcome]:
+        done: Callable[[int, Outcome], None] | None = None,
+        then: Callable[[int, Outcome], Sequence[Call]] | None = None,
+        warm: bool = True, poll: float = 0.1) -> list[Outcome]:
     """Outcomes of the calls, in order (see the module docstring); ``done(i, outcome)`` is
-    called here as each finishes, in the order they finish."""
+    called here as each finishes, in the order they finish, then ``then(i, outcome)``: the
+    calls it returns are run too, as calls ``len(calls)``, ... of the outcomes."""
     results: dict[int, Outcome] = {}
+    calls = list(calls)
 
-    def finish(i: int, oc: Outcome) -> None:
+    def finish(i: int, oc: Outcome) -> list[int]:
+        """Record an outcome; the indices of the calls it adds."""
         results[i] = oc
         if done is not None:
             done(i, oc)
+        first = len(calls)
+        if then is not None:
+            calls.extend(then(i, oc))
+        return list(range(first, len(calls)))
 
     n = min(int(workers or 1), len(calls))
     if executor is None and n <= 1:
@@ -243,9 +256,13 @@ def run(calls: Sequence[Call], *, executor: Any = None, workers: int | None = No
     return [results[i] for i in range(len(calls))]
 
 
-def _run_here(calls: Sequence[Call], results: dict[int, Outcome], finish: Callable[[int, Outcome], None]
-              ) -> None:
-    for i, (task, inputs) in enumerate(calls):
+Finish = Callable[[int, Outcome], list[int]]
+
+
+def _run_here(calls: list[Call], results: dict[int, Outcome], finish: Finish) -> None:
+    i = 0
+    while i < len(calls):  # finish may add calls
+        task, inputs = calls[i]
         if interrupts.pending() is not None:
             raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
         try:
@@ -255,33 +272,39 @@ def _run_here(calls: Sequence[Call], results: dict[int, Outcome], finish: Callab
         if interrupts.pending() is not None:  # stopped inside the call: not a finished one
             raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
         finish(i, oc)
+        i += 1
 
 
-def _wait(futures: Any, poll: float, results: dict[int, Outcome]) -> Iterator[Any]:
-    """Futures as they finish; Interrupted on a stop signal."""
+def _wait(futures: dict[Any, int], poll: float, results: dict[int, Outcome]) -> Iterator[Any]:
+    """Futures as they finish, also those added to ``futures`` meanwhile; Interrupted on a
+    stop signal."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    todo = set(futures)
-    while todo:
+    seen: set[Any] = set()
+    while len(seen) < len(futures):
         if interrupts.pending() is not None:
             raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
-        finished, todo = wait(todo, timeout=poll, return_when=FIRST_COMPLETED)
-        yield from finished
+        finished, _ = wait([f for f in futures if f not in seen], timeout=poll, return_when=FIRST_COMPLETED)
+        for f in finished:
+            seen.add(f)
+            yield f
 
 
-def _run_pool(calls: Sequence[Call], workers: int, results: dict[int, Outcome],
-              finish: Callable[[int, Outcome], None], warm: bool, poll: float) -> None:
+def _run_pool(calls: list[Call], workers: int, results: dict[int, Outcome], finish: Finish,
+              warm: bool, poll: float) -> None:
+    from collections import defaultdict
     from concurrent.futures.process import BrokenProcessPool
 
-    tries = dict.fromkeys(range(len(calls)), 0)
+    tries: dict[int, int] = defaultdict(int)
     todo = list(range(len(calls)))
     while todo:
         pool = local_pool(workers, warm)
         futs: dict[Any, int] = {}
         clean = False
         broken: list[int] = []
+        submit = partial(_submit, pool, calls, futs, broken)
         try:
-            futs = {pool.submit(execute, *calls[i]): i for i in todo}
+            submit(todo)
             for f in _wait(futs, poll, results):
                 i = futs[f]
                 try:
@@ -291,14 +314,14 @@ def _run_pool(calls: Sequence[Call], workers: int, results: dict[int, Outcome],
                         continue  # killed by the same signal as this process
                     tries[i] += 1
                     if tries[i] > RETRIES:
-                        finish(i, _worker_died(exc))
+                        submit(finish(i, _worker_died(exc)))
                     else:
                         broken.append(i)
                     continue
                 except Exception as exc:  # noqa: BLE001 - e.g. an input that cannot be pickled
                     oc = Outcome("failed", error=f"{type(exc).__name__}: {exc}",
                                  error_type=type(exc).__name__, message=str(exc))
-                finish(i, oc)
+                submit(finish(i, oc))
             if interrupts.pending() is not None:
                 raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
             clean = True
@@ -310,12 +333,28 @@ def _run_pool(calls: Sequence[Call], workers: int, results: dict[int, Outcome],
         todo = sorted(broken)
 
 
-def _run_executor(calls: Sequence[Call], executor: Any, results: dict[int, Outcome],
-                  finish: Callable[[int, Outcome], None], poll: float) -> None:
+def _submit(pool: Any, calls: list[Call], futs: dict[Any, int], broken: list[int] | None,
+            indices: list[int]) -> None:
+    """Submit calls to the pool; with ``broken``, a call the pool refuses because a worker
+    died meanwhile goes there (it runs in the next pool)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    for j in indices:
+        try:
+            futs[pool.submit(execute, *calls[j])] = j
+        except BrokenProcessPool:
+            if broken is None:
+                raise
+            broken.append(j)
+
+
+def _run_executor(calls: list[Call], executor: Any, results: dict[int, Outcome], finish: Finish,
+                  poll: float) -> None:
     """On a caller's executor (Dask's retries a task whose worker died on another worker)."""
     futs: dict[Any, int] = {}
+    submit = partial(_submit, executor, calls, futs, None)
     try:
-        futs = {executor.submit(execute, *c): i for i, c in enumerate(calls)}
+        submit(list(range(len(calls))))
         for f in _wait(futs, poll, results):
             i = futs[f]
             try:
@@ -323,7 +362,7 @@ def _run_executor(calls: Sequence[Call], executor: Any, results: dict[int, Outco
             except Exception as exc:  # noqa: BLE001 - lost by the executor (a Dask KilledWorker)
                 oc = Outcome("failed", error=f"{type(exc).__name__}: {exc}", error_type=type(exc).__name__,
                              message=str(exc))
-            finish(i, oc)
+            submit(finish(i, oc))
     except BaseException:
         for f in futs:
             f.cancel()
