@@ -11,11 +11,11 @@ import sys
 
 import numpy as np
 import pytest
+from valrod.solver import SolverOptions, left_null_vector
 
 from valrod import chart, loads
 from valrod import shooting as sh
 from valrod.paper import TABLE2_ST
-from valrod.solver import SolverOptions, left_null_vector
 from valrod.studies import critical, slacken_path, twist_path
 
 PI = math.pi
@@ -383,3 +383,16 @@ def test_counts_from_a_figure_path_are_the_charts_counts() -> None:
     assert row == chart.stable_counts([2.5])[0]
     with pytest.raises(ValueError, match="classified"):
         chart.counts_on_path(twist_path(2.5, both=False, classify=False, topology=False))
+
+
+@pytest.mark.parametrize("kind", ["phi_fold", "Q_fold"])
+def test_a_seed_at_an_end_of_the_range_gives_a_curve_inside_it(kind: str) -> None:
+    """A seed on st_max (the default seed st = 10 with --st-max 10): the curve starts there and
+    stays in the range; it used to walk on beyond st_max without end."""
+    ch = chart.chart(8.0, 10.0, seed_at=(10.0,), kinds=(kind,))
+    curves = ch.of(kind)
+    assert curves and all(c.complete for c in curves)
+    for c in curves:
+        sts = c.column("st")
+        assert sts.min() == 8.0 and sts.max() == 10.0  # landed on both ends, nothing beyond
+        assert c.points[0].st in (8.0, 10.0) and c.points[-1].st in (8.0, 10.0)

@@ -387,6 +387,9 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
                 or _symmetric(p)]
         if ends:
             return out[:out.index(ends[0]) + 1], SYMMETRIC if _symmetric(ends[0]) else ""
+        if not marks.st_min <= new.st <= marks.st_max:
+            # left the range without crossing an end: it started on one (a seed at st_max)
+            return out, ""
         out.append(new)
         travelled += float(np.linalg.norm(chord))
         if prev2 is not None and travelled > 4 * h and float(np.linalg.norm(_coords(test, eq) - origin)) < h:
