@@ -95,7 +95,6 @@ def tight_options():
 def warm_up() -> float:
     """Load (or compile) the numba kernels: one small solve and one short path."""
     from valrod.solver import solve
-
     from valrod.studies import twist_path
     t0 = time.perf_counter()
     solve(2.0, 0.5)

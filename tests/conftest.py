@@ -13,9 +13,9 @@ if pin_blas_threads():
 
 import numpy as np  # noqa: E402
 import pytest
+
 from valrod.branch import Branch
 from valrod.solver import Equilibrium, solve
-
 from valrod.studies import twist_path
 
 

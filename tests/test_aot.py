@@ -21,13 +21,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from valrod.solver import solve
 
 from valrod import shooting as sh
 from valrod.kernels import aot as _aot
 from valrod.kernels import compiled as _compiled
 from valrod.kernels import integrate as jit
 from valrod.kernels import stability as jit_sk
+from valrod.solver import solve
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 RTOL = 1e-14
@@ -139,9 +139,8 @@ def test_conjugate_sweep_same_as_jit(native: Any, equilibria: list[Any],
 
 
 def test_writhe_sum_same_as_jit(native: Any, equilibria: list[Any]) -> None:
-    from valrod.topology import E_X, sampling
-
     from valrod.kernels import topology as jit_tk
+    from valrod.topology import E_X, sampling
 
     for eq in equilibria:
         P = np.ascontiguousarray(eq.shape(sampling(128)).position)

@@ -11,11 +11,11 @@ import sys
 
 import numpy as np
 import pytest
-from valrod.solver import SolverOptions, left_null_vector
 
 from valrod import chart, loads
 from valrod import shooting as sh
 from valrod.paper import TABLE2_ST
+from valrod.solver import SolverOptions, left_null_vector
 from valrod.studies import critical, slacken_path, twist_path
 
 PI = math.pi

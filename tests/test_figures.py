@@ -17,10 +17,10 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
-from valrod.continuation import ContinuationOptions  # noqa: E402
 
 from valrod import plots  # noqa: E402
 from valrod import reproduce as rep  # noqa: E402
+from valrod.continuation import ContinuationOptions  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from valrod.branch import Branch
-from valrod.continuation import ContinuationOptions
-from valrod.solver import Equilibrium, SolverOptions, Status, _failure_advice, solve
 
 import valrod
+from valrod.branch import Branch
+from valrod.continuation import ContinuationOptions
 from valrod.kernels import integrate as kern
+from valrod.solver import Equilibrium, SolverOptions, Status, _failure_advice, solve
 
 BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "1e150": 1e150}
 # positions in the st = 2, phi = 1 unknowns (3 segments): F1(0), M2(0), q0 and x of node 2,
@@ -453,7 +453,6 @@ def test_one_table_of_kernel_statuses():
     assert all(kern.status_message(c) for c in codes)
     assert "unknown" in kern.status_message(99)
     import valrod.shooting
-
     import valrod.stability
 
     for mod in (valrod.shooting, valrod.stability):  # no private tables of their own

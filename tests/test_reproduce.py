@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from valrod.branch import Branch
 
 from valrod import reproduce as rep
+from valrod.branch import Branch
 
 
 def _nonempty(p: Path) -> bool:

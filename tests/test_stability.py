@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
-from valrod.closed_form import planar_axial_force, planar_clamp_moment
-from valrod.model import SYMMETRY_PAIRS, rotation_matrix, symmetry_generator
-from valrod.solver import Equilibrium, SolverOptions, Status, solve
 
 from valrod import shooting as sh
 from valrod import stability as stab
+from valrod.closed_form import planar_axial_force, planar_clamp_moment
 from valrod.kernels import integrate as kern
+from valrod.model import SYMMETRY_PAIRS, rotation_matrix, symmetry_generator
+from valrod.solver import Equilibrium, SolverOptions, Status, solve
 from valrod.stability import MARGINAL, StabilityResult, stability
 
 
