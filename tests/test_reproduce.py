@@ -36,6 +36,15 @@ def test_only_computes_what_the_figure_needs_and_keeps_the_others(tmp_path: Path
     br = Branch.read_csv(tmp_path / "data" / "slacken_phipi.csv")
     assert np.all(np.abs(br["phi"] - math.pi) < 1e-12)
     assert not np.any(np.isnan(br.stable[1:-1]))
+    # no figure shows the topology: the datasets leave it out, and it comes from the files
+    assert "Wr" not in br.columns
+    from valrod.geometry.topology import topology
+
+    lk = np.array([topology(br.equilibrium(i)).Lk for i in range(0, len(br), max(1, len(br) // 6))])
+    ok = np.isfinite(lk)
+    assert ok.sum() >= 4
+    offset = lk[ok] - math.pi / (2 * math.pi)  # phi = pi: Lk - phi / 2 pi is a whole number
+    assert np.all(np.abs(offset - np.round(offset)) < 1e-8)
     states = (tmp_path / "data" / "fig9_states.csv").read_text().splitlines()
     assert len(states) == 4 and "4.05" in states[2]
     # fig1: VAL softening, fixed length hardening

@@ -34,16 +34,20 @@ FIG8_PHI_NAMES = ("0", "pi", "2pi", "3pi", "4pi")
 
 
 # ------------------------------------------------------------------ dataset recipes
-# Each dataset is one call (task, inputs) for valrod.studies.runner: the twist paths, the slackening
-# paths and the critical rows are the public tasks of valrod.studies.tasks (the ones valrod critical
-# and valrod sweep run); the two branches that start from another one are recipes of their own.
+# Each dataset is one call (task, inputs) for valrod.studies.runner. No figure shows the
+# topology of a path (Tw, Wr, Lk: a third of the run's work, the writhe of every row) or its
+# pull P, so the paths leave those columns out (valrod.geometry.topology.branch_columns
+# computes them from the files); thickness likewise. Recipes: the twist paths, the
+# slackening paths and the critical rows are the public tasks of valrod.studies.tasks (the
+# ones valrod critical and valrod sweep run); the two branches that start from another one
+# are recipes of their own.
 def _b1_branch() -> dict[str, Any]:
     """The spatial branch leaving the planar branch phi = 0 at B1 (st = 3)."""
     from valrod.studies.loading import branch_from_point, slacken_path
 
-    planar = slacken_path(0.0, st_max=3.5, classify=False)
+    planar = slacken_path(0.0, st_max=3.5, classify=False, topology=False)
     row = planar.specials("branch_point")[0].index
-    return {"branch": branch_from_point(planar, row, 1, bounds=(1.001, 10.0))}
+    return {"branch": branch_from_point(planar, row, 1, bounds=(1.001, 10.0), topology=False)}
 
 
 def _loop_branch() -> dict[str, Any]:
@@ -51,13 +55,14 @@ def _loop_branch() -> dict[str, Any]:
     from valrod.paths.continuation import ContinuationOptions as CO
     from valrod.studies.loading import _follow, assemble, twist_path
 
-    br = twist_path(4.0, classify=False)  # for st > 3 the loop at +2 pi is on the phi < 0 start
+    # for st > 3 the loop at +2 pi is on the phi < 0 start
+    br = twist_path(4.0, classify=False, topology=False)
     loop = next(sp for sp in br.specials("planar") if sp.info.get("loop") and sp.phi > 0)
     eq = br.equilibrium(loop.index)
     opts = CO(bounds=(2.0, 10.0), max_force=600.0)
     halves = [_follow(eq, "st", d, opts, None)[0] for d in (1, -1)]
     return {"branch": assemble("st", 1.0, halves, {"study": "planar loop", "inputs": {"phi": 2 * PI},
-                                                   "stop": [], "complete": True})}
+                                                   "stop": [], "complete": True}, topology=False)}
 
 
 def _slacken_inputs(phi: float) -> dict[str, Any]:
@@ -65,7 +70,7 @@ def _slacken_inputs(phi: float) -> dict[str, Any]:
     # the upper branches only as far as the figures need: Fig. 8 shows T < 60, Fig. 10 the
     # tight loop at st = 1.275 (T ~ 200)
     force = {3 * PI: 300.0, 4 * PI: 100.0}.get(phi, 600.0)
-    return {"phi": phi, "max_force": force, "milestones": marks}
+    return {"phi": phi, "max_force": force, "milestones": marks, "topology": False}
 
 
 def dataset_recipes() -> dict[str, tuple[Any, dict[str, Any]]]:
@@ -75,7 +80,7 @@ def dataset_recipes() -> dict[str, tuple[Any, dict[str, Any]]]:
     for st in sorted(set(FIG4A_ST + FIG4B_ST)):
         # one direction: the path O-A-B-C-D of the paper (the other is its mirror image);
         # for st > 3 the paper's A is a minimum of phi, so that path starts towards phi < 0
-        r[f"twist_st{st:g}"] = ("twist", {"st": st, "direction": "paper",
+        r[f"twist_st{st:g}"] = ("twist", {"st": st, "direction": "paper", "topology": False,
                                           "milestones": (12.0,) if st == 1.25 else ()})
     for phi, name in zip(FIG8_PHI, FIG8_PHI_NAMES):
         r[f"slacken_phi{name}"] = ("slacken", _slacken_inputs(phi))

@@ -142,37 +142,39 @@ def path_outputs(br: Any) -> dict[str, Any]:
 
 def twist_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
                radius: float | None = None, direction: str | int = "both", milestones: Sequence[float] = (),
-               classify: bool = True, options: Any = None) -> dict[str, Any]:
+               classify: bool = True, topology: bool = True, options: Any = None) -> dict[str, Any]:
     """The slackening-twist path at st (``valrod twist --st ST``): its sidecar keys (complete,
     points, stop, special_points, ...) and the branch.
 
     direction: "both" (the default, as the command), "paper" (the paper's one direction
     O-A-B-C-D) or +1 / -1. radius: a rod radius (``twist --radius``: the first contact and
-    the penetrating rows).
+    the penetrating rows). topology False: without the columns Tw, Wr, Lk and P.
     """
     from valrod.studies.loading import paper_direction, twist_path
 
     st, alpha = float(st), float(alpha)
     opts = options if options is not None else _options(max_points, step, milestones)
     if direction == "both":
-        br = twist_path(st, alpha, options=opts, classify=classify, radius=radius)
+        br = twist_path(st, alpha, options=opts, classify=classify, topology=topology, radius=radius)
     else:
         d = paper_direction(st) if direction == "paper" else int(direction)
-        br = twist_path(st, alpha, both=False, direction=d, options=opts, classify=classify, radius=radius)
+        br = twist_path(st, alpha, both=False, direction=d, options=opts, classify=classify,
+                        topology=topology, radius=radius)
     return path_outputs(br)
 
 
 def slacken_task(phi: float, alpha: float = 1.0, *, st_start: float = 1.01, st_max: float = 10.0,
                  st_min: float = 1.001, max_force: float = 600.0, max_points: int = 20_000,
                  step: float = 0.05, radius: float | None = None, milestones: Sequence[float] = (),
-                 classify: bool = True, options: Any = None) -> dict[str, Any]:
+                 classify: bool = True, topology: bool = True, options: Any = None) -> dict[str, Any]:
     """The twist-slackening path at phi (``valrod slacken --phi PHI``, with ``--radius``
-    where given): sidecar keys and branch."""
+    where given): sidecar keys and branch (topology False: without Tw, Wr, Lk and P)."""
     from valrod.studies.loading import slacken_path
 
     opts = options if options is not None else _options(max_points, step, milestones)
     br = slacken_path(float(phi), float(alpha), float(st_start), float(st_max), st_min=float(st_min),
-                      max_force=float(max_force), options=opts, classify=classify, radius=radius)
+                      max_force=float(max_force), options=opts, classify=classify, topology=topology,
+                      radius=radius)
     return path_outputs(br)
 
 
@@ -287,7 +289,7 @@ TASKS: dict[str, Task] = {
         Input("st", "real", help=_ST), Input("alpha", "real", 1.0, _ALPHA),
         Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP), _RADIUS),
         "the slackening-twist path, both directions (valrod twist)", _PATH_OUT, _check_twist,
-        extra=("direction", "milestones", "classify", "options")),
+        extra=("direction", "milestones", "classify", "topology", "options")),
     "slacken": Task("slacken", slacken_task, (
         Input("phi", "angle", help=_PHI), Input("alpha", "real", 1.0, _ALPHA),
         Input("st_start", "real", 1.01, "Nearly straight st at which the rod is twisted to phi first."),
@@ -296,7 +298,7 @@ TASKS: dict[str, Task] = {
         Input("max_force", "real", 600.0, "Stop when |F| exceeds this (EI/L^2)."),
         Input("max_points", "count", 20_000, _MAX_POINTS), Input("step", "real", 0.05, _STEP), _RADIUS),
         "the twist-slackening path (valrod slacken)", _PATH_OUT, _check_slacken,
-        extra=("milestones", "classify", "options")),
+        extra=("milestones", "classify", "topology", "options")),
     "solve": Task("solve", solve_task, (
         Input("st", "real", help="Arc-length ratio st = s_t/L (dimensionless, >= 1)."),
         Input("phi", "angle", 0.0, _PHI), Input("alpha", "real", 1.0, _ALPHA)),
