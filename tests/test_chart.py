@@ -8,6 +8,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -237,8 +238,15 @@ def test_cli_chart_json_and_files(tmp_path) -> None:
     (("--curves", "Q_cr,bogus"), "unknown curve"),
     (("--alpha-at", "5"), "--alpha-at"),
     (("--st-min", "nan"), "st"),
+    (("--count-at", "2", "5"), "--figure"),  # counting is for the figure only
+    (("--count-at", "2", "50", "--figure", "/tmp/valrod-never.png"), "--count-at values must lie"),
+    (("--out", "/proc/valrod-never.csv"), "cannot write in directory /proc"),
+    (("--figure", "/proc/valrod-never.png"), "cannot write in directory /proc"),
 ])
 def test_cli_chart_bad_input_is_one_line_exit_2(args, message) -> None:
+    """Before any computing (an unwritable place too: /proc passes a permission check)."""
+    if "/proc" in " ".join(args) and not Path("/proc").is_dir():
+        pytest.skip("no /proc here")
     r = run_cli("chart", *args)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -396,3 +404,43 @@ def test_a_seed_at_an_end_of_the_range_gives_a_curve_inside_it(kind: str) -> Non
         sts = c.column("st")
         assert sts.min() == 8.0 and sts.max() == 10.0  # landed on both ends, nothing beyond
         assert c.points[0].st in (8.0, 10.0) and c.points[-1].st in (8.0, 10.0)
+
+
+def test_b1_keeps_to_the_st_range_and_finds_where_it_enters() -> None:
+    """B1 = 3 at alpha = 1 lies outside [1.2, 2.999]: the curve starts outside, enters the
+    range at larger alpha and keeps only its points inside (it used to raise IndexError)."""
+    c = chart.b1_curve(0.3, 3.0, st_max=2.999)
+    sts = c.column("st")
+    assert len(c) > 5 and np.all(sts <= 2.999) and c.complete
+    assert any("enters the range" in n for n in c.meta["notes"])
+    assert c.column("alpha").min() > 1.0  # B1 falls as alpha grows
+    inside = chart.b1_curve(0.3, 3.0, st_min=5.0)
+    assert len(inside) >= 1 and np.all(inside.column("st") >= 5.0)
+    assert all(n == inside.meta["notes"][i] for i, n in enumerate(dict.fromkeys(inside.meta["notes"])))
+    # the default alpha_at = 1 outside [alpha_min, alpha_max] is not on the curve
+    c2 = chart.b1_curve(1.5, 2.0)
+    assert c2.meta["alpha_at"] == [1.5, 2.0] and c2.column("alpha").min() == 1.5
+
+
+def test_chart_figure_without_q_cr_draws_and_says_so() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from valrod import plots
+
+    ch = chart.Chart(1.0, [chart.b1_curve(2.0, 3.0, (2.5,))], [], 0.0)
+    fig = plots.chart_figure(ch)
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert any("not computed" in s for s in texts)
+
+
+def test_q_cr_with_a_user_seed_still_seeds_every_branch_of_maxima() -> None:
+    """--seed-at 10 alone used to miss the branch of maxima that holds Q_cr at st = 2 (and
+    report a smaller one): with Q_cr the default seeds are always added."""
+    r = run_cli("chart", "--curves", "Q_cr", "--st-min", "1.9", "--st-max", "10", "--at", "2",
+                "--seed-at", "10", "--json", "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    q_cr = next(c for c in json.loads(r.stdout)["curves"] if c["kind"] == "Q_cr")
+    at2 = next(p for p in q_cr["points"] if p["st"] == 2.0)
+    want = critical([2.0])[0]["Q_cr"]  # the largest torque maximum along the twist path
+    assert abs(at2["Q"] - want) < 1e-8 * abs(want)

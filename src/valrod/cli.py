@@ -1289,7 +1289,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
 CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
 
 
-@main.command(many=("--at", "--seed-at", "--alpha-at"))
+@main.command(many=("--at", "--seed-at", "--alpha-at", "--count-at"))
 @click.option("--st-min", type=REAL, default=1.2, show_default=True,
               help="Smallest st = s_t/L of the curves (dimensionless, > 1).")
 @click.option("--st-max", type=REAL, default=20.0, show_default=True, help="Largest st of the curves.")
@@ -1298,7 +1298,8 @@ CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
               help="st values every curve lands on exactly [default: the st of Table 2 in the range].")
 @click.option("--seed-at", "seed_at", type=REAL, multiple=True, metavar="ST...",
               help="st of the twist paths whose folds start the curves [default: 2 and 10 in the "
-                   "range, else its middle].")
+                   "range, else its middle; with Q_cr these are always added, so that every branch "
+                   "of torque maxima is found].")
 @click.option("--curves", "curves", default="Q_cr,Q_fold,phi_fold,B1", show_default=True, metavar="LIST",
               help="Which curves, comma-separated: Q_cr (the torque maximum, envelope of the Q_fold "
                    "maxima), Q_fold (dQ/dphi = 0), phi_fold (phi-folds and st-limits), P_fold "
@@ -1363,19 +1364,32 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         _fail_usage("chart", str(exc))
     marks = list(at) or charts.default_marks(st_min, st_max)
     seeds = list(seed_at) or charts.default_seeds(st_min, st_max)
+    if "Q_cr" in kinds:  # Q_cr is the largest maximum of the curves traced: seed every branch
+        seeds = sorted(set(seeds) | set(charts.default_seeds(st_min, st_max)))
     out_path = _out_path("chart", out, "chart.csv")
-    counted = (list(count_at) or [s for s in charts.COUNT_AT if st_min <= s <= st_max]
+    counted = (sorted(set(count_at)) or [s for s in charts.COUNT_AT if st_min <= s <= st_max]
                or [0.5 * (st_min + st_max)])
+    if count_at and figure is None:
+        _fail_usage("chart", "--count-at: the stable equilibria are counted for --figure only; "
+                    "name the figure")
     if figure is not None:
         if Path(figure).suffix.lower() not in (".png", ".svg", ".pdf"):
             _fail_usage("chart", f"--figure {figure}: the file must end in .png, .svg or .pdf")
-        if Path(figure).parent.exists() and not Path(figure).parent.is_dir():
-            _fail_usage("chart", f"--figure {figure}: {Path(figure).parent} is not a directory")
+        try:
+            from valrod.io.files import check_directory, check_target
+
+            check_target(Path(figure))
+            check_directory(Path(figure), created=True)  # _write_figure makes missing directories
+        except ValueError as exc:
+            _fail_usage("chart", f"--figure {figure}: {exc}")
         try:
             for s in counted:
                 validate_inputs(s, 0.0, alpha)
                 if s == 1.0:
                     raise ValueError("--count-at: st must be > 1 (at st = 1 the rod is straight)")
+                if not st_min <= s <= st_max:
+                    raise ValueError(f"--count-at values must lie in [st_min, st_max] = [{st_min:g}, "
+                                     f"{st_max:g}], got {s:g}")
         except ValueError as exc:
             _fail_usage("chart", str(exc))
     fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold")
@@ -1386,7 +1400,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     b1: dict[str, Any] | None = None
     if "B1" in kinds:
         b1 = {"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": list(alpha_at) or [1.0],
-              "st_max": st_max}
+              "st_min": st_min, "st_max": st_max}
     n_parts = len(fold_kinds) + (b1 is not None)
 
     def compute() -> Any:

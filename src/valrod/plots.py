@@ -997,7 +997,8 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
     ax.yaxis.set_major_formatter(ticker.FuncFormatter(pi_formatter))
     ax.yaxis.set_major_locator(ticker.MultipleLocator(2 * math.pi))
     ax.set_title(r"fold curves ($\phi$ mod $4\pi$)" + (": stable equilibria per region" if counts else ""))
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, frameon=False)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, frameon=False)
     q_cr = next((c for c in ch.curves if c.kind == "Q_cr"), None)
     branch_drawn = False
     for c in ch.curves:  # the branches of torque maxima that Q_cr is the envelope of
@@ -1027,7 +1028,11 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
         at.plot(marks, [closed_form.planar_loop_axial_force(s) for s in marks], "s", color="tab:red", ms=3.5)
     at.set_yscale("log")
     at.set_ylabel(r"$\bar T_{\max}$", color="tab:red")
-    aq.set_yscale("log")
+    if branch_drawn or (q_cr is not None and len(q_cr)):
+        aq.set_yscale("log")
+    else:  # a chart without Q_cr (--curves B1, phi_fold, ...)
+        aq.text(0.5, 0.5, r"$\bar Q_{cr}$ not computed (not among the curves)", transform=aq.transAxes,
+                ha="center", va="center", fontsize=8, color="tab:blue")
     aq.set_xlabel(r"$\bar s_t$")
     aq.set_ylabel(r"$\bar Q_{cr}$", color="tab:blue")
     aq.set_title("critical torque and largest axial force")

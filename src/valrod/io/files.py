@@ -193,19 +193,32 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
                          f"its unknowns to PATH{UNKNOWNS_SUFFIX})")
     targets = list(branch_files(p)) if sidecar else [p]
     for t in targets:
-        try:
-            st = os.lstat(t)
-        except FileNotFoundError:
-            continue
-        except OSError as exc:
-            raise ValueError(f"cannot use {t}: {exc.strerror}") from None
-        if stat.S_ISDIR(st.st_mode):
-            raise ValueError(f"{t} is a directory")
-        if stat.S_ISLNK(st.st_mode):
-            with contextlib.suppress(OSError):
-                st = os.stat(t)  # a link is replaced, but one to a device is a mistake
-        if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
-            raise ValueError(f"{t} is a device or special file, not a file valrod can replace")
+        check_target(t)
+    check_directory(p, created=path.endswith(("/", os.sep)))
+    return p
+
+
+def check_target(t: Path) -> None:
+    """ValueError unless ``t`` is missing or a file (or a link) valrod may replace."""
+    try:
+        st = os.lstat(t)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise ValueError(f"cannot use {t}: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ValueError(f"{t} is a directory")
+    if stat.S_ISLNK(st.st_mode):
+        with contextlib.suppress(OSError):
+            st = os.stat(t)  # a link is replaced, but one to a device is a mistake
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
+        raise ValueError(f"{t} is a device or special file, not a file valrod can replace")
+
+
+def check_directory(p: Path, created: bool = False) -> None:
+    """ValueError unless a file ``p`` can be written: its directory exists (or, with
+    ``created``, will be made in an existing one) and a file can really be made there (a
+    probe file, removed at once: /proc, /sys and read-only mounts pass a permission check)."""
     parent = p.parent
     while not parent.exists() and parent != parent.parent:
         if parent.is_symlink():  # dangling link
@@ -215,11 +228,17 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
         raise ValueError(f"{p} is in /dev: device files are not output files")
     if not parent.is_dir():
         raise ValueError(f"{parent} is not a directory")
-    if parent != p.parent and not path.endswith(("/", os.sep)):
+    if parent != p.parent and not created:
         raise ValueError(f"directory {p.parent} does not exist (a path ending in / is created)")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ValueError(f"cannot write in directory {parent}: permission denied")
-    return p
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".valrod-probe-", dir=parent)
+    except OSError as exc:
+        raise ValueError(f"cannot write in directory {parent}: {exc.strerror or exc}") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
 
 
 # ------------------------------------------------------------------ reading

@@ -823,35 +823,43 @@ def _branch_of_curves(curves: Sequence[Curve], p: CurvePoint) -> int:
 
 
 def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.0,), *,
-             options: SolverOptions | None = None, step: float = 0.1, st_max: float = 20.0) -> Curve:
+             options: SolverOptions | None = None, step: float = 0.1, st_max: float = 20.0,
+             st_min: float = 1.0) -> Curve:
     """B1(alpha): the st where the planar branch phi = 0 (Q = 0) meets the phi_fold set, the
     branch point from which the spatial branch leaves, landing on every alpha of ``alpha_at``.
 
     At each alpha the planar state's torsional compliance dphi/dQ (zero at a singular
     angle-controlled Jacobian) is solved for st by the secant method, from the previous
-    alpha's st extrapolated. Where B1 moves beyond ``st_max`` (as alpha falls, the planar
-    branch stays stable ever longer) the curve ends: a note says between which alpha."""
+    alpha's st extrapolated. Where B1 leaves [``st_min``, ``st_max``] (as alpha falls, the
+    planar branch stays stable ever longer) the curve ends: a note says between which alpha.
+    The ``alpha_at`` outside [alpha_min, alpha_max] are not on it."""
     options = options or SolverOptions()
     test = TESTS["phi_fold"]
     t0 = time.perf_counter()
-    marks = sorted({float(a) for a in alpha_at} | {alpha_min, alpha_max})
+    marks = sorted({float(a) for a in alpha_at if alpha_min <= a <= alpha_max} | {alpha_min, alpha_max})
+    inside = f"{st_min:g} <= st <= {st_max:g}"
+
+    def away(st: float) -> float:
+        return max(st_min - st, st - st_max, 0.0)
+
     start = min(max(1.0, alpha_min), alpha_max)
     grid = _grid(alpha_min, alpha_max, marks, step, start)
     points: list[CurvePoint] = []
     stops: list[str] = []
     notes: list[str] = []
     for side in (grid[1], grid[0]):
-        prev: list[CurvePoint] = []
+        prev: list[CurvePoint] = []  # the points computed on this side (they give the guesses)
+        kept: list[CurvePoint] = []  # those in [st_min, st_max]
         todo = list(side)
         while todo:
             interrupts.check()
             a = todo[0]
-            st_guess = (3.0 if not prev else prev[-1].st if len(prev) == 1 else
+            st_guess = (min(max(3.0, st_min), st_max) if not prev else prev[-1].st if len(prev) == 1 else
                         prev[-1].st + (a - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
                         / (prev[-1].alpha - prev[-2].alpha))
-            if st_guess > st_max:
-                notes.append(f"B1 leaves the range st <= {st_max:g} between alpha = {prev[-1].alpha:g} "
-                             f"(st = {prev[-1].st:.6g}) and alpha = {a:g}")
+            if kept and not st_min <= st_guess <= st_max:
+                notes.append(f"B1 leaves the range {inside} between alpha = {kept[-1].alpha:g} "
+                             f"(st = {kept[-1].st:.6g}) and alpha = {a:g}")
                 break
             try:
                 pt = _b1_at(test, a, st_guess, solve(max(st_guess, 1.0 + 1e-6), 0.0, a, options=options),
@@ -862,22 +870,32 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
                     continue
                 stops.append(f"B1 stopped at alpha = {a:g}: {exc}")
                 break
-            if pt.st > st_max:
-                notes.append(f"B1 leaves the range st <= {st_max:g} between alpha = {prev[-1].alpha:g} "
-                             f"(st = {prev[-1].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})" if prev else
-                             f"B1 is beyond st = {st_max:g} at alpha = {a:g} (st = {pt.st:.6g})")
-                break
-            prev.append(pt)
             todo.pop(0)
-        points.extend(prev if side is grid[1] else prev[::-1])
+            prev.append(pt)
+            if st_min <= pt.st <= st_max:
+                if not kept and len(prev) > 1:
+                    notes.append(f"B1 enters the range {inside} between alpha = {prev[-2].alpha:g} "
+                                 f"(st = {prev[-2].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})")
+                kept.append(pt)
+            elif kept:
+                notes.append(f"B1 leaves the range {inside} between alpha = {kept[-1].alpha:g} "
+                             f"(st = {kept[-1].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})")
+                break
+            elif len(prev) == 1:
+                notes.append(f"B1 is outside the range {inside} at alpha = {a:g} (st = {pt.st:.6g})")
+            elif away(pt.st) >= away(prev[-2].st):
+                break  # outside and moving away: B1 does not enter the range on this side
+        points.extend(kept if side is grid[1] else kept[::-1])
     points.sort(key=lambda p: p.alpha)
     uniq: list[CurvePoint] = []
     for p in points:
         if not uniq or p.alpha != uniq[-1].alpha:
             uniq.append(p)
+    stops = list(dict.fromkeys(stops))  # both sides may stop at, or note, their common start
+    notes = list(dict.fromkeys(notes))
     return Curve("B1", math.nan, uniq, complete=not stops, stops=stops, seconds=time.perf_counter() - t0,
-                 meta={"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": marks, "st_max": st_max,
-                       "notes": notes})
+                 meta={"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": marks, "st_min": st_min,
+                       "st_max": st_max, "notes": notes})
 
 
 def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
