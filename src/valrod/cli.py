@@ -1449,7 +1449,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     incomplete = [c for c in ch.curves if not c.complete]
     if incomplete:
         click.echo(f"valrod chart: {plural(len(incomplete), 'curve')} stopped before the end of the range: "
-                   + "; ".join(s for c in incomplete for s in c.stops), err=True)
+                   + "; ".join(dict.fromkeys(s for c in incomplete for s in c.stops)), err=True)
         return EXIT_FAILED
     return EXIT_OK
 
