@@ -1331,7 +1331,8 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     Q_cr(st) is where the rod snaps under torque control, the phi_fold curve where it snaps
     under angle control (read at fixed phi: the st-limits of the slackening paths), P_fold
     where it snaps under pull control, B1(alpha) where the spatial branch leaves the planar
-    one. Every curve lands exactly on the --at st, on phi = k pi and on both ends.
+    one. Every curve lands exactly on the --at st, on phi = k pi and on both ends. Exit code
+    1 if a curve stops before the end of its range (its stop says where and why).
     """
     import time
 
