@@ -444,3 +444,17 @@ def test_q_cr_with_a_user_seed_still_seeds_every_branch_of_maxima() -> None:
     at2 = next(p for p in q_cr["points"] if p["st"] == 2.0)
     want = critical([2.0])[0]["Q_cr"]  # the largest torque maximum along the twist path
     assert abs(at2["Q"] - want) < 1e-8 * abs(want)
+
+
+def test_points_landed_on_phi_keep_the_kind_of_extremum_of_their_stretch() -> None:
+    """A Q_fold point landed at phi = k pi (at fixed phi) used to have no extremum, which cut
+    the branch of maxima in the figure (st 4 to 4.8 around phi = 0)."""
+    ch = chart.chart(3.5, 5.5, at=(4.0, 5.0), seed_at=(4.0,), kinds=("Q_fold",))
+    checked = 0
+    for c in ch.of("Q_fold"):
+        pts = c.points
+        for i in range(1, len(pts) - 1):
+            if pts[i].landed == "phi" and pts[i - 1].extremum and pts[i - 1].extremum == pts[i + 1].extremum:
+                assert pts[i].extremum == pts[i - 1].extremum
+                checked += 1
+    assert checked >= 2  # phi = 0 and its mirror image 4 pi, crossed by the Q_cr branch

@@ -478,6 +478,10 @@ def _landings(test: FoldTest, a: CurvePoint, b: CurvePoint, marks: Marks,
                 continue
             r = (target - a.phi) / (b.phi - a.phi)
             p = _land_phi(test, a, b, target, options)
+            if p is not None and p.dsigma_dphi == 0.0 and a.dsigma_dphi * b.dsigma_dphi > 0.0:
+                # landed at fixed phi, p has no slope across the curve in phi; between two
+                # points of one kind of extremum it is that kind (d sigma/d phi is continuous)
+                p = replace(p, dsigma_dphi=a.dsigma_dphi + r * (b.dsigma_dphi - a.dsigma_dphi))
             if p is not None:
                 found.append((r, p))
     return [p for _, p in sorted(found, key=lambda rp: rp[0])]
