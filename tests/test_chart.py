@@ -242,6 +242,12 @@ def test_cli_chart_json_and_files(tmp_path) -> None:
     (("--count-at", "2", "50", "--figure", "/tmp/valrod-never.png"), "--count-at values must lie"),
     (("--out", "/proc/valrod-never.csv"), "cannot write in directory /proc"),
     (("--figure", "/proc/valrod-never.png"), "cannot write in directory /proc"),
+    # each message names the option it is about (these failed in a worker, exit 1, before)
+    (("--at", "0.5"), "--at: st"),
+    (("--seed-at", "0.9"), "--seed-at: st"),
+    (("--seed-at", "30"), "--seed-at values must lie"),
+    (("--alpha-min", "0"), "--alpha-min: alpha"),
+    (("--alpha", "-1"), "--alpha: alpha"),
 ])
 def test_cli_chart_bad_input_is_one_line_exit_2(args, message) -> None:
     """Before any computing (an unwritable place too: /proc passes a permission check)."""

@@ -1289,6 +1289,14 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
 CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
 
 
+def _named(option: str, check: Callable[[], Any]) -> None:
+    """Run ``check``; a ValueError it raises is raised again with the option's name in front."""
+    try:
+        check()
+    except ValueError as exc:
+        raise ValueError(f"{option}: {exc}") from exc
+
+
 @main.command(many=("--at", "--seed-at", "--alpha-at", "--count-at"))
 @click.option("--st-min", type=REAL, default=1.2, show_default=True,
               help="Smallest st = s_t/L of the curves (dimensionless, > 1).")
@@ -1348,13 +1356,22 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                     if bad else "--curves: no curve named")
     try:
         for name, v in (("--st-min", st_min), ("--st-max", st_max)):
-            validate_inputs(v, 0.0, alpha)
+            _named(name, lambda v=v: validate_inputs(v, 0.0, 1.0))
             if v == 1.0:
                 raise ValueError(f"{name} must be > 1: at st = 1 the rod is straight")
         if not st_min < st_max:
             raise ValueError(f"--st-min {st_min:g} must be below --st-max {st_max:g}")
-        for a in (alpha_min, alpha_max, *alpha_at):
-            validate_inputs(2.0, 0.0, a)
+        for name, values in (("--alpha", (alpha,)), ("--alpha-min", (alpha_min,)),
+                             ("--alpha-max", (alpha_max,)), ("--alpha-at", alpha_at)):
+            for a in values:
+                _named(name, lambda a=a: validate_inputs(2.0, 0.0, a))
+        for name, values in (("--at", at), ("--seed-at", seed_at)):
+            for s in values:
+                _named(name, lambda s=s: validate_inputs(s, 0.0, alpha))
+            outside = [s for s in values if not st_min <= s <= st_max]
+            if outside:
+                raise ValueError(f"{name} values must lie in [st_min, st_max] = [{st_min:g}, {st_max:g}], "
+                                 f"got {outside[0]:g}")
         if "B1" in kinds and not alpha_min < alpha_max:
             raise ValueError(f"--alpha-min {alpha_min:g} must be below --alpha-max {alpha_max:g}")
         outside = [a for a in alpha_at if not alpha_min <= a <= alpha_max]
