@@ -1289,10 +1289,10 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
 CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
 
 
-def _named(option: str, check: Callable[[], Any]) -> None:
-    """Run ``check``; a ValueError it raises is raised again with the option's name in front."""
+def _named(option: str, check: Callable[..., Any], *args: Any) -> None:
+    """Run ``check(*args)``; a ValueError it raises is raised again with the option's name in front."""
     try:
-        check()
+        check(*args)
     except ValueError as exc:
         raise ValueError(f"{option}: {exc}") from exc
 
@@ -1356,7 +1356,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                     if bad else "--curves: no curve named")
     try:
         for name, v in (("--st-min", st_min), ("--st-max", st_max)):
-            _named(name, lambda v=v: validate_inputs(v, 0.0, 1.0))
+            _named(name, validate_inputs, v, 0.0, 1.0)
             if v == 1.0:
                 raise ValueError(f"{name} must be > 1: at st = 1 the rod is straight")
         if not st_min < st_max:
@@ -1364,10 +1364,10 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         for name, values in (("--alpha", (alpha,)), ("--alpha-min", (alpha_min,)),
                              ("--alpha-max", (alpha_max,)), ("--alpha-at", alpha_at)):
             for a in values:
-                _named(name, lambda a=a: validate_inputs(2.0, 0.0, a))
+                _named(name, validate_inputs, 2.0, 0.0, a)
         for name, values in (("--at", at), ("--seed-at", seed_at)):
             for s in values:
-                _named(name, lambda s=s: validate_inputs(s, 0.0, alpha))
+                _named(name, validate_inputs, s, 0.0, alpha)
             outside = [s for s in values if not st_min <= s <= st_max]
             if outside:
                 raise ValueError(f"{name} values must lie in [st_min, st_max] = [{st_min:g}, {st_max:g}], "
