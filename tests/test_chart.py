@@ -464,3 +464,63 @@ def test_points_landed_on_phi_keep_the_kind_of_extremum_of_their_stretch() -> No
                 assert pts[i].extremum == pts[i - 1].extremum
                 checked += 1
     assert checked >= 2  # phi = 0 and its mirror image 4 pi, crossed by the Q_cr branch
+
+
+def test_q_fold_extremum_kind_is_that_of_q_along_the_twist_path(twist2_forward) -> None:
+    # Q_fold is continued in the (st, T) plane, where the kind of extremum comes through
+    # dT/dphi: checked on the located torque maxima and minima of the twist path at st = 2
+    # both ways (phi -> -phi flips the sign of dT/dphi and turns a maximum into a minimum)
+    opts = SolverOptions()
+    backward = twist_path(2.0, both=False, direction=-1, classify=False, topology=False)
+    signs = set()
+    for br in (twist2_forward, backward):
+        for sp in (q for q in br.special_points if q.kind in ("Q_max", "Q_min")):
+            p = chart.refine(chart.TESTS["Q_fold"], br.equilibrium(sp.index), opts)
+            assert p.converged and p.Q == pytest.approx(sp.Q, rel=1e-9)
+            assert p.extremum == sp.kind[2:], (sp.phi, sp.kind, p.extremum)
+            signs.add(np.sign(loads.response(p.eq).dT_dphi))
+    assert signs == {-1.0, 1.0}
+
+
+@pytest.fixture(scope="module")
+def tight_chart() -> chart.Chart:
+    """Q_fold (and Q_cr) over st in [1.05, 2], seeded at st = 2 (about 1 min)."""
+    return chart.chart(1.05, 2.0, at=(1.05, 1.1, 1.15), seed_at=(2.0,), kinds=("Q_fold",))
+
+
+@pytest.mark.slow  # the twist paths of critical at st = 1.1 and 1.15: about 4 min on 2 cores
+def test_q_cr_curve_reaches_the_tight_loops_below_st_1_2(tight_chart) -> None:
+    # below st = 1.2 the loop at the torque maximum is tight (T = 800 at st = 1.1) and nearly
+    # free to slide along the rod; continued in the (st, T) plane the curve gets there
+    q_cr = tight_chart.of("Q_cr")[0]
+    assert q_cr.complete, q_cr.stops
+    rows = {r["st"]: r for r in critical([1.1, 1.15])}
+    for st in (1.1, 1.15):
+        (p,) = q_cr.at(st)
+        assert p.converged and p.residual <= 1e-10
+        assert p.Q == pytest.approx(rows[st]["Q_cr"], rel=1e-8)
+        assert abs(p.sigma) <= 1e-9 * (1.0 + abs(p.slope))
+
+
+@pytest.mark.slow
+def test_q_cr_tends_to_the_torque_maximum_of_the_localized_loop(tight_chart) -> None:
+    # as st -> 1 the rod at its torque maximum is a localized loop on a nearly straight
+    # twisted rod, whose end-shortening D(T, Q) is known in closed form (infinite rod).
+    # At fixed D = st - 1 the largest Q of the loops is the limit of Q_cr; at st = 1.05
+    # the finite rod's correction, ~exp(-sqrt(T) ...), is far below 1e-9
+    from scipy.optimize import brentq, minimize_scalar
+
+    from valrod.rod.closed_form import localized_loop_end_shortening as D
+
+    st = 1.05
+    (p,) = tight_chart.of("Q_cr")[0].at(st)
+    assert p.converged and p.residual <= 1e-10
+
+    def q_of(T: float) -> float:  # the Q of the loop with end-shortening st - 1 under tension T
+        return brentq(lambda q: D(T, q) - (st - 1.0), 0.0, 2.0 * math.sqrt(T) * (1 - 1e-15), xtol=1e-14)
+
+    hi = (4.0 / (st - 1.0)) ** 2  # D(T, 0) = 4 / sqrt(T): no loop this long above it
+    best = minimize_scalar(lambda T: -q_of(T), bounds=(1e-2 * hi, hi * (1 - 1e-12)), method="bounded",
+                           options={"xatol": 1e-10 * hi})
+    assert p.Q == pytest.approx(q_of(best.x), rel=1e-9)
+    assert p.T == pytest.approx(best.x, rel=1e-6)  # Q is flat in T at its maximum: a weaker check

@@ -137,6 +137,8 @@ class Response:
     """The torsional compliance at fixed st, from its own bordered solve (phi free, Q row):
     finite and zero where the angle-controlled Jacobian is singular (the phi-folds and the
     st-folds, one curve in the (st, phi) plane), infinite at a torque extremum."""
+    dT_dphi: float = math.nan
+    """The change of the axial force T = F1(1) with phi at fixed st (along the twist path)."""
 
     @property
     def stiffness(self) -> np.ndarray:
@@ -180,7 +182,7 @@ def response(eq: Equilibrium) -> Response:
     dP[0] = 1.0
     dP[3:6] = (eq.alpha * y1[3], y1[4], y1[5])
     dPdphi, dPdst = dP @ dy
-    return Response(float(du[3, 0]), float(du[3, 1]), float(dPdphi), float(dPdst), dphi_dQ)
+    return Response(float(du[3, 0]), float(du[3, 1]), float(dPdphi), float(dPdst), dphi_dQ, float(dy[0, 0]))
 
 
 @dataclass(frozen=True)

@@ -77,7 +77,8 @@ class FoldTest:
 
 
 TESTS = {
-    "Q_fold": FoldTest("Q_fold", "phi", lambda r: r.dQ_dphi, "dQ/dphi = 0 at fixed st (torque control)"),
+    "Q_fold": FoldTest("Q_fold", "T", lambda r: r.dQ_dphi, "dQ/dphi = 0 at fixed st (torque control)",
+                       alt="phi"),
     "phi_fold": FoldTest("phi_fold", "Q", lambda r: r.dphi_dQ,
                          "dphi/dQ = 0 at fixed st (angle control; st-limits at fixed phi)", alt="T"),
     "P_fold": FoldTest("P_fold", "phi", lambda r: r.dP_dst, "dP/dst = 0 at fixed phi (pull control)"),
@@ -295,9 +296,17 @@ def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equi
 
 def _point(test: FoldTest, eq: Equilibrium, sigma: float, slope: float, normal: np.ndarray,
            landed: str = "") -> CurvePoint:
-    # d sigma/d phi: the gradient of sigma is normal to the curve, so its phi part is the
-    # slope across the curve times the normal's phi part (meaningful in the (st, phi) plane)
-    ds_dphi = slope * float(normal[1]) / float(np.dot(normal, normal)) if test.kind == "Q_fold" else math.nan
+    # d sigma/d phi: the gradient of sigma is normal to the curve, so its part along the
+    # plane's y is the slope across the curve times the normal's y part; in the (st, T)
+    # plane that is d sigma/dT at fixed st, times dT/dphi along the twist path
+    ds_dphi = math.nan
+    if test.kind == "Q_fold":
+        ds_dphi = slope * float(normal[1]) / float(np.dot(normal, normal))
+        if test.y == "T":
+            try:
+                ds_dphi *= response(eq).dT_dphi
+            except (LoadError, np.linalg.LinAlgError):
+                ds_dphi = math.nan
     return CurvePoint(st=eq.st, phi=eq.phi, Q=eq.Q, T=eq.T, P=pull(eq), alpha=eq.alpha, sigma=sigma,
                       residual=eq.residual, converged=bool(eq.converged), eq=eq, landed=landed,
                       dsigma_dphi=ds_dphi, slope=slope)
@@ -396,7 +405,14 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
             return out, f"the {test.kind} curve closes on itself"
         t = _tangent_at_end(p0, _coords(test, eq), t)
         prev2, prev = prev, new
-        h = min(max_step, h * 1.6)
+        h = min(_step_cap(test, max_step, new), h * 1.6)
+
+
+def _step_cap(test: FoldTest, max_step: float, p: CurvePoint) -> float:
+    """The longest step from p: ``max_step`` in the plane's units, and in the (st, T) plane a
+    tenth of |T| where that is more (T grows as 1/(st - 1)^2 towards the tight loops, where
+    the curve runs nearly along T)."""
+    return max(max_step, 0.1 * abs(p.T)) if test.y == "T" else max_step
 
 
 SYMMETRIC = "symmetric"  # a stop reason: the curve goes on as the mirror image of its past
@@ -784,9 +800,21 @@ def locate_switch(curves: Sequence[Curve], a: CurvePoint, b: CurvePoint,
             return None
         return pa.Q - pb.Q, (pa, pb)
 
-    x0, x1 = knots[k], knots[k + 1]
-    e0, e1 = trial(x0, None, None), trial(x1, None, None)
-    if e0 is None or e1 is None or e0[0] * e1[0] > 0.0:
+    # the linear bracket may be off by a knot where the curves' points are sparse: the exact
+    # differences at the knots, from it outwards, until two neighbours change sign
+    exact: dict[int, tuple[float, Pair] | None] = {}
+
+    def at_knot(j: int) -> tuple[float, Pair] | None:
+        if j not in exact:
+            exact[j] = trial(knots[j], None, None)
+        return exact[j]
+
+    for j in sorted(range(len(knots) - 1), key=lambda j: abs(j - k)):
+        e0, e1 = at_knot(j), at_knot(j + 1)
+        if e0 is not None and e1 is not None and e0[0] * e1[0] <= 0.0:
+            x0, x1 = knots[j], knots[j + 1]
+            break
+    else:
         return None
     scale = 1.0 + abs(e0[1][0].Q)
     root = illinois(trial, x0, e0[0], x1, e1[0], xtol=1e-3 * SWITCH_TOL * (1.0 + abs(x1)),
