@@ -512,8 +512,8 @@ def case_solve_cmd(args) -> list[dict]:
 # ---------------------------------------------------------------------------
 # case (chart): issue 11, the Q_cr curve against critical at as many st as the curve has
 # ---------------------------------------------------------------------------
-CHART_ST = (1.2, 20.0)  # the range of the Q_cr curve (st < 1.2: tight loops, see docs/chart.md)
-CHART_SAMPLE_ST = (1.2, 1.5, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0)  # critical's paths, timed
+CHART_ST = (1.1, 20.0)  # the range of the Q_cr curve (the issue's)
+CHART_SAMPLE_ST = (1.1, 1.2, 1.5, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0)  # critical's paths, timed
 CHART_TARGET = 30.0  # seconds, the whole default `valrod chart`
 
 
