@@ -78,6 +78,7 @@ def test_straight_rod_energy_and_torque() -> None:
 @given(st=st_.floats(1.05, 4.0), phi=st_.floats(-3.0, 3.0), alpha=st_.floats(0.3, 3.0))
 @example(st=2.0, phi=2.0, alpha=2.0)  # found by hypothesis: where h^2 differences were too coarse
 @example(st=2.0, phi=0.0, alpha=2.0)
+@example(st=3.5625, phi=0.0, alpha=0.8828125)  # found by hypothesis: beside B1, see derivative
 def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: float, alpha: float) -> None:
     eq = solve(st, phi, alpha)
     if not eq.converged:  # far targets may need the path; not what this test is about
@@ -87,9 +88,12 @@ def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: f
     # Maxwell: K is the Hessian of U(phi, st)
     assert r.dQ_dst == pytest.approx(-r.dP_dphi, abs=1e-7 * scale)
 
-    def derivative(of, d_st: float, d_phi: float) -> float:
+    def derivative(of, d_st: float, d_phi: float) -> tuple[float, float]:
         """Central difference extrapolated (Richardson: error h^4, not h^2; at (2, 2) with
-        alpha = 2 the plain one at h = 1e-4 is off by 1e-5 relative in dP/dst)."""
+        alpha = 2 the plain one at h = 1e-4 is off by 1e-5 relative in dP/dst), and a bound
+        on its error. Next to a branch point the loads turn within h (st = 3.5625, phi = 0,
+        alpha = 0.883, beside B1: the central difference is -108 at h = 1e-3, -166 at 6e-5,
+        against the exact -166.77): h is halved until two differences agree."""
         def central(h: float) -> float:
             plus = solve(st + h * d_st, phi + h * d_phi, alpha, guess=eq)
             minus = solve(st - h * d_st, phi - h * d_phi, alpha, guess=eq)
@@ -98,11 +102,19 @@ def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: f
             assume(max(abs(plus.T - eq.T), abs(minus.T - eq.T)) < 1e-2 * (1 + abs(eq.T)))
             return (of(plus) - of(minus)) / (2 * h)
 
-        return (4 * central(H / 2) - central(H)) / 3
+        h = H
+        c = [central(h), central(h / 2)]
+        while abs(c[-1] - c[-2]) > 1e-5 * scale and h > H / 64:
+            h /= 2
+            c.append(central(h / 2))
+        # the h^2 error of the last difference bounds that of the extrapolation (h^4)
+        return (4 * c[-1] - c[-2]) / 3, abs(c[-1] - c[-2]) / 3
 
-    assert r.dQ_dphi == pytest.approx(derivative(lambda e: e.Q, 0, 1), abs=1e-6 * scale)
-    assert r.dQ_dst == pytest.approx(derivative(lambda e: e.Q, 1, 0), abs=1e-6 * scale)
-    assert r.dP_dst == pytest.approx(derivative(loads.pull, 1, 0), abs=1e-6 * scale)
+    for exact, (fd, err) in ((r.dQ_dphi, derivative(lambda e: e.Q, 0, 1)),
+                             (r.dQ_dst, derivative(lambda e: e.Q, 1, 0)),
+                             (r.dP_dst, derivative(loads.pull, 1, 0))):
+        assert err <= 1e-3 * scale  # the differences resolved the derivative
+        assert exact == pytest.approx(fd, abs=1e-6 * scale + err)
 
 
 # ---------------------------------------------------------------------------- torque control
