@@ -428,6 +428,26 @@ def test_b1_keeps_to_the_st_range_and_finds_where_it_enters() -> None:
     assert c2.meta["alpha_at"] == [1.5, 2.0] and c2.column("alpha").min() == 1.5
 
 
+def test_b1_at_large_st_against_the_out_of_plane_linearisation() -> None:
+    """B1 at st from 20 to 92 (alpha 0.51 to 0.55), where the planar compliance's noise
+    (~1e-9, of the size alpha st of the compliance) kept the secant above FOLD_TOL
+    (1 + |slope|): the curve stopped at alpha = 0.537 (st = 31). Checked against the
+    independent reduced problem of test_stability (scipy's DOP853 on the Jacobi fields)."""
+    from scipy.optimize import brentq
+    from test_stability import out_of_plane_branch_function
+
+    c = chart.b1_curve(0.51, 0.7, (0.5125, 0.525, 0.55), st_max=100.0)  # from st = 6 down
+    assert c.complete, c.stops
+    by_alpha = {p.alpha: p for p in c.points}
+    for alpha in (0.5125, 0.525, 0.55):
+        p = by_alpha[alpha]
+        assert p.converged and p.landed == "alpha"
+        root = brentq(lambda s: out_of_plane_branch_function(s, alpha), 0.95 * p.st, 1.05 * p.st,
+                      xtol=1e-13, rtol=1e-15)
+        assert p.st == pytest.approx(root, rel=1e-8), alpha
+    assert by_alpha[0.5125].st > 90.0
+
+
 def test_chart_figure_without_q_cr_draws_and_says_so() -> None:
     import matplotlib
 

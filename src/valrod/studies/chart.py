@@ -956,24 +956,42 @@ def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options:
             raise FoldFailed(f"no planar equilibrium at st = {st:.10g}: {eq.message}")
         return eq, _sigma(test, eq)
 
+    def loose(eq: Equilibrium, sigma: float) -> bool:
+        # the compliance sigma is of the size alpha st away from B1 (a straight rod's), and so
+        # is its noise: at large st it stagnates above FOLD_TOL (1 + |slope|), and is measured
+        # against that size instead
+        return abs(sigma) <= FOLD_TOL * (1.0 + alpha * eq.st)
+
+    def point(eq: Equilibrium, sigma: float, slope: float) -> CurvePoint:
+        within = abs(sigma) <= FOLD_TOL * (1.0 + abs(slope)) or loose(eq, sigma)
+        return CurvePoint(st=eq.st, phi=0.0, Q=eq.Q, T=eq.T, P=pull(eq), alpha=alpha, sigma=sigma,
+                          residual=eq.residual, converged=bool(eq.converged) and within, eq=eq,
+                          landed="alpha", slope=slope)
+
     a_st, (a_eq, a_s) = st0, at(st0, near)
     b_st = st0 + 1e-4
     b_eq, b_s = at(b_st, a_eq)
+    best: tuple[Equilibrium, float, float] | None = None
     for _ in range(3 * MAX_SECANT):
         slope = (b_s - a_s) / (b_st - a_st)
         if slope == 0.0 or not math.isfinite(slope):
             raise FoldFailed("the compliance does not change with st on the planar branch")
+        if best is None or abs(b_s) < abs(best[1]):
+            best = (b_eq, b_s, slope)
         if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)) or abs(b_st - a_st) <= 1e-12 * b_st:
-            return CurvePoint(st=b_eq.st, phi=0.0, Q=b_eq.Q, T=b_eq.T, P=pull(b_eq), alpha=alpha,
-                              sigma=b_s, residual=b_eq.residual, converged=bool(b_eq.converged), eq=b_eq,
-                              landed="alpha")
+            return point(b_eq, b_s, slope)
         step = max(-0.5, min(0.5, -b_s / slope))
         a_st, a_eq, a_s = b_st, b_eq, b_s
         b_st = b_st + step
         if b_st <= 1.0:
             raise FoldFailed("the secant left st > 1")
         b_eq, b_s = at(b_st, a_eq)
-    raise FoldFailed(f"the secant on the planar compliance did not converge (|sigma| = {abs(b_s):.1e})")
+    if best is None or abs(b_s) < abs(best[1]):
+        best = (b_eq, b_s, slope)
+    if point(*best).converged:  # the noise floor of sigma at large st
+        return point(*best)
+    raise FoldFailed(f"the secant on the planar compliance did not converge (|sigma| = {abs(best[1]):.1e} "
+                     f"at best, at st = {best[0].st:.10g})")
 
 
 @dataclass
