@@ -434,6 +434,7 @@ def test_b1_at_large_st_against_the_out_of_plane_linearisation() -> None:
     (1 + |slope|): the curve stopped at alpha = 0.537 (st = 31). Checked against the
     independent reduced problem of test_stability (scipy's DOP853 on the Jacobi fields)."""
     from scipy.optimize import brentq
+
     from test_stability import out_of_plane_branch_function
 
     c = chart.b1_curve(0.51, 0.7, (0.5125, 0.525, 0.55), st_max=100.0)  # from st = 6 down
