@@ -443,7 +443,7 @@ def test_b1_at_large_st_against_the_out_of_plane_linearisation() -> None:
     for alpha in (0.5125, 0.525, 0.55):
         p = by_alpha[alpha]
         assert p.converged and p.landed == "alpha"
-        root = brentq(lambda s: out_of_plane_branch_function(s, alpha), 0.95 * p.st, 1.05 * p.st,
+        root = brentq(out_of_plane_branch_function, 0.95 * p.st, 1.05 * p.st, args=(alpha,),
                       xtol=1e-13, rtol=1e-15)
         assert p.st == pytest.approx(root, rel=1e-8), alpha
     assert by_alpha[0.5125].st > 90.0
