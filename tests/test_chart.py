@@ -545,3 +545,20 @@ def test_q_cr_tends_to_the_torque_maximum_of_the_localized_loop(tight_chart) -> 
                            options={"xatol": 1e-10 * hi})
     assert p.Q == pytest.approx(q_of(best.x), rel=1e-9)
     assert p.T == pytest.approx(best.x, rel=1e-6)  # Q is flat in T at its maximum: a weaker check
+
+
+def test_q_fold_at_another_alpha_is_the_same_states_with_the_twist_added() -> None:
+    # the twisting moment M1 = Q is constant along an isotropic rod and the centreline
+    # equations do not contain alpha: the equilibria at alpha are those at alpha = 1 with
+    # the sleeve turned further by the extra twist (alpha - 1) Q st, so Q_fold (dQ/dphi = 0
+    # at fixed st) has the same st, Q and T, and phi shifted by it (mod 4 pi)
+    one = chart.chart(3.8, 4.2, 1.0, at=(4.0,), seed_at=(4.0,), kinds=("Q_fold",))
+    two = chart.chart(3.8, 4.2, 2.0, at=(4.0,), seed_at=(4.0,), kinds=("Q_fold",))
+    a = sorted((p for c in one.of("Q_fold") for p in c.at(4.0)), key=lambda p: p.Q)
+    b = sorted((p for c in two.of("Q_fold") for p in c.at(4.0)), key=lambda p: p.Q)
+    assert len(a) == len(b) >= 2
+    for p, q in zip(a, b):
+        assert q.Q == pytest.approx(p.Q, abs=1e-9) and q.T == pytest.approx(p.T, abs=1e-8)
+        shift = q.phi - p.phi - p.Q * 4.0
+        assert abs(shift - 4 * math.pi * round(shift / (4 * math.pi))) <= 1e-8, (p.phi, q.phi, p.Q)
+        assert q.extremum == p.extremum
