@@ -978,8 +978,10 @@ def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options:
             raise FoldFailed("the compliance does not change with st on the planar branch")
         if best is None or abs(b_s) < abs(best[1]):
             best = (b_eq, b_s, slope)
-        if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)) or abs(b_st - a_st) <= 1e-12 * b_st:
+        if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)):
             return point(b_eq, b_s, slope)
+        if abs(b_st - a_st) <= 1e-12 * b_st:
+            break  # the secant stands still: its best point, if that is within the noise
         step = max(-0.5, min(0.5, -b_s / slope))
         a_st, a_eq, a_s = b_st, b_eq, b_s
         b_st = b_st + step
