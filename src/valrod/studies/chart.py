@@ -976,8 +976,7 @@ def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options:
         slope = (b_s - a_s) / (b_st - a_st)
         if slope == 0.0 or not math.isfinite(slope):
             raise FoldFailed("the compliance does not change with st on the planar branch")
-        if best is None or abs(b_s) < abs(best[1]):
-            best = (b_eq, b_s, slope)
+        best = min(best or (b_eq, b_s, slope), (b_eq, b_s, slope), key=lambda e: abs(e[1]))
         if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)):
             return point(b_eq, b_s, slope)
         if abs(b_st - a_st) <= 1e-12 * b_st:
@@ -988,10 +987,10 @@ def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options:
         if b_st <= 1.0:
             raise FoldFailed("the secant left st > 1")
         b_eq, b_s = at(b_st, a_eq)
-    if best is None or abs(b_s) < abs(best[1]):
-        best = (b_eq, b_s, slope)
-    if point(*best).converged:  # the noise floor of sigma at large st
-        return point(*best)
+    best = min(best or (b_eq, b_s, slope), (b_eq, b_s, slope), key=lambda e: abs(e[1]))
+    found = point(*best)
+    if found.converged:  # the noise floor of sigma at large st
+        return found
     raise FoldFailed(f"the secant on the planar compliance did not converge (|sigma| = {abs(best[1]):.1e} "
                      f"at best, at st = {best[0].st:.10g})")
 
