@@ -280,6 +280,11 @@ def test_out_directory_rules(tmp_path: Path) -> None:
     code, _, err = cli("solve", "--st", "2", "--shape", f"{tmp_path}/shapes/")
     assert code == 0, err
     assert read_shape_csv(tmp_path / "shapes" / "shape.csv")[0].size == 201
+    # a chart writes several files beside its --out: the new directory is made for them too
+    code, _, err = cli("chart", "--curves", "B1", "--alpha-min", "0.9", "--alpha-max", "1.1",
+                       "--out", f"{tmp_path}/charts/a/")
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "charts" / "a").iterdir()) == ["chart.json", "chart_B1.csv"]
 
 
 def test_help_states_the_out_rules() -> None:

@@ -482,7 +482,6 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     if eq.success and shape_path:
         shape = eq.shape(points)
         try:
-            Path(shape_path).parent.mkdir(parents=True, exist_ok=True)
             output.write_shape_csv(shape_path, shape.s, shape.states)
         except OSError as exc:  # the disk, not the input: exit 1, earlier file unchanged
             click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
@@ -755,7 +754,6 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
             return EXIT_FAILED
     if out:
         try:
-            Path(out).parent.mkdir(parents=True, exist_ok=True)
             csv_path, side = br.to_csv(out)
         except OSError as exc:  # the disk, not the input: exit 1, earlier files unchanged
             click.echo(f"valrod: error: {_write_error(exc, out)}", err=True)
@@ -1483,7 +1481,6 @@ def _write_figure(ch: Any, counts: Any, path: str) -> None:
     from valrod.io.files import write_files
 
     fig = plots.chart_figure(ch, counts=counts)
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
     write_files([(Path(path), partial(fig.savefig, format=Path(path).suffix[1:].lower(), dpi=200))],
                 binary=True)
 

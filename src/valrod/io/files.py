@@ -74,13 +74,18 @@ def write_files(items: Sequence[tuple[str | Path, Writer]], binary: bool = False
     """Write each (path, writer) atomically, all staged before any is replaced, in order.
 
     writer(fh) writes the content to an open file (text, utf-8, newline="" unless binary).
-    On failure: WriteError naming the path, no file replaced (unless the failure is in
-    the final renames, then the files before it are new and the rest unchanged), and no
-    temporary file left.
+    Missing parent directories are made first. On failure: WriteError naming the path, no
+    file replaced (unless the failure is in the final renames, then the files before it are
+    new and the rest unchanged), and no temporary file left.
     """
     paths = [Path(p) for p, _ in items]
     staged: list[str] = []
     try:
+        for d in dict.fromkeys(p.parent for p in paths):  # "--out new/" was checked to be creatable
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise WriteError(exc.errno, exc.strerror, str(d)) from None
         for path, (_, writer) in zip(paths, items):
             staged.append(_stage(path, writer, binary))
         for i, (path, tmp) in enumerate(zip(paths, staged)):
