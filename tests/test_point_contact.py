@@ -182,6 +182,7 @@ def test_contact_rows_keep_the_link_of_the_free_path(st3) -> None:  # type: igno
         assert abs(off - round(off)) < 1e-6 and round(off) == 0
 
 
+@pytest.mark.slow  # about 15 s
 def test_stability_at_the_onset_and_along_the_branch() -> None:
     # st = 3: the rod touches itself on the stable stretch before Q_cr; the onset is stable
     # and the gap opens when the points are pushed apart (a . H^-1 . a > 0 for H > 0: this

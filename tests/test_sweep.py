@@ -427,6 +427,7 @@ def test_sweep_command_on_a_dask_local_cluster(tmp_path: Path) -> None:
     assert (valrod.sweep.load(tmp_path / "sw").case_status == "done").all()
 
 
+@pytest.mark.slow  # about 15 s
 def test_path_sweeps_take_a_rod_radius(tmp_path: Path) -> None:
     """--radius on the path tasks: the twist sweep's contact is the twist command's, and a
     bad radius is refused before any work."""
