@@ -562,3 +562,57 @@ def test_q_fold_at_another_alpha_is_the_same_states_with_the_twist_added() -> No
         shift = q.phi - p.phi - p.Q * 4.0
         assert abs(shift - 4 * math.pi * round(shift / (4 * math.pi))) <= 1e-8, (p.phi, q.phi, p.Q)
         assert q.extremum == p.extremum
+
+
+def test_the_unfolding_direction_at_a_phi_fold_is_the_symmetry_s_after_a_remesh() -> None:
+    """At a phi-fold the angle-controlled Jacobian J has two left null vectors, the symmetry's
+    and the fold's, and the smallest singular vector of J is a mix of them. The torque row
+    (phi free) needs the symmetry's, the one orthogonal to dF/dphi: with the mix it converges
+    to a point that is not an equilibrium. A phi_fold curve continued from st = 1.2 stopped at
+    st = 1.1619 that way, where the tension asked for one more shooting segment (a remesh,
+    after which the direction is recomputed)."""
+    from valrod.solver import symmetry_left_null
+
+    br = twist_path(1.5, both=False, direction=1, classify=False, topology=False)
+    folds = [sp for sp in br.special_points if sp.kind == "fold"]
+    assert len(folds) == 2
+    for sp in folds:
+        eq = br.equilibrium(sp.index)
+        ev = sh.evaluate(eq.unknowns, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+        c = ev.column("phi")
+        w = symmetry_left_null(ev.jac_u, c)
+        scale = float(np.linalg.norm(ev.jac_u, 2))
+        assert np.linalg.norm(w @ ev.jac_u) <= 1e-10 * scale and abs(w @ c) <= 1e-12 * np.linalg.norm(c)
+        assert abs(left_null_vector(ev.jac_u) @ c) > 1e-3 * np.linalg.norm(c)  # J's own is the mix
+        for dQ in (-1e-3, 1e-4):  # either side of the fold's torque, on a finer mesh
+            r = chart._torque_row(eq, eq.st, eq.Q + dQ, eq.options, segments=eq.segments + 1)
+            assert r.converged and r.residual <= 1e-10 and r.segments == eq.segments + 1, r.message
+            assert r.Q == pytest.approx(eq.Q + dQ, rel=1e-12)
+
+
+def test_a_start_is_not_extrapolated_far_beyond_the_last_chord() -> None:
+    """After the step was cut, the last two points lie close together and their difference is
+    mostly noise (largest along a tight loop's sliding, a near-null direction). Extrapolated
+    over a step 5e7 times their distance it gave a start Newton diverged from (residual 5e3),
+    which stopped the phi_fold curve at st = 1.1322; beyond MAX_EXTRAPOLATION chords the last
+    state is the start."""
+    from dataclasses import replace
+
+    from valrod import solve
+
+    test = chart.TESTS["phi_fold"]
+    eq = solve(2.0, 1.0)
+    rng = np.random.default_rng(0)
+
+    def point(e):  # type: ignore[no-untyped-def]
+        return chart.CurvePoint(st=e.st, phi=e.phi, Q=e.Q, T=e.T, P=0.0, alpha=1.0, sigma=0.0,
+                                residual=e.residual, converged=True, eq=e)
+
+    a = point(eq)
+    b = point(replace(eq, st=eq.st + 1e-9, unknowns=eq.unknowns + 1e-6 * rng.standard_normal(eq.unknowns.size)))
+    xy_b = chart._coords(test, b.eq)
+    chord = xy_b - chart._coords(test, a.eq)
+    near = chart._extrapolated(b, a, test, xy_b + 1.5 * chord)  # a step like the last: extrapolated
+    assert np.allclose(near.unknowns, b.eq.unknowns + 1.5 * (b.eq.unknowns - a.eq.unknowns), rtol=0, atol=1e-15)
+    far = chart._extrapolated(b, a, test, xy_b + 5e7 * chord)
+    assert far is b.eq

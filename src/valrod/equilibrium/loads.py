@@ -37,9 +37,9 @@ from valrod.equilibrium.solver import (
     _failed,
     check_number,
     equilibrium_from,
-    left_null_vector,
     newton,
     solve,
+    symmetry_left_null,
     validate_inputs,
 )
 from valrod.rod.problem import VAL
@@ -157,7 +157,7 @@ def response(eq: Equilibrium) -> Response:
     ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
     if not ev.ok or ev.jac_u is None or ev.end_sensitivity is None:
         raise LoadError(f"the Jacobian at the state could not be computed: {ev.message}")
-    w = eq.left_null if eq.left_null is not None and eq.left_null.size == n else left_null_vector(ev.jac_u)
+    w = symmetry_left_null(ev.jac_u, ev.column("phi"), eq.left_null)  # also at a phi-fold
     A = np.zeros((n + 1, n + 1))
     A[:n, :n] = ev.jac_u
     A[:n, n] = w
@@ -328,7 +328,7 @@ def _land(u0: np.ndarray, st0: float, phi0: float, near: Equilibrium, options: S
         ev = sh.evaluate(u0, st0, phi0, near.alpha, near.segments, options.integration)
         if not ev.ok or ev.jac_u is None:
             return _failed(st0, phi0, near.alpha, options, Status.INTEGRATION_FAILED, ev.message, False)
-        w = left_null_vector(ev.jac_u)
+        w = symmetry_left_null(ev.jac_u, ev.column(row["free"]))
     bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, **row)
     opts = replace(options, segments=near.segments)
     res = newton(u0, st0, phi0, near.alpha, near.segments, bord, opts)
@@ -501,7 +501,7 @@ def _pull_family(start: Equilibrium, P: float, direction: int, options: SolverOp
     ev = sh.evaluate(start.unknowns, start.st, start.phi, alpha, segs, options.integration)
     if not ev.ok or ev.jac_u is None:
         return [], [], f"could not start: {ev.message}"
-    w = left_null_vector(ev.jac_u)
+    w = symmetry_left_null(ev.jac_u, np.column_stack((ev.column("phi"), ev.column("st"))))
     b = Bordering(u_ref=start.unknowns, g=sh.phase_direction(start.unknowns), w=w, free="phi",
                   t_u=np.zeros(n), t_lam=1.0, u_pred=start.unknowns, lam_pred=start.phi, more=more)
     from valrod.equilibrium.solver import _bordered_matrix, _left_null_from_lu

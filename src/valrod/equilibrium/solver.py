@@ -732,6 +732,23 @@ def left_null_vector(jac_u: np.ndarray) -> np.ndarray:
     return U[:, -1]
 
 
+SYMMETRY_NULL_TOL = 1e-8  # |w^T [J, c]| relative to |[J, c]| of a kept unfolding direction
+
+
+def symmetry_left_null(jac_u: np.ndarray, columns: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    """Unit w with w^T [J, c] = 0, c = dF/dlam of the parameters left free (one column or
+    several): the symmetry's left null vector. At a fold in lam J has a second one, the
+    fold's, and the smallest singular vector of J alone is any mix of the two (they are
+    equal to rounding there); c is in the symmetry's range (w_s . c = 0) but not in the
+    fold's, which picks w_s. A given ``w`` is returned if it is already one."""
+    A = np.column_stack((jac_u, columns))
+    if w is not None and w.size == jac_u.shape[0]:
+        if np.linalg.norm(w @ A) <= SYMMETRY_NULL_TOL * np.linalg.norm(A, 2) * np.linalg.norm(w):
+            return w / np.linalg.norm(w)
+    U, _, _ = np.linalg.svd(A)
+    return U[:, -1]
+
+
 @dataclass
 class Shape:
     """Dense rod state along s in [0, 1]: arrays of shape (n,) or (n, k).

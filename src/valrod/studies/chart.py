@@ -49,9 +49,9 @@ from valrod.equilibrium.solver import (
     Equilibrium,
     SolverOptions,
     equilibrium_from,
-    left_null_vector,
     newton,
     solve,
+    symmetry_left_null,
     validate_inputs,
 )
 from valrod.paths.locate import illinois
@@ -62,6 +62,8 @@ LAND_TOL = 1e-12  # relative: a curve point landed on phi = k pi has |phi - k pi
 PI = math.pi
 SYMMETRY_TOL = 1e-9  # a state with |phi - 2 pi k| and |Q| below this is its own mirror image
 FOUR_PI = 4.0 * math.pi
+MAX_EXTRAPOLATION = 3.0  # a start extrapolated from the last two points at most this many chords on
+MESH_RETRY = 4  # a torque-row retry refines the mesh up to this many times segments_for's count
 TURN_COS = math.cos(0.2)  # a step is retried shorter if the curve turns more than 0.2 rad in it
 
 
@@ -179,7 +181,8 @@ def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
     ``near``, on its mesh or a finer one (``segments``, else as many as the axial force
     needs, ``shooting.segments_for``)."""
     u0 = near.unknowns.copy()
-    seg = segments or max(near.segments, sh.segments_for(float(np.linalg.norm(u0[0:3])), st))
+    need = sh.segments_for(float(np.linalg.norm(u0[0:3])), st)
+    seg = segments or max(near.segments, need)
     w = near.left_null if near.left_null is not None and near.left_null.size == u0.size else None
     if seg != near.segments:
         try:
@@ -188,11 +191,11 @@ def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
             raise FoldFailed(f"the state at st = {near.st:.10g} could not be remeshed: {exc}") from exc
         w = None
     n = u0.size
-    if w is None:
+    if w is None:  # with phi free: the symmetry's, not a phi-fold's (symmetry_left_null)
         ev = sh.evaluate(u0, st, near.phi, near.alpha, seg, options.integration)
         if not ev.ok or ev.jac_u is None:
             raise FoldFailed(f"the Jacobian at st = {st:.10g} could not be computed: {ev.message}")
-        w = left_null_vector(ev.jac_u)
+        w = symmetry_left_null(ev.jac_u, ev.column("phi"))
     if load == "Q":
         t_u = np.zeros(n)
         t_u[3] = 1.0
@@ -206,10 +209,13 @@ def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
     opts = replace(options, segments=seg)
     res = newton(u0, st, near.phi, near.alpha, seg, bord, opts)
     eq = equilibrium_from(res, near.alpha, opts)
-    if not eq.converged and res.residual <= 10 * options.tol and segments is None and seg < 64:
+    if (not eq.converged and res.residual <= 10 * options.tol and segments is None
+            and seg < min(64, MESH_RETRY * need)):
         # the bordered system met the tolerance but the state's own residual did not (the
-        # conditioning of the shooting on this mesh): once more on a mesh twice as fine
-        return _torque_row(near, st, Q, options, segments=min(64, 2 * seg), load=load)
+        # conditioning of the shooting on this mesh): once more on a mesh twice as fine, but
+        # not beyond MESH_RETRY times the need (a finer mesh rounds off more; the curve keeps
+        # its mesh, so every retry would otherwise ratchet it up to 64 segments)
+        return _torque_row(near, st, Q, options, segments=min(64, MESH_RETRY * need, 2 * seg), load=load)
     return eq
 
 
@@ -230,14 +236,20 @@ def _tension_row(T: float, segments: int, n: int) -> Callable[[sh.Evaluation], t
     return row
 
 
-def _sigma(test: FoldTest, eq: Equilibrium) -> float:
+def _test_value(test: FoldTest, eq: Equilibrium) -> tuple[float, Response]:
+    """sigma at eq, and the load response it came from."""
     try:
-        value = test.sigma(response(eq))
+        r = response(eq)
+        value = test.sigma(r)
     except (LoadError, np.linalg.LinAlgError) as exc:
         raise FoldFailed(f"the test function of {test.kind} could not be computed: {exc}") from exc
     if not math.isfinite(value):
         raise FoldFailed(f"the test function of {test.kind} is not finite at st = {eq.st:.10g}")
-    return value
+    return value, r
+
+
+def _sigma(test: FoldTest, eq: Equilibrium) -> float:
+    return _test_value(test, eq)[0]
 
 
 def _extrapolated(prev: CurvePoint, prev2: CurvePoint | None, test: FoldTest, xy: np.ndarray) -> Equilibrium:
@@ -249,6 +261,11 @@ def _extrapolated(prev: CurvePoint, prev2: CurvePoint | None, test: FoldTest, xy
     if d == 0.0:
         return prev.eq
     r = float(np.dot(xy - b, b - a) / d**2)
+    if abs(r) > MAX_EXTRAPOLATION:
+        # the last two points are close (the step was cut and is growing again): their
+        # difference is mostly noise, largest along the near-null directions (a tight loop's
+        # sliding), and r times it a start Newton diverges from
+        return prev.eq
     u = prev.eq.unknowns + r * (prev.eq.unknowns - prev2.eq.unknowns)
     phi = prev.eq.phi + r * (prev.eq.phi - prev2.eq.phi)
     # keep the unfolding direction of prev: next to a phi-fold the smallest singular vector of
@@ -258,44 +275,45 @@ def _extrapolated(prev: CurvePoint, prev2: CurvePoint | None, test: FoldTest, xy
 
 def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equilibrium,
              options: SolverOptions, max_move: float = 0.5,
-             slope0: float = math.nan) -> tuple[Equilibrium, float, float]:
+             slope0: float = math.nan) -> tuple[Equilibrium, float, float, Response]:
     """sigma = 0 on the line origin + tau normal: secant in tau, each trial an equilibrium by
     Newton from the nearest trial; the first step by Newton with ``slope0`` (the slope at the
-    last curve point) when given. Returns (state, sigma, d sigma / d tau)."""
-    def at(tau: float, near: Equilibrium) -> tuple[Equilibrium, float]:
+    last curve point) when given. Returns (state, sigma, d sigma / d tau, the state's load
+    response)."""
+    def at(tau: float, near: Equilibrium) -> tuple[Equilibrium, float, Response]:
         x, y = origin + tau * normal
         eq = _equilibrium_at(test, float(x), float(y), near, options)
-        return eq, _sigma(test, eq)
+        return (eq, *_test_value(test, eq))
 
     a_t = 0.0
-    a_eq, a_s = at(a_t, start)
+    a_eq, a_s, a_r = at(a_t, start)
     b_t = 1e-4 * (1.0 + abs(float(np.dot(origin, normal))) * 1e-2)
     if math.isfinite(slope0) and slope0 != 0.0:
         if abs(a_s) <= FOLD_TOL * (1.0 + abs(slope0)):
-            return a_eq, a_s, slope0
+            return a_eq, a_s, slope0, a_r
         b_t = -a_s / slope0
         if not 1e-9 < abs(b_t) <= max_move:
             b_t = math.copysign(min(max(abs(b_t), 1e-6), max_move), b_t)
-    b_eq, b_s = at(b_t, a_eq)
+    b_eq, b_s, b_r = at(b_t, a_eq)
     for _ in range(MAX_SECANT):
         interrupts.check()
         slope = (b_s - a_s) / (b_t - a_t)
         if slope == 0.0 or not math.isfinite(slope):
             raise FoldFailed(f"the test function of {test.kind} does not change across the curve")
         if abs(b_s) <= FOLD_TOL * (1.0 + abs(slope)):
-            return b_eq, b_s, slope
+            return b_eq, b_s, slope, b_r
         step = -b_s / slope
         if abs(b_t + step) > max_move:
             raise FoldFailed(f"the corrector would move {abs(b_t + step):.2g} off the prediction")
         a_t, a_eq, a_s = b_t, b_eq, b_s
         b_t = b_t + step
-        b_eq, b_s = at(b_t, a_eq)
+        b_eq, b_s, b_r = at(b_t, a_eq)
     raise FoldFailed(f"the secant iteration on sigma = 0 ({test.kind}) did not converge "
                      f"(|sigma| = {abs(b_s):.1e})")
 
 
 def _point(test: FoldTest, eq: Equilibrium, sigma: float, slope: float, normal: np.ndarray,
-           landed: str = "") -> CurvePoint:
+           landed: str = "", resp: Response | None = None) -> CurvePoint:
     # d sigma/d phi: the gradient of sigma is normal to the curve, so its part along the
     # plane's y is the slope across the curve times the normal's y part; in the (st, T)
     # plane that is d sigma/dT at fixed st, times dT/dphi along the twist path
@@ -304,7 +322,7 @@ def _point(test: FoldTest, eq: Equilibrium, sigma: float, slope: float, normal: 
         ds_dphi = slope * float(normal[1]) / float(np.dot(normal, normal))
         if test.y == "T":
             try:
-                ds_dphi *= response(eq).dT_dphi
+                ds_dphi *= (resp if resp is not None else response(eq)).dT_dphi
             except (LoadError, np.linalg.LinAlgError):
                 ds_dphi = math.nan
     return CurvePoint(st=eq.st, phi=eq.phi, Q=eq.Q, T=eq.T, P=pull(eq), alpha=eq.alpha, sigma=sigma,
@@ -317,8 +335,8 @@ def refine(test: FoldTest, eq: Equilibrium, options: SolverOptions, along: str =
     plane through it in which only ``along`` ("y" at fixed st, or "st" at fixed y) moves."""
     xy = _coords(test, eq)
     normal = np.array([0.0, 1.0]) if along == "y" else np.array([1.0, 0.0])
-    found, s, slope = _on_line(test, xy, normal, eq, options)
-    return _point(test, found, s, slope, normal, landed="st" if along == "y" else "")
+    found, s, slope, r_eq = _on_line(test, xy, normal, eq, options)
+    return _point(test, found, s, slope, normal, landed="st" if along == "y" else "", resp=r_eq)
 
 
 # ------------------------------------------------------------------ continuation of a curve
@@ -354,7 +372,7 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
         pred = p0 + h * t
         normal = np.array([-t[1], t[0]])
         try:
-            eq, s, slope = _on_line(test, pred, normal, _extrapolated(prev, prev2, test, pred), options,
+            eq, s, slope, r_eq = _on_line(test, pred, normal, _extrapolated(prev, prev2, test, pred), options,
                                     max_move=0.5 * h, slope0=prev.slope)
         except FoldFailed as exc:
             h *= 0.5
@@ -375,7 +393,7 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
                 return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
                              f"{exc} (step {h:.1e} below the least)")
             continue
-        new = _point(test, eq, s, slope, normal)
+        new = _point(test, eq, s, slope, normal, resp=r_eq)
         chord = _coords(test, eq) - p0
         if float(np.dot(chord, t)) < TURN_COS * float(np.linalg.norm(chord)):
             h *= 0.5  # the curve turns too much within the step: retry shorter
@@ -511,11 +529,11 @@ def _land_st(test: FoldTest, a: CurvePoint, b: CurvePoint, st: float, options: S
     start = _extrapolated(b, a, test, xy)
     normal = np.array([0.0, 1.0])
     try:
-        eq, s, slope = _on_line(test, xy, normal, start, options, max_move=abs(yb - ya) + 1e-3)
+        eq, s, slope, r_eq = _on_line(test, xy, normal, start, options, max_move=abs(yb - ya) + 1e-3)
     except FoldFailed:
-        eq, s, slope = _on_line(test, xy, normal, a.eq if r < 0.5 else b.eq, options,
+        eq, s, slope, r_eq = _on_line(test, xy, normal, a.eq if r < 0.5 else b.eq, options,
                                 max_move=abs(yb - ya) + 1e-3)
-    return _point(test, eq, s, slope, normal, landed="st")
+    return _point(test, eq, s, slope, normal, landed="st", resp=r_eq)
 
 
 def _land_q0(test: FoldTest, a: CurvePoint, b: CurvePoint, options: SolverOptions) -> CurvePoint | None:
@@ -536,11 +554,11 @@ def _at_fixed_y(test: FoldTest, a: CurvePoint, b: CurvePoint, y: float,
     xy = np.array([a.st + r * (b.st - a.st), y])
     normal = np.array([1.0, 0.0])
     try:
-        eq, s, slope = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
+        eq, s, slope, r_eq = _on_line(test, xy, normal, _extrapolated(b, a, test, xy), options,
                                 max_move=abs(b.st - a.st) + 1e-3)
     except FoldFailed:
         return None
-    return _point(test, eq, s, slope, normal, landed="phi")
+    return _point(test, eq, s, slope, normal, landed="phi", resp=r_eq)
 
 
 def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
@@ -563,13 +581,13 @@ def _land_phi(test: FoldTest, a: CurvePoint, b: CurvePoint, phi: float,
         near = min(pts, key=lambda q: abs(q[0] - r))
         start = near[2] if near[2] is not a.eq and near[2] is not b.eq else _extrapolated(b, a, test, xy)
         try:
-            eq, s, slope = _on_line(test, xy, normal, start, options,
+            eq, s, slope, r_eq = _on_line(test, xy, normal, start, options,
                                     max_move=float(np.linalg.norm(chord)), slope0=near[3])
         except FoldFailed:
             return None
         g = eq.phi - phi
         if abs(g) <= LAND_TOL * (1.0 + abs(phi)):
-            return _point(test, eq, s, slope, normal, landed="phi")
+            return _point(test, eq, s, slope, normal, landed="phi", resp=r_eq)
         pts = sorted(pts, key=lambda q: abs(q[1]))[:1] + [(r, g, eq, slope)]
         (r0, g0, _, _), (r1, g1, _, _) = pts
         if g1 == g0:
