@@ -509,18 +509,49 @@ def tight_chart() -> chart.Chart:
     return chart.chart(1.05, 2.0, at=(1.05, 1.1, 1.15), seed_at=(2.0,), kinds=("Q_fold",))
 
 
-@pytest.mark.slow  # the twist paths of critical at st = 1.1 and 1.15: about 4 min on 2 cores
-def test_q_cr_curve_reaches_the_tight_loops_below_st_1_2(tight_chart) -> None:
+@pytest.fixture(scope="module")
+def tight_rows() -> dict[float, dict]:  # type: ignore[type-arg]
+    """``critical`` at st = 1.1 and 1.15, by st: its twist paths take about 4 min on 2 cores."""
+    return {r["st"]: r for r in critical([1.1, 1.15])}
+
+
+@pytest.mark.slow
+def test_q_cr_curve_reaches_the_tight_loops_below_st_1_2(tight_chart, tight_rows) -> None:
     # below st = 1.2 the loop at the torque maximum is tight (T = 800 at st = 1.1) and nearly
     # free to slide along the rod; continued in the (st, T) plane the curve gets there
     q_cr = tight_chart.of("Q_cr")[0]
     assert q_cr.complete, q_cr.stops
-    rows = {r["st"]: r for r in critical([1.1, 1.15])}
+    rows = tight_rows
     for st in (1.1, 1.15):
         (p,) = q_cr.at(st)
         assert p.converged and p.residual <= 1e-10
         assert p.Q == pytest.approx(rows[st]["Q_cr"], rel=1e-8)
         assert abs(p.sigma) <= 1e-9 * (1.0 + abs(p.slope))
+
+
+@pytest.mark.slow
+def test_phi_fold_curve_reaches_the_tight_loops_from_the_seed_at_st_2(tight_rows) -> None:
+    """As `valrod chart --st-min 1.1` continues it. On the way down it stopped at st = 1.1619
+    (a remesh at a phi-fold took the fold's null vector for the symmetry's), at 1.1322 (a
+    start extrapolated from two points 1e-9 apart) and then at 1.1324: a tight loop's slide
+    along the rod is a curved near-null valley, along which no Newton step decreased the
+    residual left at 1e-10 (solver._curved_step)."""
+    ch = chart.chart(1.1, 2.0, at=(1.1, 1.15), seed_at=(2.0,), kinds=("phi_fold",))
+    curves = ch.of("phi_fold")
+    assert curves and all(c.complete for c in curves), [c.stops for c in curves]
+    for st in (1.1, 1.15):
+        landed = [p for c in curves for p in c.at(st)]
+        folds = tight_rows[st]["phi_folds"]
+        assert folds
+        for f in folds:
+            near = [p for p in landed if abs(p.Q - f["Q"]) <= 1e-6 * (1 + abs(f["Q"]))]
+            assert near, (st, f, [(p.phi, p.Q) for p in landed])
+            p = near[0]
+            assert p.converged and p.residual <= 1e-10
+            assert _bordered_singular_ratio(p.eq) <= 1e-9
+            k = round((p.phi - f["phi"]) / (4 * PI))
+            assert p.phi - 4 * PI * k == pytest.approx(f["phi"], rel=1e-8)
+            assert p.Q == pytest.approx(f["Q"], rel=1e-8) and p.T == pytest.approx(f["T"], rel=1e-8)
 
 
 @pytest.mark.slow
@@ -609,10 +640,12 @@ def test_a_start_is_not_extrapolated_far_beyond_the_last_chord() -> None:
                                 residual=e.residual, converged=True, eq=e)
 
     a = point(eq)
-    b = point(replace(eq, st=eq.st + 1e-9, unknowns=eq.unknowns + 1e-6 * rng.standard_normal(eq.unknowns.size)))
+    noise = 1e-6 * rng.standard_normal(eq.unknowns.size)
+    b = point(replace(eq, st=eq.st + 1e-9, unknowns=eq.unknowns + noise))
     xy_b = chart._coords(test, b.eq)
     chord = xy_b - chart._coords(test, a.eq)
     near = chart._extrapolated(b, a, test, xy_b + 1.5 * chord)  # a step like the last: extrapolated
-    assert np.allclose(near.unknowns, b.eq.unknowns + 1.5 * (b.eq.unknowns - a.eq.unknowns), rtol=0, atol=1e-15)
+    expected = b.eq.unknowns + 1.5 * (b.eq.unknowns - a.eq.unknowns)
+    assert np.allclose(near.unknowns, expected, rtol=0, atol=1e-15)
     far = chart._extrapolated(b, a, test, xy_b + 5e7 * chord)
     assert far is b.eq

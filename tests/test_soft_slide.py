@@ -68,7 +68,11 @@ def test_corrector_next_to_a_soft_slide_converges_well_below_tol(point: C.PathPo
 
 def test_without_the_weighted_step_the_corrector_stalls(point: C.PathPoint,
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    # the regression this guards: the equilibration's truncation alone cannot go on
+    # the regression this guards: the equilibration's truncation alone cannot go on (nor
+    # without the curved step, the other way out of a near-null direction, which is off here)
+    from valrod import solver
+
+    monkeypatch.setattr(solver, "_CURVED_TRIES", 0)
     monkeypatch.setattr(Factored, "solve_truncated_weighted",
                         lambda self, b, w, rcond=1e-10: self.solve_truncated(b, rcond))
     assert _corrected_residual(point, 3e-3) is None
@@ -89,3 +93,37 @@ def test_weighted_truncation_is_the_least_squares_step_off_the_soft_direction() 
     left = (w * (b - A @ x))
     np.testing.assert_allclose(left, U[:, -1] * (U[:, -1] @ (w * b)), atol=1e-12)
     assert np.max(np.abs(x)) < 1e3
+
+
+SLIDE = Path(__file__).parent / "data" / "tight_loop_slide_st1.1324.json"
+
+
+@pytest.mark.parametrize("curved", [True, False])
+def test_a_torque_row_next_to_a_tight_loop_follows_the_curved_valley_of_its_slide(
+        curved: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Stored: the last phi_fold curve point before `valrod chart --st-min 1.1` stopped at
+    st = 1.1324 (T = 483, residual 9.99997e-11 under tol = 1e-10), and the next (st, T) its
+    torque row was asked for. The loop's slide has a singular value 3e-9 of the largest, and
+    along it the residual grows with the square of the step: the full Newton step (25 long,
+    scaled) raises it to 4e-4, every shorter one too, and the truncated step leaves the
+    slide's 1e-10 as it is, so Newton stalled just above the tolerance. The full step, then
+    truncated steps back down to the valley's floor (solver._curved_step), converge."""
+    from valrod import solver
+    from valrod.studies import chart
+
+    d = json.loads(SLIDE.read_text())
+    u = np.array(d["unknowns"])
+    near = Equilibrium(st=d["st"], phi=d["phi"], alpha=d["alpha"], Q=float(u[3]), T=float(u[0]),
+                       status=Status.CONVERGED, message="stored", residual=0.0, unfolding=0.0,
+                       iterations=0, segments=d["segments"], unknowns=u, left_null=np.array(d["left_null"]))
+    if not curved:
+        monkeypatch.setattr(solver, "_CURVED_TRIES", 0)
+    eq = chart._torque_row(near, d["target_st"], d["target_T"], SolverOptions(), load="T")
+    if not curved:  # the test can tell: without the curved step this very state stalls
+        assert not eq.converged and eq.residual > 0.99e-10
+        return
+    assert eq.converged and eq.residual <= 1e-10, eq.message
+    # T = F1(0); the row imposes F1(1), equal to it within |F| times the end-condition residual
+    assert eq.T == pytest.approx(d["target_T"], rel=1e-10)
+    ev = sh.evaluate(eq.unknowns, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+    assert sh.scaled_norm(ev.residual, eq.unknowns, eq.segments) <= 1e-10  # re-evaluated here

@@ -557,6 +557,7 @@ def solve_system(
     grid_u = u.copy()  # the iterate whose adaptive integration chose the current grid
     chord: Factored | None = None  # the factorisation the next step reuses (see _CHORD)
     theta = math.inf  # the last step's contraction: new residual / old
+    curved_left = _CURVED_TRIES
     while True:
         if norm <= options.tol and it >= min_iter and ev.jac_u is None:
             # converged on a residual-only evaluation: the Jacobian at u, on the same grid
@@ -587,6 +588,16 @@ def solve_system(
             # which grows with the loads as the continuity rows do
             plain = system.scaled_norm(ev.residual, u)
             unfold = mu * system.scaled_norm(b.w, u)
+            if plain > options.tol and abs(unfold) <= options.tol and lu is not None and curved_left:
+                # the bordered residual met the tolerance and the state's own is just above it
+                # (they differ by mu w): the rest lies along a near-null direction
+                curved_left -= 1
+                curved = _curved_step(lu, u, mu, params, F, norm, b, ev.grids if frozen else None,
+                                      evaluate_at, system)
+                if curved is not None:
+                    u, mu, params, ev, F, norm = curved
+                    it += 1
+                    continue
             status, message = Status.CONVERGED, "converged"
             if not (plain <= options.tol and abs(unfold) <= options.tol):
                 status = Status.NOT_EQUILIBRIUM
@@ -660,6 +671,9 @@ def solve_system(
                 break
             if kind == "full" and freeze:
                 soft = True
+        if found is None and freeze and curved_left:
+            curved_left -= 1
+            found = _curved_step(fac, u, mu, params, F, norm, b, grids, evaluate_at, system)
         if found is None:
             return failure(Status.STALLED,
                            f"Newton stalled at residual {norm:.2e} after {it} iterations "
@@ -701,6 +715,58 @@ def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float
     if not ev_t.ok or not (norm_t < 0.5 * norm or norm_t <= options.tol):
         return None
     return trial_u, trial_mu, trial_p, ev_t, F_t, norm_t
+
+
+# A curved step (``_curved_step``): at most this many of them per solve, each with at most
+# this many truncated corrections after its full step.
+_CURVED_TRIES = 3
+_CURVED_CORRECTIONS = 4
+
+
+def _curved_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float], F: np.ndarray,
+                 norm: float, b: Bordering, grids: list[np.ndarray] | None,
+                 evaluate_at: Callable[..., tuple[sh.Evaluation, np.ndarray, float]],
+                 system: System) -> tuple[Any, ...] | None:
+    """The full Newton step, then truncated Newton steps from where it lands; the result if
+    its residual is below ``norm``, else None.
+
+    A tight loop's slide along the rod is a near-null direction whose valley is curved: a
+    step along it is long (25 in the scaled unknowns at st = 1.132, T = 483), and the
+    residual grows with its square, so no step along the Newton direction decreases it and
+    the truncated step leaves the slide's part (1e-10) as it is. The full step moves the
+    loop, and the truncated steps (which leave the slide alone) come back down to the floor
+    of the valley there: 1e-10 -> 3e-14 in four."""
+    n = u.size
+
+    def moved(v: np.ndarray, m: float, p: dict[str, float], d: np.ndarray) -> tuple[Any, ...]:
+        q = dict(p)
+        for k, name in enumerate(b.controls):
+            q[name] += d[n + 1 + k]
+        return v + d[:n], m + d[n], q
+
+    try:
+        v, m, p = moved(u, mu, params, fac.solve(-F))
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if not np.all(np.isfinite(v)) or system.inadmissible(p):
+        return None
+    for _ in range(_CURVED_CORRECTIONS):
+        ev, G, nrm = evaluate_at(v, m, p, grids, True)
+        if not ev.ok or not math.isfinite(nrm):
+            return None
+        if nrm < norm:
+            return v, m, p, ev, G, nrm
+        try:
+            d = Factored.of(_bordered_matrix(ev, b)).solve_truncated(-G)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        if not np.all(np.isfinite(d)):
+            return None
+        v, m, p = moved(v, m, p, d)
+        if system.inadmissible(p):
+            return None
+    ev, G, nrm = evaluate_at(v, m, p, grids, True)
+    return (v, m, p, ev, G, nrm) if ev.ok and nrm < norm else None
 
 
 def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndarray, norm: float,
