@@ -588,9 +588,13 @@ def solve_system(
             # which grows with the loads as the continuity rows do
             plain = system.scaled_norm(ev.residual, u)
             unfold = mu * system.scaled_norm(b.w, u)
-            if plain > options.tol and abs(unfold) <= options.tol and lu is not None and curved_left:
+            if (plain > (_SOFT_POLISH * options.tol if soft else options.tol) and lu is not None
+                    and abs(unfold) <= options.tol and curved_left):
                 # the bordered residual met the tolerance and the state's own is just above it
-                # (they differ by mu w): the rest lies along a near-null direction
+                # (they differ by mu w), or after truncated steps (``soft``) it is still near
+                # the tolerance: the rest lies along a near-null direction, and where that is a
+                # tight loop's slide the state is only as accurate as it (phi at the st = 1.1
+                # phi-fold was 1e-6 off at a residual of 5e-11)
                 curved_left -= 1
                 curved = _curved_step(lu, u, mu, params, F, norm, b, ev.grids if frozen else None,
                                       evaluate_at, system)
@@ -721,6 +725,7 @@ def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float
 # this many truncated corrections after its full step.
 _CURVED_TRIES = 3
 _CURVED_CORRECTIONS = 4
+_SOFT_POLISH = 0.1  # after truncated steps, a residual above this times tol is polished too
 
 
 def _curved_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float], F: np.ndarray,
