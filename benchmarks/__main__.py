@@ -386,6 +386,47 @@ def _overhead(**where: Any) -> tuple[float, float]:
     return ((wall - small) / (OVERHEAD_CASES - 2) - own / n_workers), own
 
 
+POLL_CALLS = 8000  # futures that finish one by one while the runner waits for them
+
+
+def _poll_wall(wait_for: Callable[[dict], Any]) -> float:
+    """Wall time for `wait_for` (a generator over finished futures) to see POLL_CALLS futures
+    that finish one at a time, each as the previous one is seen: the runner's bookkeeping
+    alone, as in a sweep of many short cases."""
+    from concurrent.futures import Future
+    futs = {Future(): i for i in range(POLL_CALLS)}
+    order = list(futs)
+    order[0].set_result(0)
+    t0 = time.perf_counter()
+    for k, _ in enumerate(wait_for(futs), start=1):
+        if k < POLL_CALLS:
+            order[k].set_result(k)
+    return time.perf_counter() - t0
+
+
+def _rescanning_wait(futures: dict) -> Any:
+    """The baseline: concurrent.futures.wait over every pending future at each poll (the
+    runner until commit c48f159)."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+    seen: set = set()
+    while len(seen) < len(futures):
+        finished, _ = wait([f for f in futures if f not in seen], timeout=1.0, return_when=FIRST_COMPLETED)
+        for f in finished:
+            seen.add(f)
+            yield f
+
+
+def _poll_rows() -> list[dict]:
+    from valrod.studies import runner
+    base = _poll_wall(_rescanning_wait)
+    ours = _poll_wall(lambda futs: runner._wait(futs, 1.0, {}))
+    note = "%d calls finishing one by one" % POLL_CALLS
+    return [row("sweep", "poll", "valrod runner (done-callbacks)", ours,
+                note="%s; %.0fx faster than rescanning" % (note, base / ours)),
+            row("sweep", "poll", "baseline: concurrent.futures.wait rescanning", base, baseline=True,
+                note=note)]
+
+
 def case_sweep(args) -> list[dict]:
     from valrod import runner
     grid = {"st": SWEEP_ST}
@@ -421,7 +462,7 @@ def case_sweep(args) -> list[dict]:
                          % (start, wall + start, df["work_seconds"].sum(), df["work_cpu_seconds"].sum(),
                             1e3 * ov, same),
                     overhead_ms=1e3 * ov, cluster_start=start, identical=same))
-    return rows
+    return rows + _poll_rows()
 
 
 # ---------------------------------------------------------------------------

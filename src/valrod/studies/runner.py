@@ -277,17 +277,31 @@ def _run_here(calls: list[Call], results: dict[int, Outcome], finish: Finish) ->
 
 def _wait(futures: dict[Any, int], poll: float, results: dict[int, Outcome]) -> Iterator[Any]:
     """Futures as they finish, also those added to ``futures`` meanwhile; Interrupted on a
-    stop signal."""
-    from concurrent.futures import FIRST_COMPLETED, wait
+    stop signal. Each future reports itself once, through a done-callback into a queue, so
+    a poll costs O(1) however many are pending (``concurrent.futures.wait`` rescans them all:
+    8000 calls finishing one by one took 16 s of polling)."""
+    import queue
+    from itertools import islice
 
-    seen: set[Any] = set()
-    while len(seen) < len(futures):
+    done: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    known = 0  # futures[:known] have their callback (a dict keeps its insertion order)
+    outstanding = 0
+    while True:
+        if len(futures) > known:  # added meanwhile (a rerun, an added call)
+            for f in islice(futures, known, None):
+                outstanding += 1
+                f.add_done_callback(done.put)  # at once if already done
+            known = len(futures)
+        if not outstanding:
+            return
         if interrupts.pending() is not None:
             raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
-        finished, _ = wait([f for f in futures if f not in seen], timeout=poll, return_when=FIRST_COMPLETED)
-        for f in finished:
-            seen.add(f)
-            yield f
+        try:
+            f = done.get(timeout=poll)
+        except queue.Empty:
+            continue
+        outstanding -= 1
+        yield f
 
 
 def _run_pool(calls: list[Call], workers: int, results: dict[int, Outcome], finish: Finish,
