@@ -213,8 +213,8 @@ def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
             and seg < min(64, MESH_RETRY * need)):
         # the bordered system met the tolerance but the state's own residual did not (the
         # conditioning of the shooting on this mesh): once more on a mesh twice as fine, but
-        # not beyond MESH_RETRY times the need (a finer mesh rounds off more; the curve keeps
-        # its mesh, so every retry would otherwise ratchet it up to 64 segments)
+        # not beyond MESH_RETRY times the need (the curve keeps its mesh, so every retry would
+        # otherwise ratchet it up to 64 segments: 'chart --st-min 1.1' took 232 s so, 136 s)
         return _torque_row(near, st, Q, options, segments=min(64, MESH_RETRY * need, 2 * seg), load=load)
     return eq
 
