@@ -691,6 +691,17 @@ def solve_system(
         it += 1
 
 
+def _stepped(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndarray, b: Bordering,
+             step: float = 1.0) -> tuple[np.ndarray, float, dict[str, float]]:
+    """(u, mu, params) moved by step * dx, dx ordered as the bordered unknowns
+    (u, the unfolding parameter, then the free controls of ``b``)."""
+    n = u.size
+    p = dict(params)
+    for k, name in enumerate(b.controls):
+        p[name] += step * dx[n + 1 + k]
+    return u + step * dx[:n], mu + step * dx[n], p
+
+
 # Chord steps. Once a Newton step has cut the residual by this factor, its Jacobian is
 # within that relative distance of the one at the new iterate, so the next steps reuse
 # its factorisation (each cutting the residual by about the same factor again) and the
@@ -708,11 +719,7 @@ def _chord_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, float
     dx = fac.solve(-F)
     if not np.all(np.isfinite(dx)):
         return None
-    trial_u = u + dx[: u.size]
-    trial_mu = mu + dx[u.size]
-    trial_p = dict(params)
-    for k, name in enumerate(b.controls):
-        trial_p[name] += dx[u.size + 1 + k]
+    trial_u, trial_mu, trial_p = _stepped(u, mu, params, dx, b)
     if system.inadmissible(trial_p):
         return None
     ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, False)
@@ -741,16 +748,8 @@ def _curved_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, floa
     the truncated step leaves the slide's part (1e-10) as it is. The full step moves the
     loop, and the truncated steps (which leave the slide alone) come back down to the floor
     of the valley there: 1e-10 -> 3e-14 in four."""
-    n = u.size
-
-    def moved(v: np.ndarray, m: float, p: dict[str, float], d: np.ndarray) -> tuple[Any, ...]:
-        q = dict(p)
-        for k, name in enumerate(b.controls):
-            q[name] += d[n + 1 + k]
-        return v + d[:n], m + d[n], q
-
     try:
-        v, m, p = moved(u, mu, params, fac.solve(-F))
+        v, m, p = _stepped(u, mu, params, fac.solve(-F), b)
     except (np.linalg.LinAlgError, ValueError):
         return None
     if not np.all(np.isfinite(v)) or system.inadmissible(p):
@@ -767,7 +766,7 @@ def _curved_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, floa
             return None
         if not np.all(np.isfinite(d)):
             return None
-        v, m, p = moved(v, m, p, d)
+        v, m, p = _stepped(v, m, p, d, b)
         if system.inadmissible(p):
             return None
     ev, G, nrm = evaluate_at(v, m, p, grids, True)
@@ -784,11 +783,7 @@ def _line_search(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndar
     size = np.max(np.abs(dx[: u.size]))
     step = min(1.0, 0.5 * scale / size) if size > 0 else 1.0
     for _ in range(halvings):
-        trial_u = u + step * dx[: u.size]
-        trial_mu = mu + step * dx[u.size]
-        trial_p = dict(params)
-        for k, name in enumerate(b.controls):
-            trial_p[name] += step * dx[u.size + 1 + k]
+        trial_u, trial_mu, trial_p = _stepped(u, mu, params, dx, b, step)
         if not system.inadmissible(trial_p):
             ev_t, F_t, norm_t = evaluate_at(trial_u, trial_mu, trial_p, grids, jacobian)
             if ev_t.ok and (norm_t < norm or norm_t <= options.tol):
@@ -814,7 +809,9 @@ def symmetry_left_null(jac_u: np.ndarray, columns: np.ndarray, w: np.ndarray | N
     fold's, which picks w_s. A given ``w`` is returned if it is already one."""
     A = np.column_stack((jac_u, columns))
     if w is not None and w.size == jac_u.shape[0]:
-        if np.linalg.norm(w @ A) <= SYMMETRY_NULL_TOL * np.linalg.norm(A, 2) * np.linalg.norm(w):
+        # |A|_F / sqrt(min(m, n)) <= |A|_2: a bound without the SVD that a kept w spares
+        scale = np.linalg.norm(A) / math.sqrt(min(A.shape))
+        if np.linalg.norm(w @ A) <= SYMMETRY_NULL_TOL * scale * np.linalg.norm(w):
             return w / np.linalg.norm(w)
     U, _, _ = np.linalg.svd(A)
     return U[:, -1]
