@@ -255,3 +255,108 @@ def test_signal_during_the_first_compile(tmp_path: Path, sig: int) -> None:
     assert len(lines) == 1 and signal.Signals(sig).name in lines[0], err
     if csv.exists():  # a point was computed before the safe point: a valid partial file
         _check_partial_file(csv, sig)
+
+
+# ---------------------------------------------------------------- charts keep their curves
+def _until_stopped(steps: int) -> tuple[str, int, int]:
+    """10 ms steps with a safe point each: ("stopped", steps done, signal) on a stop
+    request, ("done", steps, 0) if none comes."""
+    k = 0
+    try:
+        while k < steps:
+            interrupts.check()
+            time.sleep(0.01)
+            k += 1
+    except interrupts.Interrupted as exc:
+        return "stopped", k, exc.signum
+    return "done", k, 0
+
+
+@pytest.mark.parametrize("drain", [0.0, 5.0])
+def test_runner_drain_hands_the_stop_to_running_workers(drain: float) -> None:
+    """With ``drain`` the running calls see the parent's stop at their next safe point and
+    what they return is kept; without it they are cut (and the call not started is
+    cancelled either way)."""
+    import threading
+
+    from valrod import runner
+
+    timer = threading.Timer(1.5, interrupts.request, args=(signal.SIGINT,))
+    timer.start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(interrupts.Interrupted) as info:
+            runner.run([(_until_stopped, {"steps": 3000})] * 3, workers=2, warm=False, drain=drain)
+    finally:
+        timer.cancel()
+        interrupts.clear()
+    assert time.monotonic() - t0 < 10.0
+    part = info.value.partial
+    if drain == 0.0:
+        assert part == {}
+        return
+    assert {0, 1} <= set(part) <= {0, 1, 2}
+    for i, oc in part.items():
+        kind, steps, sig = oc.outputs
+        assert (kind, sig) == ("stopped", signal.SIGINT)
+        # the pool queues one call ahead, which then starts stopped
+        assert 0 < steps < 3000 if i < 2 else steps == 0
+
+
+def test_chart_interrupted_keeps_its_curves_so_far(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stop during a curve: ``Interrupted.partial`` is the chart so far, the curve cut
+    where it was (incomplete, its stop naming the signal) and its points those of the
+    uninterrupted curve."""
+    from valrod.studies import chart as charts
+
+    kw = {"at": (2.0,), "seed_at": (2.0,), "kinds": ("phi_fold",)}
+    whole = charts.chart(1.5, 4.0, **kw).curves[0]
+    made = 0
+    point = charts._point
+
+    def counted(*args: object, **kwargs: object) -> object:
+        nonlocal made
+        made += 1
+        if made == 12:
+            interrupts.request(signal.SIGINT)
+        return point(*args, **kwargs)
+
+    monkeypatch.setattr(charts, "_point", counted)
+    try:
+        with pytest.raises(interrupts.Interrupted) as info:
+            charts.chart(1.5, 4.0, **kw)
+    finally:
+        interrupts.clear()
+    ch = info.value.partial
+    assert isinstance(ch, charts.Chart) and "SIGINT" in ch.meta["interrupted"]
+    cut, image = ch.curves
+    assert image.meta["image_of"] == 0 and len(image) == len(cut)
+    assert not cut.complete and 5 <= len(cut) < len(whole)
+    assert any("interrupted by SIGINT at st =" in s for s in cut.stops)
+    assert any("before its other direction began" in s for s in cut.stops)
+    full = {(p.st, p.phi) for p in whole.points}
+    assert all((p.st, p.phi) in full for p in cut.points)
+    assert all(p.converged and p.residual <= 1e-10 for p in cut.points)
+
+
+def test_sigint_during_chart_writes_the_curves_so_far(tmp_path: Path) -> None:
+    """The user's path: Ctrl-C 8 s into the default chart on 2 workers (about 14 s in all)
+    writes the curves so far, each CSV and the sidecar valid, and says so in one line."""
+    import csv as csvmod
+
+    out = tmp_path / "run" / ""
+    res, _, stop_s = _interrupt(["chart", "--workers", "2", "--out", f"{out}/"], signal.SIGINT, 8.0,
+                                timeout=60.0)
+    assert res.returncode == 130, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert "interrupted by SIGINT" in lines[0] and "kept" in lines[0], lines[0]
+    assert stop_s < 15.0
+    side = json.loads((tmp_path / "run" / "chart.json").read_text())
+    assert "SIGINT" in side["interrupted"]
+    assert side["files"] and len(side["curves"]) == len(side["files"])
+    for name in side["files"]:
+        rows = list(csvmod.DictReader(Path(name).read_text().splitlines()))
+        assert rows and all(r["converged"] == "true" for r in rows), name
+        assert all(float(r["residual"]) <= 1e-10 for r in rows), name
+    assert sum(len(c["points"]) for c in side["curves"]) >= 50

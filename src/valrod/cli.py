@@ -707,15 +707,17 @@ def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
     return output.write_shapes(folder, output.special_shapes(br, points))
 
 
-def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
+def _guarded(name: str, bar: Any, compute: Any, kept: str | None = None) -> tuple[Any, int]:
     """(result, EXIT_OK), or (None, exit code) after one error line: ValueError is bad
-    input (2), RuntimeError a computation that could not go on (1). Closes the bar."""
+    input (2), RuntimeError a computation that could not go on (1), a stop signal 128 + it
+    (``kept``: what is kept, if anything was written before). Closes the bar."""
     from valrod import interrupts
 
     try:
         return compute(), EXIT_OK
     except interrupts.Interrupted as exc:
-        click.echo(f"valrod {name}: {exc} before any point was computed; nothing was written", err=True)
+        click.echo(f"valrod {name}: {exc} " + (kept or "before any point was computed; nothing was written"),
+                   err=True)
         return None, exc.exit_code
     except ValueError as exc:
         _fail_usage(name, str(exc))
@@ -1419,31 +1421,36 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
               "st_min": st_min, "st_max": st_max}
     n_parts = len(fold_kinds) + (b1 is not None)
 
+    from valrod import interrupts
+
+    stopped: list[interrupts.Interrupted] = []
+
     def compute() -> Any:
         n = min(workers or os.cpu_count() or 1, n_parts)
-        if n > 1:
-            ch = charts.chart_on_workers(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds,
-                                         b1=b1, workers=n, done=lambda name: bar.update(1))
-        else:
-            ch = (charts.chart(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds)
-                  if fold_kinds else charts.Chart(alpha, [], [], 0.0))
-            if b1 is not None:
-                ch.curves.append(charts.b1_curve(**b1))
+        try:
+            if n > 1:
+                ch = charts.chart_on_workers(st_min, st_max, alpha, at=marks, seed_at=seeds,
+                                             kinds=fold_kinds, b1=b1, workers=n,
+                                             done=lambda name: bar.update(1))
+            else:
+                ch = (charts.chart(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds)
+                      if fold_kinds else charts.Chart(alpha, [], [], 0.0))
+                if b1 is not None:
+                    ch.curves.append(charts.b1_curve(**b1))
+                    if interrupts.pending() is not None:
+                        raise interrupts.Interrupted(interrupts.pending() or 0, partial=ch)
+        except interrupts.Interrupted as exc:
+            part = exc.partial
+            if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
+                raise
+            stopped.append(exc)
+            # no Q_cr without every Q_fold curve: keep those it would have come from
+            return part.only([*kinds, *(["Q_fold"] if "Q_cr" in kinds else [])])
         return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
 
     ch, code = _guarded("chart", bar, compute)
     if ch is None:
         return code
-    if figure is not None:
-        bar2 = _bar(total=1, desc="stable counts", unit=" figure")
-        counts, code = _guarded("chart", bar2, lambda: charts.stable_counts(counted, alpha))
-        if counts is None:
-            return code
-        try:
-            _write_figure(ch, counts, figure)
-        except OSError as exc:
-            click.echo(f"valrod: error: {_write_error(exc, figure)}", err=True)
-            return EXIT_FAILED
     seconds = time.perf_counter() - t0
     if out_path:
         try:
@@ -1451,6 +1458,21 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         except OSError as exc:
             click.echo(f"valrod: error: {_write_error(exc, out_path)}", err=True)
             return EXIT_FAILED
+    if stopped:
+        return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json, figure)
+    if figure is not None:
+        bar2 = _bar(total=1, desc="stable counts", unit=" figure")
+        kept = (f"before the figure was drawn; the chart is in {out_path} and its curve files"
+                if out_path else None)
+        counts, code = _guarded("chart", bar2, lambda: charts.stable_counts(counted, alpha), kept)
+        if counts is None:
+            return code
+        try:
+            _write_figure(ch, counts, figure)
+        except OSError as exc:
+            click.echo(f"valrod: error: {_write_error(exc, figure)}", err=True)
+            return EXIT_FAILED
+        seconds = time.perf_counter() - t0
     if as_json:
         click.echo(output.to_json(ch.to_dict()))
     else:
@@ -1468,6 +1490,25 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                    + "; ".join(dict.fromkeys(s for c in incomplete for s in c.stops)), err=True)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _report_stopped_chart(ch: Any, exc: Any, out_path: str | None, written: list[Path],
+                          as_json: bool, figure: str | None) -> int:
+    """The curves an interrupted chart kept (already written if --out): printed as usual,
+    then one line saying what stopped it and what is kept; 128 + the signal."""
+    from valrod.io import output
+
+    if as_json:
+        click.echo(output.to_json({**ch.to_dict(), "interrupted": ch.meta.get("interrupted", str(exc))}))
+    else:
+        click.echo("\n".join(chart_tables(ch)))
+    what = ch.meta.get("interrupted", str(exc))
+    cut = sum(not c.complete for c in ch.curves)
+    where = f"; written beside {out_path} and to {written[-1]}" if written else ""
+    click.echo(f"valrod chart: {what}; kept {plural(len(ch.curves), 'curve')} ({cut} cut short, "
+               f"{sum(len(c) for c in ch.curves)} points){where}" + ("; no figure drawn" if figure else ""),
+               err=True)
+    return int(exc.exit_code)
 
 
 def _write_figure(ch: Any, counts: Any, path: str) -> None:

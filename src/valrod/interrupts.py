@@ -11,7 +11,9 @@ of a solver fallback never swallows it.
 
 Worker processes (the local pool of ``valrod.studies.runner``) ignore SIGINT themselves, die
 with their parent (PR_SET_PDEATHSIG where available, and a watcher thread on the parent
-pid), and are terminated when the parent stops for any reason.
+pid), and are terminated when the parent stops for any reason. A parent may first pass its
+stop on through a shared flag (``drain``), so that workers whose calls return partial
+results (a chart's curves) stop at their next safe point and hand them back.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from typing import Any
 SIGNALS: tuple[str, ...] = ("SIGINT", "SIGTERM", "SIGHUP")
 
 _pending: int | None = None
+_shared: Any = None  # in a pool worker: the parent's stop request, a shared int (0: none)
 
 
 class Interrupted(BaseException):  # noqa: N818 (a stop request, like KeyboardInterrupt)
@@ -55,15 +58,19 @@ def signal_name(signum: int) -> str:
 
 
 def pending() -> int | None:
-    """The number of the signal received and not yet cleared, or None."""
+    """The number of the signal received and not yet cleared, or None; in a pool worker
+    also the signal its parent passed on (``drain``)."""
+    global _pending
+    if _pending is None and _shared is not None and _shared.value:
+        _pending = int(_shared.value)
     return _pending
 
 
 def check() -> None:
     """Raise ``Interrupted`` if a stop signal was received (a safe point: call it only
     from Python code between steps)."""
-    if _pending is not None:
-        raise Interrupted(_pending)
+    if _pending is not None or (_shared is not None and pending() is not None):
+        raise Interrupted(_pending or 0)
 
 
 def clear() -> None:
@@ -137,11 +144,27 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="valrod-parent-watch", daemon=True).start()
 
 
-def worker_init(parent: int) -> None:
+def shared_flag() -> Any:
+    """A stop flag a parent shares with the pool workers it starts (``worker_init``)."""
+    import multiprocessing
+
+    return multiprocessing.RawValue("i", 0)
+
+
+def drain(flag: Any, signum: int) -> None:
+    """Ask the workers sharing ``flag`` to stop at their next safe point, as if they had
+    received ``signum`` themselves (their studies then return the points so far)."""
+    flag.value = signum
+
+
+def worker_init(parent: int, flag: Any = None) -> None:
     """Initializer of valrod's worker processes: SIGINT is the parent's business (a Ctrl-C
     reaches the whole process group), SIGTERM/SIGHUP end the worker, and the worker dies
-    with its parent."""
+    with its parent. ``flag`` (``shared_flag``): the parent's stop request, seen by
+    ``pending`` and ``check`` here."""
+    global _shared
     os.environ[_WORKER_ENV] = "1"
+    _shared = flag
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for name in ("SIGTERM", "SIGHUP"):
         sig = getattr(signal, name, None)

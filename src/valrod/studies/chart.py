@@ -358,6 +358,18 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
     points after ``first`` (landed marks included, in order) and why it stopped ("" for
     leaving the range; a closed curve says so)."""
     out: list[CurvePoint] = []
+    try:
+        return _follow(test, first, direction, marks, options, step, min_step, max_step, start_tangent, out)
+    except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
+        last = out[-1] if out else first
+        return out, (f"the {test.kind} curve was {exc} at st = {last.st:.10g}, phi = {last.phi:.10g}; "
+                     "the points so far are kept")
+
+
+def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, options: SolverOptions,
+            step: float, min_step: float, max_step: float, start_tangent: np.ndarray | None,
+            out: list[CurvePoint]) -> tuple[list[CurvePoint], str]:
+    """``follow``'s loop, appending to ``out`` as it goes (so that an interrupt keeps them)."""
     prev2: CurvePoint | None = None
     prev = first
     t = start_tangent if start_tangent is not None else direction * _first_tangent(test, first, options)
@@ -413,7 +425,8 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
         ends = [p for p in landed if (p.st in (marks.st_min, marks.st_max) and p.landed == "st")
                 or _symmetric(p)]
         if ends:
-            return out[:out.index(ends[0]) + 1], SYMMETRIC if _symmetric(ends[0]) else ""
+            del out[out.index(ends[0]) + 1:]
+            return out, SYMMETRIC if _symmetric(ends[0]) else ""
         if not marks.st_min <= new.st <= marks.st_max:
             # left the range without crossing an end: it started on one (a seed at st_max)
             return out, ""
@@ -672,8 +685,15 @@ def trace(test: FoldTest, seed: CurvePoint, marks: Marks, options: SolverOptions
     tangent = _first_tangent(test, seed, options)
     up, stop_up = follow(test, seed, 1, marks, options, start_tangent=tangent, **kw)
     closed = stop_up.endswith("closes on itself")
-    down, stop_down = ([], "") if closed else follow(test, seed, -1, marks, options,
-                                                     start_tangent=-tangent, **kw)
+    stopped = interrupts.pending()
+    down: list[CurvePoint] = []
+    if stopped is not None:
+        stop_down = (f"the {test.kind} curve was interrupted by {interrupts.signal_name(stopped)} "
+                     "before its other direction began")
+    elif not closed:
+        down, stop_down = follow(test, seed, -1, marks, options, start_tangent=-tangent, **kw)
+    else:
+        stop_down = ""
     points = down[::-1] + [seed] + up
     mirrored = 0
     if stop_up == SYMMETRIC:  # beyond the symmetric state: the image of the curve so far, reversed
@@ -902,7 +922,11 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
         kept: list[CurvePoint] = []  # those in [st_min, st_max]
         todo = list(side)
         while todo:
-            interrupts.check()
+            stopped = interrupts.pending()
+            if stopped is not None:  # keep the points so far (the flag stays set)
+                stops.append(f"B1 was interrupted by {interrupts.signal_name(stopped)} at alpha = "
+                             f"{todo[0]:g}; the points so far are kept")
+                break
             a = todo[0]
             st_guess = (min(max(3.0, st_min), st_max) if not prev else prev[-1].st if len(prev) == 1 else
                         prev[-1].st + (a - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
@@ -914,6 +938,8 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
             try:
                 pt = _b1_at(test, a, st_guess, solve(max(st_guess, 1.0 + 1e-6), 0.0, a, options=options),
                             options)
+            except interrupts.Interrupted:
+                continue  # recorded above, at the loop's head
             except FoldFailed as exc:
                 if prev and abs(a - prev[-1].alpha) > 1e-3:  # a shorter step in alpha
                     todo.insert(0, 0.5 * (a + prev[-1].alpha))
@@ -936,6 +962,8 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
             elif away(pt.st) >= away(prev[-2].st):
                 break  # outside and moving away: B1 does not enter the range on this side
         points.extend(kept if side is grid[1] else kept[::-1])
+        if interrupts.pending() is not None:
+            break
     points.sort(key=lambda p: p.alpha)
     uniq: list[CurvePoint] = []
     for p in points:
@@ -1142,34 +1170,48 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
 
     curves: list[Curve] = []
     failures: list[str] = []
-    for st in seeds:
-        interrupts.check()
-        br = twist_path(st, alpha, both=False, direction=paper_direction(st),
-                        options=ContinuationOptions(solver=options), classify=False, topology=False)
-        for kind, eqs in seeds_from_path(br, options, kinds).items():
-            if kind not in kinds:
-                continue
-            test = TESTS[kind]
-            for eq in eqs:
-                try:
-                    seed = refine(test, eq, options, along="y")
-                except FoldFailed as exc:
-                    failures.append(f"a {kind} seed at st = {st:g}, phi = {eq.phi:.6g} could not be "
-                                    f"refined: {exc}")
+    meta = {"st_min": st_min, "st_max": st_max, "at": marks_st, "failures": failures}
+    try:
+        for st in seeds:
+            interrupts.check()
+            br = twist_path(st, alpha, both=False, direction=paper_direction(st),
+                            options=ContinuationOptions(solver=options), classify=False, topology=False)
+            interrupts.check()  # an interrupted seed path is not a whole one: its seeds would be missing
+            for kind, eqs in seeds_from_path(br, options, kinds).items():
+                if kind not in kinds:
                     continue
-                if any(_on_curve(seed, c) for c in curves if c.kind == kind):
-                    continue
-                curve = trace(test, seed, marks, options)
-                curves.append(curve)
-                if not _self_symmetric(curve):
-                    curves.append(mirror_image(curve, len(curves) - 1))
-        if done is not None:
-            done(st)
+                test = TESTS[kind]
+                for eq in eqs:
+                    try:
+                        seed = refine(test, eq, options, along="y")
+                    except FoldFailed as exc:
+                        failures.append(f"a {kind} seed at st = {st:g}, phi = {eq.phi:.6g} could not be "
+                                        f"refined: {exc}")
+                        continue
+                    if any(_on_curve(seed, c) for c in curves if c.kind == kind):
+                        continue
+                    curve = trace(test, seed, marks, options)
+                    curves.append(curve)
+                    if not _self_symmetric(curve):
+                        curves.append(mirror_image(curve, len(curves) - 1))
+                    interrupts.check()
+            if done is not None:
+                done(st)
+    except interrupts.Interrupted as exc:
+        # the curves so far (the last one cut where it was); no Q_cr: the envelope of an
+        # unfinished set of Q_fold curves is not the torque maximum
+        raise interrupts.Interrupted(exc.signum, partial=Chart(
+            alpha, curves, seeds, time.perf_counter() - t0,
+            meta={**meta, "interrupted": f"{exc} while tracing the {', '.join(kinds)} curves"})) from None
     if "Q_fold" in kinds:  # Q_cr first: the images point one further
-        q_cr = with_switches(envelope(curves, marks_st), curves, options)
+        try:
+            q_cr = with_switches(envelope(curves, marks_st), curves, options)
+        except interrupts.Interrupted as exc:  # the Q_fold curves are whole: keep them
+            raise interrupts.Interrupted(exc.signum, partial=Chart(
+                alpha, curves, seeds, time.perf_counter() - t0,
+                meta={**meta, "interrupted": f"{exc} while locating the switches of Q_cr"})) from None
         curves = [q_cr] + [_shifted(c, 1) for c in curves]
-    return Chart(alpha, curves, seeds, time.perf_counter() - t0,
-                 meta={"st_min": st_min, "st_max": st_max, "at": marks_st, "failures": failures})
+    return Chart(alpha, curves, seeds, time.perf_counter() - t0, meta=meta)
 
 
 
@@ -1229,8 +1271,19 @@ def _writer(text: str) -> Callable[[Any], Any]:
 
 # ------------------------------------------------------------------ on several cores
 def _part(kinds: Sequence[str], kwargs: dict[str, Any]) -> Chart:
-    """One group of curve kinds (a worker's share of ``chart_on_workers``)."""
-    return chart(kinds=kinds, **kwargs)
+    """One group of curve kinds (a worker's share of ``chart_on_workers``); interrupted, the
+    curves so far (``meta["interrupted"]`` says so)."""
+    try:
+        return chart(kinds=kinds, **kwargs)
+    except interrupts.Interrupted as exc:
+        if isinstance(exc.partial, Chart):
+            return exc.partial
+        return Chart(kwargs.get("alpha", 1.0), [], [], 0.0,
+                     meta={"interrupted": f"{exc} before a {', '.join(kinds)} curve was begun"})
+
+
+# seconds the chart's workers are given to return their curves so far on a stop signal
+DRAIN_SECONDS = 5.0
 
 
 def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *,
@@ -1251,26 +1304,42 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
         calls.append((b1_curve, {**b1, "options": options}))
     names = [*kinds, *(["B1"] if b1 is not None else [])]
     t0 = time.perf_counter()
-    out = runner.run(calls, workers=max(1, workers),
-                     done=(lambda i, oc: done(names[i])) if done is not None else None)
+    try:
+        out = runner.run(calls, workers=max(1, workers), drain=DRAIN_SECONDS,
+                         done=(lambda i, oc: done(names[i])) if done is not None else None)
+    except interrupts.Interrupted as exc:  # the parts that returned, whole or cut
+        got = {i: oc.outputs for i, oc in (exc.partial or {}).items() if oc.ok and (
+            oc.outputs.curves if isinstance(oc.outputs, Chart) else len(oc.outputs))}
+        parts = [got[i] for i in sorted(got)]
+        ch = _merged(alpha, parts, time.perf_counter() - t0, workers)
+        lost = [names[i] for i in range(len(calls)) if i not in got]
+        notes = [p.meta["interrupted"] for p in parts if isinstance(p, Chart) and p.curves
+                 and "interrupted" in p.meta]
+        ch.meta["interrupted"] = ("; ".join(notes) or str(exc)) + (
+            f"; nothing came back of {', '.join(lost)}" if lost else "")
+        raise interrupts.Interrupted(exc.signum, partial=ch) from None
     failed = [oc for oc in out if not oc.ok]
     if failed:
         raise RuntimeError(f"a chart worker failed: {failed[0].error}")
+    return _merged(alpha, [oc.outputs for oc in out], time.perf_counter() - t0, workers)
+
+
+def _merged(alpha: float, parts: Sequence[Chart | Curve], seconds: float, workers: int) -> Chart:
+    """One chart of the workers' parts, in their order (curve indices shifted to match)."""
     curves: list[Curve] = []
     seeds: list[float] = []
     failures: list[str] = []
     meta: dict[str, Any] = {}
-    for oc in out:
-        part = oc.outputs
+    for part in parts:
         if isinstance(part, Curve):
             curves.append(part)
             continue
         curves += [_shifted(c, len(curves)) for c in part.curves]
-        seeds = part.seeds
+        seeds = part.seeds or seeds
         failures += part.meta.get("failures", [])
-        meta = part.meta
-    return Chart(alpha, curves, seeds, time.perf_counter() - t0,
-                 meta={**meta, "failures": failures, "workers": workers})
+        meta = {**meta, **part.meta}
+    meta.pop("interrupted", None)
+    return Chart(alpha, curves, seeds, seconds, meta={**meta, "failures": failures, "workers": workers})
 
 
 # ------------------------------------------------------------------ stable counts

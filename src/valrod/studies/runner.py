@@ -98,9 +98,10 @@ def _worker_died(exc: BaseException) -> Outcome:
 
 
 # ---------------------------------------------------------------------------- pools
-def pool_init(parent: int, warm: bool) -> None:
-    """Initializer of valrod's pool workers: interrupt rules, then the kernels loaded once."""
-    interrupts.worker_init(parent)
+def pool_init(parent: int, warm: bool, flag: Any = None) -> None:
+    """Initializer of valrod's pool workers: interrupt rules (``flag``: the parent's shared
+    stop request), then the kernels loaded once."""
+    interrupts.worker_init(parent, flag)
     if warm:
         from valrod.studies.tasks import warm_up
 
@@ -110,11 +111,12 @@ def pool_init(parent: int, warm: bool) -> None:
             pass
 
 
-def local_pool(workers: int, warm: bool = True) -> Any:
+def local_pool(workers: int, warm: bool = True, flag: Any = None) -> Any:
     """A process pool of valrod workers (see ``pool_init``)."""
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=workers, initializer=pool_init, initargs=(os.getpid(), warm))
+    return ProcessPoolExecutor(max_workers=workers, initializer=pool_init,
+                               initargs=(os.getpid(), warm, flag))
 
 
 def is_dask_client(obj: Any) -> bool:
@@ -227,10 +229,15 @@ def local_cluster(workers: int) -> Any:
 def run(calls: Sequence[Call], *, executor: Any = None, workers: int | None = None,
         done: Callable[[int, Outcome], None] | None = None,
         then: Callable[[int, Outcome], Sequence[Call]] | None = None,
-        warm: bool = True, poll: float = 0.1) -> list[Outcome]:
+        warm: bool = True, poll: float = 0.1, drain: float = 0.0) -> list[Outcome]:
     """Outcomes of the calls, in order (see the module docstring); ``done(i, outcome)`` is
     called here as each finishes, in the order they finish, then ``then(i, outcome)``: the
-    calls it returns are run too, as calls ``len(calls)``, ... of the outcomes."""
+    calls it returns are run too, as calls ``len(calls)``, ... of the outcomes.
+
+    ``drain`` > 0 (local pool only): on a stop signal the running calls are asked to stop
+    too (``interrupts.drain``) and given that many seconds to return; those that do are in
+    ``Interrupted.partial`` with the finished ones. For calls that return what they have
+    when interrupted (a chart's curves); others are simply cut, as without it."""
     results: dict[int, Outcome] = {}
     calls = list(calls)
 
@@ -248,7 +255,7 @@ def run(calls: Sequence[Call], *, executor: Any = None, workers: int | None = No
     if executor is None and n <= 1:
         _run_here(calls, results, finish)
     elif executor is None:
-        _run_pool(calls, n, results, finish, warm, poll)
+        _run_pool(calls, n, results, finish, warm, poll, drain)
     else:
         if is_dask_client(executor):
             executor = dask_executor(executor, warm)
@@ -305,14 +312,15 @@ def _wait(futures: dict[Any, int], poll: float, results: dict[int, Outcome]) -> 
 
 
 def _run_pool(calls: list[Call], workers: int, results: dict[int, Outcome], finish: Finish,
-              warm: bool, poll: float) -> None:
+              warm: bool, poll: float, drain: float = 0.0) -> None:
     from collections import defaultdict
     from concurrent.futures.process import BrokenProcessPool
 
     tries: dict[int, int] = defaultdict(int)
     todo = list(range(len(calls)))
+    flag = interrupts.shared_flag() if drain > 0 else None
     while todo:
-        pool = local_pool(workers, warm)
+        pool = local_pool(workers, warm, flag)
         futs: dict[Any, int] = {}
         clean = False
         broken: list[int] = []
@@ -339,12 +347,34 @@ def _run_pool(calls: list[Call], workers: int, results: dict[int, Outcome], fini
             if interrupts.pending() is not None:
                 raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
             clean = True
+        except interrupts.Interrupted as exc:
+            if flag is None:
+                raise
+            _drained(flag, exc.signum, futs, results, drain)
+            raise interrupts.Interrupted(exc.signum, partial=dict(results)) from None
         finally:
             if clean and not broken:
                 pool.shutdown(wait=True)
             else:
                 interrupts.stop_pool(pool, list(futs))
         todo = sorted(broken)
+
+
+def _drained(flag: Any, signum: int, futs: dict[Any, int], results: dict[int, Outcome],
+             seconds: float) -> None:
+    """Pass the stop on to the workers and record the outcomes of the running calls that
+    return within ``seconds`` (those not started are cancelled)."""
+    from concurrent.futures import wait
+
+    running = [f for f in futs if not f.cancel() and futs[f] not in results]
+    interrupts.drain(flag, signum)
+    finished, _ = wait(running, timeout=seconds)
+    for f in finished:
+        try:
+            oc = f.result()
+        except BaseException:  # noqa: BLE001 - cut without a result: nothing to keep
+            continue
+        results[futs[f]] = oc
 
 
 def _submit(pool: Any, calls: list[Call], futs: dict[Any, int], broken: list[int] | None,
