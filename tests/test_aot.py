@@ -52,12 +52,19 @@ def _env(**extra: str) -> dict[str, str]:
     return env
 
 
-def _close(a: np.ndarray, b: np.ndarray) -> None:
+# The conjugate points are where Delta (a 6x6 determinant of Jacobi fields) changes sign,
+# interpolated linearly between two steps: Delta is small there, so the rounding of the two
+# compilations (their vectorisation differs by CPU: 7e-13 seen on an AVX-512 EPYC) is
+# magnified by the cancellation. The interpolation's own error is O(h^2), far larger.
+CONJUGATE_RTOL = 1e-11
+
+
+def _close(a: np.ndarray, b: np.ndarray, rtol: float = RTOL) -> None:
     assert a.shape == b.shape
     if a.size == 0:
         return
     scale = max(float(np.max(np.abs(a))), 1e-300)
-    assert float(np.max(np.abs(a - b))) <= RTOL * scale, float(np.max(np.abs(a - b))) / scale
+    assert float(np.max(np.abs(a - b))) <= rtol * scale, float(np.max(np.abs(a - b))) / scale
 
 
 # real states: stable twisted shapes at st = 2 and 1.2, the planar shape at st = 4 (one
@@ -128,7 +135,7 @@ def test_conjugate_sweep_same_as_jit(native: Any, equilibria: list[Any],
         n = a[1]
         _close(args[10][:n], outs[0][:n])
         _close(args[11][:n], outs[1][:n])
-        _close(args[12][:a[0]], outs[2][:a[0]])
+        _close(args[12][:a[0]], outs[2][:a[0]], CONJUGATE_RTOL)
         seen.append(int(a[0]))
         return a
 
