@@ -305,6 +305,7 @@ def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:
     from dataclasses import replace
 
     from valrod import continuation as ct
+    from valrod.problem import VAL
 
     pts = list(trace(solve(2.0, 0.0), "phi", 1, ContinuationOptions(max_points=4)))
     a, b = pts[1], pts[2]
@@ -312,9 +313,9 @@ def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:
     assert c is not None
     step = ct._secant(a, c.res.u, c.res.phi)
     assert step[0] > 0.0  # phi grows from the start in direction +1
-    assert ct._along(c, step) is c
+    assert ct._along(c, step, VAL) is c
     back = replace(c, tangent_u=-c.tangent_u, tangent_lam=-c.tangent_lam, det_sign=-c.det_sign)
-    fixed = ct._along(back, step)
+    fixed = ct._along(back, step, VAL)
     assert np.array_equal(fixed.tangent_u, c.tangent_u) and fixed.tangent_lam == c.tangent_lam
     assert fixed.det_sign == c.det_sign
     before = ct._secant(pts[0], a.eq.unknowns, a.eq.phi)

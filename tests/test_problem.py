@@ -166,3 +166,69 @@ def test_a_control_in_both_the_rate_and_the_end_conditions_has_both_in_its_colum
         fd = (hi - lo) / (2 * h)
         np.testing.assert_allclose(ev.column(name), fd, atol=1e-7 * max(1.0, float(np.abs(fd).max())))
     assert np.any(ev.column("c")[:-6] != 0.0) and ev.column("c")[-6] != 0.0  # both parts there
+
+
+# ---------------------------------------------------------------- continuation of any problem
+def _fixed_start(st: float, options: SolverOptions) -> valrod.Equilibrium:
+    """The planar fixed-length state at d = 1 - 1/st, as an Equilibrium of that problem."""
+    from valrod.solver import equilibrium_from
+
+    res = solve_problem(FIXED_LENGTH, {"d": 1.0 - 1.0 / st, "phi": 0.0}, 1.0, segments=4, options=options)
+    assert res.status is Status.CONVERGED, res.message
+    return equilibrium_from(res, 1.0, options, FIXED_LENGTH)
+
+
+def test_twist_path_of_the_fixed_length_rod_is_the_val_path_rescaled() -> None:
+    """The same continuation code traces the fixed-length rod in phi at d = 1/2: its folds
+    are at the VAL path's phi (phi is the same angle in both scalings), and on phi = k pi
+    Q_l = Q st, T_l = T st^2 (st = 2)."""
+    from valrod.continuation import ContinuationOptions, run
+
+    opts = ContinuationOptions(bounds=(0.0, 14.0), milestone_spacing=math.pi, solver=TIGHT)
+    val, stop_v = run(valrod.solve(2.0, 0.0, options=TIGHT), "phi", 1, opts)
+    fixed, stop_f = run(_fixed_start(2.0, TIGHT), "phi", 1, opts)
+    assert stop_v.kind.value == stop_f.kind.value == "bound"
+    assert all(p.eq.problem is FIXED_LENGTH and p.eq.converged for p in fixed)
+    assert all(math.isnan(p.eq.st) and p.eq.params["d"] == 0.5 for p in fixed)
+
+    def special(pts: list, kind: str) -> list:
+        return [p for p in pts if p.special == kind and p.special_status == "converged"]
+
+    folds_v, folds_f = special(val, "fold"), special(fixed, "fold")
+    assert len(folds_v) == len(folds_f) >= 1
+    for a, b in zip(folds_v, folds_f):
+        assert b.lam == pytest.approx(a.lam, rel=1e-8)
+        assert b.eq.Q == pytest.approx(a.eq.Q * 2.0, rel=1e-7)
+    marks_v, marks_f = special(val, "milestone"), special(fixed, "milestone")
+    assert len(marks_v) >= 8
+    for a in marks_v:  # each on the other path, the same state (the phi = k pi met on both)
+        b = min((p for p in marks_f if p.lam == a.lam), key=lambda p: abs(p.eq.Q - 2.0 * a.eq.Q))
+        assert b.eq.Q == pytest.approx(a.eq.Q * 2.0, rel=1e-9, abs=1e-10)
+        assert b.eq.T == pytest.approx(a.eq.T * 4.0, rel=1e-9)
+
+
+def test_path_in_the_end_shortening_lands_where_the_val_path_in_st_does() -> None:
+    """The fixed-length rod continued in its own control d (at phi = 1) meets the VAL
+    path in st at st = 1/(1 - d): the same states, rescaled; and it stops at its own bound
+    of d, read from the problem."""
+    from valrod.continuation import ContinuationOptions, run
+
+    ds = (0.4, 0.5, 0.6)
+    sts = tuple(1.0 / (1.0 - d) for d in ds)
+    start_v = valrod.solve(1.5, 1.0, options=TIGHT)
+    from valrod.solver import equilibrium_from
+
+    u0 = fixed_length_unknowns(start_v.unknowns, 1.5)
+    res = solve_problem(FIXED_LENGTH, {"d": 1.0 - 1.0 / 1.5, "phi": 1.0}, 1.0, u0, start_v.segments, TIGHT)
+    start_f = equilibrium_from(res, 1.0, TIGHT, FIXED_LENGTH)
+    val, _ = run(start_v, "st", 1, ContinuationOptions(bounds=(1.0, 2.6), milestones=sts, solver=TIGHT))
+    fixed, stop = run(start_f, "d", 1, ContinuationOptions(bounds=(0.0, 0.62), milestones=ds, solver=TIGHT))
+    assert stop.kind.value == "bound" and fixed[-1].lam == 0.62
+    for st, d in zip(sts, ds):
+        (a,) = [p for p in val if p.special == "milestone" and p.lam == pytest.approx(st, rel=1e-14)]
+        (b,) = [p for p in fixed if p.special == "milestone" and p.lam == d]
+        assert b.eq.Q == pytest.approx(a.eq.Q * st, rel=1e-9)
+        assert b.eq.T == pytest.approx(a.eq.T * st**2, rel=1e-9)
+        assert b.eq.params == {"d": d, "phi": 1.0}
+    with pytest.raises(ValueError, match="controls of the fixed-length clamped rod"):
+        run(start_f, "st", 1)

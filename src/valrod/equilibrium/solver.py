@@ -867,6 +867,10 @@ class Equilibrium:
     unknowns on ``segments`` equal segments; ``unfolding`` is the unfolding term of the
     symmetry, mu w, in the residual's scaled norm: a converged state has both
     ``residual`` and ``|unfolding|`` within the tolerance.
+
+    An equilibrium of another ``problem`` (``valrod.rod.problem``) has its controls in
+    ``controls`` (``params`` gives them for any problem), st and phi where it has them
+    (nan otherwise), and Q, T, the unknowns in that problem's own scaling.
     """
 
     st: float
@@ -888,6 +892,20 @@ class Equilibrium:
     reached: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """How the state was found when not by Newton from the start given: e.g. the twist path
     (``reached_by``, ``path_phi``, ``path_arclength``, ``path_direction``, ``path_period``)."""
+    problem: Problem = field(default=VAL, repr=False)
+    controls: dict[str, float] | None = None  # a problem's controls other than VAL's (st, phi)
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The values of the problem's controls (for VAL: st and phi)."""
+        if self.controls is not None:
+            return dict(self.controls)
+        return {"st": self.st, "phi": self.phi}
+
+    @property
+    def rate(self) -> float:
+        """The factor of d/ds in the rod equations (the VAL elastica's st)."""
+        return float(self.problem.rate(self.params))
 
     def stability(self) -> Any:
         """The direct stability test of this state (``valrod.stability.StabilityResult``),
@@ -895,7 +913,10 @@ class Equilibrium:
         if self._stability is None:
             from valrod.stability import StabilityResult, stability
 
-            if self.success:
+            if self.problem is not VAL:
+                self._stability = StabilityResult(0, None, [], math.nan,
+                                                  f"no direct stability test for the {self.problem.name}")
+            elif self.success:
                 self._stability = stability(self)
             else:
                 self._stability = StabilityResult(0, None, [], math.nan,
@@ -908,6 +929,11 @@ class Equilibrium:
         return self.stability().stable
 
     def __repr__(self) -> str:
+        if self.problem is not VAL:
+            where = ", ".join(f"{k}={v:g}" for k, v in self.params.items())
+            return (f"Equilibrium({self.problem.name}: {where}, alpha={self.alpha:g}, Q={self.Q:.10g}, "
+                    f"T={self.T:.10g}, status={self.status.name}, residual={self.residual:.1e}, "
+                    f"segments={self.segments})")
         return (f"Equilibrium(st={self.st:g}, phi={self.phi:g}, alpha={self.alpha:g}, Q={self.Q:.10g}, "
                 f"T={self.T:.10g}, status={self.status.name}, residual={self.residual:.1e}, "
                 f"segments={self.segments})")
@@ -968,7 +994,7 @@ class Equilibrium:
             if idx.size == 0:
                 continue
             pts = np.concatenate(([nodes[j]], s_arr[idx]))
-            states, status = kern.sample(starts[j], pts, self.st, self.alpha,
+            states, status = kern.sample(starts[j], pts, self.rate, self.alpha,
                                          self.options.rtol, self.options.atol,
                                          self.options.max_steps)
             if status == kern.STATUS_OK and not np.all(np.isfinite(states)):
@@ -1006,6 +1032,7 @@ class Equilibrium:
             "stability": self.stability().message,
             "reached_by": "newton",
             **self.reached,
+            **({"problem": self.problem.key, "controls": self.params} if self.problem is not VAL else {}),
         }
 
 
@@ -1080,17 +1107,24 @@ def _check_solve_arguments(guess: Any, options: Any, raise_on_failure: Any, fall
             raise ValueError(f"{name} must be True or False, got {v!r}")
 
 
-def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions) -> Equilibrium:
-    """Package a Newton result as an Equilibrium (Q = M1(0), T = F1(0) = F1(1))."""
+def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions,
+                     problem: Problem = VAL) -> Equilibrium:
+    """Package a Newton result of ``problem`` as an Equilibrium (its outputs Q and T: for
+    both problems Q = M1(0), T = F1(0) = F1(1), nan for a problem without them)."""
     left = None
     if res.lu is not None:
         left = _left_null_from_lu(res.lu, res.u.size)
+
+    def out(name: str) -> float:
+        return problem.output(name, res.u) if name in problem.outputs else math.nan
+
     return Equilibrium(
-        st=res.st, phi=res.phi, alpha=alpha, Q=float(res.u[3]), T=float(res.u[0]),
+        st=res.st, phi=res.phi, alpha=alpha, Q=out("Q"), T=out("T"),
         status=res.status, message=res.message, residual=res.residual,
         unfolding=res.unfolding if math.isfinite(res.unfolding) else res.mu,
         iterations=res.iterations, segments=res.segments, unknowns=res.u.copy(),
-        nfev=res.nfev, options=options, left_null=left,
+        nfev=res.nfev, options=options, left_null=left, problem=problem,
+        controls=None if problem is VAL else {c: float(res.params[c]) for c in problem.control_names},
     )
 
 

@@ -1,6 +1,10 @@
 """Pseudo-arclength continuation of equilibria in one control (phi at fixed st, or st at
 fixed phi), through folds, with special points located on the way.
 
+The path's problem is its start's (``Equilibrium.problem``: the VAL elastica, or another
+``valrod.rod.problem.Problem``): its controls, end conditions, symmetry, outputs and the
+admissible range of each control are read from it, never assumed.
+
 The corrector is the bordered Newton of ``valrod.equilibrium.solver`` with one more unknown (the
 control lambda) and one more row, the pseudo-arclength condition
 t_u.(u - u_pred) + t_lam (lam - lam_pred) = 0 (Keller). Arclength is measured in the
@@ -37,7 +41,7 @@ from valrod.equilibrium.solver import (
 from valrod.kernels.blas import single_threaded
 from valrod.paths.kinds import Special, Stop
 from valrod.paths.locate import illinois
-from valrod.rod.problem import VAL
+from valrod.rod.problem import Problem
 
 
 @dataclass(frozen=True)
@@ -169,17 +173,17 @@ class PathPoint:
 
     @property
     def lam(self) -> float:
-        return float(getattr(self.eq, self.parameter))
+        return float(self.eq.params[self.parameter])
 
     @property
     def dQ(self) -> float:
         """dQ/ds along the path (Q = M1(0), an unknown)."""
-        return VAL.outputs["Q"].of(self.tangent_u)
+        return self.eq.problem.outputs["Q"].of(self.tangent_u)
 
     @property
     def dT(self) -> float:
         """dT/ds along the path (T = F1(0), an unknown)."""
-        return VAL.outputs["T"].of(self.tangent_u)
+        return self.eq.problem.outputs["T"].of(self.tangent_u)
 
 
 @dataclass
@@ -261,7 +265,8 @@ def initial_tangent(eq: Equilibrium, parameter: str, direction: int) -> tuple[np
     _, Vt = _augmented_null_space(eq, parameter, "cannot start continuation")
     v = Vt[-1]
     tu, tl = _normalise(v[:n], float(v[n + 1]))
-    sign = math.copysign(1.0, tl) if abs(tl) > 1e-8 else math.copysign(1.0, tu[3] if tu[3] != 0 else 1.0)
+    dQ = eq.problem.outputs["Q"].of(tu)
+    sign = math.copysign(1.0, tl) if abs(tl) > 1e-8 else math.copysign(1.0, dQ if dQ != 0 else 1.0)
     if sign * direction < 0:
         tu, tl = -tu, -tl
     return tu, tl
@@ -272,7 +277,7 @@ def _augmented_null_space(eq: Equilibrium, parameter: str, what: str) -> tuple[n
     """Singular values and right singular vectors (rows, unscaled) of the augmented
     Jacobian [J_u, w, J_lam; g, 0, 0] at eq, with u scaled as in the weighted norm."""
     u = eq.unknowns
-    ev = sh.evaluate(u, eq.st, eq.phi, eq.alpha, eq.segments, eq.options.integration)
+    ev = _shooting(eq).evaluate(u, eq.params, None)
     if not ev.ok or ev.jac_u is None:
         raise RuntimeError(f"{what}: {ev.message}")
     n = u.size
@@ -280,11 +285,16 @@ def _augmented_null_space(eq: Equilibrium, parameter: str, what: str) -> tuple[n
     A[:n, :n] = ev.jac_u
     A[:n, n] = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
     A[:n, n + 1] = ev.column(parameter)
-    A[n, :n] = sh.phase_direction(u)
+    A[n, :n] = sh.phase_direction(u, eq.problem.symmetry)
     D = np.ones(n + 2)
     D[:n] = 1.0 / math.sqrt(n)
     _, sv, Vt = np.linalg.svd(A / D)
     return sv, Vt / D
+
+
+def _shooting(eq: Equilibrium, segments: int | None = None) -> sh.Shooting:
+    """The shooting system of eq's problem, at its alpha, on its segments (or ``segments``)."""
+    return sh.Shooting(eq.problem, eq.alpha, segments or eq.segments, eq.options.integration)
 
 
 def _svd_left(J: np.ndarray) -> np.ndarray:
@@ -316,22 +326,23 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
     p = prev.parameter
     u_pred = eq.unknowns + h * prev.tangent_u
     lam_pred = prev.lam + h * prev.tangent_lam
+    g = sh.phase_direction(eq.unknowns, eq.problem.symmetry)
     if lam_fixed is not None:
         # natural-parameter corrector at lam_fixed: the row is lam - lam_fixed = 0
         h_lam = (lam_fixed - prev.lam) / prev.tangent_lam
         u_pred = eq.unknowns + h_lam * prev.tangent_u
-        b = Bordering(u_ref=eq.unknowns, g=sh.phase_direction(eq.unknowns), w=w, free=p,
+        b = Bordering(u_ref=eq.unknowns, g=g, w=w, free=p,
                       t_u=np.zeros_like(u_pred), t_lam=1.0, u_pred=u_pred, lam_pred=lam_fixed)
         lam_pred = lam_fixed
     else:
-        b = Bordering(u_ref=eq.unknowns, g=sh.phase_direction(eq.unknowns), w=w, free=p,
+        b = Bordering(u_ref=eq.unknowns, g=g, w=w, free=p,
                       t_u=prev.tangent_u / u_pred.size, t_lam=prev.tangent_lam,
                       u_pred=u_pred, lam_pred=lam_pred)
     u0, lam0 = (u_pred, lam_pred) if start is None else start
-    params = {"st": eq.st, "phi": eq.phi, p: lam0}
-    if VAL.inadmissible(params):
+    params = {**eq.params, p: lam0}
+    if eq.problem.inadmissible(params):
         return None
-    system = sh.Shooting(VAL, eq.alpha, eq.segments, options.solver.integration)
+    system = sh.Shooting(eq.problem, eq.alpha, eq.segments, options.solver.integration)
     res = solve_system(system, u0, params, b, options.solver, min_iter)
     if res.status is not Status.CONVERGED or res.lu is None:
         return None
@@ -354,7 +365,7 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
 
 
 def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOptions) -> PathPoint:
-    eq = equilibrium_from(c.res, prev.eq.alpha, options.solver)
+    eq = equilibrium_from(c.res, prev.eq.alpha, options.solver, prev.eq.problem)
     eq.left_null = c.w_next
     return PathPoint(eq=eq, parameter=prev.parameter, tangent_u=c.tangent_u,
                      tangent_lam=c.tangent_lam, step_size=h, det_sign=c.det_sign,
@@ -363,8 +374,13 @@ def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOption
 
 def _secant(prev: PathPoint, u: np.ndarray, lam: float) -> np.ndarray:
     """The step prev -> (u, lam) in the path's observables (lambda, Q, T)."""
-    Q, T = VAL.outputs["Q"], VAL.outputs["T"]
-    return np.array([lam - prev.lam, Q.of(u) - Q.of(prev.eq.unknowns), T.of(u) - T.of(prev.eq.unknowns)])
+    return np.concatenate(([lam - prev.lam], _observed(prev.eq.problem, u - prev.eq.unknowns)))
+
+
+def _observed(problem: Problem, du: np.ndarray) -> np.ndarray:
+    """A change of the unknowns in the problem's observables (Q, T): the outputs are
+    components of the unknowns, so this is their change too."""
+    return np.array([problem.outputs[k].of(du) for k in ("Q", "T")])
 
 
 def _reverses(last: np.ndarray | None, step: np.ndarray) -> bool:
@@ -379,7 +395,7 @@ def _reverses(last: np.ndarray | None, step: np.ndarray) -> bool:
     return float(last @ step) < 0.0 and int(np.sum(last * step < 0.0)) >= 2
 
 
-def _along(c: _Corrected, step: np.ndarray) -> _Corrected:
+def _along(c: _Corrected, step: np.ndarray, problem: Problem) -> _Corrected:
     """c with its tangent pointing the way the step to it went, in (lambda, Q, T): turned
     back if it points against the step (``_reverses``).
 
@@ -387,7 +403,7 @@ def _along(c: _Corrected, step: np.ndarray) -> _Corrected:
     one is mostly a soft direction that sign is noise (st = 1.05 past its loop: the new
     tangent turned all of lambda, Q and T back on a step that went forward). A flipped
     tangent flips the sign of the determinant det [J; t] with it."""
-    if not _reverses(step, np.array([c.tangent_lam, c.tangent_u[3], c.tangent_u[0]])):
+    if not _reverses(step, np.concatenate(([c.tangent_lam], _observed(problem, c.tangent_u)))):
         return c
     return replace(c, tangent_u=-c.tangent_u, tangent_lam=-c.tangent_lam, det_sign=-c.det_sign)
 
@@ -402,7 +418,7 @@ def _oriented(prev: PathPoint, c: _Corrected, opts: ContinuationOptions) -> _Cor
     min_step converged along prev's tangent, and each new tangent pointed back). There the
     secant prev -> c, if it keeps within max_turn of prev's tangent, is c's tangent."""
     lam = _lam_of(c, prev.parameter)
-    c = _along(c, _secant(prev, c.res.u, lam))
+    c = _along(c, _secant(prev, c.res.u, lam), prev.eq.problem)
     if _turn_angle(prev, c.tangent_u, c.tangent_lam, c.soft) <= opts.max_turn:
         return c
     if c.soft is None or c.soft.shape[0] == 0 or prev.tangent_u.size != c.res.u.size:
@@ -429,8 +445,9 @@ def _turn_angle(a: PathPoint, tu: np.ndarray, tl: float,
 
 def start_point(eq: Equilibrium, parameter: str, direction: int) -> PathPoint:
     """The first point of a path through the converged equilibrium eq."""
-    if parameter not in ("st", "phi"):
-        raise ValueError(f"parameter must be 'st' or 'phi', got {parameter!r}")
+    if parameter not in eq.problem.control_names:
+        raise ValueError(f"parameter must be one of the controls of the {eq.problem.name}, "
+                         f"{' or '.join(repr(c) for c in eq.problem.control_names)}; got {parameter!r}")
     if direction not in (1, -1):
         raise ValueError(f"direction must be +1 or -1, got {direction!r}")
     if not eq.converged:
@@ -479,14 +496,12 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
     yield prev
     w = prev.eq.left_null
     if w is None:
-        ev = sh.evaluate(prev.eq.unknowns, prev.eq.st, prev.eq.phi, prev.eq.alpha,
-                         prev.eq.segments, prev.eq.options.integration)
+        ev = _shooting(prev.eq).evaluate(prev.eq.unknowns, prev.eq.params, None)
         assert ev.jac_u is not None
         w = _svd_left(ev.jac_u)
     h = opts.step
-    lo, hi = opts.bounds
-    if parameter == "st":
-        lo = max(lo, 1.0 + 1e-9)
+    control = prev.eq.problem.control(parameter)
+    lo, hi = max(opts.bounds[0], control.lower), min(opts.bounds[1], control.upper)
     targets = sorted(set(opts.milestones) | set(opts.stop_at_planar)
                      | {v for v in (lo, hi) if math.isfinite(v)})
     count = 1
@@ -499,12 +514,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
         if abs(prev.tangent_lam) * h > opts.max_dlam:
             h = opts.max_dlam / abs(prev.tangent_lam)
         lam_next = prev.lam + h * prev.tangent_lam
-        crossed = [t for t in targets if (prev.lam < t <= lam_next or lam_next <= t < prev.lam)
-                   and abs(t - prev.lam) > 1e-12]
-        if opts.milestone_spacing is not None:
-            t = _lattice_crossing(prev.lam, lam_next, opts.milestone_spacing)
-            if t is not None:
-                crossed.append(t)
+        crossed = _crossings(prev.lam, lam_next, targets, opts.milestone_spacing)
         landing = None
         if crossed:
             landing = min(crossed, key=lambda t: abs(t - prev.lam))
@@ -524,6 +534,7 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
                 lam_new = c.res.params[parameter]
                 if not lo - 1e-12 <= lam_new <= hi + 1e-12:
                     c = None
+
         step = None if c is None else _secant(prev, c.res.u, _lam_of(c, parameter))
         if step is not None and _reverses(last_secant, step):
             # prev's tangent is mostly a soft direction (a tight loop's slide, st = 1.05 at
@@ -657,7 +668,7 @@ def _locate_event(e: Event, prev: PathPoint, c: _Corrected, point: PathPoint, h:
 
     def tau(cc: _Corrected) -> float:
         try:
-            return float(e.quantity(equilibrium_from(cc.res, alpha, opts.solver))) - e.level
+            return float(e.quantity(equilibrium_from(cc.res, alpha, opts.solver, prev.eq.problem))) - e.level
         except (RuntimeError, ValueError, FloatingPointError):
             return math.nan
 
@@ -688,11 +699,11 @@ def _arclength_between(prev: PathPoint, u: np.ndarray, lam: float) -> float:
 
 _NOISE = 1e-12
 
-_TESTS = {
-    "fold": lambda tu, tl: tl,
-    "Q": lambda tu, tl: VAL.outputs["Q"].of(tu),
-    "T": lambda tu, tl: VAL.outputs["T"].of(tu),
-}
+def _tests(problem: Problem) -> dict[str, Callable[[np.ndarray, float], float]]:
+    """The test functions of the special points along a path of ``problem``, of its
+    tangent (t_u, t_lam): the fold's t_lam, dQ/ds and dT/ds."""
+    Q, T = problem.outputs["Q"], problem.outputs["T"]
+    return {"fold": lambda tu, tl: tl, "Q": lambda tu, tl: Q.of(tu), "T": lambda tu, tl: T.of(tu)}
 
 
 def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
@@ -709,7 +720,7 @@ def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
     # tangents with the loop-slide directions taken out (see _without): their component
     # there is integration noise, which flips the signs of the test functions at random
     soft = c.soft if c.soft is not None and prev.tangent_u.size == n else np.zeros((0, n + 1))
-    for name, f in _TESTS.items():
+    for name, f in _tests(prev.eq.problem).items():
         a = f(*_without(soft, prev.tangent_u, prev.tangent_lam))
         b = f(*_without(soft, c.tangent_u, c.tangent_lam))
         # test functions that vanish identically (dQ/ds on a planar branch) are noise
@@ -809,22 +820,22 @@ def _maybe_remesh(point: PathPoint, opts: ContinuationOptions) -> PathPoint:
     eq = point.eq
     if opts.solver.segments is not None:
         return point
-    want = sh.segments_for(float(np.linalg.norm(eq.unknowns[0:3])), eq.st)
+    want = sh.segments_for(float(np.linalg.norm(eq.unknowns[0:3])), eq.rate)
     if want <= eq.segments:
         return point
     want = max(want, eq.segments + 2)
     integ = opts.solver.integration
     try:
-        u_new = sh.remesh(eq.unknowns, eq.st, eq.alpha, eq.segments, want, integ)
+        u_new = sh.remesh(eq.unknowns, eq.rate, eq.alpha, eq.segments, want, integ)
     except sh.IntegrationError:
         return point  # keep the point on its old mesh: it is a converged equilibrium there
     # polish on the new mesh at the same control, then recompute the tangent there
-    from valrod.equilibrium.solver import _solve_from
+    from valrod.equilibrium.solver import solve_problem
 
-    res = _solve_from(u_new, eq.st, eq.phi, eq.alpha, want, None, replace(opts.solver, segments=want))
+    res = solve_problem(eq.problem, eq.params, eq.alpha, u_new, want, replace(opts.solver, segments=want))
     if res.status is not Status.CONVERGED:
         return point
-    new_eq = equilibrium_from(res, eq.alpha, opts.solver)
+    new_eq = equilibrium_from(res, eq.alpha, opts.solver, eq.problem)
     direction = int(math.copysign(1, point.tangent_lam)) if abs(point.tangent_lam) > 1e-8 else 1
     tu, tl = initial_tangent(new_eq, point.parameter, direction)
     # orient like the old tangent (compare the control and the force/moment at the clamp)
@@ -876,6 +887,17 @@ def milestones_between(lo: float, hi: float, spacing: float) -> Iterator[float]:
     return (k * spacing for k in range(k0, k1 + 1))
 
 
+def _crossings(a: float, b: float, targets: list[float], spacing: float | None) -> list[float]:
+    """The targets t with a < t <= b (or b <= t < a) other than a itself, and the nearest
+    multiple of ``spacing`` so placed (``_lattice_crossing``)."""
+    out = [t for t in targets if (a < t <= b or b <= t < a) and abs(t - a) > 1e-12]
+    if spacing is not None:
+        t = _lattice_crossing(a, b, spacing)
+        if t is not None:
+            out.append(t)
+    return out
+
+
 def _lattice_crossing(a: float, b: float, spacing: float) -> float | None:
     """The multiple k * spacing nearest to a with a < t <= b (or b <= t < a), if any, that
     is not a itself (|t - a| > 1e-12), the same float that ``milestones_between`` gives."""
@@ -911,7 +933,8 @@ def switch_branch(bp: PathPoint, direction: int = 1) -> PathPoint:
     coeff = np.array([float((v * W) @ old) for v in null])
     v = coeff[1] * null[0] - coeff[0] * null[1]
     tu, tl = _normalise(v[:n], float(v[n + 1]))
-    key = tu[3] if abs(tu[3]) > 1e-8 else (tl if abs(tl) > 1e-8 else float(np.max(tu[1:3])))
+    dQ = eq.problem.outputs["Q"].of(tu)
+    key = dQ if abs(dQ) > 1e-8 else (tl if abs(tl) > 1e-8 else float(np.max(tu[1:3])))
     if key * direction < 0:
         tu, tl = -tu, -tl
     return replace(bp, tangent_u=tu, tangent_lam=tl, special="branch_switch", det_sign=0.0,

@@ -65,6 +65,8 @@ class Control:
     imposed: str
     load: str
     conjugate: str  # the conjugate load's name (an output, or P, ``loads``)
+    lower: float = -math.inf  # the least value a path in it lands on (its bound inside)
+    upper: float = math.inf  # the greatest
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,7 +196,7 @@ VAL = Problem(
     name="VAL elastica",
     description="rod of length st L clamped at 0, sliding through a sleeve at x = L that turns "
                 "it by phi (lengths by L, forces by EI/L^2, moments by EI/L)",
-    controls=(Control("st", "length", "pull", "P"), _ANGLE),
+    controls=(Control("st", "length", "pull", "P", lower=1.0 + 1e-9), _ANGLE),
     outputs=_OUTPUTS,
     rate=_st,
     rate_derivative={"st": 1.0},
@@ -238,7 +240,7 @@ FIXED_LENGTH = Problem(
     name="fixed-length clamped rod",
     description="rod of length l clamped at both ends, the far end pushed in by d l and turned "
                 "by phi (lengths by l, forces by EI/l^2, moments by EI/l)",
-    controls=(Control("d", "end shortening", "axial force", "T"), _ANGLE),
+    controls=(Control("d", "end shortening", "axial force", "T", lower=1e-9, upper=1.0 - 1e-9), _ANGLE),
     outputs=_OUTPUTS,
     rate=_one,
     rate_derivative={},
