@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st_
 
 from valrod import closed_form as cf
 from valrod.branch import Branch
@@ -295,6 +297,22 @@ def test_milestones_are_generated_lazily() -> None:
     assert _lattice_crossing(math.pi, 3.2, math.pi) is None  # not the start itself
     assert _lattice_crossing(7.0, 6.0, math.pi) == 2 * math.pi
     assert _lattice_crossing(0.1, 0.2, math.pi) is None
+
+
+@settings(max_examples=6, deadline=None)
+@given(st=st_.floats(1.3, 12.0))
+def test_every_crossing_of_a_milestone_is_landed_on(st: float) -> None:
+    """Between two consecutive points of a twist path no phi = k pi lies strictly inside:
+    each crossing is a point, also where a step goes over a fold (at st = 2, phi = 3 pi on
+    the way back from the fold A was stepped over)."""
+    opts = ContinuationOptions(bounds=(0.0, 14.0), milestone_spacing=math.pi)
+    pts, stop = run(solve(st, 0.0), "phi", 1, opts)
+    assert stop.kind.value in ("bound", "planar")
+    for a, b in zip(pts, pts[1:]):
+        lo, hi = sorted((a.lam, b.lam))
+        inside = [k for k in range(math.ceil(lo / math.pi), math.floor(hi / math.pi) + 1)
+                  if lo + 1e-9 < k * math.pi < hi - 1e-9]
+        assert not inside, (a.lam, b.lam, a.special, b.special)
 
 
 def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:

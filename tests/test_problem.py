@@ -200,7 +200,7 @@ def test_twist_path_of_the_fixed_length_rod_is_the_val_path_rescaled() -> None:
         assert b.lam == pytest.approx(a.lam, rel=1e-8)
         assert b.eq.Q == pytest.approx(a.eq.Q * 2.0, rel=1e-7)
     marks_v, marks_f = special(val, "milestone"), special(fixed, "milestone")
-    assert len(marks_v) >= 8
+    assert [p.lam for p in marks_f] == [p.lam for p in marks_v] and len(marks_v) >= 8
     for a in marks_v:  # each on the other path, the same state (the phi = k pi met on both)
         b = min((p for p in marks_f if p.lam == a.lam), key=lambda p: abs(p.eq.Q - 2.0 * a.eq.Q))
         assert b.eq.Q == pytest.approx(a.eq.Q * 2.0, rel=1e-9, abs=1e-10)

@@ -534,7 +534,11 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
                 lam_new = c.res.params[parameter]
                 if not lo - 1e-12 <= lam_new <= hi + 1e-12:
                     c = None
-
+                elif h > 4 * opts.min_step and _crossings(prev.lam, lam_new, targets, opts.milestone_spacing):
+                    # the corrector crossed a milestone the predictor did not: a step over
+                    # a fold (up past the fold, back down past phi = 3 pi at st = 2), which
+                    # would leave it out. Shorter, until the prediction crosses it
+                    c = None
         step = None if c is None else _secant(prev, c.res.u, _lam_of(c, parameter))
         if step is not None and _reverses(last_secant, step):
             # prev's tangent is mostly a soft direction (a tight loop's slide, st = 1.05 at
