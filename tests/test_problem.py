@@ -230,5 +230,10 @@ def test_path_in_the_end_shortening_lands_where_the_val_path_in_st_does() -> Non
         assert b.eq.Q == pytest.approx(a.eq.Q * st, rel=1e-9)
         assert b.eq.T == pytest.approx(a.eq.T * st**2, rel=1e-9)
         assert b.eq.params == {"d": d, "phi": 1.0}
+        # its shape, integrated at its own rate (1, not st): the VAL shape scaled by the
+        # rod's length l = st L, up to the rotation about x that the phase condition fixes
+        ra, rb = a.eq.shape(9).position, b.eq.shape(9).position * st
+        assert np.allclose(rb[:, 0], ra[:, 0], atol=1e-8)
+        assert np.allclose(np.hypot(rb[:, 1], rb[:, 2]), np.hypot(ra[:, 1], ra[:, 2]), atol=1e-8)
     with pytest.raises(ValueError, match="controls of the fixed-length clamped rod"):
         run(start_f, "st", 1)
