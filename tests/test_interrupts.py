@@ -303,6 +303,46 @@ def test_runner_drain_hands_the_stop_to_running_workers(drain: float) -> None:
         assert 0 < steps < 3000 if i < 2 else steps == 0
 
 
+def test_runner_here_keeps_what_a_drained_call_returns() -> None:
+    """workers = 1 runs the calls here: with ``drain`` the call cut by the stop is kept too."""
+    import threading
+
+    from valrod import runner
+
+    for drain, kept in ((0.0, []), (1.0, [0])):
+        timer = threading.Timer(0.5, interrupts.request, args=(signal.SIGINT,))
+        timer.start()
+        try:
+            with pytest.raises(interrupts.Interrupted) as info:
+                runner.run([(_until_stopped, {"steps": 3000})] * 2, workers=1, drain=drain)
+        finally:
+            timer.cancel()
+            interrupts.clear()
+        assert sorted(info.value.partial) == kept
+        if kept:
+            assert info.value.partial[0].outputs[0] == "stopped"
+
+
+def test_stable_counts_interrupted_is_an_interrupt_not_bad_input(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The twist path of a count keeps its points on a stop, unclassified: the count stops
+    with the signal (the CLI's exit 130), not with a ValueError about the path (exit 2)."""
+    from valrod.studies import chart as charts
+    from valrod.studies import loading
+
+    path = loading.twist_path
+
+    def stopped(*args: object, **kwargs: object) -> object:
+        interrupts.request(signal.SIGINT)
+        return path(*args, **kwargs)
+
+    monkeypatch.setattr(loading, "twist_path", stopped)
+    try:
+        with pytest.raises(interrupts.Interrupted):
+            charts.stable_counts([2.0])
+    finally:
+        interrupts.clear()
+
+
 def test_chart_interrupted_keeps_its_curves_so_far(monkeypatch: pytest.MonkeyPatch) -> None:
     """A stop during a curve: ``Interrupted.partial`` is the chart so far, the curve cut
     where it was (incomplete, its stop naming the signal) and its points those of the
@@ -337,6 +377,7 @@ def test_chart_interrupted_keeps_its_curves_so_far(monkeypatch: pytest.MonkeyPat
     full = {(p.st, p.phi) for p in whole.points}
     assert all((p.st, p.phi) in full for p in cut.points)
     assert all(p.converged and p.residual <= 1e-10 for p in cut.points)
+    assert not [e for e in charts.codim2(ch) if e["kind"] == "end"]  # a cut is no singular end
 
 
 def test_sigint_during_chart_writes_the_curves_so_far(tmp_path: Path) -> None:

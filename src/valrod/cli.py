@@ -1444,8 +1444,9 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
             if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
                 raise
             stopped.append(exc)
-            # no Q_cr without every Q_fold curve: keep those it would have come from
-            return part.only([*kinds, *(["Q_fold"] if "Q_cr" in kinds else [])])
+            # no Q_cr without every Q_fold curve: then keep those it would have come from
+            no_q_cr = "Q_cr" in kinds and not part.of("Q_cr")
+            return part.only([*kinds, *(["Q_fold"] if no_q_cr else [])])
         return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
 
     ch, code = _guarded("chart", bar, compute)
@@ -1502,8 +1503,10 @@ def _report_stopped_chart(ch: Any, exc: Any, out_path: str | None, written: list
         click.echo(output.to_json({**ch.to_dict(), "interrupted": ch.meta.get("interrupted", str(exc))}))
     else:
         click.echo("\n".join(chart_tables(ch)))
+    from valrod.studies.chart import INTERRUPTED
+
     what = ch.meta.get("interrupted", str(exc))
-    cut = sum(not c.complete for c in ch.curves)
+    cut = sum(any(INTERRUPTED in s for s in c.stops) for c in ch.curves)
     where = f"; written beside {out_path} and to {written[-1]}" if written else ""
     click.echo(f"valrod chart: {what}; kept {plural(len(ch.curves), 'curve')} ({cut} cut short, "
                f"{sum(len(c) for c in ch.curves)} points){where}" + ("; no figure drawn" if figure else ""),

@@ -2,8 +2,10 @@
 fixed phi), through folds, with special points located on the way.
 
 The path's problem is its start's (``Equilibrium.problem``: the VAL elastica, or another
-``valrod.rod.problem.Problem``): its controls, end conditions, symmetry, outputs and the
-admissible range of each control are read from it, never assumed.
+``valrod.rod.problem.Problem``): its controls, end conditions, symmetry and the admissible
+range of each control are read from it. It must name the outputs Q and T (the torque and
+the axial force, whose extrema are located), and its unknowns start with the clamp's
+F(0), M(0), as every problem of the clamped rod's shooting does.
 
 The corrector is the bordered Newton of ``valrod.equilibrium.solver`` with one more unknown (the
 control lambda) and one more row, the pseudo-arclength condition

@@ -447,6 +447,7 @@ def _step_cap(test: FoldTest, max_step: float, p: CurvePoint) -> float:
 
 
 SYMMETRIC = "symmetric"  # a stop reason: the curve goes on as the mirror image of its past
+INTERRUPTED = "interrupted by"  # in the stop of a curve cut by a stop signal (not a singular end)
 
 
 def _symmetric(p: CurvePoint) -> bool:
@@ -687,13 +688,13 @@ def trace(test: FoldTest, seed: CurvePoint, marks: Marks, options: SolverOptions
     closed = stop_up.endswith("closes on itself")
     stopped = interrupts.pending()
     down: list[CurvePoint] = []
-    if stopped is not None:
+    if closed:  # whole already
+        stop_down = ""
+    elif stopped is not None:
         stop_down = (f"the {test.kind} curve was interrupted by {interrupts.signal_name(stopped)} "
                      "before its other direction began")
-    elif not closed:
-        down, stop_down = follow(test, seed, -1, marks, options, start_tangent=-tangent, **kw)
     else:
-        stop_down = ""
+        down, stop_down = follow(test, seed, -1, marks, options, start_tangent=-tangent, **kw)
     points = down[::-1] + [seed] + up
     mirrored = 0
     if stop_up == SYMMETRIC:  # beyond the symmetric state: the image of the curve so far, reversed
@@ -941,6 +942,8 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
             except interrupts.Interrupted:
                 continue  # recorded above, at the loop's head
             except FoldFailed as exc:
+                if interrupts.pending() is not None:  # the start's twist path was cut by it
+                    continue
                 if prev and abs(a - prev[-1].alpha) > 1e-3:  # a shorter step in alpha
                     todo.insert(0, 0.5 * (a + prev[-1].alpha))
                     continue
@@ -1093,7 +1096,8 @@ def codim2(ch: Chart) -> list[dict[str, Any]]:
                     out.append({"kind": "cusp", "curve": i, "status": "bracketed", **_where(a),
                                 "bracket": [_where(a), _where(b)]})
         for stop in c.stops:
-            out.append({"kind": "end", "curve": i, "status": "stopped", "reason": stop})
+            if INTERRUPTED not in stop:  # a signal's cut is not a point of the curve
+                out.append({"kind": "end", "curve": i, "status": "stopped", "reason": stop})
         if c.kind == "Q_cr" and "switches" in c.meta:
             out += [{"kind": "switch", "curve": i, **sw} for sw in c.meta["switches"]]
         elif c.kind == "Q_cr":
@@ -1308,13 +1312,17 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
         out = runner.run(calls, workers=max(1, workers), drain=DRAIN_SECONDS,
                          done=(lambda i, oc: done(names[i])) if done is not None else None)
     except interrupts.Interrupted as exc:  # the parts that returned, whole or cut
-        got = {i: oc.outputs for i, oc in (exc.partial or {}).items() if oc.ok and (
+        done_ = exc.partial or {}
+        got = {i: oc.outputs for i, oc in done_.items() if oc.ok and (
             oc.outputs.curves if isinstance(oc.outputs, Chart) else len(oc.outputs))}
         parts = [got[i] for i in sorted(got)]
         ch = _merged(alpha, parts, time.perf_counter() - t0, workers)
-        lost = [names[i] for i in range(len(calls)) if i not in got]
-        notes = [p.meta["interrupted"] for p in parts if isinstance(p, Chart) and p.curves
-                 and "interrupted" in p.meta]
+        notes = [p.meta["interrupted"] for p in parts if isinstance(p, Chart) and "interrupted" in p.meta]
+        notes += [f"the {names[i]} curve was interrupted by {exc.name}" for i in sorted(got)
+                  if isinstance(got[i], Curve) and _was_interrupted(got[i])]
+        notes += [f"the {names[i]} part failed: {oc.error}" for i, oc in sorted(done_.items()) if not oc.ok]
+        lost = [names[i] for i in range(len(calls)) if i not in done_ or (
+            done_[i].ok and i not in got and _interrupted_part(done_[i].outputs))]
         ch.meta["interrupted"] = ("; ".join(notes) or str(exc)) + (
             f"; nothing came back of {', '.join(lost)}" if lost else "")
         raise interrupts.Interrupted(exc.signum, partial=ch) from None
@@ -1322,6 +1330,16 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
     if failed:
         raise RuntimeError(f"a chart worker failed: {failed[0].error}")
     return _merged(alpha, [oc.outputs for oc in out], time.perf_counter() - t0, workers)
+
+
+def _was_interrupted(curve: Curve) -> bool:
+    """True if a stop signal cut the curve (one of its stops says so)."""
+    return any(INTERRUPTED in s for s in curve.stops)
+
+
+def _interrupted_part(part: Chart | Curve) -> bool:
+    return (_was_interrupted(part) if isinstance(part, Curve)
+            else "interrupted" in part.meta or any(_was_interrupted(c) for c in part.curves))
 
 
 def _merged(alpha: float, parts: Sequence[Chart | Curve], seconds: float, workers: int) -> Chart:
@@ -1379,6 +1397,7 @@ def stable_counts(st_values: Sequence[float], alpha: float = 1.0, *, options: So
         st_, _, alpha_ = validate_inputs(st, 0.0, alpha)
         br = twist_path(st_, alpha_, both=False, direction=paper_direction(st_),
                         options=ContinuationOptions(solver=options or SolverOptions()), topology=False)
+        interrupts.check()  # the path keeps its points on a stop, unclassified: no count from it
         rows.append(counts_on_path(br, min_width))
     return rows
 

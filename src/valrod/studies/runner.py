@@ -253,7 +253,7 @@ def run(calls: Sequence[Call], *, executor: Any = None, workers: int | None = No
 
     n = min(int(workers or 1), len(calls))
     if executor is None and n <= 1:
-        _run_here(calls, results, finish)
+        _run_here(calls, results, finish, drain > 0)
     elif executor is None:
         _run_pool(calls, n, results, finish, warm, poll, drain)
     else:
@@ -266,7 +266,9 @@ def run(calls: Sequence[Call], *, executor: Any = None, workers: int | None = No
 Finish = Callable[[int, Outcome], list[int]]
 
 
-def _run_here(calls: list[Call], results: dict[int, Outcome], finish: Finish) -> None:
+def _run_here(calls: list[Call], results: dict[int, Outcome], finish: Finish, drain: bool = False) -> None:
+    """The calls one after the other here; with ``drain`` a call that returns after a stop
+    signal (what it had) is kept in ``Interrupted.partial``, as from a drained pool."""
     i = 0
     while i < len(calls):  # finish may add calls
         task, inputs = calls[i]
@@ -277,6 +279,8 @@ def _run_here(calls: list[Call], results: dict[int, Outcome], finish: Finish) ->
         except interrupts.Interrupted as exc:
             raise interrupts.Interrupted(exc.signum, partial=dict(results)) from None
         if interrupts.pending() is not None:  # stopped inside the call: not a finished one
+            if drain:
+                results[i] = oc
             raise interrupts.Interrupted(interrupts.pending() or 0, partial=dict(results))
         finish(i, oc)
         i += 1
