@@ -649,3 +649,39 @@ def test_a_start_is_not_extrapolated_far_beyond_the_last_chord() -> None:
     assert np.allclose(near.unknowns, expected, rtol=0, atol=1e-15)
     far = chart._extrapolated(b, a, test, xy_b + 5e7 * chord)
     assert far is b.eq
+
+
+def test_an_error_in_the_first_tangent_dies_out_along_the_curve() -> None:
+    """Carried along points of a known curve (the parabola y = x^2 / 2, chord 0.05), a
+    tangent that starts 0.06 rad off: the circle's reflection alone brings the error back
+    with its sign flipped at every step; averaged with the three points' it halves."""
+    xs = np.linspace(0.0, 2.0, 41)
+    pts = np.column_stack((xs, 0.5 * xs**2))
+
+    def truth(x: float) -> np.ndarray:
+        return np.array([1.0, x]) / math.hypot(1.0, x)
+
+    def error(t: np.ndarray, x: float) -> float:
+        return math.acos(min(1.0, float(np.dot(t, truth(x)))))
+
+    err = 0.06
+    t0 = np.array([math.cos(err), math.sin(err)])
+    t_circle, t_damped = t0, t0
+    for k in range(1, len(xs)):
+        t_circle = chart._tangent_at_end(pts[k - 1], pts[k], t_circle)
+        t_damped = chart.next_tangent(pts[k - 2] if k > 1 else None, pts[k - 1], pts[k], t_damped)
+    assert error(t_circle, xs[-1]) > 0.04  # still there after 40 steps
+    assert error(t_damped, xs[-1]) < 1e-3
+
+
+def test_p_fold_from_the_seed_at_st_2_takes_steps_of_its_own_size() -> None:
+    """The P_fold curve from st = 2 to 12: it carried a 0.06 rad tangent error from its
+    seed, every other prediction missed and the steps fell to 0.004 (about 800 points, 20 s
+    in that range); with the damped tangent it needs a few dozen, and lands where the curve
+    traced from st = 10 does."""
+    a = chart.chart(2.0, 12.0, at=(10.0,), seed_at=(2.0,), kinds=("P_fold",)).curves[0]
+    b = chart.chart(9.0, 12.0, at=(10.0,), seed_at=(10.0,), kinds=("P_fold",)).curves[0]
+    assert a.complete and len(a) < 120, len(a)
+    (pa,), (pb,) = a.at(10.0), b.at(10.0)
+    assert pa.converged and pb.converged
+    assert pa.phi == pytest.approx(pb.phi, rel=1e-9) and pa.Q == pytest.approx(pb.Q, rel=1e-8)

@@ -434,7 +434,8 @@ def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opt
         travelled += float(np.linalg.norm(chord))
         if prev2 is not None and travelled > 4 * h and float(np.linalg.norm(_coords(test, eq) - origin)) < h:
             return out, f"the {test.kind} curve closes on itself"
-        t = _tangent_at_end(p0, _coords(test, eq), t)
+        before = None if prev2 is None or switched_at is prev else _coords(test, prev2.eq)
+        t = next_tangent(before, p0, _coords(test, eq), t)
         prev2, prev = prev, new
         h = min(_step_cap(test, max_step, new), h * 1.6)
 
@@ -479,6 +480,45 @@ def _tangent_at_end(p0: np.ndarray, p1: np.ndarray, t0: np.ndarray) -> np.ndarra
     cos = float(np.clip(np.dot(c, t0), -1.0, 1.0))
     t1 = 2.0 * cos * c - t0  # t0 reflected in the chord
     return t1 / np.linalg.norm(t1)
+
+
+# The tangent carried along a curve: the circle of ``_tangent_at_end`` reflects the old
+# tangent in the chord, so an error in the first tangent comes back with its sign flipped
+# at every step and never decays (0.06 rad on the P_fold curve from st = 2 to 20: every
+# other prediction missed, the steps fell to 0.004 and the curve took 8134 points and
+# 510 s). Averaged with the tangent of the last three points, which holds no memory, the
+# error halves at each step. Where the two differ by more than this angle the three points
+# do not resolve the curve (a sharp turn: the phi_fold curve at st -> 3, phi -> 2 pi, where
+# the chord lengths differ fivefold), and the circle's tangent alone is kept.
+DAMP_ANGLE = 0.1
+
+
+def next_tangent(before: np.ndarray | None, p0: np.ndarray, p1: np.ndarray, t0: np.ndarray) -> np.ndarray:
+    """The tangent at p1 of a curve followed from p0 (tangent t0 there; ``before`` the
+    point before p0, if any): the circle's, averaged with the three points' where they
+    agree within ``DAMP_ANGLE``."""
+    t_circle = _tangent_at_end(p0, p1, t0)
+    if before is None:
+        return t_circle
+    t_three = _tangent_of_three(before, p0, p1, t_circle)
+    if float(np.dot(t_circle, t_three)) < math.cos(DAMP_ANGLE):
+        return t_circle
+    t = t_circle + t_three
+    return t / np.linalg.norm(t)
+
+
+def _tangent_of_three(a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The unit tangent at c of the parabola through a, b, c (in chord length), pointing
+    the way from b to c (``t`` where the points cannot tell)."""
+    h1, h2 = float(np.linalg.norm(b - a)), float(np.linalg.norm(c - b))
+    if h1 == 0.0 or h2 == 0.0:
+        return _tangent_at_end(b, c, t)
+    d = (h1 + 2.0 * h2) / (h2 * (h1 + h2)) * (c - b) - h2 / (h1 * (h1 + h2)) * (b - a)
+    nrm = float(np.linalg.norm(d))
+    if not nrm > 0.0:
+        return _tangent_at_end(b, c, t)
+    d = d / nrm
+    return d if float(np.dot(d, c - b)) >= 0.0 else -d
 
 
 def _first_tangent(test: FoldTest, first: CurvePoint, options: SolverOptions) -> np.ndarray:
