@@ -685,3 +685,24 @@ def test_p_fold_from_the_seed_at_st_2_takes_steps_of_its_own_size() -> None:
     (pa,), (pb,) = a.at(10.0), b.at(10.0)
     assert pa.converged and pb.converged
     assert pa.phi == pytest.approx(pb.phi, rel=1e-9) and pa.Q == pytest.approx(pb.Q, rel=1e-8)
+
+
+def test_seed_paths_at_large_alpha_reach_their_folds() -> None:
+    """The twist part of phi grows with alpha: at alpha = 10 the folds of the st = 18 path
+    lie at |phi| = 83, beyond the safety cap of alpha = 1 (42), where the path used to stop
+    and the chart had no seed and no curve, silently. The cap now grows with alpha: the path
+    returns to the planar state, and the curves its folds seed are traced (a seed that
+    cannot be refined is named in ``failures``, never dropped silently)."""
+    from valrod.studies.loading import paper_direction, twist_path
+
+    br = twist_path(18.0, 10.0, both=False, direction=paper_direction(18.0), classify=False, topology=False)
+    assert br.meta["complete"], br.meta["stop"]
+    folds = [sp.phi for sp in br.special_points if sp.kind == "fold"]
+    assert folds and max(abs(p) for p in folds) > 42.0
+    ch = chart.chart(17.0, 19.0, 10.0, at=(18.0,), seed_at=(18.0,), kinds=("phi_fold",))
+    assert ch.curves
+    assert all("could not be refined" in f for f in ch.meta["failures"])
+    for c in ch.curves:
+        (p,) = [q for q in c.points if q.landed == "st" and q.st == 18.0] or [None]
+        assert p is not None and p.converged
+        assert min(abs(p.phi - f) for f in folds + [-f for f in folds]) < 1e-6

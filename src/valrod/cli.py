@@ -1559,6 +1559,8 @@ def chart_tables(ch: Any) -> list[str]:
         lines += [f"  stop: {s}" for s in c.stops]
         lines += [f"  note: {s}" for s in c.meta.get("notes", [])]
         lines += [_switch_line(sw) for sw in c.meta.get("switches", [])]
+    # seeds that gave no curve: a curve that no seed met is missing from the chart
+    lines += [f"seeds: {f}" for f in ch.meta.get("failures", [])]
     return lines
 
 

@@ -199,7 +199,7 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
         return PathEquilibrium(eq, phi, 0.0, 1, 0, eq.stable)
     first = 1 if phi > 0 else -1
     halves: list[tuple[int, list[Any], float | None, list[Any]]] = []
-    cap = twist_safety_cap(st) + abs(phi)
+    cap = twist_safety_cap(st, alpha) + abs(phi)
     copts = replace(twist_path_options(st, (-cap, cap), ContinuationOptions(solver=options)),
                     milestones=(phi,), locate=())
     for d in (first, -first):

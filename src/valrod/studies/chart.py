@@ -1221,6 +1221,10 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
             br = twist_path(st, alpha, both=False, direction=paper_direction(st),
                             options=ContinuationOptions(solver=options), classify=False, topology=False)
             interrupts.check()  # an interrupted seed path is not a whole one: its seeds would be missing
+            if not br.meta.get("complete"):
+                why = "; ".join(str(s.get("message", s)) for s in br.meta.get("stop", []))
+                failures.append(f"the twist path at st = {st:g} that seeds the curves did not return to "
+                                f"the planar state ({why}): the folds beyond its end give no seeds")
             for kind, eqs in seeds_from_path(br, options, kinds).items():
                 if kind not in kinds:
                     continue

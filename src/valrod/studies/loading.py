@@ -332,16 +332,19 @@ def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
     }
 
 
-def twist_safety_cap(st: float) -> float:
-    """Default hard stop |phi| of a twist path at st: generous, never a result.
+def twist_safety_cap(st: float, alpha: float = 1.0) -> float:
+    """Default hard stop |phi| of a twist path at st (alpha = EI/GJ): generous, never a
+    result.
 
     The path's torque and twist grow as the rod gets short: the localized loop of a rod
     with st - 1 small carries Q ~ 4 / (st - 1) and its fold A lies near phi ~ 4 st / (st - 1)
     + 2 pi (phi = 27 at st = 1.2, 47 at st = 1.1). The cap is four times that and at least
     8 pi beyond the paper's point D at 4 pi; a path that reaches it did not return to the
-    planar state and is reported incomplete.
+    planar state and is reported incomplete. The twist part of phi, alpha Q st, grows with
+    alpha, so that term does too (at alpha = 10 the folds of st = 18 lie at phi = 83, beyond
+    the cap of alpha = 1, 42).
     """
-    return 8.0 * math.pi + 16.0 * st / (st - 1.0)
+    return 8.0 * math.pi + 16.0 * st / (st - 1.0) * max(1.0, alpha)
 
 
 class ReturnToPlanar:
@@ -456,7 +459,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     where the path ends by its physics: phi = +-4 pi for every st, after excursions that
     grow as st -> 1 (the fold A is near phi = 27 at st = 1.2). ``phi_min`` / ``phi_max``
     (None or +-inf: none) stop a direction earlier when it reaches them (a complete stop).
-    ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st)``); reaching it
+    ``phi_limit`` is the safety cap on |phi| (default ``twist_safety_cap(st, alpha)``); reaching it
     is an incomplete stop, never a result. ``classify``: the direct stability test of
     every row; ``topology``: the columns Tw, Wr, Lk and P, ``thickness`` the column
     thickness (``assemble``; about 5 ms a row);
@@ -479,7 +482,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
             or (lo_user == 0.0 and hi_user == 0.0):
         raise ValueError(f"the phi window must contain phi = 0, got [{phi_min}, {phi_max}]")
     if phi_limit is None:
-        cap = twist_safety_cap(st)
+        cap = twist_safety_cap(st, alpha)
     else:
         cap = float(phi_limit)
         if math.isnan(cap) or cap <= 0.0:
