@@ -691,8 +691,9 @@ def test_seed_paths_at_large_alpha_reach_their_folds() -> None:
     """The twist part of phi grows with alpha: at alpha = 10 the folds of the st = 18 path
     lie at |phi| = 83, beyond the safety cap of alpha = 1 (42), where the path used to stop
     and the chart had no seed and no curve, silently. The cap now grows with alpha: the path
-    returns to the planar state, and the curves its folds seed are traced (a seed that
-    cannot be refined is named in ``failures``, never dropped silently)."""
+    returns to the planar state, and the curve its folds seed is traced; its other fold is
+    that curve's mirror image, skipped before it is refined (its torque row stalled at
+    8e-5)."""
     from valrod.studies.loading import paper_direction, twist_path
 
     br = twist_path(18.0, 10.0, both=False, direction=paper_direction(18.0), classify=False, topology=False)
@@ -700,8 +701,7 @@ def test_seed_paths_at_large_alpha_reach_their_folds() -> None:
     folds = [sp.phi for sp in br.special_points if sp.kind == "fold"]
     assert folds and max(abs(p) for p in folds) > 42.0
     ch = chart.chart(17.0, 19.0, 10.0, at=(18.0,), seed_at=(18.0,), kinds=("phi_fold",))
-    assert ch.curves
-    assert all("could not be refined" in f for f in ch.meta["failures"])
+    assert len(ch.curves) == 2 and not ch.meta["failures"]
     for c in ch.curves:
         (p,) = [q for q in c.points if q.landed == "st" and q.st == 18.0] or [None]
         assert p is not None and p.converged

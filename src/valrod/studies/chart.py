@@ -679,6 +679,12 @@ def seeds_from_path(br: Any, options: SolverOptions,
     return out
 
 
+def _unrefined(eq: Equilibrium) -> CurvePoint:
+    """A fold located on a seed path, as a curve point (not refined: its sigma unknown)."""
+    return CurvePoint(st=eq.st, phi=eq.phi, Q=eq.Q, T=eq.T, P=math.nan, alpha=eq.alpha, sigma=math.nan,
+                      residual=eq.residual, converged=False, eq=eq)
+
+
 def _same(a: float, b: float) -> bool:
     return abs(a - b) <= 1e-6 * (1.0 + abs(a))
 
@@ -1230,6 +1236,8 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
                     continue
                 test = TESTS[kind]
                 for eq in eqs:
+                    if any(_on_curve(_unrefined(eq), c) for c in curves if c.kind == kind):
+                        continue  # a fold of a curve traced already (or of its mirror image)
                     try:
                         seed = refine(test, eq, options, along="y")
                     except FoldFailed as exc:
