@@ -654,7 +654,8 @@ def test_a_start_is_not_extrapolated_far_beyond_the_last_chord() -> None:
 def test_an_error_in_the_first_tangent_dies_out_along_the_curve() -> None:
     """Carried along points of a known curve (the parabola y = x^2 / 2, chord 0.05), a
     tangent that starts 0.06 rad off: the circle's reflection alone brings the error back
-    with its sign flipped at every step; averaged with the three points' it halves."""
+    with its sign flipped at every step; averaged with the three points' it halves, down
+    to DAMP_MIN (3e-3 rad), below which the circle's tangent is kept as it is."""
     xs = np.linspace(0.0, 2.0, 41)
     pts = np.column_stack((xs, 0.5 * xs**2))
 
@@ -671,7 +672,7 @@ def test_an_error_in_the_first_tangent_dies_out_along_the_curve() -> None:
         t_circle = chart._tangent_at_end(pts[k - 1], pts[k], t_circle)
         t_damped = chart.next_tangent(pts[k - 2] if k > 1 else None, pts[k - 1], pts[k], t_damped)
     assert error(t_circle, xs[-1]) > 0.04  # still there after 40 steps
-    assert error(t_damped, xs[-1]) < 1e-3
+    assert error(t_damped, xs[-1]) < chart.DAMP_MIN
 
 
 def test_p_fold_from_the_seed_at_st_2_takes_steps_of_its_own_size() -> None:

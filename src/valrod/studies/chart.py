@@ -487,21 +487,28 @@ def _tangent_at_end(p0: np.ndarray, p1: np.ndarray, t0: np.ndarray) -> np.ndarra
 # at every step and never decays (0.06 rad on the P_fold curve from st = 2 to 20: every
 # other prediction missed, the steps fell to 0.004 and the curve took 8134 points and
 # 510 s). Averaged with the tangent of the last three points, which holds no memory, the
-# error halves at each step. Where the two differ by more than this angle the three points
+# error halves at each step. Where the two differ by more than DAMP_ANGLE the three points
 # do not resolve the curve (a sharp turn: the phi_fold curve at st -> 3, phi -> 2 pi, where
-# the chord lengths differ fivefold), and the circle's tangent alone is kept.
+# the chord lengths differ fivefold), and the circle's tangent alone is kept; so it is where
+# they agree within DAMP_MIN, the size of the three points' own error on these curves
+# (1e-5 to 2e-3 rad on the phi_fold curve from st = 2 to the tight loops at 1.1). There the
+# average would gain nothing, and the states of a tight loop are fixed along its slide only
+# to about 3e-8 in T by their residual: the landed fold at st = 1.1 moved by that much when
+# 1e-5 rad changed the predictions (slow test against `critical`).
 DAMP_ANGLE = 0.1
+DAMP_MIN = 3e-3
 
 
 def next_tangent(before: np.ndarray | None, p0: np.ndarray, p1: np.ndarray, t0: np.ndarray) -> np.ndarray:
     """The tangent at p1 of a curve followed from p0 (tangent t0 there; ``before`` the
     point before p0, if any): the circle's, averaged with the three points' where they
-    agree within ``DAMP_ANGLE``."""
+    differ by between ``DAMP_MIN`` and ``DAMP_ANGLE``."""
     t_circle = _tangent_at_end(p0, p1, t0)
     if before is None:
         return t_circle
     t_three = _tangent_of_three(before, p0, p1, t_circle)
-    if float(np.dot(t_circle, t_three)) < math.cos(DAMP_ANGLE):
+    cos = float(np.dot(t_circle, t_three))
+    if cos < math.cos(DAMP_ANGLE) or cos > math.cos(DAMP_MIN):
         return t_circle
     t = t_circle + t_three
     return t / np.linalg.norm(t)
