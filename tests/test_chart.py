@@ -688,6 +688,7 @@ def test_p_fold_from_the_seed_at_st_2_takes_steps_of_its_own_size() -> None:
     assert pa.phi == pytest.approx(pb.phi, rel=1e-9) and pa.Q == pytest.approx(pb.Q, rel=1e-8)
 
 
+@pytest.mark.slow
 def test_seed_paths_at_large_alpha_reach_their_folds() -> None:
     """The twist part of phi grows with alpha: at alpha = 10 the folds of the st = 18 path
     lie at |phi| = 83, beyond the safety cap of alpha = 1 (42), where the path used to stop
