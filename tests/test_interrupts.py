@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from valrod import interrupts
+from valrod.paths.kinds import Stop
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
@@ -372,8 +373,8 @@ def test_chart_interrupted_keeps_its_curves_so_far(monkeypatch: pytest.MonkeyPat
     cut, image = ch.curves
     assert image.meta["image_of"] == 0 and len(image) == len(cut)
     assert not cut.complete and 5 <= len(cut) < len(whole)
-    assert any("interrupted by SIGINT at st =" in s for s in cut.stops)
-    assert any("before its other direction began" in s for s in cut.stops)
+    assert any(r.kind is Stop.INTERRUPTED and "interrupted by SIGINT at st =" in r.message for r in cut.stops)
+    assert any("before its other direction began" in r.message for r in cut.stops)
     full = {(p.st, p.phi) for p in whole.points}
     assert all((p.st, p.phi) in full for p in cut.points)
     assert all(p.converged and p.residual <= 1e-10 for p in cut.points)

@@ -1488,7 +1488,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     incomplete = [c for c in ch.curves if not c.complete]
     if incomplete:
         click.echo(f"valrod chart: {plural(len(incomplete), 'curve')} stopped before the end of the range: "
-                   + "; ".join(dict.fromkeys(s for c in incomplete for s in c.stops)), err=True)
+                   + "; ".join(dict.fromkeys(r.message for c in incomplete for r in c.stops)), err=True)
         return EXIT_FAILED
     return EXIT_OK
 
@@ -1503,10 +1503,10 @@ def _report_stopped_chart(ch: Any, exc: Any, out_path: str | None, written: list
         click.echo(output.to_json({**ch.to_dict(), "interrupted": ch.meta.get("interrupted", str(exc))}))
     else:
         click.echo("\n".join(chart_tables(ch)))
-    from valrod.studies.chart import INTERRUPTED
+    from valrod.studies.chart import was_interrupted
 
     what = ch.meta.get("interrupted", str(exc))
-    cut = sum(any(INTERRUPTED in s for s in c.stops) for c in ch.curves)
+    cut = sum(was_interrupted(c) for c in ch.curves)
     where = f"; written beside {out_path} and to {written[-1]}" if written else ""
     click.echo(f"valrod chart: {what}; kept {plural(len(ch.curves), 'curve')} ({cut} cut short, "
                f"{sum(len(c) for c in ch.curves)} points){where}" + ("; no figure drawn" if figure else ""),
@@ -1556,7 +1556,7 @@ def chart_tables(ch: Any) -> list[str]:
             rows = [[p.landed, _fixed(p.st, 10), _fixed(p.phi, 8), _fixed(p.Q, 10), _fixed(p.T, 8),
                      _fixed(p.P, 8), p.extremum] for p in pts]
             lines += format_table(["at", "st", "phi", "Q", "T", "P", "extremum"], rows, left=(0, 6))
-        lines += [f"  stop: {s}" for s in c.stops]
+        lines += [f"  stop: {r.message}" for r in c.stops]
         lines += [f"  note: {s}" for s in c.meta.get("notes", [])]
         lines += [_switch_line(sw) for sw in c.meta.get("switches", [])]
     # seeds that gave no curve: a curve that no seed met is missing from the chart

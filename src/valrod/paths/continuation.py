@@ -41,7 +41,7 @@ from valrod.equilibrium.solver import (
     solve_system,
 )
 from valrod.kernels.blas import single_threaded
-from valrod.paths.kinds import Special, Stop
+from valrod.paths.kinds import Special, Stop, StopReason
 from valrod.paths.locate import illinois
 from valrod.rod.problem import Problem
 
@@ -186,18 +186,6 @@ class PathPoint:
     def dT(self) -> float:
         """dT/ds along the path (T = F1(0), an unknown)."""
         return self.eq.problem.outputs["T"].of(self.tangent_u)
-
-
-@dataclass
-class StopReason:
-    """Why a path ended: a bound, the point budget, or a failure (with where). ``kind`` is a
-    ``kinds.Stop`` (a string given is converted, ValueError if it is not one)."""
-
-    kind: Stop
-    message: str
-
-    def __post_init__(self) -> None:
-        self.kind = Stop(self.kind)
 
 
 def _weighted_norm(du: np.ndarray, dlam: float) -> float:

@@ -9,6 +9,7 @@ values: a misspelt kind cannot pass silently.
 from __future__ import annotations
 
 import enum
+from dataclasses import dataclass
 
 
 class Special(enum.StrEnum):
@@ -50,6 +51,7 @@ class Stop(enum.StrEnum):
     CONTACT_CURVATURE = "contact_curvature"
     INTERRUPTED = "interrupted"
     STOPPED = "stopped"  # the generator was closed by its caller
+    SYMMETRIC = "symmetric"  # a chart curve reached its own mirror state: it goes on as its image
 
     @property
     def complete(self) -> bool:
@@ -60,4 +62,19 @@ class Stop(enum.StrEnum):
 
 # a retraced twist path is a loop closed on itself, which ``studies`` reports on its own
 _COMPLETE = frozenset({Stop.BOUND, Stop.PLANAR, Stop.MAX_FORCE, Stop.CONTACT_LOST, Stop.SECOND_CONTACT,
-                       Stop.CONTACT_SPREADS, Stop.CONTACT_AT_END})
+                       Stop.CONTACT_SPREADS, Stop.CONTACT_AT_END, Stop.SYMMETRIC})
+
+
+@dataclass
+class StopReason:
+    """Why a path or a chart curve ended: a bound, the point budget, or a failure (with
+    where). ``kind`` is a ``Stop`` (a string given is converted, ValueError if it is not one)."""
+
+    kind: Stop
+    message: str
+
+    def __post_init__(self) -> None:
+        self.kind = Stop(self.kind)
+
+    def to_dict(self) -> dict[str, str]:
+        return {"kind": str(self.kind), "message": self.message}

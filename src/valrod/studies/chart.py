@@ -54,6 +54,7 @@ from valrod.equilibrium.solver import (
     symmetry_left_null,
     validate_inputs,
 )
+from valrod.paths.kinds import Stop, StopReason
 from valrod.paths.locate import illinois
 
 FOLD_TOL = 1e-10  # |sigma| / (1 + |d sigma / d tau|) of a converged curve point
@@ -135,7 +136,7 @@ class Curve:
     alpha: float
     points: list[CurvePoint]
     complete: bool
-    stops: list[str]
+    stops: list[StopReason]  # why it ended where it did not reach its range's end (none: complete)
     seconds: float
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -150,7 +151,8 @@ class Curve:
         return [p for p in self.points if p.st == st and p.landed == "st"]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "alpha": self.alpha, "complete": self.complete, "stops": self.stops,
+        return {"kind": self.kind, "alpha": self.alpha, "complete": self.complete,
+                "stops": [r.to_dict() for r in self.stops],
                 "seconds": self.seconds, **self.meta, "points": [p.to_dict() for p in self.points]}
 
 
@@ -352,23 +354,22 @@ class Marks:
 
 def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, options: SolverOptions,
            step: float = 0.05, min_step: float = 1e-7, max_step: float = 1.0,
-           start_tangent: np.ndarray | None = None) -> tuple[list[CurvePoint], str]:
+           start_tangent: np.ndarray | None = None) -> tuple[list[CurvePoint], StopReason]:
     """Continue the curve from ``first`` along ``direction`` (+1: st increasing at the start)
     until it leaves [st_min, st_max] (landing on the end) or closes on itself. Returns the
-    points after ``first`` (landed marks included, in order) and why it stopped ("" for
-    leaving the range; a closed curve says so)."""
+    points after ``first`` (landed marks included, in order) and why it stopped: ``bound``
+    (it left the range), ``retraced`` (it closed on itself), ``symmetric`` (it reached its
+    own mirror state), ``interrupted``, or ``step_too_small`` (the plane is singular there)."""
     out: list[CurvePoint] = []
     try:
         return _follow(test, first, direction, marks, options, step, min_step, max_step, start_tangent, out)
     except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
-        last = out[-1] if out else first
-        return out, (f"the {test.kind} curve was {exc} at st = {last.st:.10g}, phi = {last.phi:.10g}; "
-                     "the points so far are kept")
+        return out, interrupted(test.kind, exc.signum, out[-1] if out else first)
 
 
 def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, options: SolverOptions,
             step: float, min_step: float, max_step: float, start_tangent: np.ndarray | None,
-            out: list[CurvePoint]) -> tuple[list[CurvePoint], str]:
+            out: list[CurvePoint]) -> tuple[list[CurvePoint], StopReason]:
     """``follow``'s loop, appending to ``out`` as it goes (so that an interrupt keeps them)."""
     prev2: CurvePoint | None = None
     prev = first
@@ -394,46 +395,46 @@ def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opt
                 try:
                     t = _reoriented(test, prev, prev2, t, options)
                 except FoldFailed as exc2:
-                    return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = "
-                                 f"{prev.phi:.10g}: {exc}; in the (st, {test.y}) plane: {exc2}")
+                    return out, _stuck(test, prev, f"{exc}; in the (st, {test.y}) plane: {exc2}")
                 prev = replace(prev, slope=math.nan)
                 switched_at = prev
                 origin = _coords(test, first.eq)
                 h = step
                 continue
             if h < min_step:
-                return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
-                             f"{exc} (step {h:.1e} below the least)")
+                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)")
             continue
         new = _point(test, eq, s, slope, normal, resp=r_eq)
         chord = _coords(test, eq) - p0
         if float(np.dot(chord, t)) < TURN_COS * float(np.linalg.norm(chord)):
             h *= 0.5  # the curve turns too much within the step: retry shorter
             if h < min_step:
-                return out, (f"the {test.kind} curve turns too sharply to follow at st = {prev.st:.10g}, "
-                             f"phi = {prev.phi:.10g}")
+                return out, StopReason(Stop.STEP_TOO_SMALL, f"the {test.kind} curve turns too sharply "
+                                       f"to follow at st = {prev.st:.10g}, phi = {prev.phi:.10g}")
             continue
         try:
             landed = _landings(test, prev, new, marks, options)
         except FoldFailed as exc:  # a requested value between them could not be landed on
             h *= 0.5
             if h < min_step:
-                return out, (f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: "
-                             f"{exc} (step {h:.1e} below the least)")
+                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)")
             continue
         out.extend(landed)
         ends = [p for p in landed if (p.st in (marks.st_min, marks.st_max) and p.landed == "st")
                 or _symmetric(p)]
         if ends:
             del out[out.index(ends[0]) + 1:]
-            return out, SYMMETRIC if _symmetric(ends[0]) else ""
+            if _symmetric(ends[0]):
+                return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve reached its own mirror "
+                                       f"state at st = {ends[0].st:.10g}, phi = {ends[0].phi:.10g}")
+            return out, _left(test, ends[0])
         if not marks.st_min <= new.st <= marks.st_max:
             # left the range without crossing an end: it started on one (a seed at st_max)
-            return out, ""
+            return out, _left(test, new)
         out.append(new)
         travelled += float(np.linalg.norm(chord))
         if prev2 is not None and travelled > 4 * h and float(np.linalg.norm(_coords(test, eq) - origin)) < h:
-            return out, f"the {test.kind} curve closes on itself"
+            return out, StopReason(Stop.RETRACED, f"the {test.kind} curve closes on itself")
         before = None if prev2 is None or switched_at is prev else _coords(test, prev2.eq)
         t = next_tangent(before, p0, _coords(test, eq), t)
         prev2, prev = prev, new
@@ -447,8 +448,21 @@ def _step_cap(test: FoldTest, max_step: float, p: CurvePoint) -> float:
     return max(max_step, 0.1 * abs(p.T)) if test.y == "T" else max_step
 
 
-SYMMETRIC = "symmetric"  # a stop reason: the curve goes on as the mirror image of its past
-INTERRUPTED = "interrupted by"  # in the stop of a curve cut by a stop signal (not a singular end)
+def _stuck(test: FoldTest, prev: CurvePoint, why: str) -> StopReason:
+    return StopReason(Stop.STEP_TOO_SMALL,
+                      f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: {why}")
+
+
+def _left(test: FoldTest, p: CurvePoint) -> StopReason:
+    return StopReason(Stop.BOUND, f"the {test.kind} curve reached the end of its range at st = {p.st:.10g}")
+
+
+def interrupted(kind: str, signum: int, last: CurvePoint | None = None, at: str = "") -> StopReason:
+    """The stop of a curve cut by a signal: where (its last point, or ``at``), and that its
+    points so far are kept."""
+    where = f" at st = {last.st:.10g}, phi = {last.phi:.10g}" if last is not None else at
+    return StopReason(Stop.INTERRUPTED, f"the {kind} curve was interrupted by "
+                      f"{interrupts.signal_name(signum)}{where}; the points so far are kept")
 
 
 def _symmetric(p: CurvePoint) -> bool:
@@ -738,31 +752,31 @@ def trace(test: FoldTest, seed: CurvePoint, marks: Marks, options: SolverOptions
     t0 = time.perf_counter()
     tangent = _first_tangent(test, seed, options)
     up, stop_up = follow(test, seed, 1, marks, options, start_tangent=tangent, **kw)
-    closed = stop_up.endswith("closes on itself")
+    closed = stop_up.kind is Stop.RETRACED
     stopped = interrupts.pending()
     down: list[CurvePoint] = []
+    stop_down: StopReason | None = None
     if closed:  # whole already
-        stop_down = ""
+        pass
     elif stopped is not None:
-        stop_down = (f"the {test.kind} curve was interrupted by {interrupts.signal_name(stopped)} "
-                     "before its other direction began")
+        stop_down = interrupted(test.kind, stopped, at=" before its other direction began")
     else:
         down, stop_down = follow(test, seed, -1, marks, options, start_tangent=-tangent, **kw)
     points = down[::-1] + [seed] + up
     mirrored = 0
-    if stop_up == SYMMETRIC:  # beyond the symmetric state: the image of the curve so far, reversed
+    up_symmetric = stop_up.kind is Stop.SYMMETRIC
+    down_symmetric = stop_down is not None and stop_down.kind is Stop.SYMMETRIC
+    if up_symmetric:  # beyond the symmetric state: the image of the curve so far, reversed
         image = [_image(p, points[-1].phi) for p in points[-2::-1]]
-        mirrored = len(image) if stop_down != SYMMETRIC else len(image) - 1
+        mirrored = len(image) if not down_symmetric else len(image) - 1
         points = points + image[:mirrored]
-        closed = stop_down == SYMMETRIC
-        stop_up = stop_down if stop_down != SYMMETRIC else ""
-        stop_down = ""
-    elif stop_down == SYMMETRIC:
+        closed = down_symmetric
+    elif down_symmetric:
         image = [_image(p, points[0].phi) for p in points[1:][::-1]]
         mirrored = len(image)
         points = image + points
-        stop_down = ""
-    stops = [s for s in (stop_down, stop_up) if s and not s.endswith("closes on itself")]
+    stops = [r for r in (stop_down, stop_up) if r is not None and not r.kind.complete
+             and r.kind is not Stop.RETRACED]
     return Curve(test.kind, seed.alpha, points, complete=not stops, stops=stops,
                  seconds=time.perf_counter() - t0,
                  meta={"closed": closed, "seed_st": seed.st, "mirrored_points": mirrored})
@@ -784,7 +798,8 @@ def envelope(curves: Sequence[Curve], marks: Sequence[float]) -> Curve:
             points.append(_in_twist_range(best))  # the same configuration, phi >= 0
     alpha = curves[0].alpha if curves else math.nan
     missing = [s for s in marks if s not in [p.st for p in points]]
-    stops = [f"no torque maximum found at st = {', '.join(f'{s:g}' for s in missing)}"] if missing else []
+    stops = ([StopReason(Stop.LOCATE_FAILED, "no torque maximum found at st = "
+                         + ", ".join(f"{s:g}" for s in missing))] if missing else [])
     return Curve("Q_cr", alpha, points, complete=not missing, stops=stops, seconds=0.0)
 
 
@@ -969,7 +984,7 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
     start = min(max(1.0, alpha_min), alpha_max)
     grid = _grid(alpha_min, alpha_max, marks, step, start)
     points: list[CurvePoint] = []
-    stops: list[str] = []
+    stops: list[StopReason] = []
     notes: list[str] = []
     for side in (grid[1], grid[0]):
         prev: list[CurvePoint] = []  # the points computed on this side (they give the guesses)
@@ -978,8 +993,7 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
         while todo:
             stopped = interrupts.pending()
             if stopped is not None:  # keep the points so far (the flag stays set)
-                stops.append(f"B1 was interrupted by {interrupts.signal_name(stopped)} at alpha = "
-                             f"{todo[0]:g}; the points so far are kept")
+                stops.append(interrupted("B1", stopped, at=f" at alpha = {todo[0]:g}"))
                 break
             a = todo[0]
             st_guess = (min(max(3.0, st_min), st_max) if not prev else prev[-1].st if len(prev) == 1 else
@@ -1000,7 +1014,7 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
                 if prev and abs(a - prev[-1].alpha) > 1e-3:  # a shorter step in alpha
                     todo.insert(0, 0.5 * (a + prev[-1].alpha))
                     continue
-                stops.append(f"B1 stopped at alpha = {a:g}: {exc}")
+                stops.append(StopReason(Stop.LOCATE_FAILED, f"B1 stopped at alpha = {a:g}: {exc}"))
                 break
             todo.pop(0)
             prev.append(pt)
@@ -1025,7 +1039,7 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
     for p in points:
         if not uniq or p.alpha != uniq[-1].alpha:
             uniq.append(p)
-    stops = list(dict.fromkeys(stops))  # both sides may stop at, or note, their common start
+    stops = list({r.message: r for r in stops}.values())  # both sides may stop at their common start
     notes = list(dict.fromkeys(notes))
     return Curve("B1", math.nan, uniq, complete=not stops, stops=stops, seconds=time.perf_counter() - t0,
                  meta={"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": marks, "st_min": st_min,
@@ -1149,8 +1163,9 @@ def codim2(ch: Chart) -> list[dict[str, Any]]:
                     out.append({"kind": "cusp", "curve": i, "status": "bracketed", **_where(a),
                                 "bracket": [_where(a), _where(b)]})
         for stop in c.stops:
-            if INTERRUPTED not in stop:  # a signal's cut is not a point of the curve
-                out.append({"kind": "end", "curve": i, "status": "stopped", "reason": stop})
+            if stop.kind is not Stop.INTERRUPTED:  # a signal's cut is not a point of the curve
+                out.append({"kind": "end", "curve": i, "status": "stopped", "stop": str(stop.kind),
+                            "reason": stop.message})
         if c.kind == "Q_cr" and "switches" in c.meta:
             out += [{"kind": "switch", "curve": i, **sw} for sw in c.meta["switches"]]
         elif c.kind == "Q_cr":
@@ -1378,7 +1393,7 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
         ch = _merged(alpha, parts, time.perf_counter() - t0, workers)
         notes = [p.meta["interrupted"] for p in parts if isinstance(p, Chart) and "interrupted" in p.meta]
         notes += [f"the {names[i]} curve was interrupted by {exc.name}" for i in sorted(got)
-                  if isinstance(got[i], Curve) and _was_interrupted(got[i])]
+                  if isinstance(got[i], Curve) and was_interrupted(got[i])]
         notes += [f"the {names[i]} part failed: {oc.error}" for i, oc in sorted(done_.items()) if not oc.ok]
         lost = [names[i] for i in range(len(calls)) if i not in done_ or (
             done_[i].ok and i not in got and _interrupted_part(done_[i].outputs))]
@@ -1391,14 +1406,14 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
     return _merged(alpha, [oc.outputs for oc in out], time.perf_counter() - t0, workers)
 
 
-def _was_interrupted(curve: Curve) -> bool:
-    """True if a stop signal cut the curve (one of its stops says so)."""
-    return any(INTERRUPTED in s for s in curve.stops)
+def was_interrupted(curve: Curve) -> bool:
+    """True if a stop signal cut the curve."""
+    return any(r.kind is Stop.INTERRUPTED for r in curve.stops)
 
 
 def _interrupted_part(part: Chart | Curve) -> bool:
-    return (_was_interrupted(part) if isinstance(part, Curve)
-            else "interrupted" in part.meta or any(_was_interrupted(c) for c in part.curves))
+    return (was_interrupted(part) if isinstance(part, Curve)
+            else "interrupted" in part.meta or any(was_interrupted(c) for c in part.curves))
 
 
 def _merged(alpha: float, parts: Sequence[Chart | Curve], seconds: float, workers: int) -> Chart:
