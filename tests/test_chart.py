@@ -127,8 +127,9 @@ def test_phi_fold_curve_holds_the_folds_of_the_twist_path(small_chart) -> None:
 
 @pytest.mark.slow
 def test_st_fold_is_the_st_limit_of_the_slackening_paths() -> None:
-    ch = chart.chart(1.6, 2.4, at=(2.0,), seed_at=(2.0,), kinds=("phi_fold",))
-    pts = [p for c in ch.of("phi_fold") for p in c.points if p.landed == "phi"]
+    ch = chart.chart(1.6, 2.4, at=(2.0,), seed_at=(2.0,), kinds=("st_fold",))
+    assert ch.of("st_fold") and not ch.of("phi_fold")
+    pts = [p for c in ch.of("st_fold") for p in c.points if p.landed == "phi"]
     for phi in (3 * PI, 4 * PI):
         br = slacken_path(phi, classify=False, topology=False)
         (fold,) = [sp for sp in br.special_points if sp.kind == "fold"][:1]
@@ -230,6 +231,30 @@ def test_cli_chart_json_and_files(tmp_path) -> None:
         text = open(name).read().splitlines()
         assert text[0].startswith("st,phi,Q,T,P")
         assert len(text) > 1
+
+
+def test_st_fold_is_the_phi_fold_set_read_by_phi() -> None:
+    """st_fold asked for alone, or with phi_fold: the phi_fold curves of the same chart, each
+    mirror image pointing at its own kind's curve; from the CLI landed on phi = k pi."""
+    kw = {"at": (2.0,), "seed_at": (2.0,)}
+    phi = chart.chart(1.8, 2.2, kinds=("phi_fold",), **kw)
+    both = chart.chart(1.8, 2.2, kinds=("phi_fold", "st_fold"), **kw)
+    assert [c.kind for c in both.curves] == ["phi_fold"] * len(phi.curves) + ["st_fold"] * len(phi.curves)
+    for i, c in enumerate(both.curves):
+        ref = phi.curves[i % len(phi.curves)]
+        assert [(p.st, p.phi, p.Q, p.T) for p in c.points] == [(p.st, p.phi, p.Q, p.T) for p in ref.points]
+        j = c.meta.get("image_of")
+        if j is not None:
+            assert both.curves[j].kind == c.kind and j != i
+    assert any(c.meta.get("image_of") is not None for c in both.of("st_fold"))
+    r = run_cli("chart", "--st-min", "1.8", "--st-max", "2.2", "--at", "2", "--seed-at", "2",
+                "--curves", "st_fold", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert {c["kind"] for c in d["curves"]} == {"st_fold"}
+    landed = [p for c in d["curves"] for p in c["points"] if p["landed"] == "phi"]
+    assert landed and all(abs(math.remainder(p["phi"], math.pi)) <= 1e-9 for p in landed)
+    assert all(p["converged"] and p["residual"] <= 1e-10 for c in d["curves"] for p in c["points"])
 
 
 @pytest.mark.parametrize("args, message", [

@@ -1286,7 +1286,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
     return EXIT_OK
 
 
-CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "P_fold", "B1")
+CHART_CURVES = ("Q_cr", "Q_fold", "phi_fold", "st_fold", "P_fold", "B1")
 
 
 def _named(option: str, check: Callable[..., Any], *args: Any) -> None:
@@ -1310,7 +1310,8 @@ def _named(option: str, check: Callable[..., Any], *args: Any) -> None:
                    "of torque maxima is found].")
 @click.option("--curves", "curves", default="Q_cr,Q_fold,phi_fold,B1", show_default=True, metavar="LIST",
               help="Which curves, comma-separated: Q_cr (the torque maximum, envelope of the Q_fold "
-                   "maxima), Q_fold (dQ/dphi = 0), phi_fold (phi-folds and st-limits), P_fold "
+                   "maxima), Q_fold (dQ/dphi = 0), phi_fold (phi-folds of the twist paths over st), "
+                   "st_fold (the same set as the st-limits of the slackening paths over phi), P_fold "
                    "(dP/dst = 0), B1 (branch point of the planar branch over alpha).")
 @click.option("--alpha-min", type=REAL, default=0.3, show_default=True,
               help="Smallest alpha of the B1 curve.")
@@ -1410,8 +1411,8 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                                      f"{st_max:g}], got {s:g}")
         except ValueError as exc:
             _fail_usage("chart", str(exc))
-    fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold")
-                  if k in kinds or (k == "Q_fold" and "Q_cr" in kinds)]
+    needs = {"Q_fold": "Q_cr", "phi_fold": "st_fold"}  # Q_cr and st_fold come from these curves
+    fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold") if k in kinds or needs.get(k) in kinds]
 
     bar = _bar(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves")
 
@@ -1534,6 +1535,8 @@ _CURVE_TITLES = {
             "Q_fold maximum",
     "Q_fold": "Q_fold: dQ/dphi = 0 at fixed st (torque extrema of the twist paths)",
     "phi_fold": "phi_fold: phi-folds of the twist paths = st-limits of the slackening paths",
+    "st_fold": "st_fold: st-limits of the slackening paths at fixed phi (the phi_fold set, landed on "
+               "phi = k pi)",
     "P_fold": "P_fold: dP/dst = 0 at fixed phi (snap under pull control)",
     "B1": "B1: branch point of the planar branch (phi = 0) over alpha",
 }

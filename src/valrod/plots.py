@@ -957,7 +957,7 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
 
     fig = fig or plt.figure(figsize=(11.0, 4.4))
     ax, aq = fig.subplots(1, 2)
-    styles = {"phi_fold": ("0.1", "-"), "P_fold": ("tab:green", "-.")}
+    styles = {"phi_fold": ("0.1", "-"), "st_fold": ("0.1", "-"), "P_fold": ("tab:green", "-.")}
     drawn: set[str] = set()
     for c in ch.curves:
         if c.kind in styles:

@@ -1126,12 +1126,15 @@ class Chart:
 
     def only(self, kinds: Sequence[str]) -> Chart:
         """The chart with the curves of ``kinds`` alone, in their order; each mirror image
-        points at its curve's new index (``image_of``; None if that curve was left out)."""
-        keep = [c for c in self.curves if c.kind in kinds]
-        index = {id(c): i for i, c in enumerate(keep)}
+        points at its curve's new index (``image_of``; None if that curve was left out).
+        ``st_fold`` asked for and not traced gives the ``phi_fold`` curves again as such."""
+        keep = [(i, c) for i, c in enumerate(self.curves) if c.kind in kinds]
+        if ST_FOLD in kinds and not self.of(ST_FOLD):
+            keep += [(i, as_st_fold(c)) for i, c in enumerate(self.curves) if c.kind == "phi_fold"]
+        index = {(i, c.kind): j for j, (i, c) in enumerate(keep)}
         curves = [c if c.meta.get("image_of") is None else
-                  replace(c, meta={**c.meta, "image_of": index.get(id(self.curves[c.meta["image_of"]]))})
-                  for c in keep]
+                  replace(c, meta={**c.meta, "image_of": index.get((c.meta["image_of"], c.kind))})
+                  for _, c in keep]
         return replace(self, curves=curves)
 
     def to_dict(self) -> dict[str, Any]:
@@ -1207,6 +1210,18 @@ def default_seeds(st_min: float, st_max: float) -> list[float]:
     return [s for s in (2.0, 10.0) if st_min <= s <= st_max] or [0.5 * (st_min + st_max)]
 
 
+ST_FOLD = "st_fold"
+
+
+def as_st_fold(curve: Curve) -> Curve:
+    """A phi_fold curve read the other way: the st-limits of the slackening paths at fixed
+    phi (``st_fold``). At a phi-fold of the twist path at fixed st the Jacobian at fixed
+    (st, phi) is singular, which is also the condition for st to turn back along the
+    slackening path at fixed phi: the two are one set of (st, phi), landed on phi = k pi."""
+    stops = [StopReason(r.kind, r.message.replace("phi_fold", ST_FOLD)) for r in curve.stops]
+    return replace(curve, kind=ST_FOLD, stops=stops, meta={**curve.meta, "same_set_as": "phi_fold"})
+
+
 def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: Sequence[float] = (),
           seed_at: Sequence[float] = (), kinds: Sequence[str] = ("Q_fold", "phi_fold"),
           options: SolverOptions | None = None, phi_step: float = PI,
@@ -1216,14 +1231,17 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
     Twist paths at the ``seed_at`` st (default: the ``at`` st, or the middle of the range)
     give the seeds; each seed not on a curve already traced is refined and traced both ways.
     Every curve lands on each st of ``at``, on both ends, and on phi = k ``phi_step``. The
-    ``Q_cr`` envelope is added when ``Q_fold`` is among the kinds."""
+    ``Q_cr`` envelope is added when ``Q_fold`` is among the kinds; ``st_fold`` gives the
+    phi_fold curves read the other way (``as_st_fold``)."""
     st_min, _, alpha = validate_inputs(st_min, 0.0, alpha)
     st_max, _, _ = validate_inputs(st_max, 0.0, alpha)
     if not 1.0 < st_min < st_max:
         raise ValueError(f"need 1 < st_min < st_max, got st_min = {st_min:g}, st_max = {st_max:g}")
-    unknown = [k for k in kinds if k not in TESTS]
+    unknown = [k for k in kinds if k not in TESTS and k != ST_FOLD]
     if unknown:
-        raise ValueError(f"unknown curve kind {unknown[0]!r}: choose from {', '.join(TESTS)}")
+        raise ValueError(f"unknown curve kind {unknown[0]!r}: choose from {', '.join(TESTS)}, {ST_FOLD}")
+    asked = list(kinds)
+    kinds = [k for k in TESTS if k in kinds or (k == "phi_fold" and ST_FOLD in kinds)]
     marks_st = sorted({float(validate_inputs(s, 0.0, alpha)[0]) for s in at} | {st_min, st_max})
     outside = [s for s in marks_st if not st_min <= s <= st_max]
     if outside:
@@ -1289,7 +1307,10 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
                 alpha, curves, seeds, time.perf_counter() - t0,
                 meta={**meta, "interrupted": f"{exc} while locating the switches of Q_cr"})) from None
         curves = [q_cr] + [_shifted(c, 1) for c in curves]
-    return Chart(alpha, curves, seeds, time.perf_counter() - t0, meta=meta)
+    ch = Chart(alpha, curves, seeds, time.perf_counter() - t0, meta=meta)
+    if ST_FOLD in asked:  # the phi_fold curves again as st_fold, and as phi_fold only if asked
+        ch = ch.only([*asked, *(["Q_cr"] if "Q_fold" in asked else [])])
+    return ch
 
 
 
