@@ -733,3 +733,92 @@ def test_seed_paths_at_large_alpha_reach_their_folds() -> None:
         (p,) = [q for q in c.points if q.landed == "st" and q.st == 18.0] or [None]
         assert p is not None and p.converged
         assert min(abs(p.phi - f) for f in folds + [-f for f in folds]) < 1e-6
+
+
+def _cp(st: float, phi: float, Q: float, T: float = 1.0, P: float = 1.0) -> chart.CurvePoint:
+    return chart.CurvePoint(st=st, phi=phi, Q=Q, T=T, P=P, alpha=1.0, sigma=0.0, residual=0.0,
+                            converged=True, eq=None)  # type: ignore[arg-type]
+
+
+def test_a_step_across_its_mirror_state_is_told_from_one_across_q_zero_elsewhere() -> None:
+    """Through its mirror state (phi = 2 pi, Q = 0) phi - 2 pi is odd in Q along a curve:
+    a step across it, short or long, is a crossing (interpolated through the point before
+    it); one across Q = 0 at phi = 2 pi + 1e-3 is not."""
+    def on(q: float, off: float = 0.0) -> chart.CurvePoint:  # phi - 2 pi = 0.3 Q + 2 Q^3 (odd)
+        return _cp(3.0 - 4.0 * q * q, 2 * math.pi + off + 0.3 * q + 2.0 * q**3, q)
+
+    for qa, qb in ((-1e-3, 2e-3), (-0.01, 0.005), (-0.005, 0.015), (-2e-4, 0.02)):
+        assert chart._crosses_mirror(on(qa), on(qb), on(1.1 * qa)), (qa, qb)
+        assert not chart._crosses_mirror(on(qa, 1e-3), on(qb, 1e-3), on(1.1 * qa, 1e-3)), (qa, qb)
+        assert not chart._crosses_mirror(on(qa, 1e-3), on(qb, 1e-3)), (qa, qb)
+    assert chart._crosses_mirror(on(-1e-3), on(2e-3))  # without the point before: the chord
+    # long steps miss by the cube of the step, and are not taken for crossings (the curve is
+    # then traced through its mirror state instead of completed by the image)
+    assert not chart._crosses_mirror(on(-0.1), on(0.05))
+    assert not chart._crosses_mirror(on(-0.3), on(0.2), on(-0.33))
+    assert not chart._crosses_mirror(on(-0.02), on(-0.01))  # Q does not change sign
+    assert chart._crosses_mirror(_cp(2.0, 6 * math.pi - 1e-9, -1e-3), _cp(2.0, 6 * math.pi + 1e-9, 1e-3))
+
+
+def test_a_mirror_state_crossed_is_extrapolated_from_the_even_loads() -> None:
+    """st, T and P are even in Q through the mirror state: from points approaching it along
+    st = 3 - 4 Q^2 + 50 Q^4 (T, P alike) their values at Q = 0 to the Q^4 term's size, with
+    the bracket its last point and that point's image."""
+    qs = -np.geomspace(1.5e-2, 1.5e-3, 12)
+    side = [_cp(3.0 - 4 * q * q + 50 * q**4, 2 * math.pi + 0.1 * q, q, T=3.5 + q * q, P=3.9 - 2 * q * q)
+            for q in qs]
+    x = chart._crossing(side)
+    assert x["status"] == "extrapolated" and x["phi"] == 2 * math.pi and x["fitted_points"] == 12
+    assert abs(x["st"] - 3.0) <= 1e-6 and abs(x["T"] - 3.5) <= 1e-12 and abs(x["P"] - 3.9) <= 1e-12
+    assert x["error"]["st"] <= 1e-5
+    lo, hi = x["bracket"]
+    assert lo["Q"] == -hi["Q"] == qs[-1] and lo["phi"] + hi["phi"] == pytest.approx(4 * math.pi, abs=1e-15)
+    assert chart._crossing(side[-2:])["status"] == "bracketed"  # too few points to fit
+
+
+def test_a_blind_first_probe_tries_the_other_side_and_shorter() -> None:
+    def at(t: float):  # type: ignore[no-untyped-def]
+        if t > -1e-5:
+            raise chart.FoldFailed("no equilibrium on this side")
+        return None, t, None
+
+    assert chart._probe(at, 1e-4)[0] == -1e-4  # the other side
+
+    def near(t: float):  # type: ignore[no-untyped-def]
+        if abs(t) > 1e-5:
+            raise chart.FoldFailed("no equilibrium this far")
+        return None, t, None
+
+    assert chart._probe(near, 1e-4)[0] == pytest.approx(1e-6, rel=1e-12)  # then shorter
+
+    def never(t: float):  # type: ignore[no-untyped-def]
+        raise chart.FoldFailed("none anywhere")
+
+    with pytest.raises(chart.FoldFailed, match="none anywhere"):
+        chart._probe(never, 1e-4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha", [1.0, 2.0])
+def test_p_fold_curves_pass_their_mirror_state_at_the_planar_loop(alpha: float) -> None:
+    """valrod chart --curves P_fold: one pair of curves meets at phi = 2 pi, Q = 0, where
+    neither plane is regular (it exited 1 there, and at alpha = 2 another curve stopped 1e-8
+    short of st = 20, its landing probe beyond a phi-fold). The state there is the planar
+    loop: its tension is the closed form's at the extrapolated st (and at alpha = 1 that st
+    is 3, where B1 is); every curve is complete."""
+    from valrod.rod import closed_form
+
+    r = run_cli("chart", "--curves", "P_fold", "--alpha", f"{alpha:g}", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["curves"] and all(c["complete"] and not c["stops"] for c in d["curves"])
+    (x,) = [e for e in d["codim2"] if e["kind"] == "mirror_state"]
+    assert x["status"] == "extrapolated" and abs(math.remainder(x["phi"], 2 * math.pi)) == 0.0
+    assert x["T"] == pytest.approx(closed_form.planar_loop_axial_force(x["st"]), rel=1e-6)
+    if alpha == 1.0:
+        assert x["st"] == pytest.approx(3.0, abs=1e-6)
+    lo, hi = x["bracket"]
+    assert lo["st"] == hi["st"] and abs(lo["Q"]) <= 1e-2 and lo["Q"] == -hi["Q"]
+    c = d["curves"][x["curve"]]
+    assert c["mirrored_points"] * 2 == len(c["points"])
+    assert all(p["converged"] and p["residual"] <= 1e-10 for c in d["curves"] for p in c["points"])

@@ -62,6 +62,7 @@ MAX_SECANT = 14
 LAND_TOL = 1e-12  # relative: a curve point landed on phi = k pi has |phi - k pi| below this
 PI = math.pi
 SYMMETRY_TOL = 1e-9  # a state with |phi - 2 pi k| and |Q| below this is its own mirror image
+MIRROR_NEAR = 1e-6  # relative: a step across Q = 0 with both ends this near 2 pi k crosses the mirror state
 FOUR_PI = 4.0 * math.pi
 MAX_EXTRAPOLATION = 3.0  # a start extrapolated from the last two points at most this many chords on
 MESH_RETRY = 4  # a torque-row retry refines the mesh up to this many times segments_for's count
@@ -84,7 +85,8 @@ TESTS = {
                        alt="phi"),
     "phi_fold": FoldTest("phi_fold", "Q", lambda r: r.dphi_dQ,
                          "dphi/dQ = 0 at fixed st (angle control; st-limits at fixed phi)", alt="T"),
-    "P_fold": FoldTest("P_fold", "phi", lambda r: r.dP_dst, "dP/dst = 0 at fixed phi (pull control)"),
+    "P_fold": FoldTest("P_fold", "phi", lambda r: r.dP_dst, "dP/dst = 0 at fixed phi (pull control)",
+                       alt="Q"),
 }
 
 
@@ -296,7 +298,12 @@ def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equi
         b_t = -a_s / slope0
         if not 1e-9 < abs(b_t) <= max_move:
             b_t = math.copysign(min(max(abs(b_t), 1e-6), max_move), b_t)
-    b_eq, b_s, b_r = at(b_t, a_eq)
+        b_eq, b_s, b_r = at(b_t, a_eq)
+    else:
+        # a blind first probe: next to a fold of the plane's own control there may be no
+        # equilibrium on one side of the point (at alpha = 2 the P_fold curve at st = 20 lies
+        # within 1e-4 in phi of a phi-fold), so the other side and shorter probes are tried
+        b_t, (b_eq, b_s, b_r) = _probe(lambda t: at(t, a_eq), b_t)
     for _ in range(MAX_SECANT):
         interrupts.check()
         slope = (b_s - a_s) / (b_t - a_t)
@@ -312,6 +319,19 @@ def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equi
         b_eq, b_s, b_r = at(b_t, a_eq)
     raise FoldFailed(f"the secant iteration on sigma = 0 ({test.kind}) did not converge "
                      f"(|sigma| = {abs(b_s):.1e})")
+
+
+def _probe(at: Callable[[float], tuple[Equilibrium, float, Response]],
+           t: float) -> tuple[float, tuple[Equilibrium, float, Response]]:
+    """The first of at(t), at(-t), at(t / 100), at(-t / 100) that has an equilibrium."""
+    trials = (t, -t, 0.01 * t, -0.01 * t)
+    for i, tau in enumerate(trials):
+        try:
+            return tau, at(tau)
+        except FoldFailed:
+            if i == len(trials) - 1:
+                raise
+    raise AssertionError("unreachable")
 
 
 def _point(test: FoldTest, eq: Equilibrium, sigma: float, slope: float, normal: np.ndarray,
@@ -428,6 +448,12 @@ def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opt
                 return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve reached its own mirror "
                                        f"state at st = {ends[0].st:.10g}, phi = {ends[0].phi:.10g}")
             return out, _left(test, ends[0])
+        if _crosses_mirror(prev, new, prev2):
+            # the curve passes through its own mirror state where it could not be landed on
+            # (a singular state: neither plane is regular there); beyond it is its image
+            return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve crosses its mirror state at "
+                                   f"phi = {_centre(new):.10g} between st = {prev.st:.10g}, Q = "
+                                   f"{prev.Q:.3g} and st = {new.st:.10g}, Q = {new.Q:.3g}")
         if not marks.st_min <= new.st <= marks.st_max:
             # left the range without crossing an end: it started on one (a seed at st_max)
             return out, _left(test, new)
@@ -463,6 +489,28 @@ def interrupted(kind: str, signum: int, last: CurvePoint | None = None, at: str 
     where = f" at st = {last.st:.10g}, phi = {last.phi:.10g}" if last is not None else at
     return StopReason(Stop.INTERRUPTED, f"the {kind} curve was interrupted by "
                       f"{interrupts.signal_name(signum)}{where}; the points so far are kept")
+
+
+def _crosses_mirror(a: CurvePoint, b: CurvePoint, before: CurvePoint | None = None) -> bool:
+    """Whether the step from a to b passes through a mirror state (phi = 2 pi k, Q = 0): Q
+    changes sign, and phi interpolated in Q to Q = 0 (through ``before``, a and b where
+    ``before`` is on a's side, else along the chord) is 2 pi k to ``MIRROR_NEAR`` plus a
+    thousandth of the chord. Through its mirror state phi - 2 pi k is odd in Q along a
+    curve, so the interpolation misses it by the cube of the step at most; a curve that
+    crosses Q = 0 elsewhere misses it by its distance from 2 pi k (a crossing missed is
+    only traced through, one taken wrongly would complete the curve by a false image)."""
+    if not a.Q * b.Q < 0.0:
+        return False
+    pts = [a, b] if before is None or not before.Q * a.Q > 0.0 or before.Q == a.Q else [before, a, b]
+    phi = 0.0
+    for i, p in enumerate(pts):  # Lagrange's interpolation in Q, at Q = 0
+        w = 1.0
+        for j, q in enumerate(pts):
+            if j != i:
+                w *= q.Q / (q.Q - p.Q)
+        phi += w * p.phi
+    chord = math.sqrt((b.st - a.st) ** 2 + (b.phi - a.phi) ** 2 + (b.Q - a.Q) ** 2)
+    return abs(phi - _centre(a)) <= MIRROR_NEAR * (1.0 + abs(phi)) + 1e-3 * chord
 
 
 def _symmetric(p: CurvePoint) -> bool:
@@ -766,20 +814,69 @@ def trace(test: FoldTest, seed: CurvePoint, marks: Marks, options: SolverOptions
     mirrored = 0
     up_symmetric = stop_up.kind is Stop.SYMMETRIC
     down_symmetric = stop_down is not None and stop_down.kind is Stop.SYMMETRIC
-    if up_symmetric:  # beyond the symmetric state: the image of the curve so far, reversed
-        image = [_image(p, points[-1].phi) for p in points[-2::-1]]
-        mirrored = len(image) if not down_symmetric else len(image) - 1
-        points = points + image[:mirrored]
+    # beyond a symmetric end the curve is the image of its part so far, reversed; an end
+    # that is its own image (landed on it) is not repeated, one only bracketing it is
+    crossings: list[dict[str, Any]] = []
+    if up_symmetric:
+        end = points[-1]
+        src = points[::-1][1:] if _symmetric(end) else points[::-1]
+        if down_symmetric and _symmetric(points[0]):
+            src = src[:-1]  # closed: the other end is its own image too
+        elif down_symmetric:
+            crossings.append(_crossing(points[::-1]))
+        image = [_image(p, _centre(end)) for p in src]
+        crossings += [] if _symmetric(end) else [_crossing(points)]
+        mirrored = len(image)
+        points = points + image
         closed = down_symmetric
     elif down_symmetric:
-        image = [_image(p, points[0].phi) for p in points[1:][::-1]]
+        end = points[0]
+        src = points[1:][::-1] if _symmetric(end) else points[::-1]
+        image = [_image(p, _centre(end)) for p in src]
+        crossings += [] if _symmetric(end) else [_crossing(points[::-1])]
         mirrored = len(image)
         points = image + points
     stops = [r for r in (stop_down, stop_up) if r is not None and not r.kind.complete
              and r.kind is not Stop.RETRACED]
     return Curve(test.kind, seed.alpha, points, complete=not stops, stops=stops,
                  seconds=time.perf_counter() - t0,
-                 meta={"closed": closed, "seed_st": seed.st, "mirrored_points": mirrored})
+                 meta={"closed": closed, "seed_st": seed.st, "mirrored_points": mirrored,
+                       **({"mirror_crossings": crossings} if crossings else {})})
+
+
+def _centre(p: CurvePoint) -> float:
+    """The phi = 2 pi k of the mirror state next to p."""
+    return 2 * PI * round(p.phi / (2 * PI))
+
+
+def _crossing(side: Sequence[CurvePoint]) -> dict[str, Any]:
+    """The mirror state a curve crosses without landing on it (``side`` the curve up to it,
+    its last point the nearest): bracketed by that point and its image, and extrapolated.
+
+    Where a curve passes through its mirror state S, st, T and P are even in Q along it, so
+    near S they are linear in Q^2 to O(Q^4): fitted over the last points that approach S
+    (|Q| falling, within ten times the last |Q|), their values at Q = 0 are S's. ``error``
+    is how far the fit through the last two of them lies from the fit through all."""
+    end = side[-1]
+    centre = _centre(end)
+    out: dict[str, Any] = {"st": end.st, "phi": centre, "Q": 0.0, "T": end.T, "P": end.P,
+                           "status": "bracketed", "bracket": [_where(end), _where(_image(end, centre))]}
+    near = [end]
+    for p in reversed(side[:-1]):
+        if not abs(near[-1].Q) < abs(p.Q) <= 10.0 * abs(end.Q):
+            break
+        near.append(p)
+    if len(near) < 3:
+        return out
+    q2 = np.array([p.Q * p.Q for p in near])
+    error = {}
+    for name in ("st", "T", "P"):
+        y = np.array([getattr(p, name) for p in near])
+        every = float(np.polyfit(q2, y, 1)[1])
+        last = float(y[0] - q2[0] * (y[1] - y[0]) / (q2[1] - q2[0]))
+        out[name], error[name] = every, abs(every - last)
+    out.update(status="extrapolated", error=error, fitted_points=len(near))
+    return out
 
 
 def _image(p: CurvePoint, centre: float = 2 * PI) -> CurvePoint:
@@ -1063,11 +1160,14 @@ def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
     return down, up
 
 
-def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options: SolverOptions) -> CurvePoint:
+def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options: SolverOptions,
+           phi: float = 0.0) -> CurvePoint:
+    """The branch point of the planar branch at phi (0: B1; 2 pi k: a planar loop's) next to
+    st0: the compliance dphi/dQ of the planar state zero, by the secant method in st."""
     def at(st: float, guess: Equilibrium) -> tuple[Equilibrium, float]:
-        eq = solve(st, 0.0, alpha, guess=replace(guess, alpha=alpha, st=st), options=options, fallback=False)
+        eq = solve(st, phi, alpha, guess=replace(guess, alpha=alpha, st=st), options=options, fallback=False)
         if not eq.converged:  # far from the guess: from the planar closed form at st
-            eq = solve(st, 0.0, alpha, options=options)
+            eq = solve(st, phi, alpha, options=options)
         if not eq.converged or abs(eq.Q) > 1e-8:
             raise FoldFailed(f"no planar equilibrium at st = {st:.10g}: {eq.message}")
         return eq, _sigma(test, eq)
@@ -1080,7 +1180,7 @@ def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options:
 
     def point(eq: Equilibrium, sigma: float, slope: float) -> CurvePoint:
         within = abs(sigma) <= FOLD_TOL * (1.0 + abs(slope)) or loose(eq, sigma)
-        return CurvePoint(st=eq.st, phi=0.0, Q=eq.Q, T=eq.T, P=pull(eq), alpha=alpha, sigma=sigma,
+        return CurvePoint(st=eq.st, phi=phi, Q=eq.Q, T=eq.T, P=pull(eq), alpha=alpha, sigma=sigma,
                           residual=eq.residual, converged=bool(eq.converged) and within, eq=eq,
                           landed="alpha", slope=slope)
 
@@ -1165,6 +1265,8 @@ def codim2(ch: Chart) -> list[dict[str, Any]]:
                 elif a.extremum and b.extremum and a.extremum != b.extremum and not _symmetric(a):
                     out.append({"kind": "cusp", "curve": i, "status": "bracketed", **_where(a),
                                 "bracket": [_where(a), _where(b)]})
+        out += [{"kind": "mirror_state", "curve": i, "status": "bracketed", **x}
+                for x in c.meta.get("mirror_crossings", [])]
         for stop in c.stops:
             if stop.kind is not Stop.INTERRUPTED:  # a signal's cut is not a point of the curve
                 out.append({"kind": "end", "curve": i, "status": "stopped", "stop": str(stop.kind),
