@@ -822,3 +822,39 @@ def test_p_fold_curves_pass_their_mirror_state_at_the_planar_loop(alpha: float) 
     c = d["curves"][x["curve"]]
     assert c["mirrored_points"] * 2 == len(c["points"])
     assert all(p["converged"] and p["residual"] <= 1e-10 for c in d["curves"] for p in c["points"])
+
+
+@pytest.mark.slow
+def test_a_p_fold_curve_that_stalls_at_b1_is_completed_by_its_image() -> None:
+    """Seeded at st = 3.2 the P_fold curve runs from its symmetric state at phi = 0 (landed)
+    into B1 (st = 3, phi = 0, Q = 0), where neither plane is regular and the steps stall
+    before crossing it; its points approach it evenly in Q, so it is completed by its image
+    (it exited 1 there). B1's planar state has the closed-form planar tension."""
+    from valrod.rod import closed_form
+
+    r = run_cli("chart", "--st-min", "2.5", "--st-max", "3.5", "--at", "3", "--seed-at", "3.2",
+                "--curves", "P_fold", "--workers", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert all(c["complete"] for c in d["curves"])
+    (x,) = [e for e in d["codim2"] if e["kind"] == "mirror_state"]
+    assert x["status"] == "extrapolated" and x["phi"] == 0.0
+    assert x["st"] == pytest.approx(3.0, abs=1e-6)
+    assert x["T"] == pytest.approx(closed_form.planar_axial_force(3.0), rel=1e-6)
+
+
+def test_st_fold_copies_follow_the_last_phi_fold_curve_and_b1_stays_last() -> None:
+    def curve(kind: str, image_of: int | None = None) -> chart.Curve:
+        meta = {} if image_of is None else {"image_of": image_of}
+        return chart.Curve(kind, 1.0, [], True, [], 0.0, meta=meta)
+
+    ch = chart.Chart(1.0, [curve("Q_fold"), curve("phi_fold"), curve("phi_fold", 1), curve("B1")], [], 0.0)
+    for kinds, want in ((("st_fold", "B1"), ["st_fold", "st_fold", "B1"]),
+                        (("phi_fold", "st_fold", "B1"), ["phi_fold", "phi_fold", "st_fold", "st_fold", "B1"]),
+                        (("Q_fold", "st_fold"), ["Q_fold", "st_fold", "st_fold"])):
+        got = ch.only(kinds).curves
+        assert [c.kind for c in got] == want, kinds
+        for i, c in enumerate(got):
+            j = c.meta.get("image_of")
+            if j is not None:
+                assert got[j].kind == c.kind and got[j].meta.get("image_of") is None and j == i - 1

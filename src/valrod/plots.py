@@ -960,6 +960,8 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
     styles = {"phi_fold": ("0.1", "-"), "st_fold": ("0.1", "-"), "P_fold": ("tab:green", "-.")}
     drawn: set[str] = set()
     for c in ch.curves:
+        if c.kind == "st_fold" and ch.of("phi_fold"):
+            continue  # the phi_fold set, drawn once
         if c.kind in styles:
             color, ls = styles[c.kind]
             ax.plot(*_wrapped(c.column("st"), c.column("phi")), color=color, ls=ls, lw=1.2,

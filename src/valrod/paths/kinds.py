@@ -32,7 +32,7 @@ class Special(enum.StrEnum):
 
 
 class Stop(enum.StrEnum):
-    """Why a path (one direction of a study) stopped (``StopReason.kind``)."""
+    """Why a path (one direction of a study) or a chart curve stopped (``StopReason.kind``)."""
 
     BOUND = "bound"
     PLANAR = "planar"

@@ -62,7 +62,7 @@ MAX_SECANT = 14
 LAND_TOL = 1e-12  # relative: a curve point landed on phi = k pi has |phi - k pi| below this
 PI = math.pi
 SYMMETRY_TOL = 1e-9  # a state with |phi - 2 pi k| and |Q| below this is its own mirror image
-MIRROR_NEAR = 1e-6  # relative: a step across Q = 0 with both ends this near 2 pi k crosses the mirror state
+MIRROR_NEAR = 1e-6  # relative: phi at Q = 0 interpolated across a step this near 2 pi k: a mirror state
 FOUR_PI = 4.0 * math.pi
 MAX_EXTRAPOLATION = 3.0  # a start extrapolated from the last two points at most this many chords on
 MESH_RETRY = 4  # a torque-row retry refines the mesh up to this many times segments_for's count
@@ -415,14 +415,15 @@ def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opt
                 try:
                     t = _reoriented(test, prev, prev2, t, options)
                 except FoldFailed as exc2:
-                    return out, _stuck(test, prev, f"{exc}; in the (st, {test.y}) plane: {exc2}")
+                    return out, _stuck(test, prev, f"{exc}; in the (st, {test.y}) plane: {exc2}",
+                                       [first, *out])
                 prev = replace(prev, slope=math.nan)
                 switched_at = prev
                 origin = _coords(test, first.eq)
                 h = step
                 continue
             if h < min_step:
-                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)")
+                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)", [first, *out])
             continue
         new = _point(test, eq, s, slope, normal, resp=r_eq)
         chord = _coords(test, eq) - p0
@@ -437,8 +438,14 @@ def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opt
         except FoldFailed as exc:  # a requested value between them could not be landed on
             h *= 0.5
             if h < min_step:
-                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)")
+                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)", [first, *out])
             continue
+        # a step across the curve's own mirror state, where it could not be landed on (a
+        # singular state: neither plane is regular there): beyond it the curve is its image,
+        # so only the marks landed on this side of it are kept
+        crossing = not any(_symmetric(p) for p in landed) and _crosses_mirror(prev, new, prev2)
+        if crossing:
+            landed = [p for p in landed if p.Q * prev.Q > 0.0]
         out.extend(landed)
         ends = [p for p in landed if (p.st in (marks.st_min, marks.st_max) and p.landed == "st")
                 or _symmetric(p)]
@@ -448,9 +455,7 @@ def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opt
                 return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve reached its own mirror "
                                        f"state at st = {ends[0].st:.10g}, phi = {ends[0].phi:.10g}")
             return out, _left(test, ends[0])
-        if _crosses_mirror(prev, new, prev2):
-            # the curve passes through its own mirror state where it could not be landed on
-            # (a singular state: neither plane is regular there); beyond it is its image
+        if crossing:
             return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve crosses its mirror state at "
                                    f"phi = {_centre(new):.10g} between st = {prev.st:.10g}, Q = "
                                    f"{prev.Q:.3g} and st = {new.st:.10g}, Q = {new.Q:.3g}")
@@ -474,9 +479,29 @@ def _step_cap(test: FoldTest, max_step: float, p: CurvePoint) -> float:
     return max(max_step, 0.1 * abs(p.T)) if test.y == "T" else max_step
 
 
-def _stuck(test: FoldTest, prev: CurvePoint, why: str) -> StopReason:
+def _stuck(test: FoldTest, prev: CurvePoint, why: str, side: Sequence[CurvePoint] = ()) -> StopReason:
+    """The stop of a curve that cannot go on from prev; ``symmetric`` if it got there by
+    reaching its own mirror state (``side``: its points so far, prev last)."""
+    if side and _reaches_mirror(side):
+        return StopReason(Stop.SYMMETRIC, f"the {test.kind} curve reaches its mirror state at phi = "
+                          f"{_centre(prev):.10g} from st = {prev.st:.10g}, Q = {prev.Q:.3g}, where it "
+                          f"cannot go on ({why})")
     return StopReason(Stop.STEP_TOO_SMALL,
                       f"the {test.kind} curve stopped at st = {prev.st:.10g}, phi = {prev.phi:.10g}: {why}")
+
+
+def _reaches_mirror(side: Sequence[CurvePoint]) -> bool:
+    """Whether a curve that cannot go on from its last point has run into its own mirror
+    state (phi = 2 pi k, Q = 0) there: that point is at 2 pi k to ``MIRROR_NEAR``, its |Q|
+    small (1e-2 of 1 + |T|) and falling, and st along the last points linear in Q^2 (even,
+    as through a mirror state) so that the fits of ``_crossing`` agree to 1e-6."""
+    end = side[-1]
+    if abs(end.phi - _centre(end)) > MIRROR_NEAR * (1.0 + abs(end.phi)) or end.Q == 0.0:
+        return False
+    if abs(end.Q) > 1e-2 * (1.0 + abs(end.T)):
+        return False
+    x = _crossing(side)
+    return x["status"] == "extrapolated" and x["error"]["st"] <= 1e-6 * (1.0 + abs(x["st"]))
 
 
 def _left(test: FoldTest, p: CurvePoint) -> StopReason:
@@ -494,11 +519,12 @@ def interrupted(kind: str, signum: int, last: CurvePoint | None = None, at: str 
 def _crosses_mirror(a: CurvePoint, b: CurvePoint, before: CurvePoint | None = None) -> bool:
     """Whether the step from a to b passes through a mirror state (phi = 2 pi k, Q = 0): Q
     changes sign, and phi interpolated in Q to Q = 0 (through ``before``, a and b where
-    ``before`` is on a's side, else along the chord) is 2 pi k to ``MIRROR_NEAR`` plus a
-    thousandth of the chord. Through its mirror state phi - 2 pi k is odd in Q along a
-    curve, so the interpolation misses it by the cube of the step at most; a curve that
-    crosses Q = 0 elsewhere misses it by its distance from 2 pi k (a crossing missed is
-    only traced through, one taken wrongly would complete the curve by a false image)."""
+    ``before`` is on a's side, else along the chord) is 2 pi k to ``MIRROR_NEAR`` plus 1e-4
+    of the chord. Through its mirror state phi - 2 pi k is odd in Q along a curve, so the
+    interpolation misses it by the cube of the step (1e-6 on the P_fold curves, a tenth of
+    the tolerance); a curve that crosses Q = 0 elsewhere misses it by its distance from
+    2 pi k (a crossing missed is only traced through, one taken wrongly would complete the
+    curve by a false image, so the tolerance is kept tight)."""
     if not a.Q * b.Q < 0.0:
         return False
     pts = [a, b] if before is None or not before.Q * a.Q > 0.0 or before.Q == a.Q else [before, a, b]
@@ -510,7 +536,7 @@ def _crosses_mirror(a: CurvePoint, b: CurvePoint, before: CurvePoint | None = No
                 w *= q.Q / (q.Q - p.Q)
         phi += w * p.phi
     chord = math.sqrt((b.st - a.st) ** 2 + (b.phi - a.phi) ** 2 + (b.Q - a.Q) ** 2)
-    return abs(phi - _centre(a)) <= MIRROR_NEAR * (1.0 + abs(phi)) + 1e-3 * chord
+    return abs(phi - _centre(a)) <= MIRROR_NEAR * (1.0 + abs(phi)) + 1e-4 * chord
 
 
 def _symmetric(p: CurvePoint) -> bool:
@@ -776,8 +802,9 @@ def mirror_image(curve: Curve, index: int) -> Curve:
     """The image of a curve under phi -> 4 pi - phi, Q -> -Q (its states are the mirror
     images, not stored: ``eq`` of its points is that of the original point)."""
     pts = [_image(p) for p in curve.points]
+    meta = {k: v for k, v in curve.meta.items() if k != "mirror_crossings"}  # the original's
     return Curve(curve.kind, curve.alpha, pts, curve.complete, list(curve.stops), 0.0,
-                 meta={**curve.meta, "image_of": index, "symmetry": "phi -> 4 pi - phi, Q -> -Q"})
+                 meta={**meta, "image_of": index, "symmetry": "phi -> 4 pi - phi, Q -> -Q"})
 
 
 def _shifted(curve: Curve, offset: int) -> Curve:
@@ -856,7 +883,8 @@ def _crossing(side: Sequence[CurvePoint]) -> dict[str, Any]:
     Where a curve passes through its mirror state S, st, T and P are even in Q along it, so
     near S they are linear in Q^2 to O(Q^4): fitted over the last points that approach S
     (|Q| falling, within ten times the last |Q|), their values at Q = 0 are S's. ``error``
-    is how far the fit through the last two of them lies from the fit through all."""
+    is how far the fit through those in the nearer half of their Q^2 range lies from the
+    fit through all."""
     end = side[-1]
     centre = _centre(end)
     out: dict[str, Any] = {"st": end.st, "phi": centre, "Q": 0.0, "T": end.T, "P": end.P,
@@ -869,12 +897,13 @@ def _crossing(side: Sequence[CurvePoint]) -> dict[str, Any]:
     if len(near) < 3:
         return out
     q2 = np.array([p.Q * p.Q for p in near])
+    half = q2 <= 0.5 * (q2.min() + q2.max())  # the nearer half of the Q^2 range (>= 2 points)
     error = {}
     for name in ("st", "T", "P"):
         y = np.array([getattr(p, name) for p in near])
         every = float(np.polyfit(q2, y, 1)[1])
-        last = float(y[0] - q2[0] * (y[1] - y[0]) / (q2[1] - q2[0]))
-        out[name], error[name] = every, abs(every - last)
+        nearer = float(np.polyfit(q2[half], y[half], 1)[1])
+        out[name], error[name] = every, abs(every - nearer)
     out.update(status="extrapolated", error=error, fitted_points=len(near))
     return out
 
@@ -1229,8 +1258,11 @@ class Chart:
         points at its curve's new index (``image_of``; None if that curve was left out).
         ``st_fold`` asked for and not traced gives the ``phi_fold`` curves again as such."""
         keep = [(i, c) for i, c in enumerate(self.curves) if c.kind in kinds]
-        if ST_FOLD in kinds and not self.of(ST_FOLD):
-            keep += [(i, as_st_fold(c)) for i, c in enumerate(self.curves) if c.kind == "phi_fold"]
+        if ST_FOLD in kinds and not self.of(ST_FOLD) and self.of("phi_fold"):
+            # right after the last phi_fold curve kept (B1 stays last)
+            last = max(i for i, c in enumerate(self.curves) if c.kind == "phi_fold")
+            at = sum(1 for i, _ in keep if i <= last)
+            keep[at:at] = [(i, as_st_fold(c)) for i, c in enumerate(self.curves) if c.kind == "phi_fold"]
         index = {(i, c.kind): j for j, (i, c) in enumerate(keep)}
         curves = [c if c.meta.get("image_of") is None else
                   replace(c, meta={**c.meta, "image_of": index.get((c.meta["image_of"], c.kind))})
@@ -1249,9 +1281,12 @@ def codim2(ch: Chart) -> list[dict[str, Any]]:
       Located exactly where the meeting state is symmetric (phi = 2 pi k, Q = 0: the
       maximum meets its own mirror image); otherwise bracketed by the two curve points
       between which the extremum changes.
-    - ``end``: a curve stops inside the range at a singular point (its stop says why: most
-      often a fold of one control meets a fold of another, where the plane the curve is
-      continued in is singular).
+    - ``mirror_state``: a curve reaches its own mirror state (phi = 2 pi k, Q = 0) where it
+      cannot be landed on, and is completed by its image: st, T, P extrapolated in Q^2
+      (``_crossing``), with the bracket of its last point and that point's image.
+    - ``end``: a curve stops inside the range at a singular point (``stop`` its kind,
+      ``reason`` why: most often a fold of one control meets a fold of another, where both
+      planes of the curve are singular).
     - ``switch`` (Q_cr): the torque maximum changes branch between two st marks (bracketed).
     """
     out: list[dict[str, Any]] = []
@@ -1363,6 +1398,10 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
     curves: list[Curve] = []
     failures: list[str] = []
     meta = {"st_min": st_min, "st_max": st_max, "at": marks_st, "failures": failures}
+
+    def named(ch: Chart) -> Chart:  # the phi_fold curves again as st_fold, as phi_fold only if asked
+        return ch.only([*asked, *(["Q_cr"] if "Q_fold" in asked else [])]) if ST_FOLD in asked else ch
+
     try:
         for st in seeds:
             interrupts.check()
@@ -1398,21 +1437,18 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
     except interrupts.Interrupted as exc:
         # the curves so far (the last one cut where it was); no Q_cr: the envelope of an
         # unfinished set of Q_fold curves is not the torque maximum
-        raise interrupts.Interrupted(exc.signum, partial=Chart(
+        raise interrupts.Interrupted(exc.signum, partial=named(Chart(
             alpha, curves, seeds, time.perf_counter() - t0,
-            meta={**meta, "interrupted": f"{exc} while tracing the {', '.join(kinds)} curves"})) from None
+            meta={**meta, "interrupted": f"{exc} while tracing the {', '.join(asked)} curves"}))) from None
     if "Q_fold" in kinds:  # Q_cr first: the images point one further
         try:
             q_cr = with_switches(envelope(curves, marks_st), curves, options)
         except interrupts.Interrupted as exc:  # the Q_fold curves are whole: keep them
-            raise interrupts.Interrupted(exc.signum, partial=Chart(
+            raise interrupts.Interrupted(exc.signum, partial=named(Chart(
                 alpha, curves, seeds, time.perf_counter() - t0,
-                meta={**meta, "interrupted": f"{exc} while locating the switches of Q_cr"})) from None
+                meta={**meta, "interrupted": f"{exc} while locating the switches of Q_cr"}))) from None
         curves = [q_cr] + [_shifted(c, 1) for c in curves]
-    ch = Chart(alpha, curves, seeds, time.perf_counter() - t0, meta=meta)
-    if ST_FOLD in asked:  # the phi_fold curves again as st_fold, and as phi_fold only if asked
-        ch = ch.only([*asked, *(["Q_cr"] if "Q_fold" in asked else [])])
-    return ch
+    return named(Chart(alpha, curves, seeds, time.perf_counter() - t0, meta=meta))
 
 
 
