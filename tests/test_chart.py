@@ -247,6 +247,13 @@ def test_st_fold_is_the_phi_fold_set_read_by_phi() -> None:
         if j is not None:
             assert both.curves[j].kind == c.kind and j != i
     assert any(c.meta.get("image_of") is not None for c in both.of("st_fold"))
+    # on workers: one part traces the set for both names, in the same order
+    workers = chart.chart_on_workers(1.8, 2.2, kinds=("phi_fold", "st_fold"), workers=2, **kw)
+    assert [c.kind for c in workers.curves] == [c.kind for c in both.curves]
+    def phis(ch: chart.Chart) -> list[list[float]]:
+        return [[p.phi for p in c.points] for c in ch.curves]
+
+    assert phis(workers) == phis(both)
     r = run_cli("chart", "--st-min", "1.8", "--st-max", "2.2", "--at", "2", "--seed-at", "2",
                 "--curves", "st_fold", "--json")
     assert r.returncode == 0, r.stderr

@@ -1536,10 +1536,13 @@ def chart_on_workers(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1
 
     common = {"st_min": st_min, "st_max": st_max, "alpha": alpha, "at": tuple(at), "seed_at": tuple(seed_at),
               "options": options}
-    calls: list[tuple[Any, dict[str, Any]]] = [(_part, {"kinds": (k,), "kwargs": common}) for k in kinds]
+    # st_fold is the phi_fold set: with phi_fold asked too, one part traces it for both
+    groups = [("phi_fold", ST_FOLD) if k == "phi_fold" and ST_FOLD in kinds else (k,)
+              for k in kinds if not (k == ST_FOLD and "phi_fold" in kinds)]
+    calls: list[tuple[Any, dict[str, Any]]] = [(_part, {"kinds": g, "kwargs": common}) for g in groups]
     if b1 is not None:
         calls.append((b1_curve, {**b1, "options": options}))
-    names = [*kinds, *(["B1"] if b1 is not None else [])]
+    names = [*(" and ".join(g) for g in groups), *(["B1"] if b1 is not None else [])]
     t0 = time.perf_counter()
     try:
         out = runner.run(calls, workers=max(1, workers), drain=DRAIN_SECONDS,
