@@ -382,13 +382,14 @@ def test_chart_interrupted_keeps_its_curves_so_far(monkeypatch: pytest.MonkeyPat
 
 
 def test_sigint_during_chart_writes_the_curves_so_far(tmp_path: Path) -> None:
-    """The user's path: Ctrl-C 8 s into the default chart on 2 workers (about 14 s in all)
-    writes the curves so far, each CSV and the sidecar valid, and says so in one line."""
+    """The user's path: Ctrl-C 8 s into a chart on 2 workers writes the curves so far, each
+    CSV and the sidecar valid, and says so in one line. The default curves with P_fold (20-50
+    s in all): the default ones alone once finished in 7.8 s, before the signal."""
     import csv as csvmod
 
     out = tmp_path / "run" / ""
-    res, _, stop_s = _interrupt(["chart", "--workers", "2", "--out", f"{out}/"], signal.SIGINT, 8.0,
-                                timeout=60.0)
+    res, _, stop_s = _interrupt(["chart", "--workers", "2", "--curves", "Q_cr,Q_fold,phi_fold,P_fold,B1",
+                                 "--out", f"{out}/"], signal.SIGINT, 8.0, timeout=60.0)
     assert res.returncode == 130, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
