@@ -323,15 +323,14 @@ def _on_line(test: FoldTest, origin: np.ndarray, normal: np.ndarray, start: Equi
 
 def _probe(at: Callable[[float], tuple[Equilibrium, float, Response]],
            t: float) -> tuple[float, tuple[Equilibrium, float, Response]]:
-    """The first of at(t), at(-t), at(t / 100), at(-t / 100) that has an equilibrium."""
-    trials = (t, -t, 0.01 * t, -0.01 * t)
-    for i, tau in enumerate(trials):
+    """The first of at(t), at(-t), at(t / 100), at(-t / 100) that has an equilibrium (the
+    last one's FoldFailed if none has)."""
+    for tau in (t, -t, 0.01 * t):
         try:
             return tau, at(tau)
         except FoldFailed:
-            if i == len(trials) - 1:
-                raise
-    raise AssertionError("unreachable")
+            pass
+    return -0.01 * t, at(-0.01 * t)
 
 
 def _point(test: FoldTest, eq: Equilibrium, sigma: float, slope: float, normal: np.ndarray,
@@ -544,8 +543,7 @@ def _symmetric(p: CurvePoint) -> bool:
     curve through it goes on as the mirror image of the part before it."""
     if p.landed != "phi":
         return False
-    k = round(p.phi / (2 * PI))
-    return (abs(p.phi - 2 * PI * k) <= SYMMETRY_TOL * (1.0 + abs(p.phi))
+    return (abs(p.phi - _centre(p)) <= SYMMETRY_TOL * (1.0 + abs(p.phi))
             and abs(p.Q) <= SYMMETRY_TOL * (1.0 + abs(p.T)))
 
 
@@ -689,7 +687,7 @@ def _land_q0(test: FoldTest, a: CurvePoint, b: CurvePoint, options: SolverOption
     """The curve point at Q = 0 between a and b, if it is a symmetric state (phi a multiple of
     2 pi to ``SYMMETRY_TOL``), landed as phi = 2 pi k."""
     p = _at_fixed_y(test, a, b, 0.0, options)
-    if p is None or abs(p.phi - 2 * PI * round(p.phi / (2 * PI))) > SYMMETRY_TOL * (1.0 + abs(p.phi)):
+    if p is None or abs(p.phi - _centre(p)) > SYMMETRY_TOL * (1.0 + abs(p.phi)):
         return None
     return p
 
@@ -1189,14 +1187,11 @@ def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
     return down, up
 
 
-def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options: SolverOptions,
-           phi: float = 0.0) -> CurvePoint:
-    """The branch point of the planar branch at phi (0: B1; 2 pi k: a planar loop's) next to
-    st0: the compliance dphi/dQ of the planar state zero, by the secant method in st."""
+def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options: SolverOptions) -> CurvePoint:
     def at(st: float, guess: Equilibrium) -> tuple[Equilibrium, float]:
-        eq = solve(st, phi, alpha, guess=replace(guess, alpha=alpha, st=st), options=options, fallback=False)
+        eq = solve(st, 0.0, alpha, guess=replace(guess, alpha=alpha, st=st), options=options, fallback=False)
         if not eq.converged:  # far from the guess: from the planar closed form at st
-            eq = solve(st, phi, alpha, options=options)
+            eq = solve(st, 0.0, alpha, options=options)
         if not eq.converged or abs(eq.Q) > 1e-8:
             raise FoldFailed(f"no planar equilibrium at st = {st:.10g}: {eq.message}")
         return eq, _sigma(test, eq)
@@ -1209,7 +1204,7 @@ def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options:
 
     def point(eq: Equilibrium, sigma: float, slope: float) -> CurvePoint:
         within = abs(sigma) <= FOLD_TOL * (1.0 + abs(slope)) or loose(eq, sigma)
-        return CurvePoint(st=eq.st, phi=phi, Q=eq.Q, T=eq.T, P=pull(eq), alpha=alpha, sigma=sigma,
+        return CurvePoint(st=eq.st, phi=0.0, Q=eq.Q, T=eq.T, P=pull(eq), alpha=alpha, sigma=sigma,
                           residual=eq.residual, converged=bool(eq.converged) and within, eq=eq,
                           landed="alpha", slope=slope)
 
