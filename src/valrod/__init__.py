@@ -69,18 +69,6 @@ _MOVED = {
 }
 
 
-def lazy_submodules(package: str, names: tuple[str, ...]) -> Any:
-    """A subpackage's ``__getattr__``: its modules imported when first named
-    (``valrod.paths.continuation`` after a plain ``import valrod``)."""
-
-    def __getattr__(name: str) -> ModuleType:
-        if name in names:
-            return importlib.import_module(f"{package}.{name}")
-        raise AttributeError(f"module {package!r} has no attribute {name!r}")
-
-    return __getattr__
-
-
 class _MovedModule(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """``import valrod.chart`` (an earlier flat name) gives the module where it is now.
 

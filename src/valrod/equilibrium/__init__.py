@@ -4,6 +4,6 @@ its planar start (``planar``), the loads and their controls (``loads``: energy, 
 or pull imposed) and all equilibria at one point (``equilibria``).
 """
 
-from valrod import lazy_submodules
+from valrod._lazy import lazy_submodules
 
 __getattr__ = lazy_submodules(__name__, ('equilibria', 'loads', 'planar', 'shooting', 'solver'))

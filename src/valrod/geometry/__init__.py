@@ -3,6 +3,6 @@ rod to itself and its first contact (``contact``), equilibria with a point of se
 (``point_contact``) and paths continued past first contact (``past_contact``).
 """
 
-from valrod import lazy_submodules
+from valrod._lazy import lazy_submodules
 
 __getattr__ = lazy_submodules(__name__, ('contact', 'past_contact', 'point_contact', 'topology'))

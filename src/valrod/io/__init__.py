@@ -2,6 +2,6 @@
 (``output``).
 """
 
-from valrod import lazy_submodules
+from valrod._lazy import lazy_submodules
 
 __getattr__ = lazy_submodules(__name__, ('files', 'output'))

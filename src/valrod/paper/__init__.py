@@ -3,7 +3,7 @@
 ``valrod reproduce``) and the report comparing the two (``report``).
 """
 
-from valrod import lazy_submodules
+from valrod._lazy import lazy_submodules
 from valrod.paper.published import *  # noqa: F403 - the paper's numbers
 from valrod.paper.published import __all__  # noqa: F401
 

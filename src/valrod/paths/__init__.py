@@ -3,6 +3,6 @@ the kinds of special points and of stops (``kinds``), the root finder that locat
 (``locate``) and the branch, the column store a path is returned and saved as (``branch``).
 """
 
-from valrod import lazy_submodules
+from valrod._lazy import lazy_submodules
 
 __getattr__ = lazy_submodules(__name__, ('branch', 'continuation', 'kinds', 'locate'))

@@ -3,6 +3,6 @@ they are tested against (``closed_form``), and the boundary-value problems posed
 as values (``problem``: the VAL elastica, the fixed-length clamped rod).
 """
 
-from valrod import lazy_submodules
+from valrod._lazy import lazy_submodules
 
 __getattr__ = lazy_submodules(__name__, ('closed_form', 'equations', 'problem'))

@@ -4,7 +4,7 @@ critical curves and stability chart (``chart``), parameter sweeps (``sweeps``, o
 ``tasks`` run by ``runner``, in processes or on a Dask cluster).
 """
 
-from valrod import lazy_submodules
+from valrod._lazy import lazy_submodules
 from valrod.studies.loading import *  # noqa: F403 - the public study functions
 from valrod.studies.loading import __all__  # noqa: F401
 
