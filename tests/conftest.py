@@ -15,8 +15,9 @@ import numpy as np  # noqa: E402
 import pytest
 
 from valrod.branch import Branch
-from valrod.solver import Equilibrium, solve
+from valrod.solver import Equilibrium
 from valrod.studies import twist_path
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 
 @pytest.fixture(scope="session")

@@ -27,7 +27,7 @@ from valrod.kernels import aot as _aot
 from valrod.kernels import compiled as _compiled
 from valrod.kernels import integrate as jit
 from valrod.kernels import stability as jit_sk
-from valrod.solver import solve
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 RTOL = 1e-14

@@ -17,6 +17,7 @@ from valrod import chart, loads
 from valrod import shooting as sh
 from valrod.paper import TABLE2_ST
 from valrod.solver import SolverOptions, left_null_vector
+from valrod.stability import stability_of
 from valrod.studies import critical, slacken_path, twist_path
 
 PI = math.pi
@@ -341,9 +342,9 @@ def test_q_cr_does_not_depend_on_alpha_and_phi_shifts_by_the_twist() -> None:
 
 
 def _stable_at(st: float, phi: float) -> int:
-    from valrod.equilibria import solve_all
+    from valrod.studies import solve_all
 
-    return sum(1 for pe in solve_all(st, phi) if pe.eq.stable)
+    return sum(1 for pe in solve_all(st, phi) if stability_of(pe.eq).stable)
 
 
 def _count_at(row: dict, phi: float) -> int:  # type: ignore[type-arg]
@@ -865,3 +866,11 @@ def test_st_fold_copies_follow_the_last_phi_fold_curve_and_b1_stays_last() -> No
             j = c.meta.get("image_of")
             if j is not None:
                 assert got[j].kind == c.kind and got[j].meta.get("image_of") is None and j == i - 1
+
+
+def test_default_marks_are_the_column_heads_of_table2() -> None:
+    from valrod.paper.published import TABLE2_ST as printed
+    from valrod.studies.chart import DEFAULT_MARKS, default_marks
+
+    assert DEFAULT_MARKS == printed
+    assert default_marks(2.0, 5.0) == [2.0, 3.0, 4.0, 5.0] and default_marks(11.0, 20.0) == []

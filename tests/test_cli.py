@@ -450,9 +450,11 @@ def test_plurals(monkeypatch: pytest.MonkeyPatch) -> None:
     assert [plural(n, "figure") for n in (0, 1, 2)] == ["0 figures", "1 figure", "2 figures"]
     assert plural(1, "equilibrium", "equilibria") == "1 equilibrium"
     assert plural(3, "equilibrium", "equilibria") == "3 equilibria"
-    eq = SimpleNamespace(st=2.0, phi=0.0, alpha=1.0, Q=0.0, T=-13.3, stable=True, residual=1e-12,
+    # its direct test already done (stability_of reads it from the memo)
+    done = SimpleNamespace(stable=True, message="stable: no conjugate point in (0, 1)")
+    eq = SimpleNamespace(st=2.0, phi=0.0, alpha=1.0, Q=0.0, T=-13.3, residual=1e-12,
                          unfolding=0.0, iterations=1, segments=1, message="converged",
-                         stability=lambda: SimpleNamespace(message="stable: no conjugate point in (0, 1)"))
+                         memo={"stability": done})
     text = _describe(eq)
     assert "1 Newton iteration, 1 segment" in text and "iterations" not in text
 

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import valrod
-from valrod.contact import _frames, check_radius, contact_event, thickness
+from valrod.contact import check_radius, contact_event, tangent_frames, thickness
 from valrod.continuation import ContinuationOptions
 from valrod.solver import SolverOptions
 from valrod.studies import critical_values, twist_path
@@ -36,7 +36,7 @@ def _brute_force_thickness(eq: valrod.Equilibrium, n: int) -> float:
     double-critical pair."""
     y = eq.shape(n).states
     P = y[:, 10:13]
-    t, _ = _frames(y)
+    t, _ = tangent_frames(y)
     best = math.inf
     for i in range(n):
         d = P - P[i]
@@ -67,7 +67,7 @@ def test_thickness_of_a_spatial_state_set_by_a_pair_against_brute_force() -> Non
     assert abs(th.value - _brute_force_thickness(eq, 3001)) < 1e-9
     # the chord of the pair is normal to the rod at both ends, and twice the thickness long
     y = eq.shape(np.array([th.s1, th.s2])).states
-    t, _ = _frames(y)
+    t, _ = tangent_frames(y)
     chord = y[0, 10:13] - y[1, 10:13]
     assert abs(np.linalg.norm(chord) - 2.0 * th.value) < 1e-12
     assert max(abs(chord @ t[0]), abs(chord @ t[1])) < 1e-10
@@ -246,7 +246,7 @@ def test_cli_straight_rod_with_a_radius_says_it_does_not_touch() -> None:
 def test_onset_chart_puts_every_radius_thicker_than_the_start_at_the_start() -> None:
     """At st = 7 the planar shape's lobes cross (thickness 0): every rod touches itself
     before any twist, whatever its radius."""
-    from valrod.contact import onset_chart
+    from valrod.studies import onset_chart
 
     (row,) = onset_chart([7.0], radii=(0.005, 0.05))
     assert row["contact"] == {0.005: 0.0, 0.05: 0.0}

@@ -13,8 +13,8 @@ from hypothesis import strategies as st_
 from valrod import closed_form as cf
 from valrod.branch import Branch
 from valrod.continuation import ContinuationOptions, run, trace
-from valrod.solver import solve
 from valrod.studies import branch_from_point, critical_values, slacken_path, twist_path
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 FOUR_PI = 4 * math.pi
 

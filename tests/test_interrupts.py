@@ -214,19 +214,17 @@ def test_signal_during_reproduce_stops_within_a_second(tmp_path: Path, sig: int)
 def test_critical_keeps_finished_row_and_names_failure(monkeypatch, capsys) -> None:
     # forced: the path of one st fails inside the study (st values out of range are now bad
     # input before anything runs, so a failure is injected)
-    import dataclasses
+    from valrod import cli
+    from valrod.studies import loading
 
-    from valrod import cli, tasks
-
-    real = tasks.TASKS["critical"].function
+    real = loading.critical_task
 
     def failing(**inputs):  # type: ignore[no-untyped-def]
         if inputs["st"] == 3.0:
             raise RuntimeError("no planar start at st = 3 (injected)")
         return real(**inputs)
 
-    failing_task = dataclasses.replace(tasks.TASKS["critical"], function=failing)
-    monkeypatch.setitem(tasks.TASKS, "critical", failing_task)
+    monkeypatch.setattr(loading, "critical_task", failing)  # the task critical() runs per st
     with pytest.raises(SystemExit) as ex:
         cli.main(["critical", "--st", "2", "3", "--jobs", "1", "--json"])
     out, err = capsys.readouterr()

@@ -16,7 +16,7 @@ import pytest
 import valrod
 
 PACKAGE = Path(valrod.__file__).resolve().parent
-TOP_MODULES = {"__init__", "__main__", "_entry", "cli", "interrupts", "plots", "stability"}
+TOP_MODULES = {"__init__", "__main__", "_entry", "_lazy", "cli", "interrupts", "plots", "stability"}
 SUBPACKAGES = ("equilibrium", "geometry", "io", "kernels", "paper", "paths", "rod", "studies")
 
 
@@ -108,11 +108,14 @@ def test_an_unknown_name_is_still_an_import_error() -> None:
 def test_re_exported_namespaces_are_their_modules_public_names() -> None:
     from valrod import paper, studies
     from valrod.paper import published
-    from valrod.studies import loading
+    from valrod.studies import equilibria, loading
 
-    assert set(studies.__all__) == set(loading.__all__)
+    reached = ("first_on_twist_path", "on_twist_path", "solve_all")  # equilibria on the twist path
+    assert set(studies.__all__) == set(loading.__all__) | set(reached)
     for name in loading.__all__:
         assert getattr(studies, name) is getattr(loading, name)
+    for name in reached:
+        assert getattr(studies, name) is getattr(equilibria, name)
     public = {n for n, v in vars(loading).items()
               if not n.startswith("_") and getattr(v, "__module__", None) == loading.__name__}
     assert public <= set(loading.__all__)  # nothing public of the module left out

@@ -1,5 +1,5 @@
-"""Loads and controls (valrod.loads): energy identities, the planar closed form, the
-stiffness matrix, torque control, and stability under each control."""
+"""Loads (valrod.equilibrium.loads) and controls (valrod.studies.controls): energy
+identities, the planar closed form, the stiffness matrix, torque control, and stability under each control."""
 
 from __future__ import annotations
 
@@ -16,7 +16,10 @@ from scipy.optimize import brentq
 from scipy.special import ellipe, ellipk
 
 from valrod import loads
-from valrod.solver import Equilibrium, Status, solve
+from valrod.solver import Equilibrium, Status
+from valrod.stability import stability_of, stability_under
+from valrod.studies import controls
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 H = 1e-4  # central differences: truncation ~ H^2 U''' ~ 1e-8
 
@@ -122,8 +125,8 @@ def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: f
 def test_torque_control_returns_the_angle_controlled_state(st: float, phi: float) -> None:
     by_angle = solve(st, phi)
     assert by_angle.converged
-    assert loads.stability_under(by_angle, "torque").stable  # the state torque control keeps
-    by_torque = loads.solve_at_torque(st, by_angle.Q)
+    assert stability_under(by_angle, "torque").stable  # the state torque control keeps
+    by_torque = controls.solve_at_torque(st, by_angle.Q)
     assert by_torque.converged, by_torque.message
     assert by_torque.Q == pytest.approx(by_angle.Q, abs=1e-10)
     assert by_torque.T == pytest.approx(by_angle.T, abs=1e-9 * (1 + abs(by_angle.T)))
@@ -142,17 +145,17 @@ def test_torque_beyond_the_torque_maximum_has_no_equilibrium(twist2_forward) -> 
     q_cr = float(np.max(np.abs(twist2_forward["Q"])))
     located = [p.Q for p in twist2_forward.special_points if p.kind == "Q_max"]
     assert max(located) == pytest.approx(q_cr, rel=1e-12)
-    below = loads.solve_at_torque(2.0, q_cr * (1 - 1e-4))
+    below = controls.solve_at_torque(2.0, q_cr * (1 - 1e-4))
     assert below.converged and below.Q == pytest.approx(q_cr * (1 - 1e-4), abs=1e-10)
-    above = loads.solve_at_torque(2.0, q_cr * (1 + 1e-4))
+    above = controls.solve_at_torque(2.0, q_cr * (1 + 1e-4))
     assert above.status is Status.NO_EQUILIBRIUM and not above.success
     assert f"{q_cr:.10g}" in above.message
     with pytest.raises(RuntimeError, match="torque maximum"):
-        loads.solve_at_torque(2.0, -q_cr * (1 + 1e-4), raise_on_failure=True)
+        controls.solve_at_torque(2.0, -q_cr * (1 + 1e-4), raise_on_failure=True)
 
 
 def test_torque_control_on_the_straight_rod() -> None:
-    eq = loads.solve_at_torque(1.0, 0.7, alpha=2.0)
+    eq = controls.solve_at_torque(1.0, 0.7, alpha=2.0)
     assert eq.status is Status.STRAIGHT and eq.phi == pytest.approx(1.4)
 
 
@@ -165,29 +168,29 @@ def test_torque_control_loses_stability_at_the_torque_maximum(twist2_forward) ->
     i = qmax.index
     for j, expect in ((i - 2, True), (i + 2, False)):
         eq = br.equilibrium(j)
-        cs = loads.stability_under(eq, "torque")
-        assert eq.stable is True  # still stable with phi imposed: the phi-fold comes after
+        cs = stability_under(eq, "torque")
+        assert stability_of(eq).stable is True  # still stable with phi imposed: the phi-fold comes after
         assert cs.stable is expect, (j, cs.message)
     at = br.equilibrium(i)
-    assert loads.stability_under(at, "torque").stable is None  # the fold of torque control
+    assert stability_under(at, "torque").stable is None  # the fold of torque control
 
 
 def test_stability_under_checks_its_arguments() -> None:
     eq = solve(2.0, 1.0)
     with pytest.raises(ValueError, match="control must be"):
-        loads.stability_under(eq, "twist")
+        stability_under(eq, "twist")
     with pytest.raises(ValueError, match="feed must be"):
-        loads.stability_under(eq, "angle", "force")
-    same = loads.stability_under(eq)
-    assert same.stable is eq.stable and same.index == eq.stability().index
+        stability_under(eq, "angle", "force")
+    same = stability_under(eq)
+    assert same.stable is stability_of(eq).stable and same.index == stability_of(eq).index
 
 
 def test_index_adds_the_negative_stiffness_directions() -> None:
     eq = solve(2.0, 1.0)  # dQ/dphi < 0 here (the torque first falls on the st = 2 path)
     r = loads.response(eq)
-    assert r.dQ_dphi < 0 and eq.stable
-    assert loads.stability_under(eq, "torque").index == 1
-    both = loads.stability_under(eq, "torque", "pull")
+    assert r.dQ_dphi < 0 and stability_of(eq).stable
+    assert stability_under(eq, "torque").index == 1
+    both = stability_under(eq, "torque", "pull")
     assert both.index == int(np.sum(np.linalg.eigvalsh(r.stiffness) < 0))
 
 
@@ -228,7 +231,7 @@ def test_cli_torque_beyond_its_maximum_fails_in_one_line(twist2_forward) -> None
 def test_pull_control_returns_the_length_controlled_state(st: float, phi: float) -> None:
     by_length = solve(st, phi)
     P = loads.pull(by_length)
-    by_pull = loads.solve_at_pull(P, phi)
+    by_pull = controls.solve_at_pull(P, phi)
     assert by_pull.converged, by_pull.message
     assert by_pull.reached["crossings"] == 1  # one state with this pull on the slackening path
     assert by_pull.st == pytest.approx(st, abs=1e-9)
@@ -236,22 +239,22 @@ def test_pull_control_returns_the_length_controlled_state(st: float, phi: float)
     assert by_pull.Q == pytest.approx(by_length.Q, abs=1e-9 * (1 + abs(by_length.Q)))
     assert loads.pull(by_pull) == pytest.approx(P, abs=1e-10)
     # pushed (P < 0) and buckled, the rod is unstable with the pull imposed: -dP/dst < 0
-    assert not loads.stability_under(by_pull, "angle", "pull").stable
+    assert not stability_under(by_pull, "angle", "pull").stable
     assert "unstable" in by_pull.message
 
 
 def test_pull_control_prefers_the_stable_crossing() -> None:
     P = loads.pull(solve(3.0, 1.0))  # two states on the slackening path at phi = 1 have it
-    assert not loads.stability_under(solve(3.0, 1.0), "angle", "pull").stable
-    eq = loads.solve_at_pull(P, 1.0)
+    assert not stability_under(solve(3.0, 1.0), "angle", "pull").stable
+    eq = controls.solve_at_pull(P, 1.0)
     assert eq.converged and eq.reached["crossings"] == 2 and eq.st > 3.0
-    cs = loads.stability_under(eq, "angle", "pull")
+    cs = stability_under(eq, "angle", "pull")
     assert cs.stable and loads.response(eq).dP_dst < 0
     assert loads.pull(eq) == pytest.approx(P, abs=1e-10)
 
 
 def test_pull_beyond_the_path_has_no_equilibrium() -> None:
-    eq = loads.solve_at_pull(100.0, 1.0)
+    eq = controls.solve_at_pull(100.0, 1.0)
     assert eq.status is Status.NO_EQUILIBRIUM and "P ranges over" in eq.message
 
 
@@ -286,8 +289,8 @@ def test_twist_path_under_torque_control_direct_test_and_fold_rule_agree(tmp_pat
     assert all(angle[i - 1] != angle[i + 1] for i in folds)  # with phi imposed they change there
     for i in (5, 20, 50):
         eq = br.equilibrium(i)
-        assert float(eq.stable) == angle[i]
-        assert float(loads.stability_under(eq, "torque").stable) == direct[i]
+        assert float(stability_of(eq).stable) == angle[i]
+        assert float(stability_under(eq, "torque").stable) == direct[i]
     assert br.meta["inputs"]["control"] == "torque"
     csv_path, _ = br.to_csv(tmp_path / "tq")
     back = Branch.read_csv(csv_path)
@@ -339,7 +342,7 @@ def test_pull_and_torque_control_returns_the_controlled_state(st: float, phi: fl
     the angle/length-controlled equilibrium at its own st and phi."""
     eq0 = solve(st, phi)
     P, Q = loads.pull(eq0), eq0.Q
-    eq = loads.solve_at_loads(P, Q)
+    eq = controls.solve_at_loads(P, Q)
     assert eq.converged, eq.message
     assert loads.pull(eq) == pytest.approx(P, abs=1e-9) and eq.Q == pytest.approx(Q, abs=1e-9)
     again = solve(eq.st, eq.phi, guess=eq)

@@ -47,7 +47,7 @@ def test_compiled_variational_rhs_is_jacobian_times_columns() -> None:
     st, alpha = 3.0, 0.8
     z = np.concatenate((y, rng.normal(size=13 * kern.NCOL)))
     out = np.empty(kern.NZ)
-    kern._aug_rhs(z, st, alpha, kern.NCOL, out, kern.NCOL - 1)
+    kern.aug_rhs(z, st, alpha, kern.NCOL, out, kern.NCOL - 1)
     V = z[13:].reshape(kern.NCOL, 13).T
     expected = model.rhs_jacobian(y, st, alpha) @ V
     expected[:, 13] += model.rhs(y, st, alpha) / st  # d/dst column

@@ -25,7 +25,8 @@ import valrod
 from valrod.branch import Branch
 from valrod.continuation import ContinuationOptions
 from valrod.kernels import integrate as kern
-from valrod.solver import Equilibrium, SolverOptions, Status, _failure_advice, solve
+from valrod.solver import Equilibrium, SolverOptions, Status, _failure_advice
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "1e150": 1e150}
 # positions in the st = 2, phi = 1 unknowns (3 segments): F1(0), M2(0), q0 and x of node 2,
@@ -40,7 +41,8 @@ CHILD = textwrap.dedent(r'''
     from valrod.kernels import compiled as kern, integrate as jit
     from valrod import shooting as sh
     from valrod.branch import Branch
-    from valrod.solver import SolverOptions, solve
+    from valrod.solver import SolverOptions
+    from valrod.studies.equilibria import solve  # Newton, then the twist path
     from valrod.stability import stability
     from valrod.studies.loading import _stability_of
 
@@ -157,7 +159,7 @@ CHILD = textwrap.dedent(r'''
         nz = kern.N
         K = np.empty((13, nz)); ztmp = np.empty(nz); znew = np.empty(nz)
         e5 = np.empty(kern.N); e3 = np.empty(kern.N); sc = np.empty(kern.N)
-        jit._aug_rhs(z, 2.0, 1.0, 0, K[0], -1)
+        jit.aug_rhs(z, 2.0, 1.0, 0, K[0], -1)
         s, hnext, nfev, status = jit.accepted_step(z, 0.0, 1.0, h, 2.0, 1.0, 0, nz, K, ztmp, znew,
                                                     1e-10, 1e-12, e5, e3, sc, 1e-14, -1)
         return {"status": int(status)}

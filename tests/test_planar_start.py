@@ -1,4 +1,4 @@
-"""The scipy-free planar start of solve (valrod.equilibrium.planar) is the closed form of closed_form."""
+"""The scipy-free planar start of solve (valrod.rod.planar) is the closed form of closed_form."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from scipy import special
 
 from valrod import closed_form as cf
 from valrod import shooting as sh
-from valrod.equilibrium import planar as _planar
+from valrod.rod import planar as _planar
 from valrod.solver import planar_guess
 
 

@@ -15,7 +15,8 @@ from mpl_toolkits.mplot3d import Axes3D  # noqa: E402
 
 from valrod import plots  # noqa: E402
 from valrod.branch import Branch, SpecialPoint  # noqa: E402
-from valrod.solver import Equilibrium, solve  # noqa: E402
+from valrod.solver import Equilibrium  # noqa: E402
+from valrod.studies.equilibria import solve  # noqa: E402
 
 NAN = math.nan
 

@@ -25,8 +25,10 @@ from hypothesis import strategies as st_
 
 from valrod import point_contact as pc
 from valrod.branch import Branch
+from valrod.equilibrium import contact_state
 from valrod.model import rhs, rotation_matrix, twist_quaternion
 from valrod.solver import SolverOptions
+from valrod.stability import stability_of
 from valrod.studies import twist_path
 
 RADIUS = 0.02
@@ -74,7 +76,7 @@ def test_contact_rows_press_on_a_chord_of_2r_normal_to_the_rod(st3) -> None:  # 
         s = p.state
         assert s.converged and s.residual < 1e-10 and abs(s.unfolding) < 1e-10
         assert s.f >= 0.0
-        c = pc.chord_facts(s)
+        c = contact_state.chord_facts(s)
         assert abs(c["chord_error"]) < 1e-9 and abs(c["cos1"]) < 1e-9 and abs(c["cos2"]) < 1e-9
         assert 0.0 < s.s1 < s.s2 < 1.0
     assert max(p.state.f for p in path.points) > 10.0  # far past the onset
@@ -189,7 +191,7 @@ def test_stability_at_the_onset_and_along_the_branch() -> None:
     # also checks the sign of the force jumps, which with f >= 0 must push apart)
     sp, onset = _onset(3.0)
     free = twist_path(3.0, both=False, radius=RADIUS, classify=False, topology=False)
-    k = free.equilibrium(free.specials("contact")[0].index).stability().index
+    k = stability_of(free.equilibrium(free.specials("contact")[0].index)).index
     c = pc.gap_compliance(onset)
     assert k == 0 and c > 0 and pc.onset_index(k, c) == 0
     # st = 2: the contact comes after the fold A, on the unstable stretch (index 1); pushing the
@@ -197,7 +199,7 @@ def test_stability_at_the_onset_and_along_the_branch() -> None:
     sp2, onset2 = _onset(2.0)
     assert onset2.phi > 7.0
     free2 = twist_path(2.0, both=False, radius=RADIUS, classify=False, topology=False)
-    k2 = free2.equilibrium(free2.specials("contact")[0].index).stability().index
+    k2 = stability_of(free2.equilibrium(free2.specials("contact")[0].index)).index
     c2 = pc.gap_compliance(onset2)
     assert k2 == 1 and c2 < 0 and pc.onset_index(k2, c2) == 0
     path = pc.follow_contact(onset2, 0)
@@ -306,7 +308,7 @@ def test_slacken_past_contact_has_the_pull_as_minus_the_energy_derivative() -> N
             U.append(pc.strain_energy(n))
         # P = -dU/dst: the sleeve feeds rod against the pull; the contact does no work
         assert abs(-(U[1] - U[0]) / 2e-5 - s.P) <= 1e-6 * max(1.0, abs(s.P))
-        c = pc.chord_facts(s)
+        c = contact_state.chord_facts(s)
         assert abs(c["chord_error"]) < 1e-9 and max(abs(c["cos1"]), abs(c["cos2"])) < 1e-9
 
 

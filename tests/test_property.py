@@ -15,9 +15,11 @@ from hypothesis import strategies as st_
 from scipy.integrate import solve_ivp
 
 from valrod import model
-from valrod.equilibria import solve_all
 from valrod.shooting import node_states, uniform_nodes
-from valrod.solver import Equilibrium, Status, solve
+from valrod.solver import Equilibrium, Status
+from valrod.stability import stability_of
+from valrod.studies import solve_all
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 HANG_SECONDS = 120  # a hang (e.g. inside a compiled kernel) aborts the run with a traceback
 
@@ -57,7 +59,7 @@ def check_state(st: float, phi: float, alpha: float) -> Equilibrium:
         assert eq.residual <= eq.options.tol
         assert abs(eq.unfolding) <= eq.options.tol
         assert independent_residual(eq) < 1e-9
-        assert eq.stable in (True, False, None)
+        assert stability_of(eq).stable in (True, False, None)
     else:
         assert not eq.success and eq.message
     return eq
@@ -149,7 +151,7 @@ def test_solve_is_mirror_symmetric(st: float, phi: float, alpha: float) -> None:
     a, b = solve(st, phi, alpha), solve(st, -phi, alpha)
     assert a.converged and b.converged
     assert abs(a.Q + b.Q) < 1e-8 * (1 + abs(a.Q)) and abs(a.T - b.T) < 1e-8 * (1 + abs(a.T))
-    assert a.stable == b.stable
+    assert stability_of(a).stable == stability_of(b).stable
 
 
 def test_solve_all_lists_a_degenerate_crossing_once() -> None:

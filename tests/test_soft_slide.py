@@ -18,7 +18,8 @@ import pytest
 
 from valrod import continuation as C
 from valrod import shooting as sh
-from valrod.solver import Equilibrium, Factored, SolverOptions, Status, solve
+from valrod.solver import Equilibrium, Factored, SolverOptions, Status
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 DATA = Path(__file__).parent / "data" / "soft_slide_st1.15.json"
 

@@ -10,7 +10,8 @@ from scipy.integrate import simpson
 
 from valrod import closed_form as cf
 from valrod import shooting as sh
-from valrod.solver import Equilibrium, SolverOptions, Status, solve
+from valrod.solver import Equilibrium, SolverOptions, Status
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 
 def _perturbed_guess(st: float, factor: float = 1.05) -> Equilibrium:

@@ -24,8 +24,9 @@ from valrod import stability as stab
 from valrod.closed_form import planar_axial_force, planar_clamp_moment
 from valrod.kernels import integrate as kern
 from valrod.model import SYMMETRY_PAIRS, rotation_matrix, symmetry_generator
-from valrod.solver import Equilibrium, SolverOptions, Status, solve
+from valrod.solver import Equilibrium, SolverOptions, Status
 from valrod.stability import MARGINAL, StabilityResult, stability
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 
 @functools.cache

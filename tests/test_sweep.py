@@ -339,7 +339,8 @@ def test_a_directory_of_another_task_or_other_files_is_refused(tmp_path: Path) -
 def test_work_is_counted_per_call_not_in_a_global() -> None:
     from valrod import runner, shooting
 
-    a, b = runner.run([("solve", {"st": 2.0, "phi": 0.5}), ("solve", {"st": 2.0, "phi": 1.0})], workers=1)
+    calls = [(tasks.solve_task, {"st": 2.0, "phi": phi}) for phi in (0.5, 1.0)]
+    a, b = runner.run(calls, workers=1)
     with shooting.counting() as w:
         tasks.solve_task(2.0, 1.0)
     assert b.stats["evaluations"] == w.evaluations and b.stats["rhs"] == w.rhs > 0

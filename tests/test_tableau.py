@@ -12,7 +12,7 @@ from valrod.kernels import integrate as kern
 def test_tableau_equals_scipy_bit_for_bit() -> None:
     dop = pytest.importorskip("scipy.integrate._ivp.dop853_coefficients")
     s = dop.N_STAGES
-    assert tab.N_STAGES == s == kern._STAGES
+    assert tab.N_STAGES == s == kern.STAGES
     # the stages beyond the 12th (dense output) are not used: A has no entries there
     assert not np.any(dop.A[:s, s:])
     pairs = [(tab.A, dop.A[:s, :s]), (tab.B, dop.B), (tab.C, dop.C[:s]), (tab.E3, dop.E3),

@@ -14,8 +14,9 @@ from scipy import integrate
 
 from valrod import topology as tp
 from valrod.paper import TABLE2_ST
-from valrod.solver import Status, solve
+from valrod.solver import Status
 from valrod.studies import paper_direction, twist_path
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 FOUR_PI = 4.0 * math.pi
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from valrod import shooting as sh
-from valrod.solver import SolverOptions, Status, solve
+from valrod.solver import SolverOptions, Status
+from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 
 def plain_residual(eq) -> float:

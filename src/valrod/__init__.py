@@ -9,10 +9,11 @@ Heavy modules (numba kernels, scipy) load on first use, so ``import valrod`` is 
 The package, by concept (docs/model.md, "The package"):
 
 - ``rod``: the equations, the closed forms, the problems posed on the rod;
-- ``equilibrium``: shooting, the bordered Newton, loads and controls;
+- ``equilibrium``: shooting, the bordered Newton, the loads of a state;
 - ``paths``: continuation, its events and kinds, the root finder, the branch;
 - ``stability``: the direct test; ``geometry``: link, twist, writhe, self-contact;
-- ``studies``: the loading processes, the critical curves, sweeps;
+- ``studies``: the loading processes, solve with its twist-path fallback, imposed loads,
+  the critical curves, sweeps;
 - ``paper``: the paper's numbers, its reproduction and report; ``io``: files and tables;
 - ``plots``, ``cli``; ``kernels``: the compiled code (private).
 
@@ -38,11 +39,12 @@ __version__ = "0.1.0"
 _numba_cache.configure()
 
 _LAZY = {
-    "solve": "valrod.equilibrium.solver",
+    "solve": "valrod.studies.equilibria",  # Newton, then the twist path if Newton fails
     "Equilibrium": "valrod.equilibrium.solver",
     "SolverOptions": "valrod.equilibrium.solver",
     "Status": "valrod.equilibrium.solver",
     "Shape": "valrod.equilibrium.solver",
+    "stability_of": "valrod.stability",
     "sweep": "valrod.studies.sweeps",  # the callable sweeps.sweep_entry: valrod.sweep(...), .load(DIR)
 }
 _ATTRIBUTE = {"sweep": "sweep_entry"}  # a lazy name bound to another attribute of its module
@@ -56,12 +58,14 @@ _SUBMODULES = ("cli", "equilibrium", "geometry", "interrupts", "io", "paper", "p
 _MOVED = {
     "model": "valrod.rod.equations", "closed_form": "valrod.rod.closed_form", "problem": "valrod.rod.problem",
     "shooting": "valrod.equilibrium.shooting", "solver": "valrod.equilibrium.solver",
-    "loads": "valrod.equilibrium.loads", "equilibria": "valrod.equilibrium.equilibria",
+    "loads": "valrod.equilibrium.loads", "equilibria": "valrod.studies.equilibria",
+    "controls": "valrod.studies.controls", "planar": "valrod.rod.planar",
     "continuation": "valrod.paths.continuation", "kinds": "valrod.paths.kinds",
     "locate": "valrod.paths.locate",
     "branch": "valrod.paths.branch",
     "topology": "valrod.geometry.topology", "contact": "valrod.geometry.contact",
-    "point_contact": "valrod.geometry.point_contact", "past_contact": "valrod.geometry.past_contact",
+    "point_contact": "valrod.geometry.point_contact", "contact_state": "valrod.equilibrium.contact_state",
+    "past_contact": "valrod.geometry.past_contact",
     "chart": "valrod.studies.chart", "sweeps": "valrod.studies.sweeps", "tasks": "valrod.studies.tasks",
     "runner": "valrod.studies.runner",
     "reproduce": "valrod.paper.reproduce", "report": "valrod.paper.report",

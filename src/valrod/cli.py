@@ -19,6 +19,8 @@ from typing import Any
 
 import click
 
+from valrod.io.numbers import parse_angle, parse_real
+
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -108,19 +110,7 @@ def _quiet_stdout() -> None:
 
 
 # ---------------------------------------------------------------------------- values
-_DECIMAL = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")  # ASCII digits only
-_WORDS = re.compile(r"[+-]?(inf|infinity|nan)", re.IGNORECASE)
 _INTEGER = re.compile(r"[+-]?[0-9]+")
-
-
-def parse_real(text: str) -> float:
-    """A number as written on a command line: 2, -1.5, .5, 1e-10, inf or nan (the studies
-    say which are allowed where); ValueError for anything else, including Python-only
-    spellings such as 1_0, 0x10 or an empty string."""
-    t = text.strip()
-    if _DECIMAL.fullmatch(t) or _WORDS.fullmatch(t):
-        return float(t)
-    raise ValueError(f"{text!r} is not a number")
 
 
 class Real(click.ParamType):
@@ -168,18 +158,9 @@ class Angle(click.ParamType):
     def convert(self, value: Any, param: Any, ctx: Any) -> float:
         if isinstance(value, float):
             return value
-        text = str(value).strip().lower().replace(" ", "").replace("*", "")
         try:
-            if "pi" not in text:
-                return parse_real(text)
-            head, _, tail = text.partition("pi")
-            factor = 1.0 if head in ("", "+") else -1.0 if head == "-" else parse_real(head)
-            if tail.startswith("/"):
-                factor /= parse_real(tail[1:])
-            elif tail:
-                raise ValueError(tail)
-            return factor * math.pi
-        except (ValueError, ZeroDivisionError, OverflowError):
+            return parse_angle(str(value))
+        except ValueError:
             self.fail(f"{value!r} is not an angle (a number of radians, or e.g. 4pi, -2pi, pi/2)",
                       param, ctx)
 
@@ -414,8 +395,9 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     Newton starts from the planar buckled shape; if that fails, the equilibrium that a
     quasi-static twist from phi = 0 reaches first is found along the twist path (the
     output says so)."""
-    from valrod.equilibrium.solver import solve as solve_equilibrium
     from valrod.io import output
+    from valrod.stability import stability_keys
+    from valrod.studies.equilibria import solve as solve_equilibrium
 
     shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
     control = "angle" if torque is None else "torque"
@@ -441,25 +423,25 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
             check_radius(radius)
         options = _solver_options(segments, tol, rtol, max_iter)
         if pull is not None and torque is not None:
-            from valrod.equilibrium.loads import solve_at_loads
+            from valrod.studies.controls import solve_at_loads
 
             eq = solve_at_loads(pull, torque, alpha, options=options)
         elif pull is not None:
-            from valrod.equilibrium.loads import solve_at_pull
+            from valrod.studies.controls import solve_at_pull
 
             eq = solve_at_pull(pull, phi, alpha, options=options)
         elif torque is not None:
-            from valrod.equilibrium.loads import solve_at_torque
+            from valrod.studies.controls import solve_at_torque
 
             eq = solve_at_torque(st, torque, alpha, options=options)
         elif list_all:
-            from valrod.equilibrium.equilibria import solve_all
+            from valrod.studies.equilibria import solve_all
 
             found = solve_all(st, phi, alpha, options=options)
             if shape_path:
                 raise ValueError("--shape writes one state; it cannot be combined with --all")
         elif along_path:
-            from valrod.equilibrium.equilibria import first_on_twist_path
+            from valrod.studies.equilibria import first_on_twist_path
 
             eq = first_on_twist_path(st, phi, alpha, options=options).eq
         else:
@@ -487,7 +469,8 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
             click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
             return EXIT_FAILED
     if as_json:
-        click.echo(output.to_json({**eq.to_dict(), **_load_keys(eq, control, feed), **_topology_keys(eq),
+        click.echo(output.to_json({**eq.to_dict(), **stability_keys(eq), **_load_keys(eq, control, feed),
+                                   **_topology_keys(eq),
                                    **_contact_keys(eq, radius)}))
     elif eq.success:
         click.echo(_describe(eq, control, feed, radius))
@@ -502,7 +485,8 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
 def _load_keys(eq: Any, control: str, feed: str) -> dict[str, Any]:
     """P and U of a state for --json (null where undefined), and under torque or pull
     control the controls and the stability under them."""
-    from valrod.equilibrium.loads import pull, stability_under, strain_energy
+    from valrod.equilibrium.loads import pull, strain_energy
+    from valrod.stability import stability_under
 
     ok = eq.success and eq.T == eq.T
     keys: dict[str, Any] = {"P": pull(eq) if ok else None, "U": strain_energy(eq) if eq.success else None}
@@ -579,7 +563,7 @@ def _load_lines(eq: Any) -> list[str]:
 
 
 def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: float | None = None) -> str:
-    from valrod.equilibrium.loads import stability_under
+    from valrod.stability import stability_of, stability_under
 
     if control == "torque" and feed == "pull":
         lines = [f"VAL elastica at P = {eq.reached.get('P_imposed', math.nan):g} and Q = "
@@ -608,7 +592,7 @@ def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: flo
                    else "torque control (st and Q imposed)" if control == "torque"
                    else "pull control (P and phi imposed)")
             lines.append(f"  {word} under {how}: {detail}")
-        word, detail = _stable_word(eq.stable), eq.stability().message
+        word, detail = _stable_word(stability_of(eq).stable), stability_of(eq).message
         if detail.startswith(word + ": "):  # the word once: "stable (...): no conjugate point"
             detail = detail[len(word) + 2:]
         lines.append(f"  {word} (st and phi imposed): {detail}")
@@ -1182,9 +1166,6 @@ def _where(command: str, workers: int | None, jobs: int | None, scheduler: str |
         yield None, workers if workers is not None else jobs
 
 
-TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
-
-
 @main.command(many=("--st",))
 @click.option("--st", "sts", type=REAL, multiple=True, metavar="ST...",
               help="One or more arc-length ratios st = s_t/L (dimensionless, > 1): --st 1.2 2 3 "
@@ -1212,6 +1193,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
     import time
 
     from valrod.io import output
+    from valrod.paper.published import TABLE2_ST
     from valrod.studies import critical as critical_study
 
     st_list = list(sts) or list(TABLE2_ST)

@@ -203,15 +203,3 @@ def note(message: str) -> None:
     """One line on stderr (flushed)."""
     sys.stderr.write(message.rstrip("\n") + "\n")
     sys.stderr.flush()
-
-
-def stop_reason(signum: int, parameter: str, last: Any, started: bool = True) -> Any:
-    """The StopReason of a path ended by a signal (kind "interrupted", naming it)."""
-    from valrod.paths.continuation import StopReason
-    from valrod.paths.kinds import Stop
-
-    name = signal_name(signum)
-    if not started:
-        return StopReason(Stop.INTERRUPTED, f"interrupted by {name} before this direction began")
-    where = f" at {parameter} = {last.lam:.10g}" if last is not None else ""
-    return StopReason(Stop.INTERRUPTED, f"interrupted by {name}{where}; the points so far are kept")

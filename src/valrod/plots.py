@@ -688,7 +688,7 @@ def topology(branch: Branch, ax: Axes | None = None, **line_kw: Any) -> Axes:
 
 
 def contact_onset(rows: Sequence[Mapping[str, Any]], ax: Axes | None = None) -> Axes:
-    """Snap or contact first (rows of ``valrod.geometry.contact.onset_chart``): against st, the twist
+    """Snap or contact first (rows of ``valrod.studies.onset_chart``): against st, the twist
     phi at which a rod of each radius first touches itself along the twist path, with the
     path's phi-folds (snap-through under angle control) and its torque maximum Q_cr
     (snap-through under torque control) on the same axes.
@@ -697,7 +697,7 @@ def contact_onset(rows: Sequence[Mapping[str, Any]], ax: Axes | None = None) -> 
     comes before both snaps along the path, an open one a contact after them.
     """
     if not rows:
-        raise ValueError("rows is empty: compute them with valrod.geometry.contact.onset_chart")
+        raise ValueError("rows is empty: compute them with valrod.studies.onset_chart")
     ax = ax if ax is not None else plt.figure().add_subplot()
     four_pi = 4.0 * math.pi
     st = np.array([float(r["st"]) for r in rows])

@@ -36,12 +36,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.loads import response
 from valrod.equilibrium.solver import Equilibrium, Status
 from valrod.kernels import compiled as kern
 from valrod.kernels.blas import single_threaded
 from valrod.rod.equations import N_STATE
+from valrod.rod.problem import VAL
 
-__all__ = ["StabilityResult", "stability", "MARGINAL"]
+__all__ = ["StabilityResult", "stability", "stability_of", "stability_keys", "MARGINAL"]
 
 MARGINAL = 1e-9
 """Margins below this are treated as Delta(1) = 0 (fold or bifurcation point). The margin
@@ -191,3 +193,88 @@ def stability(eq: Equilibrium) -> StabilityResult:
         where = ", ".join(f"{p:.4f}" for p in points)
         message = f"unstable: Morse index {nconj} (conjugate points at s = {where})"
     return StabilityResult(int(nconj), nconj == 0, points, margin, message, trace)
+
+
+def stability_of(eq: Equilibrium) -> StabilityResult:
+    """The direct test of a state with st and phi imposed, computed once (kept in ``eq.memo``).
+
+    Never raises: a state that is not an equilibrium, or of a problem with no direct test,
+    has ``stable`` None and says why."""
+    result = eq.memo.get("stability")
+    if result is None:
+        if eq.problem is not VAL:
+            result = StabilityResult(0, None, [], math.nan,
+                                     f"no direct stability test for the {eq.problem.name}")
+        elif eq.success:
+            result = stability(eq)
+        else:
+            result = StabilityResult(0, None, [], math.nan, f"not an equilibrium: {eq.status.value}")
+        eq.memo["stability"] = result
+    return result
+
+
+def stability_keys(eq: Equilibrium) -> dict[str, object]:
+    """The JSON keys of a state's stability: ``stable`` (True, False or None) and ``stability``
+    (what the test found)."""
+    result = stability_of(eq)
+    return {"stable": result.stable, "stability": result.message}
+
+
+# ---------------------------------------------------------------------------- under each control
+CONTROLS = ("angle", "torque")  # sleeve rotation: phi imposed, or the torque Q (phi free)
+FEEDS = ("length", "pull")  # sleeve feed: st imposed, or the pull P (st free)
+
+
+@dataclass(frozen=True)
+class ControlStability:
+    """Stability of a state under the chosen controls: stable None when undecided."""
+
+    control: str
+    feed: str
+    stable: bool | None
+    index: int | None
+    message: str
+
+
+# A stiffness eigenvalue below this (relative to 1 + |K|) is a fold of that control: undecided
+MARGINAL_STIFFNESS = 1e-8
+
+
+def stability_under(eq: Equilibrium, control: str = "angle", feed: str = "length") -> ControlStability:
+    """Stability with the sleeve's rotation under ``control`` (angle | torque) and its feed
+    under ``feed`` (length | pull).
+
+    The direct test (``stability_of(eq)``) gives the Morse index i0 of the second variation
+    with st and phi imposed. A freed quantity adds one direction to the variations, on
+    which the loads' potential (-Q phi, +P st: linear) adds nothing of second order; the
+    Schur complement of the fixed-control Hessian in the free-control one is the stiffness
+    K of ``response`` restricted to the freed quantities. By Haynsworth's inertia
+    additivity the index under the chosen controls is i0 + (negative eigenvalues of that
+    K): under torque control a state stable with phi imposed stays stable while dQ/dphi > 0
+    and loses stability at the torque maximum; under pull control while dP/dst < 0.
+    """
+    if control not in CONTROLS:
+        raise ValueError(f"control must be one of {', '.join(CONTROLS)}, got {control!r}")
+    if feed not in FEEDS:
+        raise ValueError(f"feed must be one of {', '.join(FEEDS)}, got {feed!r}")
+    base = stability_of(eq)
+    if control == "angle" and feed == "length":
+        return ControlStability(control, feed, base.stable, base.index if base.stable is not None else None,
+                                base.message)
+    if base.stable is None:
+        return ControlStability(control, feed, None, None, f"undecided: {base.message}")
+    K = response(eq).stiffness
+    keep = [i for i, free in enumerate((control == "torque", feed == "pull")) if free]
+    Ks = K[np.ix_(keep, keep)]
+    if not np.all(np.isfinite(Ks)):
+        return ControlStability(control, feed, None, None, "undecided: the stiffness is not finite")
+    eig = np.linalg.eigvalsh(Ks)
+    names = {0: "dQ/dphi", 1: "-dP/dst"}
+    what = ", ".join(f"{names[i]} = {K[i, i]:.6g}" for i in keep)
+    if np.min(np.abs(eig)) < MARGINAL_STIFFNESS * (1.0 + float(np.max(np.abs(Ks)))):
+        return ControlStability(control, feed, None, None,
+                                f"marginal: a fold under these controls ({what})")
+    index = int(base.index) + int(np.sum(eig < 0))
+    where = f"index {base.index} with st and phi imposed, stiffness {what}"
+    return ControlStability(control, feed, index == 0, index,
+                            f"{'stable' if index == 0 else 'unstable'}: Morse index {index} ({where})")

@@ -1,9 +1,10 @@
 """Equilibria of a problem at given controls: the multiple-shooting residual and Jacobian
-(``shooting``), the bordered Newton and the equilibrium it returns (``solver``; ``valrod.solve``),
-its planar start (``planar``), the loads and their controls (``loads``: energy, pull, torque
-or pull imposed) and all equilibria at one point (``equilibria``).
+(``shooting``), the bordered Newton and the equilibrium it returns (``solver``), the loads
+of a state (``loads``: energy, pull, load response) and the states with one point of
+self-contact (``contact_state``). ``valrod.solve`` (Newton, then the twist
+path) and imposed loads are studies (``valrod.studies.equilibria``, ``valrod.studies.controls``).
 """
 
 from valrod._lazy import lazy_submodules
 
-__getattr__ = lazy_submodules(__name__, ('equilibria', 'loads', 'planar', 'shooting', 'solver'))
+__getattr__ = lazy_submodules(__name__, ('contact_state', 'loads', 'shooting', 'solver'))

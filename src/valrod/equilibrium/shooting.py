@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from valrod.kernels import compiled as kern
+from valrod.kernels.compiled import IntegrationError  # raised here, caught as sh.IntegrationError
 from valrod.rod.equations import N_STATE, clamp_state, frame_sensitivity, symmetry_generator
 from valrod.rod.problem import VAL, Params, Problem
 
@@ -163,14 +164,6 @@ def phase_direction(u_ref: np.ndarray,
     if norm == 0.0:
         raise ValueError("the reference state is straight: the phase condition is undefined")
     return g / norm
-
-
-class IntegrationError(RuntimeError):
-    """An integration of the rod equations failed; ``status`` is the kernel status."""
-
-    def __init__(self, message: str, status: int) -> None:
-        super().__init__(message)
-        self.status = status
 
 
 @dataclass

@@ -88,7 +88,7 @@ class SolverOptions:
 
     def __post_init__(self) -> None:
         for name in ("tol", "rtol", "atol", "freeze_below"):
-            _set(self, name, positive_real(name, getattr(self, name)))
+            set_field(self, name, positive_real(name, getattr(self, name)))
         for name in ("tol", "rtol", "atol"):
             v = getattr(self, name)
             if v > MAX_TOLERANCE:
@@ -102,17 +102,17 @@ class SolverOptions:
             raise ValueError(f"rtol = {self.rtol:g} is below the round-off of double precision: the "
                              f"integrator cannot control its error below {MIN_RTOL:.1e}; use "
                              f"rtol >= {MIN_RTOL:.1e}")
-        _set(self, "max_iter", integer("max_iter", self.max_iter, 1, 100_000))
-        _set(self, "max_steps", integer("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT))
+        set_field(self, "max_iter", integer("max_iter", self.max_iter, 1, 100_000))
+        set_field(self, "max_steps", integer("max_steps", self.max_steps, 1, MAX_STEPS_LIMIT))
         if self.segments is not None:
-            _set(self, "segments", integer("segments", self.segments, 1, 256, "or None"))
+            set_field(self, "segments", integer("segments", self.segments, 1, 256, "or None"))
 
     @property
     def integration(self) -> sh.Integration:
         return sh.Integration(rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
 
 
-def _set(obj: object, name: str, value: object) -> None:
+def set_field(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)  # normalise a field of a frozen dataclass
 
 
@@ -421,7 +421,7 @@ class NewtonResult:
         return self.params.get("phi", math.nan)
 
 
-def _bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
+def bordered_matrix(ev: sh.Evaluation, b: Bordering) -> np.ndarray:
     assert ev.jac_u is not None
     n = ev.jac_u.shape[0]
     free = b.controls
@@ -578,7 +578,7 @@ def solve_system(
                     return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
                 continue
             try:
-                lu: Factored | None = Factored.of(_bordered_matrix(ev, b))
+                lu: Factored | None = Factored.of(bordered_matrix(ev, b))
             except (ValueError, np.linalg.LinAlgError):
                 lu = None
             # the bordered residual r + mu w is small; the equilibrium is r = 0 with mu = 0,
@@ -638,7 +638,7 @@ def solve_system(
                 return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
             continue
         try:
-            fac = Factored.of(_bordered_matrix(ev, b))
+            fac = Factored.of(bordered_matrix(ev, b))
             # a near-null direction takes a step of rounding noise / pivot: drop it at once;
             # near the solution, once a full step has overshot along one, go on without it
             steps = ["truncated"] if fac.ill_conditioned() or soft else ["full", "truncated"]
@@ -761,7 +761,7 @@ def _curved_step(fac: Factored, u: np.ndarray, mu: float, params: dict[str, floa
         if nrm < norm:
             return v, m, p, ev, G, nrm
         try:
-            d = Factored.of(_bordered_matrix(ev, b)).solve_truncated(-G)
+            d = Factored.of(bordered_matrix(ev, b)).solve_truncated(-G)
         except (np.linalg.LinAlgError, ValueError):
             return None
         if not np.all(np.isfinite(d)):
@@ -888,7 +888,8 @@ class Equilibrium:
     nfev: int = 0
     options: SolverOptions = field(default_factory=SolverOptions)
     left_null: np.ndarray | None = None
-    _stability: Any = field(default=None, repr=False, compare=False)
+    memo: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
+    """What analyses computed of this state, kept so each is computed once (``stability``)."""
     reached: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """How the state was found when not by Newton from the start given: e.g. the twist path
     (``reached_by``, ``path_phi``, ``path_arclength``, ``path_direction``, ``path_period``)."""
@@ -906,27 +907,6 @@ class Equilibrium:
     def rate(self) -> float:
         """The factor of d/ds in the rod equations (the VAL elastica's st)."""
         return float(self.problem.rate(self.params))
-
-    def stability(self) -> Any:
-        """The direct stability test of this state (``valrod.stability.StabilityResult``),
-        computed once. A state that is not an equilibrium has none (stable None)."""
-        if self._stability is None:
-            from valrod.stability import StabilityResult, stability
-
-            if self.problem is not VAL:
-                self._stability = StabilityResult(0, None, [], math.nan,
-                                                  f"no direct stability test for the {self.problem.name}")
-            elif self.success:
-                self._stability = stability(self)
-            else:
-                self._stability = StabilityResult(0, None, [], math.nan,
-                                                  f"not an equilibrium: {self.status.value}")
-        return self._stability
-
-    @property
-    def stable(self) -> bool | None:
-        """True if stable with st and phi imposed, False if unstable, None if undecided."""
-        return self.stability().stable
 
     def __repr__(self) -> str:
         if self.problem is not VAL:
@@ -1011,7 +991,8 @@ class Equilibrium:
         return {k: float(np.max(np.abs(v - v[0]))) for k, v in inv.items()}
 
     def to_dict(self) -> dict[str, object]:
-        """JSON-ready summary (T is None where it is indeterminate)."""
+        """JSON-ready summary (T is None where it is indeterminate); its stability is
+        ``valrod.stability.stability_keys``."""
         return {
             "st": self.st,
             "phi": self.phi,
@@ -1028,8 +1009,6 @@ class Equilibrium:
             "force0": [float(v) for v in self.unknowns[0:3]],
             "moment0": [float(v) for v in self.unknowns[3:6]],
             "nfev": self.nfev,
-            "stable": self.stable,
-            "stability": self.stability().message,
             "reached_by": "newton",
             **self.reached,
             **({"problem": self.problem.key, "controls": self.params} if self.problem is not VAL else {}),
@@ -1097,14 +1076,18 @@ def validate_inputs(st: float, phi: float, alpha: float) -> tuple[float, float, 
 ALPHA_RANGE = (1e-4, 1e4)
 
 
-def _check_solve_arguments(guess: Any, options: Any, raise_on_failure: Any, fallback: Any) -> None:
+def _check_solve_arguments(guess: Any, options: Any, raise_on_failure: Any) -> None:
     if guess is not None and not isinstance(guess, Equilibrium):
         raise ValueError(f"guess must be an Equilibrium (an earlier solution), got {type(guess).__name__}")
     if options is not None and not isinstance(options, SolverOptions):
         raise ValueError(f"options must be a SolverOptions, got {type(options).__name__}")
-    for name, v in (("raise_on_failure", raise_on_failure), ("fallback", fallback)):
-        if not isinstance(v, bool):
-            raise ValueError(f"{name} must be True or False, got {v!r}")
+    check_flag("raise_on_failure", raise_on_failure)
+
+
+def check_flag(name: str, v: Any) -> None:
+    """ValueError unless v is True or False."""
+    if not isinstance(v, bool):
+        raise ValueError(f"{name} must be True or False, got {v!r}")
 
 
 def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions,
@@ -1113,7 +1096,7 @@ def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions,
     both problems Q = M1(0), T = F1(0) = F1(1), nan for a problem without them)."""
     left = None
     if res.lu is not None:
-        left = _left_null_from_lu(res.lu, res.u.size)
+        left = left_null_from_lu(res.lu, res.u.size)
 
     def out(name: str) -> float:
         return problem.output(name, res.u) if name in problem.outputs else math.nan
@@ -1128,7 +1111,7 @@ def equilibrium_from(res: NewtonResult, alpha: float, options: SolverOptions,
     )
 
 
-def _left_null_from_lu(lu: Factored, n: int) -> np.ndarray:
+def left_null_from_lu(lu: Factored, n: int) -> np.ndarray:
     """Left null vector psi of dr/du from the factored bordered matrix.
 
     Solving A^T (psi, nu) = (0, ..., 0, 1 at the w column) gives psi with psi^T J = 0 and
@@ -1149,22 +1132,20 @@ def solve(
     guess: Equilibrium | None = None,
     options: SolverOptions | None = None,
     raise_on_failure: bool = False,
-    fallback: bool = True,
 ) -> Equilibrium:
-    """Equilibrium of the clamped/sleeve VAL elastica at (st, phi) for alpha = EI/GJ.
+    """Equilibrium of the clamped/sleeve VAL elastica at (st, phi) for alpha = EI/GJ, by
+    Newton alone.
 
-    Without ``guess`` Newton starts from the planar closed-form shape at st (phi = 0).
-    If that fails (far targets) or lands on the spurious root, and ``fallback`` is set,
-    the slackening-twist path is followed from phi = 0 and the first equilibrium at phi on
-    it is returned (the one a quasi-static twist reaches; ``message`` says so). With a
-    ``guess`` there is no fallback. st = 1 exactly gives the straight rod, Q = phi/alpha,
-    with the axial force indeterminate (status STRAIGHT). ``eq.stable`` tells whether
+    Without ``guess`` Newton starts from the planar closed-form shape at st (phi = 0); a
+    target it does not reach so is reached along the twist path by ``valrod.solve``
+    (``valrod.studies.equilibria.solve``). st = 1 exactly gives the straight rod, Q = phi/alpha,
+    with the axial force indeterminate (status STRAIGHT). ``stability_of(eq).stable`` tells whether
     the state is stable (it may be an unstable one).
 
     Bad arguments raise ValueError. Non-convergence returns an Equilibrium with
     ``success`` False (or raises RuntimeError with ``raise_on_failure``).
     """
-    _check_solve_arguments(guess, options, raise_on_failure, fallback)
+    _check_solve_arguments(guess, options, raise_on_failure)
     st, phi, alpha = validate_inputs(st, phi, alpha)
     options = options or SolverOptions()
     if st == 1.0:
@@ -1179,7 +1160,7 @@ def solve(
     if guess is not None:
         bad = _guess_problem(guess)
         if bad:
-            return _failed(st, phi, alpha, options, Status.BAD_GUESS, f"{bad}: {Status.BAD_GUESS.value}",
+            return refused(st, phi, alpha, options, Status.BAD_GUESS, f"{bad}: {Status.BAD_GUESS.value}",
                            raise_on_failure)
         u0, seg0, w = np.asarray(guess.unknowns, dtype=float), int(guess.segments), guess.left_null
         with np.errstate(over="ignore"):
@@ -1187,20 +1168,20 @@ def solve(
         try:
             u0 = sh.remesh(u0, float(guess.st), alpha, seg0, segments, options.integration)
         except sh.IntegrationError as exc:
-            return _failed(st, phi, alpha, options, Status.INTEGRATION_FAILED,
+            return refused(st, phi, alpha, options, Status.INTEGRATION_FAILED,
                            f"{Status.INTEGRATION_FAILED.value} on the guess: {exc}"
                            + _size_hint(u0), raise_on_failure)
         if segments != seg0 or w is None or not np.all(np.isfinite(w)):
             w = None
     else:
-        from valrod.equilibrium.planar import planar_clamp
+        from valrod.rod.planar import planar_clamp
 
         T0, _ = planar_clamp(st)
         segments = options.segments or sh.segments_for(abs(T0), st)
         try:
             u0 = planar_guess(st, segments, options.integration)
         except sh.IntegrationError as exc:
-            return _failed(st, phi, alpha, options, Status.INTEGRATION_FAILED,
+            return refused(st, phi, alpha, options, Status.INTEGRATION_FAILED,
                            f"{Status.INTEGRATION_FAILED.value}: {exc}", raise_on_failure)
         w = None
     try:
@@ -1208,41 +1189,17 @@ def solve(
     except ValueError as exc:  # the phase condition of a straight guess
         if guess is None:
             raise
-        return _failed(st, phi, alpha, options, Status.BAD_GUESS,
+        return refused(st, phi, alpha, options, Status.BAD_GUESS,
                        f"the guess cannot start Newton ({exc}): {Status.BAD_GUESS.value}",
                        raise_on_failure)
     eq = equilibrium_from(res, alpha, options)
     if not eq.success:
-        cause = _tolerance_cause(eq)
-        eq.message = _failure_advice(eq, guess is not None, fallback)
+        eq.message = _failure_advice(eq, guess is not None)
         if guess is not None and res.iterations == 0 and res.status is Status.INTEGRATION_FAILED:
             eq.message += _size_hint(u0)
-        if guess is None and fallback and cause is None:
-            eq = _along_twist_path(eq, options)
     if not eq.success and raise_on_failure:
         raise RuntimeError(eq.message)
     return eq
-
-
-def _along_twist_path(failed: Equilibrium, options: SolverOptions) -> Equilibrium:
-    """The first equilibrium at (st, phi) on the twist path, after Newton from the planar
-    shape failed; the failed attempt (saying why the path did not help) otherwise."""
-    from valrod.equilibrium.equilibria import first_on_twist_path, reached_message
-
-    why = f"Newton from the planar shape: {failed.status.value} (residual {failed.residual:.1e})"
-    try:
-        pe = first_on_twist_path(failed.st, failed.phi, failed.alpha, options=options)
-    except RuntimeError as exc:
-        failed.message = f"{failed.message}; {exc}"
-        return failed
-    if not pe.eq.success:
-        failed.message = f"{failed.message}; the twist path could not start either ({pe.eq.status.value})"
-        return failed
-    pe.eq.message = reached_message(pe, why)
-    pe.eq.reached = {"reached_by": "twist path", "path_phi": pe.path_phi,
-                     "path_arclength": pe.arclength, "path_direction": pe.direction,
-                     "path_period": pe.period}
-    return pe.eq
 
 
 def _guess_problem(guess: Equilibrium) -> str:
@@ -1290,7 +1247,7 @@ def _size_hint(u: np.ndarray) -> str:
     return ""
 
 
-def _failed(st: float, phi: float, alpha: float, options: SolverOptions, status: Status,
+def refused(st: float, phi: float, alpha: float, options: SolverOptions, status: Status,
             message: str, raise_on_failure: bool) -> Equilibrium:
     """The record of a solve refused before Newton (a bad guess)."""
     if raise_on_failure:
@@ -1308,10 +1265,10 @@ def _force_norm(u: np.ndarray) -> float:
 
 def planar_guess(st: float, segments: int, integration: sh.Integration | None = None) -> np.ndarray:
     """Shooting unknowns of the planar buckled shape (phi = 0): the closed-form clamp values
-    of ``closed_form`` (computed without scipy, ``valrod.equilibrium.planar``), integrated to the nodes."""
-    from valrod.equilibrium import planar as _planar
+    of ``closed_form`` (computed without scipy, ``valrod.rod.planar``), integrated to the nodes."""
+    from valrod.rod import planar
 
-    return _planar.planar_guess(st, segments, integration or sh.Integration())
+    return planar.planar_guess(st, segments, integration or sh.Integration())
 
 
 def _solve_from(u0: np.ndarray, st: float, phi: float, alpha: float, segments: int,
@@ -1356,7 +1313,12 @@ def solve_problem(problem: Problem, params: Mapping[str, float], alpha: float = 
 _ROUNDOFF_RESIDUAL = 1e-11
 
 
-def _failure_advice(eq: Equilibrium, had_guess: bool, fallback: bool = False) -> str:
+# what a solve without a guess that Newton did not finish is told to try
+TWIST_PATH_ADVICE = ("reach it along the twist path (valrod solve --path, valrod.solve, "
+                     "valrod.studies.equilibria.first_on_twist_path) or pass a nearby solution as guess")
+
+
+def _failure_advice(eq: Equilibrium, had_guess: bool) -> str:
     """The failure message: what happened (the real cause), then advice only where it applies."""
     base = f"{eq.status.value} at st = {eq.st:g}, phi = {eq.phi:g}"
     detail = eq.message if eq.message and eq.message != eq.status.value else ""
@@ -1365,7 +1327,7 @@ def _failure_advice(eq: Equilibrium, had_guess: bool, fallback: bool = False) ->
     if math.isfinite(eq.residual):
         it = "iteration" if eq.iterations == 1 else "iterations"
         base += f" (residual reached {eq.residual:.2e} after {eq.iterations} {it})"
-    cause = _tolerance_cause(eq)
+    cause = tolerance_cause(eq)
     if cause is not None:
         return f"{base}; {cause}"
     if eq.status is Status.INTEGRATION_FAILED:
@@ -1378,13 +1340,10 @@ def _failure_advice(eq: Equilibrium, had_guess: bool, fallback: bool = False) ->
         return f"{base}; try a guess closer to the target"
     if eq.status is Status.MAX_ITERATIONS and eq.iterations <= 3:
         return f"{base}; allow more Newton iterations"
-    if fallback:
-        return base
-    return (f"{base}; reach it along the twist path (valrod solve --path, "
-            "valrod.equilibrium.equilibria.first_on_twist_path) or pass a nearby solution as guess")
+    return f"{base}; {TWIST_PATH_ADVICE}"
 
 
-def _tolerance_cause(eq: Equilibrium) -> str | None:
+def tolerance_cause(eq: Equilibrium) -> str | None:
     """The tolerances, not the guess, as the cause of a failure (no path can help)."""
     tol = eq.options.tol
     stuck = eq.status in (Status.MAX_ITERATIONS, Status.STALLED)

@@ -19,8 +19,8 @@ the state's tension (a loop's size is about 1/sqrt(|F|) L). A crossing (the plan
 has thickness 0.
 
 ``contact_event(r)`` is the continuation event of first contact (``Event``): the
-thickness falls to r. ``onset_chart`` compares that contact with the snaps of the twist
-path over st.
+thickness falls to r (``valrod.studies.onset_chart`` compares that contact with the snaps
+of the twist path over st).
 
 Arc lengths s are in [0, 1] (fractions of the rod's length st L), positions in units of L.
 """
@@ -81,7 +81,7 @@ def samples_for(eq: Any) -> int:
     return int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(n))))
 
 
-def _frames(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tangent_frames(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit tangents d1 (n, 3) and their derivatives per unit of rod length, d1' = R (w x e1)
     (n, 3), from states (n, 13); w = (alpha M1, M2, M3) but w x e1 = (0, M3, -M2)."""
     q = states[:, 6:10] / np.linalg.norm(states[:, 6:10], axis=1)[:, None]
@@ -177,7 +177,7 @@ def _refine_pair(eq: Any, s1: float, s2: float, max_iter: int = 30
     L = eq.st  # d r / ds = st d1 and d d1 / ds = st d1'
     for _ in range(max_iter):
         y = eq.shape(np.array([s1, s2])).states
-        d, dd = _frames(y)
+        d, dd = tangent_frames(y)
         c = y[0, 10:13] - y[1, 10:13]
         g = np.array([L * (c @ d[0]), -L * (c @ d[1])])
         H = np.array([[L * L * (d[0] @ d[0]) + L * L * (c @ dd[0]), -L * L * (d[0] @ d[1])],
@@ -193,7 +193,7 @@ def _refine_pair(eq: Any, s1: float, s2: float, max_iter: int = 30
         if float(np.max(np.abs(step))) < 1e-13:
             break
     y = eq.shape(np.array([s1, s2])).states
-    d, _ = _frames(y)
+    d, _ = tangent_frames(y)
     c = y[0, 10:13] - y[1, 10:13]
     dist = float(np.linalg.norm(c))
     if dist < CROSSING:  # the centreline passes through itself here: thickness 0
@@ -275,53 +275,3 @@ def contact_event(radius: float) -> Any:
 
     return Event(kind="contact", quantity=thickness_value, level=check_radius(radius), name="thickness",
                  describe=contact_facts)
-
-
-def onset_chart(st_values: Any, radii: Any = (0.005, 0.01, 0.02, 0.05), alpha: float = 1.0,
-                options: Any = None) -> list[dict[str, Any]]:
-    """Snap or contact first: per st, the twist at which a rod of each radius first touches
-    itself along the twist path, with the path's torque maximum and phi-folds.
-
-    One path per st, in the paper's direction (``studies.paper_direction``), with one
-    contact event per radius; every phi is the path's own. Rows: ``st``, ``Q_cr``,
-    ``phi_at_Q_cr``, ``folds`` (phi of each fold before the loop, in path order),
-    ``contact`` (radius -> phi at first contact, None if the rod never touches itself),
-    ``contact_first`` (radius -> True if the contact comes before the torque maximum and
-    before the first fold along the path), ``complete``.
-    """
-    from dataclasses import replace
-
-    from valrod.paths.continuation import ContinuationOptions
-    from valrod.studies.loading import critical_values, paper_direction, twist_path
-
-    radii = tuple(check_radius(r) for r in radii)
-    base = options or ContinuationOptions()
-    rows = []
-    for st in st_values:
-        d = paper_direction(float(st))
-        opts = replace(base, events=(*base.events, *(contact_event(r) for r in radii)))
-        br = twist_path(float(st), alpha, both=False, direction=d, options=opts, classify=False,
-                        topology=False)
-        c = critical_values(br)
-        met = {sp.info["thickness_level"]: sp for sp in br.special_points if sp.kind == "contact"}
-        # the start can carry one special point: the radii it is thinner than all meet there
-        start = next((sp for sp in br.special_points if sp.index == 0), None)
-        if start is not None and br["thickness"][0] <= max(radii):
-            for r in radii:
-                if br["thickness"][0] <= r:
-                    met[r] = start
-        loop = next((sp.index for sp in br.special_points if sp.kind == "planar" and sp.info.get("loop")),
-                    len(br))
-        folds = [sp for sp in br.special_points if sp.kind == "fold" and sp.index < loop]
-        q_max = max((sp for sp in br.special_points if sp.kind == "Q_max"), key=lambda sp: sp.Q,
-                    default=None)
-        snap = min([sp.index for sp in folds[:1]] + ([q_max.index] if q_max is not None else []),
-                   default=len(br))
-        rows.append({
-            "st": float(st), "complete": bool(c["complete"]),
-            "Q_cr": c["Q_cr"], "phi_at_Q_cr": c["phi_at_Q_cr"],
-            "folds": [sp.phi for sp in folds],
-            "contact": {r: (met[r].phi if r in met else None) for r in radii},
-            "contact_first": {r: (r in met and met[r].index < snap) for r in radii},
-        })
-    return rows

@@ -27,6 +27,7 @@ from valrod.geometry import point_contact as pc
 from valrod.paths.branch import Branch, SpecialPoint
 from valrod.paths.continuation import PathPoint, StopReason
 from valrod.paths.kinds import Special, Stop
+from valrod.stability import stability_of
 
 CONTACT_COLUMNS = ("f_contact", "s1", "s2")
 
@@ -79,7 +80,7 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
             Stop.CONTACT_FAILED, f"the contact system at the onset {where} did not converge: {onset.message}")
     index = None
     if classify:
-        free = p.eq.stability()
+        free = stability_of(p.eq)
         index = pc.onset_index(free.index if free.stable is not None else None, pc.gap_compliance(onset))
     path = pc.follow_contact(onset, index, pc.ContactOptions(bounds=bounds, max_points=max_points + 1),
                              parameter, progress=progress)
@@ -190,19 +191,3 @@ def _column(part: dict[str, np.ndarray], name: str, n: int) -> np.ndarray:
     if name in part:
         return part[name]
     return np.full(n, "", dtype=object) if name == "stability_status" else np.full(n, math.nan)
-
-
-def contact_state_of(br: Branch, i: int) -> pc.ContactState | None:
-    """Row i re-solved as a contact state (None if the row is a free one)."""
-    if "s1" not in br.columns or not math.isfinite(float(br.columns["s1"][i])):
-        return None
-    meshes = br.meta.get("contact_meshes", {})
-    key = "1" if float(br.columns["step"][i]) > 0 else "-1"
-    if key not in meshes:
-        raise ValueError(f"row {i} is a contact row, but the branch has no contact mesh for its direction")
-    radius = br.meta.get("inputs", {}).get("radius")
-    if radius is None:
-        raise ValueError(f"row {i} is a contact row, but the branch has no radius in its inputs")
-    mesh = pc.Mesh(tuple(int(k) for k in meshes[key]))  # type: ignore[arg-type]
-    return pc.solve_contact(br.unknowns[i].copy(), float(br.columns["st"][i]), float(br.columns["phi"][i]),
-                            br.alpha, float(radius), mesh, br.solver_options())

@@ -36,6 +36,14 @@ from valrod.kernels.defs import (  # noqa: F401 - the one place callers import t
 )
 
 
+class IntegrationError(RuntimeError):
+    """An integration of the rod equations failed; ``status`` is the kernel status."""
+
+    def __init__(self, message: str, status: int) -> None:
+        super().__init__(message)
+        self.status = status
+
+
 @dataclass(frozen=True)
 class _Kernels:
     name: str  # "aot" or "jit"

@@ -38,7 +38,7 @@ _numba_cache.harden()  # writable cache, corrupt entries recompiled, first-compi
 NCOL = 14
 NZ = N + N * NCOL
 
-_STAGES = _dop.N_STAGES  # 12
+STAGES = _dop.N_STAGES  # 12
 _A = np.ascontiguousarray(_dop.A)
 _B = np.ascontiguousarray(_dop.B)
 _C = np.ascontiguousarray(_dop.C)
@@ -94,7 +94,7 @@ def rhs_into(y, st, alpha, out):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _aug_rhs(z, st, alpha, ncol, out, stcol=-1):
+def aug_rhs(z, st, alpha, ncol, out, stcol=-1):
     """d z / ds: the state and the first ``ncol`` sensitivity columns.
 
     Column ``stcol`` (if >= 0) is d/dst; the others are directional derivatives.
@@ -154,9 +154,9 @@ def _rms_scaled(v, scale):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol=-1):
-    """One DOP853 step of length hstep; fills K[0.._STAGES] and znew. K[0] = f(z)."""
-    for s in range(1, _STAGES):
+def dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol=-1):
+    """One DOP853 step of length hstep; fills K[0..STAGES] and znew. K[0] = f(z)."""
+    for s in range(1, STAGES):
         for i in range(nz):
             acc = 0.0
             for j in range(s):
@@ -164,15 +164,15 @@ def _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol=-1):
                 if a != 0.0:
                     acc += a * K[j, i]
             ztmp[i] = z[i] + hstep * acc
-        _aug_rhs(ztmp, st, alpha, ncol, K[s], stcol)
+        aug_rhs(ztmp, st, alpha, ncol, K[s], stcol)
     for i in range(nz):
         acc = 0.0
-        for j in range(_STAGES):
+        for j in range(STAGES):
             b = _B[j]
             if b != 0.0:
                 acc += b * K[j, i]
         znew[i] = z[i] + hstep * acc
-    _aug_rhs(znew, st, alpha, ncol, K[_STAGES], stcol)
+    aug_rhs(znew, st, alpha, ncol, K[STAGES], stcol)
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,7 +181,7 @@ def _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale):
         scale[i] = atol + max(abs(z[i]), abs(znew[i])) * rtol
         e5 = 0.0
         e3 = 0.0
-        for j in range(_STAGES + 1):
+        for j in range(STAGES + 1):
             e5 += K[j, i] * _E5[j]
             e3 += K[j, i] * _E3[j]
         err5[i] = e5
@@ -274,8 +274,8 @@ def accepted_step(z, s, s1, hcur, st, alpha, ncol, nz, K, ztmp, znew, rtol, atol
         if snew > s1 or s1 - snew < min_step:
             snew = s1
         hstep = snew - s
-        _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
-        nfev += _STAGES
+        dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
+        nfev += STAGES
         en = _error_norm(K, hstep, z, znew, rtol, atol, err5, err3, scale)
         if not np.isfinite(en):
             nonfinite += 1
@@ -314,14 +314,14 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
         return z, 0, 0, STATUS_BAD_INPUT
     if ngrid == 0 and grid.shape[0] < max_steps + 1:
         return z, 0, 0, STATUS_BAD_INPUT
-    K = np.empty((_STAGES + 1, nz))
+    K = np.empty((STAGES + 1, nz))
     ztmp = np.empty(nz)
     znew = np.empty(nz)
     err5 = np.empty(N)
     err3 = np.empty(N)
     scale = np.empty(N)
     nfev = 0
-    _aug_rhs(z, st, alpha, ncol, K[0], stcol)
+    aug_rhs(z, st, alpha, ncol, K[0], stcol)
     nfev += 1
     for i in range(nz):
         if not np.isfinite(K[0, i]):
@@ -329,11 +329,11 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
     if ngrid > 0:
         for k in range(ngrid - 1):
             hstep = grid[k + 1] - grid[k]
-            _dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
-            nfev += _STAGES
+            dop853_step(z, hstep, st, alpha, ncol, nz, K, ztmp, znew, stcol)
+            nfev += STAGES
             for i in range(nz):
                 z[i] = znew[i]
-                K[0, i] = K[_STAGES, i]
+                K[0, i] = K[STAGES, i]
         for i in range(N):
             if not np.isfinite(z[i]):
                 return z, ngrid, nfev, STATUS_NOT_FINITE
@@ -357,7 +357,7 @@ def integrate(z0, s0, s1, st, alpha, ncol, rtol, atol, grid, ngrid, max_steps, s
         n += 1
         for i in range(nz):
             z[i] = znew[i]
-            K[0, i] = K[_STAGES, i]
+            K[0, i] = K[STAGES, i]
     return z, n, nfev, STATUS_OK
 
 

@@ -27,16 +27,16 @@ from numba import njit
 
 from valrod.kernels.defs import MAX_CONJUGATE, NFIELD  # noqa: F401 - MAX_CONJUGATE: for the callers
 from valrod.kernels.integrate import (
-    _STAGES,
+    STAGES,
     STATUS_BAD_INPUT,
     STATUS_BAD_STEP,
     STATUS_NOT_FINITE,
     STATUS_OK,
     STATUS_TOO_MANY_STEPS,
     N,
-    _aug_rhs,
-    _dop853_step,
     accepted_step,
+    aug_rhs,
+    dop853_step,
     initial_step,
     valid_input,
 )
@@ -171,7 +171,7 @@ def _orthonormalise(z):
 @njit(cache=True, error_model="numpy")
 def _delta_within(za, sa, sig, st, alpha, hscale, Kr, ztmp, zr, mat, col):
     """Delta at sig inside the step that starts at (sa, za); Kr[0] must hold f(za)."""
-    _dop853_step(za, sig - sa, st, alpha, NFIELD, NZ, Kr, ztmp, zr)
+    dop853_step(za, sig - sa, st, alpha, NFIELD, NZ, Kr, ztmp, zr)
     _reduced_matrix(zr, sig, st, alpha, hscale, mat, col)
     return _det6(mat)
 
@@ -179,7 +179,7 @@ def _delta_within(za, sa, sig, st, alpha, hscale, Kr, ztmp, zr, mat, col):
 @njit(cache=True, error_model="numpy")
 def _locate(za, sa, da, sb, db, st, alpha, hscale, Kr, ztmp, zr, mat, col):
     """Zero of Delta in (sa, sb] by the Illinois method, Delta(sa) = da, Delta(sb) = db."""
-    _aug_rhs(za, st, alpha, NFIELD, Kr[0])
+    aug_rhs(za, st, alpha, NFIELD, Kr[0])
     a, fa, b, fb = sa, da, sb, db
     c = b
     side = 0
@@ -243,7 +243,7 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
     for c in range(NFIELD):
         for i in range(N):
             z[N + N * c + i] = fields0[i, c]
-    K = np.empty((_STAGES + 1, NZ))
+    K = np.empty((STAGES + 1, NZ))
     ztmp = np.empty(NZ)
     znew = np.empty(NZ)
     err5 = np.empty(N)
@@ -251,7 +251,7 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
     scale = np.empty(N)
     col = np.empty(6)
     zsave = np.empty(NZ)
-    Kr = np.empty((_STAGES + 1, NZ))
+    Kr = np.empty((STAGES + 1, NZ))
     zr = np.empty(NZ)
     mat2 = np.empty((6, 6))
     nfev = 0
@@ -267,7 +267,7 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
         s1 = nodes[j + 1]
         for i in range(N):
             z[i] = starts[j, i]
-        _aug_rhs(z, st, alpha, NFIELD, K[0])
+        aug_rhs(z, st, alpha, NFIELD, K[0])
         nfev += 1
         if have_prev:
             # restart on the node state: re-evaluate Delta there (same fields). A sign flip
@@ -303,7 +303,7 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
             total += 1
             for i in range(NZ):
                 z[i] = znew[i]
-                K[0, i] = K[_STAGES, i]
+                K[0, i] = K[STAGES, i]
             for i in range(NZ):
                 if not np.isfinite(z[i]):
                     return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
@@ -320,7 +320,7 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
             if r == 0.0:
                 return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
             # K[0] holds f at the old fields: recompute it for the orthonormal ones
-            _aug_rhs(z, st, alpha, NFIELD, K[0])
+            aug_rhs(z, st, alpha, NFIELD, K[0])
             nfev += 1
             if d != 0.0:
                 prev = d / r

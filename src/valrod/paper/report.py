@@ -16,7 +16,7 @@ import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -26,14 +26,34 @@ from valrod.paper import published as paper
 from valrod.paths.branch import reduce_phi
 from valrod.rod import closed_form
 
-if TYPE_CHECKING:
-    from valrod.paper.reproduce import Figure, Result
-
 TWO_PI = 2.0 * math.pi
 REDUCTION_RULE = ("phi reduced: phi - 4 pi k with the integer k that puts it in (-2 pi, 2 pi]. The path "
                   "keeps the total twist phi applied to the sleeve; equilibria at phi and phi + 4 pi are the "
                   "same configuration, so the reduced value names the state within one period.")
 NOT_REACHED = "not reached"
+
+
+@dataclass
+class Figure:
+    """A figure of the paper to recompute: the datasets it needs and how it is drawn."""
+
+    name: str
+    caption: str
+    needs: tuple[str, ...]
+    draw: Callable[[dict[str, Any], Path], dict[str, Any]]  # returns numbers for the report
+    notes: str = ""
+
+
+@dataclass
+class Result:
+    """A reproduction run: where it wrote, what, and how long it took (s)."""
+
+    out: Path
+    figures: list[str]
+    files: list[Path]
+    seconds: float
+    dataset_seconds: dict[str, float] = field(default_factory=dict)
+    numbers: dict[str, Any] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------ small pure helpers

@@ -12,7 +12,6 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -21,13 +20,13 @@ import numpy as np
 
 from valrod import __version__, interrupts
 from valrod.io.files import write_files, write_text
-from valrod.paper.report import write_report
+from valrod.paper.published import TABLE2_ST
+from valrod.paper.report import Figure, Result, table2_lines, write_report
 from valrod.paths.branch import Branch, cell
 
 PI = math.pi
 FIG4A_ST = (1.25, 1.5, 2.0, 2.5)
 FIG4B_ST = (3.5, 4.0, 6.0, 9.0)  # st = 3 itself is a branch point at O: no unique path
-TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 FIG7_EXTRA_ST = (1.5, 2.5, 3.5, 4.5, 5.5)
 FIG8_PHI = (0.0, PI, 2 * PI, 3 * PI, 4 * PI)
 FIG8_PHI_NAMES = ("0", "pi", "2pi", "3pi", "4pi")
@@ -53,14 +52,14 @@ def _b1_branch() -> dict[str, Any]:
 def _loop_branch() -> dict[str, Any]:
     """The planar loop branch at phi = 2 pi (no inflection point), through B2 at st = 3."""
     from valrod.paths.continuation import ContinuationOptions as CO
-    from valrod.studies.loading import _follow, assemble, twist_path
+    from valrod.studies.loading import assemble, follow, twist_path
 
     # for st > 3 the loop at +2 pi is on the phi < 0 start
     br = twist_path(4.0, classify=False, topology=False)
     loop = next(sp for sp in br.specials("planar") if sp.info.get("loop") and sp.phi > 0)
     eq = br.equilibrium(loop.index)
     opts = CO(bounds=(2.0, 10.0), max_force=600.0)
-    halves = [_follow(eq, "st", d, opts, None)[0] for d in (1, -1)]
+    halves = [follow(eq, "st", d, opts, None)[0] for d in (1, -1)]
     return {"branch": assemble("st", 1.0, halves, {"study": "planar loop", "inputs": {"phi": 2 * PI},
                                                    "stop": [], "complete": True}, topology=False)}
 
@@ -74,21 +73,24 @@ def _slacken_inputs(phi: float) -> dict[str, Any]:
 
 
 def dataset_recipes() -> dict[str, tuple[Any, dict[str, Any]]]:
-    """Name -> (task, inputs) computing it: a task of valrod.studies.tasks or a top-level function
-    (so that it runs in workers); a branch dataset's value is its outputs' "branch"."""
+    """Name -> (task, inputs) computing it: a task function of valrod.studies.tasks or a
+    top-level function (so that it runs in workers); a branch dataset's value is its outputs'
+    "branch"."""
+    from valrod.studies.tasks import clamped_task, critical_task, slacken_task, twist_task
+
     r: dict[str, tuple[Any, dict[str, Any]]] = {}
     for st in sorted(set(FIG4A_ST + FIG4B_ST)):
         # one direction: the path O-A-B-C-D of the paper (the other is its mirror image);
         # for st > 3 the paper's A is a minimum of phi, so that path starts towards phi < 0
-        r[f"twist_st{st:g}"] = ("twist", {"st": st, "direction": "paper", "topology": False,
+        r[f"twist_st{st:g}"] = (twist_task, {"st": st, "direction": "paper", "topology": False,
                                           "milestones": (12.0,) if st == 1.25 else ()})
     for phi, name in zip(FIG8_PHI, FIG8_PHI_NAMES):
-        r[f"slacken_phi{name}"] = ("slacken", _slacken_inputs(phi))
+        r[f"slacken_phi{name}"] = (slacken_task, _slacken_inputs(phi))
     r["spatial_b1"] = (_b1_branch, {})
     r["loop_2pi"] = (_loop_branch, {})
-    r["clamped"] = ("clamped", {"st_max": 10.0})
+    r["clamped"] = (clamped_task, {"st_max": 10.0})
     for st in sorted(set(TABLE2_ST + FIG7_EXTRA_ST)):
-        r[f"critical_st{st:g}"] = ("critical", {"st": st})
+        r[f"critical_st{st:g}"] = (critical_task, {"st": st})
     for kind in CHART_KINDS:
         r[f"chart_{kind}"] = (_chart_part, {"kind": kind})
     return r
@@ -117,15 +119,6 @@ def dataset_value(outputs: Any) -> Any:
 
 
 # ------------------------------------------------------------------ figures
-@dataclass
-class Figure:
-    name: str
-    caption: str
-    needs: tuple[str, ...]
-    draw: Callable[[dict[str, Any], Path], dict[str, Any]]  # returns numbers for the report
-    notes: str = ""
-
-
 def _twists(data: dict[str, Any], sts: Sequence[float]) -> list[Branch]:
     return [data[f"twist_st{st:g}"] for st in sts]
 
@@ -416,12 +409,12 @@ def figures() -> dict[str, Figure]:
 
 def _draw_chart(data: dict[str, Any], out: Path) -> dict[str, Any]:
     from valrod import plots
-    from valrod.studies.chart import Chart, _shifted
+    from valrod.studies.chart import Chart, shifted_curve
 
     parts = [data[f"chart_{k}"] for k in CHART_KINDS]
     curves: list[Any] = []
     for part in parts:
-        curves += [_shifted(c, len(curves)) for c in part.curves]
+        curves += [shifted_curve(c, len(curves)) for c in part.curves]
     ch = Chart(parts[0].alpha, curves, parts[0].seeds, sum(p.seconds for p in parts),
                meta=dict(parts[0].meta))
     from valrod.studies.chart import counts_on_path
@@ -450,7 +443,6 @@ def _num(v: float | None) -> float:
 
 
 def _draw_table2(data: dict[str, Any], out: Path) -> dict[str, Any]:
-    from valrod.paper.report import table2_lines
 
     rows = [data[f"critical_st{st:g}"] for st in TABLE2_ST]
     cols = ("st", "Q_cr", "phi_at_Q_cr", "T_max", "phi_at_T_max")
@@ -521,16 +513,6 @@ def _store(out: Path, name: str, value: Any) -> None:
         write_chart(value, out / "data" / f"{name}.csv")
     else:
         write_text(out / "data" / f"{name}.json", to_json(value))
-
-
-@dataclass
-class Result:
-    out: Path
-    figures: list[str]
-    files: list[Path]
-    seconds: float
-    dataset_seconds: dict[str, float] = field(default_factory=dict)
-    numbers: dict[str, Any] = field(default_factory=dict)
 
 
 MANIFEST = "valrod-reproduce.json"

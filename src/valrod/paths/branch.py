@@ -175,9 +175,7 @@ class Branch:
             raise ValueError(f"row must be an integer in [{-n}, {n}), got {i!r}")
         i = int(i) % n
         if is_contact_row(self.columns, i):
-            from valrod.geometry.past_contact import contact_state_of
-
-            return contact_state_of(self, i)
+            return self._contact_state(i)
         for name in ("st", "phi", "segments"):
             v = float(self.columns[name][i])
             if not math.isfinite(v):
@@ -196,6 +194,24 @@ class Branch:
             unknowns=self.unknowns[i].copy(),
         )
         return solve(guess.st, guess.phi, self.alpha, guess=guess, options=self.solver_options(seg))
+
+    def _contact_state(self, i: int) -> Any:
+        """Row i (a contact row) re-solved as the contact state it is
+        (``valrod.equilibrium.contact_state.ContactState``)."""
+        from valrod.equilibrium.contact_state import Mesh, solve_contact
+
+        meshes = self.meta.get("contact_meshes", {})
+        key = "1" if float(self.columns["step"][i]) > 0 else "-1"
+        if key not in meshes:
+            raise ValueError(f"row {i} is a contact row, but the branch has no contact mesh for its "
+                             "direction")
+        radius = self.meta.get("inputs", {}).get("radius")
+        if radius is None:
+            raise ValueError(f"row {i} is a contact row, but the branch has no radius in its inputs")
+        mesh = Mesh(tuple(int(k) for k in meshes[key]))  # type: ignore[arg-type]
+        return solve_contact(self.unknowns[i].copy(), float(self.columns["st"][i]),
+                             float(self.columns["phi"][i]), self.alpha, float(radius), mesh,
+                             self.solver_options())
 
     def solver_options(self, segments: int | None = None) -> Any:
         """The solver settings the branch was computed with (its sidecar's settings.solver:

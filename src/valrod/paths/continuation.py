@@ -34,10 +34,10 @@ from valrod.equilibrium.solver import (
     NewtonResult,
     SolverOptions,
     Status,
-    _set,
     equilibrium_from,
     integer,
     positive_real,
+    set_field,
     solve_system,
 )
 from valrod.kernels.blas import single_threaded
@@ -67,7 +67,7 @@ class Event:
     def __post_init__(self) -> None:
         if self.kind not in SPECIAL_KINDS:
             raise ValueError(f"unknown special point kind {self.kind!r}; known: {SPECIAL_KINDS}")
-        _set(self, "level", positive_real(f"the level of {self.name}", self.level))
+        set_field(self, "level", positive_real(f"the level of {self.name}", self.level))
 
 
 @dataclass(frozen=True)
@@ -101,12 +101,12 @@ class ContinuationOptions:
 
     def __post_init__(self) -> None:
         for name in ("step", "min_step", "max_step", "max_dlam", "max_turn", "locate_tol"):
-            _set(self, name, positive_real(name, getattr(self, name)))
-        _set(self, "max_force", positive_real("max_force", self.max_force, allow_inf=True))
+            set_field(self, name, positive_real(name, getattr(self, name)))
+        set_field(self, "max_force", positive_real("max_force", self.max_force, allow_inf=True))
         if self.min_step > self.max_step:
             raise ValueError(f"min_step ({self.min_step}) must not exceed max_step ({self.max_step})")
         if self.milestone_spacing is not None:
-            _set(self, "milestone_spacing", positive_real("milestone_spacing", self.milestone_spacing))
+            set_field(self, "milestone_spacing", positive_real("milestone_spacing", self.milestone_spacing))
         if not self.min_step <= self.step <= self.max_step:
             raise ValueError(f"step ({self.step:g}) must lie in [min_step, max_step] = "
                              f"[{self.min_step:g}, {self.max_step:g}]")
@@ -116,15 +116,15 @@ class ContinuationOptions:
             raise ValueError(f"bounds must be a pair of numbers, got {self.bounds!r}") from None
         if not lo < hi:  # also refuses NaN
             raise ValueError(f"bounds must be an increasing pair, got {self.bounds!r}")
-        _set(self, "bounds", (lo, hi))
+        set_field(self, "bounds", (lo, hi))
         for name in ("milestones", "stop_at_planar"):
-            _set(self, name, _finite_tuple(name, getattr(self, name)))
-        _set(self, "max_points", integer("max_points", self.max_points, 1, 10**9))
-        _set(self, "target_iterations",
+            set_field(self, name, _finite_tuple(name, getattr(self, name)))
+        set_field(self, "max_points", integer("max_points", self.max_points, 1, 10**9))
+        set_field(self, "target_iterations",
              integer("target_iterations", self.target_iterations, 1, 1000))
         if not isinstance(self.solver, SolverOptions):
             raise ValueError(f"solver must be a SolverOptions, got {self.solver!r}")
-        _set(self, "events", tuple(self.events))
+        set_field(self, "events", tuple(self.events))
         if not all(isinstance(e, Event) for e in self.events):
             raise ValueError(f"events must be Event objects, got {self.events!r}")
         unknown = set(self.locate) - set(SPECIAL_KINDS)
@@ -341,9 +341,9 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
         # tangent at the landed point: re-factor with the arclength row of the old tangent
         assert res.evaluation is not None
         b2 = replace(b, t_u=prev.tangent_u / n, t_lam=prev.tangent_lam)
-        from valrod.equilibrium.solver import _bordered_matrix
+        from valrod.equilibrium.solver import bordered_matrix
 
-        lu = Factored.of(_bordered_matrix(res.evaluation, b2))
+        lu = Factored.of(bordered_matrix(res.evaluation, b2))
     else:
         lu = res.lu
     soft = _soft_uv(lu, n)

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Any
+
+from valrod.interrupts import signal_name
 
 
 class Special(enum.StrEnum):
@@ -78,3 +81,13 @@ class StopReason:
 
     def to_dict(self) -> dict[str, str]:
         return {"kind": str(self.kind), "message": self.message}
+
+
+def interrupted(signum: int, parameter: str, last: Any, started: bool = True) -> StopReason:
+    """The stop of a path ended by a signal (kind "interrupted", naming it); ``last`` is the
+    last point kept (its ``lam`` is the control's value), None if there is none."""
+    name = signal_name(signum)
+    if not started:
+        return StopReason(Stop.INTERRUPTED, f"interrupted by {name} before this direction began")
+    where = f" at {parameter} = {last.lam:.10g}" if last is not None else ""
+    return StopReason(Stop.INTERRUPTED, f"interrupted by {name}{where}; the points so far are kept")

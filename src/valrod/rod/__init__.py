@@ -5,4 +5,4 @@ as values (``problem``: the VAL elastica, the fixed-length clamped rod).
 
 from valrod._lazy import lazy_submodules
 
-__getattr__ = lazy_submodules(__name__, ('closed_form', 'equations', 'problem'))
+__getattr__ = lazy_submodules(__name__, ('closed_form', 'equations', 'planar', 'problem'))

@@ -171,7 +171,7 @@ def _val_end_jacobian(y1: np.ndarray, params: Params) -> tuple[np.ndarray, dict[
 def _val_guess(params: Params, segments: int, integration: Any) -> np.ndarray:
     """The planar buckled shape at st (the closed-form clamp values, integrated to the nodes),
     whatever phi: Newton twists it."""
-    from valrod.equilibrium.planar import planar_guess
+    from valrod.rod.planar import planar_guess
 
     return planar_guess(params["st"], segments, integration)
 

@@ -1,11 +1,17 @@
 """Studies: the paper's loading processes (``loading``: the twist path, the slackening path,
 the critical values over st; re-exported here, so ``valrod.studies.twist_path``), the
-critical curves and stability chart (``chart``), parameter sweeps (``sweeps``, on tasks
-``tasks`` run by ``runner``, in processes or on a Dask cluster).
+equilibria at a point reached along the twist path (``equilibria``: ``valrod.solve``,
+``on_twist_path``, ``solve_all``, also re-exported), the equilibria at an imposed torque or
+pull (``controls``), the critical curves and stability chart (``chart``), parameter sweeps
+(``sweeps``, on tasks ``tasks`` run by ``runner``, in processes or on a Dask cluster).
 """
 
 from valrod._lazy import lazy_submodules
+from valrod.studies.equilibria import first_on_twist_path, on_twist_path, solve_all
 from valrod.studies.loading import *  # noqa: F403 - the public study functions
-from valrod.studies.loading import __all__  # noqa: F401
+from valrod.studies.loading import __all__ as _loading_all
 
-__getattr__ = lazy_submodules(__name__, ('chart', 'loading', 'runner', 'sweeps', 'tasks'))
+__all__ = [*_loading_all, "first_on_twist_path", "on_twist_path", "solve_all"]
+
+__getattr__ = lazy_submodules(__name__, ('chart', 'controls', 'equilibria', 'loading', 'runner', 'sweeps',
+                                         'tasks'))

@@ -170,7 +170,7 @@ def _equilibrium_at(test: FoldTest, st: float, y: float, near: Equilibrium,
     if st <= 1.0:
         raise FoldFailed(f"the corrector left the range st > 1 (st = {st:.6g})")
     if test.y == "phi":
-        eq = solve(st, y, near.alpha, guess=near, options=options, fallback=False)
+        eq = solve(st, y, near.alpha, guess=near, options=options)
     else:
         eq = _torque_row(near, st, y, options, load=test.y)
     if not eq.converged:
@@ -805,7 +805,7 @@ def mirror_image(curve: Curve, index: int) -> Curve:
                  meta={**meta, "image_of": index, "symmetry": "phi -> 4 pi - phi, Q -> -Q"})
 
 
-def _shifted(curve: Curve, offset: int) -> Curve:
+def shifted_curve(curve: Curve, offset: int) -> Curve:
     """The curve with ``image_of`` moved by offset (the curves before it in a list grew)."""
     i = curve.meta.get("image_of")
     return curve if i is None else replace(curve, meta={**curve.meta, "image_of": i + offset})
@@ -1189,7 +1189,7 @@ def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
 
 def _b1_at(test: FoldTest, alpha: float, st0: float, near: Equilibrium, options: SolverOptions) -> CurvePoint:
     def at(st: float, guess: Equilibrium) -> tuple[Equilibrium, float]:
-        eq = solve(st, 0.0, alpha, guess=replace(guess, alpha=alpha, st=st), options=options, fallback=False)
+        eq = solve(st, 0.0, alpha, guess=replace(guess, alpha=alpha, st=st), options=options)
         if not eq.converged:  # far from the guess: from the planar closed form at st
             eq = solve(st, 0.0, alpha, options=options)
         if not eq.converged or abs(eq.Q) > 1e-8:
@@ -1329,11 +1329,14 @@ def _branch_of(ch: Chart, p: CurvePoint) -> int:
     return -1
 
 
-def default_marks(st_min: float, st_max: float) -> list[float]:
-    """The st a chart lands on unless told: those of the paper's Table 2 in the range."""
-    from valrod.paper.published import TABLE2_ST
+#: The st a chart lands on unless told: the column heads of the paper's Table 2 (tests check
+#: them against ``valrod.paper.published.TABLE2_ST``), where the paper tabulates Q_cr, T_max.
+DEFAULT_MARKS = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 
-    return [s for s in TABLE2_ST if st_min <= s <= st_max]
+
+def default_marks(st_min: float, st_max: float) -> list[float]:
+    """The st of DEFAULT_MARKS in [st_min, st_max]."""
+    return [s for s in DEFAULT_MARKS if st_min <= s <= st_max]
 
 
 def default_seeds(st_min: float, st_max: float) -> list[float]:
@@ -1442,7 +1445,7 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
             raise interrupts.Interrupted(exc.signum, partial=named(Chart(
                 alpha, curves, seeds, time.perf_counter() - t0,
                 meta={**meta, "interrupted": f"{exc} while locating the switches of Q_cr"}))) from None
-        curves = [q_cr] + [_shifted(c, 1) for c in curves]
+        curves = [q_cr] + [shifted_curve(c, 1) for c in curves]
     return named(Chart(alpha, curves, seeds, time.perf_counter() - t0, meta=meta))
 
 
@@ -1583,7 +1586,7 @@ def _merged(alpha: float, parts: Sequence[Chart | Curve], seconds: float, worker
         if isinstance(part, Curve):
             curves.append(part)
             continue
-        curves += [_shifted(c, len(curves)) for c in part.curves]
+        curves += [shifted_curve(c, len(curves)) for c in part.curves]
         seeds = part.seeds or seeds
         failures += part.meta.get("failures", [])
         meta = {**meta, **part.meta}

@@ -28,6 +28,7 @@ import numpy as np
 from valrod import __version__, interrupts
 from valrod.equilibrium import shooting as sh
 from valrod.equilibrium.solver import Equilibrium, solve, validate_inputs
+from valrod.paths import kinds
 from valrod.paths.branch import Branch, SpecialPoint
 from valrod.paths.continuation import (
     ContinuationOptions,
@@ -41,7 +42,8 @@ from valrod.paths.kinds import Stop
 from valrod.rod.problem import VAL
 
 __all__ = ["Progress", "TWO_PI", "RETRACE_AWAY", "ReturnToPlanar", "assemble", "branch_from_point",
-           "clamped_rod_path", "critical", "critical_values", "has_inflection", "on_twist_path",
+           "clamped_rod_path", "critical", "critical_values", "has_inflection", "onset_chart",
+           "critical_task", "follow", "not_reached_row",
            "paper_direction", "slacken_path", "twist_path", "twist_path_options",
            "twist_safety_cap", "with_contact", "with_work"]
 
@@ -66,7 +68,7 @@ def _stability_of(eq: Equilibrium) -> tuple[float, str]:
     return value, res.status
 
 
-def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
+def follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
             options: ContinuationOptions, progress: Progress | None,
             until: Callable[[PathPoint], StopReason | None] | None = None
             ) -> tuple[list[PathPoint], StopReason]:
@@ -74,14 +76,14 @@ def _follow(start: Equilibrium | PathPoint, parameter: str, direction: int,
     points: list[PathPoint] = []
     sig = interrupts.pending()
     if sig is not None:  # the other half of a path was interrupted
-        return points, interrupts.stop_reason(sig, parameter, None, started=False)
+        return points, kinds.interrupted(sig, parameter, None, started=False)
     try:
         for p in trace(start, parameter, direction, options, stop, until):
             points.append(p)
             if progress is not None:
                 progress(p)
     except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
-        return points, interrupts.stop_reason(exc.signum, parameter, points[-1] if points else None)
+        return points, kinds.interrupted(exc.signum, parameter, points[-1] if points else None)
     return points, (stop[0] if stop else StopReason(Stop.STOPPED, "stopped"))
 
 
@@ -256,7 +258,8 @@ def has_inflection(eq: Equilibrium, n: int = 401) -> bool:
 def _stability_under_of(eq: Equilibrium, control: str, angle: float, status: str) -> tuple[float, str]:
     """The ``stable`` and ``stability_status`` cells under ``control`` (torque or pull), from
     the row's direct test with st and phi imposed (``angle``, ``status``) and its stiffness."""
-    from valrod.equilibrium.loads import LoadError, stability_under
+    from valrod.equilibrium.loads import LoadError
+    from valrod.stability import stability_under
 
     if math.isnan(angle):  # at a fold of st or phi that test is singular: no index to add to
         return math.nan, "undecided" if status == "marginal" else status
@@ -507,7 +510,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
             from valrod.geometry.past_contact import UntilContact, continue_half
 
             until = UntilContact(until)
-        pts, stop = _follow(start, "phi", d, opts, progress, until=until)
+        pts, stop = follow(start, "phi", d, opts, progress, until=until)
         last: Any = pts[-1].eq if pts else None  # the path's last state, free or with a contact
         if contact and interrupts.pending() is None:
             assert radius is not None
@@ -568,7 +571,7 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     if phi != 0.0:
         # twist at fixed st_start up to the first landing on phi
         tw = replace(base, bounds=(min(0.0, phi), max(0.0, phi)), milestones=(phi,), stop_at_planar=())
-        pts, stop = _follow(eq, "phi", 1 if phi > 0 else -1, tw, None)
+        pts, stop = follow(eq, "phi", 1 if phi > 0 else -1, tw, None)
         interrupts.check()  # interrupted before the path proper began: nothing to keep
         if stop.kind != "bound" or abs(pts[-1].eq.phi - phi) > 1e-12:
             raise RuntimeError(f"could not twist the rod at st = {st_start:g} to phi = {phi:g}: "
@@ -582,14 +585,14 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     if contact:
         from valrod.geometry.past_contact import UntilContact, continue_half
 
-        pts, stop = _follow(eq, "st", 1, opts, progress, until=UntilContact())
+        pts, stop = follow(eq, "st", 1, opts, progress, until=UntilContact())
         if interrupts.pending() is None:
             assert radius is not None
             pts, path, contact_stop = continue_half(pts, radius, (st_min, st_max), opts.max_points - len(pts),
                                                     progress, parameter="st", classify=classify)
             stop = contact_stop or stop
     else:
-        pts, stop = _follow(eq, "st", 1, opts, progress)
+        pts, stop = follow(eq, "st", 1, opts, progress)
     stops.append(stop)
     meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
                              "st_min": st_min, "max_force": max_force}, opts, stops,
@@ -632,19 +635,6 @@ def _check_clear_at_start(eq: Equilibrium, radius: float | None) -> None:
                          "continue past (without --contact the free path is followed, every row penetrating)")
 
 
-def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
-                  options: ContinuationOptions | None = None) -> Equilibrium:
-    """The first equilibrium at twist phi reached along the slackening-twist path at st
-    (from the planar shape at phi = 0; see ``valrod.equilibrium.equilibria.first_on_twist_path``).
-
-    RuntimeError if the path meets phi in neither direction.
-    """
-    from valrod.equilibrium.equilibria import first_on_twist_path
-
-    base = options or ContinuationOptions()
-    return first_on_twist_path(st, phi, alpha, options=base.solver).eq
-
-
 @with_work
 def branch_from_point(branch: Branch, index: int, direction: int = 1,
                       bounds: tuple[float, float] | None = None,
@@ -665,7 +655,7 @@ def branch_from_point(branch: Branch, index: int, direction: int = 1,
     locate = tuple(k for k in base.locate if k != "branch_point")
     opts = with_contact(replace(base, bounds=lo_hi, locate=locate), radius)
     t0 = time.perf_counter()
-    pts, stop = _follow(sw, branch.parameter, direction, opts, progress)
+    pts, stop = follow(sw, branch.parameter, direction, opts, progress)
     meta = _meta("branch_switch", {"from": branch.meta.get("inputs"), "row": index,
                                    "direction": direction}, opts, [stop], time.perf_counter() - t0)
     if radius is not None:
@@ -709,7 +699,7 @@ def critical(st_values: list[float], alpha: float = 1.0, *, options: Continuatio
         if st == 1.0:
             raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     workers = max(1, min(jobs or os.cpu_count() or 1, len(st_values)))
-    calls = [("critical", {"st": float(st), "alpha": float(alpha), "options": options,
+    calls = [(critical_task, {"st": float(st), "alpha": float(alpha), "options": options,
                            **({} if radius is None else {"radius": float(radius)}),
                            **({"shapes": True} if shapes else {})}) for st in st_values]
     try:
@@ -741,7 +731,7 @@ def paper_direction(st: float) -> int:
 _CRITICAL_KEYS = ("Q_cr", "phi_at_Q_cr", "T_at_Q_cr", "Q_cr_status", "T_max", "phi_at_T_max")
 
 
-def _not_reached(st: float, alpha: float, reason: str, points: int, seconds: float | None
+def not_reached_row(st: float, alpha: float, reason: str, points: int, seconds: float | None
                  ) -> dict[str, Any]:
     row: dict[str, Any] = {"st": st, "alpha": alpha}
     row.update({k: None for k in _CRITICAL_KEYS})
@@ -762,7 +752,7 @@ def critical_values(br: Branch) -> dict[str, Any]:
     loop = _loop_before_retrace(br)
     if not br.meta.get("complete") and loop is None:
         stops = "; ".join(s["message"] for s in br.meta.get("stop", [])) or "the path did not complete"
-        return _not_reached(float(br["st"][0]), br.alpha, stops, len(br), br.meta.get("seconds"))
+        return not_reached_row(float(br["st"][0]), br.alpha, stops, len(br), br.meta.get("seconds"))
     Q, T, phi = br["Q"], br["T"], br["phi"]
     last = len(br) if loop is None else loop.index + 1
     folds: list[dict[str, Any]] = [
@@ -872,3 +862,78 @@ def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
     br.columns["Q_fixed"] = br["Q"] * st
     br.meta["study"] = "clamped_rod"
     return br
+
+
+def onset_chart(st_values: Any, radii: Any = (0.005, 0.01, 0.02, 0.05), alpha: float = 1.0,
+                options: Any = None) -> list[dict[str, Any]]:
+    """Snap or contact first: per st, the twist at which a rod of each radius first touches
+    itself along the twist path, with the path's torque maximum and phi-folds.
+
+    One path per st, in the paper's direction (``paper_direction``), with one
+    contact event per radius; every phi is the path's own. Rows: ``st``, ``Q_cr``,
+    ``phi_at_Q_cr``, ``folds`` (phi of each fold before the loop, in path order),
+    ``contact`` (radius -> phi at first contact, None if the rod never touches itself),
+    ``contact_first`` (radius -> True if the contact comes before the torque maximum and
+    before the first fold along the path), ``complete``.
+    """
+    from valrod.geometry.contact import check_radius, contact_event
+
+    radii = tuple(check_radius(r) for r in radii)
+    base = options or ContinuationOptions()
+    rows = []
+    for st in st_values:
+        d = paper_direction(float(st))
+        opts = replace(base, events=(*base.events, *(contact_event(r) for r in radii)))
+        br = twist_path(float(st), alpha, both=False, direction=d, options=opts, classify=False,
+                        topology=False)
+        c = critical_values(br)
+        met = {sp.info["thickness_level"]: sp for sp in br.special_points if sp.kind == "contact"}
+        # the start can carry one special point: the radii it is thinner than all meet there
+        start = next((sp for sp in br.special_points if sp.index == 0), None)
+        if start is not None and br["thickness"][0] <= max(radii):
+            for r in radii:
+                if br["thickness"][0] <= r:
+                    met[r] = start
+        loop = next((sp.index for sp in br.special_points if sp.kind == "planar" and sp.info.get("loop")),
+                    len(br))
+        folds = [sp for sp in br.special_points if sp.kind == "fold" and sp.index < loop]
+        q_max = max((sp for sp in br.special_points if sp.kind == "Q_max"), key=lambda sp: sp.Q,
+                    default=None)
+        snap = min([sp.index for sp in folds[:1]] + ([q_max.index] if q_max is not None else []),
+                   default=len(br))
+        rows.append({
+            "st": float(st), "complete": bool(c["complete"]),
+            "Q_cr": c["Q_cr"], "phi_at_Q_cr": c["phi_at_Q_cr"],
+            "folds": [sp.phi for sp in folds],
+            "contact": {r: (met[r].phi if r in met else None) for r in radii},
+            "contact_first": {r: (r in met and met[r].index < snap) for r in radii},
+        })
+    return rows
+
+
+def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
+                  radius: float | None = None, options: Any = None, shapes: bool = False) -> dict[str, Any]:
+    """Q_cr, T_max and the phi-folds of the twist path at st (one row of ``valrod critical
+    --json``; ``complete`` False with a ``reason`` when the path did not complete). With
+    ``shapes`` the row also has "shapes": (KIND_ROW, s, states) of each special point of
+    the path (``output.special_shapes``), for ``critical --shapes`` to write.
+
+    The path runs one direction, the paper's O-A-B-C-D (``paper_direction``),
+    unclassified; ``options`` (a ContinuationOptions) replaces max_points and step. With a
+    rod ``radius`` (units of L) the row also says where the rod first touches itself and
+    which values come before that (``critical_values``).
+    """
+    st, alpha = float(st), float(alpha)
+    opts = options if options is not None else ContinuationOptions(max_points=int(max_points),
+                                                                   step=float(step))
+    try:
+        br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=opts,
+                        classify=False, topology=False, radius=radius)
+    except RuntimeError as exc:  # no planar start: a row that says why
+        return not_reached_row(st, alpha, str(exc), points=0, seconds=None)
+    row = critical_values(br)
+    if shapes:
+        from valrod.io.output import special_shapes
+
+        row["shapes"] = special_shapes(br)
+    return row

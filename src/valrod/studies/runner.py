@@ -1,12 +1,12 @@
 """Where tasks run: this process, a local process pool, or any executor (a Dask cluster).
 
 ``run(calls, executor=..., workers=...)`` is the one runner behind ``valrod critical``,
-``valrod reproduce`` and ``valrod sweep``. Each call is ``(task, inputs)``: a registered
-task name (``valrod.studies.tasks.TASKS``) or a picklable top-level function, and its keyword
-inputs. In the worker, :func:`execute` runs it and returns an :class:`Outcome`: the
-outputs, or the error and traceback of a task that raised (the other calls go on), with
-the work done (wall time, shooting evaluations, right-hand sides) counted for that call
-alone (``valrod.equilibrium.shooting.counting``), never read from a global.
+``valrod reproduce`` and ``valrod sweep``. Each call is ``(task, inputs)``: a picklable
+top-level function (a task of ``valrod.studies.tasks``, or any) and its keyword inputs. In
+the worker, :func:`execute` runs it and returns an :class:`Outcome`: the outputs, or the
+error and traceback of a task that raised (the other calls go on), with the work done (wall
+time, shooting evaluations, right-hand sides) counted for that call alone
+(``valrod.equilibrium.shooting.counting``), never read from a global.
 
 Where: ``executor`` is any ``concurrent.futures.Executor`` (used as given, not shut down),
 or a ``dask.distributed.Client`` (its executor; the kernels are loaded on every worker as
@@ -37,7 +37,7 @@ from typing import Any
 
 from valrod import interrupts
 
-Call = tuple[Any, dict[str, Any]]  # (task name or function, keyword inputs)
+Call = tuple[Callable[..., Any], dict[str, Any]]  # (task function, keyword inputs)
 RETRIES = 2  # reruns of a call whose pool worker died
 
 
@@ -61,15 +61,7 @@ class Outcome:
         return self.status == "done"
 
 
-def _resolve(task: Any) -> Callable[..., Any]:
-    if isinstance(task, str):
-        from valrod.studies.tasks import get
-
-        return get(task).function
-    return task  # type: ignore[no-any-return]
-
-
-def execute(task: Any, inputs: dict[str, Any]) -> Outcome:
+def execute(task: Callable[..., Any], inputs: dict[str, Any]) -> Outcome:
     """Run one call (in a worker or here) and return its Outcome; an exception raised by
     the task is its failed outcome, never raised (stop requests, BaseExceptions, are)."""
     import traceback
@@ -80,7 +72,7 @@ def execute(task: Any, inputs: dict[str, Any]) -> Outcome:
     worker = f"{socket.gethostname()}:{os.getpid()}"
     with counting() as work:
         try:
-            out = _resolve(task)(**inputs)
+            out = task(**inputs)
         except Exception as exc:  # the case failed: record it, the sweep goes on
             stats = {"seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
                      **work.to_dict(), "worker": worker}
@@ -97,14 +89,80 @@ def _worker_died(exc: BaseException) -> Outcome:
                    message=str(exc))
 
 
+# ---------------------------------------------------------------------------- warm-up
+def warm_up() -> None:
+    """Load (or, the first time, compile into the shared cache) the numba kernels in this
+    process: a small solve and its stability test. Worker processes call it once at start,
+    so that no task pays for it; the first process on a machine with an empty cache
+    compiles while the others wait for it and then load the result (``_compile_lock``)."""
+    with _compile_lock():
+        from valrod.equilibrium.solver import solve
+        from valrod.stability import stability_of
+
+        stability_of(solve(2.0, 0.5))  # Newton alone reaches it: no twist path needed
+
+
+def _kernels_cached() -> bool:
+    """True if numba's cache holds entries of both kernel modules (where
+    ``_numba_cache.configure`` put it: beside the package, or under NUMBA_CACHE_DIR)."""
+    import os
+    from pathlib import Path
+
+    pkg = Path(__file__).resolve().parent
+    dirs = [pkg / "__pycache__"]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        dirs.insert(0, Path(os.environ["NUMBA_CACHE_DIR"]) / str(pkg).lstrip(os.sep))
+    for d in dirs:
+        try:
+            names = os.listdir(d)
+        except OSError:
+            continue
+        if any(n.startswith("_kernels.") and n.endswith(".nbi") for n in names) and \
+                any(n.startswith("_stability_kernels.") and n.endswith(".nbi") for n in names):
+            return True
+    return False
+
+
+def _compile_lock() -> Any:
+    """An exclusive lock (a file in the temporary directory, per user) held while the
+    kernels load when the cache is empty, so that one process compiles and the others
+    then load; nothing when the cache has the kernels (they load in parallel) or where
+    file locks are not available."""
+    import contextlib
+    import os
+    import tempfile
+
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return contextlib.nullcontext()
+    if _kernels_cached():
+        return contextlib.nullcontext()
+
+    @contextlib.contextmanager
+    def held() -> Any:
+        uid = getattr(os, "getuid", lambda: "user")()
+        path = os.path.join(tempfile.gettempdir(), f"valrod-kernels-{uid}.lock")
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+        except OSError:
+            yield
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
+    return held()
+
+
 # ---------------------------------------------------------------------------- pools
 def pool_init(parent: int, warm: bool, flag: Any = None) -> None:
     """Initializer of valrod's pool workers: interrupt rules (``flag``: the parent's shared
     stop request), then the kernels loaded once."""
     interrupts.worker_init(parent, flag)
     if warm:
-        from valrod.studies.tasks import warm_up
-
         try:
             warm_up()
         except Exception:  # noqa: BLE001 - a failed warm-up shows again in the first task
@@ -133,8 +191,6 @@ class _WarmUp:
 
     def setup(self, worker: Any) -> Any:
         import asyncio
-
-        from valrod.studies.tasks import warm_up
 
         for name in ("profile", "profile-cycle"):
             pc = getattr(worker, "periodic_callbacks", {}).get(name)

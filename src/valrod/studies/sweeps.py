@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from valrod import __version__
+from valrod.io.numbers import parse_angle, parse_real
 from valrod.studies.tasks import Task
 
 CASE_FORMAT = "valrod-sweep-case"
@@ -132,15 +133,13 @@ def parse_values(text: str, kind: str) -> list[float | int]:
 
 
 def _scalar(part: str, kind: str, text: str) -> float | int:
-    from valrod.cli import ANGLE, parse_real
-
     p = part.strip()
     try:
         if kind == "count":
             if not p.lstrip("+-").isdigit() or not p.isascii():
                 raise ValueError
             return int(p)
-        v = float(ANGLE.convert(p, None, None)) if kind == "angle" else parse_real(p)
+        v = parse_angle(p) if kind == "angle" else parse_real(p)
     except Exception:  # noqa: BLE001 - click's failure or a ValueError: one message
         what = "a whole number" if kind == "count" else "an angle (e.g. 2, 4pi, pi/2)" if kind == "angle" \
             else "a number"
@@ -473,8 +472,7 @@ def run(p: Plan, *, executor: Any = None, workers: int | None = None, progress: 
     t0 = time.perf_counter()
     t = p.task
     _prepare(p.out, t)
-    name: Any = t.name if t.name in _registered() and _registered()[t.name] is t else t.function
-    calls = [(name, dict(p.cases[i])) for i in p.todo]
+    calls = [(t.function, dict(p.cases[i])) for i in p.todo]
     from tqdm import tqdm
 
     bar = tqdm(total=len(calls), desc=f"sweep {t.name}", unit=" cases", file=sys.stderr,
@@ -509,12 +507,6 @@ def run(p: Plan, *, executor: Any = None, workers: int | None = None, progress: 
     return SweepResult(t.name, p.out, len(p.cases), len(p.done) + len(p.failed),
                        counts["done"] + counts["failed"], failed_now, time.perf_counter() - t0, errors,
                        stopped, incomplete)
-
-
-def _registered() -> dict[str, Task]:
-    from valrod.studies.tasks import TASKS
-
-    return TASKS
 
 
 def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, executor: Any = None,

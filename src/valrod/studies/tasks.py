@@ -19,6 +19,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from valrod.studies.loading import critical_task  # the loading study's own: critical() runs it per st
+
 REQUIRED: Any = object()  # default of an input that every case must give
 
 
@@ -98,37 +100,6 @@ def _options(max_points: int, step: float, milestones: Sequence[float] = ()) -> 
                                milestones=tuple(float(m) for m in milestones))
 
 
-def critical_task(st: float, alpha: float = 1.0, *, max_points: int = 20_000, step: float = 0.05,
-                  radius: float | None = None, options: Any = None, shapes: bool = False) -> dict[str, Any]:
-    """Q_cr, T_max and the phi-folds of the twist path at st (one row of ``valrod critical
-    --json``; ``complete`` False with a ``reason`` when the path did not complete). With
-    ``shapes`` the row also has "shapes": (KIND_ROW, s, states) of each special point of
-    the path (``output.special_shapes``), for ``critical --shapes`` to write.
-
-    The path runs one direction, the paper's O-A-B-C-D (``studies.paper_direction``),
-    unclassified; ``options`` (a ContinuationOptions) replaces max_points and step. With a
-    rod ``radius`` (units of L) the row also says where the rod first touches itself and
-    which values come before that (``studies.critical_values``).
-    """
-    from valrod.studies.loading import critical_values, paper_direction, twist_path
-
-    st, alpha = float(st), float(alpha)
-    opts = options if options is not None else _options(max_points, step)
-    try:
-        br = twist_path(st, alpha, both=False, direction=paper_direction(st), options=opts,
-                        classify=False, topology=False, radius=radius)
-    except RuntimeError as exc:  # no planar start: a row that says why
-        from valrod.studies.loading import _not_reached
-
-        return _not_reached(st, alpha, str(exc), points=0, seconds=None)
-    row = critical_values(br)
-    if shapes:
-        from valrod.io.output import special_shapes
-
-        row["shapes"] = special_shapes(br)
-    return row
-
-
 _PATH_KEYS = ("study", "parameter", "complete", "points", "stop", "special_points",
               "stability_disagreements", "seconds")
 
@@ -203,9 +174,11 @@ def clamped_task(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0) -> 
 
 def solve_task(st: float, phi: float = 0.0, alpha: float = 1.0) -> dict[str, Any]:
     """One equilibrium at (st, phi) (``valrod solve --json``: Q, T, converged, stable, ...)."""
-    from valrod.equilibrium.solver import solve
+    from valrod.stability import stability_keys
+    from valrod.studies.equilibria import solve
 
-    return solve(float(st), float(phi), float(alpha)).to_dict()
+    eq = solve(float(st), float(phi), float(alpha))
+    return {**eq.to_dict(), **stability_keys(eq)}
 
 
 # ---------------------------------------------------------------------------- checks
@@ -327,69 +300,3 @@ def get(name: str) -> Task:
         return TASKS[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown task {name!r}; choose from {', '.join(TASKS)}") from None
-
-
-def warm_up() -> None:
-    """Load (or, the first time, compile into the shared cache) the numba kernels in this
-    process: a small solve and its stability test. Worker processes call it once at start,
-    so that no task pays for it; the first process on a machine with an empty cache
-    compiles while the others wait for it and then load the result (``_compile_lock``)."""
-    with _compile_lock():
-        from valrod.equilibrium.solver import solve
-
-        solve(2.0, 0.5).stability()
-
-
-def _kernels_cached() -> bool:
-    """True if numba's cache holds entries of both kernel modules (where
-    ``_numba_cache.configure`` put it: beside the package, or under NUMBA_CACHE_DIR)."""
-    import os
-    from pathlib import Path
-
-    pkg = Path(__file__).resolve().parent
-    dirs = [pkg / "__pycache__"]
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        dirs.insert(0, Path(os.environ["NUMBA_CACHE_DIR"]) / str(pkg).lstrip(os.sep))
-    for d in dirs:
-        try:
-            names = os.listdir(d)
-        except OSError:
-            continue
-        if any(n.startswith("_kernels.") and n.endswith(".nbi") for n in names) and \
-                any(n.startswith("_stability_kernels.") and n.endswith(".nbi") for n in names):
-            return True
-    return False
-
-
-def _compile_lock() -> Any:
-    """An exclusive lock (a file in the temporary directory, per user) held while the
-    kernels load when the cache is empty, so that one process compiles and the others
-    then load; nothing when the cache has the kernels (they load in parallel) or where
-    file locks are not available."""
-    import contextlib
-    import os
-    import tempfile
-
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX
-        return contextlib.nullcontext()
-    if _kernels_cached():
-        return contextlib.nullcontext()
-
-    @contextlib.contextmanager
-    def held() -> Any:
-        uid = getattr(os, "getuid", lambda: "user")()
-        path = os.path.join(tempfile.gettempdir(), f"valrod-kernels-{uid}.lock")
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
-        except OSError:
-            yield
-            return
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX)
-            yield
-        finally:
-            os.close(fd)  # releases the lock
-
-    return held()

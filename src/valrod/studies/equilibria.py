@@ -7,8 +7,8 @@ D repeats it with phi shifted by 4 pi. One period O -> D therefore holds every
 equilibrium of the path; those at a twist phi are its crossings of phi + 4 pi k.
 
 ``solve_all`` lists them (the states a snap-through can jump between); ``first_on_twist_path``
-returns the one a quasi-static twist from O reaches first, which is what ``solve`` falls
-back on when Newton from the planar shape fails.
+returns the one a quasi-static twist from O reaches first, which is what ``solve``
+(``valrod.solve``) falls back on when Newton from the planar shape fails.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from valrod.equilibrium.solver import Equilibrium, SolverOptions, solve, validate_inputs
+from valrod.equilibrium import solver
+from valrod.equilibrium.solver import Equilibrium, SolverOptions, Status, validate_inputs
 from valrod.paths.branch import Branch
 from valrod.paths.continuation import ContinuationOptions, trace
 
@@ -44,7 +45,9 @@ class PathEquilibrium:
     stable: bool | None
 
     def to_dict(self) -> dict[str, Any]:
-        d = self.eq.to_dict()
+        from valrod.stability import stability_keys
+
+        d = {**self.eq.to_dict(), **stability_keys(self.eq)}
         d.update({"path_phi": self.path_phi, "path_arclength": self.arclength,
                   "path_direction": self.direction, "path_period": self.period, "stable": self.stable})
         return d
@@ -90,7 +93,7 @@ def _land_from(start: Equilibrium, ahead: float, t: float, phi: float,
     the same configuration)."""
     if abs(start.phi - t) <= 1e-9 * (1.0 + abs(t)):
         # too close for a continuation step: Newton at t from the path point
-        eq = start if start.phi == t else solve(start.st, t, start.alpha, guess=start, fallback=False,
+        eq = start if start.phi == t else solver.solve(start.st, t, start.alpha, guess=start,
                                                 options=replace(options, segments=start.segments))
     else:
         direction = 1 if ahead > start.phi else -1
@@ -108,8 +111,7 @@ def _land_from(start: Equilibrium, ahead: float, t: float, phi: float,
     if t == phi:
         return eq
     # the same configuration at phi = t - 4 pi k: re-solve there (one Newton step)
-    return solve(eq.st, phi, eq.alpha, guess=eq, options=replace(options, segments=eq.segments),
-                 fallback=False)
+    return solver.solve(eq.st, phi, eq.alpha, guess=eq, options=replace(options, segments=eq.segments))
 
 
 def _arclength(br: Branch, i: int) -> float:
@@ -188,15 +190,15 @@ def first_on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
     the state at -phi is the mirror image of the one at phi. RuntimeError if no direction
     meets phi.
     """
-    from valrod.stability import stability
+    from valrod.stability import stability, stability_of
     from valrod.studies.loading import ReturnToPlanar, twist_path_options, twist_safety_cap
 
     st, phi, alpha = validate_inputs(st, phi, alpha)
     options = options or SolverOptions()
-    start = solve(st, 0.0, alpha, options=options, fallback=False)
+    start = solver.solve(st, 0.0, alpha, options=options)
     if phi == 0.0 or st == 1.0 or not start.converged:
-        eq = start if phi == 0.0 else solve(st, phi, alpha, options=options, fallback=False)
-        return PathEquilibrium(eq, phi, 0.0, 1, 0, eq.stable)
+        eq = start if phi == 0.0 else solver.solve(st, phi, alpha, options=options)
+        return PathEquilibrium(eq, phi, 0.0, 1, 0, stability_of(eq).stable)
     first = 1 if phi > 0 else -1
     halves: list[tuple[int, list[Any], float | None, list[Any]]] = []
     cap = twist_safety_cap(st, alpha) + abs(phi)
@@ -254,3 +256,62 @@ def reached_message(pe: PathEquilibrium, why: str) -> str:
 
 
 __all__ = ["PathEquilibrium", "first_on_twist_path", "solve_all"]
+
+
+def solve(st: float, phi: float = 0.0, alpha: float = 1.0, *, guess: Equilibrium | None = None,
+          options: SolverOptions | None = None, raise_on_failure: bool = False,
+          fallback: bool = True) -> Equilibrium:
+    """Equilibrium of the clamped/sleeve VAL elastica at (st, phi) for alpha = EI/GJ
+    (``valrod.solve``).
+
+    Newton (``valrod.equilibrium.solver.solve``) from ``guess``, or from the planar
+    closed-form shape at st. If that fails without a guess (far targets) or lands on the
+    spurious root, and ``fallback`` is set, the slackening-twist path is followed from
+    phi = 0 and the first equilibrium at phi on it is returned (the one a quasi-static twist
+    reaches; ``message`` says so); not where the tolerances, not the start, are the cause.
+    st = 1 exactly gives the straight rod (status STRAIGHT). ``stability_of(eq).stable``
+    tells whether the state is stable (it may be an unstable one).
+
+    Bad arguments raise ValueError. Non-convergence returns an Equilibrium with
+    ``success`` False (or raises RuntimeError with ``raise_on_failure``).
+    """
+    solver.check_flag("fallback", fallback)
+    solver.check_flag("raise_on_failure", raise_on_failure)
+    eq = solver.solve(st, phi, alpha, guess=guess, options=options)
+    if (not eq.success and guess is None and fallback and eq.status is not Status.STRAIGHT
+            and solver.tolerance_cause(eq) is None):
+        eq.message = eq.message.removesuffix("; " + solver.TWIST_PATH_ADVICE)
+        eq = _along_twist_path(eq, eq.options)
+    if not eq.success and raise_on_failure:
+        raise RuntimeError(eq.message)
+    return eq
+
+
+def _along_twist_path(failed: Equilibrium, options: SolverOptions) -> Equilibrium:
+    """The first equilibrium at (st, phi) on the twist path, after Newton from the planar
+    shape failed; the failed attempt (saying why the path did not help) otherwise."""
+    why = f"Newton from the planar shape: {failed.status.value} (residual {failed.residual:.1e})"
+    try:
+        pe = first_on_twist_path(failed.st, failed.phi, failed.alpha, options=options)
+    except RuntimeError as exc:
+        failed.message = f"{failed.message}; {exc}"
+        return failed
+    if not pe.eq.success:
+        failed.message = f"{failed.message}; the twist path could not start either ({pe.eq.status.value})"
+        return failed
+    pe.eq.message = reached_message(pe, why)
+    pe.eq.reached = {"reached_by": "twist path", "path_phi": pe.path_phi,
+                     "path_arclength": pe.arclength, "path_direction": pe.direction,
+                     "path_period": pe.period}
+    return pe.eq
+
+
+def on_twist_path(st: float, phi: float, alpha: float = 1.0, *,
+                  options: ContinuationOptions | None = None) -> Equilibrium:
+    """The first equilibrium at twist phi reached along the slackening-twist path at st
+    (from the planar shape at phi = 0; see ``first_on_twist_path``).
+
+    RuntimeError if the path meets phi in neither direction.
+    """
+    base = options or ContinuationOptions()
+    return first_on_twist_path(st, phi, alpha, options=base.solver).eq

@@ -13,10 +13,10 @@ from the arithmetic-geometric mean and m from bisection, both to full double pre
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from valrod.equilibrium import shooting as sh
 from valrod.kernels import compiled as kern
 from valrod.rod.equations import clamp_state
 
@@ -71,14 +71,17 @@ def planar_clamp(st: float) -> tuple[float, float]:
     return -16.0 * K * K / (st * st), 8.0 * math.sqrt(m) * K / st
 
 
-def planar_guess(st: float, segments: int, integration: sh.Integration) -> np.ndarray:
-    """Shooting unknowns of the planar mode on ``segments`` equal segments."""
+def planar_guess(st: float, segments: int, integration: Any) -> np.ndarray:
+    """Shooting unknowns of the planar mode on ``segments`` equal segments: F(0), M(0), then
+    the 13-state at each interior node s = k/segments (the layout of
+    ``valrod.equilibrium.shooting``). ``integration``: rtol, atol, max_steps of the kernels;
+    ``kern.IntegrationError`` if the kernels fail."""
     T, M3 = planar_clamp(st)
     y0 = clamp_state(np.array([T, 0.0, 0.0]), np.array([0.0, 0.0, M3]))
-    nodes = sh.uniform_nodes(segments)
-    states, status = kern.sample(y0, np.ascontiguousarray(nodes[:-1]), st, 1.0, integration.rtol,
-                                 integration.atol, integration.max_steps)
+    starts = np.linspace(0.0, 1.0, segments + 1)[:-1]
+    states, status = kern.sample(y0, starts, st, 1.0, integration.rtol, integration.atol,
+                                 integration.max_steps)
     if status != kern.STATUS_OK:
-        raise sh.IntegrationError(f"planar start at st = {st:g}: {kern.status_message(status)}",
-                                  status)
-    return sh.pack(states)
+        raise kern.IntegrationError(f"planar start at st = {st:g}: {kern.status_message(status)}",
+                                    status)
+    return np.concatenate((states[0, 0:6], states[1:].ravel()))
