@@ -403,3 +403,114 @@ def test_sigint_during_chart_writes_the_curves_so_far(tmp_path: Path) -> None:
         assert rows and all(r["converged"] == "true" for r in rows), name
         assert all(float(r["residual"]) <= 1e-10 for r in rows), name
     assert sum(len(c["points"]) for c in side["curves"]) >= 50
+
+
+_SLOW_WRITE = """
+import sys, time
+from pathlib import Path
+import valrod.paths.branch as b
+from valrod.cli import main
+
+marker = Path(sys.argv[1])
+write_rows = b._write_rows
+
+def slow(fh, br, names):  # the CSV is being written (its temporary file exists) for 30 s
+    write_rows(fh, br, names)
+    fh.flush()
+    marker.touch()
+    time.sleep(30)
+
+b._write_rows = slow
+main(sys.argv[2:])
+"""
+
+
+def test_a_second_sigint_while_writing_leaves_no_temporary_file(tmp_path: Path) -> None:
+    """Ctrl-C twice within 50 ms (issue 32, item 7), both while valrod writes the path (a
+    slow disk: the CSV's writer sleeps): the first waits for the write, the second stops at
+    once (exit 130) and no .b.csv.XXXX.tmp stays behind."""
+    d = tmp_path / "out"
+    d.mkdir()
+    marker = tmp_path / "writing"
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_WRITE, str(marker), "twist", "--st", "1.1",
+                             "--max-points", "30", "--out", str(d / "b.csv")], env=_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not marker.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert marker.exists(), proc.communicate(timeout=5)[1] if proc.poll() is not None else "too slow"
+    assert [p.name for p in d.iterdir()][0].startswith(".b.csv."), "the write has begun"
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.03)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 130 and "SIGINT again" in err and "Traceback" not in err, err
+    assert sorted(p.name for p in d.iterdir()) == []
+
+
+class _Exited(BaseException):
+    pass
+
+
+def _hard_stop_recorded(monkeypatch: pytest.MonkeyPatch, d: Path) -> list[tuple[int, list[str]]]:
+    """os._exit replaced by one that records the code and the files in d as the exit
+    finds them (what a real os._exit leaves: no finally runs after it), then raises."""
+    exits: list[tuple[int, list[str]]] = []
+
+    def fake_exit(code: int) -> None:
+        exits.append((code, sorted(p.name for p in d.iterdir())))
+        raise _Exited
+
+    monkeypatch.setattr(interrupts.os, "_exit", fake_exit)
+    interrupts.clear()
+    return exits
+
+
+def test_a_hard_stop_mid_write_removes_every_temporary_file(tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """A second signal while the second of two staged files is written: both temporary
+    files go (the first complete, the second half written) and the old files stay as they
+    were (issue 32, item 7)."""
+    from valrod.io.files import write_files
+
+    exits = _hard_stop_recorded(monkeypatch, tmp_path)
+    (tmp_path / "b.csv").write_text("old csv\n")
+    (tmp_path / "b.json").write_text("{}\n")
+
+    def interrupted_twice(fh: object) -> None:
+        fh.write("half")  # type: ignore[attr-defined]
+        interrupts._handler(signal.SIGINT, None)
+        interrupts._handler(signal.SIGINT, None)
+
+    try:
+        with pytest.raises(_Exited):
+            write_files([(tmp_path / "b.csv", lambda fh: fh.write("new\n")),
+                         (tmp_path / "b.json", interrupted_twice)])
+    finally:
+        interrupts.clear()
+    assert exits == [(130, ["b.csv", "b.json"])]
+    assert (tmp_path / "b.csv").read_text() == "old csv\n"
+
+
+def test_a_hard_stop_waits_for_the_renames(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A second signal between the renames of a CSV and its sidecar stops valrod only
+    once both are in place: never a new CSV beside an old sidecar (issue 32, item 7)."""
+    from valrod.io import files
+
+    exits = _hard_stop_recorded(monkeypatch, tmp_path)
+    replace = os.replace
+    calls: list[str] = []
+
+    def signal_then_replace(src: str, dst: object) -> None:
+        interrupts._handler(signal.SIGINT, None)  # the second comes before the sidecar's rename
+        replace(src, dst)  # type: ignore[arg-type]
+        calls.append(str(dst))
+
+    monkeypatch.setattr(files.os, "replace", signal_then_replace)
+    try:
+        with pytest.raises(_Exited):
+            files.write_files([(tmp_path / "b.csv", lambda fh: fh.write("new\n")),
+                               (tmp_path / "b.json", lambda fh: fh.write("{}\n"))])
+    finally:
+        interrupts.clear()
+    assert exits == [(130, ["b.csv", "b.json"])] and len(calls) == 2

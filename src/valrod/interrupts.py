@@ -24,13 +24,17 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 SIGNALS: tuple[str, ...] = ("SIGINT", "SIGTERM", "SIGHUP")
 
 _pending: int | None = None
 _shared: Any = None  # in a pool worker: the parent's stop request, a shared int (0: none)
+_last_acts: list[Callable[[], None]] = []  # run before a hard stop (os._exit skips finally)
+_held = 0  # depth of held() blocks: a second signal's hard stop waits for the outermost end
+_held_lock = threading.Lock()  # the handler never takes it (it may run while the lock is held)
+_due: int | None = None  # a hard stop asked for within held()
 
 
 class Interrupted(BaseException):  # noqa: N818 (a stop request, like KeyboardInterrupt)
@@ -85,11 +89,51 @@ def request(signum: int) -> None:
         _pending = signum
 
 
-def _handler(signum: int, frame: Any) -> None:
-    if _pending is not None and _pending == signum:
-        # asked twice: stop now (workers die with this process)
+def before_hard_stop(act: Callable[[], None]) -> None:
+    """Run ``act`` when a second signal stops the process at once (``os._exit`` runs no
+    ``finally``): valrod.io.files removes its temporary files so."""
+    if act not in _last_acts:
+        _last_acts.append(act)
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """Within the block a second signal's stop at once waits for the block's end: steps
+    that must go together (making a temporary file and noting it, renaming a CSV and its
+    sidecar) are never split. The first signal only sets the flag, as always."""
+    global _held, _due
+    with _held_lock:
+        _held += 1
+    try:
+        yield
+    finally:
+        with _held_lock:
+            _held -= 1
+            due = _due if _held == 0 else None
+            if due is not None:
+                _due = None
+        if due is not None:
+            _hard_stop(due)
+
+
+def _hard_stop(signum: int) -> None:
+    """The last acts (before_hard_stop), one line, and exit 128 + signum at once."""
+    for act in _last_acts:
+        with contextlib.suppress(Exception):
+            act()
+    with contextlib.suppress(Exception):  # a closed stderr must not stop the exit
         note(f"valrod: {signal_name(signum)} again; stopped at once, nothing more is written")
-        os._exit(128 + signum)
+    os._exit(128 + signum)
+
+
+def _handler(signum: int, frame: Any) -> None:
+    global _due
+    if _pending is not None and _pending == signum:
+        # asked twice: stop now (workers die with this process), or at the end of held()
+        if _held:
+            _due = signum
+            return
+        _hard_stop(signum)
     request(signum)
 
 

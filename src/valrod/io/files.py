@@ -6,7 +6,9 @@ the target with ``os.replace`` (which replaces a symlink at the target, never th
 points to). Several files (a branch CSV and its JSON sidecar) are staged together and
 replaced in order, so a failure while writing any of them leaves every earlier file
 byte-identical and no temporary file behind. A failure raises :class:`WriteError`, whose
-message names the file that could not be written.
+message names the file that could not be written. A second stop signal, which ends the
+process at once (valrod.interrupts), removes the temporary files too; it waits for the end
+of the renames of the staged files (``interrupts.held``), so it never splits them.
 
 Readers use :func:`csv_lines` (lines of bounded length, a last line without its line end
 is reported as cut off) and :func:`read_json` (bounded size, one-line errors).
@@ -23,11 +25,29 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from valrod import interrupts
+
 SIDECAR_SUFFIX = ".json"
 CSV_SUFFIX = ".csv"
 UNKNOWNS_SUFFIX = ".unknowns.csv"  # a branch's solver unknowns, beside its CSV
 MAX_LINE = 1 << 20  # characters per CSV line; a branch row of 256 segments is ~85 000
 MAX_JSON = 64 << 20  # bytes of a sidecar
+
+
+# temporary files staged and neither moved onto their target nor removed yet
+_temporaries: set[str] = set()
+
+
+def remove_temporaries() -> None:
+    """Remove the temporary files being written (a hard stop's last act: os._exit runs no
+    ``finally``)."""
+    for tmp in list(_temporaries):
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    _temporaries.clear()
+
+
+interrupts.before_hard_stop(remove_temporaries)
 
 
 class WriteError(OSError):
@@ -88,17 +108,17 @@ def write_files(items: Sequence[tuple[str | Path, Writer]], binary: bool = False
                 raise WriteError(exc.errno, exc.strerror, str(d)) from None
         for path, (_, writer) in zip(paths, items):
             staged.append(_stage(path, writer, binary))
-        for i, (path, tmp) in enumerate(zip(paths, staged)):
-            try:
-                os.replace(tmp, path)
-            except OSError as exc:
-                raise WriteError(exc.errno, exc.strerror, str(path)) from None
-            staged[i] = ""
+        with interrupts.held():  # all renamed or none: a hard stop cannot split the files
+            for i, (path, tmp) in enumerate(zip(paths, staged)):
+                try:
+                    os.replace(tmp, path)
+                except OSError as exc:
+                    raise WriteError(exc.errno, exc.strerror, str(path)) from None
+                staged[i] = ""
+                _temporaries.discard(tmp)
     finally:
         for tmp in staged:
-            if tmp:
-                with contextlib.suppress(OSError):
-                    os.unlink(tmp)
+            _remove(tmp)
     for d in {p.parent for p in paths}:
         _fsync_dir(d)
     return paths
@@ -119,7 +139,9 @@ def _stage(path: Path, writer: Writer, binary: bool) -> str:
     """Write a complete, fsync'ed temporary file beside path; return its name."""
     tmp = ""
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        with interrupts.held():  # no hard stop between making the file and noting it
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            _temporaries.add(tmp)
         try:
             os.fchmod(fd, _mode_for(path))
             fh = _open_tmp(fd, binary)
@@ -131,16 +153,19 @@ def _stage(path: Path, writer: Writer, binary: bool) -> str:
             fh.flush()
             os.fsync(fh.fileno())
     except OSError as exc:
-        if tmp:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+        _remove(tmp)
         raise WriteError(exc.errno, exc.strerror or str(exc), str(path)) from None
     except BaseException:
-        if tmp:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+        _remove(tmp)
         raise
     return tmp
+
+
+def _remove(tmp: str) -> None:
+    if tmp:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        _temporaries.discard(tmp)
 
 
 def _mode_for(path: Path) -> int:
@@ -237,13 +262,14 @@ def check_directory(p: Path, created: bool = False) -> None:
         raise ValueError(f"directory {p.parent} does not exist (a path ending in / is created)")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ValueError(f"cannot write in directory {parent}: permission denied")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".valrod-probe-", dir=parent)
-    except OSError as exc:
-        raise ValueError(f"cannot write in directory {parent}: {exc.strerror or exc}") from None
-    os.close(fd)
-    with contextlib.suppress(OSError):
-        os.unlink(probe)
+    with interrupts.held():  # a second signal does not leave the probe behind
+        try:
+            fd, probe = tempfile.mkstemp(prefix=".valrod-probe-", dir=parent)
+        except OSError as exc:
+            raise ValueError(f"cannot write in directory {parent}: {exc.strerror or exc}") from None
+        os.close(fd)
+        with contextlib.suppress(OSError):
+            os.unlink(probe)
 
 
 # ------------------------------------------------------------------ reading
