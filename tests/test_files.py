@@ -287,6 +287,79 @@ def test_out_directory_rules(tmp_path: Path) -> None:
     assert sorted(p.name for p in (tmp_path / "charts" / "a").iterdir()) == ["chart.json", "chart_B1.csv"]
 
 
+_SHAPES_CMDS = [("twist", "--st", "2"), ("slacken", "--phi", "0"), ("clamped",),
+                ("switch", str(OLD.with_suffix(".csv"))), ("critical", "--st", "2")]
+
+
+@pytest.mark.usefixtures("no_compute")
+@pytest.mark.parametrize("cmd", _SHAPES_CMDS, ids=lambda c: c[0])
+@pytest.mark.parametrize("shapes, word", [
+    ("", "the directory path is empty"),             # issue 32, item 12: not the current directory
+    (" ", "the directory path is empty"),
+    ("{tmp}/plain", "plain exists and is not a directory"),
+    ("{tmp}/plain/x", "plain is not a directory"),    # issue 32, item 4: a regular file as parent
+    ("{tmp}/plain/x/y/", "plain is not a directory"),
+    ("/proc/valrod-shapes", "cannot write in directory /proc"),  # read-only, even for root
+])
+def test_bad_shapes_dir_is_one_line_exit_2_before_computing(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, cmd: tuple[str, ...], shapes: str,
+        word: str) -> None:
+    import valrod.studies
+
+    monkeypatch.setattr(valrod.studies, "critical", lambda *a, **k: pytest.fail("computation started"))
+    (tmp_path / "plain").write_text("not a directory\n")
+    before = _snapshot(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = cli(*cmd, "--shapes", shapes.format(tmp=tmp_path))
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"valrod {cmd[0]}: error: --shapes: ") and word in err[0], err
+    assert stdout == "" and _snapshot(tmp_path) == before
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes in a read-only directory")
+@pytest.mark.usefixtures("no_compute")
+def test_a_read_only_shapes_dir_is_refused_before_computing(tmp_path: Path) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        for shapes in (ro, ro / "new"):
+            code, _, err = cli("twist", "--st", "2", "--out", str(tmp_path / "b.csv"),
+                               "--shapes", str(shapes))
+            assert code == 2 and len(err) == 1 and "cannot write in directory" in err[0], err
+    finally:
+        ro.chmod(0o755)
+    assert not (tmp_path / "b.csv").exists()
+
+
+@pytest.mark.parametrize("cmd", [("slacken", "--phi", "0", "--st-max", "3.2", "--out", "{tmp}/b.csv"),
+                                 ("slacken", "--phi", "0", "--st-max", "3.2", "--json"),
+                                 ("critical", "--st", "2")], ids=["out", "json", "critical"])
+def test_shapes_on_a_full_disk_keep_the_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             cmd: tuple[str, ...]) -> None:
+    """Issue 32, item 4: --shapes on a full disk (the first shape file fails, the --out files
+    have room) writes the path all the same and prints what was found; one error line naming
+    the shape file, exit 1."""
+    from valrod.io import output
+
+    def full(path: Any, *_: Any) -> None:
+        raise WriteError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(output, "write_shape_csv", full)
+    args = [a.format(tmp=tmp_path) for a in cmd]
+    code, stdout, err = cli(*args, "--shapes", str(tmp_path / "shp"))
+    assert code == 1 and len(err) == 1, err
+    assert err[0].startswith(f"valrod {cmd[0]}: error: --shapes: cannot write {tmp_path}/shp/"), err
+    assert err[0].endswith(": No space left on device" + (f"; the path is written to {tmp_path}/b.csv"
+                                                          if "--out" in cmd else "")), err
+    assert stdout.strip(), "the summary is printed"
+    if "--out" in cmd:
+        br = Branch.read_csv(tmp_path / "b.csv")
+        assert br.meta["complete"] and any(sp.kind == "branch_point" for sp in br.special_points)
+    if "--json" in cmd:
+        assert json.loads(stdout)["study"] == "slacken"
+
+
 def test_help_states_the_out_rules() -> None:
     for cmd in ("twist", "slacken", "switch", "clamped"):
         _, out, _ = cli(cmd, "--help")

@@ -276,7 +276,8 @@ _CONTACT_HELP = ("With --radius: go on past each first contact with the rod pres
                  "point (rows with f_contact, s1, s2), until the contact is lost, spreads or meets "
                  "another, or a bound (docs/contact.md).")
 _SHAPES_HELP = ("Write the shape of each special point to DIR/KIND_ROW.csv (KIND: fold, Q_max, contact, "
-                "...; ROW: its row in the branch file), in the columns of solve --shape; DIR is created "
+                "...; ROW: its row in the branch file), in the columns of solve --shape; DIR is created; "
+                "checked before computing, written after --out (a failure keeps the path) "
                 "[default: not written].")
 _RADIUS_HELP = ("Radius of the rod, in units of the span L (0 < R < 0.5): where the centreline's "
                 "thickness (Gonzalez-Maddocks) falls to R the rod touches itself (docs/contact.md) "
@@ -694,9 +695,16 @@ def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_js
 
 
 def _check_shapes_dir(name: str, shapes: str | None) -> None:
-    """Exit 2 with one line if --shapes names something that is not a directory."""
-    if shapes is not None and Path(shapes).exists() and not Path(shapes).is_dir():
-        _fail_usage(name, f"--shapes: {shapes} exists and is not a directory")
+    """Exit 2 with one line, before computing, unless --shapes names a directory that
+    exists or can be made and that a file can be written in (valrod.io.files.check_folder)."""
+    if shapes is None:
+        return
+    from valrod.io.files import check_folder
+
+    try:
+        check_folder(shapes)
+    except ValueError as exc:
+        _fail_usage(name, f"--shapes: {exc}")
 
 
 def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
@@ -744,22 +752,20 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
     from valrod.io.files import unknowns_of
 
     name = br.meta.get("study", "")
-    written = 0
-    if shapes is not None:
-        try:
-            written = _write_special_shapes(br, Path(shapes))
-        except OSError as exc:
-            click.echo(f"valrod {name}: error: {_write_error(exc, shapes)}", err=True)
-            return EXIT_FAILED
-        except RuntimeError as exc:  # a special point that cannot be re-solved
-            click.echo(f"valrod {name}: {exc}", err=True)
-            return EXIT_FAILED
-    if out:
+    if out:  # first: the path is kept whatever happens to the shapes
         try:
             csv_path, side = br.to_csv(out)
         except OSError as exc:  # the disk, not the input: exit 1, earlier files unchanged
             click.echo(f"valrod: error: {_write_error(exc, out)}", err=True)
             return EXIT_FAILED
+    written, shapes_failed = 0, None
+    if shapes is not None:
+        try:
+            written = _write_special_shapes(br, Path(shapes))
+        except OSError as exc:
+            shapes_failed = _write_error(exc, shapes)
+        except RuntimeError as exc:  # a special point that cannot be re-solved
+            shapes_failed = str(exc)
     if as_json:
         click.echo(output.to_json(br.sidecar()))
     else:
@@ -768,9 +774,12 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
             click.echo(f"  stop: {s['message']}")
         if out:
             click.echo(f"  wrote {csv_path} ({plural(len(br), 'row')}), {unknowns_of(csv_path)} and {side}")
-        if shapes is not None:
+        if shapes is not None and shapes_failed is None:
             click.echo(f"  wrote the shapes of {plural(written, 'special point')} to {shapes}")
         click.echo(f"  {plural(len(br), 'point')} in {seconds:.2f} s")
+    if shapes_failed is not None:
+        click.echo(f"valrod {name}: error: --shapes: {shapes_failed}"
+                   + (f"; the path is written to {csv_path}" if out else ""), err=True)
     from valrod import interrupts
 
     sig = interrupts.pending()
@@ -781,6 +790,8 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
                       if done else f"; {plural(len(br), 'point')} computed so far")
                    + (f" kept in {out} (complete: {'true' if done else 'false'})" if out else ""), err=True)
         return 128 + sig
+    if shapes_failed is not None:
+        return EXIT_FAILED
     if not br.meta.get("complete", True):
         click.echo("valrod: the path did not complete; every point computed so far was kept"
                    + (f" in {out}" if out else ""), err=True)
@@ -1252,27 +1263,30 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
         rows, code = _guarded("critical", bar, compute)
     if rows is None:
         return code
-    written = 0
+    written, shapes_failed = 0, None
     for r in rows:
         path_shapes = r.pop("shapes", None)
-        if shapes is not None and path_shapes:
+        if shapes is not None and path_shapes and shapes_failed is None:
             try:
                 written += output.write_shapes(shapes, path_shapes, prefix=f"st{r['st']:g}_")
-            except OSError as exc:
-                click.echo(f"valrod critical: error: {_write_error(exc, shapes)}", err=True)
-                return EXIT_FAILED
+            except OSError as exc:  # the rows are printed all the same
+                shapes_failed = _write_error(exc, shapes)
     failed = [r for r in rows if "error" in r]
     if as_json:
         click.echo(output.to_json(rows))
     else:
         click.echo("\n".join(critical_tables(rows, alpha)))
-        if shapes is not None:
+        if shapes is not None and shapes_failed is None:
             click.echo(f"wrote the shapes of {plural(written, 'special point')} to {shapes}")
         click.echo(f"{plural(len(rows), 'path')} in {time.perf_counter() - t0:.2f} s")
+    if shapes_failed is not None:
+        click.echo(f"valrod critical: error: --shapes: {shapes_failed}", err=True)
     if stopped is not None:
         click.echo(f"valrod critical: interrupted by {signal_name(stopped.signum)}; kept the "
                    f"{len(rows)} of {plural(len(st_list), 'row')} that finished", err=True)
         return stopped.exit_code
+    if shapes_failed is not None:
+        return EXIT_FAILED
     if failed:
         click.echo(f"valrod critical: {len(failed)} of {plural(len(rows), 'path')} failed: "
                    + "; ".join(f"st = {r['st']:g}: {r['error']}" for r in failed), err=True)

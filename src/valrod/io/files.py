@@ -228,6 +228,21 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     return p
 
 
+def check_folder(path: str) -> Path:
+    """Check a --shapes DIR before computing, or raise ValueError (bad input): not empty,
+    a directory if it exists, else one that can be made (its nearest existing ancestor a
+    directory), and a file can really be made in it or in that ancestor (check_directory)."""
+    if not path.strip():
+        raise ValueError("the directory path is empty")
+    d = Path(path)
+    if d.is_symlink() and not d.exists():
+        raise ValueError(f"{path} is a broken symlink")
+    if d.exists() and not d.is_dir():
+        raise ValueError(f"{path} exists and is not a directory")
+    check_directory(d / "probe", created=True)
+    return d
+
+
 def check_target(t: Path) -> None:
     """ValueError unless ``t`` is missing or a file (or a link) valrod may replace."""
     try:
