@@ -360,6 +360,145 @@ def test_shapes_on_a_full_disk_keep_the_path(tmp_path: Path, monkeypatch: pytest
         assert json.loads(stdout)["study"] == "slacken"
 
 
+# ------------------------------------------------------------------ files valrod did not write
+_BRANCH_CMDS = [("twist", "--st", "2"), ("slacken", "--phi", "0"), ("clamped",),
+                ("switch", str(OLD.with_suffix(".csv")))]
+
+
+@pytest.mark.usefixtures("no_compute")
+@pytest.mark.parametrize("cmd", _BRANCH_CMDS, ids=lambda c: c[0])
+@pytest.mark.parametrize("foreign", ["victim.csv", "victim.json", "victim.unknowns.csv"])
+@pytest.mark.parametrize("out", ["victim.csv", "victim"])
+def test_out_refuses_a_file_valrod_did_not_write(tmp_path: Path, cmd: tuple[str, ...], foreign: str,
+                                                 out: str) -> None:
+    """Issue 32, item 6: --out victim.csv replaced the user's victim.csv and victim.json
+    without a word. Now any of the three files that exists and is not valrod's is refused
+    before computing: one line naming it, exit 2, nothing changed."""
+    content = {"victim.csv": "name,amount\nrent,1200\n", "victim.json": '{"mine": [1, 2]}\n',
+               "victim.unknowns.csv": "step,notes\n"}[foreign]
+    (tmp_path / foreign).write_text(content)
+    before = _snapshot(tmp_path)
+    code, stdout, err = cli(*cmd, "--out", str(tmp_path / out))
+    assert code == 2 and len(err) == 1 and stdout == "", err
+    assert err[0].startswith(f"valrod {cmd[0]}: error: --out: {tmp_path / foreign} exists and is not a "
+                             "file valrod wrote"), err
+    assert err[0].endswith("give --force to replace it"), err
+    assert ("beside" in err[0]) == (foreign != "victim.csv"), err
+    assert _snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("foreign", ["victim.csv", "victim.json"])
+def test_force_replaces_a_file_valrod_did_not_write(tmp_path: Path, foreign: str) -> None:
+    (tmp_path / foreign).write_text("name,amount\nrent,1200\n")
+    out = str(tmp_path / "victim.csv")
+    code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", out, "--force")
+    assert code == 0, err
+    assert Branch.read_csv(tmp_path / "victim.csv").meta["study"] == "slacken"
+
+
+def test_valrod_files_are_replaced_on_rerun(tmp_path: Path) -> None:
+    """valrod's own files need no --force: a branch over itself, over another study's, over
+    the old format-1 files of tests/data, over an empty file; a shape and a chart likewise."""
+    out = tmp_path / "b.csv"
+    for cmd in (("slacken", "--phi", "0", "--st-max", "3.2"), ("slacken", "--phi", "0", "--st-max", "3.3"),
+                ("clamped", "--st-max", "2")):
+        code, _, err = cli(*cmd, "--out", str(out))
+        assert code == 0, err
+    assert Branch.read_csv(out).meta["study"] == "clamped_rod"
+    for old in OLD_FILES:
+        shutil.copy(old.with_suffix(".csv"), tmp_path / "old.csv")
+        shutil.copy(old.with_suffix(".json"), tmp_path / "old.json")
+        code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", str(tmp_path / "old.csv"))
+        assert code == 0, (old.name, err)
+    (tmp_path / "empty.csv").touch()
+    code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", str(tmp_path / "empty.csv"))
+    assert code == 0, err
+    for _ in range(2):
+        code, _, err = cli("solve", "--st", "2", "--shape", str(tmp_path / "shape.csv"))
+        assert code == 0, err
+        code, _, err = cli("chart", "--curves", "B1", "--alpha-min", "0.9", "--alpha-max", "1.1",
+                           "--out", str(tmp_path / "c.csv"))
+        assert code == 0, err
+
+
+@pytest.mark.parametrize("name, text, valrods", [
+    ("a.csv", "name,amount\nrent,1200\n", False),
+    ("a.csv", "step,notes\n1,x\n", False),
+    ("a.csv", "s,x,y,z\n0,0,0,0\n", False),            # a shape header must be the whole one
+    ("a.csv", "\xff\xfe\x00step", False),
+    ("a.json", '{"study": "mine"}', False),
+    ("a.json", "[1, 2]", False),
+    ("a.json", "{not json", False),
+    ("a.csv", "", True),
+])
+def test_valrod_file_recognition(tmp_path: Path, name: str, text: str, valrods: bool) -> None:
+    p = tmp_path / name
+    p.write_bytes(text.encode("latin-1"))
+    assert files.valrod_file(p) is valrods
+
+
+def test_valrod_file_recognises_what_valrod_writes(tmp_path: Path) -> None:
+    for old in OLD_FILES:  # written by earlier valrod versions
+        assert files.valrod_file(old.with_suffix(".csv")) and files.valrod_file(old.with_suffix(".json"))
+    br = Branch.read_csv(OLD.with_suffix(".csv"))
+    br.to_csv(tmp_path / "b.csv")
+    assert all(files.valrod_file(p) for p in files.branch_files(tmp_path / "b.csv"))
+    code, _, err = cli("chart", "--curves", "B1", "--alpha-min", "0.9", "--alpha-max", "1.1",
+                       "--out", str(tmp_path / "c.csv"), "--json")
+    assert code == 0, err
+    code, _, err = cli("solve", "--st", "2", "--shape", str(tmp_path / "s.csv"))
+    assert code == 0, err
+    for name in ("c.json", "c_B1.csv", "s.csv"):
+        assert files.valrod_file(tmp_path / name), name
+    link = tmp_path / "link.csv"
+    link.symlink_to(tmp_path / "b.csv")
+    assert files.valrod_file(link)
+    (tmp_path / "dangling.csv").symlink_to(tmp_path / "nowhere.csv")
+    assert not files.valrod_file(tmp_path / "dangling.csv")
+    os.mkfifo(tmp_path / "c_Q_fold.csv")  # not read (it would block): not valrod's
+    assert not files.valrod_file(tmp_path / "c_Q_fold.csv")
+
+
+@pytest.mark.usefixtures("no_compute")
+def test_solve_shape_and_chart_out_refuse_a_file_valrod_did_not_write(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from valrod.studies import chart as charts
+
+    for name in ("chart", "chart_on_workers", "b1_curve"):
+        monkeypatch.setattr(charts, name, lambda *a, **k: pytest.fail("computation started"))
+    (tmp_path / "s.csv").write_text("my notes\n")
+    (tmp_path / "c_P_fold_2.csv").write_text("my notes\n")  # a name one of its curves may take
+    before = _snapshot(tmp_path)
+    for cmd, foreign in ((("solve", "--st", "2", "--shape", str(tmp_path / "s")), "s.csv"),
+                         (("chart", "--curves", "B1", "--out", str(tmp_path / "c.csv")), "c_P_fold_2.csv")):
+        code, stdout, err = cli(*cmd)
+        assert code == 2 and len(err) == 1 and stdout == "", err
+        assert f"{tmp_path / foreign} exists and is not a file valrod wrote" in err[0], err
+    assert _snapshot(tmp_path) == before
+
+
+def test_shapes_refuse_a_file_valrod_did_not_write_and_keep_the_path(tmp_path: Path) -> None:
+    """A shape file that valrod did not write is not replaced (its name is known only
+    after computing): one line, exit 2, no shape written, the --out path written."""
+    cmd = ("slacken", "--phi", "0", "--st-max", "3.2")
+    code, _, err = cli(*cmd, "--shapes", str(tmp_path / "first"))
+    assert code == 0, err
+    names = sorted(p.name for p in (tmp_path / "first").iterdir())
+    assert names
+    shp = tmp_path / "shp"
+    shp.mkdir()
+    (shp / names[-1]).write_text("my notes\n")
+    code, stdout, err = cli(*cmd, "--out", str(tmp_path / "b.csv"), "--shapes", str(shp))
+    assert code == 2 and len(err) == 1 and stdout.strip(), err
+    assert f"--shapes: {shp / names[-1]} exists and is not a file valrod wrote" in err[0], err
+    assert err[0].endswith(f"the path is written to {tmp_path / 'b.csv'}"), err
+    assert [p.name for p in shp.iterdir()] == [names[-1]] and (shp / names[-1]).read_text() == "my notes\n"
+    assert Branch.read_csv(tmp_path / "b.csv").meta["study"] == "slacken"
+    code, _, err = cli(*cmd, "--shapes", str(shp), "--force")
+    assert code == 0, err
+    assert sorted(p.name for p in shp.iterdir()) == names
+
+
 def test_help_states_the_out_rules() -> None:
     for cmd in ("twist", "slacken", "switch", "clamped"):
         _, out, _ = cli(cmd, "--help")

@@ -279,6 +279,9 @@ _SHAPES_HELP = ("Write the shape of each special point to DIR/KIND_ROW.csv (KIND
                 "...; ROW: its row in the branch file), in the columns of solve --shape; DIR is created; "
                 "checked before computing, written after --out (a failure keeps the path) "
                 "[default: not written].")
+_FORCE_HELP = ("Replace output files that valrod did not write. Without it such a file is refused before "
+               "computing; valrod knows its own by their first line (its CSV headers, its sidecars) "
+               "and replaces them, and empty files, on every run.")
 _RADIUS_HELP = ("Radius of the rod, in units of the span L (0 < R < 0.5): where the centreline's "
                 "thickness (Gonzalez-Maddocks) falls to R the rod touches itself (docs/contact.md) "
                 "[default: a rod without thickness].")
@@ -309,6 +312,28 @@ def _out_path(command: str, out: str | None, default_name: str = "branch.csv", s
     except ValueError as exc:
         _fail_usage(command, f"--{'out' if sidecar else 'shape'}: {exc}")
         raise AssertionError("unreachable") from None
+
+
+def _refuse_foreign(command: str, option: str, targets: Sequence[Path], force: bool) -> None:
+    """Exit 2 with one line, before computing, if a target exists that valrod did not write
+    (valrod.io.files.check_replaceable), unless --force."""
+    from valrod.io.files import check_replaceable
+
+    try:
+        check_replaceable(targets, force)
+    except ValueError as exc:
+        _fail_usage(command, f"{option}: {exc}")
+
+
+def _branch_out(command: str, out: str | None, force: bool) -> str | None:
+    """--out of a branch study: its rules (_out_path), and none of its three files may be
+    one that valrod did not write, unless --force."""
+    path = _out_path(command, out)
+    if path is not None:
+        from valrod.io.files import branch_files
+
+        _refuse_foreign(command, "--out", branch_files(path), force)
+    return path
 
 
 @click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"],
@@ -389,6 +414,7 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
                    "written].")
 @click.option("--points", type=Count(2, 1_000_000), default=201,
               help="Number of points along the rod in the --shape file (a count).")
+@click.option("--force", is_flag=True, help=_FORCE_HELP)
 @click.option("--segments", type=Count(1, 256), default=None,
               help="Shooting segments (a count) [default: chosen from the axial force].")
 @click.option("--tol", type=REAL, default=1e-10,
@@ -407,7 +433,7 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 @click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP)
 def solve(st: float | None, phi: float | None, pull: float | None, torque: float | None, alpha: float,
           as_json: bool,
-          shape_path: str | None, points: int, segments: int | None, tol: float, rtol: float,
+          shape_path: str | None, points: int, force: bool, segments: int | None, tol: float, rtol: float,
           max_iter: int, along_path: bool, list_all: bool, radius: float | None) -> int:
     """One equilibrium at (st, phi), or at (st, Q) with --Q: prints the torque Q, the axial
     force T, the pull P, the strain energy U and its stability.
@@ -419,6 +445,8 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     from valrod.io import output
 
     shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
+    if shape_path is not None:
+        _refuse_foreign("solve", "--shape", [Path(shape_path)], force)
     control = "angle" if torque is None else "torque"
     feed = "length" if pull is None else "pull"
     if torque is not None and (phi is not None or along_path or list_all):
@@ -680,7 +708,8 @@ def _progress(desc: str) -> Any:
 
 
 def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_json: bool,
-                      summary: Callable[[Any], str] | None = None, shapes: str | None = None) -> int:
+                      summary: Callable[[Any], str] | None = None, shapes: str | None = None,
+                      force: bool = False) -> int:
     """Run compute(progress) under a progress bar; one-line errors; report the branch (and
     write the shape of each special point into ``shapes``, a directory)."""
     import time
@@ -691,7 +720,7 @@ def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_js
     br, code = _guarded(name, bar, lambda: compute(update))
     if br is None:
         return code
-    return _report_branch(br, out, as_json, time.perf_counter() - t0, summary, shapes)
+    return _report_branch(br, out, as_json, time.perf_counter() - t0, summary, shapes, force)
 
 
 def _check_shapes_dir(name: str, shapes: str | None) -> None:
@@ -707,12 +736,12 @@ def _check_shapes_dir(name: str, shapes: str | None) -> None:
         _fail_usage(name, f"--shapes: {exc}")
 
 
-def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
+def _write_special_shapes(br: Any, folder: Path, points: int = 201, force: bool = False) -> int:
     """The centreline and state of each special point of br as a shape CSV (the columns of
     ``solve --shape``), named KIND_ROW.csv (row: its row in the branch file)."""
     from valrod.io import output
 
-    return output.write_shapes(folder, output.special_shapes(br, points))
+    return output.write_shapes(folder, output.special_shapes(br, points), force=force)
 
 
 def _guarded(name: str, bar: Any, compute: Any, kept: str | None = None) -> tuple[Any, int]:
@@ -744,7 +773,8 @@ def _continuation_options(max_points: int, step: float) -> Any:
 
 
 def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
-                   summary: Callable[[Any], str] | None = None, shapes: str | None = None) -> int:
+                   summary: Callable[[Any], str] | None = None, shapes: str | None = None,
+                   force: bool = False) -> int:
     """Write the branch (if --out) and the shapes of its special points (if --shapes),
     print its summary (or the sidecar with --json), and return the exit code: 1 for a path
     that did not complete, 128 + signal if stopped."""
@@ -758,14 +788,16 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
         except OSError as exc:  # the disk, not the input: exit 1, earlier files unchanged
             click.echo(f"valrod: error: {_write_error(exc, out)}", err=True)
             return EXIT_FAILED
-    written, shapes_failed = 0, None
+    written, shapes_failed, shapes_code = 0, None, EXIT_FAILED
     if shapes is not None:
         try:
-            written = _write_special_shapes(br, Path(shapes))
+            written = _write_special_shapes(br, Path(shapes), force=force)
         except OSError as exc:
             shapes_failed = _write_error(exc, shapes)
         except RuntimeError as exc:  # a special point that cannot be re-solved
             shapes_failed = str(exc)
+        except ValueError as exc:  # a shape file that valrod did not write, without --force
+            shapes_failed, shapes_code = str(exc), EXIT_USAGE
     if as_json:
         click.echo(output.to_json(br.sidecar()))
     else:
@@ -791,7 +823,7 @@ def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
                    + (f" kept in {out} (complete: {'true' if done else 'false'})" if out else ""), err=True)
         return 128 + sig
     if shapes_failed is not None:
-        return EXIT_FAILED
+        return shapes_code
     if not br.meta.get("complete", True):
         click.echo("valrod: the path did not complete; every point computed so far was kept"
                    + (f" in {out}" if out else ""), err=True)
@@ -985,14 +1017,15 @@ def _branch_summary(br: Any, values: list[Column] | None = None, title: str | No
               "contact is the special point 'contact'; the rows beyond it are marked penetrating.")
 @click.option("--contact", is_flag=True, help=_CONTACT_HELP)
 @click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
+@click.option("--force", is_flag=True, help=_FORCE_HELP)
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float, control: str,
-          radius: float | None, contact: bool, shapes: str | None) -> int:
+          radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:
     """Slackening-twist path: twist the planar buckled rod at fixed st, both directions.
 
     Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
     reaches them, with their stability."""
-    out = _out_path("twist", out)
+    out = _branch_out("twist", out, force)
     from valrod.studies import twist_path
 
     # Tw, Wr, Lk of every row are columns of the branch file only: computed when written
@@ -1000,7 +1033,7 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
         st, alpha, phi_min, phi_max, phi_limit=phi_limit,
         options=_continuation_options(max_points, step), progress=update,
         topology=out is not None, control=control, radius=radius, thickness=out is not None,
-        contact=contact), out, as_json, shapes=shapes)
+        contact=contact), out, as_json, shapes=shapes, force=force)
 
 
 @main.command()
@@ -1026,18 +1059,19 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
               "special point 'contact'; the rows beyond it are marked penetrating.")
 @click.option("--contact", is_flag=True, help=_CONTACT_HELP)
 @click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
+@click.option("--force", is_flag=True, help=_FORCE_HELP)
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
             out: str | None, as_json: bool, max_points: int, step: float, feed: str,
-            radius: float | None, contact: bool, shapes: str | None) -> int:
+            radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
-    out = _out_path("slacken", out)
+    out = _branch_out("slacken", out, force)
     from valrod.studies import slacken_path
 
     return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
         options=_continuation_options(max_points, step), progress=update,
         topology=out is not None, feed=feed, radius=radius, thickness=out is not None, contact=contact),
-        out, as_json, shapes=shapes)
+        out, as_json, shapes=shapes, force=force)
 
 
 @main.command()
@@ -1053,13 +1087,14 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
 @click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact on the new "
               "branch is the special point 'contact'; the rows beyond it are marked penetrating.")
 @click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
+@click.option("--force", is_flag=True, help=_FORCE_HELP)
 def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool,
-           radius: float | None, shapes: str | None) -> int:
+           radius: float | None, shapes: str | None, force: bool) -> int:
     """Follow the other branch at a branch point of a path written by --out.
 
     BRANCH_FILE is the CSV of a path (its .json sidecar beside it), e.g. the one of
     'valrod slacken --phi 0 --out sl.csv', whose branch point at st = 3 is the paper's B1."""
-    out = _out_path("switch", out)
+    out = _branch_out("switch", out, force)
     import time
 
     from valrod.paths.branch import Branch
@@ -1091,7 +1126,8 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
         return EXIT_FAILED
     source = next(sp for sp in br.special_points if sp.index == row and sp.kind == "branch_point")
     return _report_branch(new, out, as_json, time.perf_counter() - t0,
-                          lambda b: _switch_summary(b, br, branch_file, source, int(direction)), shapes)
+                          lambda b: _switch_summary(b, br, branch_file, source, int(direction)), shapes,
+                          force)
 
 
 def _branch_file(name: str) -> str:
@@ -1212,9 +1248,10 @@ TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
               help="Write the shape of each special point of each path to DIR/stST_KIND_ROW.csv (ROW: "
                    "its row along the path from phi = 0), in the columns of 'solve --shape' "
                    "[default: not written].")
+@click.option("--force", is_flag=True, help=_FORCE_HELP)
 def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int | None, jobs: int | None,
              scheduler: str | None, dask_local: int | None, connect_timeout: float,
-             max_points: int, radius: float | None, shapes: str | None) -> int:
+             max_points: int, radius: float | None, shapes: str | None, force: bool) -> int:
     """Critical torque Q_cr, T_max and the phi-folds per st (default: the st of Table 2).
 
     A path that does not return to the planar state has no critical values: its row says
@@ -1263,14 +1300,16 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
         rows, code = _guarded("critical", bar, compute)
     if rows is None:
         return code
-    written, shapes_failed = 0, None
+    written, shapes_failed, shapes_code = 0, None, EXIT_FAILED
     for r in rows:
         path_shapes = r.pop("shapes", None)
         if shapes is not None and path_shapes and shapes_failed is None:
             try:
-                written += output.write_shapes(shapes, path_shapes, prefix=f"st{r['st']:g}_")
+                written += output.write_shapes(shapes, path_shapes, prefix=f"st{r['st']:g}_", force=force)
             except OSError as exc:  # the rows are printed all the same
                 shapes_failed = _write_error(exc, shapes)
+            except ValueError as exc:  # a shape file that valrod did not write, without --force
+                shapes_failed, shapes_code = str(exc), EXIT_USAGE
     failed = [r for r in rows if "error" in r]
     if as_json:
         click.echo(output.to_json(rows))
@@ -1286,7 +1325,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
                    f"{len(rows)} of {plural(len(st_list), 'row')} that finished", err=True)
         return stopped.exit_code
     if shapes_failed is not None:
-        return EXIT_FAILED
+        return shapes_code
     if failed:
         click.echo(f"valrod critical: {len(failed)} of {plural(len(rows), 'path')} failed: "
                    + "; ".join(f"st = {r['st']:g}: {r['error']}" for r in failed), err=True)
@@ -1335,6 +1374,7 @@ def _named(option: str, check: Callable[..., Any], *args: Any) -> None:
 @click.option("--out", default=None, metavar="PATH.csv",
               help="Write one CSV per curve beside PATH (PATH_KIND[_N].csv) and the JSON sidecar "
                    "PATH.json, atomically; the path is checked before computing.")
+@click.option("--force", is_flag=True, help=_FORCE_HELP)
 @click.option("--json", "as_json", is_flag=True,
               help="Print the chart as JSON (curves, their points, stops, codimension-two points).")
 @click.option("--workers", type=Count(1, 1024), default=None,
@@ -1348,7 +1388,8 @@ def _named(option: str, check: Callable[..., Any], *args: Any) -> None:
                    "[default: 1.3 1.6 2 2.5 3.5 5 8 14, those in the range].")
 def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], seed_at: tuple[float, ...],
           curves: str, alpha_min: float, alpha_max: float, alpha_at: tuple[float, ...], out: str | None,
-          as_json: bool, workers: int | None, figure: str | None, count_at: tuple[float, ...]) -> int:
+          force: bool, as_json: bool, workers: int | None, figure: str | None, count_at: tuple[float, ...]
+          ) -> int:
     """Critical curves in two parameters: the folds of every control continued in st.
 
     Q_cr(st) is where the rod snaps under torque control, the phi_fold curve where it snaps
@@ -1400,6 +1441,8 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     if "Q_cr" in kinds:  # Q_cr is the largest maximum of the curves traced: seed every branch
         seeds = sorted(set(seeds) | set(charts.default_seeds(st_min, st_max)))
     out_path = _out_path("chart", out, "chart.csv")
+    if out_path is not None:
+        _refuse_foreign("chart", "--out", _chart_targets(Path(out_path)), force)
     counted = (sorted(set(count_at)) or [s for s in charts.COUNT_AT if st_min <= s <= st_max]
                or [0.5 * (st_min + st_max)])
     if count_at and figure is None:
@@ -1506,6 +1549,20 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                    + "; ".join(dict.fromkeys(r.message for c in incomplete for r in c.stops)), err=True)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _chart_targets(csv_path: Path) -> list[Path]:
+    """The files a chart's --out may replace: its sidecar and every existing file named as
+    one of its curve files would be (STEM_KIND.csv, STEM_KIND_N.csv; studies.chart.curve_files)."""
+    from valrod.io.files import sidecar_of
+
+    stem = csv_path.name[:-4] if csv_path.name.lower().endswith(".csv") else csv_path.name
+    curve = re.compile(re.escape(stem) + "_(" + "|".join(CHART_CURVES) + r")(_[0-9]+)?\.csv")
+    try:
+        beside = sorted(p for p in csv_path.parent.iterdir() if curve.fullmatch(p.name))
+    except OSError:  # a directory still to be made
+        beside = []
+    return [sidecar_of(csv_path), *beside]
 
 
 def _report_stopped_chart(ch: Any, exc: Any, out_path: str | None, written: list[Path],
@@ -1684,13 +1741,14 @@ def _clamped_summary(br: Any, samples: int = 12) -> str:
 @click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact is the "
               "special point 'contact'; the rows beyond it are marked penetrating.")
 @click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
+@click.option("--force", is_flag=True, help=_FORCE_HELP)
 def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool,
-            radius: float | None, shapes: str | None) -> int:
+            radius: float | None, shapes: str | None, force: bool) -> int:
     """Fixed-length clamped rod with end shortening controlled (the paper's Fig. 1 comparison).
 
     Printed in fixed-length scaling (rod length l: T l^2/EI, Q l/EI, end shortening d)
     beside the VAL scaling of the same states (span L)."""
-    out = _out_path("clamped", out)
+    out = _branch_out("clamped", out, force)
     import time
 
     from valrod.studies import clamped_rod_path
@@ -1705,7 +1763,7 @@ def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: b
     except RuntimeError as exc:
         click.echo(f"valrod clamped: {exc}", err=True)
         return EXIT_FAILED
-    return _report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary, shapes)
+    return _report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary, shapes, force)
 
 
 # the names of valrod.paper.reproduce.figures(), listed here so that --help needs no numerics

@@ -243,6 +243,56 @@ def check_folder(path: str) -> Path:
     return d
 
 
+def check_replaceable(targets: Sequence[Path], force: bool = False) -> None:
+    """ValueError (one line, naming it) for the first of ``targets`` that exists and that
+    valrod did not write (:func:`valrod_file`), unless ``force``; the targets after the
+    first are said to be written beside it (a sidecar the user did not name)."""
+    if force:
+        return
+    for i, t in enumerate(targets):
+        if os.path.lexists(t) and not valrod_file(t):
+            where = f" (it would be written beside {targets[0]})" if i else ""
+            raise ValueError(f"{t} exists and is not a file valrod wrote{where}; give --force to replace it")
+
+
+def valrod_file(path: Path) -> bool:
+    """True if the file at ``path`` (a link: the file it points to) begins as a file valrod
+    writes: a branch, unknowns, shape or chart-curve CSV header, or a branch or chart
+    sidecar (a JSON object with their keys); an empty file too (nothing to lose)."""
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):  # a fifo would block the read
+            return False
+        with open(path, "rb") as fh:
+            head = fh.readline(MAX_LINE + 1)
+    except OSError:
+        return False
+    if not head:
+        return True
+    if head.lstrip().startswith(b"{"):
+        try:
+            value = read_json(path)
+        except ValueError:
+            return False
+        return isinstance(value, dict) and ({"study", "special_points"} <= value.keys()
+                                            or {"curves", "codim2"} <= value.keys())
+    try:
+        fields = head.decode("utf-8").rstrip("\r\n").split(",")
+    except UnicodeDecodeError:
+        return False
+    return _valrod_header(fields)
+
+
+def _valrod_header(fields: list[str]) -> bool:
+    """The first line of a CSV valrod writes: a branch (format 1 or 2), its unknowns, a
+    shape, or a chart's curve."""
+    from valrod.io.output import SHAPE_COLUMNS
+
+    branch = fields[0] == "step" and {"phi", "st", "Q", "T", "special"} <= set(fields)
+    unknowns = fields[:2] == ["step", "segments"]
+    curve = fields[:3] == ["st", "phi", "Q"] and "converged" in fields
+    return branch or unknowns or curve or tuple(fields) == SHAPE_COLUMNS
+
+
 def check_target(t: Path) -> None:
     """ValueError unless ``t`` is missing or a file (or a link) valrod may replace."""
     try:

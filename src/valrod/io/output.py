@@ -53,10 +53,14 @@ def special_shapes(br: Any, points: int = 201) -> list[tuple[str, np.ndarray, np
 
 
 def write_shapes(folder: str | Path, shapes: list[tuple[str, np.ndarray, np.ndarray]],
-                 prefix: str = "") -> int:
+                 prefix: str = "", force: bool = True) -> int:
     """Write each (name, s, states) of ``shapes`` to folder/PREFIXname.csv (created if need
-    be); returns how many."""
+    be); returns how many. Without ``force``, ValueError before any is written if one would
+    replace a file valrod did not write (valrod.io.files.check_replaceable)."""
+    from valrod.io.files import check_replaceable
+
     folder = Path(folder)
+    check_replaceable([folder / f"{prefix}{name}.csv" for name, _, _ in shapes], force)
     folder.mkdir(parents=True, exist_ok=True)
     for name, s, states in shapes:
         write_shape_csv(folder / f"{prefix}{name}.csv", s, states)
