@@ -287,6 +287,218 @@ def test_out_directory_rules(tmp_path: Path) -> None:
     assert sorted(p.name for p in (tmp_path / "charts" / "a").iterdir()) == ["chart.json", "chart_B1.csv"]
 
 
+_SHAPES_CMDS = [("twist", "--st", "2"), ("slacken", "--phi", "0"), ("clamped",),
+                ("switch", str(OLD.with_suffix(".csv"))), ("critical", "--st", "2")]
+
+
+@pytest.mark.usefixtures("no_compute")
+@pytest.mark.parametrize("cmd", _SHAPES_CMDS, ids=lambda c: c[0])
+@pytest.mark.parametrize("shapes, word", [
+    ("", "the directory path is empty"),             # issue 32, item 12: not the current directory
+    (" ", "the directory path is empty"),
+    ("{tmp}/plain", "plain exists and is not a directory"),
+    ("{tmp}/plain/x", "plain is not a directory"),    # issue 32, item 4: a regular file as parent
+    ("{tmp}/plain/x/y/", "plain is not a directory"),
+    ("/proc/valrod-shapes", "cannot write in directory /proc"),  # read-only, even for root
+])
+def test_bad_shapes_dir_is_one_line_exit_2_before_computing(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, cmd: tuple[str, ...], shapes: str,
+        word: str) -> None:
+    import valrod.studies
+
+    monkeypatch.setattr(valrod.studies, "critical", lambda *a, **k: pytest.fail("computation started"))
+    (tmp_path / "plain").write_text("not a directory\n")
+    before = _snapshot(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = cli(*cmd, "--shapes", shapes.format(tmp=tmp_path))
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"valrod {cmd[0]}: error: --shapes: ") and word in err[0], err
+    assert stdout == "" and _snapshot(tmp_path) == before
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes in a read-only directory")
+@pytest.mark.usefixtures("no_compute")
+def test_a_read_only_shapes_dir_is_refused_before_computing(tmp_path: Path) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        for shapes in (ro, ro / "new"):
+            code, _, err = cli("twist", "--st", "2", "--out", str(tmp_path / "b.csv"),
+                               "--shapes", str(shapes))
+            assert code == 2 and len(err) == 1 and "cannot write in directory" in err[0], err
+    finally:
+        ro.chmod(0o755)
+    assert not (tmp_path / "b.csv").exists()
+
+
+@pytest.mark.parametrize("cmd", [("slacken", "--phi", "0", "--st-max", "3.2", "--out", "{tmp}/b.csv"),
+                                 ("slacken", "--phi", "0", "--st-max", "3.2", "--json"),
+                                 ("critical", "--st", "2")], ids=["out", "json", "critical"])
+def test_shapes_on_a_full_disk_keep_the_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             cmd: tuple[str, ...]) -> None:
+    """Issue 32, item 4: --shapes on a full disk (the first shape file fails, the --out files
+    have room) writes the path all the same and prints what was found; one error line naming
+    the shape file, exit 1."""
+    from valrod.io import output
+
+    def full(path: Any, *_: Any) -> None:
+        raise WriteError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(output, "write_shape_csv", full)
+    args = [a.format(tmp=tmp_path) for a in cmd]
+    code, stdout, err = cli(*args, "--shapes", str(tmp_path / "shp"))
+    assert code == 1 and len(err) == 1, err
+    assert err[0].startswith(f"valrod {cmd[0]}: error: --shapes: cannot write {tmp_path}/shp/"), err
+    assert err[0].endswith(": No space left on device" + (f"; the path is written to {tmp_path}/b.csv"
+                                                          if "--out" in cmd else "")), err
+    assert stdout.strip(), "the summary is printed"
+    if "--out" in cmd:
+        br = Branch.read_csv(tmp_path / "b.csv")
+        assert br.meta["complete"] and any(sp.kind == "branch_point" for sp in br.special_points)
+    if "--json" in cmd:
+        assert json.loads(stdout)["study"] == "slacken"
+
+
+# ------------------------------------------------------------------ files valrod did not write
+_BRANCH_CMDS = [("twist", "--st", "2"), ("slacken", "--phi", "0"), ("clamped",),
+                ("switch", str(OLD.with_suffix(".csv")))]
+
+
+@pytest.mark.usefixtures("no_compute")
+@pytest.mark.parametrize("cmd", _BRANCH_CMDS, ids=lambda c: c[0])
+@pytest.mark.parametrize("foreign", ["victim.csv", "victim.json", "victim.unknowns.csv"])
+@pytest.mark.parametrize("out", ["victim.csv", "victim"])
+def test_out_refuses_a_file_valrod_did_not_write(tmp_path: Path, cmd: tuple[str, ...], foreign: str,
+                                                 out: str) -> None:
+    """Issue 32, item 6: --out victim.csv replaced the user's victim.csv and victim.json
+    without a word. Now any of the three files that exists and is not valrod's is refused
+    before computing: one line naming it, exit 2, nothing changed."""
+    content = {"victim.csv": "name,amount\nrent,1200\n", "victim.json": '{"mine": [1, 2]}\n',
+               "victim.unknowns.csv": "step,notes\n"}[foreign]
+    (tmp_path / foreign).write_text(content)
+    before = _snapshot(tmp_path)
+    code, stdout, err = cli(*cmd, "--out", str(tmp_path / out))
+    assert code == 2 and len(err) == 1 and stdout == "", err
+    assert err[0].startswith(f"valrod {cmd[0]}: error: --out: {tmp_path / foreign} exists and is not a "
+                             "file valrod wrote"), err
+    assert err[0].endswith("give --force to replace it"), err
+    assert ("beside" in err[0]) == (foreign != "victim.csv"), err
+    assert _snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("foreign", ["victim.csv", "victim.json"])
+def test_force_replaces_a_file_valrod_did_not_write(tmp_path: Path, foreign: str) -> None:
+    (tmp_path / foreign).write_text("name,amount\nrent,1200\n")
+    out = str(tmp_path / "victim.csv")
+    code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", out, "--force")
+    assert code == 0, err
+    assert Branch.read_csv(tmp_path / "victim.csv").meta["study"] == "slacken"
+
+
+def test_valrod_files_are_replaced_on_rerun(tmp_path: Path) -> None:
+    """valrod's own files need no --force: a branch over itself, over another study's, over
+    the old format-1 files of tests/data, over an empty file; a shape and a chart likewise."""
+    out = tmp_path / "b.csv"
+    for cmd in (("slacken", "--phi", "0", "--st-max", "3.2"), ("slacken", "--phi", "0", "--st-max", "3.3"),
+                ("clamped", "--st-max", "2")):
+        code, _, err = cli(*cmd, "--out", str(out))
+        assert code == 0, err
+    assert Branch.read_csv(out).meta["study"] == "clamped_rod"
+    for old in OLD_FILES:
+        shutil.copy(old.with_suffix(".csv"), tmp_path / "old.csv")
+        shutil.copy(old.with_suffix(".json"), tmp_path / "old.json")
+        code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", str(tmp_path / "old.csv"))
+        assert code == 0, (old.name, err)
+    (tmp_path / "empty.csv").touch()
+    code, _, err = cli("slacken", "--phi", "0", "--st-max", "3.2", "--out", str(tmp_path / "empty.csv"))
+    assert code == 0, err
+    for _ in range(2):
+        code, _, err = cli("solve", "--st", "2", "--shape", str(tmp_path / "shape.csv"))
+        assert code == 0, err
+        code, _, err = cli("chart", "--curves", "B1", "--alpha-min", "0.9", "--alpha-max", "1.1",
+                           "--out", str(tmp_path / "c.csv"))
+        assert code == 0, err
+
+
+@pytest.mark.parametrize("name, text, valrods", [
+    ("a.csv", "name,amount\nrent,1200\n", False),
+    ("a.csv", "step,notes\n1,x\n", False),
+    ("a.csv", "s,x,y,z\n0,0,0,0\n", False),            # a shape header must be the whole one
+    ("a.csv", "\xff\xfe\x00step", False),
+    ("a.json", '{"study": "mine"}', False),
+    ("a.json", "[1, 2]", False),
+    ("a.json", "{not json", False),
+    ("a.csv", "", True),
+])
+def test_valrod_file_recognition(tmp_path: Path, name: str, text: str, valrods: bool) -> None:
+    p = tmp_path / name
+    p.write_bytes(text.encode("latin-1"))
+    assert files.valrod_file(p) is valrods
+
+
+def test_valrod_file_recognises_what_valrod_writes(tmp_path: Path) -> None:
+    for old in OLD_FILES:  # written by earlier valrod versions
+        assert files.valrod_file(old.with_suffix(".csv")) and files.valrod_file(old.with_suffix(".json"))
+    br = Branch.read_csv(OLD.with_suffix(".csv"))
+    br.to_csv(tmp_path / "b.csv")
+    assert all(files.valrod_file(p) for p in files.branch_files(tmp_path / "b.csv"))
+    code, _, err = cli("chart", "--curves", "B1", "--alpha-min", "0.9", "--alpha-max", "1.1",
+                       "--out", str(tmp_path / "c.csv"), "--json")
+    assert code == 0, err
+    code, _, err = cli("solve", "--st", "2", "--shape", str(tmp_path / "s.csv"))
+    assert code == 0, err
+    for name in ("c.json", "c_B1.csv", "s.csv"):
+        assert files.valrod_file(tmp_path / name), name
+    link = tmp_path / "link.csv"
+    link.symlink_to(tmp_path / "b.csv")
+    assert files.valrod_file(link)
+    (tmp_path / "dangling.csv").symlink_to(tmp_path / "nowhere.csv")
+    assert not files.valrod_file(tmp_path / "dangling.csv")
+    os.mkfifo(tmp_path / "c_Q_fold.csv")  # not read (it would block): not valrod's
+    assert not files.valrod_file(tmp_path / "c_Q_fold.csv")
+
+
+@pytest.mark.usefixtures("no_compute")
+def test_solve_shape_and_chart_out_refuse_a_file_valrod_did_not_write(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from valrod.studies import chart as charts
+
+    for name in ("chart", "chart_on_workers", "b1_curve"):
+        monkeypatch.setattr(charts, name, lambda *a, **k: pytest.fail("computation started"))
+    (tmp_path / "s.csv").write_text("my notes\n")
+    (tmp_path / "c_P_fold_2.csv").write_text("my notes\n")  # a name one of its curves may take
+    before = _snapshot(tmp_path)
+    for cmd, foreign in ((("solve", "--st", "2", "--shape", str(tmp_path / "s")), "s.csv"),
+                         (("chart", "--curves", "B1", "--out", str(tmp_path / "c.csv")), "c_P_fold_2.csv")):
+        code, stdout, err = cli(*cmd)
+        assert code == 2 and len(err) == 1 and stdout == "", err
+        assert f"{tmp_path / foreign} exists and is not a file valrod wrote" in err[0], err
+    assert _snapshot(tmp_path) == before
+
+
+def test_shapes_refuse_a_file_valrod_did_not_write_and_keep_the_path(tmp_path: Path) -> None:
+    """A shape file that valrod did not write is not replaced (its name is known only
+    after computing): one line, exit 2, no shape written, the --out path written."""
+    cmd = ("slacken", "--phi", "0", "--st-max", "3.2")
+    code, _, err = cli(*cmd, "--shapes", str(tmp_path / "first"))
+    assert code == 0, err
+    names = sorted(p.name for p in (tmp_path / "first").iterdir())
+    assert names
+    shp = tmp_path / "shp"
+    shp.mkdir()
+    (shp / names[-1]).write_text("my notes\n")
+    code, stdout, err = cli(*cmd, "--out", str(tmp_path / "b.csv"), "--shapes", str(shp))
+    assert code == 2 and len(err) == 1 and stdout.strip(), err
+    assert f"--shapes: {shp / names[-1]} exists and is not a file valrod wrote" in err[0], err
+    assert err[0].endswith(f"the path is written to {tmp_path / 'b.csv'}"), err
+    assert [p.name for p in shp.iterdir()] == [names[-1]] and (shp / names[-1]).read_text() == "my notes\n"
+    assert Branch.read_csv(tmp_path / "b.csv").meta["study"] == "slacken"
+    code, _, err = cli(*cmd, "--shapes", str(shp), "--force")
+    assert code == 0, err
+    assert sorted(p.name for p in shp.iterdir()) == names
+
+
 def test_help_states_the_out_rules() -> None:
     for cmd in ("twist", "slacken", "switch", "clamped"):
         _, out, _ = cli(cmd, "--help")
