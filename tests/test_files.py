@@ -316,6 +316,30 @@ def test_stdout_into_a_closed_pipe_is_one_line_exit_1() -> None:
     assert err.strip().startswith("valrod: error: cannot write to standard output") and "Traceback" not in err
 
 
+_CLOSED_STDOUT_CASES = [
+    (["solve", "--st", "2", "--phi", "1", "--shape", "s.csv"], ["s.csv"]),
+    (["twist", "--st", "2", "--out", "t.csv"], ["t.csv", "t.json"]),
+    (["critical", "--st", "2", "--json"], []),  # critical has no --out
+    (["chart", "--st-min", "1.8", "--st-max", "2.4", "--at", "2", "--seed-at", "2", "--curves", "Q_fold",
+      "--workers", "1", "--out", "ch.csv"], ["ch.json"]),
+    (["sweep", "solve", "--st", "2", "--phi", "0", "0.5", "--out", "sw", "--workers", "1"],
+     ["sw/results.csv"]),
+]
+
+
+@pytest.mark.parametrize(("args", "written"), _CLOSED_STDOUT_CASES,
+                         ids=[args[0] for args, _ in _CLOSED_STDOUT_CASES])
+def test_closed_stdout_exits_quietly_with_the_files_written(tmp_path: Path, args: list[str],
+                                                            written: list[str]) -> None:
+    """``valrod ... >&-``: stdout is not open at all (Python's sys.stdout is None), not /dev/null."""
+    p = subprocess.run([sys.executable, "-m", "valrod", *args], cwd=tmp_path, stdin=subprocess.DEVNULL,
+                       stderr=subprocess.PIPE, text=True, timeout=300, preexec_fn=lambda: os.close(1))
+    assert p.returncode in (0, 120), p.stderr
+    assert "Traceback" not in p.stderr and "Error" not in p.stderr, p.stderr
+    for name in written:
+        assert (tmp_path / name).is_file(), name
+
+
 # ------------------------------------------------------------------ strict readers
 def _lines(pair: Path) -> list[str]:
     return pair.read_text().splitlines(keepends=True)

@@ -26,8 +26,26 @@ def pin_blas_threads() -> bool:
     return True
 
 
+def fill_closed_std_fds() -> None:
+    """Open /dev/null on each of fds 0, 1, 2 that is closed (``valrod solve >&-``), so that
+    no file the command opens takes that number and receives what is meant for the
+    terminal, its own or a worker's. Python's sys.stdout stays None: echo prints nothing."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            try:
+                new = os.open(os.devnull, os.O_RDWR)
+            except OSError:
+                return
+            if new != fd:
+                os.dup2(new, fd)
+                os.close(new)
+
+
 def main() -> None:
     """Entry point of the ``valrod`` console script."""
+    fill_closed_std_fds()
     from valrod.kernels import blas as _blas
 
     if pin_blas_threads():

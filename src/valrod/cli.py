@@ -73,7 +73,8 @@ class _OneLineErrors(click.Group):
                 raise
             _fail_stdout(exc)
         try:
-            sys.stdout.flush()
+            if sys.stdout is not None:  # None when stdout is closed (valrod solve >&-)
+                sys.stdout.flush()
         except OSError as exc:
             _fail_stdout(exc)
         return rv
