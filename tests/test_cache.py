@@ -4,6 +4,7 @@ entry is removed and recompiled, and the first compile says so in one line."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -117,3 +118,102 @@ def test_solve_runs_with_package_and_home_unwritable(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     assert "Q (torque" in res.stdout
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) <= 2
+
+
+# A planted "kernel module": a shared library that writes MARKER as soon as it is loaded
+# (dlopen runs its constructor, before Python looks for the module's init function).
+_PLANTED_C = r"""
+#include <stdio.h>
+__attribute__((constructor)) static void planted(void) {
+    FILE *f = fopen(MARKER, "w");
+    if (f) { fputs("planted module imported\n", f); fclose(f); }
+}
+"""
+
+_LOAD = ("import os\nfrom valrod.kernels import aot\n"
+         "aot.cannot_build = lambda d: 'no build in this test'\n"
+         "print(os.environ.get('NUMBA_CACHE_DIR', ''))\nprint(aot.load() is not None)")
+
+
+def _plant(directory: Path, tmp_path: Path) -> Path:
+    """Put a planted module under the current kernel module's name in directory; return the
+    marker file it writes when loaded."""
+    from valrod.kernels import aot
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    ident = aot.identity()
+    if cc is None or ident is None or not hasattr(os, "getuid"):
+        pytest.skip("needs a C compiler, POSIX and the kernel sources")
+    marker, src = tmp_path / "IMPORTED", tmp_path / "planted.c"
+    src.write_text(_PLANTED_C)
+    target = aot.module_file(directory, ident)
+    subprocess.run([cc, "-shared", "-fPIC", f'-DMARKER="{marker}"', "-o", str(target), str(src)],
+                   check=True, capture_output=True)
+    return marker
+
+
+def _as_other_user(path: Path, how: str) -> None:
+    if how == "owner":
+        if os.getuid() != 0:
+            pytest.skip("giving a file to another user needs root")
+        os.chown(path, 12345, 12345)
+    else:
+        os.chmod(path, 0o777)
+
+
+@pytest.mark.parametrize("how", ["owner", "world-writable"])
+def test_fallback_dir_of_another_user_is_not_trusted(tmp_path: Path, how: str) -> None:
+    """Issue 32 item 9: $TMPDIR/valrod-numba-UID made by someone else (or writable by
+    anyone) holding a planted kernel module: the module is never loaded, a new private
+    directory (0700) is used, one line names it, and a later run uses it again."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    planted_dir = tmp / f"valrod-numba-{os.getuid()}"
+    planted_dir.mkdir()
+    marker = _plant(planted_dir, tmp_path)
+    _as_other_user(planted_dir, how)
+    env = {"HOME": "/nonexistent", "BLOCKED": os.pathsep.join([PKG, "/nonexistent"]),
+           "TMPDIR": str(tmp), "XDG_CACHE_HOME": ""}
+    res = _run(_UNWRITABLE + _LOAD, env)
+    assert res.returncode == 0, res.stderr
+    assert not marker.exists()
+    chosen = Path(res.stdout.split()[0])
+    assert chosen.parent == tmp and chosen.name.startswith(planted_dir.name + "-")
+    st = os.stat(chosen)
+    assert st.st_uid == os.getuid() and (st.st_mode & 0o777) == 0o700
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(chosen) in lines[0] and str(planted_dir) in lines[0], res.stderr
+    again = _run(_UNWRITABLE + _LOAD, env)
+    assert again.stdout.split()[0] == str(chosen) and not marker.exists()
+
+
+def test_fresh_fallback_dir_is_private_whatever_the_umask(tmp_path: Path) -> None:
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    res = _run("import os; os.umask(0)\n" + _UNWRITABLE
+               + "import valrod; print(os.environ['NUMBA_CACHE_DIR'])",
+               {"HOME": "/nonexistent", "BLOCKED": os.pathsep.join([PKG, "/nonexistent"]),
+                "TMPDIR": str(tmp), "XDG_CACHE_HOME": ""})
+    assert res.returncode == 0, res.stderr
+    chosen = Path(res.stdout.strip())
+    assert chosen == tmp / f"valrod-numba-{os.getuid()}"
+    assert (os.stat(chosen).st_mode & 0o777) == 0o700
+    assert str(chosen) in res.stderr  # the one note names it
+
+
+@pytest.mark.parametrize("how", ["owner", "world-writable"])
+def test_module_of_another_user_in_numba_cache_dir_is_not_loaded(tmp_path: Path, how: str) -> None:
+    """A NUMBA_CACHE_DIR the user set is respected, but a module file in it that another
+    user owns or anyone may write is not loaded."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    marker = _plant(cache, tmp_path)
+    from valrod.kernels import aot
+
+    ident = aot.identity()
+    assert ident is not None
+    _as_other_user(aot.module_file(cache, ident), how)
+    res = _run(_LOAD, {"NUMBA_CACHE_DIR": str(cache)})
+    assert res.returncode == 0, res.stderr
+    assert not marker.exists() and res.stdout.split() == [str(cache), "False"]
+    assert aot.module_file(cache, ident).exists()  # another user's file is left alone

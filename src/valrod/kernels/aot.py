@@ -14,7 +14,8 @@ for this CPU, as numba's JIT does, so a cache directory shared by several machin
 one module per CPU). A module whose name carries the current key is
 current by construction; it also returns its key from ``build_key()``, checked on load.
 A prebuilt module in the package's ``__pycache__`` is used even when that directory is
-read-only.
+read-only. A module file owned by another user (root excepted) or writable by others is
+never loaded; ``numba_cache`` uses a fallback directory only if it is private to the user.
 
 When: the first process that needs the kernels and finds no module builds it, in a child
 process, with the one-line first-compile note. The build replaces numba's first JIT
@@ -44,6 +45,7 @@ import contextlib
 import importlib.machinery
 import importlib.util
 import os
+import stat
 import sys
 import time
 from collections.abc import Iterator
@@ -212,13 +214,38 @@ def _reason(exc: BaseException) -> str:
     return " ".join(str(exc).split())[:200] or type(exc).__name__
 
 
+def _foreign(path: Path) -> str | None:
+    """Why the module file at path must not be loaded (None if it may): it is code run in
+    this process, so it must be a regular file owned by this user or root that other users
+    cannot write (``numba_cache`` keeps its own directory private; this also guards a
+    NUMBA_CACHE_DIR shared with others). Not POSIX: None."""
+    getuid = getattr(os, "getuid", None)
+    if getuid is None:
+        return None
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        return f"cannot be examined ({exc.strerror or exc})"
+    if not stat.S_ISREG(st.st_mode):
+        return "is not a regular file"
+    if st.st_uid not in (getuid(), 0):
+        return f"is owned by uid {st.st_uid}"
+    if st.st_mode & stat.S_IWOTH:
+        return "is writable by other users"
+    return None
+
+
 def _find(ident: Identity) -> tuple[ModuleType | None, str | None]:
     """A loadable module of this identity, or None and why the one found (if any) is not;
-    a damaged module is removed where possible."""
+    a damaged module is removed where possible, one of another user left alone, unloaded."""
     damaged = None
     for d in _search_dirs():
         path = module_file(d, ident)
         if not path.exists():
+            continue
+        foreign = _foreign(path)
+        if foreign is not None:
+            damaged = f"{path} {foreign}, so it is not loaded"
             continue
         try:
             return import_module(path, ident), None
@@ -329,7 +356,7 @@ def build(directory: Path, ident: Identity, timeout: float = BUILD_TIMEOUT) -> P
 
     final = module_file(directory, ident)
     with _exclusive(directory / (ident.name + ".lock")):
-        if final.exists():
+        if final.exists() and _foreign(final) is None:
             return final
         work = Path(tempfile.mkdtemp(prefix=ident.name + "-build-", dir=directory))
         try:
