@@ -611,3 +611,14 @@ def test_reproduce_only_takes_several_names(monkeypatch: pytest.MonkeyPatch, tmp
     assert code == 0, err
     assert seen == [["fig1", "fig8", "table2"]]
     assert ": 1 figure, 1 file in " in out
+
+
+@pytest.mark.parametrize("args", [("--st", "2", "--Q", "1e300"), ("--st", "2", "--Q", "-1.7e308"),
+                                  ("--P", "1e300", "--phi", "1"), ("--P", "-1e300", "--phi", "0")])
+def test_far_loads_are_one_line_without_numpy_warnings(args: tuple[str, ...]) -> None:
+    """Issue 32 item 12: a load far beyond the path's range says so in one line, no numpy
+    overflow warning before it."""
+    p = run("solve", *args)
+    assert p.returncode == 1
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("valrod solve: no equilibrium"), p.stderr

@@ -269,7 +269,7 @@ def solve_at_torque(st: float, Q: float, alpha: float = 1.0, *, options: SolverO
     br = twist_path(st, alpha, both=False, direction=paper_direction(st),
                     options=ContinuationOptions(solver=options), classify=False, topology=False)
     Qs = br["Q"]
-    rows = [i for i in range(len(br) - 1) if (Qs[i] - Q) * (Qs[i + 1] - Q) <= 0.0 and Qs[i] != Qs[i + 1]]
+    rows = [i for i in range(len(br) - 1) if _crossed(Qs[i], Qs[i + 1], Q)]
     landed: list[tuple[Equilibrium, ControlStability]] = []
     for i in rows:
         eq = _land_on_torque(br.equilibrium(i), br.equilibrium(i + 1), Q, options)
@@ -296,6 +296,12 @@ def solve_at_torque(st: float, Q: float, alpha: float = 1.0, *, options: SolverO
         eq.message = (f"{eq.message}; no crossing of Q = {Q:g} on the twist path is stable under torque "
                       f"control: this one is {cs.message}")
     return eq
+
+
+def _crossed(a: float, b: float, x: float) -> bool:
+    """True if the load goes from a to b (a != b) through x, ends included; compared, not
+    multiplied, so a target near the largest double (1e300) does not overflow. NaN: False."""
+    return a != b and (a <= x <= b or b <= x <= a)
 
 
 def _same_state(a: Equilibrium, b: Equilibrium) -> bool:
@@ -382,7 +388,7 @@ def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: So
                       classify=False, topology=False)
     Ps = np.array([_row_pull(br, i, options) for i in range(len(br))])
     rows = [i for i in range(len(br) - 1)
-            if np.isfinite(Ps[i] + Ps[i + 1]) and (Ps[i] - P) * (Ps[i + 1] - P) <= 0.0 and Ps[i] != Ps[i + 1]]
+            if np.isfinite(Ps[i] + Ps[i + 1]) and _crossed(Ps[i], Ps[i + 1], P)]
     landed: list[tuple[Equilibrium, ControlStability]] = []
     for i in rows:
         eq = _land_on_pull(br.equilibrium(i), br.equilibrium(i + 1), Ps[i], Ps[i + 1], P, options)
@@ -535,7 +541,7 @@ def _pull_family(start: Equilibrium, P: float, direction: int, options: SolverOp
                 break
             continue
         pts.append(c)
-        if (a.u[3] - Q) * (c.u[3] - Q) <= 0.0 and a.u[3] != c.u[3]:
+        if _crossed(a.u[3], c.u[3], Q):
             crossings.append(len(pts) - 2)
         if res.iterations <= 3:
             h = min(1.5 * h, h_max)
