@@ -622,3 +622,32 @@ def test_far_loads_are_one_line_without_numpy_warnings(args: tuple[str, ...]) ->
     assert p.returncode == 1
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("valrod solve: no equilibrium"), p.stderr
+
+
+@pytest.mark.parametrize("args", [("solve", "--st", "2", "--st", "3"),
+                                  ("solve", "--st", "2", "--phi=1", "--phi", "1"),
+                                  ("solve", "--st", "2", "--phi", "1", "--json", "--json"),
+                                  ("twist", "--st", "2", "--alpha", "1", "--alpha", "2"),
+                                  ("critical", "--st", "2", "3", "--max-points", "20", "--max-points", "30"),
+                                  ("chart", "--st-min", "4", "--st-min", "5"),
+                                  ("sweep", "solve", "--st", "2", "--out", "a", "--out", "b")])
+def test_an_option_given_twice_is_one_line_and_exit_code_2(args: tuple[str, ...], tmp_path: Path) -> None:
+    """Issue 32 item 12: click keeps the last of a repeated option without a word; valrod
+    refuses it (options that take several values, critical --st 2 3, may still repeat)."""
+    p = subprocess.run([sys.executable, "-m", "valrod.cli", *args], capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "given twice" in lines[0] and p.stdout == "", p.stderr
+    assert list(tmp_path.iterdir()) == []  # nothing computed or written
+
+
+def test_options_that_take_several_values_may_repeat() -> None:
+    from valrod.cli import main
+
+    sub = main.get_command(click.Context(main), "critical")
+    assert sub is not None
+    ctx = click.Context(sub)
+    parser = sub.make_parser(ctx)
+    opts, _, _ = parser.parse_args(["--st", "2", "--st", "3"])
+    assert opts["sts"] == ["2", "3"]

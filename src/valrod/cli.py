@@ -230,15 +230,43 @@ def spread_values(args: list[str], many: tuple[str, ...],
     return out
 
 
+def _refuse_repeats(order: list[click.Parameter], ctx: click.Context) -> None:
+    """A usage error if an option that takes one value (or a flag) was given twice, as in
+    ``solve --st 2 --st 3``: click would silently keep the last. Options that take several
+    values (multiple) may repeat; --help and --version (eager) are left to click."""
+    seen: set[str | None] = set()
+    for param in order:
+        if not isinstance(param, click.Option) or param.multiple or param.count or param.is_eager:
+            continue
+        if param.name in seen:
+            spelled = "/".join(param.opts + param.secondary_opts)
+            raise click.UsageError(f"{spelled} is given twice: give each option once", ctx)
+        seen.add(param.name)
+
+
 class Command(click.Command):
     """A valrod command: the options named in ``many`` take one or more values, every
-    other option exactly one; a stray value is an error that says so, never an st."""
+    other option exactly one and only once; a stray value is an error that says so, never
+    an st."""
 
     def __init__(self, *args: Any, many: tuple[str, ...] = (),
                  is_value: Callable[[str], bool] | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.many = many
         self.is_value = is_value
+
+    def make_parser(self, ctx: click.Context) -> Any:
+        """click's parser, which also refuses an option given twice (``_refuse_repeats``)."""
+        parser = super().make_parser(ctx)
+        parse = parser.parse_args
+
+        def parse_once(args: list[str]) -> Any:
+            opts, rest, order = parse(args)
+            _refuse_repeats(order, ctx)
+            return opts, rest, order
+
+        parser.parse_args = parse_once  # type: ignore[method-assign]  # click 8.1-8.4: one parser per call
+        return parser
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         try:
