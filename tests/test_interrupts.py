@@ -403,3 +403,76 @@ def test_sigint_during_chart_writes_the_curves_so_far(tmp_path: Path) -> None:
         assert rows and all(r["converged"] == "true" for r in rows), name
         assert all(float(r["residual"]) <= 1e-10 for r in rows), name
     assert sum(len(c["points"]) for c in side["curves"]) >= 50
+
+
+_SMALL_CHART = ["chart", "--st-min", "4", "--st-max", "5", "--curves", "Q_fold", "--workers", "1"]
+
+
+def _signal_in_twist_paths(monkeypatch: pytest.MonkeyPatch, counting_only: bool) -> None:
+    """SIGINT arrives inside a twist path: the first one the chart's counts for --figure
+    trace (counting_only), or the first seed path of the chart itself."""
+    from valrod.studies import chart as charts
+    from valrod.studies import loading
+
+    path, counts = loading.twist_path, charts.stable_counts
+
+    def stopped(*args: object, **kwargs: object) -> object:
+        interrupts.request(signal.SIGINT)
+        return path(*args, **kwargs)
+
+    def counting(*args: object, **kwargs: object) -> object:
+        monkeypatch.setattr(loading, "twist_path", stopped)
+        return counts(*args, **kwargs)
+
+    if counting_only:
+        monkeypatch.setattr(charts, "stable_counts", counting)
+    else:
+        monkeypatch.setattr(loading, "twist_path", stopped)
+
+
+def _chart_main(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[object, str, str]:
+    from valrod import cli
+
+    try:
+        with pytest.raises(SystemExit) as ex:
+            cli.main(args)
+    finally:
+        interrupts.clear()
+    out, err = capsys.readouterr()
+    return ex.value.code, out, err
+
+
+@pytest.mark.parametrize("with_out", [False, True])
+def test_chart_interrupted_while_counting_for_the_figure_keeps_the_chart(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        with_out: bool) -> None:
+    """Issue 32 item 12: a signal in the counts for --figure, after the whole chart was
+    computed, said "before any point was computed; nothing was written" and dropped the
+    chart. Now the chart is printed (and written with --out), the line says where it stopped."""
+    _signal_in_twist_paths(monkeypatch, counting_only=True)
+    figure = tmp_path / "f.png"
+    out_args = ["--out", str(tmp_path / "c.csv")] if with_out else []
+    code, out, err = _chart_main([*_SMALL_CHART, "--json", "--figure", str(figure), "--count-at", "4.5",
+                                  *out_args], capsys)
+    assert code == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "counting the stable equilibria" in lines[0] and "kept 2 curves" in lines[0]
+    assert "no figure drawn" in lines[0] and not figure.exists()
+    curves = json.loads(out)["curves"]
+    assert len(curves) == 2 and all(c["complete"] and len(c["points"]) > 5 for c in curves)
+    if with_out:
+        side = json.loads((tmp_path / "c.json").read_text())
+        assert "interrupted" not in side and len(side["files"]) == 2  # the chart there is whole
+        assert f"written beside {tmp_path / 'c.csv'}" in lines[0]
+
+
+def test_chart_interrupted_on_its_seed_path_says_so(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """Before any point of a curve: the line names the seed path that was being traced
+    (not "before any point was computed"), and no file is written."""
+    _signal_in_twist_paths(monkeypatch, counting_only=False)
+    code, out, err = _chart_main([*_SMALL_CHART, "--out", str(tmp_path / "c.csv")], capsys)
+    assert code == 130 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "twist path at st = 4.5 that seeds the curves" in lines[0], err
+    assert "nothing was written" in lines[0] and list(tmp_path.iterdir()) == []

@@ -736,17 +736,16 @@ def _write_special_shapes(br: Any, folder: Path, points: int = 201) -> int:
     return output.write_shapes(folder, output.special_shapes(br, points))
 
 
-def _guarded(name: str, bar: Any, compute: Any, kept: str | None = None) -> tuple[Any, int]:
+def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
     """(result, EXIT_OK), or (None, exit code) after one error line: ValueError is bad
     input (2), RuntimeError a computation that could not go on (1), a stop signal 128 + it
-    (``kept``: what is kept, if anything was written before). Closes the bar."""
+    (a study that keeps its points returns them instead of raising). Closes the bar."""
     from valrod import interrupts
 
     try:
         return compute(), EXIT_OK
     except interrupts.Interrupted as exc:
-        click.echo(f"valrod {name}: {exc} " + (kept or "before any point was computed; nothing was written"),
-                   err=True)
+        click.echo(f"valrod {name}: {exc} before any point was computed; nothing was written", err=True)
         return None, exc.exit_code
     except ValueError as exc:
         _fail_usage(name, str(exc))
@@ -1471,15 +1470,20 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                         raise interrupts.Interrupted(interrupts.pending() or 0, partial=ch)
         except interrupts.Interrupted as exc:
             part = exc.partial
-            if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
-                raise
             stopped.append(exc)
+            if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
+                return part  # no point of a curve: its meta says where it was (the seed paths)
             # no Q_cr without every Q_fold curve: then keep those it would have come from
             no_q_cr = "Q_cr" in kinds and not part.of("Q_cr")
             return part.only([*kinds, *(["Q_fold"] if no_q_cr else [])])
         return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
 
     ch, code = _guarded("chart", bar, compute)
+    if stopped and not (ch is not None and any(len(c) for c in ch.curves)):
+        what = ch.meta.get("interrupted") if isinstance(ch, charts.Chart) else None
+        click.echo(f"valrod chart: {what or f'{stopped[0]} before any point of a curve was computed'}; "
+                   "nothing was written", err=True)
+        return stopped[0].exit_code
     if ch is None:
         return code
     seconds = time.perf_counter() - t0
@@ -1493,9 +1497,21 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json, figure)
     if figure is not None:
         bar2 = _bar(total=1, desc="stable counts", unit=" figure")
-        kept = (f"before the figure was drawn; the chart is in {out_path} and its curve files"
-                if out_path else None)
-        counts, code = _guarded("chart", bar2, lambda: charts.stable_counts(counted, alpha), kept)
+
+        def count() -> Any:
+            try:
+                return charts.stable_counts(counted, alpha)
+            except interrupts.Interrupted as exc:  # the chart is whole: keep it as if cut
+                stopped.append(exc)
+                ch.meta["interrupted"] = (f"{exc} while counting the stable equilibria for --figure "
+                                          f"(twist paths at st = {', '.join(f'{s:g}' for s in counted)}); "
+                                          "the chart itself is complete")
+                return None
+
+        counts, code = _guarded("chart", bar2, count)
+        if stopped:
+            return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json,
+                                         figure)
         if counts is None:
             return code
         try:

@@ -1397,9 +1397,12 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
     def named(ch: Chart) -> Chart:  # the phi_fold curves again as st_fold, as phi_fold only if asked
         return ch.only([*asked, *(["Q_cr"] if "Q_fold" in asked else [])]) if ST_FOLD in asked else ch
 
+    doing = f"before the twist path at st = {seeds[0]:g} that seeds the curves was begun"
     try:
         for st in seeds:
             interrupts.check()
+            doing = (f"while tracing the twist path at st = {st:g} that seeds the curves, before a "
+                     "curve was begun" if not curves else doing)
             br = twist_path(st, alpha, both=False, direction=paper_direction(st),
                             options=ContinuationOptions(solver=options), classify=False, topology=False)
             interrupts.check()  # an interrupted seed path is not a whole one: its seeds would be missing
@@ -1414,6 +1417,9 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
                 for eq in eqs:
                     if any(_on_curve(_unrefined(eq), c) for c in curves if c.kind == kind):
                         continue  # a fold of a curve traced already (or of its mirror image)
+                    if not curves:
+                        doing = (f"while refining a {kind} seed found on the twist path at st = {st:g}, "
+                                 "before a curve was begun")
                     try:
                         seed = refine(test, eq, options, along="y")
                     except FoldFailed as exc:
@@ -1422,6 +1428,7 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
                         continue
                     if any(_on_curve(seed, c) for c in curves if c.kind == kind):
                         continue
+                    doing = f"while tracing the {', '.join(asked)} curves"
                     curve = trace(test, seed, marks, options)
                     curves.append(curve)
                     if not _self_symmetric(curve):
@@ -1434,7 +1441,7 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
         # unfinished set of Q_fold curves is not the torque maximum
         raise interrupts.Interrupted(exc.signum, partial=named(Chart(
             alpha, curves, seeds, time.perf_counter() - t0,
-            meta={**meta, "interrupted": f"{exc} while tracing the {', '.join(asked)} curves"}))) from None
+            meta={**meta, "interrupted": f"{exc} {doing}"}))) from None
     if "Q_fold" in kinds:  # Q_cr first: the images point one further
         try:
             q_cr = with_switches(envelope(curves, marks_st), curves, options)
