@@ -75,7 +75,8 @@ class _OneLineErrors(click.Group):
                 raise
             _fail_stdout(exc)
         try:
-            sys.stdout.flush()
+            if sys.stdout is not None:  # None when stdout is closed (valrod solve >&-)
+                sys.stdout.flush()
         except OSError as exc:
             _fail_stdout(exc)
         return rv
@@ -210,15 +211,43 @@ def spread_values(args: list[str], many: tuple[str, ...],
     return out
 
 
+def _refuse_repeats(order: list[click.Parameter], ctx: click.Context) -> None:
+    """A usage error if an option that takes one value (or a flag) was given twice, as in
+    ``solve --st 2 --st 3``: click would silently keep the last. Options that take several
+    values (multiple) may repeat; --help and --version (eager) are left to click."""
+    seen: set[str | None] = set()
+    for param in order:
+        if not isinstance(param, click.Option) or param.multiple or param.count or param.is_eager:
+            continue
+        if param.name in seen:
+            spelled = "/".join(param.opts + param.secondary_opts)
+            raise click.UsageError(f"{spelled} is given twice: give each option once", ctx)
+        seen.add(param.name)
+
+
 class Command(click.Command):
     """A valrod command: the options named in ``many`` take one or more values, every
-    other option exactly one; a stray value is an error that says so, never an st."""
+    other option exactly one and only once; a stray value is an error that says so, never
+    an st."""
 
     def __init__(self, *args: Any, many: tuple[str, ...] = (),
                  is_value: Callable[[str], bool] | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.many = many
         self.is_value = is_value
+
+    def make_parser(self, ctx: click.Context) -> Any:
+        """click's parser, which also refuses an option given twice (``_refuse_repeats``)."""
+        parser = super().make_parser(ctx)
+        parse = parser.parse_args
+
+        def parse_once(args: list[str]) -> Any:
+            opts, rest, order = parse(args)
+            _refuse_repeats(order, ctx)
+            return opts, rest, order
+
+        parser.parse_args = parse_once  # type: ignore[method-assign]  # click 8.1-8.4: one parser per call
+        return parser
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         try:
@@ -728,17 +757,16 @@ def _write_special_shapes(br: Any, folder: Path, points: int = 201, force: bool 
     return output.write_shapes(folder, output.special_shapes(br, points), force=force)
 
 
-def _guarded(name: str, bar: Any, compute: Any, kept: str | None = None) -> tuple[Any, int]:
+def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
     """(result, EXIT_OK), or (None, exit code) after one error line: ValueError is bad
     input (2), RuntimeError a computation that could not go on (1), a stop signal 128 + it
-    (``kept``: what is kept, if anything was written before). Closes the bar."""
+    (a study that keeps its points returns them instead of raising). Closes the bar."""
     from valrod import interrupts
 
     try:
         return compute(), EXIT_OK
     except interrupts.Interrupted as exc:
-        click.echo(f"valrod {name}: {exc} " + (kept or "before any point was computed; nothing was written"),
-                   err=True)
+        click.echo(f"valrod {name}: {exc} before any point was computed; nothing was written", err=True)
         return None, exc.exit_code
     except ValueError as exc:
         _fail_usage(name, str(exc))
@@ -1481,15 +1509,20 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                         raise interrupts.Interrupted(interrupts.pending() or 0, partial=ch)
         except interrupts.Interrupted as exc:
             part = exc.partial
-            if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
-                raise
             stopped.append(exc)
+            if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
+                return part  # no point of a curve: its meta says where it was (the seed paths)
             # no Q_cr without every Q_fold curve: then keep those it would have come from
             no_q_cr = "Q_cr" in kinds and not part.of("Q_cr")
             return part.only([*kinds, *(["Q_fold"] if no_q_cr else [])])
         return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
 
     ch, code = _guarded("chart", bar, compute)
+    if stopped and not (ch is not None and any(len(c) for c in ch.curves)):
+        what = ch.meta.get("interrupted") if isinstance(ch, charts.Chart) else None
+        click.echo(f"valrod chart: {what or f'{stopped[0]} before any point of a curve was computed'}; "
+                   "nothing was written", err=True)
+        return stopped[0].exit_code
     if ch is None:
         return code
     seconds = time.perf_counter() - t0
@@ -1503,9 +1536,21 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json, figure)
     if figure is not None:
         bar2 = _bar(total=1, desc="stable counts", unit=" figure")
-        kept = (f"before the figure was drawn; the chart is in {out_path} and its curve files"
-                if out_path else None)
-        counts, code = _guarded("chart", bar2, lambda: charts.stable_counts(counted, alpha), kept)
+
+        def count() -> Any:
+            try:
+                return charts.stable_counts(counted, alpha)
+            except interrupts.Interrupted as exc:  # the chart is whole: keep it as if cut
+                stopped.append(exc)
+                ch.meta["interrupted"] = (f"{exc} while counting the stable equilibria for --figure "
+                                          f"(twist paths at st = {', '.join(f'{s:g}' for s in counted)}); "
+                                          "the chart itself is complete")
+                return None
+
+        counts, code = _guarded("chart", bar2, count)
+        if stopped:
+            return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json,
+                                         figure)
         if counts is None:
             return code
         try:

@@ -27,6 +27,8 @@ from typing import IO, Any
 
 from valrod import interrupts
 
+# the header of a shape CSV (valrod.io.output writes it)
+SHAPE_COLUMNS = ("s", "x", "y", "z", "q0", "q1", "q2", "q3", "F1", "F2", "F3", "M1", "M2", "M3")
 SIDECAR_SUFFIX = ".json"
 CSV_SUFFIX = ".csv"
 UNKNOWNS_SUFFIX = ".unknowns.csv"  # a branch's solver unknowns, beside its CSV
@@ -285,8 +287,6 @@ def valrod_file(path: Path) -> bool:
 def _valrod_header(fields: list[str]) -> bool:
     """The first line of a CSV valrod writes: a branch (format 1 or 2), its unknowns, a
     shape, or a chart's curve."""
-    from valrod.io.output import SHAPE_COLUMNS
-
     branch = fields[0] == "step" and {"phi", "st", "Q", "T", "special"} <= set(fields)
     unknowns = fields[:2] == ["step", "segments"]
     curve = fields[:3] == ["st", "phi", "Q"] and "converged" in fields

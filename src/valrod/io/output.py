@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-SHAPE_COLUMNS = ("s", "x", "y", "z", "q0", "q1", "q2", "q3", "F1", "F2", "F3", "M1", "M2", "M3")
+from valrod.io.files import SHAPE_COLUMNS  # defined with the readers that recognise a shape file
+
 _STATE_INDEX = {"F1": 0, "F2": 1, "F3": 2, "M1": 3, "M2": 4, "M3": 5, "q0": 6, "q1": 7,
                 "q2": 8, "q3": 9, "x": 10, "y": 11, "z": 12}
 
