@@ -452,7 +452,7 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     quasi-static twist from phi = 0 reaches first is found along the twist path (the
     output says so)."""
     from valrod.io import output
-    from valrod.stability import stability_keys
+    from valrod.stability import summary
     from valrod.studies.equilibria import solve as solve_equilibrium
 
     shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
@@ -527,7 +527,7 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
             click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
             return EXIT_FAILED
     if as_json:
-        click.echo(output.to_json({**eq.to_dict(), **stability_keys(eq), **_load_keys(eq, control, feed),
+        click.echo(output.to_json({**summary(eq), **_load_keys(eq, control, feed),
                                    **_topology_keys(eq),
                                    **_contact_keys(eq, radius)}))
     elif eq.success:

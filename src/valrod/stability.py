@@ -43,7 +43,7 @@ from valrod.kernels.blas import single_threaded
 from valrod.rod.equations import N_STATE
 from valrod.rod.problem import VAL
 
-__all__ = ["StabilityResult", "stability", "stability_of", "stability_keys", "MARGINAL"]
+__all__ = ["StabilityResult", "stability", "stability_of", "stability_keys", "summary", "MARGINAL"]
 
 MARGINAL = 1e-9
 """Margins below this are treated as Delta(1) = 0 (fold or bifurcation point). The margin
@@ -218,6 +218,17 @@ def stability_keys(eq: Equilibrium) -> dict[str, object]:
     (what the test found)."""
     result = stability_of(eq)
     return {"stable": result.stable, "stability": result.message}
+
+
+def summary(eq: Equilibrium) -> dict[str, object]:
+    """``eq.to_dict()`` with its ``stability_keys`` in their place, after ``nfev`` (the
+    order of ``valrod solve --json`` and of a sweep's results table)."""
+    out: dict[str, object] = {}
+    for k, v in eq.to_dict().items():
+        out[k] = v
+        if k == "nfev":
+            out.update(stability_keys(eq))
+    return out
 
 
 # ---------------------------------------------------------------------------- under each control

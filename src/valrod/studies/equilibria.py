@@ -45,9 +45,9 @@ class PathEquilibrium:
     stable: bool | None
 
     def to_dict(self) -> dict[str, Any]:
-        from valrod.stability import stability_keys
+        from valrod.stability import summary
 
-        d = {**self.eq.to_dict(), **stability_keys(self.eq)}
+        d = summary(self.eq)
         d.update({"path_phi": self.path_phi, "path_arclength": self.arclength,
                   "path_direction": self.direction, "path_period": self.period, "stable": self.stable})
         return d

@@ -174,11 +174,11 @@ def clamped_task(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0) -> 
 
 def solve_task(st: float, phi: float = 0.0, alpha: float = 1.0) -> dict[str, Any]:
     """One equilibrium at (st, phi) (``valrod solve --json``: Q, T, converged, stable, ...)."""
-    from valrod.stability import stability_keys
+    from valrod.stability import summary
     from valrod.studies.equilibria import solve
 
     eq = solve(float(st), float(phi), float(alpha))
-    return {**eq.to_dict(), **stability_keys(eq)}
+    return summary(eq)
 
 
 # ---------------------------------------------------------------------------- checks
