@@ -132,7 +132,8 @@ __attribute__((constructor)) static void planted(void) {
 
 _LOAD = ("import os\nfrom valrod.kernels import aot\n"
          "aot.cannot_build = lambda d: 'no build in this test'\n"
-         "print(os.environ.get('NUMBA_CACHE_DIR', ''))\nprint(aot.load() is not None)")
+         "print(os.environ.get('NUMBA_CACHE_DIR', ''))\nm = aot.load()\n"
+         "print(getattr(m, '__file__', None) or 'none')")  # where the module loaded came from
 
 
 def _plant(directory: Path, tmp_path: Path) -> Path:
@@ -215,5 +216,7 @@ def test_module_of_another_user_in_numba_cache_dir_is_not_loaded(tmp_path: Path,
     _as_other_user(aot.module_file(cache, ident), how)
     res = _run(_LOAD, {"NUMBA_CACHE_DIR": str(cache)})
     assert res.returncode == 0, res.stderr
-    assert not marker.exists() and res.stdout.split() == [str(cache), "False"]
+    where, loaded = res.stdout.split()
+    # the planted module is not run; a module found elsewhere (the package's own) may load
+    assert not marker.exists() and where == str(cache) and not loaded.startswith(str(cache))
     assert aot.module_file(cache, ident).exists()  # another user's file is left alone
