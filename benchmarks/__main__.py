@@ -94,8 +94,8 @@ def tight_options():
 
 def warm_up() -> float:
     """Load (or compile) the numba kernels: one small solve and one short path."""
-    from valrod.solver import solve
     from valrod.studies import twist_path
+    from valrod.studies.equilibria import solve  # Newton, then the twist path
     t0 = time.perf_counter()
     solve(2.0, 0.5)
     twist_path(2.0, phi_max=1.0, phi_limit=1.0, both=False, classify=True)
@@ -106,7 +106,8 @@ def warm_up() -> float:
 # case (a): one solve
 # ---------------------------------------------------------------------------
 def case_a(args) -> list[dict]:
-    from valrod.solver import SolverOptions, solve
+    from valrod.solver import SolverOptions
+    from valrod.studies.equilibria import solve  # Newton, then the twist path
     tight = SolverOptions(rtol=1e-12, atol=1e-14, tol=1e-11)
     rows = []
     for st, phi in A_POINTS:
