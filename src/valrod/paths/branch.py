@@ -487,7 +487,7 @@ def _csv_rows(path: Path, what: str) -> Generator[tuple[int, list[str]], None, N
     """(line number, fields) of each CSV line, bounded (files.csv_lines); read or format
     problems as ValueError naming the file and line."""
     try:
-        fh = path.open(encoding="utf-8", newline="")
+        fh = path.open(encoding="utf-8-sig", newline="")  # a byte-order mark is dropped
     except OSError as exc:
         raise ValueError(f"cannot read {what} {path}: {exc.strerror}") from None
     with fh:
