@@ -112,6 +112,32 @@ def _refused(path: Path, *words: str) -> str:
     return msg
 
 
+# ------------------------------------------------------------------ identities between columns
+def test_an_st_altered_in_the_first_row_of_a_twist_path_names_that_row(branch: Any) -> None:
+    p = branch("twist")
+    _set(p, 2, "st", "2.001")
+    _refused(p, "line 2: st = 2.001 differs from st = 2.0")
+
+
+# ------------------------------------------------------------------ special rows and stops
+def test_a_row_marked_branch_point_without_a_sidecar_entry_is_named(branch: Any) -> None:
+    p = branch("twist")
+    _set(p, 11, "special", "branch_point")
+    _refused(p, "line 11: special = 'branch_point'", "has no special point at row 9")
+
+
+def test_an_unknown_stop_kind_is_named(branch: Any) -> None:
+    p = branch("twist")
+    _sidecar(p, lambda d: d["stop"][1].update(kind="gave_up"))
+    _refused(p, "stop 1: unknown kind 'gave_up'", "bound")
+
+
+def test_a_complete_path_cannot_have_stopped_short(branch: Any) -> None:
+    p = branch("twist")
+    _sidecar(p, lambda d: d["stop"][0].update(kind="max_points"))
+    _refused(p, "complete is true, but stop 0 is max_points")
+
+
 # ------------------------------------------------------------------ what still reads
 def test_a_file_with_a_branch_point_still_switches(cli_branches: dict[str, Path], tmp_path: Path) -> None:
     p = _copy(cli_branches["pull"], tmp_path)

@@ -469,7 +469,7 @@ def _branch(stability_status: bool = True) -> Branch:
     cols["st"] = np.array([2.0, 2.0])
     cols["segments"] = np.array([1.0, 1.0])
     cols["stable"] = np.array([1.0, math.nan])
-    cols["special"] = np.array(["", "endpoint"], dtype=object)
+    cols["special"] = np.array(["", ""], dtype=object)  # a marked row needs its special point
     if stability_status:
         cols["stability_status"] = np.array(["stable", "failed: the sweep, with a comma"], dtype=object)
     return Branch(parameter="phi", alpha=1.0, columns=cols, unknowns=[np.zeros(6), np.ones(6)],

@@ -35,7 +35,7 @@ from valrod.io.files import (
     write_files,
 )
 from valrod.io.output import to_json
-from valrod.paths.kinds import Special
+from valrod.paths.kinds import Special, Stop
 
 FORMAT_VERSION = 2  # of the branch files; a sidecar without format_version is format 1
 
@@ -338,6 +338,7 @@ def _check_paths(path: Path, side: Path) -> None:
 _FINITE = ("step", "arclength", "phi", "phi_reduced", "st", "Q", "T", "iterations", "step_size", "segments")
 _FLAGS = FLAG_COLUMNS
 _KINDS = set(Special) - {Special.MILESTONE}  # milestones are rows, not special points
+_STOPS = tuple(str(k) for k in Stop)
 _STUDY_PARAMETER = {"twist": "phi", "slacken": "st", "clamped_rod": "st"}
 MAX_SEGMENTS = 256
 
@@ -410,7 +411,23 @@ def _read_sidecar(side: Path) -> dict[str, Any]:
         raise ValueError(f"{side}: alpha = {show(a)} but inputs.alpha = {show(inputs['alpha'])}")
     for k, sp in enumerate(meta["special_points"]):
         _check_special(side, k, sp, n)
+    _check_stops(side, meta)
     return meta
+
+
+def _check_stops(side: Path, meta: dict[str, Any]) -> None:
+    """Each stop is an object with a known kind (``kinds.Stop``) and a message; a path said
+    to be complete has only stops that end a path (``Stop.complete``)."""
+    for k, stop in enumerate(meta.get("stop", [])):
+        if not (isinstance(stop, dict) and isinstance(stop.get("kind"), str)
+                and isinstance(stop.get("message", ""), str)):
+            raise ValueError(f"{side}: stop {k} must be an object with a kind and a message, not "
+                             f"{show(stop)}")
+        if stop["kind"] not in _STOPS:
+            raise ValueError(f"{side}: stop {k}: unknown kind {show(stop['kind'])} (the kinds are "
+                             f"{', '.join(_STOPS)})")
+        if meta.get("complete") is True and meta.get("study") != "custom" and not Stop(stop["kind"]).complete:
+            raise ValueError(f"{side}: complete is true, but stop {k} is {stop['kind']}, a path cut short")
 
 
 def _check_format_version(side: Path, v: Any) -> None:
@@ -712,6 +729,27 @@ def _same(a: Any, b: float) -> bool:
     return bool(a == b or abs(a - b) <= 1e-9 * max(1.0, abs(b)))
 
 
+def _check_fixed(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np.ndarray]) -> None:
+    """The parameter not continued is the same on every row (the value most rows have:
+    the row that differs is named, the first one too) and equals the one in inputs."""
+    fixed = "st" if meta["parameter"] == "phi" else "phi"
+    col = cols[fixed]
+    if not col.size:
+        return
+    values, counts = np.unique(col, return_counts=True)
+    ref = float(values[np.argmax(counts)]) if values.size > 1 else float(col[0])
+    off = np.flatnonzero(col != ref)
+    if off.size:
+        i = int(off[0])
+        j = int(np.flatnonzero(col == ref)[0])
+        raise ValueError(f"{path} line {i + 2}: {fixed} = {float(col[i])!r} differs from {fixed} = {ref!r} "
+                         f"of line {j + 2}; a path in {meta['parameter']} ({side.name}) keeps {fixed} fixed")
+    given = meta.get("inputs", {}).get(fixed)
+    if _is_num(given) and not _same(given, ref):
+        raise ValueError(f"{path} line 2: {fixed} = {ref!r}, but {side.name} has inputs.{fixed} = "
+                         f"{show(given)}")
+
+
 def _check_pair(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np.ndarray],
                 unknowns: list[np.ndarray]) -> list[SpecialPoint]:
     """CSV and sidecar describe the same path; returns the special points."""
@@ -728,19 +766,7 @@ def _check_pair(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np
                                 and _same(float(u[0]), float(cols["T"][i]))):
             raise ValueError(f"{path} line {i + 2}: Q = {float(cols['Q'][i])!r}, T = {float(cols['T'][i])!r} "
                              f"do not match the row's unknowns u3 = {float(u[3])!r}, u0 = {float(u[0])!r}")
-    fixed = "st" if meta["parameter"] == "phi" else "phi"
-    col = cols[fixed]
-    if col.size:
-        off = np.flatnonzero(col != col[0])
-        if off.size:
-            i = int(off[0])
-            raise ValueError(f"{path} line {i + 2}: {fixed} = {float(col[i])!r} differs from {fixed} = "
-                             f"{float(col[0])!r} "
-                             f"of line 2; a path in {meta['parameter']} ({side.name}) keeps {fixed} fixed")
-        given = meta.get("inputs", {}).get(fixed)
-        if _is_num(given) and not _same(given, float(col[0])):
-            raise ValueError(f"{path} line 2: {fixed} = {float(col[0])!r}, but {side.name} has "
-                             f"inputs.{fixed} = {show(given)}")
+    _check_fixed(path, side, meta, cols)
     specials = []
     for k, d in enumerate(meta["special_points"]):
         i = d["index"]
@@ -756,4 +782,9 @@ def _check_pair(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np
             T=_f(d.get("T")), stable=d.get("stable"), status=d["status"], arclength=_f(d.get("arclength")),
             bracket=(float(d["bracket"][0]), float(d["bracket"][1])) if d.get("bracket") else None,
             info={k2: v for k2, v in d.items() if k2 not in _SP_KEYS}))
+    marked = {sp.index for sp in specials}
+    for row in np.flatnonzero(cols["special"] != "").tolist():
+        if row not in marked:
+            raise ValueError(f"{path} line {row + 2}: special = {show(cols['special'][row])}, but "
+                             f"{side.name} has no special point at row {row}")
     return specials
