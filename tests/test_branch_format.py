@@ -118,7 +118,7 @@ def test_study_branches_have_the_topology_columns_and_old_files_do_not(tmp_path:
     from valrod.topology import columns
 
     br = twist_path(2.0, phi_min=-1.0, phi_max=1.0, classify=False, thickness=True)
-    br.columns["Wr"][1] = math.nan  # as at a crossing
+    br.columns["Wr"][1] = br.columns["Lk"][1] = math.nan  # as at a crossing (Lk = Tw + Wr is blank too)
     br.to_csv(tmp_path / "t.csv")
     header = _rows(tmp_path / "t.csv")[0]
     assert header == [*ROW_COLUMNS, "Tw", "Wr", "Lk", "thickness", "P"]

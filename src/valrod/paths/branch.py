@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import json
 import math
 from array import array
 from collections.abc import Generator, Iterator, Sequence
@@ -247,8 +248,10 @@ class Branch:
         """Read a branch written by to_csv (format 2, or format 1 of valrod 0.1.0).
 
         The files are checked as a whole (see _read_sidecar, _read_rows, _read_unknowns,
-        _check_pair); any problem is a ValueError of one line naming the file, the line
-        and the problem.
+        _check_pair), and so is what they say (_check_content: the identities between
+        columns, the stability columns against each other and the sidecar, and a handful
+        of rows re-integrated from their unknowns); any problem is a ValueError of one line
+        naming the file, the line and the column.
         """
         path, unknowns_path, side = branch_files(path)
         _check_paths(path, side)
@@ -260,6 +263,7 @@ class Branch:
             cols = _read_rows(path, side, meta["points"])
             unknowns = _read_unknowns(unknowns_path, path, cols)
         specials = _check_pair(path, side, meta, cols, unknowns)
+        _check_content(_Content(path, unknowns_path if version > 1 else path, side, meta, cols, unknowns))
         extra = {k: v for k, v in meta.items()
                  if k not in ("parameter", "alpha", "points", "special_points", "format_version")}
         return cls(parameter=meta["parameter"], alpha=float(meta["alpha"]), columns=cols,
@@ -788,3 +792,231 @@ def _check_pair(path: Path, side: Path, meta: dict[str, Any], cols: dict[str, np
             raise ValueError(f"{path} line {row + 2}: special = {show(cols['special'][row])}, but "
                              f"{side.name} has no special point at row {row}")
     return specials
+
+
+# ------------------------------------------------------------------ reading, what the files say
+SAMPLE_ROWS = 7  # rows re-integrated from their unknowns on every read (first, last, evenly between)
+RECHECK_TOL = 1e-6  # re-integrated residual (and relative P) beyond which a row's cells are not its state
+_STATUSES = ("stable", "unstable", "marginal", "undecided", "not classified", "fold rule")
+_STATUS_FLAG = {"stable": 1.0, "unstable": 0.0, "not classified": math.nan, "undecided": math.nan}
+# the clamped rod's columns from T, Q and st (studies.clamped_rod_path)
+_CLAMPED = (("end_shortening", "1 - 1/st", lambda c: 1.0 - 1.0 / c["st"]),
+            ("T_fixed", "T st^2", lambda c: c["T"] * c["st"] ** 2),
+            ("Q_fixed", "Q st", lambda c: c["Q"] * c["st"]))
+
+
+def sample_rows(n: int, k: int = SAMPLE_ROWS) -> list[int]:
+    """The rows (0-based) of n that reading re-integrates: k evenly spaced, first and last
+    included (all of them if n <= k)."""
+    return sorted({int(round(x)) for x in np.linspace(0, n - 1, min(n, k))}) if n > 0 else []
+
+
+@dataclass
+class _Content:
+    """A branch as read from its files, for the checks of what its columns say."""
+
+    path: Path
+    upath: Path  # where the unknowns are: PATH.unknowns.csv, or PATH.csv in format 1
+    side: Path
+    meta: dict[str, Any]
+    cols: dict[str, np.ndarray]
+    unknowns: list[np.ndarray]
+
+    @property
+    def computed(self) -> bool:
+        """The rows are states valrod computed: any study but a branch built by hand ("custom")."""
+        return self.meta.get("study") != "custom"
+
+    def line(self, i: int) -> str:
+        return f"{self.path} line {i + 2}"
+
+    def flag(self, name: str, i: int) -> str:
+        """A flag cell in words: 1, 0 or empty."""
+        v = float(self.cols[name][i])
+        return "empty" if math.isnan(v) else f"{v:.0f}"
+
+    def state_problem(self, i: int) -> str | None:
+        """What is wrong with row i's st, phi or P against its unknowns, integrated once
+        (None if they agree, or for a row that is not re-integrated: a contact row, or a
+        branch built by hand)."""
+        if not self.computed or is_contact_row(self.cols, i):
+            return None
+        from valrod.equilibrium import shooting as sh
+        from valrod.equilibrium.loads import energy_density
+
+        st, phi, u = float(self.cols["st"][i]), float(self.cols["phi"][i]), self.unknowns[i]
+        seg, alpha = int(self.cols["segments"][i]), float(self.meta["alpha"])
+        opts = _solver_options(self.meta)
+        tol = max(RECHECK_TOL, 100.0 * max(opts.tol, opts.rtol))
+        uline = f"{self.upath.name} line {i + 2}"
+        with np.errstate(all="ignore"):
+            ev = sh.evaluate(u, st, phi, alpha, seg, opts.integration, jacobian=False)
+            res = np.abs(ev.residual) * sh.residual_weights(u, seg)
+        if not ev.ok or not np.all(np.isfinite(res)):
+            return (f"{self.line(i)}: the row's unknowns ({uline}) cannot be integrated at st = {st!r}, "
+                    f"phi = {phi!r} ({ev.message or 'not finite'}; st or the unknowns altered?)")
+        end = ev.ends[-1]
+        # phi is only in the last end condition (shooting.end_residual), and in which root it is
+        if float(np.max(res[:-1])) <= tol and (float(res[-1]) > tol or sh.is_spurious_end(end, phi)):
+            turned = 2.0 * math.atan2(float(end[7]), float(end[6]))
+            return (f"{self.line(i)}: phi = {phi!r} is not the turn of the sleeve at the row's unknowns "
+                    f"({uline}): they turn it by {turned!r} rad (mod 4 pi)")
+        if float(np.max(res)) > tol and self.meta["parameter"] == "st":
+            return (f"{self.line(i)}: st = {st!r}: the row's unknowns ({uline}) are not an equilibrium at "
+                    f"this st and phi = {phi!r} (re-integrated residual {float(np.max(res)):.1e} > "
+                    f"{tol:.0e}; st or the unknowns altered?)")
+        if float(np.max(res)) > tol:  # st is the same on every row, and equals the inputs'
+            return (f"{self.line(i)}: the row's unknowns ({uline}) are not an equilibrium at st = {st!r}, "
+                    f"phi = {phi!r} (re-integrated residual {float(np.max(res)):.1e} > {tol:.0e}; the "
+                    "unknowns altered?)")
+        P = float(self.cols["P"][i]) if "P" in self.cols else math.nan
+        want = float(end[0]) + energy_density(end, alpha)
+        if math.isfinite(P) and not abs(P - want) <= RECHECK_TOL * max(1.0, abs(want)):
+            return f"{self.line(i)}: P = {P!r}, but the row's state gives P = F1(1) + W(1) = {want!r}"
+        return None
+
+    def refuse(self, i: int, message: str) -> ValueError:
+        """The error for row i: what its re-integrated state says is wrong, if anything (it
+        names st or phi, which the identities between columns cannot tell apart), else
+        ``message``."""
+        return ValueError(self.state_problem(i) or f"{self.line(i)}: {message}")
+
+
+def _solver_options(meta: dict[str, Any]) -> Any:
+    """The sidecar's settings.solver as SolverOptions (the defaults where they are not usable)."""
+    from valrod.equilibrium.solver import SolverOptions
+
+    settings = meta.get("settings")
+    given = settings.get("solver") if isinstance(settings, dict) else None
+    keep = {k: given[k] for k in ("tol", "rtol", "atol", "max_iter")
+            if isinstance(given, dict) and _is_num(given.get(k))}
+    try:
+        return SolverOptions(**keep)
+    except ValueError:
+        return SolverOptions()
+
+
+def _check_content(c: _Content) -> None:
+    """What the columns say adds up: the identities between them, the stability columns
+    against each other and the sidecar, and a handful of rows (sample_rows) re-integrated
+    from their unknowns; ValueError naming the line and the column otherwise."""
+    _check_topology(c)
+    if c.meta.get("study") == "clamped_rod":
+        _check_clamped(c)
+    if c.computed:
+        _check_stability(c)
+        _check_disagreements(c)
+        free = [i for i in range(len(c.unknowns)) if not is_contact_row(c.cols, i)]
+        for k in sample_rows(len(free)):
+            problem = c.state_problem(free[k])
+            if problem:
+                raise ValueError(problem)
+
+
+def _off(a: np.ndarray, b: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+    """Rows where finite a is not b to rel (relative to max(1, |b|))."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(a) & ~(np.abs(a - b) <= rel * np.maximum(1.0, np.abs(b)))
+
+
+def _check_topology(c: _Content) -> None:
+    """Tw = alpha Q st / (2 pi); Lk = Tw + Wr, empty exactly where Wr is, and Lk - phi / (2 pi)
+    a whole number (docs/topology.md)."""
+    cols = c.cols
+    if "Tw" in cols:
+        want = float(c.meta["alpha"]) * cols["Q"] * cols["st"] / TWO_PI
+        bad = np.flatnonzero(_off(cols["Tw"], want))
+        if bad.size:
+            i = int(bad[0])
+            swapped = "Wr" in cols and not _off(cols["Wr"], want).any()  # all of Wr is Tw
+            raise c.refuse(i, f"Tw = {float(cols['Tw'][i])!r} is not alpha Q st / (2 pi) = {float(want[i])!r}"
+                           + (" (the Tw and Wr columns swapped?)" if swapped else ""))
+    if not {"Tw", "Wr", "Lk"} <= set(cols):
+        return
+    tw, wr, lk = cols["Tw"], cols["Wr"], cols["Lk"]
+    gap = np.flatnonzero(np.isfinite(wr) != np.isfinite(lk))
+    if gap.size:
+        i = int(gap[0])
+        a, b = ("Wr", "Lk") if np.isnan(wr[i]) else ("Lk", "Wr")
+        raise c.refuse(i, f"{a} is empty but {b} = {float(cols[b][i])!r} (Lk is empty exactly where Wr is)")
+    bad = np.flatnonzero(_off(lk, tw + wr))
+    if bad.size:
+        i = int(bad[0])
+        raise c.refuse(i, f"Lk = {float(lk[i])!r} is not Tw + Wr = {float(tw[i] + wr[i])!r}")
+    offset = lk - cols["phi"] / TWO_PI
+    with np.errstate(invalid="ignore"):
+        bad = np.flatnonzero(np.isfinite(offset) & ~(np.abs(offset - np.round(offset)) <= RECHECK_TOL))
+    if bad.size:
+        i = int(bad[0])
+        raise c.refuse(i, f"Lk - phi / (2 pi) = {float(offset[i]):.10g} is not a whole number (Lk = "
+                          f"{float(lk[i])!r}, phi = {float(cols['phi'][i])!r}: Lk, Wr or phi altered?)")
+
+
+def _check_clamped(c: _Content) -> None:
+    """The clamped rod's end_shortening, T_fixed and Q_fixed follow from st, T and Q."""
+    for name, rule, of in _CLAMPED:
+        if name in c.cols:
+            want = of(c.cols)
+            bad = np.flatnonzero(_off(c.cols[name], want) | ~np.isfinite(c.cols[name]))
+            if bad.size:
+                i = int(bad[0])
+                raise c.refuse(i, f"{name} = {float(c.cols[name][i])!r} is not {rule} = {float(want[i])!r}")
+
+
+def _check_stability(c: _Content) -> None:
+    """stability_status is a known outcome and agrees with stable (stable: 1, unstable: 0,
+    undecided and not classified: empty; on a contact row, "fold rule", stable is the fold
+    rule's); each special point's stable is its row's."""
+    status, stable = c.cols["stability_status"], c.cols["stable"]
+    fold = c.cols["stable_fold_rule"]
+    listed = c.meta.get("stability_disagreements")
+    differ = set(listed) if isinstance(listed, list) else set()
+    for i, text in enumerate(status):
+        if text and text not in _STATUSES and not text.startswith("failed"):
+            raise ValueError(f"{c.line(i)}: stability_status = {show(text)} is not one of "
+                             f"{', '.join(_STATUSES)}, failed: <reason>")
+        want = _STATUS_FLAG.get(text, float(fold[i]) if text == "fold rule" else None)
+        if want is not None and not _same_flag(float(stable[i]), want):
+            # a swap shows where the fold rule is silent or disagrees, and there the rule's cell is the test's
+            swapped = (text in ("stable", "unstable") and _same_flag(float(fold[i]), want)
+                       and (math.isnan(float(stable[i])) or i in differ))
+            raise ValueError(f"{c.line(i)}: stable = {c.flag('stable', i)}, but stability_status is "
+                             f"{show(text)}" + (f" with stable_fold_rule = {c.flag('stable_fold_rule', i)}"
+                                                if text == "fold rule" else "")
+                             + (" (the stable and stable_fold_rule columns swapped?)" if swapped else ""))
+    for k, sp in enumerate(c.meta["special_points"]):
+        i, flag = sp["index"], sp.get("stable")
+        if not _same_flag(float(stable[i]), math.nan if flag is None else float(flag)):
+            raise ValueError(f"{c.line(i)}: stable = {c.flag('stable', i)}, but {c.side.name} has stable = "
+                             f"{json.dumps(flag)} for special point {k} ({sp['kind']})")
+
+
+def _same_flag(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def _check_disagreements(c: _Content) -> None:
+    """The sidecar's stability_disagreements are the rows away from special points where
+    stable and stable_fold_rule are both known and differ (studies.assemble)."""
+    listed = c.meta.get("stability_disagreements")
+    if listed is None:
+        return
+    n = len(c.unknowns)
+    if not (isinstance(listed, list) and all(isinstance(k, int) and not isinstance(k, bool) and 0 <= k < n
+                                             for k in listed)):
+        raise ValueError(f"{c.side}: stability_disagreements must be a list of rows 0..{n - 1}, not "
+                         f"{show(listed)}")
+    a, b = c.cols["stable"], c.cols["stable_fold_rule"]
+    known = np.isfinite(a) & np.isfinite(b)
+    found = set(np.flatnonzero(known & (a != b) & (c.cols["special"] == "")).tolist())
+    odd = sorted(found ^ set(listed))
+    if not odd:
+        return
+    i = odd[0]
+    cells = f"stable = {c.flag('stable', i)}, stable_fold_rule = {c.flag('stable_fold_rule', i)}"
+    if i in found:
+        raise ValueError(f"{c.line(i)}: {cells.replace(',', ' and')} disagree, but {c.side.name} does not "
+                         f"list row {i} in stability_disagreements")
+    special = f", special = {show(c.cols['special'][i])}" if c.cols["special"][i] else ""
+    raise ValueError(f"{c.line(i)}: {c.side.name}'s stability_disagreements lists row {i}, but "
+                     f"{cells}{special}")
