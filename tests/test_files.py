@@ -457,6 +457,10 @@ def test_valrod_file_recognises_what_valrod_writes(tmp_path: Path) -> None:
     assert not files.valrod_file(tmp_path / "dangling.csv")
     os.mkfifo(tmp_path / "c_Q_fold.csv")  # not read (it would block): not valrod's
     assert not files.valrod_file(tmp_path / "c_Q_fold.csv")
+    for name in ("b.csv", "b.json"):  # a byte-order mark (an editor's save) is read past, as the reader does
+        bom = tmp_path / f"bom_{name}"
+        bom.write_bytes(b"\xef\xbb\xbf" + (tmp_path / name).read_bytes())
+        assert files.valrod_file(bom), name
 
 
 @pytest.mark.usefixtures("no_compute")

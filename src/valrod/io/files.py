@@ -268,6 +268,7 @@ def valrod_file(path: Path) -> bool:
             head = fh.readline(MAX_LINE + 1)
     except OSError:
         return False
+    head = head.removeprefix(b"\xef\xbb\xbf")  # a byte-order mark, read past as the readers do
     if not head:
         return True
     if head.lstrip().startswith(b"{"):
