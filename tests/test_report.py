@@ -16,13 +16,31 @@ from valrod import reproduce as rep
 from valrod.report import REDUCTION_RULE, reduced_phi, report_markdown, table
 from valrod.studies import critical_values, paper_direction
 
-PAPER_COPY = Path(__file__).resolve().parents[1].parent / "shared" / "paper" / "val-elastica.md"
+_COPY = Path("shared") / "paper" / "val-elastica.md"
+#: The paper's reference copy: shared/paper/val-elastica.md beside the checkout or any folder above it
+#: (/work/shared for /work/main and for the worktrees /work/wt/NAME).
+PAPER_COPY = next((d / _COPY for d in Path(__file__).resolve().parents if (d / _COPY).is_file()),
+                  Path(__file__).resolve().parents[1].parent / _COPY)
 
 
 def _copy() -> str:
     if not PAPER_COPY.is_file():
         pytest.skip(f"the paper's reference copy is not at {PAPER_COPY}")
     return PAPER_COPY.read_text()
+
+
+def _copy_table2() -> dict[str, dict[float, str]]:
+    """Table 2 of the copy, read from its Markdown: {"Q_cr" | "T_max": {st: cell as printed}}."""
+    lines = _copy().split("Table 2 Critical torque", 1)[1].splitlines()
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines if ln.startswith("|")]
+    heads = next(r for r in rows if r[1] == "1.2")
+    out: dict[str, dict[float, str]] = {}
+    for r in rows:
+        name = {r"$\bar{Q}_{c r}$": "Q_cr", r"$\bar{T}_{\text {max }}$": "T_max"}.get(r[0])
+        if name:
+            out[name] = {float(h): c for h, c in zip(heads[1:], r[1:], strict=True)}
+    assert set(out) == {"Q_cr", "T_max"}, rows
+    return out
 
 
 # ------------------------------------------------------------------ a small real run
@@ -100,25 +118,50 @@ def test_captions_are_the_papers_text(small_run: Path) -> None:
     quotes = re.findall(r"^> (Fig\. \d+|Table \d+) \(paper\): \u201c(.*)\u201d$", md, flags=re.M)
     assert len(quotes) == 5  # fig1, fig4a, fig6a, fig9, table2
     for label, quote in quotes:
-        assert f"{label} {quote.replace('[' + paper.NOT_IN_COPY + ']', paper.WITHHELD)}" in text
+        assert f"{label} {quote}" in text
+    # the complete copy: every caption valrod quotes is printed whole, with its numbers
+    assert "withheld" not in text and not any("withheld" in c.text for c in paper.CAPTIONS.values())
 
 
-def _printed_number(snippet: str) -> float:
-    """The number a printed snippet states: '=4.05', '=2 \\pi', '=0', 'st=3'."""
-    m = re.search(r"=\s*([0-9.]*)\s*(\\pi)?\$", snippet)
+def _printed_number(snippet: str) -> tuple[float, float]:
+    """The number a printed snippet states ('=4.05', '=-10.65', '=2 \\pi', '=0', 'st=3') and the
+    unit of its last printed digit (0 for a multiple of pi)."""
+    m = re.search(r"=\s*(-?[0-9.]*)\s*(\\pi)?\$", snippet)
     assert m, snippet
     coef = float(m.group(1)) if m.group(1) else 1.0
-    return coef * math.pi if m.group(2) else coef
+    if m.group(2):
+        return coef * math.pi, 0.0
+    return coef, 10.0 ** -len(m.group(1).partition(".")[2])
 
 
 def test_every_printed_value_is_in_the_copy_with_its_number() -> None:
-    text = _copy()
+    text, cells = _copy(), _copy_table2()
     for p in paper.PRINTED:
         assert p.printed in text, p
-        if p.value is None:
-            assert paper.WITHHELD in p.printed, p
+        if p.figure == "table2":
+            st = float(p.point.removeprefix("st = "))
+            assert cells[p.quantity][st] == p.printed, p  # the cell of its row and column
+            assert float(cells[p.quantity][st]) == p.value, p
+            assert p.step == pytest.approx(10.0 ** -len(p.printed.partition(".")[2])), p
+        elif p.figure == "fig8" and "st-limit" in p.point:
+            number = re.findall(r"[0-9]+\.[0-9]+", p.printed)[0]
+            assert float(number) == p.value and p.step == pytest.approx(1e-4), p
         else:
-            assert _printed_number(p.printed) == pytest.approx(p.value, rel=1e-15), p
+            value, step = _printed_number(p.printed)
+            assert value == pytest.approx(p.value, rel=1e-15) and p.step == pytest.approx(step), p
+    # every cell of Table 2 and every panel number of a caption valrod quotes is one of them
+    assert {(p.quantity, p.point) for p in paper.printed("table2")} == {
+        (q, f"st = {st:g}") for q in cells for st in cells[q]}
+    for name, cap in paper.CAPTIONS.items():
+        panels = re.findall(r"\(([a-f])\) \$\\(?:phi\(1\)|bar\{s\}_\{t\})=([^$]*)\$", cap.text)
+        for letter, number in panels:
+            p = next((q for q in paper.printed(name) if q.point == letter), None)
+            assert p is not None and p.printed.endswith(f"={number}$"), (name, letter)
+    assert len(paper.printed("fig5")) == 6 and len(paper.printed("fig10")) == 3
+    # the st-limits of section 6.2 are those of the Fig. 10 caption, to its digits
+    limit = paper.lookup("fig8", "st-limit at phi(1) = 3 pi", "st")
+    fig10b = paper.lookup("fig10", "b", "st")
+    assert limit and fig10b and round(limit.value, 3) == fig10b.value
 
 
 def _col(header: list[str], name: str) -> int:
@@ -126,33 +169,39 @@ def _col(header: list[str], name: str) -> int:
 
 
 def test_paper_numbers_shown_are_the_papers_and_differences_are_computed(small_run: Path) -> None:
-    values = {p.value for p in paper.PRINTED if p.value is not None}
+    values = {p.value for p in paper.PRINTED}
     checked = 0
     for t in _tables(_md(small_run)):
         head = t[0]
         for j, h in enumerate(head):
             if not h.startswith("paper"):
                 continue
-            ours_col, diff_col = j + 1, _col(head, "ours - paper")
+            quantity = h.removeprefix("paper ")
+            ours_col = _col(head, f"ours {quantity}" if f"ours {quantity}" in head else quantity)
+            diff_col = _col(head, "ours - paper")
             for row in t[1:]:
                 cell = row[j]
-                if cell in (paper.NOT_IN_COPY, "–"):
+                if cell == "–":
                     assert row[diff_col] == "–"
                     continue
                 assert any(float(cell) == pytest.approx(v, rel=1e-8) for v in values), cell
                 ours = float(row[ours_col])
                 assert float(row[diff_col]) == pytest.approx(ours - float(cell), rel=0.01, abs=1e-7)
                 checked += 1
-    assert checked >= 3  # fig9's three panels at least
+    assert checked >= 5  # fig9's three panels and Table 2's two rows at least
 
 
-def test_table2_paper_columns_say_not_in_our_copy(small_run: Path) -> None:
+def test_table2_shows_the_papers_number_beside_ours(small_run: Path) -> None:
+    """The st = 2 column of the copy's Table 2 beside ours, with the difference."""
+    printed = _copy_table2()
     sec = _sections(_md(small_run))["table2"]
     q, t = _tables(sec)[:2]
     assert q[0][:4] == ["st", "Q_cr", "paper Q_cr", "ours - paper"]
-    assert [r[0] for r in q[1:]] == ["2"] and q[1][2] == paper.NOT_IN_COPY and q[1][3] == "–"
+    assert [r[0] for r in q[1:]] == ["2"] and [r[0] for r in t[1:]] == ["2"]
+    assert float(q[1][2]) == float(printed["Q_cr"][2.0]) and float(t[1][2]) == float(printed["T_max"][2.0])
+    assert float(q[1][3]) == pytest.approx(float(q[1][1]) - 2.566, rel=0.01)
+    assert float(t[1][3]) == pytest.approx(float(t[1][1]) - 15.684, rel=0.01)
     assert q[1][5] == f"{reduced_phi(float(q[1][4])):.10g}"  # phi at Q_cr reduced
-    assert t[1][2] == paper.NOT_IN_COPY
 
 
 def test_t_max_beside_the_closed_form_loop_tension(small_run: Path) -> None:
@@ -201,7 +250,7 @@ def test_html_renders_the_same_tables(small_run: Path) -> None:
     assert html.count("<table>") == len(_tables(md))
     assert "<th>paper st</th>" in html and "<blockquote>" in html
     assert "$" not in html and "\\phi" not in html  # the paper's TeX shown as text
-    assert "not in our copy" in html
+    assert "withheld" not in html and ("not in our " + "copy") not in html
 
 
 def test_unknown_numbers_are_a_table_not_a_dump(tmp_path: Path) -> None:

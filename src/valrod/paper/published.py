@@ -1,9 +1,12 @@
 """The paper's own words and numbers, for the report to quote and compare against.
 
-Source: the reference copy of "Large deflections of spatial variable-arc-length elastica
-under terminal forces" (``paper/val-elastica.md``). Captions are quoted verbatim (TeX as in
-the copy). A few published numbers are marked ``[withheld]`` in that copy; they are absent
-here (``value`` None) and the report says "not in our copy" instead of guessing them.
+Source: the complete reference copy of "Large deflections of spatial variable-arc-length
+elastica under terminal forces" (``paper/val-elastica.md``). Captions are quoted verbatim (TeX
+as in the copy); every number the paper prints for a figure or table valrod recomputes is
+here with its snippet as printed, its value and the unit of its last printed digit. These
+are the paper's facts, shipped as data to be shown beside ours: nothing computes with them.
+Where a printed number is one of the paper's known slips (DESIGN.md, "Known paper slips")
+its ``slip`` says which, so that the report does not count it as our error.
 """
 
 from __future__ import annotations
@@ -12,12 +15,10 @@ import math
 import re
 from dataclasses import dataclass
 
-__all__ = ["TITLE", "WITHHELD", "NOT_IN_COPY", "Caption", "PrintedValue", "CAPTIONS", "TABLE2_ST", "PRINTED",
+__all__ = ["TITLE", "Caption", "PrintedValue", "CAPTIONS", "TABLE2_ST", "TABLE2", "PRINTED",
            "printed", "lookup", "plain"]
 
 TITLE = "Large deflections of spatial variable-arc-length elastica under terminal forces"
-WITHHELD = "[withheld]"
-NOT_IN_COPY = "not in our copy"
 
 
 @dataclass(frozen=True)
@@ -32,18 +33,23 @@ class Caption:
 class PrintedValue:
     """A number the paper prints for one of its figures or tables.
 
-    ``printed``: the snippet as it stands in the copy (TeX); ``value``: its number, None when
-    the copy withholds it; ``quantity``: the report's column it compares with (phi in rad,
-    st = s_t/L dimensionless, Q = M1 L/EI, T = F1 L^2/EI); ``point``: the figure panel or
-    point name; ``where``: caption or section it is printed in.
+    ``printed``: the snippet as it stands in the copy (TeX; for Table 2 the cell); ``value``:
+    its number; ``step``: the unit of its last printed digit (0.001 for "19.994", 0 for an
+    exact value such as 2 pi), so a value agrees with it to the printed digits within step/2;
+    ``quantity``: the report's column it compares with (phi in rad, st = s_t/L, Q = M1 L/EI,
+    T = F1 L^2/EI); ``point``: the figure panel or point name; ``where``: caption, section or
+    table it is printed in; ``slip``: why the printed number is a known slip of the paper
+    ("" if it is none).
     """
 
     figure: str
     point: str
     quantity: str
     printed: str
-    value: float | None
+    value: float
     where: str
+    step: float = 0.0
+    slip: str = ""
 
 
 _FIG4 = Caption("Fig. 4", r"Load-deflection curve between torque $\bar{Q}$ and twist angle $\phi(1)$ at "
@@ -59,8 +65,8 @@ CAPTIONS: dict[str, Caption] = {
     "fig4a": _FIG4,
     "fig4b": _FIG4,
     "fig5": Caption("Fig. 5", r"Equilibrium configurations of VAL elastica for $\bar{s}_{t}=1.25$ : (a) "
-                    r"$\phi(1)=0$, (b) $\phi(1)=12$, (c) $\phi(1)=[withheld]$, (d) $\phi(1)=2 \pi$, (e) "
-                    r"$\phi(1)=[withheld]$, (f) $\phi(1)=4 \pi$"),
+                    r"$\phi(1)=0$, (b) $\phi(1)=12$, (c) $\phi(1)=23.2$, (d) $\phi(1)=2 \pi$, (e) "
+                    r"$\phi(1)=-10.65$, (f) $\phi(1)=4 \pi$"),
     "fig6a": _FIG6,
     "fig6b": _FIG6,
     "fig7": Caption("Fig. 7", r"Critical torque $\bar{Q}_{c r}$ and maximum axial force $\bar{T}_{\max }$ at "
@@ -72,7 +78,7 @@ CAPTIONS: dict[str, Caption] = {
                     r"of $\phi(1)=\pi$ : (a) $\bar{s}_{t}=1.5$, (b) $\bar{s}_{t}=4.05$, "
                     r"(c) $\bar{s}_{t}=10$"),
     "fig10": Caption("Fig. 10", r"Equilibrium configuration of VAL elastica in slackening process for the "
-                     r"case of $\phi(1)=3 \pi$ : (a) $\phi(1)=1.5$, (b) $\phi(1)=[withheld]$, (c) "
+                     r"case of $\phi(1)=3 \pi$ : (a) $\phi(1)=1.5$, (b) $\phi(1)=2.028$, (c) "
                      r"$\phi(1)=1.275$"),
     "table2": Caption("Table 2", r"Critical torque $\bar{Q}_{c r}$ and maximum axial force "
                       r"$\bar{T}_{\text {max }}$"),
@@ -81,38 +87,61 @@ CAPTIONS: dict[str, Caption] = {
 #: The st of the paper's Table 2 (printed as its column heads).
 TABLE2_ST = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
 
+#: Table 2's cells as printed, one row per quantity, in the order of TABLE2_ST.
+TABLE2: dict[str, tuple[str, ...]] = {
+    "Q_cr": ("19.994", "2.566", "0.853", "1.008", "1.02", "0.979", "0.922", "0.862", "0.806", "0.753"),
+    "T_max": ("400.109", "15.684", "3.508", "1.361", "0.672", "0.381", "0.238", "0.158", "0.110", "0.080"),
+}
+
 _PI = math.pi
+_FIG10_SLIP = "the caption writes phi(1) where it means st"  # DESIGN.md section 6, known paper slips
 
 
-def _panel(figure: str, point: str, quantity: str, printed: str, value: float | None) -> PrintedValue:
-    return PrintedValue(figure, point, quantity, printed, value, f"{CAPTIONS[figure].label} caption")
+def _step(number: str) -> float:
+    """The unit of the last digit of a printed number: '19.994' -> 0.001, '12' -> 1."""
+    return 10.0 ** -len(number.partition(".")[2])
+
+
+def _panel(figure: str, point: str, quantity: str, printed: str, value: float | str, slip: str = ""
+           ) -> PrintedValue:
+    """A caption's panel value: a float is an exact value (n pi), a string the number as printed."""
+    where = f"{CAPTIONS[figure].label} caption"
+    if isinstance(value, str):
+        return PrintedValue(figure, point, quantity, printed, float(value), where, _step(value), slip)
+    return PrintedValue(figure, point, quantity, printed, value, where, 0.0, slip)
+
+
+def _text(figure: str, point: str, number: str, printed: str, where: str) -> PrintedValue:
+    return PrintedValue(figure, point, "st", printed, float(number), where, _step(number))
+
+
+def _table2() -> tuple[PrintedValue, ...]:
+    """Table 2's cells as printed values, point 'st = 1.2' etc., quantity Q_cr or T_max."""
+    return tuple(PrintedValue("table2", f"st = {st:g}", q, cell, float(cell), f"Table 2, row {q}",
+                              _step(cell))
+                 for q, cells in TABLE2.items() for st, cell in zip(TABLE2_ST, cells, strict=True))
 
 
 #: Every number the paper prints that one of valrod's figures or tables recomputes.
 PRINTED: tuple[PrintedValue, ...] = (
-    _panel("fig5", "a", "phi", r"(a) $\phi(1)=0$", 0.0),
-    _panel("fig5", "b", "phi", r"(b) $\phi(1)=12$", 12.0),
-    _panel("fig5", "c", "phi", r"(c) $\phi(1)=[withheld]$", None),
+    _panel("fig5", "a", "phi", r"(a) $\phi(1)=0$", "0"),
+    _panel("fig5", "b", "phi", r"(b) $\phi(1)=12$", "12"),
+    _panel("fig5", "c", "phi", r"(c) $\phi(1)=23.2$", "23.2"),
     _panel("fig5", "d", "phi", r"(d) $\phi(1)=2 \pi$", 2 * _PI),
-    _panel("fig5", "e", "phi", r"(e) $\phi(1)=[withheld]$", None),
+    _panel("fig5", "e", "phi", r"(e) $\phi(1)=-10.65$", "-10.65"),
     _panel("fig5", "f", "phi", r"(f) $\phi(1)=4 \pi$", 4 * _PI),
-    _panel("fig9", "a", "st", r"(a) $\bar{s}_{t}=1.5$", 1.5),
-    _panel("fig9", "b", "st", r"(b) $\bar{s}_{t}=4.05$", 4.05),
-    _panel("fig9", "c", "st", r"(c) $\bar{s}_{t}=10$", 10.0),
-    # the Fig. 10 caption writes phi(1) where it means st (its panels vary st at phi = 3 pi)
-    _panel("fig10", "a", "st", r"(a) $\phi(1)=1.5$", 1.5),
-    _panel("fig10", "b", "st", r"(b) $\phi(1)=[withheld]$", None),
-    _panel("fig10", "c", "st", r"(c) $\phi(1)=1.275$", 1.275),
-    PrintedValue("fig8", "B1", "st", r"At total arc-length $\bar{s}_{t}=3$, there is a bifurcation point "
-                 r"$B_{1}$", 3.0, "section 6.2"),
-    PrintedValue("fig8", "B2", "st", r"at $\bar{s}_{t}=3$ (secondary bifurcation point $B_{2}$ )", 3.0,
-                 "section 6.2"),
-    PrintedValue("fig8", "st-limit at phi(1) = 3 pi", "st", r"never larger than [withheld]", None,
-                 "section 6.2"),
-    PrintedValue("fig8", "st-limit at phi(1) = 4 pi", "st", r"and [withheld] for twist angle", None,
-                 "section 6.2"),
-) + tuple(PrintedValue("table2", f"st = {st:g}", q, WITHHELD, None, "Table 2")
-          for q in ("Q_cr", "T_max") for st in TABLE2_ST)
+    _panel("fig9", "a", "st", r"(a) $\bar{s}_{t}=1.5$", "1.5"),
+    _panel("fig9", "b", "st", r"(b) $\bar{s}_{t}=4.05$", "4.05"),
+    _panel("fig9", "c", "st", r"(c) $\bar{s}_{t}=10$", "10"),
+    _panel("fig10", "a", "st", r"(a) $\phi(1)=1.5$", "1.5", _FIG10_SLIP),
+    _panel("fig10", "b", "st", r"(b) $\phi(1)=2.028$", "2.028", _FIG10_SLIP),
+    _panel("fig10", "c", "st", r"(c) $\phi(1)=1.275$", "1.275", _FIG10_SLIP),
+    _text("fig8", "B1", "3", r"At total arc-length $\bar{s}_{t}=3$, there is a bifurcation point $B_{1}$",
+          "section 6.2"),
+    _text("fig8", "B2", "3", r"at $\bar{s}_{t}=3$ (secondary bifurcation point $B_{2}$ )", "section 6.2"),
+    _text("fig8", "st-limit at phi(1) = 3 pi", "2.0279", r"never larger than 2.0279 and", "section 6.2"),
+    _text("fig8", "st-limit at phi(1) = 4 pi", "1.6668", r"and 1.6668 for twist angle", "section 6.2"),
+) + _table2()
 
 
 def printed(figure: str, quantity: str | None = None) -> list[PrintedValue]:

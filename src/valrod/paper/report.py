@@ -67,10 +67,8 @@ def phi_cells(phi: float | None) -> list[str]:
 
 
 def paper_cell(p: paper.PrintedValue | None) -> str:
-    """The paper's value for a table: its number, 'not in our copy', or a dash (not printed)."""
-    if p is None:
-        return "–"
-    return paper.NOT_IN_COPY if p.value is None else num(p.value)
+    """The paper's value for a table: its number, or a dash (the paper prints none there)."""
+    return "–" if p is None else num(p.value)
 
 
 def table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
@@ -445,8 +443,7 @@ def _caption_lines(name: str, fig: Figure) -> list[str]:
     cap = paper.CAPTIONS.get(name)
     out = []
     if cap is not None:
-        text = cap.text.replace(paper.WITHHELD, f"[{paper.NOT_IN_COPY}]")
-        out += [f"> {cap.label} (paper): \u201c{text}\u201d", ""]
+        out += [f"> {cap.label} (paper): \u201c{cap.text}\u201d", ""]
     if fig.caption:
         out += [f"Here: {fig.caption}", ""]
     return out
@@ -495,10 +492,9 @@ def report_markdown(res: Result, figs: dict[str, Figure], manifest: dict[str, An
              "Quantities are scaled as in the paper (eq. 12): Q = M1 L/EI, T = F1 L^2/EI (tension positive), "
              "st = s_t/L, alpha = EI/GJ = 1; phi in radians. Solid: stable, dashed: unstable (direct "
              "conjugate-point test).", "",
-             f'Columns: "paper" is the number the paper prints ("{paper.NOT_IN_COPY}": our copy of the paper '
-             'withholds it, "–": nothing to compare); "ours - paper" and "ours - closed form" are '
-             f'differences of our value; "{NOT_REACHED}": the path stopped before that point. '
-             + REDUCTION_RULE, ""]
+             'Columns: "paper" is the number the paper prints ("–": nothing to compare); "ours - paper" '
+             'and "ours - closed form" are differences of our value; '
+             f'"{NOT_REACHED}": the path stopped before that point. ' + REDUCTION_RULE, ""]
     if earlier:
         lines += [f"Figures from earlier runs into this directory (each marked): {', '.join(earlier)}.", ""]
     if damaged:
