@@ -13,7 +13,16 @@ import pytest
 
 from valrod import closed_form, paper
 from valrod import reproduce as rep
-from valrod.report import REDUCTION_RULE, reduced_phi, report_markdown, table
+from valrod.report import (
+    AGREES,
+    DIFFERS,
+    KNOWN_SLIP,
+    REDUCTION_RULE,
+    reduced_phi,
+    report_markdown,
+    table,
+    verdict,
+)
 from valrod.studies import critical_values, paper_direction
 
 _COPY = Path("shared") / "paper" / "val-elastica.md"
@@ -178,30 +187,69 @@ def test_paper_numbers_shown_are_the_papers_and_differences_are_computed(small_r
                 continue
             quantity = h.removeprefix("paper ")
             ours_col = _col(head, f"ours {quantity}" if f"ours {quantity}" in head else quantity)
-            diff_col = _col(head, "ours - paper")
+            diff_col, agree_col = _col(head, "ours - paper"), _col(head, "agreement")
             for row in t[1:]:
                 cell = row[j]
                 if cell == "–":
-                    assert row[diff_col] == "–"
+                    assert row[diff_col] == "–" and row[agree_col] == "–"
                     continue
                 assert any(float(cell) == pytest.approx(v, rel=1e-8) for v in values), cell
                 ours = float(row[ours_col])
                 assert float(row[diff_col]) == pytest.approx(ours - float(cell), rel=0.01, abs=1e-7)
+                assert row[agree_col].startswith((AGREES, DIFFERS, KNOWN_SLIP)), row
                 checked += 1
     assert checked >= 5  # fig9's three panels and Table 2's two rows at least
 
 
 def test_table2_shows_the_papers_number_beside_ours(small_run: Path) -> None:
-    """The st = 2 column of the copy's Table 2 beside ours, with the difference."""
+    """The st = 2 column of the copy's Table 2 beside ours: Q_cr agrees to the printed digits;
+    the printed T_max 15.684 does not (the loop's closed-form tension is 15.68269), and the
+    report says so with the difference and the closed form."""
     printed = _copy_table2()
     sec = _sections(_md(small_run))["table2"]
     q, t = _tables(sec)[:2]
-    assert q[0][:4] == ["st", "Q_cr", "paper Q_cr", "ours - paper"]
+    assert q[0][:5] == ["st", "Q_cr", "paper Q_cr", "ours - paper", "agreement"]
+    assert t[0][:5] == ["st", "T_max", "paper T_max", "ours - paper", "agreement"]
     assert [r[0] for r in q[1:]] == ["2"] and [r[0] for r in t[1:]] == ["2"]
     assert float(q[1][2]) == float(printed["Q_cr"][2.0]) and float(t[1][2]) == float(printed["T_max"][2.0])
-    assert float(q[1][3]) == pytest.approx(float(q[1][1]) - 2.566, rel=0.01)
-    assert float(t[1][3]) == pytest.approx(float(t[1][1]) - 15.684, rel=0.01)
-    assert q[1][5] == f"{reduced_phi(float(q[1][4])):.10g}"  # phi at Q_cr reduced
+    ours_q, ours_t = float(q[1][1]), float(t[1][1])
+    assert abs(ours_q - float(printed["Q_cr"][2.0])) <= 0.0005  # 2.566, to its printed digits
+    assert q[1][4] == AGREES and float(q[1][3]) == pytest.approx(ours_q - 2.566, rel=0.01)
+    assert q[1][6] == f"{reduced_phi(float(q[1][5])):.10g}"  # phi at Q_cr reduced
+    ref = closed_form.planar_loop_axial_force(2.0)
+    assert abs(ours_t - ref) < 1e-6 and abs(ref - float(printed["T_max"][2.0])) > 0.0005
+    assert t[1][4].startswith(DIFFERS) and f"{ours_t - 15.684:+.3g}" in t[1][4]
+    assert f"the closed form {ref:.10g} agrees with ours" in t[1][4]
+
+
+def _pv(figure: str, point: str, quantity: str) -> paper.PrintedValue:
+    p = paper.lookup(figure, point, quantity)
+    assert p is not None, (figure, point, quantity)
+    return p
+
+
+def test_verdict_names_agreement_slips_periods_and_disagreement() -> None:
+    """verdict against the printed digits: Table 2's 19.994 holds 19.9943 and not 19.9956;
+    the exact 2 pi takes round-off only; a phi 4 pi away is the same state; Fig. 10's
+    caption numbers are st (a known slip) and say so."""
+    q12 = _pv("table2", "st = 1.2", "Q_cr")
+    assert verdict(19.9943, q12) == AGREES and verdict(19.9936, q12) == AGREES
+    assert verdict(19.9956, q12).startswith(f"{DIFFERS}: ours - paper = +0.0016")
+    assert verdict(None, q12) == "–" and verdict(1.0, None) == "–"
+    q5 = _pv("table2", "st = 5", "Q_cr")  # printed "1.02": two decimals
+    assert verdict(1.0246, q5) == AGREES and verdict(1.0252, q5).startswith(DIFFERS)
+    loop = _pv("fig5", "d", "phi")
+    assert verdict(2 * math.pi + 1e-9, loop) == AGREES
+    assert verdict(2 * math.pi + 1e-6, loop).startswith(DIFFERS)
+    a = _pv("fig5", "c", "phi")  # the paper's 23.2 = 10.634 + 4 pi
+    same = verdict(23.2 - 4 * math.pi, a)
+    assert same.startswith(f"{AGREES} modulo 4 pi") and "-1 periods" in same
+    b = _pv("fig10", "b", "st")
+    assert verdict(2.0279, b) == f"{AGREES}; {KNOWN_SLIP}: the caption writes phi(1) where it means st"
+    assert verdict(2.1, b).startswith(KNOWN_SLIP)
+    t12 = _pv("table2", "st = 1.2", "T_max")
+    ref = closed_form.planar_loop_axial_force(1.2)
+    assert "agrees with ours" in verdict(ref, t12, ref) and "agrees with ours" not in verdict(400.2, t12, ref)
 
 
 def test_t_max_beside_the_closed_form_loop_tension(small_run: Path) -> None:
@@ -250,7 +298,7 @@ def test_html_renders_the_same_tables(small_run: Path) -> None:
     assert html.count("<table>") == len(_tables(md))
     assert "<th>paper st</th>" in html and "<blockquote>" in html
     assert "$" not in html and "\\phi" not in html  # the paper's TeX shown as text
-    assert "withheld" not in html and ("not in our " + "copy") not in html
+    assert "agrees to the printed digits" in html and "withheld" not in html
 
 
 def test_unknown_numbers_are_a_table_not_a_dump(tmp_path: Path) -> None:
@@ -264,3 +312,42 @@ def test_unknown_numbers_are_a_table_not_a_dump(tmp_path: Path) -> None:
 
 def test_table_lines() -> None:
     assert table(["x", "y"], [["1", "a|b"]]) == ["| x | y |", "| --- | --- |", "| 1 | a/b |", ""]
+
+
+#: Where our Table 2 values differ from the printed ones beyond the printed digits (the copy's
+#: Table 2 against `valrod critical`): Q_cr(10) = 0.75396 is printed 0.753; the printed T_max
+#: at st = 1.2, 2, 7 are off the closed-form loop tension, which ours meet to 1e-8.
+TABLE2_DIFFERS = {("Q_cr", 10.0), ("T_max", 1.2), ("T_max", 2.0), ("T_max", 7.0)}
+
+
+@pytest.mark.slow
+def test_table2_against_the_printed_digits(tmp_path: Path) -> None:
+    """Every st of Table 2 (about 40 s): our Q_cr and T_max agree with the copy's printed
+    values to their printed digits, except where the report's agreement column names the
+    difference; for T_max there the closed form sides with ours, not with the paper."""
+    from valrod.studies import critical
+
+    printed = _copy_table2()
+    nums = rep.table2_numbers(critical(list(paper.TABLE2_ST), jobs=1))
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "numbers_table2.json").write_text(json.dumps(nums))
+    md = report_markdown(rep.Result(tmp_path, ["table2"], [], 1.0), rep.figures())
+    q, t = _tables(_sections(md)["table2"])[:2]
+    differs = set()
+    for name, tab in (("Q_cr", q), ("T_max", t)):
+        assert [float(r[0]) for r in tab[1:]] == list(paper.TABLE2_ST)
+        for row in tab[1:]:
+            st, ours, cell = float(row[0]), float(row[1]), printed[name][float(row[0])]
+            half = 0.5 * 10.0 ** -len(cell.partition(".")[2])
+            assert float(row[2]) == float(cell)
+            if abs(ours - float(cell)) <= half * (1 + 1e-9):
+                assert row[4] == AGREES, row
+                continue
+            differs.add((name, st))
+            assert row[4].startswith(f"{DIFFERS}: ours - paper = {ours - float(cell):+.3g}"), row
+            if name == "T_max":
+                ref = closed_form.planar_loop_axial_force(st)
+                assert abs(ours - ref) <= 1e-8 * ref
+                assert f"the closed form {ref:.10g} agrees with ours" in row[4]
+    assert differs <= TABLE2_DIFFERS, differs - TABLE2_DIFFERS
+    assert ("T_max", 1.2) in differs  # 400.109 against the loop's 400.000: the paper's, not ours

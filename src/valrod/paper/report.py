@@ -71,6 +71,39 @@ def paper_cell(p: paper.PrintedValue | None) -> str:
     return "–" if p is None else num(p.value)
 
 
+AGREES = "agrees to the printed digits"
+DIFFERS = "differs beyond the printed digits"
+KNOWN_SLIP = "known slip"
+
+
+def tolerance(p: paper.PrintedValue) -> float:
+    """How far a value may lie from a printed one and still agree with it: half a unit of the
+    last printed digit, or round-off (1e-8 relative) for an exact value such as 2 pi."""
+    return 0.5 * p.step * (1.0 + 1e-9) if p.step > 0 else 1e-8 * (1.0 + abs(p.value))
+
+
+def verdict(ours: float | None, p: paper.PrintedValue | None, closed: float | None = None) -> str:
+    """Our value against the paper's printed one, in words: it agrees to the printed digits,
+    or (for phi) names the same state a whole number of periods 4 pi away, or the printed
+    number is a known slip of the paper, or it differs (by how much, and on whose side the
+    closed form ``closed`` is, when there is one). A dash when either value is missing."""
+    if p is None or ours is None or math.isnan(float(ours)):
+        return "–"
+    d, tol = float(ours) - p.value, tolerance(p)
+    slip = f"; {KNOWN_SLIP}: {p.slip}" if p.slip else ""
+    if abs(d) <= tol:
+        return AGREES + slip
+    if p.quantity == "phi" and abs(reduced_phi(float(ours)) - reduced_phi(p.value)) <= tol:
+        k = round(d / (2.0 * TWO_PI))
+        return f"{AGREES} modulo 4 pi (the same state, {k:+d} periods of 4 pi from the paper's)" + slip
+    if p.slip:
+        return f"{KNOWN_SLIP}: {p.slip} (ours - paper {d:+.3g})"
+    out = f"{DIFFERS}: ours - paper = {d:+.3g}, beyond ±{tol:.2g}"
+    if closed is not None and abs(closed - float(ours)) <= tol < abs(closed - p.value):
+        out += f"; the closed form {num(closed)} agrees with ours, not with the paper"
+    return out
+
+
 def table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
     """Markdown table lines."""
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
@@ -200,11 +233,11 @@ def _states(name: str, nums: dict[str, Any], ctx: _Context, quantity: str) -> li
         p = paper.lookup(name, letter, quantity)
         ours = v.get(quantity)
         cells = [letter or "–", paper.plain(title), paper_cell(p), num(ours),
-                 diff(ours, p.value if p else None)]
+                 diff(ours, p.value if p else None), verdict(ours, p)]
         if quantity == "phi":
             cells.append("–" if ours is None else num(reduced_phi(float(ours))))
         rows.append(cells + [num(v.get("Q")), num(v.get("T"))])
-    head = ["panel", "state", f"paper {quantity}", f"ours {quantity}", "ours - paper"]
+    head = ["panel", "state", f"paper {quantity}", f"ours {quantity}", "ours - paper", "agreement"]
     head += ["phi reduced (rad)"] if quantity == "phi" else []
     return table(head + ["Q", "T"], rows)
 
@@ -275,9 +308,9 @@ def _fig8(name: str, nums: dict[str, Any], ctx: _Context) -> list[str]:
         got = _special(ctx.out, dataset, kind)
         st, t = got if got else (None, None)
         rows.append([point, f"data/{dataset}.csv", paper_cell(p), num(st), diff(st, p.value if p else None),
-                     num(t)])
+                     verdict(st, p), num(t)])
     out += ["The paper's named points (its section 6.2):", ""]
-    return out + table(["point", "dataset", "paper st", "ours st", "ours - paper", "T"], rows)
+    return out + table(["point", "dataset", "paper st", "ours st", "ours - paper", "agreement", "T"], rows)
 
 
 def _fig9(name: str, nums: dict[str, Any], ctx: _Context) -> list[str]:
@@ -296,15 +329,15 @@ def table2_lines(nums: dict[str, Any]) -> list[str]:
         pq = paper.lookup("table2", f"st = {st:g}", "Q_cr")
         pt = paper.lookup("table2", f"st = {st:g}", "T_max")
         q, t, ref = v.get("Q_cr"), v.get("T_max"), loop_tension(st)
-        q_rows.append([f"{st:g}", num(q), paper_cell(pq), diff(q, pq.value if pq else None),
+        q_rows.append([f"{st:g}", num(q), paper_cell(pq), diff(q, pq.value if pq else None), verdict(q, pq),
                        *phi_cells(v.get("phi_at_Q_cr")), num(v.get("T_at_Q_cr"))])
         t_rows.append([f"{st:g}", num(t), paper_cell(pt), diff(t, pt.value if pt else None),
-                       *phi_cells(v.get("phi_at_T_max")), num(ref), diff(t, ref)])
+                       verdict(t, pt, ref), *phi_cells(v.get("phi_at_T_max")), num(ref), diff(t, ref)])
     out = ["Critical torque Q_cr (largest torque on the twist path):", ""]
-    out += table(["st", "Q_cr", "paper Q_cr", "ours - paper", "phi at Q_cr (rad)", "phi reduced (rad)",
-                  "T at Q_cr"], q_rows)
+    out += table(["st", "Q_cr", "paper Q_cr", "ours - paper", "agreement", "phi at Q_cr (rad)",
+                  "phi reduced (rad)", "T at Q_cr"], q_rows)
     out += ["Maximum axial force T_max (largest tension on the twist path):", ""]
-    return out + table(["st", "T_max", "paper T_max", "ours - paper", "phi at T_max (rad)",
+    return out + table(["st", "T_max", "paper T_max", "ours - paper", "agreement", "phi at T_max (rad)",
                         "phi reduced (rad)", "planar loop T (closed form)", "ours - closed form"], t_rows)
 
 
@@ -493,8 +526,10 @@ def report_markdown(res: Result, figs: dict[str, Figure], manifest: dict[str, An
              "st = s_t/L, alpha = EI/GJ = 1; phi in radians. Solid: stable, dashed: unstable (direct "
              "conjugate-point test).", "",
              'Columns: "paper" is the number the paper prints ("–": nothing to compare); "ours - paper" '
-             'and "ours - closed form" are differences of our value; '
-             f'"{NOT_REACHED}": the path stopped before that point. ' + REDUCTION_RULE, ""]
+             'and "ours - closed form" are differences of our value; "agreement" says whether ours '
+             f'{AGREES} (within half a unit of its last printed digit), whether the paper\'s number is one '
+             f'of its known slips, or that ours {DIFFERS} and by how much; "{NOT_REACHED}": the path '
+             "stopped before that point. " + REDUCTION_RULE, ""]
     if earlier:
         lines += [f"Figures from earlier runs into this directory (each marked): {', '.join(earlier)}.", ""]
     if damaged:
