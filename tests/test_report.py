@@ -55,10 +55,10 @@ def _copy_table2() -> dict[str, dict[float, str]]:
 # ------------------------------------------------------------------ a small real run
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory: pytest.TempPathFactory, twist2_forward) -> Path:
-    """fig1 and fig9 by `reproduce.run`, then fig4a, fig6a and Table 2 from the real st = 2
+    """fig1, fig5 and fig9 by `reproduce.run`, then fig4a, fig6a and Table 2 from the real st = 2
     twist path (the only st of those written), reported together."""
     out = tmp_path_factory.mktemp("report")
-    rep.run(out, only=["fig1", "fig9"], jobs=1)
+    rep.run(out, only=["fig1", "fig5", "fig9"], jobs=1)
     assert paper_direction(2.0) == 1
     br = twist2_forward
     br.to_csv(out / "data" / "twist_st2.csv")
@@ -125,7 +125,7 @@ def test_captions_are_the_papers_text(small_run: Path) -> None:
         assert f"{cap.label} {cap.text}" in text, key
     md = _md(small_run)
     quotes = re.findall(r"^> (Fig\. \d+|Table \d+) \(paper\): \u201c(.*)\u201d$", md, flags=re.M)
-    assert len(quotes) == 5  # fig1, fig4a, fig6a, fig9, table2
+    assert len(quotes) == 6  # fig1, fig4a, fig5, fig6a, fig9, table2
     for label, quote in quotes:
         assert f"{label} {quote}" in text
     # the complete copy: every caption valrod quotes is printed whole, with its numbers
@@ -220,6 +220,29 @@ def test_table2_shows_the_papers_number_beside_ours(small_run: Path) -> None:
     assert abs(ours_t - ref) < 1e-6 and abs(ref - float(printed["T_max"][2.0])) > 0.0005
     assert t[1][4].startswith(DIFFERS) and f"{ours_t - 15.684:+.3g}" in t[1][4]
     assert f"the closed form {ref:.10g} agrees with ours" in t[1][4]
+
+
+def test_fig5_points_a_and_c_beside_the_printed_23_2_and_minus_10_65(small_run: Path) -> None:
+    """Fig. 5 at st = 1.25: our A agrees with the printed 23.2 to its digits; our C lies beyond
+    the printed -10.65's last digit and the agreement column says by how much. A and C are
+    mirror states a period apart, phi_A + phi_C = 4 pi, which ours meet to round-off."""
+    sec = _sections(_md(small_run))["fig5"]
+    t = _tables(sec)[0]
+    rows = {r[0]: dict(zip(t[0], r, strict=True)) for r in t[1:]}
+    assert [rows[k]["paper phi"] for k in "abcdef"] == [
+        "0", "12", "23.2", f"{2 * math.pi:.10g}", "-10.65", f"{4 * math.pi:.10g}"]
+    a, c = float(rows["c"]["ours phi"]), float(rows["e"]["ours phi"])
+    assert abs(a - 23.2) <= 0.05 and rows["c"]["agreement"] == AGREES
+    assert a + c == pytest.approx(4 * math.pi, abs=1e-7)
+    if abs(c + 10.65) <= 0.005:
+        assert rows["e"]["agreement"] == AGREES
+    else:
+        assert rows["e"]["agreement"].startswith(f"{DIFFERS}: ours - paper = {c + 10.65:+.3g}")
+    for k in "adf":  # O, the loop B and the return D at their exact phi
+        assert rows[k]["agreement"] == AGREES, rows[k]
+    m = re.search(rf"phi_A \+ phi_C = 4 pi = {4 * math.pi:.10g}: ours ([0-9.]+),", sec)
+    assert m and float(m.group(1)) == pytest.approx(4 * math.pi, abs=1e-7)
+    assert "the paper's 23.2 + (-10.65) = 12.55." in sec
 
 
 def _pv(figure: str, point: str, quantity: str) -> paper.PrintedValue:

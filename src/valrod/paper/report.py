@@ -250,7 +250,21 @@ def _fig5(name: str, nums: dict[str, Any], ctx: _Context) -> list[str]:
         ref = loop_tension(st)
         out += [f"Panel (d) is the planar loop: its T = {num(loop['T'])} against the closed-form loop "
                 f"tension {num(ref)} at st = {st:g} (ours - closed form {diff(loop['T'], ref)}).", ""]
-    return out
+    return out + _mirror_sentence(nums)
+
+
+def _mirror_sentence(nums: dict[str, Any]) -> list[str]:
+    """A and C (panels c, e) are mirror states a period apart: phi_A + phi_C = 4 pi, ours and
+    the paper's."""
+    ours = {_panel_of(t): v.get("phi") for t, v in nums.items() if isinstance(v, dict)}
+    a, c = ours.get("c"), ours.get("e")
+    pa, pc = paper.lookup("fig5", "c", "phi"), paper.lookup("fig5", "e", "phi")
+    if a is None or c is None or pa is None or pc is None:
+        return []
+    return [f"A and C are mirror images one period apart (Q(-phi) = -Q(phi), period 4 pi), so phi_A + phi_C "
+            f"= 4 pi = {num(2.0 * TWO_PI)}: ours {num(float(a) + float(c))}, the paper's "
+            f"{pa.printed.split('=')[-1].rstrip('$')} + ({pc.printed.split('=')[-1].rstrip('$')}) = "
+            f"{pa.value + pc.value:.4g}.", ""]
 
 
 def _dataset_st(ctx: _Context, name: str) -> float | None:
