@@ -133,6 +133,24 @@ def test_full_reproduction(tmp_path: Path) -> None:
     report = (tmp_path / "report.md").read_text()
     assert "```" not in report and all(f"## {name}\n" in report for name in rep.figures())
     table2 = report.split("## table2\n", 1)[1].split("\n## ", 1)[0]
-    assert table2.count("| not in our copy |") == 2 * len(rep.TABLE2_ST)
+    _table2_beside_the_paper(table2)
     html = (tmp_path / "report.html").read_text()
     assert html.count("<table>") == sum(line.startswith("| --- |") for line in report.splitlines())
+
+
+def _table2_beside_the_paper(section: str) -> None:
+    """Both tables of the report's Table 2: every st with the paper's printed number, the
+    difference and a verdict (agrees to the printed digits, or differs and by how much)."""
+    from valrod import paper
+    from valrod.paper.report import AGREES, DIFFERS
+
+    tables = [[ln.strip("|").split("|") for ln in block.splitlines() if ln.startswith("|")][2:]
+              for block in section.split("\n\n") if block.startswith("| st |")]
+    assert len(tables) == 2
+    for quantity, rows in zip(("Q_cr", "T_max"), tables, strict=True):
+        assert [float(r[0]) for r in rows] == list(rep.TABLE2_ST)
+        for r in rows:
+            p = paper.lookup("table2", f"st = {float(r[0]):g}", quantity)
+            assert p is not None and float(r[2]) == p.value
+            agree = abs(float(r[1]) - p.value) <= 0.5 * p.step * (1 + 1e-9)
+            assert r[4].strip() == AGREES if agree else r[4].strip().startswith(DIFFERS), r
