@@ -13,10 +13,23 @@ import pytest
 
 from valrod import closed_form, paper
 from valrod import reproduce as rep
-from valrod.report import REDUCTION_RULE, reduced_phi, report_markdown, table
+from valrod.report import (
+    AGREES,
+    DIFFERS,
+    KNOWN_SLIP,
+    REDUCTION_RULE,
+    reduced_phi,
+    report_markdown,
+    table,
+    verdict,
+)
 from valrod.studies import critical_values, paper_direction
 
-PAPER_COPY = Path(__file__).resolve().parents[1].parent / "shared" / "paper" / "val-elastica.md"
+_COPY = Path("shared") / "paper" / "val-elastica.md"
+#: The paper's reference copy: shared/paper/val-elastica.md beside the checkout or any folder above it
+#: (/work/shared for /work/main and for the worktrees /work/wt/NAME).
+PAPER_COPY = next((d / _COPY for d in Path(__file__).resolve().parents if (d / _COPY).is_file()),
+                  Path(__file__).resolve().parents[1].parent / _COPY)
 
 
 def _copy() -> str:
@@ -25,13 +38,27 @@ def _copy() -> str:
     return PAPER_COPY.read_text()
 
 
+def _copy_table2() -> dict[str, dict[float, str]]:
+    """Table 2 of the copy, read from its Markdown: {"Q_cr" | "T_max": {st: cell as printed}}."""
+    lines = _copy().split("Table 2 Critical torque", 1)[1].splitlines()
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines if ln.startswith("|")]
+    heads = next(r for r in rows if r[1] == "1.2")
+    out: dict[str, dict[float, str]] = {}
+    for r in rows:
+        name = {r"$\bar{Q}_{c r}$": "Q_cr", r"$\bar{T}_{\text {max }}$": "T_max"}.get(r[0])
+        if name:
+            out[name] = {float(h): c for h, c in zip(heads[1:], r[1:], strict=True)}
+    assert set(out) == {"Q_cr", "T_max"}, rows
+    return out
+
+
 # ------------------------------------------------------------------ a small real run
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory: pytest.TempPathFactory, twist2_forward) -> Path:
-    """fig1 and fig9 by `reproduce.run`, then fig4a, fig6a and Table 2 from the real st = 2
+    """fig1, fig5 and fig9 by `reproduce.run`, then fig4a, fig6a and Table 2 from the real st = 2
     twist path (the only st of those written), reported together."""
     out = tmp_path_factory.mktemp("report")
-    rep.run(out, only=["fig1", "fig9"], jobs=1)
+    rep.run(out, only=["fig1", "fig5", "fig9"], jobs=1)
     assert paper_direction(2.0) == 1
     br = twist2_forward
     br.to_csv(out / "data" / "twist_st2.csv")
@@ -98,27 +125,52 @@ def test_captions_are_the_papers_text(small_run: Path) -> None:
         assert f"{cap.label} {cap.text}" in text, key
     md = _md(small_run)
     quotes = re.findall(r"^> (Fig\. \d+|Table \d+) \(paper\): \u201c(.*)\u201d$", md, flags=re.M)
-    assert len(quotes) == 5  # fig1, fig4a, fig6a, fig9, table2
+    assert len(quotes) == 6  # fig1, fig4a, fig5, fig6a, fig9, table2
     for label, quote in quotes:
-        assert f"{label} {quote.replace('[' + paper.NOT_IN_COPY + ']', paper.WITHHELD)}" in text
+        assert f"{label} {quote}" in text
+    # the complete copy: every caption valrod quotes is printed whole, with its numbers
+    assert "withheld" not in text and not any("withheld" in c.text for c in paper.CAPTIONS.values())
 
 
-def _printed_number(snippet: str) -> float:
-    """The number a printed snippet states: '=4.05', '=2 \\pi', '=0', 'st=3'."""
-    m = re.search(r"=\s*([0-9.]*)\s*(\\pi)?\$", snippet)
+def _printed_number(snippet: str) -> tuple[float, float]:
+    """The number a printed snippet states ('=4.05', '=-10.65', '=2 \\pi', '=0', 'st=3') and the
+    unit of its last printed digit (0 for a multiple of pi)."""
+    m = re.search(r"=\s*(-?[0-9.]*)\s*(\\pi)?\$", snippet)
     assert m, snippet
     coef = float(m.group(1)) if m.group(1) else 1.0
-    return coef * math.pi if m.group(2) else coef
+    if m.group(2):
+        return coef * math.pi, 0.0
+    return coef, 10.0 ** -len(m.group(1).partition(".")[2])
 
 
 def test_every_printed_value_is_in_the_copy_with_its_number() -> None:
-    text = _copy()
+    text, cells = _copy(), _copy_table2()
     for p in paper.PRINTED:
         assert p.printed in text, p
-        if p.value is None:
-            assert paper.WITHHELD in p.printed, p
+        if p.figure == "table2":
+            st = float(p.point.removeprefix("st = "))
+            assert cells[p.quantity][st] == p.printed, p  # the cell of its row and column
+            assert float(cells[p.quantity][st]) == p.value, p
+            assert p.step == pytest.approx(10.0 ** -len(p.printed.partition(".")[2])), p
+        elif p.figure == "fig8" and "st-limit" in p.point:
+            number = re.findall(r"[0-9]+\.[0-9]+", p.printed)[0]
+            assert float(number) == p.value and p.step == pytest.approx(1e-4), p
         else:
-            assert _printed_number(p.printed) == pytest.approx(p.value, rel=1e-15), p
+            value, step = _printed_number(p.printed)
+            assert value == pytest.approx(p.value, rel=1e-15) and p.step == pytest.approx(step), p
+    # every cell of Table 2 and every panel number of a caption valrod quotes is one of them
+    assert {(p.quantity, p.point) for p in paper.printed("table2")} == {
+        (q, f"st = {st:g}") for q in cells for st in cells[q]}
+    for name, cap in paper.CAPTIONS.items():
+        panels = re.findall(r"\(([a-f])\) \$\\(?:phi\(1\)|bar\{s\}_\{t\})=([^$]*)\$", cap.text)
+        for letter, number in panels:
+            p = next((q for q in paper.printed(name) if q.point == letter), None)
+            assert p is not None and p.printed.endswith(f"={number}$"), (name, letter)
+    assert len(paper.printed("fig5")) == 6 and len(paper.printed("fig10")) == 3
+    # the st-limits of section 6.2 are those of the Fig. 10 caption, to its digits
+    limit = paper.lookup("fig8", "st-limit at phi(1) = 3 pi", "st")
+    fig10b = paper.lookup("fig10", "b", "st")
+    assert limit and fig10b and round(limit.value, 3) == fig10b.value
 
 
 def _col(header: list[str], name: str) -> int:
@@ -126,33 +178,101 @@ def _col(header: list[str], name: str) -> int:
 
 
 def test_paper_numbers_shown_are_the_papers_and_differences_are_computed(small_run: Path) -> None:
-    values = {p.value for p in paper.PRINTED if p.value is not None}
+    values = {p.value for p in paper.PRINTED}
     checked = 0
     for t in _tables(_md(small_run)):
         head = t[0]
         for j, h in enumerate(head):
             if not h.startswith("paper"):
                 continue
-            ours_col, diff_col = j + 1, _col(head, "ours - paper")
+            quantity = h.removeprefix("paper ")
+            ours_col = _col(head, f"ours {quantity}" if f"ours {quantity}" in head else quantity)
+            diff_col, agree_col = _col(head, "ours - paper"), _col(head, "agreement")
             for row in t[1:]:
                 cell = row[j]
-                if cell in (paper.NOT_IN_COPY, "–"):
-                    assert row[diff_col] == "–"
+                if cell == "–":
+                    assert row[diff_col] == "–" and row[agree_col] == "–"
                     continue
                 assert any(float(cell) == pytest.approx(v, rel=1e-8) for v in values), cell
                 ours = float(row[ours_col])
                 assert float(row[diff_col]) == pytest.approx(ours - float(cell), rel=0.01, abs=1e-7)
+                assert row[agree_col].startswith((AGREES, DIFFERS, KNOWN_SLIP)), row
                 checked += 1
-    assert checked >= 3  # fig9's three panels at least
+    assert checked >= 5  # fig9's three panels and Table 2's two rows at least
 
 
-def test_table2_paper_columns_say_not_in_our_copy(small_run: Path) -> None:
+def test_table2_shows_the_papers_number_beside_ours(small_run: Path) -> None:
+    """The st = 2 column of the copy's Table 2 beside ours: Q_cr agrees to the printed digits;
+    the printed T_max 15.684 does not (the loop's closed-form tension is 15.68269), and the
+    report says so with the difference and the closed form."""
+    printed = _copy_table2()
     sec = _sections(_md(small_run))["table2"]
     q, t = _tables(sec)[:2]
-    assert q[0][:4] == ["st", "Q_cr", "paper Q_cr", "ours - paper"]
-    assert [r[0] for r in q[1:]] == ["2"] and q[1][2] == paper.NOT_IN_COPY and q[1][3] == "–"
-    assert q[1][5] == f"{reduced_phi(float(q[1][4])):.10g}"  # phi at Q_cr reduced
-    assert t[1][2] == paper.NOT_IN_COPY
+    assert q[0][:5] == ["st", "Q_cr", "paper Q_cr", "ours - paper", "agreement"]
+    assert t[0][:5] == ["st", "T_max", "paper T_max", "ours - paper", "agreement"]
+    assert [r[0] for r in q[1:]] == ["2"] and [r[0] for r in t[1:]] == ["2"]
+    assert float(q[1][2]) == float(printed["Q_cr"][2.0]) and float(t[1][2]) == float(printed["T_max"][2.0])
+    ours_q, ours_t = float(q[1][1]), float(t[1][1])
+    assert abs(ours_q - float(printed["Q_cr"][2.0])) <= 0.0005  # 2.566, to its printed digits
+    assert q[1][4] == AGREES and float(q[1][3]) == pytest.approx(ours_q - 2.566, rel=0.01)
+    assert q[1][6] == f"{reduced_phi(float(q[1][5])):.10g}"  # phi at Q_cr reduced
+    ref = closed_form.planar_loop_axial_force(2.0)
+    assert abs(ours_t - ref) < 1e-6 and abs(ref - float(printed["T_max"][2.0])) > 0.0005
+    assert t[1][4].startswith(DIFFERS) and f"{ours_t - 15.684:+.3g}" in t[1][4]
+    assert f"the closed form {ref:.10g} agrees with ours" in t[1][4]
+
+
+def test_fig5_points_a_and_c_beside_the_printed_23_2_and_minus_10_65(small_run: Path) -> None:
+    """Fig. 5 at st = 1.25: our A agrees with the printed 23.2 to its digits; our C lies beyond
+    the printed -10.65's last digit and the agreement column says by how much. A and C are
+    mirror states a period apart, phi_A + phi_C = 4 pi, which ours meet to round-off."""
+    sec = _sections(_md(small_run))["fig5"]
+    t = _tables(sec)[0]
+    rows = {r[0]: dict(zip(t[0], r, strict=True)) for r in t[1:]}
+    assert [rows[k]["paper phi"] for k in "abcdef"] == [
+        "0", "12", "23.2", f"{2 * math.pi:.10g}", "-10.65", f"{4 * math.pi:.10g}"]
+    a, c = float(rows["c"]["ours phi"]), float(rows["e"]["ours phi"])
+    assert abs(a - 23.2) <= 0.05 and rows["c"]["agreement"] == AGREES
+    assert a + c == pytest.approx(4 * math.pi, abs=1e-7)
+    if abs(c + 10.65) <= 0.005:
+        assert rows["e"]["agreement"] == AGREES
+    else:
+        assert rows["e"]["agreement"].startswith(f"{DIFFERS}: ours - paper = {c + 10.65:+.3g}")
+    for k in "adf":  # O, the loop B and the return D at their exact phi
+        assert rows[k]["agreement"] == AGREES, rows[k]
+    m = re.search(rf"phi_A \+ phi_C = 4 pi = {4 * math.pi:.10g}: ours ([0-9.]+),", sec)
+    assert m and float(m.group(1)) == pytest.approx(4 * math.pi, abs=1e-7)
+    assert "the paper's 23.2 + (-10.65) = 12.55." in sec
+
+
+def _pv(figure: str, point: str, quantity: str) -> paper.PrintedValue:
+    p = paper.lookup(figure, point, quantity)
+    assert p is not None, (figure, point, quantity)
+    return p
+
+
+def test_verdict_names_agreement_slips_periods_and_disagreement() -> None:
+    """verdict against the printed digits: Table 2's 19.994 holds 19.9943 and not 19.9956;
+    the exact 2 pi takes round-off only; a phi 4 pi away is the same state; Fig. 10's
+    caption numbers are st (a known slip) and say so."""
+    q12 = _pv("table2", "st = 1.2", "Q_cr")
+    assert verdict(19.9943, q12) == AGREES and verdict(19.9936, q12) == AGREES
+    assert verdict(19.9956, q12).startswith(f"{DIFFERS}: ours - paper = +0.0016")
+    assert verdict(None, q12) == "–" and verdict(1.0, None) == "–"
+    q5 = _pv("table2", "st = 5", "Q_cr")  # printed "1.02": two decimals
+    assert verdict(1.0246, q5) == AGREES and verdict(1.0252, q5).startswith(DIFFERS)
+    loop = _pv("fig5", "d", "phi")
+    assert verdict(2 * math.pi + 1e-9, loop) == AGREES
+    assert verdict(2 * math.pi + 1e-6, loop).startswith(DIFFERS)
+    a = _pv("fig5", "c", "phi")  # the paper's 23.2 = 10.634 + 4 pi
+    same = verdict(23.2 - 4 * math.pi, a)
+    assert same.startswith(f"{AGREES} modulo 4 pi") and "-1 periods" in same
+    b = _pv("fig10", "b", "st")
+    assert verdict(2.0279, b) == f"{AGREES}; {KNOWN_SLIP}: the caption writes phi(1) where it means st"
+    assert verdict(2.1, b).startswith(KNOWN_SLIP)
+    t12 = _pv("table2", "st = 1.2", "T_max")
+    ref = closed_form.planar_loop_axial_force(1.2)
+    assert "agrees with ours" in verdict(ref, t12, ref) and "agrees with ours" not in verdict(400.2, t12, ref)
 
 
 def test_t_max_beside_the_closed_form_loop_tension(small_run: Path) -> None:
@@ -201,7 +321,7 @@ def test_html_renders_the_same_tables(small_run: Path) -> None:
     assert html.count("<table>") == len(_tables(md))
     assert "<th>paper st</th>" in html and "<blockquote>" in html
     assert "$" not in html and "\\phi" not in html  # the paper's TeX shown as text
-    assert "not in our copy" in html
+    assert "agrees to the printed digits" in html and "withheld" not in html
 
 
 def test_unknown_numbers_are_a_table_not_a_dump(tmp_path: Path) -> None:
@@ -215,3 +335,42 @@ def test_unknown_numbers_are_a_table_not_a_dump(tmp_path: Path) -> None:
 
 def test_table_lines() -> None:
     assert table(["x", "y"], [["1", "a|b"]]) == ["| x | y |", "| --- | --- |", "| 1 | a/b |", ""]
+
+
+#: Where our Table 2 values differ from the printed ones beyond the printed digits (the copy's
+#: Table 2 against `valrod critical`): Q_cr(10) = 0.75396 is printed 0.753; the printed T_max
+#: at st = 1.2, 2, 7 are off the closed-form loop tension, which ours meet to 1e-8.
+TABLE2_DIFFERS = {("Q_cr", 10.0), ("T_max", 1.2), ("T_max", 2.0), ("T_max", 7.0)}
+
+
+@pytest.mark.slow
+def test_table2_against_the_printed_digits(tmp_path: Path) -> None:
+    """Every st of Table 2 (about 40 s): our Q_cr and T_max agree with the copy's printed
+    values to their printed digits, except where the report's agreement column names the
+    difference; for T_max there the closed form sides with ours, not with the paper."""
+    from valrod.studies import critical
+
+    printed = _copy_table2()
+    nums = rep.table2_numbers(critical(list(paper.TABLE2_ST), jobs=1))
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "numbers_table2.json").write_text(json.dumps(nums))
+    md = report_markdown(rep.Result(tmp_path, ["table2"], [], 1.0), rep.figures())
+    q, t = _tables(_sections(md)["table2"])[:2]
+    differs = set()
+    for name, tab in (("Q_cr", q), ("T_max", t)):
+        assert [float(r[0]) for r in tab[1:]] == list(paper.TABLE2_ST)
+        for row in tab[1:]:
+            st, ours, cell = float(row[0]), float(row[1]), printed[name][float(row[0])]
+            half = 0.5 * 10.0 ** -len(cell.partition(".")[2])
+            assert float(row[2]) == float(cell)
+            if abs(ours - float(cell)) <= half * (1 + 1e-9):
+                assert row[4] == AGREES, row
+                continue
+            differs.add((name, st))
+            assert row[4].startswith(f"{DIFFERS}: ours - paper = {ours - float(cell):+.3g}"), row
+            if name == "T_max":
+                ref = closed_form.planar_loop_axial_force(st)
+                assert abs(ours - ref) <= 1e-8 * ref
+                assert f"the closed form {ref:.10g} agrees with ours" in row[4]
+    assert differs <= TABLE2_DIFFERS, differs - TABLE2_DIFFERS
+    assert ("T_max", 1.2) in differs  # 400.109 against the loop's 400.000: the paper's, not ours
