@@ -268,6 +268,59 @@ def test_cli_solve_under_pull_control() -> None:
         assert bad.returncode == 2 and word in bad.stderr and bad.stderr.strip().count("\n") == 0
 
 
+def _planar_pull(st: float) -> float:
+    """P = T (1 - 2 k^2) = -16 (2E - K)^2 (1 - 2 k^2) of the planar mode: F1(1) = T and
+    W(1) = M3(1)^2 / 2 = -2 k^2 T at the sleeve (theta = 0, M3 = 2 k sqrt(-T))."""
+    from valrod.rod.closed_form import planar_parameter
+
+    m = planar_parameter(st)
+    return float(-16.0 * (2.0 * ellipe(m) - ellipk(m)) ** 2 * (1.0 - 2.0 * m))
+
+
+def _planar_pull_maximum() -> tuple[float, float]:
+    """(st, P) at the largest P of the closed form (a fold under pull control)."""
+    from scipy.optimize import minimize_scalar
+
+    best = minimize_scalar(lambda s: -_planar_pull(s), bounds=(2.5, 4.5), method="bounded",
+                           options={"xatol": 1e-10})
+    assert _planar_pull(2.0) < 0.0 < -float(best.fun)  # a maximum inside, in tension
+    return float(best.x), -float(best.fun)
+
+
+@pytest.mark.parametrize("f", [0.01, 0.2, 0.5, 0.8, 0.95, 0.999, 1.0 - 1e-6, 1.0 - 1e-9])
+def test_pull_control_at_phi_0_follows_the_closed_form_up_to_its_maximum(f: float) -> None:
+    """P = f P_max at phi = 0 lands on the first crossing of the closed form's P(st) (those
+    near P_max were refused: the range was read from the sampled rows, 1e-3 short of it)."""
+    st_max, P_max = _planar_pull_maximum()
+    P = f * P_max
+    eq = loads.solve_at_pull(P, 0.0)
+    assert eq.converged, eq.message
+    assert loads.pull(eq) == pytest.approx(P, abs=1e-10)
+    assert _planar_pull(eq.st) == pytest.approx(P, abs=1e-9)  # the closed form at its st
+    first = brentq(lambda s: _planar_pull(s) - P, 2.0, st_max, xtol=1e-14)
+    slope = abs(_planar_pull(first + 1e-6) - _planar_pull(first - 1e-6)) / 2e-6
+    assert eq.st == pytest.approx(first, abs=1e-9 + 1e-9 / slope)
+    assert eq.reached["crossings"] == (2 if _planar_pull(10.0) < P else 1)
+
+
+def test_cli_pull_control_reaches_the_located_pull_maximum() -> None:
+    """The issue's P near the maximum are reached at phi = 0 (they were refused), a P beyond
+    the closed form's maximum is refused quoting the located maximum, and that is reached."""
+    _, P_max = _planar_pull_maximum()
+    for P in (1.4005, 1.401, 1.402):
+        res = _cli("solve", "--P", repr(P), "--phi", "0", "--json")
+        assert res.returncode == 0, res.stderr
+        d = json.loads(res.stdout)
+        assert d["P"] == pytest.approx(P, abs=1e-9) and d["feed"] == "pull"
+        assert _planar_pull(d["st"]) == pytest.approx(P, abs=1e-9)
+    res = _cli("solve", "--P", repr(P_max + 1e-7), "--phi", "0")
+    assert res.returncode == 1 and res.stderr.strip().count("\n") == 0, res.stderr
+    hi = float(res.stderr.split("P ranges over [")[1].split("]")[0].split(",")[1])
+    assert hi == pytest.approx(P_max, abs=1e-9)
+    eq = loads.solve_at_pull(hi - 1e-9, 0.0)  # the quoted maximum, to its 10 digits
+    assert eq.converged and loads.pull(eq) == pytest.approx(hi - 1e-9, abs=1e-10), eq.message
+
+
 # ---------------------------------------------------------------------------- studies
 def test_twist_path_under_torque_control_direct_test_and_fold_rule_agree(tmp_path) -> None:
     from valrod.branch import Branch

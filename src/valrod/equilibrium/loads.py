@@ -370,7 +370,7 @@ def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: So
     F1(1) + W(1) - P = 0 and st free; the first that is stable with st free
     (``stability_under(eq, "angle", "pull")``) is returned, else the first (its message says
     it is unstable). No crossing: a failed Equilibrium (or RuntimeError) gives the range of P
-    on the path.
+    on the path, its extrema located between rows (``_pull_points``), not only sampled.
     """
     _, phi, alpha = validate_inputs(1.0, phi, alpha)
     P = check_number("P", P, meaning="pull at the sleeve, L^2/EI")
@@ -380,12 +380,15 @@ def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: So
 
     br = slacken_path(phi, alpha, st_max=st_max, options=ContinuationOptions(solver=options),
                       classify=False, topology=False)
-    Ps = np.array([_row_pull(br, i, options) for i in range(len(br))])
-    rows = [i for i in range(len(br) - 1)
+    path = _pull_points(br, options)
+    Ps = np.array([p for p, _ in path])
+    rows = [i for i in range(len(path) - 1)
             if np.isfinite(Ps[i] + Ps[i + 1]) and (Ps[i] - P) * (Ps[i + 1] - P) <= 0.0 and Ps[i] != Ps[i + 1]]
     landed: list[tuple[Equilibrium, ControlStability]] = []
     for i in rows:
-        eq = _land_on_pull(br.equilibrium(i), br.equilibrium(i + 1), Ps[i], Ps[i + 1], P, options)
+        a, b = (br.equilibrium(x) if isinstance(x, int) else x for x in (path[i][1], path[i + 1][1]))
+        at_extremum = not (isinstance(path[i][1], int) and isinstance(path[i + 1][1], int))
+        eq = _land_on_pull(a, b, Ps[i], Ps[i + 1], P, options, at_extremum)
         if not eq.success or any(abs(eq.st - o.st) <= 1e-9 * o.st for o, _ in landed):
             continue
         cs = stability_under(eq, "angle", "pull")
@@ -417,16 +420,106 @@ def _row_pull(br: Any, i: int, options: SolverOptions) -> float:
                     int(br["segments"][i]), options.integration)
 
 
+def _pull_points(br: Any, options: SolverOptions) -> list[tuple[float, int | Equilibrium]]:
+    """P along the path in order: (P, row) for each row and (P, state) for each extremum of
+    P located between rows (``_pull_extremum``), so that its range reaches the located
+    extremum, not only the largest sampled row."""
+    Ps = [_row_pull(br, i, options) for i in range(len(br))]
+    out: list[tuple[float, int | Equilibrium]] = []
+    for i, P in enumerate(Ps):
+        out.append((P, i))
+        turns = 0 < i < len(Ps) - 1 and (P - Ps[i - 1]) * (Ps[i + 1] - P) < 0.0
+        eq = _pull_extremum(br, i, options) if turns else None
+        if eq is None:
+            continue
+        Pe = pull(eq)
+        if eq.st < float(br["st"][i]):  # keep the path order in st
+            out.insert(len(out) - 1, (Pe, eq))
+        else:
+            out.append((Pe, eq))
+    return out
+
+
+def _pull_extremum(br: Any, i: int, options: SolverOptions) -> Equilibrium | None:
+    """The extremum of P (dP/dst = 0 at fixed phi, a fold under pull control) next to row i,
+    where the sampled P turns, located by the Illinois method on dP/dst in st; None where st
+    is not monotone across rows i - 1 .. i + 1 (a fold of st) or the search fails."""
+    from valrod.paths.locate import illinois
+
+    st = [float(br["st"][j]) for j in (i - 1, i, i + 1)]
+    if not (st[0] < st[1] < st[2]) or len({int(br["segments"][j]) for j in (i - 1, i, i + 1)}) != 1:
+        return None
+    try:
+        eqs = [br.equilibrium(j) for j in (i - 1, i, i + 1)]
+        g = [response(e).dP_dst if e.success else math.nan for e in eqs]
+    except (LoadError, ValueError):
+        return None
+    if not all(math.isfinite(x) for x in g):
+        return None
+    k = 0 if g[0] * g[1] <= 0.0 else 1
+    if g[k] * g[k + 1] > 0.0:
+        return None
+
+    def slope(x: float, lo: Equilibrium | None, hi: Equilibrium | None) -> tuple[float, Equilibrium] | None:
+        assert lo is not None and hi is not None
+        r = (x - lo.st) / (hi.st - lo.st)
+        guess = replace(hi, unknowns=(1 - r) * lo.unknowns + r * hi.unknowns, st=x)
+        eq = solve(x, hi.phi, hi.alpha, guess=guess, options=options, fallback=False)
+        if not eq.success:
+            return None
+        try:
+            return response(eq).dP_dst, eq
+        except LoadError:
+            return None
+
+    root = illinois(slope, st[k], g[k], st[k + 1], g[k + 1], xtol=1e-12 * st[k + 1],
+                    pa=eqs[k], pb=eqs[k + 1])
+    return root.payload if root.converged else None
+
+
 def _land_on_pull(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float,
-                  options: SolverOptions) -> Equilibrium:
+                  options: SolverOptions, at_extremum: bool = False) -> Equilibrium:
     """Newton with the pull row and st free from the path between a and b, then the state
-    re-solved at its st (a plain equilibrium)."""
+    re-solved at its st (a plain equilibrium). Next to an extremum of P that Newton is
+    singular (it stalls, or stops where the pull row holds and P is 1e-9 off): between an
+    extremum and a row (``at_extremum``), and where Newton fails or leaves [a.st, b.st],
+    P(st) = P is solved in st instead (``_land_in_st``)."""
+    if at_extremum:
+        found = _land_in_st(a, b, Pa, Pb, P, options)
+        if found is not None:
+            return found
     if a.segments == b.segments:
         r = (P - Pa) / (Pb - Pa)
         u0, st0 = (1 - r) * a.unknowns + r * b.unknowns, (1 - r) * a.st + r * b.st
     else:
         u0, st0 = b.unknowns.copy(), b.st
-    return _land(u0, st0, b.phi, b, options, free="st", row=_pull_row(P, b.alpha, b.segments, u0.size))
+    eq = _land(u0, st0, b.phi, b, options, free="st", row=_pull_row(P, b.alpha, b.segments, u0.size))
+    lo, hi = sorted((a.st, b.st))
+    if eq.success and lo - 1e-9 * hi <= eq.st <= hi * (1 + 1e-9):
+        return eq
+    other = _land_in_st(a, b, Pa, Pb, P, options)
+    return other if other is not None else eq
+
+
+def _land_in_st(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float,
+                options: SolverOptions) -> Equilibrium | None:
+    """The state between a and b (same phi and mesh) where P(st) = P, by the Illinois method
+    in st, each trial solved at its st from the interpolation of the bracket's ends; None
+    where a and b do not allow it or the search fails."""
+    from valrod.paths.locate import illinois
+
+    if a.segments != b.segments or a.phi != b.phi or a.st == b.st:
+        return None
+
+    def g(x: float, lo: Equilibrium | None, hi: Equilibrium | None) -> tuple[float, Equilibrium] | None:
+        assert lo is not None and hi is not None
+        r = (x - lo.st) / (hi.st - lo.st)
+        guess = replace(hi, unknowns=(1 - r) * lo.unknowns + r * hi.unknowns, st=x)
+        eq = solve(x, hi.phi, hi.alpha, guess=guess, options=options, fallback=False)
+        return (pull(eq) - P, eq) if eq.success else None
+
+    root = illinois(g, a.st, Pa - P, b.st, Pb - P, xtol=1e-13 * max(a.st, b.st), pa=a, pb=b)
+    return root.payload if root.converged and root.payload is not None else None
 
 
 # ---------------------------------------------------------------------------- pull and torque
