@@ -31,7 +31,7 @@ def test_unknown_kinds_are_refused_naming_the_value() -> None:
 def test_which_stops_leave_a_complete_path() -> None:
     complete = {s for s in Stop if s.complete}
     assert complete == {Stop.BOUND, Stop.PLANAR, Stop.MAX_FORCE, Stop.CONTACT_LOST, Stop.SECOND_CONTACT,
-                        Stop.CONTACT_SPREADS, Stop.CONTACT_AT_END, Stop.SYMMETRIC}
+                        Stop.BEND_RADIUS, Stop.CONTACT_SPREADS, Stop.CONTACT_AT_END, Stop.SYMMETRIC}
     assert not any(s.complete for s in (Stop.MAX_POINTS, Stop.SAFETY_CAP, Stop.INTERRUPTED,
                                         Stop.STEP_TOO_SMALL, Stop.LOCATE_FAILED))
     assert StopReason("bound", "reached it").kind is Stop.BOUND  # type: ignore[arg-type]

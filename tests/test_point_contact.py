@@ -17,6 +17,7 @@ import math
 import subprocess
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -344,3 +345,33 @@ def test_a_contact_at_the_start_reads_back(tmp_path) -> None:  # type: ignore[no
     br = Branch.read_csv(tmp_path / "a.csv")
     (sp,) = br.specials("contact")
     assert sp.status == "at start" and np.all(br["penetrating"] == 1)
+
+
+BEND = Path(__file__).parent / "data" / "bend_radius_st1.2_r0.02.json"
+
+
+def test_a_stop_where_the_bend_radius_reaches_r_names_that_cause() -> None:
+    """Issue 32 item 2: at st = 1.2, r = 0.02 the contact branch stops where the rod's bend
+    radius 1/|(M2, M3)| reaches r at s = 0.5 (it said "touches itself a second time").
+    Checked on the shape sampled: the bend radius there is r, and no two points away from
+    the contact pair and the bend come closer than 2r."""
+    d = json.loads(BEND.read_text())
+    start = pc.solve_contact(np.array(d["unknowns"]), d["st"], d["phi"], d["alpha"], d["radius"],
+                             pc.Mesh(tuple(d["mesh"])))
+    assert start.converged, start.message
+    path = pc.follow_contact(start, None, pc.ContactOptions(max_points=60), "phi", direction=1)
+    end = path.points[-1]
+    assert path.stop_kind == "bend_radius" and end.special == "bend_radius", path.stop_message
+    assert "bend radius" in path.stop_message and "second time" not in path.stop_message
+    assert end.info["second_curvature"] == 1.0 and abs(end.info["second_s1"] - 0.5) < 1e-3
+    s = np.linspace(0.0, 1.0, 4001)
+    y = end.state.shape(s).states
+    bend = 1.0 / np.hypot(y[:, 4], y[:, 5])  # kappa L = |(M2, M3)| in the scaled moments
+    assert bend.min() == pytest.approx(RADIUS, rel=1e-5) and abs(s[np.argmin(bend)] - 0.5) < 1e-3
+    x = y[:, 10:13]
+    S1, S2 = np.meshgrid(s, s, indexing="ij")
+    away = (S2 - S1 > 0.05) & ~((abs(S1 - end.state.s1) < 0.01) & (abs(S2 - end.state.s2) < 0.01))
+    assert np.min(np.linalg.norm(x[:, None] - x[None], axis=2)[away]) > 2 * RADIUS
+    from valrod.kinds import Stop
+
+    assert Stop(path.stop_kind).complete  # as far as the model goes, like second_contact

@@ -593,6 +593,7 @@ def follow_contact(start: ContactState, start_index: int | None = None, options:
 
     Stops, each at a located point: ``contact_lost`` (f back to 0: the rod leaves itself
     and rejoins the free path), ``second_contact`` (the rod touches itself elsewhere),
+    ``bend_radius`` (elsewhere its bend radius falls to r: the tube folds over itself),
     ``contact_spreads`` (the contact pair stops being the closest pair around it:
     ``contact_stiffness``),
     ``contact_at_end`` (a contact point within END_MARGIN of the clamp or the sleeve),
@@ -682,9 +683,9 @@ def follow_contact(start: ContactState, start_index: int | None = None, options:
                 kind, p = located
                 if kind == "Q_extremum":
                     p.special = "Q_max" if _is_max(prev.dQ, p) else "Q_min"
-                elif kind == "second_contact":
-                    p.special = kind
+                elif kind == "second_contact":  # a pair, or the sharpest bend reaching r
                     p.info = _second_pair(p.state)
+                    p.special = "bend_radius" if p.info["second_curvature"] else kind
                 elif kind in ("bound_hi", "bound_lo"):
                     p.special = "endpoint"
                 else:
@@ -732,6 +733,10 @@ def _stop_message(p: ContactPoint, parameter: str) -> str:
         return f"the contact force fell to 0 at {where}: the rod leaves itself and rejoins the free path"
     if p.special == "second_contact":
         return f"the rod touches itself a second time at {where} (the model has one contact)"
+    if p.special == "bend_radius":
+        return (f"the bend radius falls to the rod's radius {s.radius:g} at s = {p.info['second_s1']:.6g} "
+                f"(fraction of the rod's length), {where}: the tube folds over itself there, which the "
+                "model's one point contact does not hold")
     if p.special == "contact_spreads":
         return (f"the contact spreads at {where}: beside it the rod comes closer than 2r, so it touches "
                 "itself at two points (the model has one contact)")

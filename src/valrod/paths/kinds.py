@@ -27,6 +27,7 @@ class Special(enum.StrEnum):
     CONTACT = "contact"  # the rod first touches itself (thickness = radius)
     CONTACT_LOST = "contact_lost"  # the contact force returns to zero
     SECOND_CONTACT = "second_contact"  # the rod touches itself away from the contact
+    BEND_RADIUS = "bend_radius"  # away from the contact the bend radius falls to r (the tube folds)
     CONTACT_SPREADS = "contact_spreads"  # beside the contact the tubes come closer than 2r
     CONTACT_AT_END = "contact_at_end"  # a contact point reaches the clamp or the sleeve
 
@@ -41,6 +42,7 @@ class Stop(enum.StrEnum):
     CONTACT = "contact"  # a free half cut at its first contact, where the contact branch goes on
     CONTACT_LOST = "contact_lost"
     SECOND_CONTACT = "second_contact"
+    BEND_RADIUS = "bend_radius"
     CONTACT_SPREADS = "contact_spreads"
     CONTACT_AT_END = "contact_at_end"
     MAX_POINTS = "max_points"
@@ -62,7 +64,7 @@ class Stop(enum.StrEnum):
 
 # a retraced twist path is a loop closed on itself, which ``studies`` reports on its own
 _COMPLETE = frozenset({Stop.BOUND, Stop.PLANAR, Stop.MAX_FORCE, Stop.CONTACT_LOST, Stop.SECOND_CONTACT,
-                       Stop.CONTACT_SPREADS, Stop.CONTACT_AT_END, Stop.SYMMETRIC})
+                       Stop.BEND_RADIUS, Stop.CONTACT_SPREADS, Stop.CONTACT_AT_END, Stop.SYMMETRIC})
 
 
 @dataclass
