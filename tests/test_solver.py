@@ -262,3 +262,82 @@ def test_failure_is_a_status_or_raises_on_request() -> None:
     assert "residual" in eq.message and "more Newton iterations" in eq.message
     with pytest.raises(RuntimeError):
         solve(1.2, 9.0, options=one, fallback=False, raise_on_failure=True)
+
+
+# ------------------------------------------------------------------------ tight tolerances (issue 32, item 3)
+def _scipy_residual(eq: Equilibrium) -> float:
+    """The scaled shooting residual of eq (as eq.residual) re-integrated by scipy's DOP853 at
+    its tightest rtol (2.3e-14) on the numpy model, atol 1e-20."""
+    from scipy.integrate import solve_ivp
+
+    from valrod import model
+
+    Y, nodes, worst = sh.node_states(eq.unknowns, eq.segments), sh.uniform_nodes(eq.segments), 0.0
+    for j in range(eq.segments):
+        sol = solve_ivp(lambda s, y: model.rhs(y, eq.st, eq.alpha), (nodes[j], nodes[j + 1]), Y[j],
+                        method="DOP853", rtol=2.3e-14, atol=1e-20)
+        assert sol.success, sol.message
+        end = sol.y[:, -1]
+        if j + 1 < eq.segments:
+            d = np.abs(end - Y[j + 1])
+            d[0:6] /= 1.0 + np.max(np.abs(Y[j + 1][0:6]))
+            worst = max(worst, float(np.max(d)))
+        else:
+            c, s = math.cos(eq.phi / 2), math.sin(eq.phi / 2)
+            worst = max(worst, float(np.max(np.abs([end[10] - 1.0, end[11], end[12], end[8], end[9],
+                                                     end[7] * c - end[6] * s]))))
+    return worst
+
+
+@pytest.fixture(scope="module")
+def long_twisted() -> Equilibrium:
+    eq = solve(80.0, 60.0, 7.0)  # a long rod twisted 10 turns, alpha 7: forces ~ 1e-3 .. 1e-5
+    assert eq.converged, eq.message
+    return eq
+
+
+def test_atol_follows_rtol() -> None:
+    assert SolverOptions().atol == 1e-12  # the default as it was: default results unchanged
+    assert SolverOptions(rtol=1e-13).atol == pytest.approx(1e-15, rel=1e-12, abs=0.0)
+    assert SolverOptions(rtol=1e-13, atol=1e-12).atol == 1e-12
+
+
+def test_a_tight_tolerance_is_reached_by_an_independent_integrator(long_twisted) -> None:  # type: ignore[no-untyped-def]
+    """At tol = rtol = 1e-12 the state solved (atol was fixed at 1e-12) had a residual of 1e-10
+    re-integrated: the tolerance reported is now reached, to scipy's DOP853."""
+    from valrod.solver import integration_residual, reach_tolerance
+
+    fixed = SolverOptions(tol=1e-12, rtol=1e-12, atol=1e-12)  # the old atol: the reported residual
+    old = solve(long_twisted.st, long_twisted.phi, long_twisted.alpha, guess=long_twisted, options=fixed,
+                fallback=False)
+    assert old.residual <= 1e-12 and _scipy_residual(old) > 1e-11  # is not the residual
+    tight = SolverOptions(tol=1e-12, rtol=1e-12)
+    eq = solve(long_twisted.st, long_twisted.phi, long_twisted.alpha, guess=long_twisted, options=tight,
+               fallback=False)
+    assert eq.converged and eq.residual <= 1e-12
+    out = reach_tolerance(eq)
+    assert out.converged and out.options.rtol < 1e-12 and "rtol tightened" in out.message
+    assert _scipy_residual(out) <= 1e-12
+    assert integration_residual(out)[0] == pytest.approx(_scipy_residual(out), rel=0.5, abs=0.0)
+    assert abs(out.Q - eq.Q) < 1e-9 and abs(out.T - eq.T) < 1e-9
+
+
+def test_a_tolerance_beyond_the_integrator_is_refused_in_one_line(long_twisted) -> None:  # type: ignore[no-untyped-def]
+    """tol = rtol = 1e-13 at st = 80 is beyond DOP853 in double precision (2e-13 re-integrated
+    at the tightest rtol checked): refused with one line that says which tol it can give, and
+    that tol is then reached (scipy's residual below it)."""
+    import subprocess
+    import sys
+
+    from valrod.solver import reach_tolerance
+
+    p = subprocess.run([sys.executable, "-m", "valrod", "solve", "--st", "80", "--phi", "60", "--alpha", "7",
+                        "--tol", "1e-13", "--rtol", "1e-13"], capture_output=True, text=True)
+    assert p.returncode == 2 and p.stdout == "" and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "below what the integrator gives" in p.stderr and "Traceback" not in p.stderr
+    given = float(p.stderr.strip().rsplit("use tol >= ", 1)[1])
+    assert 1e-13 < given <= 1e-11
+    eq = solve(80.0, 60.0, 7.0, guess=long_twisted, options=SolverOptions(tol=given, rtol=1e-13),
+               fallback=False)
+    out = reach_tolerance(eq)
+    assert out.converged and _scipy_residual(out) <= given

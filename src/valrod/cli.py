@@ -14,6 +14,7 @@ import re
 import sys
 import textwrap
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -394,7 +395,10 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
               help="Newton tolerance on the end conditions and the unfolding term (scaled max-norm, "
                    "dimensionless, at most 1e-4).")
 @click.option("--rtol", type=REAL, default=1e-10,
-              help="Relative tolerance of the DOP853 integrator (dimensionless, at most 1e-4).")
+              help="Relative tolerance of the DOP853 integrator (dimensionless, at most 1e-4; atol is "
+                   "1e-2 of it). The state found is re-integrated at rtol/100: where that residual is "
+                   "above --tol, rtol is tightened (down to 4.4e-14, the output says so), and a --tol the "
+                   "integrator cannot give at the state is refused.")
 @click.option("--max-iter", type=Count(1, 1000), default=40,
               help="Newton iterations allowed per solve (a count).")
 @click.option("--path", "along_path", is_flag=True,
@@ -464,6 +468,10 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
             eq = first_on_twist_path(st, phi, alpha, options=options).eq
         else:
             eq = solve_equilibrium(st, phi, alpha, options=options)
+        if list_all:
+            found = [replace(pe, eq=_within_tol(pe.eq)) for pe in found]
+        else:
+            eq = _within_tol(eq, pull, torque, st, phi, alpha)
     except ValueError as exc:
         _fail_usage("solve", str(exc))
         return EXIT_USAGE
@@ -497,6 +505,23 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
         click.echo(f"valrod solve: {eq.message}", err=True)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _within_tol(eq: Any, pull: float | None = None, torque: float | None = None, st: float = math.nan,
+               phi: float = 0.0, alpha: float = 1.0) -> Any:
+    """eq, or eq computed again with a tighter rtol, whose residual re-integrated is within
+    tol (``solver.reach_tolerance``); under load control the whole solve is repeated, so
+    that the loads stay imposed. ValueError where the integrator cannot give tol."""
+    from valrod.equilibrium import loads
+    from valrod.equilibrium.solver import reach_tolerance
+
+    if pull is not None and torque is not None:
+        return reach_tolerance(eq, lambda o, _: loads.solve_at_loads(pull, torque, alpha, options=o))
+    if pull is not None:
+        return reach_tolerance(eq, lambda o, _: loads.solve_at_pull(pull, phi, alpha, options=o))
+    if torque is not None:
+        return reach_tolerance(eq, lambda o, _: loads.solve_at_torque(st, torque, alpha, options=o))
+    return reach_tolerance(eq)
 
 
 def _load_keys(eq: Any, control: str, feed: str) -> dict[str, Any]:

@@ -18,7 +18,7 @@ import enum
 import math
 import numbers
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -38,6 +38,11 @@ MAX_TOLERANCE = 1e-4
 # local error below about 100 eps (rtol, as scipy's solve_ivp).
 MIN_TOL = 1e-15
 MIN_RTOL = 100 * 2.220446049250313e-16
+
+# The integrator's atol when none is given: rtol times this (1e-12 at the default rtol). A
+# fixed atol of 1e-12 was the floor of tight tolerances: at rtol = 1e-13 (st 80, phi 60) the
+# small forces kept an integration error of 2e-10 (issue 32).
+ATOL_PER_RTOL = 1e-2
 
 # Largest arc-length ratio: beyond it the forces (~1/st^2) and moments (~1/st) of the
 # buckled rod fall to the round-off of the end conditions (at st = 1e6 Newton stalls at a
@@ -74,6 +79,9 @@ class SolverOptions:
 
     tol: convergence threshold on the scaled residual max-norm (end conditions
     absolute; continuity of F and M relative to 1 + |F|, |M|).
+    rtol, atol: DOP853's relative and absolute tolerances; atol None (the default) follows
+    rtol, rtol * ATOL_PER_RTOL (1e-12 at the default rtol). ``tol`` bounds the residual of
+    the solver's own integration; ``reach_tolerance`` checks it re-integrated.
     segments: number of shooting segments, or None to choose it from the growth rate
     exp(st*sqrt(|F|)) of the guess.
     """
@@ -81,14 +89,17 @@ class SolverOptions:
     tol: float = 1e-10
     max_iter: int = 40
     rtol: float = 1e-10
-    atol: float = 1e-12
+    atol: float = None  # type: ignore[assignment]  # None: rtol * ATOL_PER_RTOL (__post_init__)
     segments: int | None = None
     max_steps: int = 50_000
     freeze_below: float = 1e-5  # residual below which the step grid is kept fixed
 
     def __post_init__(self) -> None:
         for name in ("tol", "rtol", "atol", "freeze_below"):
-            _set(self, name, positive_real(name, getattr(self, name)))
+            value = getattr(self, name)
+            if name == "atol" and value is None:  # rtol is a checked float by now
+                value = self.rtol * ATOL_PER_RTOL
+            _set(self, name, positive_real(name, value))
         for name in ("tol", "rtol", "atol"):
             v = getattr(self, name)
             if v > MAX_TOLERANCE:
@@ -1395,3 +1406,69 @@ def _tolerance_cause(eq: Equilibrium) -> str | None:
         return (f"the integrator tolerance rtol = {eq.options.rtol:.0e} breaks the rotational symmetry "
                 f"by more than the tolerance {tol:.0e}: tighten rtol or loosen tol")
     return None
+
+
+# ---------------------------------------------------------------------------- the integration's error
+_CHECK_RTOL = 1e-2  # a state is re-integrated at rtol times this (not below MIN_RTOL) ...
+_CHECK_ATOL = 1e-6  # ... and atol = that rtol times this: small forces (1/st^2) are resolved too
+_TIGHTEST_RTOL = 2 * MIN_RTOL  # rtol is tightened down to this, where its check is twice as fine
+
+
+def integration_residual(eq: Equilibrium) -> tuple[float, float]:
+    """(residual, rtol_check): the scaled residual max-norm of eq's shooting problem (as
+    ``eq.residual``) re-integrated on fresh DOP853 steps at rtol_check = rtol / 100 (not
+    below MIN_RTOL; atol 1e-6 of it): eq.residual plus the error of the integration at eq's
+    own rtol, to within the error at rtol_check. One integration, no Jacobian; inf where it
+    fails."""
+    if eq.problem is not VAL or eq.status is not Status.CONVERGED:
+        raise ValueError(f"the re-integrated residual needs a converged VAL state, got {eq.status.name}")
+    o = eq.options
+    rc = max(o.rtol * _CHECK_RTOL, MIN_RTOL)
+    check = sh.Integration(rtol=rc, atol=rc * _CHECK_ATOL, max_steps=min(4 * o.max_steps, MAX_STEPS_LIMIT))
+    ev = sh.evaluate(eq.unknowns, eq.st, eq.phi, eq.alpha, eq.segments, check, None, jacobian=False)
+    if not ev.ok or not np.all(np.isfinite(ev.residual)):
+        return math.inf, rc
+    return sh.scaled_norm(ev.residual, eq.unknowns, eq.segments), rc
+
+
+def reach_tolerance(eq: Equilibrium, again: Callable[[SolverOptions, Equilibrium], Equilibrium] | None = None,
+                    rounds: int = 3) -> Equilibrium:
+    """eq if its residual re-integrated (``integration_residual``) is within its tol, with
+    the check's own error (taken as the residual's share rtol_check / rtol) added; else eq
+    computed again by ``again(options, eq)`` (default: Newton from eq at its st and phi) with
+    rtol tightened in proportion to the excess (atol 1e-6 of it), at most ``rounds`` times
+    and not below 2 MIN_RTOL. The state returned has the re-integrated residual and its rtol
+    in ``reached``; a failure of ``again`` is returned as it is. ValueError (one line) where
+    tol is beyond what the integrator gives at this state."""
+    if eq.status is not Status.CONVERGED or eq.problem is not VAL:
+        return eq
+    again = again or (lambda o, e: solve(e.st, e.phi, e.alpha, guess=e, options=o, fallback=False))
+    tol, first, given = eq.options.tol, eq.options.rtol, eq
+    for k in range(rounds + 1):
+        rtol = eq.options.rtol
+        r, rc = integration_residual(eq)
+        bound = r * (1.0 + rc / rtol)
+        if bound <= tol:
+            if rtol != first:  # what was said of the state found, then why it was computed again
+                eq.message = (f"{given.message}; rtol tightened from {first:.2g} to {rtol:.2g} so that the "
+                              f"residual re-integrated (at rtol {rc:.1e}) is within tol = {tol:g}")
+            eq.reached = {**given.reached, **eq.reached, "residual_reintegrated": r, "rtol_reintegrated": rc}
+            return eq
+        new = max(_TIGHTEST_RTOL, rtol * min(0.1, 0.25 * tol / bound))
+        if k == rounds or new >= rtol:
+            break
+        eq = again(replace(eq.options, rtol=new, atol=new * _CHECK_ATOL), eq)
+        if eq.status is not Status.CONVERGED:
+            return eq
+    raise ValueError(f"tol = {tol:g} is below what the integrator gives at this state (st = {eq.st:g}, "
+                     f"phi = {eq.phi:g}, alpha = {eq.alpha:g}): with rtol = {rtol:.2g} its residual "
+                     f"re-integrated at rtol {rc:.1e} is {r:.1e}; use tol >= {_round_up(2 * bound)}")
+
+
+def _round_up(x: float) -> str:
+    """x rounded up to one significant digit, as 2e-12."""
+    if not math.isfinite(x) or x <= 0.0:
+        return f"{x:g}"
+    e = math.floor(math.log10(x))
+    m = math.ceil(x / 10.0 ** e - 1e-9)
+    return f"1e{e + 1:d}" if m >= 10 else f"{m:d}e{e:d}"
