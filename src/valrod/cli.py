@@ -1868,6 +1868,10 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
     with _where(command, workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
         if executor is None and n is None:
             n = os.cpu_count() or 1
+        try:  # the directory is this task's, or one line and exit 2 (another sweep claimed it)
+            sweeps.claim(plan)
+        except ValueError as exc:
+            _fail_usage(command, str(exc))
         click.echo(f"{command}: {plan.message}", err=True)
         try:
             res = sweeps.run(plan, executor=executor, workers=n, progress=not as_json)

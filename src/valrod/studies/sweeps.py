@@ -9,7 +9,8 @@ pandas DataFrame.
 
 The directory::
 
-    DIR/sweep.json                      the task (a directory holds one task's cases)
+    DIR/sweep.json                      the task (a directory holds one task's cases; the
+                                        first sweep to write it claims the directory)
     DIR/cases/TASK-KEY.json             one file per case, written as soon as it finishes
     DIR/branches/TASK-KEY.csv (.unknowns.csv, .json)   the path of a path task's case
     DIR/results.csv (results.parquet)   every case of DIR/cases, one row each
@@ -25,6 +26,7 @@ again unless ``retry_failed``.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
@@ -176,7 +178,10 @@ def _read_manifest(out: Path) -> dict[str, Any] | None:
 
 def check_dir(out: str | Path, task: str | Task) -> Path:
     """The sweep directory for the task, checked (not created): ValueError (one line) for a
-    file, a directory that holds other files, or another task's sweep."""
+    file, a directory that holds other files, another task's sweep, or a directory in which
+    (or, if new, in whose parent) no file can be made."""
+    from valrod.io.files import check_directory
+
     out = Path(out)
     t = _task(task)
     if not str(out).strip():
@@ -187,28 +192,75 @@ def check_dir(out: str | Path, task: str | Task) -> Path:
         parent = out.resolve().parent
         if not parent.is_dir():
             raise ValueError(f"directory {parent} does not exist")
+        check_directory(out / MANIFEST, created=True)  # a probe file in the parent
         return out
     man = _read_manifest(out)
     if man is None:
-        if any(out.iterdir()):
+        if any(not _transient(p) for p in out.iterdir()):
             raise ValueError(f"{out} already holds files that valrod sweep did not write; choose a new "
                              "directory")
-        return out
-    if man["task"] != t.name:
+    elif man["task"] != t.name:
         raise ValueError(f"{out} holds a sweep of task {man['task']!r}, not {t.name!r}; choose another "
                          "directory")
+    for d in (out, out / CASES):  # a probe file in each, before any case runs
+        if d.is_dir():
+            check_directory(d / MANIFEST)
     return out
 
 
-def _prepare(out: Path, task: Task) -> None:
-    from valrod.io.files import write_text
+def _transient(p: Path) -> bool:
+    """A file that a sweep makes and removes at once: the manifest it stages to claim the
+    directory (``claim``), or a probe of ``check_directory``."""
+    name = p.name
+    if name.startswith(".valrod-probe-"):
+        return True
+    return name.startswith(".") and name.lstrip(".").startswith(f"{MANIFEST}.") and name.endswith(".tmp")
+
+
+def claim(p: Plan) -> None:
+    """Create the plan's directory (and DIR/cases) and claim it for its task, atomically:
+    the manifest is staged complete, then linked to DIR/sweep.json, which fails if that
+    exists. Of two sweeps started at once on a new directory, one claims it; the other (of
+    another task) gets ValueError, one line, before it runs anything. Claiming again for
+    the same task changes nothing."""
     from valrod.io.output import to_json
 
-    (out / CASES).mkdir(parents=True, exist_ok=True)
-    if not (out / MANIFEST).exists():
-        write_text(out / MANIFEST, to_json({"format": SWEEP_FORMAT, "format_version": FORMAT_VERSION,
-                                            "task": task.name, "inputs": [i.name for i in task.inputs],
-                                            "valrod_version": __version__}))
+    out, task = p.out, p.task
+    try:
+        out.mkdir(exist_ok=True)
+        if not (out / MANIFEST).exists():
+            _link_new(out / MANIFEST, to_json({
+                "format": SWEEP_FORMAT, "format_version": FORMAT_VERSION, "task": task.name,
+                "inputs": [i.name for i in task.inputs], "valrod_version": __version__}))
+        (out / CASES).mkdir(exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot write in directory {out}: {exc.strerror or exc}") from None
+    man = _read_manifest(out)
+    if man is None or man["task"] != task.name:
+        owner = man["task"] if man else None
+        raise ValueError(f"{out} holds a sweep of task {owner!r}, not {task.name!r} (it was claimed "
+                         "meanwhile); choose another directory")
+
+
+def _link_new(path: Path, text: str) -> None:
+    """Write ``text`` to a staged file beside ``path`` (complete, fsync'ed), then link it to
+    ``path`` unless that exists (a sweep that claimed it first); the staged file goes."""
+    import os
+
+    from valrod.io.files import write_text
+
+    staged = path.with_name(f".{path.name}.{os.getpid()}.{time.monotonic_ns()}.tmp")
+    try:
+        write_text(staged, text)
+        try:
+            os.link(staged, path)
+        except FileExistsError:
+            pass
+        except OSError:  # no hard links here (FAT, some network file systems): an exclusive create
+            with contextlib.suppress(FileExistsError), open(path, "x", encoding="utf-8") as fh:
+                fh.write(text)
+    finally:
+        staged.unlink(missing_ok=True)
 
 
 def case_path(out: Path, task: Task, key: str) -> Path:
@@ -440,7 +492,7 @@ class SweepResult:
 def plan(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]], out: str | Path,
          retry_failed: bool = False) -> Plan:
     """Expand and check the grid and the directory, and read which cases have a file
-    (nothing is written or run)."""
+    (nothing is written or run; a probe file shows that the directory can be written)."""
     t = _task(task)
     cases = expand(t, grid)
     d = check_dir(out, t)
@@ -472,7 +524,7 @@ def run(p: Plan, *, executor: Any = None, workers: int | None = None, progress: 
 
     t0 = time.perf_counter()
     t = p.task
-    _prepare(p.out, t)
+    claim(p)
     name: Any = t.name if t.name in _registered() and _registered()[t.name] is t else t.function
     calls = [(name, dict(p.cases[i])) for i in p.todo]
     from tqdm import tqdm
