@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from valrod import sweeps
+from valrod import cli, sweeps
 from valrod.tasks import Input, Task
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -135,3 +135,18 @@ def test_a_read_only_sweep_directory_is_refused_before_the_next_case(tmp_path: P
     assert p.returncode == 2 and len(err) == 1, p.stderr
     assert "cannot write in directory" in err[0] and str(sw) in err[0] and "Errno" not in err[0]
     assert len(list((sw / "cases").iterdir())) == 1  # the second case did not run
+
+
+@pytest.mark.parametrize("args, word", [
+    (["solve", "--st", "--out", "SW"], "--st needs a value"),
+    (["solve", "--st", "2", "--phi", "--out", "SW"], "--phi needs a value"),
+    (["solve", "--out", "--st", "2"], "--out needs a value"),
+])
+def test_an_option_without_its_value_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                             args: list[str], word: str) -> None:
+    out = tmp_path / "sw"
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["sweep", *[str(out) if a == "SW" else a for a in args]])
+    err = _lines(capsys.readouterr()[1])
+    assert ex.value.code == 2 and len(err) == 1 and word in err[0], err
+    assert not out.exists() and not (Path.cwd() / "2").exists()

@@ -229,6 +229,20 @@ def spread_values(args: list[str], many: tuple[str, ...],
     return out
 
 
+def _value_missing(cmd: click.Command, ctx: click.Context, args: list[str]) -> str | None:
+    """'--st needs a value before --out' when an option that takes a value is followed by
+    another of the command's options (click would take the option's name as the value)."""
+    opts = [p for p in cmd.get_params(ctx) if isinstance(p, click.Option)]
+    names = {n for p in opts for n in (*p.opts, *p.secondary_opts)}
+    takes = {n for p in opts if not p.is_flag and not p.count for n in p.opts}
+    for tok, nxt in zip(args, args[1:]):
+        if tok == "--":
+            break
+        if tok in takes and nxt.split("=", 1)[0] in names:
+            return f"{tok} needs a value before {nxt}"
+    return None
+
+
 class Command(click.Command):
     """A valrod command: the options named in ``many`` take one or more values, every
     other option exactly one; a stray value is an error that says so, never an st."""
@@ -240,6 +254,9 @@ class Command(click.Command):
         self.is_value = is_value
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        missing = _value_missing(self, ctx, list(args))
+        if missing is not None:
+            raise click.UsageError(missing, ctx)
         try:
             return super().parse_args(ctx, spread_values(list(args), self.many, self.is_value))
         except click.UsageError as exc:
