@@ -1192,9 +1192,7 @@ def _where(command: str, workers: int | None, jobs: int | None, scheduler: str |
         try:
             yield client, None
         finally:
-            with contextlib.suppress(Exception):
-                client.close()
-                cluster.close()
+            runner.close_cluster(client, cluster)
     else:
         yield None, workers if workers is not None else jobs
 

@@ -27,6 +27,7 @@ cancelled, the pool is terminated, and ``Interrupted`` is raised with ``partial`
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import time
@@ -210,19 +211,160 @@ WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 
 def local_cluster(workers: int) -> Any:
     """A Dask LocalCluster of ``workers`` single-threaded processes and its client (the
-    caller closes both: ``client.close(); cluster.close()``)."""
+    caller closes both: ``close_cluster``). distributed logs its warnings (memory, lost
+    workers), but not the noise of a shutdown (``_ClosingNoise``, ``_stopping_quiet``);
+    a stop signal sent to the whole process group (a Ctrl-C, a closed terminal) reaches
+    this process alone (``_group_signals_blocked``)."""
     import logging
 
     try:
         from distributed import Client, LocalCluster
     except ImportError:
         raise ValueError("--dask-local needs dask's distributed: pip install 'valrod[dask]'") from None
+    from multiprocessing import resource_tracker
+
     import dask
 
-    with dask.config.set(WORKER_CONFIG):
+    with _group_signals_blocked():
+        resource_tracker.ensure_running()  # it unblocks SIGINT and SIGTERM here as it starts
+    with _group_signals_blocked(), dask.config.set(WORKER_CONFIG):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
-    return Client(cluster, set_as_default=False), cluster
+                               dashboard_address=None, silence_logs=logging.WARNING)
+    _stopping_quiet()
+    client = Client(cluster, set_as_default=False)
+    try:
+        _register_quiet_shutdown(client)
+    except BaseException:
+        close_cluster(client, cluster)
+        raise
+    return client, cluster
+
+
+#: seconds a worker is given to close when a stop signal ends the run: its task is dropped
+STOP_GRACE = 0.5
+
+
+def close_cluster(client: Any, cluster: Any) -> None:
+    """Shut a local cluster down in order, each step also if the one before failed: the
+    client, then the cluster (which retires and closes its workers before its scheduler).
+    After a stop signal, each worker is first given ``STOP_GRACE`` seconds to close before
+    it is killed (a running task does not finish: as a local pool is terminated)."""
+    import asyncio
+
+    with contextlib.suppress(Exception):
+        client.close()
+    if interrupts.pending() is not None:
+        async def stop() -> None:
+            nannies = list(getattr(cluster, "workers", {}).values())
+            # a nanny waits 0.8 timeout for its worker to close, then kills it
+            await asyncio.gather(*(n.close(timeout=STOP_GRACE / 0.8, reason="valrod-stop") for n in nannies),
+                                 return_exceptions=True)
+
+        with contextlib.suppress(Exception):
+            cluster.sync(stop)
+    with contextlib.suppress(Exception):
+        cluster.close()
+
+
+@contextlib.contextmanager
+def _group_signals_blocked() -> Iterator[None]:
+    """The stop signals (SIGINT, SIGTERM, SIGHUP) blocked in this thread within the block
+    (one arriving meanwhile is handled after it).
+
+    What starts within keeps the mask: the cluster's event loop thread, the workers its
+    nannies start (also later, in place of a dead one; a nanny stops its worker through a
+    queue, else with SIGKILL) and multiprocessing's resource tracker. A stop signal sent to
+    the whole process group (Ctrl-C, a closed terminal) then reaches valrod alone, which
+    stops the sweep and closes the cluster (``close_cluster``). Before, a SIGHUP killed the
+    resource tracker (its successor printed a KeyError traceback per semaphore), a SIGINT
+    printed a KeyboardInterrupt traceback per worker."""
+    import signal
+    import threading
+
+    sigs = {getattr(signal, n) for n in interrupts.SIGNALS if hasattr(signal, n)}
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+class _Stopping:
+    """Logging filter of this process: below ERROR, nothing of distributed's once a stop
+    signal is being handled (workers killed by the signal or by ``close_cluster``, their
+    tasks lost: what the stop asked for)."""
+
+    def filter(self, record: Any) -> bool:
+        return record.levelno >= 40 or interrupts.pending() is None  # 40: logging.ERROR
+
+
+_STOPPING = _Stopping()
+
+
+def _stopping_quiet() -> None:
+    """``_Stopping`` on the handlers of distributed's logger (a logger's own filters do not
+    see the records of its children: distributed.nanny, distributed.scheduler, ...)."""
+    import logging
+
+    for h in logging.getLogger("distributed").handlers:
+        h.addFilter(_STOPPING)
+
+
+#: what a worker logs when its own shutdown cuts off its heartbeat (an ERROR with two chained
+#: tracebacks: the connection to the scheduler closed under it) or the task it was running
+#: (a sweep stopped by a signal): (logger, start, end) of the message
+CLOSING_NOISE = (("distributed.worker", "Failed to communicate with scheduler during heartbeat", ""),
+                 ("distributed.worker", "Unexpected exception during heartbeat", ""),
+                 ("distributed.worker.state_machine", "Async instruction for", "ended with CancelledError"))
+
+
+class _ClosingNoise:
+    """Logging filter of a worker: drops CLOSING_NOISE once the worker is closing (or
+    gone); the same messages while it runs are logged as before."""
+
+    def __init__(self, worker: Any) -> None:
+        import weakref
+
+        self._worker = weakref.ref(worker)
+
+    def filter(self, record: Any) -> bool:
+        msg = str(record.msg)
+        if not any(record.name == name and msg.startswith(a) and msg.endswith(b)
+                   for name, a, b in CLOSING_NOISE):
+            return True
+        w = self._worker()
+        return w is not None and getattr(getattr(w, "status", None), "name", "") in ("running", "paused")
+
+
+class _QuietShutdown:
+    """Dask worker plugin: the filter ``_ClosingNoise`` on the worker's loggers. It stays
+    when the plugin is removed, since a worker removes its plugins before its last
+    heartbeat is cut off."""
+
+    name = "valrod-quiet-shutdown"
+    idempotent = True
+
+    def setup(self, worker: Any) -> None:
+        import logging
+
+        noise = _ClosingNoise(worker)
+        for name in dict.fromkeys(name for name, _, _ in CLOSING_NOISE):
+            logging.getLogger(name).addFilter(noise)
+
+    def teardown(self, worker: Any) -> None:
+        pass
+
+
+def _register_quiet_shutdown(client: Any) -> None:
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class _Plugin(_QuietShutdown, WorkerPlugin):
+        pass
+
+    client.register_plugin(_Plugin(), name=_QuietShutdown.name)
 
 
 # ---------------------------------------------------------------------------- runner
