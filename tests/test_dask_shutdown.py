@@ -98,15 +98,19 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
-def _signal_group(args: list[str], sig: int, ready: str, delay: float) -> tuple[int, str, float, int]:
+def _signal_group(args: list[str], sig: int, ready: str, delay: float, cases: Path | None = None
+                  ) -> tuple[int, str, float, int]:
     """Start valrod in a process group of its own, send ``sig`` to the whole group (as a
-    terminal does) ``delay`` s after stderr shows ``ready``: (exit code, stderr, seconds from
-    the signal to the exit, the group id)."""
+    terminal does) ``delay`` s after stderr shows ``ready`` (and, with ``cases``, a case
+    file is there): (exit code, stderr, seconds from the signal to the exit, the group id)."""
     proc = subprocess.Popen([sys.executable, "-m", "valrod.cli", *args], env=_env(), text=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     assert proc.stderr is not None
     first = proc.stderr.readline()
     assert ready in first, first
+    deadline = time.monotonic() + 120
+    while cases is not None and not any(cases.glob("*.json")) and time.monotonic() < deadline:
+        time.sleep(0.02)
     time.sleep(delay)
     os.killpg(proc.pid, sig)
     t0 = time.monotonic()
@@ -132,7 +136,7 @@ def test_a_stop_signal_to_the_process_group_of_a_dask_local_sweep(tmp_path: Path
     valrod, the cluster's workers and multiprocessing's resource tracker."""
     out = tmp_path / "sw"
     args = ["sweep", "solve", "--st", "3", "--phi", "0:3:0.1", "--out", str(out), "--dask-local", "2"]
-    code, stderr, _, pgid = _signal_group(args, sig, "running 31", 1.0)
+    code, stderr, _, pgid = _signal_group(args, sig, "running 31", 0.0, out / "cases")
     _assert_quiet_stop(code, stderr, pgid, sig)
     cases = list((out / "cases").iterdir())
     assert 0 < len(cases) < 31  # stopped in the middle, the finished cases kept
