@@ -226,6 +226,20 @@ def _refuse_repeats(order: list[click.Parameter], ctx: click.Context) -> None:
         seen.add(param.name)
 
 
+def _value_missing(cmd: click.Command, ctx: click.Context, args: list[str]) -> str | None:
+    """'--st needs a value before --out' when an option that takes a value is followed by
+    another of the command's options (click would take the option's name as the value)."""
+    opts = [p for p in cmd.get_params(ctx) if isinstance(p, click.Option)]
+    names = {n for p in opts for n in (*p.opts, *p.secondary_opts)}
+    takes = {n for p in opts if not p.is_flag and not p.count for n in p.opts}
+    for tok, nxt in zip(args, args[1:]):
+        if tok == "--":
+            break
+        if tok in takes and nxt.split("=", 1)[0] in names:
+            return f"{tok} needs a value before {nxt}"
+    return None
+
+
 class Command(click.Command):
     """A valrod command: the options named in ``many`` take one or more values, every
     other option exactly one and only once; a stray value is an error that says so, never
@@ -251,6 +265,9 @@ class Command(click.Command):
         return parser
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        missing = _value_missing(self, ctx, list(args))
+        if missing is not None:
+            raise click.UsageError(missing, ctx)
         try:
             return super().parse_args(ctx, spread_values(list(args), self.many, self.is_value))
         except click.UsageError as exc:
@@ -1259,9 +1276,7 @@ def _where(command: str, workers: int | None, jobs: int | None, scheduler: str |
         try:
             yield client, None
         finally:
-            with contextlib.suppress(Exception):
-                client.close()
-                cluster.close()
+            runner.close_cluster(client, cluster)
     else:
         yield None, workers if workers is not None else jobs
 
@@ -1992,6 +2007,10 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
     with _where(command, workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
         if executor is None and n is None:
             n = os.cpu_count() or 1
+        try:  # the directory is this task's, or one line and exit 2 (another sweep claimed it)
+            sweeps.claim(plan)
+        except ValueError as exc:
+            _fail_usage(command, str(exc))
         click.echo(f"{command}: {plan.message}", err=True)
         try:
             res = sweeps.run(plan, executor=executor, workers=n, progress=not as_json)
