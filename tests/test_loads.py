@@ -83,9 +83,8 @@ def test_straight_rod_energy_and_torque() -> None:
 @example(st=2.0, phi=0.0, alpha=2.0)
 @example(st=3.5625, phi=0.0, alpha=0.8828125)  # found by hypothesis: beside B1, see derivative
 def test_response_is_the_derivative_of_the_loads_and_symmetric(st: float, phi: float, alpha: float) -> None:
-    eq = solve(st, phi, alpha)
-    if not eq.converged:  # far targets may need the path; not what this test is about
-        return
+    eq = solve(st, phi, alpha)  # Newton, then the twist path: every state of this range is reached
+    assert eq.converged, eq.message
     r = loads.response(eq)
     scale = 1.0 + max(abs(r.dQ_dphi), abs(r.dQ_dst), abs(r.dP_dst))
     # Maxwell: K is the Hessian of U(phi, st)

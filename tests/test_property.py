@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 from valrod import model
 from valrod.shooting import node_states, uniform_nodes
 from valrod.solver import Equilibrium, Status
-from valrod.stability import stability_of
+from valrod.stability import MARGINAL, stability_of
 from valrod.studies import solve_all
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
@@ -59,7 +59,13 @@ def check_state(st: float, phi: float, alpha: float) -> Equilibrium:
         assert eq.residual <= eq.options.tol
         assert abs(eq.unfolding) <= eq.options.tol
         assert independent_residual(eq) < 1e-9
-        assert stability_of(eq).stable in (True, False, None)
+        # the direct test decides every converged state but one at a fold or branch point
+        res = stability_of(eq)
+        assert res.status in ("stable", "unstable", "marginal"), res.message
+        if res.status == "marginal":
+            assert res.stable is None and not res.margin >= MARGINAL, res.message
+        else:
+            assert res.stable is (res.index == 0) and res.margin >= MARGINAL, res.message
     else:
         assert not eq.success and eq.message
     return eq
