@@ -534,125 +534,178 @@ def solve_system(
     of its size, the grid is refreshed at the solution and convergence is checked again
     on it, so the reported residual belongs to a grid adapted to the solution.
     """
-    b = bordering
-    u = u0.copy()
-    mu = 0.0
-    params = dict(params)
-    segments = system.segments
-    nfev = 0
+    return _BorderedNewton(system, u0, params, bordering, options, min_iter).run()
 
-    def evaluate_at(v: np.ndarray, m: float, p: dict[str, float], grids: list[np.ndarray] | None,
+
+# a trial point of Newton: unknowns, unfolding parameter, controls, evaluation, bordered
+# residual and its norm
+Trial = tuple[np.ndarray, float, dict[str, float], sh.Evaluation, np.ndarray, float]
+
+
+class _BorderedNewton:
+    """One run of ``solve_system``: the iterate (u, mu, the controls), its evaluation and
+    residual, the counters, and one method for each kind of step."""
+
+    def __init__(self, system: System, u0: np.ndarray, params: Mapping[str, float],
+                 bordering: Bordering, options: SolverOptions, min_iter: int) -> None:
+        self.system, self.b, self.options, self.min_iter = system, bordering, options, min_iter
+        self.u = u0.copy()
+        self.mu = 0.0
+        self.params = dict(params)
+        self.nfev = 0
+        self.ev: sh.Evaluation
+        self.F = np.empty(0)
+        self.norm = math.inf
+        self.frozen = False
+        self.soft = False  # a full step near the solution overshot along a near-null direction
+        self.refreshes = 0
+        self.it = 0
+        self.grid_u = self.u.copy()  # the iterate whose adaptive integration chose the current grid
+        self.chord: Factored | None = None  # the factorisation the next step reuses (see _CHORD)
+        self.theta = math.inf  # the last step's contraction: new residual / old
+        self.curved_left = _CURVED_TRIES
+
+    def evaluate_at(self, v: np.ndarray, m: float, p: dict[str, float], grids: list[np.ndarray] | None,
                     jacobian: bool = True) -> tuple[sh.Evaluation, np.ndarray, float]:
-        nonlocal nfev
-        e = system.evaluate(v, p, grids, jacobian)
-        nfev += e.nfev
+        """The evaluation at (v, m, p), its bordered residual and that residual's norm."""
+        e = self.system.evaluate(v, p, grids, jacobian)
+        self.nfev += e.nfev
         if not e.ok:
             return e, np.empty(0), math.inf
-        lam = p[b.free] if b.free else 0.0
-        F = _bordered_residual(e, v, m, lam, b)
-        nrm = max(system.scaled_norm(F[: v.size], v), float(np.max(np.abs(F[v.size :]))))
+        lam = p[self.b.free] if self.b.free else 0.0
+        F = _bordered_residual(e, v, m, lam, self.b)
+        nrm = max(self.system.scaled_norm(F[: v.size], v), float(np.max(np.abs(F[v.size :]))))
         return e, F, nrm if math.isfinite(nrm) else math.inf
 
-    def failure(status: Status, message: str, it: int, nrm: float) -> NewtonResult:
-        return NewtonResult(u, mu, dict(params), nrm, it, status, message, segments, nfev)
+    def failure(self, status: Status, message: str, nrm: float) -> NewtonResult:
+        return NewtonResult(self.u, self.mu, dict(self.params), nrm, self.it, status, message,
+                            self.system.segments, self.nfev)
 
-    ev, F, norm = evaluate_at(u, mu, params, None)
-    if not ev.ok:
-        return failure(Status.INTEGRATION_FAILED, ev.message, 0, math.inf)
-    if not math.isfinite(norm):
-        return failure(Status.DIVERGED, "non-finite residual at the initial guess", 0, norm)
-    frozen = False
-    soft = False  # a full step near the solution overshot along a near-null direction
-    refreshes = 0
-    it = 0
-    grid_u = u.copy()  # the iterate whose adaptive integration chose the current grid
-    chord: Factored | None = None  # the factorisation the next step reuses (see _CHORD)
-    theta = math.inf  # the last step's contraction: new residual / old
-    curved_left = _CURVED_TRIES
-    while True:
-        if norm <= options.tol and it >= min_iter and ev.jac_u is None:
+    def take(self, step: Trial) -> None:
+        """Move to a trial point (u, mu, params, ev, F, norm)."""
+        self.u, self.mu, self.params, self.ev, self.F, self.norm = step
+
+    def reevaluate(self, grids: list[np.ndarray] | None) -> NewtonResult | None:
+        """Evaluate again at the iterate (with its Jacobian; on ``grids``, or on new ones);
+        the failure if the integration fails."""
+        self.ev, self.F, self.norm = self.evaluate_at(self.u, self.mu, self.params, grids)
+        return None if self.ev.ok else self.failure(Status.INTEGRATION_FAILED, self.ev.message, math.inf)
+
+    def run(self) -> NewtonResult:
+        self.ev, self.F, self.norm = self.evaluate_at(self.u, self.mu, self.params, None)
+        if not self.ev.ok:
+            return self.failure(Status.INTEGRATION_FAILED, self.ev.message, math.inf)
+        if not math.isfinite(self.norm):
+            return self.failure(Status.DIVERGED, "non-finite residual at the initial guess", self.norm)
+        while True:
+            done = self.iteration()
+            if done is not None:
+                return done
+
+    def iteration(self) -> NewtonResult | None:
+        """One pass: the result when the run ends, else None (a step taken or the
+        iterate evaluated again)."""
+        if self.norm <= self.options.tol and self.it >= self.min_iter:
+            return self.at_tolerance()
+        interrupts.check()  # a safe point: between iterations, outside the kernels
+        if self.it >= self.options.max_iter:
+            return self.failure(Status.MAX_ITERATIONS, f"no convergence in {self.options.max_iter} "
+                                f"iterations (residual {self.norm:.2e})", self.norm)
+        freeze = self.norm < self.options.freeze_below
+        if self.chord is not None:
+            if self.chord_step(freeze):
+                return None
+            self.chord = None
+        if self.ev.jac_u is None:  # the Jacobian at u for a Newton step, on the grid of its residual
+            return self.reevaluate(self.ev.grids)
+        return self.newton_step(freeze)
+
+    def at_tolerance(self) -> NewtonResult | None:
+        """The residual is within tol: the Jacobian at u if the last evaluation had none, a
+        check on a fresh grid if u moved away from the replayed one, else the result."""
+        if self.ev.jac_u is None:
             # converged on a residual-only evaluation: the Jacobian at u, on the same grid
             # (the residual is recomputed with it and is what is checked and reported)
-            chord = None
-            ev, F, norm = evaluate_at(u, mu, params, ev.grids)
-            if not ev.ok:
-                return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
-            continue
-        if norm <= options.tol and it >= min_iter:
-            if frozen and system.moved(u, grid_u) and refreshes < 3:
-                # converged on a replayed grid: check again on a grid adapted to this solution
-                refreshes += 1
-                ev, F, norm = evaluate_at(u, mu, params, None)
-                frozen = False
-                grid_u = u.copy()
-                if not ev.ok:
-                    return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
-                continue
-            try:
-                lu: Factored | None = Factored.of(bordered_matrix(ev, b))
-            except (ValueError, np.linalg.LinAlgError):
-                lu = None
-            # the bordered residual r + mu w is small; the equilibrium is r = 0 with mu = 0,
-            # checked on the plain residual of the returned unknowns
-            # the unfolding term mu w measured in the residual's own scaled norm: the
-            # discrete flow breaks the symmetry at the level of the integration error,
-            # which grows with the loads as the continuity rows do
-            plain = system.scaled_norm(ev.residual, u)
-            unfold = mu * system.scaled_norm(b.w, u)
-            if (plain > (_SOFT_POLISH * options.tol if soft else options.tol) and lu is not None
-                    and abs(unfold) <= options.tol and curved_left):
-                # the bordered residual met the tolerance and the state's own is just above it
-                # (they differ by mu w), or after truncated steps (``soft``) it is still near
-                # the tolerance: the rest lies along a near-null direction, and where that is a
-                # tight loop's slide the state is only as accurate as it (phi at the st = 1.1
-                # phi-fold was 1e-6 off at a residual of 5e-11)
-                curved_left -= 1
-                curved = _curved_step(lu, u, mu, params, F, norm, b, ev.grids if frozen else None,
-                                      evaluate_at, system)
-                if curved is not None:
-                    u, mu, params, ev, F, norm = curved
-                    it += 1
-                    continue
-            status, message = Status.CONVERGED, "converged"
-            if not (plain <= options.tol and abs(unfold) <= options.tol):
-                status = Status.NOT_EQUILIBRIUM
-                message = (f"{Status.NOT_EQUILIBRIUM.value}: end-condition residual {plain:.2e}, "
-                           f"unfolding {unfold:.2e} (parameter {mu:.2e}; tolerance {options.tol:.0e})")
-            elif system.spurious(ev, params):
-                status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
-            return NewtonResult(u, mu, dict(params), plain, it, status,
-                                message, segments, nfev, lu, ev.ends, ev, unfold)
-        interrupts.check()  # a safe point: between iterations, outside the kernels
-        if it >= options.max_iter:
-            return failure(Status.MAX_ITERATIONS,
-                           f"no convergence in {options.max_iter} iterations (residual {norm:.2e})",
-                           it, norm)
-        freeze = norm < options.freeze_below
-        if chord is not None:
-            step = _chord_step(chord, u, mu, params, F, norm, b, ev.grids if freeze else None,
-                               options, evaluate_at, system)
-            if step is not None:
-                if freeze and not frozen:
-                    grid_u = u.copy()
-                u, mu, params, ev, F, norm_t = step
-                theta = norm_t / norm
-                if theta > _CHORD:  # converging too slowly for the old Jacobian
-                    chord = None
-                norm = norm_t
-                frozen = freeze
-                it += 1
-                continue
-            chord = None
-        if ev.jac_u is None:  # the Jacobian at u for a Newton step, on the grid of its residual
-            ev, F, norm = evaluate_at(u, mu, params, ev.grids)
-            if not ev.ok:
-                return failure(Status.INTEGRATION_FAILED, ev.message, it, math.inf)
-            continue
+            self.chord = None
+            return self.reevaluate(self.ev.grids)
+        if self.frozen and self.system.moved(self.u, self.grid_u) and self.refreshes < 3:
+            # converged on a replayed grid: check again on a grid adapted to this solution
+            self.refreshes += 1
+            self.frozen = False
+            self.grid_u = self.u.copy()
+            return self.reevaluate(None)
+        return self.finish()
+
+    def finish(self) -> NewtonResult | None:
+        """The result at a bordered residual within tol; None where a curved step was taken
+        instead (the state's own residual is just above tol)."""
+        b, options, u, mu, ev = self.b, self.options, self.u, self.mu, self.ev
         try:
-            fac = Factored.of(bordered_matrix(ev, b))
+            lu: Factored | None = Factored.of(bordered_matrix(ev, b))
+        except (ValueError, np.linalg.LinAlgError):
+            lu = None
+        # the bordered residual r + mu w is small; the equilibrium is r = 0 with mu = 0,
+        # checked on the plain residual of the returned unknowns
+        # the unfolding term mu w measured in the residual's own scaled norm: the
+        # discrete flow breaks the symmetry at the level of the integration error,
+        # which grows with the loads as the continuity rows do
+        plain = self.system.scaled_norm(ev.residual, u)
+        unfold = mu * self.system.scaled_norm(b.w, u)
+        if (plain > (_SOFT_POLISH * options.tol if self.soft else options.tol) and lu is not None
+                and abs(unfold) <= options.tol and self.curved_left):
+            # the bordered residual met the tolerance and the state's own is just above it
+            # (they differ by mu w), or after truncated steps (``soft``) it is still near
+            # the tolerance: the rest lies along a near-null direction, and where that is a
+            # tight loop's slide the state is only as accurate as it (phi at the st = 1.1
+            # phi-fold was 1e-6 off at a residual of 5e-11)
+            self.curved_left -= 1
+            curved = _curved_step(lu, u, mu, self.params, self.F, self.norm, b,
+                                  ev.grids if self.frozen else None, self.evaluate_at, self.system)
+            if curved is not None:
+                self.take(curved)
+                self.it += 1
+                return None
+        status, message = Status.CONVERGED, "converged"
+        if not (plain <= options.tol and abs(unfold) <= options.tol):
+            status = Status.NOT_EQUILIBRIUM
+            message = (f"{Status.NOT_EQUILIBRIUM.value}: end-condition residual {plain:.2e}, "
+                       f"unfolding {unfold:.2e} (parameter {mu:.2e}; tolerance {options.tol:.0e})")
+        elif self.system.spurious(ev, self.params):
+            status, message = Status.SPURIOUS_ROOT, Status.SPURIOUS_ROOT.value
+        return NewtonResult(u, mu, dict(self.params), plain, self.it, status,
+                            message, self.system.segments, self.nfev, lu, ev.ends, ev, unfold)
+
+    def stepped(self, step: Trial, freeze: bool) -> None:
+        """Take an accepted step: its contraction, the grid frozen from here if ``freeze``."""
+        if freeze and not self.frozen:
+            self.grid_u = self.u.copy()
+        norm = self.norm
+        self.take(step)
+        self.theta = self.norm / norm
+        self.frozen = freeze
+        self.it += 1
+
+    def chord_step(self, freeze: bool) -> bool:
+        """A step with the kept factorisation; False if it does not decrease the residual."""
+        assert self.chord is not None
+        step = _chord_step(self.chord, self.u, self.mu, self.params, self.F, self.norm, self.b,
+                           self.ev.grids if freeze else None, self.options, self.evaluate_at, self.system)
+        if step is None:
+            return False
+        self.stepped(step, freeze)
+        if self.theta > _CHORD:  # converging too slowly for the old Jacobian
+            self.chord = None
+        return True
+
+    def newton_step(self, freeze: bool) -> NewtonResult | None:
+        """A Newton step with the Jacobian at u (full, truncated or weighted, each with a line
+        search, then a curved one); the failure where none decreases the residual."""
+        F, norm = self.F, self.norm
+        try:
+            fac = Factored.of(bordered_matrix(self.ev, self.b))
             # a near-null direction takes a step of rounding noise / pivot: drop it at once;
             # near the solution, once a full step has overshot along one, go on without it
-            steps = ["truncated"] if fac.ill_conditioned() or soft else ["full", "truncated"]
+            steps = ["truncated"] if fac.ill_conditioned() or self.soft else ["full", "truncated"]
             if freeze:
                 # dropped in the metric of the convergence test, which may leave far less
                 # (the equilibrated truncation can leave the residual on the very rows that
@@ -660,17 +713,32 @@ def solve_system(
                 steps.insert(steps.index("truncated"), "weighted")
             dx = fac.solve(-F) if steps[0] == "full" else fac.solve_truncated(-F)
         except (np.linalg.LinAlgError, ValueError):
-            return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
+            return self.failure(Status.SINGULAR, "singular bordered Jacobian", norm)
         if not np.all(np.isfinite(dx)):
-            return failure(Status.SINGULAR, "singular bordered Jacobian", it, norm)
-        grids = ev.grids if freeze else None
-        if freeze and not frozen:
-            grid_u = u.copy()
-        found = None
+            return self.failure(Status.SINGULAR, "singular bordered Jacobian", norm)
+        grids = self.ev.grids if freeze else None
+        found = self.search(fac, steps, dx, grids, freeze)
+        if found is None and freeze and self.curved_left:
+            self.curved_left -= 1
+            found = _curved_step(fac, self.u, self.mu, self.params, F, norm, self.b, grids,
+                                 self.evaluate_at, self.system)
+        if found is None:
+            return self.failure(Status.STALLED, f"Newton stalled at residual {norm:.2e} after {self.it} "
+                                "iterations (no decrease along the Newton direction)", norm)
+        self.stepped(found, freeze)
+        if self.ev.jac_u is None and self.theta < _CHORD:
+            self.chord = fac  # quadratic convergence: this Jacobian serves the next steps too
+        return None
+
+    def search(self, fac: Factored, steps: list[str], dx: np.ndarray, grids: list[np.ndarray] | None,
+               freeze: bool) -> Trial | None:
+        """The first of the steps (full, weighted, truncated) whose line search decreases the
+        residual."""
+        F, norm, options = self.F, self.norm, self.options
         for kind in steps:
             if kind == "weighted":
                 wts = np.ones(F.size)
-                wts[: u.size] = system.residual_weights(u)
+                wts[: self.u.size] = self.system.residual_weights(self.u)
                 dx = fac.solve_truncated_weighted(-F, wts)
             elif kind == "truncated" and steps[0] != "truncated":
                 dx = fac.solve_truncated(-F)
@@ -679,27 +747,15 @@ def solve_system(
             # in the quadratic regime (last contraction theta) the step lands near
             # norm theta^2: if that is above tol, another step follows, which can reuse
             # this Jacobian, so the trials are evaluated without one
-            cheap = kind == "full" and theta < _CHORD and norm * theta * theta > options.tol
-            found = _line_search(u, mu, params, dx, norm, b, grids, options, evaluate_at, system,
-                                 halvings=3 if kind == "full" else 8, jacobian=not cheap)
+            cheap = kind == "full" and self.theta < _CHORD and norm * self.theta * self.theta > options.tol
+            found = _line_search(self.u, self.mu, self.params, dx, norm, self.b, grids, options,
+                                 self.evaluate_at, self.system, halvings=3 if kind == "full" else 8,
+                                 jacobian=not cheap)
             if found is not None:
-                break
+                return found
             if kind == "full" and freeze:
-                soft = True
-        if found is None and freeze and curved_left:
-            curved_left -= 1
-            found = _curved_step(fac, u, mu, params, F, norm, b, grids, evaluate_at, system)
-        if found is None:
-            return failure(Status.STALLED,
-                           f"Newton stalled at residual {norm:.2e} after {it} iterations "
-                           "(no decrease along the Newton direction)", it, norm)
-        u, mu, params, ev, F, norm_t = found
-        theta = norm_t / norm
-        if ev.jac_u is None and theta < _CHORD:
-            chord = fac  # quadratic convergence: this Jacobian serves the next steps too
-        norm = norm_t
-        frozen = freeze
-        it += 1
+                self.soft = True
+        return None
 
 
 def _stepped(u: np.ndarray, mu: float, params: dict[str, float], dx: np.ndarray, b: Bordering,
