@@ -101,7 +101,7 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     rows carry it already), and ``penetrating`` with the radius.
 
     ``control`` "torque" (a path in phi): ``stable`` is the stability with the torque
-    imposed (``loads.stability_under``) and the fold rule flips at the torque extrema, the
+    imposed (``stability_under``) and the fold rule flips at the torque extrema, the
     folds of that control; "pull" (a path in st): with the pull imposed, the fold rule
     flipping at the extrema of P (rows). The test with st and phi imposed is then kept as
     the column ``stable_angle``.
@@ -111,47 +111,16 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         if sig is not None:  # stopped before the first point: nothing to assemble
             raise interrupts.Interrupted(sig)
         raise RuntimeError("the path has no points")
-    rows: list[PathPoint] = []
-    sign_of_half: list[int] = []
-    if len(halves) == 2 and not halves[0]:  # the first half was stopped at its start
-        rows = halves[1][::-1]
-        sign_of_half = [-1] * len(rows)
-        start_row = len(rows) - 1
-    elif len(halves) == 2 and halves[1]:
-        back = halves[1][1:][::-1]
-        rows = back + halves[0]
-        sign_of_half = [-1] * len(back) + [1] * len(halves[0])
-        start_row = len(back)
-    else:
-        rows = halves[0]
-        sign_of_half = [1] * len(rows)
-        start_row = 0
+    rows, sign_of_half, start_row = _joined(halves)
     n = len(rows)
     arclength = np.array([s * p.arclength for s, p in zip(sign_of_half, rows)])
-    stable = np.full(n, np.nan)
-    stability_status = np.full(n, "not classified", dtype=object)
-    stable_angle = np.full(n, np.nan)
-    if classify and interrupts.pending() is None:  # an interrupted study stops promptly
-        for i, p in enumerate(rows):
-            stable[i], stability_status[i] = _stability_of(p.eq)
-            if control != "angle":
-                stable_angle[i] = stable[i]
-                stable[i], stability_status[i] = _stability_under_of(p.eq, control, stable[i],
-                                                                     stability_status[i])
+    stable, stability_status, stable_angle = _stability_columns(rows, classify, control)
     pull = None
     if control == "pull" or (topology and interrupts.pending() is None):
         from valrod.equilibrium.loads import pull_column
 
         pull = pull_column(p.eq for p in rows)
-    if control == "angle":
-        fold_rows = {i for i, p in enumerate(rows) if p.special == "fold"}
-    elif control == "torque":
-        fold_rows = {i for i, p in enumerate(rows) if p.special in ("Q_max", "Q_min")}
-    else:  # extrema of P along the path, to the row (they are not located)
-        assert pull is not None
-        d = np.diff(pull)
-        fold_rows = {i for i in range(1, n - 1) if d[i - 1] * d[i] < 0}
-    fold_rule = _fold_rule(rows, stable, start_row, fold_rows)
+    fold_rule = _fold_rule(rows, stable, start_row, _control_folds(rows, control, pull))
     cols: dict[str, np.ndarray] = {
         "step": np.arange(n, dtype=float) - start_row,
         "arclength": arclength,
@@ -169,6 +138,64 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
     }
     if control != "angle":
         cols["stable_angle"] = stable_angle
+    cols.update(_derived_columns(rows, meta, topology, thickness, sign_of_half, arclength))
+    if pull is not None:
+        cols["P"] = pull
+    specials = _special_points(rows, cols, stable, sign_of_half, arclength)
+    disagree = [i for i in range(n) if not math.isnan(stable[i]) and not math.isnan(fold_rule[i])
+                and stable[i] != fold_rule[i] and not cols["special"][i]]
+    meta = {**meta, "stability_disagreements": disagree}
+    return Branch(parameter=parameter, alpha=rows[0].eq.alpha, columns=cols,
+                  unknowns=[p.eq.unknowns.copy() for p in rows], special_points=specials, meta=meta)
+
+
+def _joined(halves: list[list[PathPoint]]) -> tuple[list[PathPoint], list[int], int]:
+    """The rows of the halves in path order (the second reversed, its start dropped), the
+    sign of each row's half, and the row of the start."""
+    if len(halves) == 2 and not halves[0]:  # the first half was stopped at its start
+        rows = halves[1][::-1]
+        return rows, [-1] * len(rows), len(rows) - 1
+    if len(halves) == 2 and halves[1]:
+        back = halves[1][1:][::-1]
+        return back + halves[0], [-1] * len(back) + [1] * len(halves[0]), len(back)
+    return halves[0], [1] * len(halves[0]), 0
+
+
+def _stability_columns(rows: list[PathPoint], classify: bool, control: str
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stable, stability_status, stable_angle) of each row: the direct test, under
+    ``control`` (the test with st and phi imposed then in stable_angle); not classified
+    without ``classify`` or once a stop is asked for."""
+    n = len(rows)
+    stable = np.full(n, np.nan)
+    stability_status = np.full(n, "not classified", dtype=object)
+    stable_angle = np.full(n, np.nan)
+    if classify and interrupts.pending() is None:  # an interrupted study stops promptly
+        for i, p in enumerate(rows):
+            stable[i], stability_status[i] = _stability_of(p.eq)
+            if control != "angle":
+                stable_angle[i] = stable[i]
+                stable[i], stability_status[i] = _stability_under_of(p.eq, control, stable[i],
+                                                                     stability_status[i])
+    return stable, stability_status, stable_angle
+
+
+def _control_folds(rows: list[PathPoint], control: str, pull: np.ndarray | None) -> set[int]:
+    """The rows where the fold rule flips under ``control``: the folds (angle), the torque
+    extrema (torque), the extrema of P along the path, to the row (pull: not located)."""
+    if control == "angle":
+        return {i for i, p in enumerate(rows) if p.special == "fold"}
+    if control == "torque":
+        return {i for i, p in enumerate(rows) if p.special in ("Q_max", "Q_min")}
+    assert pull is not None
+    d = np.diff(pull)
+    return {i for i in range(1, len(rows) - 1) if d[i - 1] * d[i] < 0}
+
+
+def _derived_columns(rows: list[PathPoint], meta: dict[str, Any], topology: bool, thickness: bool,
+                     sign_of_half: list[int], arclength: np.ndarray) -> dict[str, np.ndarray]:
+    """Tw, Wr, Lk (``topology``), thickness and penetrating (a rod radius) of each row."""
+    cols: dict[str, np.ndarray] = {}
     if topology and interrupts.pending() is None:
         from valrod.geometry import topology as topo
         cols.update(topo.columns(p.eq for p in rows))
@@ -179,8 +206,12 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
                                       else thickness_value(p.eq) for p in rows])
     if "radius" in meta.get("inputs", {}):
         cols["penetrating"] = _penetrating(rows, sign_of_half, arclength)
-    if pull is not None:
-        cols["P"] = pull
+    return cols
+
+
+def _special_points(rows: list[PathPoint], cols: dict[str, np.ndarray], stable: np.ndarray,
+                    sign_of_half: list[int], arclength: np.ndarray) -> list[SpecialPoint]:
+    """The special point of each row that has one (its bracket in path arclength)."""
     specials: list[SpecialPoint] = []
     for i, p in enumerate(rows):
         kind = cols["special"][i]
@@ -197,11 +228,7 @@ def assemble(parameter: str, alpha: float, halves: list[list[PathPoint]],
         specials.append(SpecialPoint(kind=kind, index=i, st=p.eq.st, phi=p.eq.phi, Q=p.eq.Q, T=p.eq.T,
                                      stable=st_, status=p.special_status or "converged",
                                      arclength=float(arclength[i]), bracket=bracket, info=info))
-    disagree = [i for i in range(n) if not math.isnan(stable[i]) and not math.isnan(fold_rule[i])
-                and stable[i] != fold_rule[i] and not cols["special"][i]]
-    meta = {**meta, "stability_disagreements": disagree}
-    return Branch(parameter=parameter, alpha=rows[0].eq.alpha, columns=cols,
-                  unknowns=[p.eq.unknowns.copy() for p in rows], special_points=specials, meta=meta)
+    return specials
 
 
 def _penetrating(rows: list[PathPoint], sign_of_half: list[int], arclength: np.ndarray) -> np.ndarray:
