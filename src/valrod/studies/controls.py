@@ -74,22 +74,34 @@ def solve_at_torque(st: float, Q: float, alpha: float = 1.0, *, options: SolverO
         landed.append((eq, cs))
         if cs.stable:
             break
-    if not landed:
-        q_cr = float(np.max(np.abs(Qs)))
-        message = (f"no equilibrium of the twist path at st = {st:g} has Q = {Q:g}: |Q| exceeds its torque "
-                   f"maximum Q_cr = {q_cr:.10g}, where the rod snaps under torque control"
-                   if abs(Q) > q_cr else
-                   f"the crossings of Q = {Q:g} on the twist path at st = {st:g} could not be landed on")
-        none = refused(st, math.nan, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
-        none.reached = {"reached_by": "twist path, torque row", "control": "torque", "Q_imposed": Q,
-                        "crossings": len(rows)}
-        return none
+    reached = {"reached_by": "twist path, torque row", "control": "torque", "Q_imposed": Q,
+               "crossings": len(rows)}
+    if landed:
+        return _chosen(landed, reached, f"Q = {Q:g} on the twist path", "torque")
+    q_cr = float(np.max(np.abs(Qs)))
+    message = (f"no equilibrium of the twist path at st = {st:g} has Q = {Q:g}: |Q| exceeds its torque "
+               f"maximum Q_cr = {q_cr:.10g}, where the rod snaps under torque control"
+               if abs(Q) > q_cr else
+               f"the crossings of Q = {Q:g} on the twist path at st = {st:g} could not be landed on")
+    none = refused(st, math.nan, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+    return _none(none, reached)
+
+
+def _none(record: Equilibrium, reached: dict[str, Any]) -> Equilibrium:
+    """The record of a load no landed state has, with how it was looked for."""
+    record.reached = reached
+    return record
+
+
+def _chosen(landed: list[tuple[Equilibrium, ControlStability]], reached: dict[str, Any], crossing: str,
+            control: str) -> Equilibrium:
+    """The first landed state stable under ``control``, else the first, its message saying
+    that no ``crossing`` is stable; ``reached`` recorded in it."""
     eq, cs = next(((e, c) for e, c in landed if c.stable), landed[0])
-    eq.reached = {"reached_by": "twist path, torque row", "control": "torque", "Q_imposed": Q,
-                  "crossings": len(rows)}
+    eq.reached = reached
     if not cs.stable:
-        eq.message = (f"{eq.message}; no crossing of Q = {Q:g} on the twist path is stable under torque "
-                      f"control: this one is {cs.message}")
+        eq.message = (f"{eq.message}; no crossing of {crossing} is stable under {control} control: this "
+                      f"one is {cs.message}")
     return eq
 
 
@@ -196,23 +208,17 @@ def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: So
         landed.append((eq, cs))
         if cs.stable:
             break
-    if not landed:
-        lo, hi = float(np.nanmin(Ps)), float(np.nanmax(Ps))
-        message = (f"no equilibrium of the slackening path at phi = {phi:g} (st up to {st_max:g}) has "
-                   f"P = {P:g}: P ranges over [{lo:.10g}, {hi:.10g}] on it" if not lo <= P <= hi else
-                   f"the crossings of P = {P:g} on the slackening path at phi = {phi:g} could not be "
-                   "landed on")
-        none = refused(math.nan, phi, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
-        none.reached = {"reached_by": "slackening path, pull row", "feed": "pull", "P_imposed": P,
-                        "crossings": len(rows)}
-        return none
-    eq, cs = next(((e, c) for e, c in landed if c.stable), landed[0])
-    eq.reached = {"reached_by": "slackening path, pull row", "feed": "pull", "P_imposed": P,
-                  "crossings": len(rows)}
-    if not cs.stable:
-        eq.message = (f"{eq.message}; no crossing of P = {P:g} on the slackening path is stable under "
-                      f"pull control: this one is {cs.message}")
-    return eq
+    reached = {"reached_by": "slackening path, pull row", "feed": "pull", "P_imposed": P,
+               "crossings": len(rows)}
+    if landed:
+        return _chosen(landed, reached, f"P = {P:g} on the slackening path", "pull")
+    lo, hi = float(np.nanmin(Ps)), float(np.nanmax(Ps))
+    message = (f"no equilibrium of the slackening path at phi = {phi:g} (st up to {st_max:g}) has "
+               f"P = {P:g}: P ranges over [{lo:.10g}, {hi:.10g}] on it" if not lo <= P <= hi else
+               f"the crossings of P = {P:g} on the slackening path at phi = {phi:g} could not be "
+               "landed on")
+    none = refused(math.nan, phi, alpha, options, Status.NO_EQUILIBRIUM, message, raise_on_failure)
+    return _none(none, reached)
 
 
 def _row_pull(br: Any, i: int, options: SolverOptions) -> float:
