@@ -8,7 +8,9 @@ tree's ``src`` and once with ``src`` of REF (checked out into a temporary git wo
 number of its output (the JSON it prints, or the CSV files it writes) is compared: equal
 where both are not finite, else |a - b| <= RTOL * max(1, |a|, |b|). Strings and keys must be
 equal too, except the keys listed in IGNORED (timings, versions, the messages whose wording
-the change may touch). Prints one line per case and exits 1 if any differs.
+the change may touch). Prints one line per case, with the wall time of each process as a
+user runs it and their ratio (this tree / REF; run on a quiet machine), and exits 1 if any
+differs.
 
 Cases (issue 28): the Table-2 study (``critical``), the default chart, the contact path
 ``twist --st 2 --radius 0.02 --contact``, both loads imposed (``solve --P --Q``), one sweep.
@@ -24,6 +26,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -104,23 +107,26 @@ def differences(a: list[tuple[str, Any]], b: list[tuple[str, Any]]) -> list[str]
     return out[:5] + ([f"... {len(out) - 5} more"] if len(out) > 5 else [])
 
 
-def leaves(src: Path, name: str, work: Path) -> tuple[list[tuple[str, Any]], str]:
-    """The compared leaves of one case run by ``src``, and its exit code and stderr's last line."""
+def leaves(src: Path, name: str, work: Path) -> tuple[list[tuple[str, Any]], str, float]:
+    """The compared leaves of one case run by ``src``, its exit code and stderr's last line,
+    and the process's wall time (s)."""
     args, files = CASES[name]
     work.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
     res = run(src, args, work)
+    wall = time.perf_counter() - t0
     tail = (res.stderr.strip().splitlines() or [""])[-1]
     status = f"exit {res.returncode}" + (f" ({tail[:100]})" if res.returncode else "")
     if not files:
         try:
-            return list(numbers_of(json.loads(res.stdout))), status
+            return list(numbers_of(json.loads(res.stdout))), status, wall
         except json.JSONDecodeError:
-            return [("stdout", res.stdout)], status
+            return [("stdout", res.stdout)], status, wall
     out: list[tuple[str, Any]] = []
     for f in files:
         p = work / f
         out += [(f"{f}:{k}", v) for k, v in csv_leaves(p)] if p.exists() else [(f, "missing")]
-    return out, status
+    return out, status, wall
 
 
 def base_tree(ref: str, into: Path) -> Path:
@@ -147,13 +153,14 @@ def main(argv: list[str] | None = None) -> int:
         base = base_tree(ns.base, Path(tmp))
         try:
             for name in names:
-                new, s_new = leaves(ROOT / "src", name, Path(tmp) / "new" / name)
-                old, s_old = leaves(base, name, Path(tmp) / "old" / name)
+                new, s_new, t_new = leaves(ROOT / "src", name, Path(tmp) / "new" / name)
+                old, s_old, t_old = leaves(base, name, Path(tmp) / "old" / name)
                 diff = differences(new, old) if s_new.split()[:2] == s_old.split()[:2] else \
                     [f"this tree: {s_new}; {ns.base}: {s_old}"]
                 failed += bool(diff)
                 verdict = "same" if not diff else "DIFFERS"
-                print(f"{name:14s} {verdict:8s} {len(new):6d} values to {RTOL:g} ({s_new})")
+                print(f"{name:14s} {verdict:8s} {len(new):6d} values to {RTOL:g} ({s_new}); wall "
+                      f"{t_new:.2f} s vs {t_old:.2f} s, ratio {t_new / t_old:.3f}")
                 for line in diff:
                     print(f"    {line}")
         finally:
