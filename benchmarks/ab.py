@@ -152,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="valrod-ab-") as tmp:
         base = base_tree(ns.base, Path(tmp))
         try:
+            for src in (ROOT / "src", base):  # each tree's kernels built or loaded before any timing
+                run(src, ["solve", "--st", "2", "--phi", "1"], Path(tmp))
             for name in names:
                 new, s_new, t_new = leaves(ROOT / "src", name, Path(tmp) / "new" / name)
                 old, s_old, t_old = leaves(base, name, Path(tmp) / "old" / name)
