@@ -16,8 +16,8 @@ import pytest
 import valrod
 
 PACKAGE = Path(valrod.__file__).resolve().parent
-TOP_MODULES = {"__init__", "__main__", "_entry", "_lazy", "cli", "interrupts", "plots", "stability"}
-SUBPACKAGES = ("equilibrium", "geometry", "io", "kernels", "paper", "paths", "rod", "studies")
+TOP_MODULES = {"__init__", "__main__", "_entry", "_lazy", "interrupts", "plots", "stability"}
+SUBPACKAGES = ("cli", "equilibrium", "geometry", "io", "kernels", "paper", "paths", "rod", "studies")
 
 
 def _env() -> dict[str, str]:

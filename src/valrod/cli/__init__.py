@@ -20,6 +20,7 @@ from typing import Any
 
 import click
 
+from valrod._lazy import lazy_submodules
 from valrod.io.numbers import parse_angle, parse_real
 
 EXIT_OK = 0
@@ -2045,5 +2046,5 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
     return EXIT_OK
 
 
-if __name__ == "__main__":  # pragma: no cover
-    main()
+# python -m valrod.cli runs __main__; named here like every subpackage's modules
+__getattr__ = lazy_submodules(__name__, ("__main__",))
