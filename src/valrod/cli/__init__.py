@@ -3,17 +3,21 @@
 Only the library is called from here; heavy modules are imported inside commands so
 that ``valrod --help`` stays fast. Errors are one line on stderr: exit code 2 for bad
 input, 1 for a computation that did not converge.
+
+One module a command (``solve``, ``twist``, ``slacken``, ``switch``, ``clamped``, ``critical``,
+``chart``, ``reproduce``, ``sweep``), each registered on the group ``main`` here; below them the
+pieces they share: ``params`` (parameter types, the command class), ``common`` (exit codes, the
+error line, help texts, output checks, the progress bar), ``tables``, ``branches`` (the path
+commands' run and report), ``workers`` (where tasks run), ``group`` (the group's one-line errors).
+Command modules import those, never each other.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
-import sys
-import textwrap
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -21,352 +25,62 @@ from typing import Any
 import click
 
 from valrod._lazy import lazy_submodules
+from valrod.cli.branches import report_branch, run_branch_study
+from valrod.cli.common import (
+    ALPHA_HELP,
+    CONTACT_HELP,
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_USAGE,
+    FORCE_HELP,
+    JSON_HELP,
+    MAX_POINTS_HELP,
+    OUT_HELP,
+    PHI_HELP,
+    RADIUS_HELP,
+    SHAPES_HELP,
+    ST_HELP,
+    STEP_HELP,
+    branch_out,
+    check_out_path,
+    check_shapes_dir,
+    continuation_options,
+    fail_usage,
+    guarded,
+    plural,
+    progress_bar,
+    refuse_foreign,
+    write_error,
+)
+from valrod.cli.group import OneLineErrors, start_numba_without_blas_probe
+from valrod.cli.params import ANGLE, REAL, Angle, Command, Count, Real, is_sweep_value, spread_values
+from valrod.cli.tables import (
+    STABILITY_WORDS,
+    STATUS_WORDS,
+    STUDY_TITLES,
+    Column,
+    branch_summary,
+    fixed,
+    format_table,
+    inputs_text,
+    legend,
+    path_halves,
+    special_points_table,
+    stability_word,
+    wrap,
+)
+from valrod.cli.workers import CONNECT_TIMEOUT, where, where_options
 from valrod.io.numbers import parse_angle, parse_real
 
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-
-
-class _OneLineErrors(click.Group):
-    """A click group whose usage errors are a single line, never a traceback."""
-
-    def main(self, args: Any = None, prog_name: str | None = None, **extra: Any) -> Any:  # type: ignore[override]
-        from valrod import interrupts
-
-        try:
-            # SIGINT/SIGTERM/SIGHUP only set a flag; studies stop at the next safe point
-            with interrupts.handling():
-                rv = super().main(args=args, prog_name=prog_name or "valrod", standalone_mode=False,
-                                  **extra)
-                sig = interrupts.pending()
-            if sig is not None and rv in (None, EXIT_OK, EXIT_FAILED):
-                # a command that finished without reaching a safe point after the signal
-                click.echo(f"valrod: interrupted by {interrupts.signal_name(sig)} as the command "
-                           "finished; its output above is complete", err=True)
-                rv = 128 + sig
-        except interrupts.Interrupted as exc:
-            click.echo(f"valrod: {exc}; nothing was written", err=True)
-            sys.exit(exc.exit_code)
-        except click.exceptions.NoArgsIsHelpError as exc:
-            click.echo(exc.ctx.get_help() if exc.ctx is not None else "valrod --help")
-            sys.exit(EXIT_OK)
-        except click.UsageError as exc:
-            cmd = exc.ctx.command_path if exc.ctx is not None else "valrod"
-            click.echo(f"{cmd}: error: {exc.format_message()} (see '{cmd} --help')", err=True)
-            sys.exit(EXIT_USAGE)
-        except click.ClickException as exc:
-            click.echo(f"valrod: error: {exc.format_message()}", err=True)
-            sys.exit(exc.exit_code)
-        except click.exceptions.Abort:
-            click.echo("valrod: aborted", err=True)
-            sys.exit(130)
-        except OSError as exc:  # --help or --version into a full disk (commands: invoke)
-            if not _stdout_failure(exc):
-                raise
-            _fail_stdout(exc)
-        sys.exit(rv if isinstance(rv, int) else EXIT_OK)
-
-    def invoke(self, ctx: click.Context) -> Any:
-        """Run the command; a failure to write standard output (a full disk behind
-        ``> FILE``, a closed pipe as in ``| head``) is one line on stderr and exit 1."""
-        try:
-            rv = super().invoke(ctx)
-        except OSError as exc:
-            if not _stdout_failure(exc):
-                raise
-            _fail_stdout(exc)
-        try:
-            if sys.stdout is not None:  # None when stdout is closed (valrod solve >&-)
-                sys.stdout.flush()
-        except OSError as exc:
-            _fail_stdout(exc)
-        return rv
-
-
-def _stdout_failure(exc: OSError) -> bool:
-    """True if exc was raised writing the output (a broken pipe, or inside click.echo)."""
-    if isinstance(exc, BrokenPipeError):
-        return True
-    tb = exc.__traceback__
-    while tb is not None:
-        code = tb.tb_frame.f_code
-        if code.co_name == "echo" and "click" in code.co_filename:
-            return True
-        tb = tb.tb_next
-    return False
-
-
-def _fail_stdout(exc: OSError) -> None:
-    _quiet_stdout()
-    with contextlib.suppress(OSError):
-        click.echo(f"valrod: error: cannot write to standard output: {exc.strerror or exc}", err=True)
-    sys.exit(EXIT_FAILED)
-
-
-def _quiet_stdout() -> None:
-    """Point stdout at /dev/null so that the interpreter's last flush cannot fail again."""
-    with contextlib.suppress(OSError, ValueError, AttributeError):
-        fd = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(fd, sys.stdout.fileno())
-        os.close(fd)
-
-
-# ---------------------------------------------------------------------------- values
-_INTEGER = re.compile(r"[+-]?[0-9]+")
-
-
-class Real(click.ParamType):
-    """A real number (see parse_real)."""
-
-    name = "number"
-
-    def convert(self, value: Any, param: Any, ctx: Any) -> float:
-        if isinstance(value, float):
-            return value
-        try:
-            return parse_real(str(value))
-        except ValueError:
-            self.fail(f"{value!r} is not a number (write e.g. 2, 1.5, 1e-10)", param, ctx)
-
-
-class Count(click.ParamType):
-    """A whole number in [lo, hi], written in decimal digits only (no 1_0, 1e3, 2.0)."""
-
-    name = "integer"
-
-    def __init__(self, lo: int, hi: int) -> None:
-        self.lo, self.hi = lo, hi
-
-    def convert(self, value: Any, param: Any, ctx: Any) -> int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            n = value
-        elif _INTEGER.fullmatch(str(value).strip()):
-            n = int(str(value).strip())
-        else:
-            self.fail(f"{value!r} is not a whole number", param, ctx)
-        if not self.lo <= n <= self.hi:
-            self.fail(f"{n} is not in the range {self.lo}..{self.hi}", param, ctx)
-        return n
-
-
-REAL = Real()
-
-
-class Angle(click.ParamType):
-    """A twist angle in radians: a number, or a multiple of pi written as 4pi, -2.5pi, pi/2."""
-
-    name = "angle"
-
-    def convert(self, value: Any, param: Any, ctx: Any) -> float:
-        if isinstance(value, float):
-            return value
-        try:
-            return parse_angle(str(value))
-        except ValueError:
-            self.fail(f"{value!r} is not an angle (a number of radians, or e.g. 4pi, -2pi, pi/2)",
-                      param, ctx)
-
-
-ANGLE = Angle()
-
-
-def _is_value(token: str) -> bool:
-    """True if a command-line token is a value, not an option: it does not start with '-',
-    or it is a negative number."""
-    if not token.startswith("-"):
-        return True
-    try:
-        parse_real(token)
-    except ValueError:
-        return False
-    return True
-
-
-def _is_sweep_value(token: str) -> bool:
-    """A value of a sweep axis: also a negative angle (-2pi) or range (-1:1:0.5)."""
-    return _is_value(token) or bool(re.match(r"-(\.?[0-9]|pi)", token))
-
-
-def spread_values(args: list[str], many: tuple[str, ...],
-                  is_value: Callable[[str], bool] | None = None) -> list[str]:
-    """Rewrite ``--st 1.2 2 3`` as ``--st 1.2 --st 2 --st 3`` for the options in ``many``
-    (click options take one value each); the values run up to the next option or ``--``."""
-    is_value = is_value or _is_value
-    out: list[str] = []
-    i = 0
-    while i < len(args):
-        tok = args[i]
-        if tok == "--":
-            return out + args[i:]
-        name = tok.split("=", 1)[0]
-        out.append(tok)
-        i += 1
-        if name not in many:
-            continue
-        if "=" not in tok and i < len(args):  # the first value, whatever it looks like
-            out.append(args[i])
-            i += 1
-        while i < len(args) and args[i] != "--" and is_value(args[i]):
-            out += [name, args[i]]
-            i += 1
-    return out
-
-
-def _refuse_repeats(order: list[click.Parameter], ctx: click.Context) -> None:
-    """A usage error if an option that takes one value (or a flag) was given twice, as in
-    ``solve --st 2 --st 3``: click would silently keep the last. Options that take several
-    values (multiple) may repeat; --help and --version (eager) are left to click."""
-    seen: set[str | None] = set()
-    for param in order:
-        if not isinstance(param, click.Option) or param.multiple or param.count or param.is_eager:
-            continue
-        if param.name in seen:
-            spelled = "/".join(param.opts + param.secondary_opts)
-            raise click.UsageError(f"{spelled} is given twice: give each option once", ctx)
-        seen.add(param.name)
-
-
-def _value_missing(cmd: click.Command, ctx: click.Context, args: list[str]) -> str | None:
-    """'--st needs a value before --out' when an option that takes a value is followed by
-    another of the command's options (click would take the option's name as the value)."""
-    opts = [p for p in cmd.get_params(ctx) if isinstance(p, click.Option)]
-    names = {n for p in opts for n in (*p.opts, *p.secondary_opts)}
-    takes = {n for p in opts if not p.is_flag and not p.count for n in p.opts}
-    for tok, nxt in zip(args, args[1:]):
-        if tok == "--":
-            break
-        if tok in takes and nxt.split("=", 1)[0] in names:
-            return f"{tok} needs a value before {nxt}"
-    return None
-
-
-class Command(click.Command):
-    """A valrod command: the options named in ``many`` take one or more values, every
-    other option exactly one and only once; a stray value is an error that says so, never
-    an st."""
-
-    def __init__(self, *args: Any, many: tuple[str, ...] = (),
-                 is_value: Callable[[str], bool] | None = None, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.many = many
-        self.is_value = is_value
-
-    def make_parser(self, ctx: click.Context) -> Any:
-        """click's parser, which also refuses an option given twice (``_refuse_repeats``)."""
-        parser = super().make_parser(ctx)
-        parse = parser.parse_args
-
-        def parse_once(args: list[str]) -> Any:
-            opts, rest, order = parse(args)
-            _refuse_repeats(order, ctx)
-            return opts, rest, order
-
-        parser.parse_args = parse_once  # type: ignore[method-assign]  # click 8.1-8.4: one parser per call
-        return parser
-
-    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        missing = _value_missing(self, ctx, list(args))
-        if missing is not None:
-            raise click.UsageError(missing, ctx)
-        try:
-            return super().parse_args(ctx, spread_values(list(args), self.many, self.is_value))
-        except click.UsageError as exc:
-            if exc.ctx is None:  # click's parser leaves some errors without their command
-                exc.ctx = ctx
-            found = re.search(r"unexpected extra arguments? \((.*)\)", exc.message)
-            if found is None:
-                raise
-            extra = found.group(1)
-            several = (f"; only {' and '.join(self.many)} take{'s' if len(self.many) == 1 else ''} "
-                       f"several, as in {self.many[0]} A B C" if self.many else "")
-            raise click.UsageError(f"unexpected value{'s' if ' ' in extra else ''} {extra}: every "
-                                   f"option takes one value{several}", ctx) from None
-
-
-_OneLineErrors.command_class = Command
-
-
-def plural(n: int, word: str, many: str | None = None) -> str:
-    """'1 figure', '2 figures', '1 equilibrium', '3 equilibria'."""
-    return f"{n} {word if n == 1 else many or word + 's'}"
-
-
-def _fail_usage(command: str, message: str) -> None:
-    click.echo(f"valrod {command}: error: {message}", err=True)
-    sys.exit(EXIT_USAGE)
-
-
-# help texts shared by several commands; every number says its unit
-_ST_HELP = "Arc-length ratio st = s_t/L: rod length over the span (dimensionless, >= 1)."
-_PHI_HELP = "Twist angle of the sleeve in rad; multiples of pi may be written 2pi, -4pi, pi/2."
-_ALPHA_HELP = "Stiffness ratio alpha = EI/GJ, bending over torsional stiffness (dimensionless, > 0)."
-_CONTACT_HELP = ("With --radius: go on past each first contact with the rod pressing on itself at one "
-                 "point (rows with f_contact, s1, s2), until the contact is lost, spreads or meets "
-                 "another, or a bound (docs/contact.md).")
-_SHAPES_HELP = ("Write the shape of each special point to DIR/KIND_ROW.csv (KIND: fold, Q_max, contact, "
-                "...; ROW: its row in the branch file), in the columns of solve --shape; DIR is created; "
-                "checked before computing, written after --out (a failure keeps the path) "
-                "[default: not written].")
-_FORCE_HELP = ("Replace output files that valrod did not write. Without it such a file is refused before "
-               "computing; valrod knows its own by their first line (its CSV headers, its sidecars) "
-               "and replaces them, and empty files, on every run.")
-_RADIUS_HELP = ("Radius of the rod, in units of the span L (0 < R < 0.5): where the centreline's "
-                "thickness (Gonzalez-Maddocks) falls to R the rod touches itself (docs/contact.md) "
-                "[default: a rod without thickness].")
-_JSON_HELP = "Print the JSON sidecar (inputs, settings, stop reason, special points) instead of tables."
-_MAX_POINTS_HELP = ("Most points the path may have (a count); a path that needs more stops there, "
-                    "incomplete (exit code 1).")
-_STEP_HELP = ("First continuation step, as a pseudo-arclength in the weighted norm of the unknowns "
-              "and the control (dimensionless, 1e-7 ... 1); adapted along the path.")
-_OUT_HELP = ("Write the path as PATH.csv (one row per point), its solver unknowns as "
-             "PATH.unknowns.csv and its sidecar PATH.json (inputs, settings, special points), side "
-             "by side. PATH.csv is used as given; any other name gets .csv added (--out run writes "
-             "run.csv, run.unknowns.csv and run.json). A directory (existing, or a path ending in "
-             "/) gets branch.csv, branch.unknowns.csv and branch.json. Not .json, not a device; "
-             "checked before computing; files are replaced whole or not at all [default: not "
-             "written].")
-
-
-def _out_path(command: str, out: str | None, default_name: str = "branch.csv", sidecar: bool = True
-              ) -> str | None:
-    """--out / --shape by valrod's rules (valrod.io.files.check_output), before any computation;
-    bad input is one error line and exit 2."""
-    if out is None:
-        return None
-    from valrod.io.files import check_output
-
-    try:
-        return str(check_output(out, default_name, sidecar))
-    except ValueError as exc:
-        _fail_usage(command, f"--{'out' if sidecar else 'shape'}: {exc}")
-        raise AssertionError("unreachable") from None
-
-
-def _refuse_foreign(command: str, option: str, targets: Sequence[Path], force: bool) -> None:
-    """Exit 2 with one line, before computing, if a target exists that valrod did not write
-    (valrod.io.files.check_replaceable), unless --force."""
-    from valrod.io.files import check_replaceable
-
-    try:
-        check_replaceable(targets, force)
-    except ValueError as exc:
-        _fail_usage(command, f"{option}: {exc}")
-
-
-def _branch_out(command: str, out: str | None, force: bool) -> str | None:
-    """--out of a branch study: its rules (_out_path), and none of its three files may be
-    one that valrod did not write, unless --force."""
-    path = _out_path(command, out)
-    if path is not None:
-        from valrod.io.files import branch_files
-
-        _refuse_foreign(command, "--out", branch_files(path), force)
-    return path
-
-
-@click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"],
-                                                   "show_default": True})
+__all__ = ["main", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "parse_real", "parse_angle", "Real",
+           "Count", "REAL", "Angle", "ANGLE", "Command", "spread_values", "plural", "format_table",
+           "legend", "stability_word", "path_halves", "special_points_table", "STABILITY_WORDS",
+           "STATUS_WORDS", "CONNECT_TIMEOUT", "CHART_CURVES", "chart_tables", "critical_tables",
+           "FIGURES", "SWEEP_TASKS"]
+
+
+@click.group(cls=OneLineErrors, context_settings={"help_option_names": ["-h", "--help"],
+                                                  "show_default": True})
 @click.version_option(package_name="valrod", prog_name="valrod")
 def main() -> None:
     """Equilibria of the variable-arc-length (VAL) elastica: a rod clamped at one end,
@@ -378,38 +92,7 @@ def main() -> None:
     several (--st 1.2 2 3), and flags such as --json take none. 'valrod COMMAND --help'
     lists a command's options with their units and defaults.
     """
-    _start_numba_without_blas_probe()  # every command computes: numba loads without scipy
-
-
-_BLAS_PROBE = "scipy.linalg.cython_blas"
-
-
-def _start_numba_without_blas_probe() -> None:
-    """Load numba's array library without its scipy BLAS probe: ~0.15-0.25 s of ``valrod solve``.
-
-    When numba first compiles or loads a function it imports ``numba.np.arraymath``, which
-    imports ``scipy.linalg.cython_blas`` (all of scipy.linalg, and with it numpy.f2py) only to
-    decide whether np.correlate / np.convolve in compiled code may call BLAS. valrod's kernels
-    use neither, so in this process (the CLI's own, no user code runs in it) the probe is
-    answered "no BLAS" and those two fall back to numba's plain loop. Any other BLAS or LAPACK
-    use in compiled code checks again when it is compiled and finds the real scipy, since the
-    stand-in is removed at once. If anything goes wrong the normal import runs. Nothing to do
-    when the ahead-of-time compiled kernels run (``valrod.kernels.aot``): numba is not imported then.
-    """
-    if "numba.np.arraymath" in sys.modules or _BLAS_PROBE in sys.modules:
-        return
-    from valrod.kernels import aot as _aot
-
-    if _aot.expects_native():
-        return
-    sys.modules[_BLAS_PROBE] = None  # type: ignore[assignment]  # import -> ImportError
-    try:
-        import numba.np.arraymath  # noqa: F401
-    except Exception:  # noqa: BLE001 - a different numba: let it import normally below
-        pass
-    finally:
-        if sys.modules.get(_BLAS_PROBE, 0) is None:
-            del sys.modules[_BLAS_PROBE]
+    start_numba_without_blas_probe()  # every command computes: numba loads without scipy
 
 
 def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int = 40) -> Any:
@@ -420,8 +103,8 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 
 @main.command()
 @click.option("--st", type=REAL, default=None,
-              help=_ST_HELP + " [default: required, unless --P leaves st free]")
-@click.option("--phi", type=ANGLE, default=None, help=_PHI_HELP + " [default: 0, or free with --Q]")
+              help=ST_HELP + " [default: required, unless --P leaves st free]")
+@click.option("--phi", type=ANGLE, default=None, help=PHI_HELP + " [default: 0, or free with --Q]")
 @click.option("--P", "pull", type=REAL, default=None,
               help="Pull imposed at the sleeve, P = F1(1) + W(1) in L^2/EI, the force conjugate to st "
                    "(pull control: st is free and found; not with --st). The state returned is the one "
@@ -432,7 +115,7 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
               help="Torque imposed by the sleeve, M1 L/EI (torque control: phi is free and found; not "
                    "with --phi). The state returned is the one of the twist path that is stable under "
                    "torque control [default: phi imposed].")
-@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
+@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
 @click.option("--shape", "shape_path", type=str, default=None, metavar="PATH",
               help="Write the shape to this CSV file: s (fraction of the rod length, 0..1), x, y, z "
@@ -443,7 +126,7 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
                    "written].")
 @click.option("--points", type=Count(2, 1_000_000), default=201,
               help="Number of points along the rod in the --shape file (a count).")
-@click.option("--force", is_flag=True, help=_FORCE_HELP)
+@click.option("--force", is_flag=True, help=FORCE_HELP)
 @click.option("--segments", type=Count(1, 256), default=None,
               help="Shooting segments (a count) [default: chosen from the axial force].")
 @click.option("--tol", type=REAL, default=1e-10,
@@ -462,7 +145,7 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
 @click.option("--all", "list_all", is_flag=True,
               help="List every equilibrium at (st, phi) on the whole twist path (one 4 pi period of "
                    "configurations), each with its stability and where the path meets it.")
-@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP)
+@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP)
 def solve(st: float | None, phi: float | None, pull: float | None, torque: float | None, alpha: float,
           as_json: bool,
           shape_path: str | None, points: int, force: bool, segments: int | None, tol: float, rtol: float,
@@ -477,22 +160,22 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     from valrod.stability import summary
     from valrod.studies.equilibria import solve as solve_equilibrium
 
-    shape_path = _out_path("solve", shape_path, "shape.csv", sidecar=False)
+    shape_path = check_out_path("solve", shape_path, "shape.csv", sidecar=False)
     if shape_path is not None:
-        _refuse_foreign("solve", "--shape", [Path(shape_path)], force)
+        refuse_foreign("solve", "--shape", [Path(shape_path)], force)
     control = "angle" if torque is None else "torque"
     feed = "length" if pull is None else "pull"
     if torque is not None and (phi is not None or along_path or list_all):
         given = "--phi" if phi is not None else ("--path" if along_path else "--all")
-        _fail_usage("solve", "--Q imposes the torque and leaves phi free: it cannot be combined "
-                             f"with {given}")
+        fail_usage("solve", "--Q imposes the torque and leaves phi free: it cannot be combined "
+                            f"with {given}")
         return EXIT_USAGE
     if pull is not None and (st is not None or along_path or list_all):
         given = {st is not None: "--st", along_path: "--path", list_all: "--all"}[True]
-        _fail_usage("solve", f"--P imposes the pull and leaves st free: it cannot be combined with {given}")
+        fail_usage("solve", f"--P imposes the pull and leaves st free: it cannot be combined with {given}")
         return EXIT_USAGE
     if st is None and pull is None:
-        _fail_usage("solve", "--st is required (or --P, the pull, to leave st free)")
+        fail_usage("solve", "--st is required (or --P, the pull, to leave st free)")
         return EXIT_USAGE
     phi = 0.0 if phi is None else phi
     st = math.nan if st is None else st  # free under pull control (checked above)
@@ -531,7 +214,7 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
         else:
             eq = _within_tol(eq, pull, torque, st, phi, alpha)
     except ValueError as exc:
-        _fail_usage("solve", str(exc))
+        fail_usage("solve", str(exc))
         return EXIT_USAGE
     except RuntimeError as exc:
         click.echo(f"valrod solve: {exc}", err=True)
@@ -550,14 +233,14 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
         try:
             output.write_shape_csv(shape_path, shape.s, shape.states)
         except OSError as exc:  # the disk, not the input: exit 1, earlier file unchanged
-            click.echo(f"valrod solve: error: {_write_error(exc, shape_path)}", err=True)
+            click.echo(f"valrod solve: error: {write_error(exc, shape_path)}", err=True)
             return EXIT_FAILED
     if as_json:
         click.echo(output.to_json({**summary(eq), **_load_keys(eq, control, feed),
                                    **_topology_keys(eq),
                                    **_contact_keys(eq, radius)}))
     elif eq.success:
-        click.echo(_describe(eq, control, feed, radius))
+        click.echo(describe(eq, control, feed, radius))
         if shape_path:
             click.echo(f"shape written to {shape_path} ({plural(points, 'point')})")
     if not eq.success:
@@ -663,7 +346,7 @@ def _load_lines(eq: Any) -> list[str]:
             f"  U (strain energy, L/EI)    = {strain_energy(eq):.12g}"]
 
 
-def _describe(eq: Any, control: str = "angle", feed: str = "length", radius: float | None = None) -> str:
+def describe(eq: Any, control: str = "angle", feed: str = "length", radius: float | None = None) -> str:
     from valrod.stability import stability_of, stability_under
 
     if control == "torque" and feed == "pull":
@@ -727,330 +410,9 @@ def _describe_all(st: float, phi: float, alpha: float, found: list[Any]) -> str:
     return "\n".join(lines)
 
 
-# ---------------------------------------------------------------------------- studies
-class _NoBar:
-    """The progress bar when stderr is not a terminal: prints nothing (and spares the
-    tqdm import, ~50 ms of every scripted run)."""
-
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _bar(**kwargs: Any) -> Any:
-    """A tqdm bar on stderr when it is a terminal; otherwise one that prints nothing."""
-    if not sys.stderr.isatty():
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(file=sys.stderr, **kwargs)
-
-
-def _progress(desc: str) -> Any:
-    """A bar of points on stderr when it is a terminal, and its per-point update."""
-    bar = _bar(desc=desc, unit=" pts", leave=False)
-
-    def update(point: Any) -> None:
-        bar.update(1)
-        bar.set_postfix_str(f"{point.parameter}={point.lam:.4f} Q={point.eq.Q:.4g} T={point.eq.T:.4g}",
-                            refresh=False)
-
-    return bar, update
-
-
-def _run_branch_study(name: str, desc: str, compute: Any, out: str | None, as_json: bool,
-                      summary: Callable[[Any], str] | None = None, shapes: str | None = None,
-                      force: bool = False) -> int:
-    """Run compute(progress) under a progress bar; one-line errors; report the branch (and
-    write the shape of each special point into ``shapes``, a directory)."""
-    import time
-
-    _check_shapes_dir(name, shapes)
-    t0 = time.perf_counter()
-    bar, update = _progress(desc)
-    br, code = _guarded(name, bar, lambda: compute(update))
-    if br is None:
-        return code
-    return _report_branch(br, out, as_json, time.perf_counter() - t0, summary, shapes, force)
-
-
-def _check_shapes_dir(name: str, shapes: str | None) -> None:
-    """Exit 2 with one line, before computing, unless --shapes names a directory that
-    exists or can be made and that a file can be written in (valrod.io.files.check_folder)."""
-    if shapes is None:
-        return
-    from valrod.io.files import check_folder
-
-    try:
-        check_folder(shapes)
-    except ValueError as exc:
-        _fail_usage(name, f"--shapes: {exc}")
-
-
-def _write_special_shapes(br: Any, folder: Path, points: int = 201, force: bool = False) -> int:
-    """The centreline and state of each special point of br as a shape CSV (the columns of
-    ``solve --shape``), named KIND_ROW.csv (row: its row in the branch file)."""
-    from valrod.io import output
-
-    return output.write_shapes(folder, output.special_shapes(br, points), force=force)
-
-
-def _guarded(name: str, bar: Any, compute: Any) -> tuple[Any, int]:
-    """(result, EXIT_OK), or (None, exit code) after one error line: ValueError is bad
-    input (2), RuntimeError a computation that could not go on (1), a stop signal 128 + it
-    (a study that keeps its points returns them instead of raising). Closes the bar."""
-    from valrod import interrupts
-
-    try:
-        return compute(), EXIT_OK
-    except interrupts.Interrupted as exc:
-        click.echo(f"valrod {name}: {exc} before any point was computed; nothing was written", err=True)
-        return None, exc.exit_code
-    except ValueError as exc:
-        _fail_usage(name, str(exc))
-        return None, EXIT_USAGE
-    except RuntimeError as exc:
-        click.echo(f"valrod {name}: {exc}", err=True)
-        return None, EXIT_FAILED
-    finally:
-        bar.close()
-
-
-def _continuation_options(max_points: int, step: float) -> Any:
-    from valrod.paths.continuation import ContinuationOptions
-
-    return ContinuationOptions(max_points=max_points, step=step)
-
-
-def _report_branch(br: Any, out: str | None, as_json: bool, seconds: float,
-                   summary: Callable[[Any], str] | None = None, shapes: str | None = None,
-                   force: bool = False) -> int:
-    """Write the branch (if --out) and the shapes of its special points (if --shapes),
-    print its summary (or the sidecar with --json), and return the exit code: 1 for a path
-    that did not complete, 128 + signal if stopped."""
-    from valrod.io import output
-    from valrod.io.files import unknowns_of
-
-    name = br.meta.get("study", "")
-    if out:  # first: the path is kept whatever happens to the shapes
-        try:
-            csv_path, side = br.to_csv(out)
-        except OSError as exc:  # the disk, not the input: exit 1, earlier files unchanged
-            click.echo(f"valrod: error: {_write_error(exc, out)}", err=True)
-            return EXIT_FAILED
-    written, shapes_failed, shapes_code = 0, None, EXIT_FAILED
-    if shapes is not None:
-        try:
-            written = _write_special_shapes(br, Path(shapes), force=force)
-        except OSError as exc:
-            shapes_failed = _write_error(exc, shapes)
-        except RuntimeError as exc:  # a special point that cannot be re-solved
-            shapes_failed = str(exc)
-        except ValueError as exc:  # a shape file that valrod did not write, without --force
-            shapes_failed, shapes_code = str(exc), EXIT_USAGE
-    if as_json:
-        click.echo(output.to_json(br.sidecar()))
-    else:
-        click.echo((summary or _branch_summary)(br))
-        for s in br.meta.get("stop", []):
-            click.echo(f"  stop: {s['message']}")
-        if out:
-            click.echo(f"  wrote {csv_path} ({plural(len(br), 'row')}), {unknowns_of(csv_path)} and {side}")
-        if shapes is not None and shapes_failed is None:
-            click.echo(f"  wrote the shapes of {plural(written, 'special point')} to {shapes}")
-        click.echo(f"  {plural(len(br), 'point')} in {seconds:.2f} s")
-    if shapes_failed is not None:
-        click.echo(f"valrod {name}: error: --shapes: {shapes_failed}"
-                   + (f"; the path is written to {csv_path}" if out else ""), err=True)
-    from valrod import interrupts
-
-    sig = interrupts.pending()
-    if sig is not None:
-        done = bool(br.meta.get("complete"))  # the signal came after the last point
-        click.echo(f"valrod {br.meta.get('study', '')}: interrupted by {interrupts.signal_name(sig)}"
-                   + (f" after the study finished; its {plural(len(br), 'point')} are"
-                      if done else f"; {plural(len(br), 'point')} computed so far")
-                   + (f" kept in {out} (complete: {'true' if done else 'false'})" if out else ""), err=True)
-        return 128 + sig
-    if shapes_failed is not None:
-        return shapes_code
-    if not br.meta.get("complete", True):
-        click.echo("valrod: the path did not complete; every point computed so far was kept"
-                   + (f" in {out}" if out else ""), err=True)
-        return EXIT_FAILED
-    return EXIT_OK
-
-
-def _write_error(exc: OSError, path: str) -> str:
-    """'cannot write FILE: reason', naming the file that failed (a sidecar, a directory)."""
-    return f"cannot write {exc.filename or path}: {exc.strerror or exc}"
-
-
-# ---------------------------------------------------------------------------- tables
-def format_table(header: Sequence[str], rows: Sequence[Sequence[str]], left: Sequence[int] = (),
-                 indent: str = "  ") -> list[str]:
-    """Lines of a plain-text table: columns as wide as their widest cell, numbers right-
-    aligned, the columns in ``left`` left-aligned; no trailing blanks."""
-    widths = [max(len(str(c)) for c in col) for col in zip(header, *rows)]
-
-    def line(cells: Sequence[str]) -> str:
-        parts = [str(c).ljust(w) if i in left else str(c).rjust(w)
-                 for i, (c, w) in enumerate(zip(cells, widths))]
-        return (indent + "  ".join(parts)).rstrip()
-
-    return [line(header), *(line(r) for r in rows)]
-
-
-def _fixed(value: float, digits: int) -> str:
-    """value with ``digits`` decimals, without a minus sign on a printed zero."""
-    text = f"{value:.{digits}f}"
-    return text[1:] if text.startswith("-") and not text.strip("-0.") else text
-
-
-_STUDY_TITLES = {"twist": "slackening-twist path", "slacken": "twist-slackening path",
-                 "branch_switch": "switched branch", "clamped_rod": "fixed-length clamped rod"}
-
-STABILITY_WORDS = {
-    "stable": "no conjugate point (an energy minimum)",
-    "unstable": "a conjugate point (Morse index > 0)",
-    "marginal": "on the stability boundary, where stability changes (folds, branch points)",
-    "undecided": "the test cannot decide (straight rod; with the torque or the pull imposed, a fold of "
-                 "phi or st, where the test with st and phi imposed that it builds on is singular)",
-    "failed": "the test could not be completed (the CSV's stability_status says why)",
-    "not classified": "not tested (the study was stopped)",
-}
-STATUS_WORDS = {"converged": "located to tolerance",
-                "bracketed": "only enclosed between two rows (its bracket is in the sidecar)",
-                "at start": "met where the path starts (a rod that overlaps itself before any load)"}
-
-
-def _inputs_text(inputs: dict[str, Any]) -> str:
-    """'st = 2, alpha = 1, phi_min = not set': a study's scalar inputs (nested ones left out)."""
-    parts = []
-    for k, v in inputs.items():
-        if isinstance(v, dict):
-            continue
-        text = "not set" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
-        unit = " rad" if k.startswith("phi") and isinstance(v, float) and math.isfinite(v) else ""
-        parts.append(f"{k} = {text}{unit}")
-    return ", ".join(parts)
-
-
-def stability_word(br: Any, sp: Any) -> str:
-    """stable / unstable, or why neither (the row's stability_status: marginal, ...)."""
-    if sp.stable is not None:
-        return "stable" if sp.stable else "unstable"
-    status = str(br["stability_status"][sp.index]) if "stability_status" in br.columns else "undecided"
-    return "failed" if status.startswith("failed") else status
-
-
-def path_halves(br: Any) -> list[tuple[str, list[Any]]]:
-    """The special points grouped by the direction in which the path left its start
-    (rows with step >= 0 and step < 0), each group in path order away from the start:
-    [(label such as 'phi > 0 half', points)]; one group for a one-way path."""
-    sps = list(br.special_points)
-    step = br.columns.get("step")
-    if step is None or not any(s < 0 for s in step):
-        return [("in path order", sps)]
-    lam = br[br.parameter]
-    start = min(range(len(br)), key=lambda i: abs(step[i]))
-
-    def label(first: int) -> str:
-        # named by the way the half leaves the start (at st > 3 a half that leaves towards
-        # phi > 0 turns back at a fold near phi = 0.8 and ends at phi = -4 pi)
-        rel = ">" if lam[first] > lam[start] else "<" if lam[first] < lam[start] else "="
-        return (f"{br.parameter} {rel} {lam[start]:g} half, in path order from "
-                f"{br.parameter} = {lam[start]:g}")
-
-    ahead = sorted((sp for sp in sps if step[sp.index] >= 0), key=lambda sp: step[sp.index])
-    back = sorted((sp for sp in sps if step[sp.index] < 0), key=lambda sp: -step[sp.index])
-    return [(label(min(start + 1, len(br) - 1)), ahead), (label(max(start - 1, 0)), back)]
-
-
-Column = tuple[str, Callable[[Any, Any], str]]  # header, cell(branch, special point)
-
-_VAL_COLUMNS: list[Column] = [
-    ("st", lambda br, sp: _fixed(sp.st, 6)),
-    ("phi (rad)", lambda br, sp: _fixed(sp.phi, 8)),
-    ("Q L/EI", lambda br, sp: _fixed(sp.Q, 10)),
-    ("T L^2/EI", lambda br, sp: _fixed(sp.T, 8)),
-]
-
-
-def special_points_table(br: Any, values: list[Column]) -> list[str]:
-    """The special points of a branch, grouped by half of the path, with a legend line
-    for every mark used (stability words, status words, loop)."""
-    lines: list[str] = []
-    words: set[str] = set()
-    statuses: set[str] = set()
-    loop = False
-    header = ["row", "kind", *(h for h, _ in values), "stability", "status"]
-    for label, sps in path_halves(br):
-        rows = []
-        for sp in sps:
-            word = stability_word(br, sp)
-            words.add(word)
-            statuses.add(sp.status)
-            loop = loop or bool(sp.info.get("loop"))
-            rows.append([str(sp.index), sp.kind + (" (loop)" if sp.info.get("loop") else ""),
-                         *(cell(br, sp) for _, cell in values), word, sp.status])
-        lines.append(f"  {label}:" if rows else f"  {label}: no special points")
-        if rows:
-            lines += format_table(header, rows, left=(1, len(header) - 2, len(header) - 1), indent="    ")
-    if words:
-        inputs = br.meta.get("inputs", {})
-        imposed = ("st and Q imposed" if inputs.get("control") == "torque" else
-                   "P and phi imposed" if inputs.get("feed") == "pull" else "st and phi imposed")
-        lines += legend(f"stability (direct conjugate-point test, {imposed})", STABILITY_WORDS, words)
-        lines += legend("status", STATUS_WORDS, statuses)
-        lines += _wrap("row: the point's row in the CSV of --out, from 0 (switch --row takes it)"
-                       + ("; (loop): a planar shape with no inflection point" if loop else ""))
-        if any(sp.kind == "contact" for sp in br.special_points) and inputs.get("contact"):
-            lines += _wrap(f"contact: where a rod of radius {inputs.get('radius', 0.0):g} L first touches "
-                           "itself (thickness = radius); past it the path goes on with the rod pressing on "
-                           "itself at one point (rows with f_contact > 0, s1, s2), whose stability is the "
-                           "fold rule's from the Morse index at the contact (no direct test there); held by "
-                           "its contact the rod can be stable where the free state at the contact is not")
-        elif any(sp.kind == "contact" for sp in br.special_points):
-            lines += _wrap(f"contact: where a rod of radius {inputs.get('radius', 0.0):g} L first touches "
-                           "itself (thickness = radius); the rows beyond it are marked penetrating: the "
-                           "free path there passes through the rod")
-    return lines
-
-
-def _wrap(text: str, width: int = 100) -> list[str]:
-    """A legend line, wrapped to ``width`` columns, indented by two and continued by four."""
-    return textwrap.wrap(text, width, initial_indent="  ", subsequent_indent="    ",
-                         break_on_hyphens=False)
-
-
-def legend(title: str, meanings: dict[str, str], used: set[str]) -> list[str]:
-    """'title: word = meaning; ...' for the words used (known ones first, in their order)."""
-    known = [w for w in meanings if w in used] + sorted(used - set(meanings))
-    return _wrap(f"{title}: " + "; ".join(f"{w} = {meanings.get(w, w)}" for w in known))
-
-
-def _branch_summary(br: Any, values: list[Column] | None = None, title: str | None = None) -> str:
-    study = br.meta.get("study", "path")
-    head = title or (f"{_STUDY_TITLES.get(study, study)} ({_inputs_text(br.meta.get('inputs', {}))}): "
-                     f"{plural(len(br.special_points), 'special point')}")
-    lines = [head, *special_points_table(br, values or _VAL_COLUMNS)]
-    dis = br.meta.get("stability_disagreements", [])
-    if dis:
-        shown = ", ".join(map(str, dis[:10])) + (", ..." if len(dis) > 10 else "")
-        lines.append(f"  the fold rule and the direct stability test disagree at "
-                     f"{plural(len(dis), 'row')}: {shown}")
-    return "\n".join(lines)
-
-
 @main.command()
-@click.option("--st", type=REAL, required=True, help=_ST_HELP.replace(">= 1", "> 1"))
-@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
+@click.option("--st", type=REAL, required=True, help=ST_HELP.replace(">= 1", "> 1"))
+@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
 @click.option("--phi-min", type=ANGLE, default=None,
               help="Stop the phi < 0 direction when it reaches this twist, in rad (2pi etc. accepted) "
                    "[default: where the path returns to the planar state, point D].")
@@ -1060,19 +422,19 @@ def _branch_summary(br: Any, values: list[Column] | None = None, title: str | No
 @click.option("--phi-limit", type=ANGLE, default=None,
               help="Safety cap on |phi| in rad; reaching it is an incomplete path "
                    "[default: 8 pi + 16 st/(st - 1)].")
-@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
-@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=_MAX_POINTS_HELP)
-@click.option("--step", type=REAL, default=0.05, help=_STEP_HELP)
+@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
+@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=MAX_POINTS_HELP)
+@click.option("--step", type=REAL, default=0.05, help=STEP_HELP)
 @click.option("--control", type=click.Choice(["angle", "torque"]), default="angle",
               help="How the sleeve's rotation is imposed when the rows are classified: the angle phi "
                    "(the paper's), or a dead torque Q (stability then changes at the torque extrema, "
                    "not at the phi-folds; docs/controls.md).")
-@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " Each direction's first "
+@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " Each direction's first "
               "contact is the special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--contact", is_flag=True, help=_CONTACT_HELP)
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
-@click.option("--force", is_flag=True, help=_FORCE_HELP)
+@click.option("--contact", is_flag=True, help=CONTACT_HELP)
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
+@click.option("--force", is_flag=True, help=FORCE_HELP)
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float, control: str,
           radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:
@@ -1080,13 +442,13 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
 
     Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
     reaches them, with their stability."""
-    out = _branch_out("twist", out, force)
+    out = branch_out("twist", out, force)
     from valrod.studies import twist_path
 
     # Tw, Wr, Lk of every row are columns of the branch file only: computed when written
-    return _run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
+    return run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
         st, alpha, phi_min, phi_max, phi_limit=phi_limit,
-        options=_continuation_options(max_points, step), progress=update,
+        options=continuation_options(max_points, step), progress=update,
         topology=out is not None, control=control, radius=radius, thickness=out is not None,
         contact=contact), out, as_json, shapes=shapes, force=force)
 
@@ -1094,7 +456,7 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
 @main.command()
 @click.option("--phi", type=ANGLE, required=True,
               help="Twist angle held fixed, in rad; multiples of pi may be written 2pi, pi/2.")
-@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
+@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
 @click.option("--st-start", type=REAL, default=1.01,
               help="Nearly straight st (s_t/L) at which the rod is twisted to phi first.")
 @click.option("--st-max", type=REAL, default=10.0, help="Largest st (s_t/L): the path stops there.")
@@ -1102,29 +464,29 @@ def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
               help="Stop when the path returns below this st (s_t/L) on the upper branch after a fold.")
 @click.option("--max-force", type=REAL, default=600.0,
               help="Stop when the force |F| exceeds this, in units of EI/L^2 (|F| L^2/EI; tight loops).")
-@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
-@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=_MAX_POINTS_HELP)
-@click.option("--step", type=REAL, default=0.05, help=_STEP_HELP)
+@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
+@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=MAX_POINTS_HELP)
+@click.option("--step", type=REAL, default=0.05, help=STEP_HELP)
 @click.option("--feed", type=click.Choice(["length", "pull"]), default="length",
               help="How the sleeve's feed is imposed when the rows are classified: the length st, or "
                    "the pull P = F1(1) + W(1) (stability then changes at the extrema of P, not at the "
                    "folds of st; docs/controls.md).")
-@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact is the "
+@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " The first contact is the "
               "special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--contact", is_flag=True, help=_CONTACT_HELP)
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
-@click.option("--force", is_flag=True, help=_FORCE_HELP)
+@click.option("--contact", is_flag=True, help=CONTACT_HELP)
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
+@click.option("--force", is_flag=True, help=FORCE_HELP)
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
             out: str | None, as_json: bool, max_points: int, step: float, feed: str,
             radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:
     """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
-    out = _branch_out("slacken", out, force)
+    out = branch_out("slacken", out, force)
     from valrod.studies import slacken_path
 
-    return _run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
+    return run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
         phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
-        options=_continuation_options(max_points, step), progress=update,
+        options=continuation_options(max_points, step), progress=update,
         topology=out is not None, feed=feed, radius=radius, thickness=out is not None, contact=contact),
         out, as_json, shapes=shapes, force=force)
 
@@ -1137,25 +499,25 @@ def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: fl
 @click.option("--direction", type=click.Choice(["1", "-1"]), default="1",
               help="Which way to leave the branch point on the new branch: 1 = with Q increasing "
                    "(or the control increasing, where Q does not move), -1 = the other way.")
-@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
-@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact on the new "
+@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
+@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " The first contact on the new "
               "branch is the special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
-@click.option("--force", is_flag=True, help=_FORCE_HELP)
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
+@click.option("--force", is_flag=True, help=FORCE_HELP)
 def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool,
            radius: float | None, shapes: str | None, force: bool) -> int:
     """Follow the other branch at a branch point of a path written by --out.
 
     BRANCH_FILE is the CSV of a path (its .json sidecar beside it), e.g. the one of
     'valrod slacken --phi 0 --out sl.csv', whose branch point at st = 3 is the paper's B1."""
-    out = _branch_out("switch", out, force)
+    out = branch_out("switch", out, force)
     import time
 
     from valrod.paths.branch import Branch
     from valrod.studies import branch_from_point
 
-    _check_shapes_dir("switch", shapes)
+    check_shapes_dir("switch", shapes)
     t0 = time.perf_counter()
     try:
         br = Branch.read_csv(_branch_file(branch_file))
@@ -1174,15 +536,15 @@ def switch(branch_file: str, row: int | None, direction: str, out: str | None, a
         new = branch_from_point(br, row, int(direction), topology=out is not None, radius=radius,
                                 thickness=out is not None)
     except ValueError as exc:
-        _fail_usage("switch", str(exc))
+        fail_usage("switch", str(exc))
         return EXIT_USAGE
     except RuntimeError as exc:
         click.echo(f"valrod switch: {exc}", err=True)
         return EXIT_FAILED
     source = next(sp for sp in br.special_points if sp.index == row and sp.kind == "branch_point")
-    return _report_branch(new, out, as_json, time.perf_counter() - t0,
-                          lambda b: _switch_summary(b, br, branch_file, source, int(direction)), shapes,
-                          force)
+    return report_branch(new, out, as_json, time.perf_counter() - t0,
+                         lambda b: _switch_summary(b, br, branch_file, source, int(direction)), shapes,
+                         force)
 
 
 def _branch_file(name: str) -> str:
@@ -1200,10 +562,10 @@ def _branch_file(name: str) -> str:
 def _switch_summary(new: Any, old: Any, name: str, bp: Any, direction: int) -> str:
     """Where the switch happened (a table), then the new branch's special points."""
     study = old.meta.get("study", "path")
-    rows = [["from", f"{name}: {_STUDY_TITLES.get(study, study)} "
-                     f"({_inputs_text(old.meta.get('inputs', {}))})"],
-            ["at row", f"{bp.index}: the branch point at st = {bp.st:.6f}, phi = {_fixed(bp.phi, 8)} rad "
-                       f"(Q L/EI = {_fixed(bp.Q, 10)}, T L^2/EI = {_fixed(bp.T, 8)})"],
+    rows = [["from", f"{name}: {STUDY_TITLES.get(study, study)} "
+                     f"({inputs_text(old.meta.get('inputs', {}))})"],
+            ["at row", f"{bp.index}: the branch point at st = {bp.st:.6f}, phi = {fixed(bp.phi, 8)} rad "
+                       f"(Q L/EI = {fixed(bp.Q, 10)}, T L^2/EI = {fixed(bp.T, 8)})"],
             ["direction", f"{direction:+d}: " + ("Q increasing (or the control, where Q does not move)"
                                                 if direction > 0 else "Q decreasing (or the control)")],
             ["followed in", f"{new.parameter}, from {new[new.parameter][0]:g} to "
@@ -1211,94 +573,26 @@ def _switch_summary(new: Any, old: Any, name: str, bp: Any, direction: int) -> s
     lines = ["switched branch", *format_table(["", ""], rows, left=(0, 1))[1:]]
     title = (f"switched branch: {plural(len(new.special_points), 'special point')} "
              "(the first row is the branch point it leaves)")
-    return "\n".join(lines + [_branch_summary(new, title=title)])
-
-
-CONNECT_TIMEOUT = 5.0  # seconds to reach a Dask scheduler before --scheduler is bad input
-
-
-def _where_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    """--workers N | --scheduler ADDRESS | --dask-local N (and the older --jobs N, hidden):
-    where the command's tasks run (valrod.studies.runner)."""
-    options = [
-        click.option("--workers", type=Count(1, 1024), default=None,
-                     help="Local worker processes (a count) [default: the number of cores]."),
-        click.option("--jobs", type=Count(1, 1024), default=None,
-                     help="The older name of --workers: local worker processes (a count) [default: the "
-                          "number of cores]."),
-        click.option("--scheduler", type=str, default=None, metavar="ADDRESS",
-                     help="Run on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:PORT); "
-                          "needs valrod[dask] here and on the workers [default: none, local workers]."),
-        click.option("--dask-local", type=Count(1, 1024), default=None, metavar="N",
-                     help="Run on a Dask LocalCluster of N worker processes (a count) started for this "
-                          "command [default: none, local workers]."),
-        click.option("--connect-timeout", type=REAL, default=CONNECT_TIMEOUT,
-                     help="Seconds to wait for the --scheduler before giving up (exit 2)."),
-    ]
-    # a function's decorators apply bottom-up; a Command takes its parameters in order
-    for opt in options if isinstance(f, click.Command) else reversed(options):
-        f = opt(f)
-    return f
-
-
-@contextlib.contextmanager
-def _where(command: str, workers: int | None, jobs: int | None, scheduler: str | None,
-           dask_local: int | None, timeout: float) -> Any:
-    """(executor or None, workers) for valrod.studies.runner.run; bad or exclusive choices and an
-    unreachable scheduler are one error line and exit 2. Closes what it started."""
-    given = [name for name, v in (("--workers", workers), ("--jobs", jobs), ("--scheduler", scheduler),
-                                  ("--dask-local", dask_local)) if v is not None]
-    if workers is not None and jobs is not None:
-        _fail_usage(command, "--jobs is the older name of --workers: give one of them")
-    if len(given) > 1:
-        _fail_usage(command, f"{given[0]} and {given[1]} exclude each other: choose local workers, "
-                             "a Dask scheduler or a local Dask cluster")
-    if not (math.isfinite(timeout) and timeout > 0):
-        _fail_usage(command, f"--connect-timeout must be a positive number of seconds, got {timeout:g}")
-    from valrod.studies import runner
-
-    if scheduler is not None:
-        if not scheduler.strip():
-            _fail_usage(command, "--scheduler: the address is empty (write tcp://HOST:PORT)")
-        try:
-            client = runner.connect(scheduler, timeout)
-        except ValueError as exc:
-            _fail_usage(command, f"--scheduler: {exc}")
-        try:
-            yield client, None
-        finally:
-            with contextlib.suppress(Exception):
-                client.close()
-    elif dask_local is not None:
-        try:
-            client, cluster = runner.local_cluster(dask_local)
-        except ValueError as exc:
-            _fail_usage(command, f"--dask-local: {exc}")
-        try:
-            yield client, None
-        finally:
-            runner.close_cluster(client, cluster)
-    else:
-        yield None, workers if workers is not None else jobs
+    return "\n".join(lines + [branch_summary(new, title=title)])
 
 
 @main.command(many=("--st",))
 @click.option("--st", "sts", type=REAL, multiple=True, metavar="ST...",
               help="One or more arc-length ratios st = s_t/L (dimensionless, > 1): --st 1.2 2 3 "
                    "[default: the st of the paper's Table 2, 1.2 2 3 ... 10].")
-@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP + " One value for every st.")
+@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP + " One value for every st.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list of objects, one per st.")
-@_where_options
+@where_options
 @click.option("--max-points", type=Count(1, 10_000_000), default=20_000,
               help="Point budget of each twist path (a count); a path cut short has no critical "
                    "values (exit code 1).")
-@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " Each row then says where the "
+@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " Each row then says where the "
               "rod first touches itself and which critical values the twist reaches before that.")
 @click.option("--shapes", type=str, default=None, metavar="DIR",
               help="Write the shape of each special point of each path to DIR/stST_KIND_ROW.csv (ROW: "
                    "its row along the path from phi = 0), in the columns of 'solve --shape' "
                    "[default: not written].")
-@click.option("--force", is_flag=True, help=_FORCE_HELP)
+@click.option("--force", is_flag=True, help=FORCE_HELP)
 def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int | None, jobs: int | None,
              scheduler: str | None, dask_local: int | None, connect_timeout: float,
              max_points: int, radius: float | None, shapes: str | None, force: bool) -> int:
@@ -1315,7 +609,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
 
     st_list = list(sts) or list(TABLE2_ST)
     t0 = time.perf_counter()
-    bar = _bar(total=len(st_list), desc="critical", unit=" paths")
+    bar = progress_bar(total=len(st_list), desc="critical", unit=" paths")
     from valrod.interrupts import Interrupted, signal_name
 
     stopped: Interrupted | None = None
@@ -1324,7 +618,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
         nonlocal stopped
         try:
             return critical_study(st_list, alpha, jobs=n_workers, executor=executor,
-                                  options=_continuation_options(max_points, 0.05),
+                                  options=continuation_options(max_points, 0.05),
                                   done=lambda r: bar.update(1), radius=radius, shapes=shapes is not None)
         except Interrupted as exc:  # keep the rows that finished
             if not exc.partial:
@@ -1334,7 +628,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
 
     from valrod.equilibrium.solver import validate_inputs
 
-    _check_shapes_dir("critical", shapes)
+    check_shapes_dir("critical", shapes)
     try:  # bad input before a cluster is reached or started
         if radius is not None:
             from valrod.geometry.contact import check_radius
@@ -1346,9 +640,9 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
                 raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
     except ValueError as exc:
         bar.close()
-        _fail_usage("critical", str(exc))
-    with _where("critical", workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n_workers):
-        rows, code = _guarded("critical", bar, compute)
+        fail_usage("critical", str(exc))
+    with where("critical", workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n_workers):
+        rows, code = guarded("critical", bar, compute)
     if rows is None:
         return code
     written, shapes_failed, shapes_code = 0, None, EXIT_FAILED
@@ -1358,7 +652,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
             try:
                 written += output.write_shapes(shapes, path_shapes, prefix=f"st{r['st']:g}_", force=force)
             except OSError as exc:  # the rows are printed all the same
-                shapes_failed = _write_error(exc, shapes)
+                shapes_failed = write_error(exc, shapes)
             except ValueError as exc:  # a shape file that valrod did not write, without --force
                 shapes_failed, shapes_code = str(exc), EXIT_USAGE
     failed = [r for r in rows if "error" in r]
@@ -1405,7 +699,7 @@ def _named(option: str, check: Callable[..., Any], *args: Any) -> None:
 @click.option("--st-min", type=REAL, default=1.2, show_default=True,
               help="Smallest st = s_t/L of the curves (dimensionless, > 1).")
 @click.option("--st-max", type=REAL, default=20.0, show_default=True, help="Largest st of the curves.")
-@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
+@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
 @click.option("--at", "at", type=REAL, multiple=True, metavar="ST...",
               help="st values every curve lands on exactly [default: the st of Table 2 in the range].")
 @click.option("--seed-at", "seed_at", type=REAL, multiple=True, metavar="ST...",
@@ -1425,7 +719,7 @@ def _named(option: str, check: Callable[..., Any], *args: Any) -> None:
 @click.option("--out", default=None, metavar="PATH.csv",
               help="Write one CSV per curve beside PATH (PATH_KIND[_N].csv) and the JSON sidecar "
                    "PATH.json, atomically; the path is checked before computing.")
-@click.option("--force", is_flag=True, help=_FORCE_HELP)
+@click.option("--force", is_flag=True, help=FORCE_HELP)
 @click.option("--json", "as_json", is_flag=True,
               help="Print the chart as JSON (curves, their points, stops, codimension-two points).")
 @click.option("--workers", type=Count(1, 1024), default=None,
@@ -1459,8 +753,8 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     kinds = [k.strip() for k in curves.split(",") if k.strip()]
     bad = [k for k in kinds if k not in CHART_CURVES]
     if bad or not kinds:
-        _fail_usage("chart", f"--curves: unknown curve {bad[0]!r}; choose from {', '.join(CHART_CURVES)}"
-                    if bad else "--curves: no curve named")
+        fail_usage("chart", f"--curves: unknown curve {bad[0]!r}; choose from {', '.join(CHART_CURVES)}"
+                   if bad else "--curves: no curve named")
     try:
         for name, v in (("--st-min", st_min), ("--st-max", st_max)):
             _named(name, validate_inputs, v, 0.0, 1.0)
@@ -1486,29 +780,29 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
             raise ValueError(f"--alpha-at values must lie in [{alpha_min:g}, {alpha_max:g}], "
                              f"got {outside[0]:g}")
     except ValueError as exc:
-        _fail_usage("chart", str(exc))
+        fail_usage("chart", str(exc))
     marks = list(at) or charts.default_marks(st_min, st_max)
     seeds = list(seed_at) or charts.default_seeds(st_min, st_max)
     if "Q_cr" in kinds:  # Q_cr is the largest maximum of the curves traced: seed every branch
         seeds = sorted(set(seeds) | set(charts.default_seeds(st_min, st_max)))
-    out_path = _out_path("chart", out, "chart.csv")
+    out_path = check_out_path("chart", out, "chart.csv")
     if out_path is not None:
-        _refuse_foreign("chart", "--out", _chart_targets(Path(out_path)), force)
+        refuse_foreign("chart", "--out", _chart_targets(Path(out_path)), force)
     counted = (sorted(set(count_at)) or [s for s in charts.COUNT_AT if st_min <= s <= st_max]
                or [0.5 * (st_min + st_max)])
     if count_at and figure is None:
-        _fail_usage("chart", "--count-at: the stable equilibria are counted for --figure only; "
-                    "name the figure")
+        fail_usage("chart", "--count-at: the stable equilibria are counted for --figure only; "
+                   "name the figure")
     if figure is not None:
         if Path(figure).suffix.lower() not in (".png", ".svg", ".pdf"):
-            _fail_usage("chart", f"--figure {figure}: the file must end in .png, .svg or .pdf")
+            fail_usage("chart", f"--figure {figure}: the file must end in .png, .svg or .pdf")
         try:
             from valrod.io.files import check_directory, check_target
 
             check_target(Path(figure))
             check_directory(Path(figure), created=True)  # _write_figure makes missing directories
         except ValueError as exc:
-            _fail_usage("chart", f"--figure {figure}: {exc}")
+            fail_usage("chart", f"--figure {figure}: {exc}")
         try:
             for s in counted:
                 validate_inputs(s, 0.0, alpha)
@@ -1518,11 +812,11 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                     raise ValueError(f"--count-at values must lie in [st_min, st_max] = [{st_min:g}, "
                                      f"{st_max:g}], got {s:g}")
         except ValueError as exc:
-            _fail_usage("chart", str(exc))
+            fail_usage("chart", str(exc))
     needs = {"Q_fold": "Q_cr", "phi_fold": "st_fold"}  # Q_cr and st_fold come from these curves
     fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold") if k in kinds or needs.get(k) in kinds]
 
-    bar = _bar(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves")
+    bar = progress_bar(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves")
 
     b1: dict[str, Any] | None = None
     if "B1" in kinds:
@@ -1558,7 +852,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
             return part.only([*kinds, *(["Q_fold"] if no_q_cr else [])])
         return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
 
-    ch, code = _guarded("chart", bar, compute)
+    ch, code = guarded("chart", bar, compute)
     if stopped and not (ch is not None and any(len(c) for c in ch.curves)):
         what = ch.meta.get("interrupted") if isinstance(ch, charts.Chart) else None
         click.echo(f"valrod chart: {what or f'{stopped[0]} before any point of a curve was computed'}; "
@@ -1571,12 +865,12 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         try:
             written = charts.write_chart(ch, out_path)
         except OSError as exc:
-            click.echo(f"valrod: error: {_write_error(exc, out_path)}", err=True)
+            click.echo(f"valrod: error: {write_error(exc, out_path)}", err=True)
             return EXIT_FAILED
     if stopped:
         return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json, figure)
     if figure is not None:
-        bar2 = _bar(total=1, desc="stable counts", unit=" figure")
+        bar2 = progress_bar(total=1, desc="stable counts", unit=" figure")
 
         def count() -> Any:
             try:
@@ -1588,7 +882,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                                           "the chart itself is complete")
                 return None
 
-        counts, code = _guarded("chart", bar2, count)
+        counts, code = guarded("chart", bar2, count)
         if stopped:
             return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json,
                                          figure)
@@ -1597,7 +891,7 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
         try:
             _write_figure(ch, counts, figure)
         except OSError as exc:
-            click.echo(f"valrod: error: {_write_error(exc, figure)}", err=True)
+            click.echo(f"valrod: error: {write_error(exc, figure)}", err=True)
             return EXIT_FAILED
         seconds = time.perf_counter() - t0
     if as_json:
@@ -1692,11 +986,11 @@ def chart_tables(ch: Any) -> list[str]:
         title = _CURVE_TITLES.get(c.kind, c.kind)
         lines.append(f"{title}: {plural(len(c), 'point')}, {len(pts)} landed{extra}")
         if c.kind == "B1":
-            rows = [[_fixed(p.alpha, 6), _fixed(p.st, 10), _fixed(p.T, 8)] for p in pts]
+            rows = [[fixed(p.alpha, 6), fixed(p.st, 10), fixed(p.T, 8)] for p in pts]
             lines += format_table(["alpha", "st", "T"], rows)
         else:
-            rows = [[p.landed, _fixed(p.st, 10), _fixed(p.phi, 8), _fixed(p.Q, 10), _fixed(p.T, 8),
-                     _fixed(p.P, 8), p.extremum] for p in pts]
+            rows = [[p.landed, fixed(p.st, 10), fixed(p.phi, 8), fixed(p.Q, 10), fixed(p.T, 8),
+                     fixed(p.P, 8), p.extremum] for p in pts]
             lines += format_table(["at", "st", "phi", "Q", "T", "P", "extremum"], rows, left=(0, 6))
         lines += [f"  stop: {r.message}" for r in c.stops]
         lines += [f"  note: {s}" for s in c.meta.get("notes", [])]
@@ -1729,11 +1023,11 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
         elif not r["complete"]:
             table.append([st, "not reached", "-", "not reached", "-", "-", r["reason"]])
         else:
-            table.append([st, _fixed(r["Q_cr"], 10), _fixed(r["phi_at_Q_cr"], 8), _fixed(r["T_max"], 8),
-                          _fixed(r["phi_at_T_max"], 8), str(len(r["phi_folds"])),
+            table.append([st, fixed(r["Q_cr"], 10), fixed(r["phi_at_Q_cr"], 8), fixed(r["T_max"], 8),
+                          fixed(r["phi_at_T_max"], 8), str(len(r["phi_folds"])),
                           "past the loop B by symmetry (below)" if r.get("note") else ""])
-            folds += [[st, _fixed(f["phi"], 8), _fixed(f["phi_mod_4pi"], 8), _fixed(f["Q"], 10),
-                       _fixed(f["T"], 8), f["status"]] for f in r["phi_folds"]]
+            folds += [[st, fixed(f["phi"], 8), fixed(f["phi_mod_4pi"], 8), fixed(f["Q"], 10),
+                       fixed(f["T"], 8), f["status"]] for f in r["phi_folds"]]
     header = ["st", "Q_cr", "phi at Q_cr", "T_max", "phi at T_max", "folds", "note"]
     if not any(r[-1] for r in table):  # every path completed: no notes
         header, table = header[:-1], [r[:-1] for r in table]
@@ -1746,10 +1040,10 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
     lines += [f"note at st = {r['st']:g}: {r['note']}" for r in rows if r.get("note")]
     contact = [r for r in rows if "radius" in r and r.get("complete")]
     if contact:
-        lines += _wrap(f"self-contact of a rod of radius {contact[0]['radius']:g} L (the first along the "
-                       "path; s1, s2: where on the rod, as fractions of its length; 'yes': the twist "
-                       "reaches the value before the rod touches itself; folds in the order of the "
-                       "fold table)")
+        lines += wrap(f"self-contact of a rod of radius {contact[0]['radius']:g} L (the first along the "
+                      "path; s1, s2: where on the rod, as fractions of its length; 'yes': the twist "
+                      "reaches the value before the rod touches itself; folds in the order of the "
+                      "fold table)")
         table = []
         for r in contact:
             c = r["contact"]
@@ -1759,7 +1053,7 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
             if c is None:
                 table.append([f"{r['st']:g}", "none", "-", "-", "-", "-", "-", *first])
             else:
-                table.append([f"{r['st']:g}", _fixed(c["phi"], 8), _fixed(c["Q"], 10), _fixed(c["T"], 8),
+                table.append([f"{r['st']:g}", fixed(c["phi"], 8), fixed(c["Q"], 10), fixed(c["T"], 8),
                               f"{c.get('s1', math.nan):.6f}", f"{c.get('s2', math.nan):.6f}",
                               c["status"], *first])
         lines += format_table(["st", "phi at contact", "Q", "T", "s1", "s2", "status", "Q_cr first",
@@ -1769,12 +1063,12 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
 
 _FIXED_COLUMNS: list[Column] = [
     # the fixed-length columns that clamped_rod_path stores with each row
-    ("d", lambda br, sp: _fixed(br["end_shortening"][sp.index], 6)),
-    ("T l^2/EI", lambda br, sp: _fixed(br["T_fixed"][sp.index], 8)),
-    ("Q l/EI", lambda br, sp: _fixed(br["Q_fixed"][sp.index], 10)),
-    ("st", lambda br, sp: _fixed(sp.st, 6)),
-    ("T L^2/EI", lambda br, sp: _fixed(sp.T, 8)),
-    ("Q L/EI", lambda br, sp: _fixed(sp.Q, 10)),
+    ("d", lambda br, sp: fixed(br["end_shortening"][sp.index], 6)),
+    ("T l^2/EI", lambda br, sp: fixed(br["T_fixed"][sp.index], 8)),
+    ("Q l/EI", lambda br, sp: fixed(br["Q_fixed"][sp.index], 10)),
+    ("st", lambda br, sp: fixed(sp.st, 6)),
+    ("T L^2/EI", lambda br, sp: fixed(sp.T, 8)),
+    ("Q L/EI", lambda br, sp: fixed(sp.Q, 10)),
 ]
 _FIXED_SCALING = ("  fixed-length scaling (rod length l): end shortening d = 1 - 1/st, "
                   "T l^2/EI = T L^2/EI st^2, Q l/EI = Q L/EI st;",
@@ -1784,16 +1078,16 @@ _FIXED_SCALING = ("  fixed-length scaling (rod length l): end shortening d = 1 -
 def _clamped_summary(br: Any, samples: int = 12) -> str:
     """A sample of the rows and the special points, both scalings, with their headers."""
     idx = sorted({round(i * (len(br) - 1) / max(samples - 1, 1)) for i in range(min(samples, len(br)))})
-    rows = [[str(i), _fixed(br["end_shortening"][i], 6), _fixed(br["T_fixed"][i], 8),
-             _fixed(br["Q_fixed"][i], 10), _fixed(br["st"][i], 6), _fixed(br["T"][i], 8),
-             _fixed(br["Q"][i], 10)] for i in idx]
-    inputs = _inputs_text({k: v for k, v in br.meta.get("inputs", {}).items() if k in ("phi", "alpha")})
+    rows = [[str(i), fixed(br["end_shortening"][i], 6), fixed(br["T_fixed"][i], 8),
+             fixed(br["Q_fixed"][i], 10), fixed(br["st"][i], 6), fixed(br["T"][i], 8),
+             fixed(br["Q"][i], 10)] for i in idx]
+    inputs = inputs_text({k: v for k, v in br.meta.get("inputs", {}).items() if k in ("phi", "alpha")})
     lines = [f"fixed-length clamped rod ({inputs}): {len(idx)} of {plural(len(br), 'row')}",
              *_FIXED_SCALING,
              *format_table(["row", *(h for h, _ in _FIXED_COLUMNS)], rows)]
     title = (f"fixed-length clamped rod: {plural(len(br.special_points), 'special point')}, "
              "fixed-length scaling first")
-    lines.append(_branch_summary(br, _FIXED_COLUMNS, title))
+    lines.append(branch_summary(br, _FIXED_COLUMNS, title))
     return "\n".join(lines)
 
 
@@ -1803,35 +1097,35 @@ def _clamped_summary(br: Any, samples: int = 12) -> str:
                    "d = 1 - 1/st runs up to 1 - 1/st-max.")
 @click.option("--phi", type=ANGLE, default=0.0,
               help="Twist angle held fixed, in rad; multiples of pi may be written 2pi, pi/2.")
-@click.option("--alpha", type=REAL, default=1.0, help=_ALPHA_HELP)
-@click.option("--out", type=str, default=None, metavar="PATH", help=_OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=_JSON_HELP)
-@click.option("--radius", type=REAL, default=None, help=_RADIUS_HELP + " The first contact is the "
+@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
+@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
+@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
+@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " The first contact is the "
               "special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=_SHAPES_HELP)
-@click.option("--force", is_flag=True, help=_FORCE_HELP)
+@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
+@click.option("--force", is_flag=True, help=FORCE_HELP)
 def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool,
             radius: float | None, shapes: str | None, force: bool) -> int:
     """Fixed-length clamped rod with end shortening controlled (the paper's Fig. 1 comparison).
 
     Printed in fixed-length scaling (rod length l: T l^2/EI, Q l/EI, end shortening d)
     beside the VAL scaling of the same states (span L)."""
-    out = _branch_out("clamped", out, force)
+    out = branch_out("clamped", out, force)
     import time
 
     from valrod.studies import clamped_rod_path
 
-    _check_shapes_dir("clamped", shapes)
+    check_shapes_dir("clamped", shapes)
     t0 = time.perf_counter()
     try:
         br = clamped_rod_path(st_max, phi, alpha, radius=radius, thickness=out is not None)
     except ValueError as exc:
-        _fail_usage("clamped", str(exc))
+        fail_usage("clamped", str(exc))
         return EXIT_USAGE
     except RuntimeError as exc:
         click.echo(f"valrod clamped: {exc}", err=True)
         return EXIT_FAILED
-    return _report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary, shapes, force)
+    return report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary, shapes, force)
 
 
 # the names of valrod.paper.reproduce.figures(), listed here so that --help needs no numerics
@@ -1848,7 +1142,7 @@ FIGURES = ("fig1", "fig4a", "fig4b", "fig5", "fig6a", "fig6b", "fig7", "fig8", "
                    f"from {', '.join(FIGURES)} [default: all].")
 @click.option("--force", is_flag=True,
               help="Write into a directory that holds files valrod reproduce did not write.")
-@_where_options
+@where_options
 def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | None, scheduler: str | None,
               dask_local: int | None, connect_timeout: float, force: bool) -> int:
     """Recompute the paper's table and figures (PNG, SVG, CSV data, report.md/html)."""
@@ -1861,9 +1155,9 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
     only = tuple(dict.fromkeys(only))  # a figure named twice is drawn once
     bad = [f for f in only if f not in figs]
     if bad:
-        _fail_usage("reproduce", f"unknown figure {bad[0]!r}; choose from {', '.join(figs)}")
+        fail_usage("reproduce", f"unknown figure {bad[0]!r}; choose from {', '.join(figs)}")
     needed = {n for f in (only or figs) for n in figs[f].needs}
-    bar = _bar(total=len(needed), desc="reproduce", unit=" datasets")
+    bar = progress_bar(total=len(needed), desc="reproduce", unit=" datasets")
 
     def advance(name: str) -> None:
         bar.update(1)
@@ -1875,14 +1169,14 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
         rep.check_output_dir(Path(out), force)
     except ValueError as exc:
         bar.close()
-        _fail_usage("reproduce", str(exc))
+        fail_usage("reproduce", str(exc))
     try:
-        with _where("reproduce", workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
+        with where("reproduce", workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
             res = rep.run(out, only=list(only) or None, jobs=n, progress=advance, force=force,
                           executor=executor)
     except ValueError as exc:
         bar.close()
-        _fail_usage("reproduce", str(exc))
+        fail_usage("reproduce", str(exc))
         return EXIT_USAGE
     except OSError as exc:  # a file could not be written (the message names it)
         bar.close()
@@ -1907,7 +1201,6 @@ def reproduce(out: str, only: tuple[str, ...], workers: int | None, jobs: int | 
     return EXIT_OK
 
 
-# ---------------------------------------------------------------------------- sweep
 SWEEP_TASKS = ("critical", "twist", "slacken", "solve", "chart")  # studies.tasks.CLI_TASKS, not imported
 
 
@@ -1971,8 +1264,8 @@ def _sweep_command(name: str) -> click.Command:
                           connect_timeout, axes)
 
     cmd = Command(name, params=params, callback=run, help=f"Sweep {task.summary}.",
-                  short_help=task.summary, many=tuple(opts.values()), is_value=_is_sweep_value)
-    _where_options(cmd)
+                  short_help=task.summary, many=tuple(opts.values()), is_value=is_sweep_value)
+    where_options(cmd)
     return cmd
 
 
@@ -1990,28 +1283,28 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
         texts = axes.get(inp.name) or ()
         if not texts:
             if inp.required:
-                _fail_usage(command, f"{opts[inp.name]} is required: give one or more values or a range "
-                                     "START:STOP:STEP")
+                fail_usage(command, f"{opts[inp.name]} is required: give one or more values or a range "
+                                    "START:STOP:STEP")
             continue
         values: list[Any] = []
         for text in texts:
             try:
                 values += sweeps.parse_values(text, inp.kind)
             except ValueError as exc:
-                _fail_usage(command, f"{opts[inp.name]}: {exc}")
+                fail_usage(command, f"{opts[inp.name]}: {exc}")
         grid[inp.name] = values
     try:
         plan = sweeps.plan(task, grid, out, retry_failed)
     except ValueError as exc:
-        _fail_usage(command, str(exc))
+        fail_usage(command, str(exc))
         return EXIT_USAGE
-    with _where(command, workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
+    with where(command, workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
         if executor is None and n is None:
             n = os.cpu_count() or 1
         try:  # the directory is this task's, or one line and exit 2 (another sweep claimed it)
             sweeps.claim(plan)
         except ValueError as exc:
-            _fail_usage(command, str(exc))
+            fail_usage(command, str(exc))
         click.echo(f"{command}: {plan.message}", err=True)
         try:
             res = sweeps.run(plan, executor=executor, workers=n, progress=not as_json)
@@ -2034,7 +1327,7 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
                    "again to finish)", err=True)
         return 128 + int(getattr(signal, res.interrupted, signal.SIGINT))
     if res.failed:
-        shown = "; ".join(_inputs_text(c) + f": {e}" for c, e in res.errors[:3])
+        shown = "; ".join(inputs_text(c) + f": {e}" for c, e in res.errors[:3])
         more = f"; {shown}" if shown else ""
         click.echo(f"valrod {command}: {res.failed} of {plural(res.cases, 'case')} failed{more} (errors and "
                    f"tracebacks in {res.out / sweeps.CASES}; --retry-failed runs them again)", err=True)
@@ -2045,6 +1338,10 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
         return EXIT_FAILED
     return EXIT_OK
 
+
+# names that tests and earlier code import from valrod.cli
+_describe = describe
+_where = where
 
 # python -m valrod.cli runs __main__; named here like every subpackage's modules
 __getattr__ = lazy_submodules(__name__, ("__main__",))
