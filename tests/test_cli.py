@@ -439,13 +439,13 @@ def test_spread_values_gives_each_value_its_option() -> None:
 def test_plurals(monkeypatch: pytest.MonkeyPatch) -> None:
     from types import SimpleNamespace
 
-    from valrod import cli as cli_module
     from valrod.cli import _describe, plural
+    from valrod.cli import solve as solve_module  # where _describe and its helpers live
 
     # a stand-in state has no centreline: its topology line is not what this test is about
-    monkeypatch.setattr(cli_module, "_topology_line", lambda eq: "  Tw ...")
-    monkeypatch.setattr(cli_module, "_contact_line", lambda eq, radius: "  thickness ...")
-    monkeypatch.setattr(cli_module, "_load_lines", lambda eq: ["  P ...", "  U ..."])
+    monkeypatch.setattr(solve_module, "_topology_line", lambda eq: "  Tw ...")
+    monkeypatch.setattr(solve_module, "_contact_line", lambda eq, radius: "  thickness ...")
+    monkeypatch.setattr(solve_module, "_load_lines", lambda eq: ["  P ...", "  U ..."])
 
     assert [plural(n, "figure") for n in (0, 1, 2)] == ["0 figures", "1 figure", "2 figures"]
     assert plural(1, "equilibrium", "equilibria") == "1 equilibrium"
