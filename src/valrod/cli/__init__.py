@@ -24,23 +24,14 @@ from typing import Any
 import click
 
 from valrod._lazy import lazy_submodules
-from valrod.cli import solve
-from valrod.cli.branches import report_branch, run_branch_study
+from valrod.cli import clamped, slacken, solve, switch, twist
 from valrod.cli.common import (
     ALPHA_HELP,
-    CONTACT_HELP,
     EXIT_FAILED,
     EXIT_OK,
     EXIT_USAGE,
     FORCE_HELP,
-    JSON_HELP,
-    MAX_POINTS_HELP,
-    OUT_HELP,
     RADIUS_HELP,
-    SHAPES_HELP,
-    ST_HELP,
-    STEP_HELP,
-    branch_out,
     check_out_path,
     check_shapes_dir,
     continuation_options,
@@ -56,9 +47,6 @@ from valrod.cli.params import ANGLE, REAL, Angle, Command, Count, Real, is_sweep
 from valrod.cli.tables import (
     STABILITY_WORDS,
     STATUS_WORDS,
-    STUDY_TITLES,
-    Column,
-    branch_summary,
     fixed,
     format_table,
     inputs_text,
@@ -95,172 +83,10 @@ def main() -> None:
 
 
 main.add_command(solve.solve)
-
-
-@main.command()
-@click.option("--st", type=REAL, required=True, help=ST_HELP.replace(">= 1", "> 1"))
-@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
-@click.option("--phi-min", type=ANGLE, default=None,
-              help="Stop the phi < 0 direction when it reaches this twist, in rad (2pi etc. accepted) "
-                   "[default: where the path returns to the planar state, point D].")
-@click.option("--phi-max", type=ANGLE, default=None,
-              help="Stop the phi > 0 direction when it reaches this twist, in rad (2pi etc. accepted) "
-                   "[default: where the path returns to the planar state, point D].")
-@click.option("--phi-limit", type=ANGLE, default=None,
-              help="Safety cap on |phi| in rad; reaching it is an incomplete path "
-                   "[default: 8 pi + 16 st/(st - 1)].")
-@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
-@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=MAX_POINTS_HELP)
-@click.option("--step", type=REAL, default=0.05, help=STEP_HELP)
-@click.option("--control", type=click.Choice(["angle", "torque"]), default="angle",
-              help="How the sleeve's rotation is imposed when the rows are classified: the angle phi "
-                   "(the paper's), or a dead torque Q (stability then changes at the torque extrema, "
-                   "not at the phi-folds; docs/controls.md).")
-@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " Each direction's first "
-              "contact is the special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--contact", is_flag=True, help=CONTACT_HELP)
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
-@click.option("--force", is_flag=True, help=FORCE_HELP)
-def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
-          out: str | None, as_json: bool, max_points: int, step: float, control: str,
-          radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:
-    """Slackening-twist path: twist the planar buckled rod at fixed st, both directions.
-
-    Prints the special points of each half (phi > 0 and phi < 0), in the order the twist
-    reaches them, with their stability."""
-    out = branch_out("twist", out, force)
-    from valrod.studies import twist_path
-
-    # Tw, Wr, Lk of every row are columns of the branch file only: computed when written
-    return run_branch_study("twist", f"twist st={st:g}", lambda update: twist_path(
-        st, alpha, phi_min, phi_max, phi_limit=phi_limit,
-        options=continuation_options(max_points, step), progress=update,
-        topology=out is not None, control=control, radius=radius, thickness=out is not None,
-        contact=contact), out, as_json, shapes=shapes, force=force)
-
-
-@main.command()
-@click.option("--phi", type=ANGLE, required=True,
-              help="Twist angle held fixed, in rad; multiples of pi may be written 2pi, pi/2.")
-@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
-@click.option("--st-start", type=REAL, default=1.01,
-              help="Nearly straight st (s_t/L) at which the rod is twisted to phi first.")
-@click.option("--st-max", type=REAL, default=10.0, help="Largest st (s_t/L): the path stops there.")
-@click.option("--st-min", type=REAL, default=1.001,
-              help="Stop when the path returns below this st (s_t/L) on the upper branch after a fold.")
-@click.option("--max-force", type=REAL, default=600.0,
-              help="Stop when the force |F| exceeds this, in units of EI/L^2 (|F| L^2/EI; tight loops).")
-@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
-@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=MAX_POINTS_HELP)
-@click.option("--step", type=REAL, default=0.05, help=STEP_HELP)
-@click.option("--feed", type=click.Choice(["length", "pull"]), default="length",
-              help="How the sleeve's feed is imposed when the rows are classified: the length st, or "
-                   "the pull P = F1(1) + W(1) (stability then changes at the extrema of P, not at the "
-                   "folds of st; docs/controls.md).")
-@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " The first contact is the "
-              "special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--contact", is_flag=True, help=CONTACT_HELP)
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
-@click.option("--force", is_flag=True, help=FORCE_HELP)
-def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
-            out: str | None, as_json: bool, max_points: int, step: float, feed: str,
-            radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:
-    """Twist-slackening path: twist the nearly straight rod to phi, then let st grow."""
-    out = branch_out("slacken", out, force)
-    from valrod.studies import slacken_path
-
-    return run_branch_study("slacken", f"slacken phi={phi:g}", lambda update: slacken_path(
-        phi, alpha, st_start, st_max, st_min=st_min, max_force=max_force,
-        options=continuation_options(max_points, step), progress=update,
-        topology=out is not None, feed=feed, radius=radius, thickness=out is not None, contact=contact),
-        out, as_json, shapes=shapes, force=force)
-
-
-@main.command()
-@click.argument("branch_file", type=str)
-@click.option("--row", type=Count(-(10**9), 10**9), default=None,
-              help="Row of the branch point in BRANCH_FILE, from 0 (the 'row' column of the "
-                   "special-point table) [default: the first branch point].")
-@click.option("--direction", type=click.Choice(["1", "-1"]), default="1",
-              help="Which way to leave the branch point on the new branch: 1 = with Q increasing "
-                   "(or the control increasing, where Q does not move), -1 = the other way.")
-@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
-@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " The first contact on the new "
-              "branch is the special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
-@click.option("--force", is_flag=True, help=FORCE_HELP)
-def switch(branch_file: str, row: int | None, direction: str, out: str | None, as_json: bool,
-           radius: float | None, shapes: str | None, force: bool) -> int:
-    """Follow the other branch at a branch point of a path written by --out.
-
-    BRANCH_FILE is the CSV of a path (its .json sidecar beside it), e.g. the one of
-    'valrod slacken --phi 0 --out sl.csv', whose branch point at st = 3 is the paper's B1."""
-    out = branch_out("switch", out, force)
-    import time
-
-    from valrod.paths.branch import Branch
-    from valrod.studies import branch_from_point
-
-    check_shapes_dir("switch", shapes)
-    t0 = time.perf_counter()
-    try:
-        br = Branch.read_csv(_branch_file(branch_file))
-        rows = [sp.index for sp in br.special_points if sp.kind == "branch_point"]
-        where = f"branch points at rows {', '.join(map(str, rows))}" if rows else "it has no branch point"
-        if row is None:
-            if not rows:
-                raise ValueError(f"{branch_file} has no branch point")
-            row = rows[0]
-        elif not 0 <= row < len(br):
-            raise ValueError(f"--row {row} is out of range: {branch_file} has rows 0..{len(br) - 1}"
-                             f" ({where})")
-        elif row not in rows:
-            raise ValueError(f"--row {row} of {branch_file} is not a branch point (it is "
-                             f"{br['special'][row] or 'a regular point'}); {where}")
-        new = branch_from_point(br, row, int(direction), topology=out is not None, radius=radius,
-                                thickness=out is not None)
-    except ValueError as exc:
-        fail_usage("switch", str(exc))
-        return EXIT_USAGE
-    except RuntimeError as exc:
-        click.echo(f"valrod switch: {exc}", err=True)
-        return EXIT_FAILED
-    source = next(sp for sp in br.special_points if sp.index == row and sp.kind == "branch_point")
-    return report_branch(new, out, as_json, time.perf_counter() - t0,
-                         lambda b: _switch_summary(b, br, branch_file, source, int(direction)), shapes,
-                         force)
-
-
-def _branch_file(name: str) -> str:
-    """The BRANCH_FILE argument of switch, or ValueError (one line) for a directory."""
-    if not name.strip():
-        raise ValueError("BRANCH_FILE is empty: name the CSV of a path written by --out")
-    p = Path(name)
-    if p.is_dir():
-        inside = p / "branch.csv"
-        hint = f" (it holds {inside}: give that)" if inside.is_file() else ""
-        raise ValueError(f"{name} is a directory, not a branch CSV{hint}")
-    return name
-
-
-def _switch_summary(new: Any, old: Any, name: str, bp: Any, direction: int) -> str:
-    """Where the switch happened (a table), then the new branch's special points."""
-    study = old.meta.get("study", "path")
-    rows = [["from", f"{name}: {STUDY_TITLES.get(study, study)} "
-                     f"({inputs_text(old.meta.get('inputs', {}))})"],
-            ["at row", f"{bp.index}: the branch point at st = {bp.st:.6f}, phi = {fixed(bp.phi, 8)} rad "
-                       f"(Q L/EI = {fixed(bp.Q, 10)}, T L^2/EI = {fixed(bp.T, 8)})"],
-            ["direction", f"{direction:+d}: " + ("Q increasing (or the control, where Q does not move)"
-                                                if direction > 0 else "Q decreasing (or the control)")],
-            ["followed in", f"{new.parameter}, from {new[new.parameter][0]:g} to "
-                            f"{new[new.parameter][-1]:g}"]]
-    lines = ["switched branch", *format_table(["", ""], rows, left=(0, 1))[1:]]
-    title = (f"switched branch: {plural(len(new.special_points), 'special point')} "
-             "(the first row is the branch point it leaves)")
-    return "\n".join(lines + [branch_summary(new, title=title)])
+main.add_command(twist.twist)
+main.add_command(slacken.slacken)
+main.add_command(switch.switch)
+main.add_command(clamped.clamped)
 
 
 @main.command(many=("--st",))
@@ -746,73 +572,6 @@ def critical_tables(rows: list[dict[str, Any]], alpha: float) -> list[str]:
         lines += format_table(["st", "phi at contact", "Q", "T", "s1", "s2", "status", "Q_cr first",
                                "T_max first", "folds first"], table, left=(6, 9))
     return lines
-
-
-_FIXED_COLUMNS: list[Column] = [
-    # the fixed-length columns that clamped_rod_path stores with each row
-    ("d", lambda br, sp: fixed(br["end_shortening"][sp.index], 6)),
-    ("T l^2/EI", lambda br, sp: fixed(br["T_fixed"][sp.index], 8)),
-    ("Q l/EI", lambda br, sp: fixed(br["Q_fixed"][sp.index], 10)),
-    ("st", lambda br, sp: fixed(sp.st, 6)),
-    ("T L^2/EI", lambda br, sp: fixed(sp.T, 8)),
-    ("Q L/EI", lambda br, sp: fixed(sp.Q, 10)),
-]
-_FIXED_SCALING = ("  fixed-length scaling (rod length l): end shortening d = 1 - 1/st, "
-                  "T l^2/EI = T L^2/EI st^2, Q l/EI = Q L/EI st;",
-                  "  then the same state in VAL scaling (span L, st = l/L)")
-
-
-def _clamped_summary(br: Any, samples: int = 12) -> str:
-    """A sample of the rows and the special points, both scalings, with their headers."""
-    idx = sorted({round(i * (len(br) - 1) / max(samples - 1, 1)) for i in range(min(samples, len(br)))})
-    rows = [[str(i), fixed(br["end_shortening"][i], 6), fixed(br["T_fixed"][i], 8),
-             fixed(br["Q_fixed"][i], 10), fixed(br["st"][i], 6), fixed(br["T"][i], 8),
-             fixed(br["Q"][i], 10)] for i in idx]
-    inputs = inputs_text({k: v for k, v in br.meta.get("inputs", {}).items() if k in ("phi", "alpha")})
-    lines = [f"fixed-length clamped rod ({inputs}): {len(idx)} of {plural(len(br), 'row')}",
-             *_FIXED_SCALING,
-             *format_table(["row", *(h for h, _ in _FIXED_COLUMNS)], rows)]
-    title = (f"fixed-length clamped rod: {plural(len(br.special_points), 'special point')}, "
-             "fixed-length scaling first")
-    lines.append(branch_summary(br, _FIXED_COLUMNS, title))
-    return "\n".join(lines)
-
-
-@main.command()
-@click.option("--st-max", type=REAL, default=10.0,
-              help="Largest rod length over span, st = l/L (dimensionless); the end shortening "
-                   "d = 1 - 1/st runs up to 1 - 1/st-max.")
-@click.option("--phi", type=ANGLE, default=0.0,
-              help="Twist angle held fixed, in rad; multiples of pi may be written 2pi, pi/2.")
-@click.option("--alpha", type=REAL, default=1.0, help=ALPHA_HELP)
-@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
-@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " The first contact is the "
-              "special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
-@click.option("--force", is_flag=True, help=FORCE_HELP)
-def clamped(st_max: float, phi: float, alpha: float, out: str | None, as_json: bool,
-            radius: float | None, shapes: str | None, force: bool) -> int:
-    """Fixed-length clamped rod with end shortening controlled (the paper's Fig. 1 comparison).
-
-    Printed in fixed-length scaling (rod length l: T l^2/EI, Q l/EI, end shortening d)
-    beside the VAL scaling of the same states (span L)."""
-    out = branch_out("clamped", out, force)
-    import time
-
-    from valrod.studies import clamped_rod_path
-
-    check_shapes_dir("clamped", shapes)
-    t0 = time.perf_counter()
-    try:
-        br = clamped_rod_path(st_max, phi, alpha, radius=radius, thickness=out is not None)
-    except ValueError as exc:
-        fail_usage("clamped", str(exc))
-        return EXIT_USAGE
-    except RuntimeError as exc:
-        click.echo(f"valrod clamped: {exc}", err=True)
-        return EXIT_FAILED
-    return report_branch(br, out, as_json, time.perf_counter() - t0, _clamped_summary, shapes, force)
 
 
 # the names of valrod.paper.reproduce.figures(), listed here so that --help needs no numerics
