@@ -1,0 +1,151 @@
+"""``valrod sweep TASK``: a study for every point of a grid of inputs, one result file per case,
+resumable; the subcommands are built from valrod.studies.tasks when asked for."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import click
+
+from valrod.cli.common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, fail_usage, plural
+from valrod.cli.params import Command, is_sweep_value
+from valrod.cli.tables import inputs_text
+from valrod.cli.workers import where, where_options
+
+SWEEP_TASKS = ("critical", "twist", "slacken", "solve", "chart")  # studies.tasks.CLI_TASKS, not imported
+
+
+class _SweepGroup(click.Group):
+    """The sweep subcommands, built from valrod.studies.tasks only when one is asked for (the
+    registry's import is ~10 ms that no other command needs)."""
+
+    command_class = Command
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(SWEEP_TASKS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in SWEEP_TASKS:
+            return None
+        if cmd_name not in self.commands:
+            self.add_command(_sweep_command(cmd_name))
+        return self.commands[cmd_name]
+
+
+@click.group(cls=_SweepGroup)
+def sweep() -> None:
+    """Run a study for every point of a grid of inputs, one result file per case, resumable.
+
+    'valrod sweep critical --st 1.2:3:0.2 --alpha 0.5 1 2 --out DIR': every option takes one
+    or more values, and ranges START:STOP:STEP (STOP included); the cases are the product of
+    the values. Each case's result is written to DIR/cases as soon as it finishes, and
+    DIR/results.csv at the end; running the same command again runs only the cases without
+    a result (--retry-failed also those that failed). Read the results in Python with
+    valrod.sweep.load(DIR) (a pandas DataFrame).
+    """
+
+
+def _sweep_command(name: str) -> click.Command:
+    from valrod.studies.tasks import TASKS
+
+    task = TASKS[name]
+    opts = {inp.name: "--" + inp.name.replace("_", "-") for inp in task.inputs}
+    params: list[click.Parameter] = []
+    for inp in task.inputs:
+        kind = {"real": "numbers", "angle": "angles in rad (4pi, pi/2 allowed)", "count": "whole numbers"}
+        default = ("required" if inp.required else "default: none" if inp.default is None
+                   else f"default: {inp.default:g}")
+        params.append(click.Option([opts[inp.name]], multiple=True, type=str, metavar="VALUE...",
+                                   help=f"{inp.help} One or more {kind[inp.kind]} or ranges "
+                                        f"START:STOP:STEP [{default}]."))
+    params += [
+        click.Option(["--out"], type=str, required=True, metavar="DIR",
+                     help="Directory of the sweep: DIR/cases (one file per case), DIR/results.csv; "
+                          "created if missing; a directory of an earlier run of this task resumes it."),
+        click.Option(["--json", "as_json"], is_flag=True,
+                     help="Print one JSON object (cases, done_before, ran, failed, out, ...) and no "
+                          "progress bar."),
+        click.Option(["--retry-failed"], is_flag=True,
+                     help="Run again the cases whose earlier run failed (they are kept otherwise)."),
+    ]
+
+    def run(out: str, as_json: bool, retry_failed: bool, workers: int | None, jobs: int | None,
+            scheduler: str | None, dask_local: int | None, connect_timeout: float, **axes: Any) -> int:
+        return _run_sweep(name, opts, out, as_json, retry_failed, workers, jobs, scheduler, dask_local,
+                          connect_timeout, axes)
+
+    cmd = Command(name, params=params, callback=run, help=f"Sweep {task.summary}.",
+                  short_help=task.summary, many=tuple(opts.values()), is_value=is_sweep_value)
+    where_options(cmd)
+    return cmd
+
+
+def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_failed: bool,
+               workers: int | None, jobs: int | None, scheduler: str | None, dask_local: int | None,
+               connect_timeout: float, axes: dict[str, tuple[str, ...]]) -> int:
+    from valrod.io import output
+    from valrod.studies import sweeps
+    from valrod.studies.tasks import TASKS
+
+    command = f"sweep {name}"
+    task = TASKS[name]
+    grid: dict[str, list[Any]] = {}
+    for inp in task.inputs:
+        texts = axes.get(inp.name) or ()
+        if not texts:
+            if inp.required:
+                fail_usage(command, f"{opts[inp.name]} is required: give one or more values or a range "
+                                    "START:STOP:STEP")
+            continue
+        values: list[Any] = []
+        for text in texts:
+            try:
+                values += sweeps.parse_values(text, inp.kind)
+            except ValueError as exc:
+                fail_usage(command, f"{opts[inp.name]}: {exc}")
+        grid[inp.name] = values
+    try:
+        plan = sweeps.plan(task, grid, out, retry_failed)
+    except ValueError as exc:
+        fail_usage(command, str(exc))
+        return EXIT_USAGE
+    with where(command, workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
+        if executor is None and n is None:
+            n = os.cpu_count() or 1
+        try:  # the directory is this task's, or one line and exit 2 (another sweep claimed it)
+            sweeps.claim(plan)
+        except ValueError as exc:
+            fail_usage(command, str(exc))
+        click.echo(f"{command}: {plan.message}", err=True)
+        try:
+            res = sweeps.run(plan, executor=executor, workers=n, progress=not as_json)
+        except (OSError, ValueError) as exc:  # a result file could not be written or read back
+            click.echo(f"valrod {command}: error: {exc}", err=True)
+            return EXIT_FAILED
+    if as_json:
+        click.echo(output.to_json(res.to_dict()))
+    else:
+        click.echo(f"{command}: {plural(res.cases, 'case')} in {res.out}: {res.done_before} done before, "
+                   f"{res.ran} run now, {res.failed} failed, in {res.seconds:.1f} s")
+        click.echo(f"  results: {res.out / sweeps.RESULTS_CSV} "
+                   f"(valrod.sweep.load({str(res.out)!r}) in Python)")
+    if res.interrupted is not None:
+        import signal
+
+        kept = res.done_before + res.ran
+        click.echo(f"valrod {command}: interrupted by {res.interrupted}; the {kept} of "
+                   f"{plural(res.cases, 'case')} that finished are kept in {res.out} (run the same command "
+                   "again to finish)", err=True)
+        return 128 + int(getattr(signal, res.interrupted, signal.SIGINT))
+    if res.failed:
+        shown = "; ".join(inputs_text(c) + f": {e}" for c, e in res.errors[:3])
+        more = f"; {shown}" if shown else ""
+        click.echo(f"valrod {command}: {res.failed} of {plural(res.cases, 'case')} failed{more} (errors and "
+                   f"tracebacks in {res.out / sweeps.CASES}; --retry-failed runs them again)", err=True)
+        return EXIT_FAILED
+    if res.incomplete:  # as critical and the path commands: values cut short are not results
+        click.echo(f"valrod {command}: {res.incomplete} of {plural(res.cases, 'case')} did not complete "
+                   "(complete = False in results.csv; the reason or stop column says why)", err=True)
+        return EXIT_FAILED
+    return EXIT_OK
