@@ -88,29 +88,15 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     Newton starts from the planar buckled shape; if that fails, the equilibrium that a
     quasi-static twist from phi = 0 reaches first is found along the twist path (the
     output says so)."""
-    from dataclasses import replace
-
     from valrod.io import output
     from valrod.stability import summary
-    from valrod.studies.equilibria import solve as solve_equilibrium
 
     shape_path = check_out_path("solve", shape_path, "shape.csv", sidecar=False)
     if shape_path is not None:
         refuse_foreign("solve", "--shape", [Path(shape_path)], force)
     control = "angle" if torque is None else "torque"
     feed = "length" if pull is None else "pull"
-    if torque is not None and (phi is not None or along_path or list_all):
-        given = "--phi" if phi is not None else ("--path" if along_path else "--all")
-        fail_usage("solve", "--Q imposes the torque and leaves phi free: it cannot be combined "
-                            f"with {given}")
-        return EXIT_USAGE
-    if pull is not None and (st is not None or along_path or list_all):
-        given = {st is not None: "--st", along_path: "--path", list_all: "--all"}[True]
-        fail_usage("solve", f"--P imposes the pull and leaves st free: it cannot be combined with {given}")
-        return EXIT_USAGE
-    if st is None and pull is None:
-        fail_usage("solve", "--st is required (or --P, the pull, to leave st free)")
-        return EXIT_USAGE
+    _check_controls(st, phi, pull, torque, along_path, list_all)
     phi = 0.0 if phi is None else phi
     st = math.nan if st is None else st  # free under pull control (checked above)
     try:
@@ -119,34 +105,10 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
 
             check_radius(radius)
         options = _solver_options(segments, tol, rtol, max_iter)
-        if pull is not None and torque is not None:
-            from valrod.studies.controls import solve_at_loads
-
-            eq = solve_at_loads(pull, torque, alpha, options=options)
-        elif pull is not None:
-            from valrod.studies.controls import solve_at_pull
-
-            eq = solve_at_pull(pull, phi, alpha, options=options)
-        elif torque is not None:
-            from valrod.studies.controls import solve_at_torque
-
-            eq = solve_at_torque(st, torque, alpha, options=options)
-        elif list_all:
-            from valrod.studies.equilibria import solve_all
-
-            found = solve_all(st, phi, alpha, options=options)
-            if shape_path:
-                raise ValueError("--shape writes one state; it cannot be combined with --all")
-        elif along_path:
-            from valrod.studies.equilibria import first_on_twist_path
-
-            eq = first_on_twist_path(st, phi, alpha, options=options).eq
-        else:
-            eq = solve_equilibrium(st, phi, alpha, options=options)
         if list_all:
-            found = [replace(pe, eq=_within_tol(pe.eq)) for pe in found]
+            found = _solve_all(st, phi, alpha, options, shape_path)
         else:
-            eq = _within_tol(eq, pull, torque, st, phi, alpha)
+            eq = _solve_one(st, phi, pull, torque, alpha, along_path, options)
     except ValueError as exc:
         fail_usage("solve", str(exc))
         return EXIT_USAGE
@@ -182,6 +144,57 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
         return EXIT_FAILED
     return EXIT_OK
 
+
+def _check_controls(st: float | None, phi: float | None, pull: float | None, torque: float | None,
+                    along_path: bool, list_all: bool) -> None:
+    """Exit 2 with one line if the controls given exclude each other, or st is missing."""
+    if torque is not None and (phi is not None or along_path or list_all):
+        given = "--phi" if phi is not None else ("--path" if along_path else "--all")
+        fail_usage("solve", "--Q imposes the torque and leaves phi free: it cannot be combined "
+                            f"with {given}")
+    if pull is not None and (st is not None or along_path or list_all):
+        given = {st is not None: "--st", along_path: "--path", list_all: "--all"}[True]
+        fail_usage("solve", f"--P imposes the pull and leaves st free: it cannot be combined with {given}")
+    if st is None and pull is None:
+        fail_usage("solve", "--st is required (or --P, the pull, to leave st free)")
+
+
+def _solve_one(st: float, phi: float, pull: float | None, torque: float | None, alpha: float,
+               along_path: bool, options: Any) -> Any:
+    """The one equilibrium of the controls given (st nan under pull control), within tol."""
+    from valrod.studies.equilibria import solve as solve_equilibrium
+
+    if pull is not None and torque is not None:
+        from valrod.studies.controls import solve_at_loads
+
+        eq = solve_at_loads(pull, torque, alpha, options=options)
+    elif pull is not None:
+        from valrod.studies.controls import solve_at_pull
+
+        eq = solve_at_pull(pull, phi, alpha, options=options)
+    elif torque is not None:
+        from valrod.studies.controls import solve_at_torque
+
+        eq = solve_at_torque(st, torque, alpha, options=options)
+    elif along_path:
+        from valrod.studies.equilibria import first_on_twist_path
+
+        eq = first_on_twist_path(st, phi, alpha, options=options).eq
+    else:
+        eq = solve_equilibrium(st, phi, alpha, options=options)
+    return _within_tol(eq, pull, torque, st, phi, alpha)
+
+
+def _solve_all(st: float, phi: float, alpha: float, options: Any, shape_path: str | None) -> list[Any]:
+    """Every equilibrium at (st, phi) on the twist path (--all), each within tol."""
+    from dataclasses import replace
+
+    from valrod.studies.equilibria import solve_all
+
+    found = solve_all(st, phi, alpha, options=options)
+    if shape_path:
+        raise ValueError("--shape writes one state; it cannot be combined with --all")
+    return [replace(pe, eq=_within_tol(pe.eq)) for pe in found]
 
 def _within_tol(eq: Any, pull: float | None = None, torque: float | None = None, st: float = math.nan,
                phi: float = 0.0, alpha: float = 1.0) -> Any:
