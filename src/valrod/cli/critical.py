@@ -61,7 +61,7 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
     st_list = list(sts) or list(TABLE2_ST)
     t0 = time.perf_counter()
     bar = progress_bar(total=len(st_list), desc="critical", unit=" paths")
-    from valrod.interrupts import Interrupted, signal_name
+    from valrod.interrupts import Interrupted
 
     stopped: Interrupted | None = None
 
@@ -77,18 +77,9 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
             stopped = exc
             return exc.partial
 
-    from valrod.equilibrium.solver import validate_inputs
-
     check_shapes_dir("critical", shapes)
     try:  # bad input before a cluster is reached or started
-        if radius is not None:
-            from valrod.geometry.contact import check_radius
-
-            check_radius(radius)
-        for st in st_list:
-            validate_inputs(st, 0.0, alpha)
-            if st == 1.0:
-                raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
+        _check_inputs(st_list, alpha, radius)
     except ValueError as exc:
         bar.close()
         fail_usage("critical", str(exc))
@@ -96,6 +87,39 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
         rows, code = guarded("critical", bar, compute)
     if rows is None:
         return code
+    written, shapes_failed, shapes_code = _write_path_shapes(rows, shapes, force)
+    if as_json:
+        click.echo(output.to_json(rows))
+    else:
+        click.echo("\n".join(critical_tables(rows, alpha)))
+        if shapes is not None and shapes_failed is None:
+            click.echo(f"wrote the shapes of {plural(written, 'special point')} to {shapes}")
+        click.echo(f"{plural(len(rows), 'path')} in {time.perf_counter() - t0:.2f} s")
+    if shapes_failed is not None:
+        click.echo(f"valrod critical: error: --shapes: {shapes_failed}", err=True)
+    return _exit_code(rows, len(st_list), stopped, shapes_failed, shapes_code)
+
+
+def _check_inputs(st_list: list[float], alpha: float, radius: float | None) -> None:
+    """ValueError (one line) for a bad radius, st or alpha, or st = 1 (no twist path)."""
+    from valrod.equilibrium.solver import validate_inputs
+
+    if radius is not None:
+        from valrod.geometry.contact import check_radius
+
+        check_radius(radius)
+    for st in st_list:
+        validate_inputs(st, 0.0, alpha)
+        if st == 1.0:
+            raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
+
+
+def _write_path_shapes(rows: list[dict[str, Any]], shapes: str | None, force: bool
+                       ) -> tuple[int, str | None, int]:
+    """Take the shapes out of the rows and write them into ``shapes`` (if given): (shapes
+    written, why writing failed or None, the exit code of that failure)."""
+    from valrod.io import output
+
     written, shapes_failed, shapes_code = 0, None, EXIT_FAILED
     for r in rows:
         path_shapes = r.pop("shapes", None)
@@ -106,22 +130,22 @@ def critical(sts: tuple[float, ...], alpha: float, as_json: bool, workers: int |
                 shapes_failed = write_error(exc, shapes)
             except ValueError as exc:  # a shape file that valrod did not write, without --force
                 shapes_failed, shapes_code = str(exc), EXIT_USAGE
-    failed = [r for r in rows if "error" in r]
-    if as_json:
-        click.echo(output.to_json(rows))
-    else:
-        click.echo("\n".join(critical_tables(rows, alpha)))
-        if shapes is not None and shapes_failed is None:
-            click.echo(f"wrote the shapes of {plural(written, 'special point')} to {shapes}")
-        click.echo(f"{plural(len(rows), 'path')} in {time.perf_counter() - t0:.2f} s")
-    if shapes_failed is not None:
-        click.echo(f"valrod critical: error: --shapes: {shapes_failed}", err=True)
+    return written, shapes_failed, shapes_code
+
+
+def _exit_code(rows: list[dict[str, Any]], asked: int, stopped: Any, shapes_failed: str | None,
+               shapes_code: int) -> int:
+    """128 + a stop signal, the code of a --shapes failure, 1 for a path that failed or did not
+    complete (each said in one line), else 0."""
+    from valrod.interrupts import signal_name
+
     if stopped is not None:
         click.echo(f"valrod critical: interrupted by {signal_name(stopped.signum)}; kept the "
-                   f"{len(rows)} of {plural(len(st_list), 'row')} that finished", err=True)
-        return stopped.exit_code
+                   f"{len(rows)} of {plural(asked, 'row')} that finished", err=True)
+        return int(stopped.exit_code)
     if shapes_failed is not None:
         return shapes_code
+    failed = [r for r in rows if "error" in r]
     if failed:
         click.echo(f"valrod critical: {len(failed)} of {plural(len(rows), 'path')} failed: "
                    + "; ".join(f"st = {r['st']:g}: {r['error']}" for r in failed), err=True)
