@@ -88,16 +88,79 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
     """
     import time
 
-    from valrod.equilibrium.solver import validate_inputs
-    from valrod.io import output
     from valrod.studies import chart as charts
 
     t0 = time.perf_counter()
+    kinds = _kinds(curves)
+    _check_ranges(st_min, st_max, alpha, at, seed_at, kinds, alpha_min, alpha_max, alpha_at)
+    marks = list(at) or charts.default_marks(st_min, st_max)
+    seeds = list(seed_at) or charts.default_seeds(st_min, st_max)
+    if "Q_cr" in kinds:  # Q_cr is the largest maximum of the curves traced: seed every branch
+        seeds = sorted(set(seeds) | set(charts.default_seeds(st_min, st_max)))
+    out_path = check_out_path("chart", out, "chart.csv")
+    if out_path is not None:
+        refuse_foreign("chart", "--out", _chart_targets(Path(out_path)), force)
+    counted = (sorted(set(count_at)) or [s for s in charts.COUNT_AT if st_min <= s <= st_max]
+               or [0.5 * (st_min + st_max)])
+    _check_figure(figure, count_at, counted, st_min, st_max, alpha)
+    needs = {"Q_fold": "Q_cr", "phi_fold": "st_fold"}  # Q_cr and st_fold come from these curves
+    fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold") if k in kinds or needs.get(k) in kinds]
+
+    bar = progress_bar(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves")
+
+    b1: dict[str, Any] | None = None
+    if "B1" in kinds:
+        b1 = {"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": list(alpha_at) or [1.0],
+              "st_min": st_min, "st_max": st_max}
+
+    from valrod import interrupts
+
+    stopped: list[interrupts.Interrupted] = []
+    ch, code = guarded("chart", bar, lambda: _compute(st_min, st_max, alpha, marks, seeds, kinds, fold_kinds,
+                                                      b1, workers, bar, stopped))
+    if stopped and not (ch is not None and any(len(c) for c in ch.curves)):
+        what = ch.meta.get("interrupted") if isinstance(ch, charts.Chart) else None
+        click.echo(f"valrod chart: {what or f'{stopped[0]} before any point of a curve was computed'}; "
+                   "nothing was written", err=True)
+        return stopped[0].exit_code
+    if ch is None:
+        return code
+    seconds = time.perf_counter() - t0
+    written: list[Path] = []
+    if out_path:
+        try:
+            written = charts.write_chart(ch, out_path)
+        except OSError as exc:
+            click.echo(f"valrod: error: {write_error(exc, out_path)}", err=True)
+            return EXIT_FAILED
+    if stopped:
+        return _report_stopped_chart(ch, stopped[0], out_path, written, as_json, figure)
+    if figure is not None:
+        failed = _count_and_draw(ch, counted, alpha, figure, stopped)
+        if stopped:
+            return _report_stopped_chart(ch, stopped[0], out_path, written, as_json, figure)
+        if failed is not None:
+            return failed
+        seconds = time.perf_counter() - t0
+    return _report(ch, as_json, out_path, written, figure, counted, seconds)
+
+
+def _kinds(curves: str) -> list[str]:
+    """The curves named in --curves; one error line and exit 2 for an unknown one, or none."""
     kinds = [k.strip() for k in curves.split(",") if k.strip()]
     bad = [k for k in kinds if k not in CHART_CURVES]
     if bad or not kinds:
         fail_usage("chart", f"--curves: unknown curve {bad[0]!r}; choose from {', '.join(CHART_CURVES)}"
                    if bad else "--curves: no curve named")
+    return kinds
+
+
+def _check_ranges(st_min: float, st_max: float, alpha: float, at: tuple[float, ...],
+                  seed_at: tuple[float, ...], kinds: list[str], alpha_min: float, alpha_max: float,
+                  alpha_at: tuple[float, ...]) -> None:
+    """One error line and exit 2 unless the st and alpha ranges and the values in them are valid."""
+    from valrod.equilibrium.solver import validate_inputs
+
     try:
         for name, v in (("--st-min", st_min), ("--st-max", st_max)):
             _named(name, validate_inputs, v, 0.0, 1.0)
@@ -124,15 +187,14 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                              f"got {outside[0]:g}")
     except ValueError as exc:
         fail_usage("chart", str(exc))
-    marks = list(at) or charts.default_marks(st_min, st_max)
-    seeds = list(seed_at) or charts.default_seeds(st_min, st_max)
-    if "Q_cr" in kinds:  # Q_cr is the largest maximum of the curves traced: seed every branch
-        seeds = sorted(set(seeds) | set(charts.default_seeds(st_min, st_max)))
-    out_path = check_out_path("chart", out, "chart.csv")
-    if out_path is not None:
-        refuse_foreign("chart", "--out", _chart_targets(Path(out_path)), force)
-    counted = (sorted(set(count_at)) or [s for s in charts.COUNT_AT if st_min <= s <= st_max]
-               or [0.5 * (st_min + st_max)])
+
+
+def _check_figure(figure: str | None, count_at: tuple[float, ...], counted: list[float], st_min: float,
+                  st_max: float, alpha: float) -> None:
+    """One error line and exit 2 unless --figure names a file that can be drawn and the st of
+    --count-at (counted) are valid; --count-at without --figure is refused."""
+    from valrod.equilibrium.solver import validate_inputs
+
     if count_at and figure is None:
         fail_usage("chart", "--count-at: the stable equilibria are counted for --figure only; "
                    "name the figure")
@@ -156,87 +218,77 @@ def chart(st_min: float, st_max: float, alpha: float, at: tuple[float, ...], see
                                      f"{st_max:g}], got {s:g}")
         except ValueError as exc:
             fail_usage("chart", str(exc))
-    needs = {"Q_fold": "Q_cr", "phi_fold": "st_fold"}  # Q_cr and st_fold come from these curves
-    fold_kinds = [k for k in ("Q_fold", "phi_fold", "P_fold") if k in kinds or needs.get(k) in kinds]
 
-    bar = progress_bar(total=len(fold_kinds) + ("B1" in kinds), desc="chart", unit=" curves")
 
-    b1: dict[str, Any] | None = None
-    if "B1" in kinds:
-        b1 = {"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": list(alpha_at) or [1.0],
-              "st_min": st_min, "st_max": st_max}
-    n_parts = len(fold_kinds) + (b1 is not None)
-
+def _compute(st_min: float, st_max: float, alpha: float, marks: list[float], seeds: list[float],
+             kinds: list[str], fold_kinds: list[str], b1: dict[str, Any] | None, workers: int | None,
+             bar: Any, stopped: list[Any]) -> Any:
+    """The chart's curves, on worker processes if more than one is asked for and there is more
+    than one part; a stop signal is appended to stopped and what was computed returned."""
     from valrod import interrupts
+    from valrod.studies import chart as charts
 
-    stopped: list[interrupts.Interrupted] = []
+    n_parts = len(fold_kinds) + (b1 is not None)
+    n = min(workers or os.cpu_count() or 1, n_parts)
+    try:
+        if n > 1:
+            ch = charts.chart_on_workers(st_min, st_max, alpha, at=marks, seed_at=seeds,
+                                         kinds=fold_kinds, b1=b1, workers=n,
+                                         done=lambda name: bar.update(1))
+        else:
+            ch = (charts.chart(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds)
+                  if fold_kinds else charts.Chart(alpha, [], [], 0.0))
+            if b1 is not None:
+                ch.curves.append(charts.b1_curve(**b1))
+                if interrupts.pending() is not None:
+                    raise interrupts.Interrupted(interrupts.pending() or 0, partial=ch)
+    except interrupts.Interrupted as exc:
+        part = exc.partial
+        stopped.append(exc)
+        if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
+            return part  # no point of a curve: its meta says where it was (the seed paths)
+        # no Q_cr without every Q_fold curve: then keep those it would have come from
+        no_q_cr = "Q_cr" in kinds and not part.of("Q_cr")
+        return part.only([*kinds, *(["Q_fold"] if no_q_cr else [])])
+    return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
 
-    def compute() -> Any:
-        n = min(workers or os.cpu_count() or 1, n_parts)
+
+def _count_and_draw(ch: Any, counted: list[float], alpha: float, figure: str, stopped: list[Any]
+                    ) -> int | None:
+    """Count the stable equilibria on the twist paths at the counted st and draw the stability
+    chart to figure: None when drawn, else the exit code (a stop signal is appended to stopped,
+    and said in ch.meta)."""
+    from valrod import interrupts
+    from valrod.studies import chart as charts
+
+    bar2 = progress_bar(total=1, desc="stable counts", unit=" figure")
+
+    def count() -> Any:
         try:
-            if n > 1:
-                ch = charts.chart_on_workers(st_min, st_max, alpha, at=marks, seed_at=seeds,
-                                             kinds=fold_kinds, b1=b1, workers=n,
-                                             done=lambda name: bar.update(1))
-            else:
-                ch = (charts.chart(st_min, st_max, alpha, at=marks, seed_at=seeds, kinds=fold_kinds)
-                      if fold_kinds else charts.Chart(alpha, [], [], 0.0))
-                if b1 is not None:
-                    ch.curves.append(charts.b1_curve(**b1))
-                    if interrupts.pending() is not None:
-                        raise interrupts.Interrupted(interrupts.pending() or 0, partial=ch)
-        except interrupts.Interrupted as exc:
-            part = exc.partial
+            return charts.stable_counts(counted, alpha)
+        except interrupts.Interrupted as exc:  # the chart is whole: keep it as if cut
             stopped.append(exc)
-            if not (isinstance(part, charts.Chart) and any(len(c) for c in part.curves)):
-                return part  # no point of a curve: its meta says where it was (the seed paths)
-            # no Q_cr without every Q_fold curve: then keep those it would have come from
-            no_q_cr = "Q_cr" in kinds and not part.of("Q_cr")
-            return part.only([*kinds, *(["Q_fold"] if no_q_cr else [])])
-        return ch.only(kinds)  # Q_cr comes with the Q_fold curves, and each without the other
+            ch.meta["interrupted"] = (f"{exc} while counting the stable equilibria for --figure "
+                                      f"(twist paths at st = {', '.join(f'{s:g}' for s in counted)}); "
+                                      "the chart itself is complete")
+            return None
 
-    ch, code = guarded("chart", bar, compute)
-    if stopped and not (ch is not None and any(len(c) for c in ch.curves)):
-        what = ch.meta.get("interrupted") if isinstance(ch, charts.Chart) else None
-        click.echo(f"valrod chart: {what or f'{stopped[0]} before any point of a curve was computed'}; "
-                   "nothing was written", err=True)
-        return stopped[0].exit_code
-    if ch is None:
+    counts, code = guarded("chart", bar2, count)
+    if stopped or counts is None:
         return code
-    seconds = time.perf_counter() - t0
-    if out_path:
-        try:
-            written = charts.write_chart(ch, out_path)
-        except OSError as exc:
-            click.echo(f"valrod: error: {write_error(exc, out_path)}", err=True)
-            return EXIT_FAILED
-    if stopped:
-        return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json, figure)
-    if figure is not None:
-        bar2 = progress_bar(total=1, desc="stable counts", unit=" figure")
+    try:
+        _write_figure(ch, counts, figure)
+    except OSError as exc:
+        click.echo(f"valrod: error: {write_error(exc, figure)}", err=True)
+        return EXIT_FAILED
+    return None
 
-        def count() -> Any:
-            try:
-                return charts.stable_counts(counted, alpha)
-            except interrupts.Interrupted as exc:  # the chart is whole: keep it as if cut
-                stopped.append(exc)
-                ch.meta["interrupted"] = (f"{exc} while counting the stable equilibria for --figure "
-                                          f"(twist paths at st = {', '.join(f'{s:g}' for s in counted)}); "
-                                          "the chart itself is complete")
-                return None
 
-        counts, code = guarded("chart", bar2, count)
-        if stopped:
-            return _report_stopped_chart(ch, stopped[0], out_path, written if out_path else [], as_json,
-                                         figure)
-        if counts is None:
-            return code
-        try:
-            _write_figure(ch, counts, figure)
-        except OSError as exc:
-            click.echo(f"valrod: error: {write_error(exc, figure)}", err=True)
-            return EXIT_FAILED
-        seconds = time.perf_counter() - t0
+def _report(ch: Any, as_json: bool, out_path: str | None, written: list[Path], figure: str | None,
+            counted: list[float], seconds: float) -> int:
+    """Print the chart (tables, or JSON), what was written, and exit 1 if a curve stopped short."""
+    from valrod.io import output
+
     if as_json:
         click.echo(output.to_json(ch.to_dict()))
     else:
