@@ -14,6 +14,8 @@ Command modules import those, never each other.
 
 from __future__ import annotations
 
+from typing import Any
+
 import click
 
 from valrod._lazy import lazy_submodules
@@ -35,7 +37,6 @@ from valrod.cli.tables import (
     stability_word,
 )
 from valrod.cli.workers import CONNECT_TIMEOUT, where
-from valrod.io.numbers import parse_angle, parse_real
 
 __all__ = ["main", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "parse_real", "parse_angle", "Real",
            "Count", "REAL", "Angle", "ANGLE", "Command", "spread_values", "plural", "format_table",
@@ -75,5 +76,15 @@ main.add_command(sweep.sweep)
 _describe = solve.describe
 _where = where
 
-# python -m valrod.cli runs __main__; named here like every subpackage's modules
-__getattr__ = lazy_submodules(__name__, ("__main__",))
+_submodule = lazy_submodules(__name__, ("__main__",))
+
+
+def __getattr__(name: str) -> Any:
+    """parse_real and parse_angle (valrod.io.numbers), imported when first named so that
+    ``valrod --help`` does without them; and ``__main__`` (python -m valrod.cli), named like
+    every subpackage's modules."""
+    if name in ("parse_real", "parse_angle"):
+        from valrod.io import numbers
+
+        return getattr(numbers, name)
+    return _submodule(name)

@@ -1,6 +1,6 @@
 """Parameter types and the command class: real numbers, whole numbers and twist angles as
-written on a command line (valrod.io.numbers), options that take one value (given once) or,
-named in ``many``, several (``--st 1.2 2 3``)."""
+written on a command line (valrod.io.numbers, imported when a value is read), options that take
+one value (given once) or, named in ``many``, several (``--st 1.2 2 3``)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,6 @@ from collections.abc import Callable
 from typing import Any
 
 import click
-
-from valrod.io.numbers import parse_angle, parse_real
 
 _INTEGER = re.compile(r"[+-]?[0-9]+")
 
@@ -23,6 +21,8 @@ class Real(click.ParamType):
     def convert(self, value: Any, param: Any, ctx: Any) -> float:
         if isinstance(value, float):
             return value
+        from valrod.io.numbers import parse_real
+
         try:
             return parse_real(str(value))
         except ValueError:
@@ -60,6 +60,8 @@ class Angle(click.ParamType):
     def convert(self, value: Any, param: Any, ctx: Any) -> float:
         if isinstance(value, float):
             return value
+        from valrod.io.numbers import parse_angle
+
         try:
             return parse_angle(str(value))
         except ValueError:
@@ -75,6 +77,8 @@ def _is_value(token: str) -> bool:
     or it is a negative number."""
     if not token.startswith("-"):
         return True
+    from valrod.io.numbers import parse_real
+
     try:
         parse_real(token)
     except ValueError:
