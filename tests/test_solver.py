@@ -342,3 +342,18 @@ def test_a_tolerance_beyond_the_integrator_is_refused_in_one_line(long_twisted) 
                fallback=False)
     out = reach_tolerance(eq)
     assert out.converged and _scipy_residual(out) <= given
+
+
+def test_a_shape_at_a_node_of_a_state_solved_at_the_integrators_limit() -> None:
+    # valrod solve --st 80 --phi 60 --alpha 7 --tol 1e-12 tightens rtol to 4.4e-14: sampling
+    # the shape exactly at a node (the thickness does) was an integration over a few ulps,
+    # which underflowed its step size: a traceback where the state itself was fine
+    from valrod.geometry.contact import thickness
+    from valrod.solver import reach_tolerance
+
+    eq = reach_tolerance(solve(80.0, 60.0, 7.0, options=SolverOptions(tol=1e-12)))
+    assert eq.converged and eq.options.rtol < 1e-13, eq.message
+    nodes = np.linspace(0.0, 1.0, eq.segments + 1)
+    states = eq.shape(nodes[:-1]).states
+    assert np.array_equal(states, eq.node_states())
+    assert 0.0 < thickness(eq).value < math.inf

@@ -27,6 +27,7 @@ from valrod import interrupts
 from valrod.equilibrium import shooting as sh
 from valrod.kernels.blas import single_threaded
 from valrod.rod.equations import N_STATE, invariants
+from valrod.rod.equations import rhs as rod_rhs
 from valrod.rod.problem import VAL, Problem
 
 # Residual and integrator tolerances above this do not give an equilibrium to plotting
@@ -43,6 +44,7 @@ MIN_RTOL = 100 * 2.220446049250313e-16
 # fixed atol of 1e-12 was the floor of tight tolerances: at rtol = 1e-13 (st 80, phi 60) the
 # small forces kept an integration error of 2e-10 (issue 32).
 ATOL_PER_RTOL = 1e-2
+_AT_NODE = 1e-12  # an arc length this close above a node is sampled from the node's state
 
 # Largest arc-length ratio: beyond it the forces (~1/st^2) and moments (~1/st) of the
 # buckled rod fall to the round-off of the end conditions (at st = 1e6 Newton stalls at a
@@ -1038,6 +1040,14 @@ class Equilibrium:
         seg = np.clip(np.searchsorted(nodes, s_arr, side="right") - 1, 0, self.segments - 1)
         for j in range(self.segments):
             idx = np.nonzero(seg == j)[0]
+            # within rounding of the node (an integration over a few ulps underflows the step
+            # size): the node's state, one Euler step on
+            ds = s_arr[idx] - nodes[j]
+            near = ds <= _AT_NODE
+            if np.any(near):
+                slope = rod_rhs(starts[j], self.rate, self.alpha)
+                out[idx[near]] = starts[j][None, :] + ds[near, None] * slope[None, :]
+            idx = idx[~near]
             if idx.size == 0:
                 continue
             pts = np.concatenate(([nodes[j]], s_arr[idx]))
