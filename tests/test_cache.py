@@ -158,6 +158,11 @@ def _as_other_user(path: Path, how: str) -> None:
         if os.getuid() != 0:
             pytest.skip("giving a file to another user needs root")
         os.chown(path, 12345, 12345)
+    elif how == "group-writable":  # ours (or root's), but a group we are not in may write it
+        if os.getuid() != 0:
+            pytest.skip("giving a file to another group needs root")
+        os.chown(path, os.getuid(), 12345)
+        os.chmod(path, 0o664)
     else:
         os.chmod(path, 0o777)
 
@@ -202,7 +207,7 @@ def test_fresh_fallback_dir_is_private_whatever_the_umask(tmp_path: Path) -> Non
     assert str(chosen) in res.stderr  # the one note names it
 
 
-@pytest.mark.parametrize("how", ["owner", "world-writable"])
+@pytest.mark.parametrize("how", ["owner", "world-writable", "group-writable"])
 def test_module_of_another_user_in_numba_cache_dir_is_not_loaded(tmp_path: Path, how: str) -> None:
     """A NUMBA_CACHE_DIR the user set is respected, but a module file in it that another
     user owns or anyone may write is not loaded."""

@@ -232,6 +232,8 @@ def _foreign(path: Path) -> str | None:
         return f"is owned by uid {st.st_uid}"
     if st.st_mode & stat.S_IWOTH:
         return "is writable by other users"
+    if st.st_mode & stat.S_IWGRP and st.st_gid not in os.getgroups() + [os.getgid()]:
+        return f"is writable by group {st.st_gid}, not one of this user's"
     return None
 
 
