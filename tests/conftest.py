@@ -20,6 +20,17 @@ from valrod.studies import twist_path
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Build (on a fresh checkout) or load the kernels once, here, before any test or test
+    worker runs: a test that runs the command then never meets the first-compile note,
+    whichever of the two workers (pytest-xdist) starts first."""
+    if hasattr(config, "workerinput"):  # a worker: the controller has done it
+        return
+    from valrod.studies.runner import warm_up
+
+    warm_up()
+
+
 @pytest.fixture(scope="session")
 def spatial_equilibria() -> dict[tuple[float, float], Equilibrium]:
     """Twisted (non-planar) equilibria reached by small steps in phi from the planar shape."""
