@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE = "d2c8453"  # main before issue 28's design step
+BASE = "0b43c0f"  # main after issue 32 and step 1 of issue 28 (d2c8453: before the design step)
 RTOL = 1e-10
 IGNORED = {"seconds", "wall_seconds", "cpu_seconds", "valrod", "version", "created", "message",
            "worker", "platform", "python", "numpy", "host", "started", "finished", "elapsed",

@@ -145,7 +145,7 @@ def test_the_branch_leaves_with_f_growing_and_rejoins_the_free_path_where_f_is_0
     sp, onset, path = st3
     mid = path.points[len(path.points) // 3].state
     back = pc.follow_contact(mid, 0, direction=-1)
-    assert back.stop_kind == "contact_lost"
+    assert back.stop.kind == "contact_lost"
     end = back.points[-1].state
     assert abs(end.f) < 1e-9
     assert abs(end.phi - sp.phi) < 1e-8 and abs(end.Q - sp.Q) < 1e-8 and abs(end.T - sp.T) < 1e-8
@@ -154,7 +154,7 @@ def test_the_branch_leaves_with_f_growing_and_rejoins_the_free_path_where_f_is_0
 
 def test_the_path_stops_where_the_contact_spreads(st3) -> None:  # type: ignore[no-untyped-def]
     _, _, path = st3
-    assert path.stop_kind == "contact_spreads"
+    assert path.stop.kind == "contact_spreads"
     end = path.points[-1]
     assert abs(pc.contact_stiffness(end.state)) < 1e-9
     before = path.points[-2].state
@@ -219,7 +219,7 @@ def test_the_spreading_point_is_located_to_1e_8_against_tight_tolerances(st3) ->
     tight = SolverOptions(tol=1e-12, rtol=1e-12, atol=1e-14)
     _, onset = _onset(3.0, tight)
     p2 = pc.follow_contact(onset, 0)
-    assert p2.stop_kind == "contact_spreads"
+    assert p2.stop.kind == "contact_spreads"
     assert abs(p2.points[-1].state.phi - path.points[-1].state.phi) < 1e-8
 
 
@@ -363,8 +363,8 @@ def test_a_stop_where_the_bend_radius_reaches_r_names_that_cause() -> None:
     assert start.converged, start.message
     path = pc.follow_contact(start, None, pc.ContactOptions(max_points=60), "phi", direction=1)
     end = path.points[-1]
-    assert path.stop_kind == "bend_radius" and end.special == "bend_radius", path.stop_message
-    assert "bend radius" in path.stop_message and "second time" not in path.stop_message
+    assert path.stop.kind == "bend_radius" and end.special == "bend_radius", path.stop.message
+    assert "bend radius" in path.stop.message and "second time" not in path.stop.message
     assert end.info["second_curvature"] == 1.0 and abs(end.info["second_s1"] - 0.5) < 1e-3
     s = np.linspace(0.0, 1.0, 4001)
     y = end.state.shape(s).states
@@ -376,4 +376,4 @@ def test_a_stop_where_the_bend_radius_reaches_r_names_that_cause() -> None:
     assert np.min(np.linalg.norm(x[:, None] - x[None], axis=2)[away]) > 2 * RADIUS
     from valrod.kinds import Stop
 
-    assert Stop(path.stop_kind).complete  # as far as the model goes, like second_contact
+    assert Stop(path.stop.kind).complete  # as far as the model goes, like second_contact

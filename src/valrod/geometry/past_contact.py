@@ -84,8 +84,7 @@ def continue_half(points: list[PathPoint], radius: float, bounds: tuple[float, f
         index = pc.onset_index(free.index if free.stable is not None else None, pc.gap_compliance(onset))
     path = pc.follow_contact(onset, index, pc.ContactOptions(bounds=bounds, max_points=max_points + 1),
                              parameter, progress=progress)
-    kind = Stop.BOUND if path.stop_kind == "endpoint" else Stop(path.stop_kind)
-    return points[: i + 1], path, StopReason(kind, path.stop_message)
+    return points[: i + 1], path, path.stop
 
 
 Rows = tuple[dict[str, np.ndarray], list[np.ndarray], list[tuple[int, pc.ContactPoint]]]

@@ -53,7 +53,7 @@ from valrod.equilibrium.solver import (
     Factored,
     Status,
 )
-from valrod.paths import kinds
+from valrod.paths import engine, kinds
 from valrod.paths.locate import illinois
 
 __all__ = ["Mesh", "ContactState", "ContactPoint", "ContactPath", "onset_state", "solve_contact",
@@ -110,6 +110,7 @@ class ContactPoint:
     special: str = ""
     info: dict[str, Any] = field(default_factory=dict)
     parameter: str = "phi"
+    values: dict[str, float] = field(default_factory=dict)  # its events' quantities (valrod.paths.engine)
 
     @property
     def eq(self) -> ContactState:
@@ -132,8 +133,7 @@ class ContactPath:
     every point's."""
 
     points: list[ContactPoint]
-    stop_kind: str
-    stop_message: str
+    stop: kinds.StopReason
     start_index: int | None
 
 
@@ -214,126 +214,169 @@ def follow_contact(start: ContactState, start_index: int | None = None, options:
     ``contact_spreads`` (the contact pair stops being the closest pair around it:
     ``contact_stiffness``),
     ``contact_at_end`` (a contact point within END_MARGIN of the clamp or the sleeve),
-    ``endpoint`` (a bound of the parameter); or unlocated: the point budget, a step below
-    min_step, an interrupt. Folds of the parameter and extrema of Q are located special
-    points (``fold``, ``Q_max``, ``Q_min``).
+    ``bound`` (a bound of the parameter, the point an ``endpoint``); or unlocated: the point
+    budget, a step below min_step, an interrupt. Folds of the parameter and extrema of Q are
+    located special points (``fold``, ``Q_max``, ``Q_min``). Runs on ``valrod.paths.engine``.
     """
     if not start.converged:
         raise ValueError(f"a contact path needs a converged contact state, got {start!r}")
     if direction not in (1, -1):
         raise ValueError(f"direction must be 1 or -1, got {direction!r}")
     o = options or ContactOptions()
-    opts = start.options
-    mesh, alpha, radius = start.mesh, start.alpha, start.radius
-    ev = evaluate(start.unknowns, start.st, start.phi, alpha, radius, mesh, opts.integration)
-    w = unfolding_direction(ev.jac_u)
-    b = Bordering(u_ref=start.unknowns.copy(), g=phase_row(start.unknowns, mesh), w=w)
-    t = _tangent(ev, b, parameter, None)
-    if t[-2] * direction < 0:  # f is the last unknown of x, then lam
-        t = -t
-    first = ContactPoint(start, t[:-1], float(t[-1]), 0.0, 0.0, w, special="start", parameter=parameter)
+    system = _ContactSystem(start, parameter, o)
+    first = system.first(direction)
+    run = engine.Run(system, engine.StepControl(o.initial_step, o.min_step, o.max_step), _events(system),
+                     max_points=o.max_points, resume=True)
     points = [first]
-    h = o.initial_step
+    try:
+        for p in engine.drive(run, first):
+            points.append(p)
+            if progress is not None:
+                progress(p)
+        stop = run.stop
+    except interrupts.Interrupted as exc:  # the points so far are kept (the flag stays set)
+        stop = kinds.interrupted(exc.signum, parameter, points[-1])
+    return ContactPath(points, stop, start_index)
 
-    def corrected(prev: ContactPoint, hh: float) -> ContactPoint | None:
-        st0 = prev.state
-        z_x = st0.unknowns + hh * prev.tangent_x
-        lam = getattr(st0, parameter) + hh * prev.tangent_lam
-        params = {"st": st0.st, "phi": st0.phi, parameter: lam}
-        rows = Bordering(u_ref=z_x, g=phase_row(z_x, mesh), w=prev.w, free=parameter, t_u=prev.tangent_x,
+
+class _ContactSystem:
+    """The contact branch for ``engine.drive``: pseudo-arclength in (x, lam) over the contact
+    system's unknowns x and the parameter lam, the tangent's turn per step at most max_turn."""
+
+    def __init__(self, start: ContactState, parameter: str, options: ContactOptions) -> None:
+        self.start, self.parameter, self.o = start, parameter, options
+
+    def first(self, direction: int) -> ContactPoint:
+        s = self.start
+        ev = evaluate(s.unknowns, s.st, s.phi, s.alpha, s.radius, s.mesh, s.options.integration)
+        w = unfolding_direction(ev.jac_u)
+        b = Bordering(u_ref=s.unknowns.copy(), g=phase_row(s.unknowns, s.mesh), w=w)
+        t = _tangent(ev, b, self.parameter, None)
+        if t[-2] * direction < 0:  # f is the last unknown of x, then lam
+            t = -t
+        return ContactPoint(s, t[:-1], float(t[-1]), 0.0, 0.0, w, special="start", parameter=self.parameter)
+
+    def corrected(self, prev: ContactPoint, h: float) -> ContactPoint | None:
+        """The contact state at arclength h from prev along its tangent (None: no convergence)."""
+        st0, mesh, p = prev.state, prev.state.mesh, self.parameter
+        z_x = st0.unknowns + h * prev.tangent_x
+        lam = getattr(st0, p) + h * prev.tangent_lam
+        params = {"st": st0.st, "phi": st0.phi, p: lam}
+        rows = Bordering(u_ref=z_x, g=phase_row(z_x, mesh), w=prev.w, free=p, t_u=prev.tangent_x,
                          t_lam=prev.tangent_lam, u_pred=z_x, lam_pred=lam)
-        res = newton_contact(z_x, params, alpha, radius, mesh, rows, opts)
+        res = newton_contact(z_x, params, st0.alpha, st0.radius, mesh, rows, st0.options)
         if res.status is not Status.CONVERGED:
             return None
-        stt = state_from(res, alpha, radius, mesh, opts)
+        stt = state_from(res, st0.alpha, st0.radius, mesh, st0.options)
         assert res.evaluation is not None
-        tt = _tangent(res.evaluation, rows, parameter, np.concatenate((prev.tangent_x, [prev.tangent_lam])))
-        return ContactPoint(stt, tt[:-1], float(tt[-1]), prev.arclength + hh, hh,
-                            unfolding_direction(res.evaluation.jac_u), parameter=parameter)
+        tt = _tangent(res.evaluation, rows, p, np.concatenate((prev.tangent_x, [prev.tangent_lam])))
+        return ContactPoint(stt, tt[:-1], float(tt[-1]), prev.arclength + h, h,
+                            unfolding_direction(res.evaluation.jac_u), parameter=p)
 
-    lo, hi = o.bounds
-    quantities = {
-        "contact_lost": lambda p: p.state.f,
-        "contact_at_end": lambda p: min(p.state.s1, 1.0 - p.state.s2) - END_MARGIN,
-        "fold": lambda p: p.tangent_lam,
-        "Q_extremum": lambda p: p.dQ,
-        "bound_hi": lambda p: hi - getattr(p.state, parameter),
-        "bound_lo": lambda p: getattr(p.state, parameter) - lo,
-    }
-    if o.second_contact:
-        quantities["second_contact"] = lambda p: second_contact_gap(p.state)
-        quantities["contact_spreads"] = lambda p: contact_stiffness(p.state)
-    values = {k: q(first) for k, q in quantities.items()}
-    stop_kind = "max_points"
-    stop_message = (f"stopped after {o.max_points - 1} points of the contact branch (the point budget, "
-                    "max_points)")
-    try:
-        while len(points) < o.max_points:
-            prev = points[-1]
-            c = corrected(prev, h)
-            if c is not None:
-                turn = math.acos(min(1.0, abs(float(np.concatenate((c.tangent_x, [c.tangent_lam]))
-                                                  @ np.concatenate((prev.tangent_x, [prev.tangent_lam]))))))
-                if turn > o.max_turn:
-                    c = None
-            if c is None:
-                h *= 0.5
-                if h < o.min_step:
-                    stop_kind = "step_too_small"
-                    stop_message = (f"no contact equilibrium within a step of {o.min_step:g} beyond "
-                                    f"{parameter} = {getattr(prev.state, parameter):.10g}")
-                    break
-                continue
-            new = {k: q(c) for k, q in quantities.items()}
-            # folds and extrema change sign; the other quantities fall through 0 from above
-            crossed = [k for k in new if (values[k] * new[k] < 0 if k in _SIGN_CHANGES
-                                          else new[k] < 0.0 < values[k])]
-            located = None
-            if crossed:
-                located = _first_crossing(prev, c, h, crossed, quantities, values, new, corrected)
-                if located is None:  # never step over an event unlocated (f < 0 would follow)
-                    stop_kind = "locate_failed"
-                    stop_message = (f"could not locate the {' or '.join(crossed)} between {parameter} = "
-                                    f"{prev.lam:.10g} and {c.lam:.10g}")
-                    break
-            if located is not None:
-                kind, p = located
-                if kind == "Q_extremum":
-                    p.special = "Q_max" if _is_max(prev.dQ, p) else "Q_min"
-                elif kind == "second_contact":  # a pair, or the sharpest bend reaching r
-                    p.info = _second_pair(p.state)
-                    p.special = "bend_radius" if p.info["second_curvature"] else kind
-                elif kind in ("bound_hi", "bound_lo"):
-                    p.special = "endpoint"
-                else:
-                    p.special = kind
-                points.append(p)
-                if progress is not None:
-                    progress(p)
-                values = {k: q(p) for k, q in quantities.items()}
-                if kind in ("fold", "Q_extremum"):
-                    values[kind] = math.nan  # zero at the point: the next step's sign decides
-                    continue
-                stop_kind = p.special
-                stop_message = _stop_message(p, parameter)
-                break
-            points.append(c)
-            if progress is not None:
-                progress(c)
-            values = new
-            if c.state.iterations <= 3:
-                h = min(h * 1.5, o.max_step)
-    except interrupts.Interrupted as exc:  # the points so far are kept (the flag stays set)
-        stop_kind = "interrupted"
-        stop_message = kinds.interrupted(exc.signum, parameter, points[-1]).message
-    return ContactPath(points, stop_kind, stop_message, start_index)
+    def limit(self, prev: ContactPoint, h: float) -> float:
+        return h
+
+    def advance(self, prev: ContactPoint, h: float) -> engine.Step[ContactPoint] | engine.Failed:
+        c = self.corrected(prev, h)
+        if c is None:
+            return engine.Failed("no convergence")
+        t_new, t_old = (np.concatenate((p.tangent_x, [p.tangent_lam])) for p in (c, prev))
+        if math.acos(min(1.0, abs(float(t_new @ t_old)))) > self.o.max_turn:
+            return engine.Failed("turn")
+        return engine.Step(c, h, c.state.iterations)
+
+    def stuck(self, prev: ContactPoint, h: float, failure: engine.Failed) -> kinds.StopReason:
+        return kinds.StopReason(kinds.Stop.STEP_TOO_SMALL, f"no contact equilibrium within a step of "
+                                f"{self.o.min_step:g} beyond {self.parameter} = {prev.lam:.10g}")
+
+    def keep(self, prev: ContactPoint, step: engine.Step[ContactPoint]) -> ContactPoint:
+        return step.point
+
+    def stop_at(self, p: ContactPoint, located: bool) -> None:
+        return None  # the stops of a contact path are its terminal events
+
+    def budget(self, count: int) -> kinds.StopReason:
+        return kinds.StopReason(kinds.Stop.MAX_POINTS, f"stopped after {self.o.max_points - 1} points of the "
+                                "contact branch (the point budget, max_points)")
+
+    def locate_failed(self, prev: ContactPoint, step: engine.Step[ContactPoint], labels: str) -> str:
+        return (f"could not locate the {labels} between {self.parameter} = {prev.lam:.10g} and "
+                f"{step.point.lam:.10g}")
+
+    def locator(self, label: str) -> Callable[..., tuple[ContactPoint, float] | None]:
+        """How the event ``label`` is located: ``locate.illinois`` on the step length, the
+        located point named as its special point."""
+        q = _QUANTITIES[label]
+
+        def locate(prev: ContactPoint, step: engine.Step[ContactPoint], fa: float,
+                   fb: float) -> tuple[ContactPoint, float] | None:
+            def trial(x: float, lo: Any, hi: Any) -> tuple[float, ContactPoint] | None:
+                p = self.corrected(prev, x)
+                return None if p is None else (q(self, p), p)
+
+            root = illinois(trial, 0.0, fa, step.h, fb, xtol=1e-13 * step.h,
+                            gtol=1e-12 * max(1.0, abs(fa), abs(fb)), retry_midpoint=False)
+            if not root.converged or root.payload is None:
+                return None
+            p = root.payload
+            _name(p, label, prev)
+            return p, p.step_size
+
+        return locate
+
+
+def _name(p: ContactPoint, label: str, prev: ContactPoint) -> None:
+    """The special point that the located event ``label`` makes p."""
+    if label == "Q_extremum":
+        p.special = "Q_max" if prev.dQ > 0 else "Q_min"
+    elif label == "second_contact":  # a pair, or the sharpest bend reaching r
+        p.info = _second_pair(p.state)
+        p.special = "bend_radius" if p.info["second_curvature"] else label
+    elif label in ("bound_hi", "bound_lo"):
+        p.special = "endpoint"
+    else:
+        p.special = label
+
+
+# the events' quantities, in the order they are scanned (a tie goes to the first)
+_QUANTITIES: dict[str, Callable[[_ContactSystem, ContactPoint], float]] = {
+    "contact_lost": lambda s, p: p.state.f,
+    "contact_at_end": lambda s, p: min(p.state.s1, 1.0 - p.state.s2) - END_MARGIN,
+    "fold": lambda s, p: p.tangent_lam,
+    "Q_extremum": lambda s, p: p.dQ,
+    "bound_hi": lambda s, p: s.o.bounds[1] - p.lam,
+    "bound_lo": lambda s, p: p.lam - s.o.bounds[0],
+    "second_contact": lambda s, p: second_contact_gap(p.state),
+    "contact_spreads": lambda s, p: contact_stiffness(p.state),
+}
+
+
+def _events(system: _ContactSystem) -> list[engine.LevelEvent[ContactPoint]]:
+    """The contact path's events: folds and extrema of Q (sign changes, not terminal), the
+    others falling through 0 from above and ending the path; all required (never stepped over
+    unlocated: f < 0 would follow)."""
+    def quantity(label: str) -> Callable[[ContactPoint], float]:
+        return lambda p: _QUANTITIES[label](system, p)
+
+    def ends(p: ContactPoint) -> kinds.StopReason:
+        return _stop(p, system.parameter)
+
+    elsewhere = ("second_contact", "contact_spreads")
+    labels = [k for k in _QUANTITIES if system.o.second_contact or k not in elsewhere]
+    sign, falling = engine.Crossing.SIGN, engine.Crossing.FALLING
+    return [engine.LevelEvent(k, quantity(k), system.locator(k), required=True, ends=ends,
+                              crossing=sign if k in _SIGN_CHANGES else falling,
+                              terminal=k not in _SIGN_CHANGES)
+            for k in labels]
+
+
+def _stop(p: ContactPoint, parameter: str) -> kinds.StopReason:
+    """The stop of a contact path at its terminal special point p (a bound: ``bound``)."""
+    kind = kinds.Stop.BOUND if p.special == "endpoint" else kinds.Stop(p.special)
+    return kinds.StopReason(kind, _stop_message(p, parameter))
 
 
 _SIGN_CHANGES = ("fold", "Q_extremum")
-
-
-def _is_max(dq_before: float, p: ContactPoint) -> bool:
-    return dq_before > 0
 
 
 def _second_pair(state: ContactState) -> dict[str, float]:
@@ -361,31 +404,6 @@ def _stop_message(p: ContactPoint, parameter: str) -> str:
         return (f"a contact point reached an end of the rod at {where} (s1 = {s.s1:.6g}, "
                 f"s2 = {s.s2:.6g})")
     return f"reached the bound {where}"
-
-
-def _first_crossing(prev: ContactPoint, c: ContactPoint, h: float, crossed: list[str],
-                    quantities: dict[str, Any], before: dict[str, float], after: dict[str, float],
-                    corrected: Any) -> tuple[str, ContactPoint] | None:
-    """The crossing nearest to prev along the step, located by ``locate.illinois`` on the
-    step length: (kind, point), or None if none could be located (a failed correction
-    leaves its crossing unlocated)."""
-    best: tuple[float, str, ContactPoint] | None = None
-    for kind in crossed:
-        q = quantities[kind]
-
-        def trial(x: float, lo: Any, hi: Any, q: Any = q) -> tuple[float, ContactPoint] | None:
-            p = corrected(prev, x)
-            return None if p is None else (q(p), p)
-
-        fa, fb = before[kind], after[kind]
-        root = illinois(trial, 0.0, fa, h, fb, xtol=1e-13 * h, gtol=1e-12 * max(1.0, abs(fa), abs(fb)),
-                        retry_midpoint=False)
-        found = root.payload if root.converged else None
-        if found is not None and (best is None or found.step_size < best[0]):
-            best = (found.step_size, kind, found)
-    if best is None:
-        return None
-    return best[1], best[2]
 
 
 def conjugate_load(state: ContactState, parameter: str) -> float:

@@ -32,6 +32,8 @@ from valrod.equilibrium.solver import (
     symmetry_left_null,
     validate_inputs,
 )
+from valrod.paths import engine
+from valrod.paths.kinds import Stop, StopReason
 from valrod.stability import ControlStability, stability_under
 
 
@@ -394,8 +396,8 @@ def _dot(a: np.ndarray, b: np.ndarray, n: int) -> float:
 def _pull_family(start: Equilibrium, P: float, direction: int, options: SolverOptions, st_max: float,
                  Q: float) -> tuple[list[_FamilyPoint], list[int], str]:
     """The equilibria at pull P through ``start``, followed by pseudo-arclength in phi (st
-    free with the pull row) in ``direction`` of phi: (points, indices i after which Q
-    crosses the target Q, why it stopped)."""
+    free with the pull row) in ``direction`` of phi on ``valrod.paths.engine``: (points,
+    indices i after which Q crosses the target Q, why it stopped)."""
     n, alpha, segs = start.unknowns.size, start.alpha, start.segments
     more = (("st", _more_row("st", _pull_row(P, alpha, segs, n))),)
     ev = sh.evaluate(start.unknowns, start.st, start.phi, alpha, segs, options.integration)
@@ -404,45 +406,72 @@ def _pull_family(start: Equilibrium, P: float, direction: int, options: SolverOp
     w = symmetry_left_null(ev.jac_u, np.column_stack((ev.column("phi"), ev.column("st"))))
     b = Bordering(u_ref=start.unknowns, g=sh.phase_direction(start.unknowns), w=w, free="phi",
                   t_u=np.zeros(n), t_lam=1.0, u_pred=start.unknowns, lam_pred=start.phi, more=more)
-    from valrod.equilibrium.solver import bordered_matrix, left_null_from_lu
+    from valrod.equilibrium.solver import bordered_matrix
 
     t = _family_tangent(Factored.of(bordered_matrix(ev, b)), n, None)
     if t[n] * direction < 0:
         t = -t
-    pts = [_FamilyPoint(start.unknowns.copy(), start.st, start.phi, t, w, 0.0)]
-    crossings: list[int] = []
-    h, h_min, h_max = _FAMILY_STEP
-    why = f"reached its budget of {_FAMILY_POINTS} points"
-    while len(pts) < _FAMILY_POINTS:
-        a = pts[-1]
+    first = _FamilyPoint(start.unknowns.copy(), start.st, start.phi, t, w, 0.0)
+    run = engine.Run(_PullFamily(alpha, segs, more, options, st_max), engine.StepControl(*_FAMILY_STEP),
+                     max_points=_FAMILY_POINTS)
+    pts = [first, *engine.drive(run, first)]
+    crossings = [i for i in range(len(pts) - 1) if _crossed(pts[i].u[3], pts[i + 1].u[3], Q)]
+    return pts, crossings, run.stop.message
+
+
+@dataclass
+class _PullFamily:
+    """The family of equilibria at constant pull for ``engine.drive``: a step predicts
+    (u, phi, st) along the tangent and corrects with the bordered Newton (pull row, st free);
+    the tangent may turn by at most _FAMILY_TURN a step; st stays above 1."""
+
+    alpha: float
+    segments: int
+    more: Any
+    options: SolverOptions
+    st_max: float
+
+    def limit(self, prev: _FamilyPoint, h: float) -> float:
+        return h
+
+    def advance(self, a: _FamilyPoint, h: float) -> engine.Step[_FamilyPoint] | engine.Failed:
+        from valrod.equilibrium.solver import left_null_from_lu
+
+        n = a.u.size
         u_p, phi_p, st_p = a.u + h * a.tangent[:n], a.phi + h * a.tangent[n], a.st + h * a.tangent[n + 1]
-        c = None
-        if st_p > 1.0:
-            bord = Bordering(u_ref=u_p, g=sh.phase_direction(u_p), w=a.w, free="phi", t_u=a.tangent[:n] / n,
-                             t_lam=a.tangent[n], u_pred=u_p, lam_pred=phi_p, more=more)
-            res = newton(u_p, st_p, phi_p, alpha, segs, bord, options)
-            if res.status is Status.CONVERGED and res.lu is not None and res.st > 1.0:
-                tt = _family_tangent(res.lu, n, a.tangent)
-                if math.acos(max(-1.0, min(1.0, _dot(tt, a.tangent, n)))) <= _FAMILY_TURN:
-                    c = _FamilyPoint(res.u.copy(), res.st, res.phi, tt, left_null_from_lu(res.lu, n),
-                                     a.arclength + h)
-        if c is None:
-            h *= 0.5
-            if h < h_min:
-                why = (f"reached the straight rod (st = 1) at phi = {a.phi:.10g}" if a.st - 1.0 < _STRAIGHT
-                       else f"found no equilibrium within a step of {h_min:g} beyond phi = {a.phi:.10g}, "
-                            f"st = {a.st:.10g}")
-                break
-            continue
-        pts.append(c)
-        if _crossed(a.u[3], c.u[3], Q):
-            crossings.append(len(pts) - 2)
-        if res.iterations <= 3:
-            h = min(1.5 * h, h_max)
-        if c.st >= st_max or abs(c.phi) >= _FAMILY_PHI:
-            why = f"left st <= {st_max:g}, |phi| <= {_FAMILY_PHI:g} at phi = {c.phi:.10g}, st = {c.st:.10g}"
-            break
-    return pts, crossings, why
+        if st_p <= 1.0:
+            return engine.Failed("predicted st <= 1")
+        bord = Bordering(u_ref=u_p, g=sh.phase_direction(u_p), w=a.w, free="phi", t_u=a.tangent[:n] / n,
+                         t_lam=a.tangent[n], u_pred=u_p, lam_pred=phi_p, more=self.more)
+        res = newton(u_p, st_p, phi_p, self.alpha, self.segments, bord, self.options)
+        if res.status is not Status.CONVERGED or res.lu is None or not res.st > 1.0:
+            return engine.Failed("no convergence")
+        tt = _family_tangent(res.lu, n, a.tangent)
+        if math.acos(max(-1.0, min(1.0, _dot(tt, a.tangent, n)))) > _FAMILY_TURN:
+            return engine.Failed("turn")
+        c = _FamilyPoint(res.u.copy(), res.st, res.phi, tt, left_null_from_lu(res.lu, n), a.arclength + h)
+        return engine.Step(c, h, res.iterations)
+
+    def stuck(self, a: _FamilyPoint, h: float, failure: engine.Failed) -> StopReason:
+        if a.st - 1.0 < _STRAIGHT:
+            return StopReason(Stop.BOUND, f"reached the straight rod (st = 1) at phi = {a.phi:.10g}")
+        return StopReason(Stop.STEP_TOO_SMALL, f"found no equilibrium within a step of {_FAMILY_STEP[1]:g} "
+                          f"beyond phi = {a.phi:.10g}, st = {a.st:.10g}")
+
+    def keep(self, prev: _FamilyPoint, step: engine.Step[_FamilyPoint]) -> _FamilyPoint:
+        return step.point
+
+    def stop_at(self, c: _FamilyPoint, located: bool) -> StopReason | None:
+        if c.st >= self.st_max or abs(c.phi) >= _FAMILY_PHI:
+            return StopReason(Stop.BOUND, f"left st <= {self.st_max:g}, |phi| <= {_FAMILY_PHI:g} at phi = "
+                              f"{c.phi:.10g}, st = {c.st:.10g}")
+        return None
+
+    def budget(self, count: int) -> StopReason:
+        return StopReason(Stop.MAX_POINTS, f"reached its budget of {_FAMILY_POINTS} points")
+
+    def locate_failed(self, prev: _FamilyPoint, step: engine.Step[_FamilyPoint], labels: str) -> str:
+        return f"could not locate the {labels}"  # pragma: no cover (a family has no events)
 
 
 def solve_at_loads(P: float, Q: float, alpha: float = 1.0, *, options: SolverOptions | None = None,
