@@ -953,10 +953,19 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
     (``chart.stable_counts``) is given; right, Q_cr(st) along the torque maxima with the
     values marked (the st of Table 2 by default), and T_max(st), the closed-form tension of the
     planar loop (the largest axial force on the twist path), marked at the same st."""
-    from valrod.rod import closed_form
-
     fig = fig or plt.figure(figsize=(11.0, 4.4))
     ax, aq = fig.subplots(1, 2)
+    _fold_panel(ax, aq, ch, counts)
+    _critical_panel(aq, ch)
+    fig.tight_layout()
+    return fig
+
+
+def _fold_panel(ax: Any, aq: Any, ch: Any, counts: Any) -> None:
+    """The chart's left panel: its fold curves in (st, phi mod 4 pi), cusps and region counts
+    (both panels' st axes made logarithmic on the way, as they were drawn before)."""
+    from valrod.studies.chart import codim2, reduce_phi
+
     styles = {"phi_fold": ("0.1", "-"), "st_fold": ("0.1", "-"), "P_fold": ("tab:green", "-.")}
     drawn: set[str] = set()
     for c in ch.curves:
@@ -975,8 +984,6 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
                 label = f"torque {ext}imum" if ext not in drawn else None
                 ax.plot(*_wrapped(arr[:, 0], arr[:, 1]), color="tab:blue", ls=ls, lw=0.9, label=label)
                 drawn.add(ext)
-    from valrod.studies.chart import codim2, reduce_phi
-
     cusps = [d for d in codim2(ch) if d["kind"] == "cusp" and d["status"] == "converged"]
     if cusps:
         ax.plot([d["st"] for d in cusps], [reduce_phi(d["phi"]) for d in cusps], "kD", ms=5, label="cusp")
@@ -1001,6 +1008,13 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
     ax.set_title(r"fold curves ($\phi$ mod $4\pi$)" + (": stable equilibria per region" if counts else ""))
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, frameon=False)
+
+
+def _critical_panel(aq: Any, ch: Any) -> None:
+    """The chart's right panel: the torque maxima, Q_cr(st) with its marks and branch changes,
+    and (on a second axis) the closed-form tension of the planar loop."""
+    from valrod.rod import closed_form
+
     q_cr = next((c for c in ch.curves if c.kind == "Q_cr"), None)
     branch_drawn = False
     for c in ch.curves:  # the branches of torque maxima that Q_cr is the envelope of
@@ -1040,5 +1054,3 @@ def chart_figure(ch: Any, fig: Figure | None = None, counts: Any = None) -> Figu
     aq.set_title("critical torque and largest axial force")
     handles = aq.get_legend_handles_labels()[0] + at.get_legend_handles_labels()[0]
     aq.legend(handles=handles, fontsize=8, loc="lower left")
-    fig.tight_layout()
-    return fig

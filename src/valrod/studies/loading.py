@@ -507,16 +507,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     _check_contact(contact, radius, "--control torque" if control != "angle" else None)
     if st == 1.0:
         raise ValueError("st must be > 1 for a twist path: at st = 1 the rod is straight")
-    lo_user, hi_user = _window_edge("phi_min", phi_min), _window_edge("phi_max", phi_max)
-    if (lo_user is not None and lo_user > 0.0) or (hi_user is not None and hi_user < 0.0) \
-            or (lo_user == 0.0 and hi_user == 0.0):
-        raise ValueError(f"the phi window must contain phi = 0, got [{phi_min}, {phi_max}]")
-    if phi_limit is None:
-        cap = twist_safety_cap(st, alpha)
-    else:
-        cap = float(phi_limit)
-        if math.isnan(cap) or cap <= 0.0:
-            raise ValueError(f"phi_limit (safety cap on |phi|) must be > 0, got {phi_limit!r}")
+    lo_user, hi_user, cap = _twist_window(st, alpha, phi_min, phi_max, phi_limit)
     lo = max(lo_user, -cap) if lo_user is not None else -cap
     hi = min(hi_user, cap) if hi_user is not None else cap
     opts = with_contact(twist_path_options(st, (lo, hi), options), radius)
@@ -532,26 +523,10 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
     for d in ((1, -1) if both else (direction,)):
         if (d > 0 and hi_user == 0.0) or (d < 0 and lo_user == 0.0):
             continue
-        until: Callable[[PathPoint], StopReason | None] = ReturnToPlanar()
-        if contact:
-            from valrod.geometry.past_contact import UntilContact, continue_half
-
-            until = UntilContact(until)
-        pts, stop = follow(start, "phi", d, opts, progress, until=until)
-        last: Any = pts[-1].eq if pts else None  # the path's last state, free or with a contact
-        if contact and interrupts.pending() is None:
-            assert radius is not None
-            pts, path, contact_stop = continue_half(pts, radius, (lo, hi), opts.max_points - len(pts),
-                                                    progress, classify=classify)
-            if path is not None and len(path.points) > 1:
-                beyond[1 if not halves else -1] = path  # the first half's rows follow the start's
-                last = path.points[-1].state
-            stop = contact_stop or stop
-        at_cap = last is not None and math.isfinite(cap) and abs(abs(last.phi) - cap) <= 1e-12
-        if stop.kind == "bound" and at_cap and last.phi != (hi_user if d > 0 else lo_user):
-            stop = StopReason(Stop.SAFETY_CAP, f"reached the safety cap |phi| = {cap:g} at Q = "
-                                            f"{last.Q:.6g}, T = {last.T:.6g} before "
-                                            "returning to the planar state (raise phi_limit)")
+        pts, stop, path = _twist_half(start, d, opts, progress, radius if contact else None, classify,
+                                      (lo, hi), cap, hi_user if d > 0 else lo_user)
+        if path is not None:
+            beyond[1 if not halves else -1] = path  # the first half's rows follow the start's
         halves.append(pts)
         stops.append(stop)
     meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
@@ -568,6 +543,53 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
 
         br = join(br, beyond, topology, classify)
     return br
+
+
+def _twist_window(st: float, alpha: float, phi_min: float | None, phi_max: float | None,
+                  phi_limit: float | None) -> tuple[float | None, float | None, float]:
+    """The user's phi window (None: no edge) and the safety cap on |phi| of a twist path."""
+    lo_user, hi_user = _window_edge("phi_min", phi_min), _window_edge("phi_max", phi_max)
+    if (lo_user is not None and lo_user > 0.0) or (hi_user is not None and hi_user < 0.0) \
+            or (lo_user == 0.0 and hi_user == 0.0):
+        raise ValueError(f"the phi window must contain phi = 0, got [{phi_min}, {phi_max}]")
+    if phi_limit is None:
+        return lo_user, hi_user, twist_safety_cap(st, alpha)
+    cap = float(phi_limit)
+    if math.isnan(cap) or cap <= 0.0:
+        raise ValueError(f"phi_limit (safety cap on |phi|) must be > 0, got {phi_limit!r}")
+    return lo_user, hi_user, cap
+
+
+def _twist_half(start: Equilibrium, d: int, opts: ContinuationOptions, progress: Progress | None,
+                radius: float | None, classify: bool, bounds: tuple[float, float], cap: float,
+                edge: float | None) -> tuple[list[PathPoint], StopReason, Any]:
+    """One direction of a twist path from the planar start: its points, its stop and (with a
+    ``radius`` for the contact branch) the contact path beyond its first contact (or None).
+    ``edge``: the user's bound on this side; reaching the safety cap ``cap`` instead is the
+    stop ``safety_cap``."""
+    until: Callable[[PathPoint], StopReason | None] = ReturnToPlanar()
+    if radius is not None:
+        from valrod.geometry.past_contact import UntilContact
+
+        until = UntilContact(until)
+    pts, stop = follow(start, "phi", d, opts, progress, until=until)
+    last: Any = pts[-1].eq if pts else None  # the path's last state, free or with a contact
+    beyond = None
+    if radius is not None and interrupts.pending() is None:
+        from valrod.geometry.past_contact import continue_half
+
+        pts, path, contact_stop = continue_half(pts, radius, bounds, opts.max_points - len(pts), progress,
+                                                classify=classify)
+        if path is not None and len(path.points) > 1:
+            beyond = path
+            last = path.points[-1].state
+        stop = contact_stop or stop
+    at_cap = last is not None and math.isfinite(cap) and abs(abs(last.phi) - cap) <= 1e-12
+    if stop.kind == "bound" and at_cap and last.phi != edge:
+        stop = StopReason(Stop.SAFETY_CAP, f"reached the safety cap |phi| = {cap:g} at Q = "
+                                        f"{last.Q:.6g}, T = {last.T:.6g} before "
+                                        "returning to the planar state (raise phi_limit)")
+    return pts, stop, beyond
 
 
 @with_work
