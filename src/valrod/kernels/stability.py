@@ -207,80 +207,103 @@ def _locate(za, sa, da, sb, db, st, alpha, hscale, Kr, ztmp, zr, mat, col):
 
 
 @njit(cache=True, error_model="numpy")
+def _finite(v):
+    """True if every entry of the vector v is finite."""
+    for i in range(v.shape[0]):
+        if not np.isfinite(v[i]):
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _bad_sweep_input(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax, max_steps,
+                     trace_s, trace_delta):
+    """True if the inputs of ``conjugate_sweep`` are inconsistent or not finite."""
+    segments = starts.shape[0]
+    if (segments < 1 or nodes.shape[0] != segments + 1 or fields0.shape[0] < N
+            or fields0.shape[1] < NFIELD or trace_s.shape[0] != trace_delta.shape[0]):
+        return True
+    if not (np.isfinite(hscale) and np.isfinite(hmax) and hmax > 0.0):
+        return True
+    for c in range(NFIELD):
+        for i in range(N):
+            if not np.isfinite(fields0[i, c]):
+                return True
+    for j in range(segments):
+        if not valid_input(starts[j], N, nodes[j], nodes[j + 1], st, alpha, rtol, atol, max_steps):
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _restarted_delta(z, s0, st, alpha, hscale, mat, col, prev):
+    """Delta re-evaluated on a node state (same fields), as the sign kept across the node.
+
+    A sign flip from the tiny jump of the base state alone is noise at a zero sitting on the
+    node: the old sign is kept then, so that the next step counts the net change once."""
+    _reduced_matrix(z, s0, st, alpha, hscale, mat, col)
+    dn = _det6(mat)
+    if dn != 0.0 and (dn > 0.0) == (prev > 0.0):
+        return dn
+    return prev
+
+
+@njit(cache=True, error_model="numpy")
+def _delta_after_step(z, zsave, s, prev_s, prev, have_prev, st, alpha, hscale, mat, col, conj, nconj,
+                      Kr, ztmp, zr, mat2):
+    """After a step to s: Delta there, a sign change since prev_s located into conj, and the
+    fields orthonormalised. Returns (Delta, the orthonormalisation's scale r (0: degenerate),
+    the number of sign changes so far); Delta not finite leaves the fields as they were."""
+    _reduced_matrix(z, s, st, alpha, hscale, mat, col)
+    d = _det6(mat)
+    if not np.isfinite(d):
+        return d, 1.0, nconj
+    if have_prev and d != 0.0 and prev != 0.0 and (d > 0.0) != (prev > 0.0):
+        if nconj < conj.shape[0]:
+            conj[nconj] = _locate(zsave, prev_s, prev, s, d, st, alpha, hscale, Kr, ztmp, zr, mat2, col)
+        nconj += 1
+    return d, _orthonormalise(z), nconj
+
+
+@njit(cache=True, error_model="numpy")
 def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax, max_steps,
                     trace_s, trace_delta, conj):
     """Integrate state and five Jacobi fields over [0, 1], counting sign changes of Delta.
 
-    starts: (segments, 13) node states; nodes: (segments + 1,) node arc lengths;
-    fields0: (13, 5) initial fields at s = 0; hscale: scale of the symmetry column;
-    hmax: largest step. trace_s / trace_delta (capacity max_steps + 1) receive s and the
-    (rescaled) Delta after every accepted step; conj (capacity MAX_CONJUGATE) receives the
-    interpolated arc length of every sign change.
-
+    starts: (segments, 13) node states; nodes: (segments + 1,) node arc lengths; fields0:
+    (13, 5) initial fields at s = 0; hscale: scale of the symmetry column; hmax: largest step.
+    trace_s / trace_delta (capacity max_steps + 1) receive s and the (rescaled) Delta after
+    every accepted step; conj (capacity MAX_CONJUGATE) the arc length of every sign change.
     Returns (number of sign changes, trace length, final matrix at s = 1 with orthonormal
-    fields (6x6), final state (13,), rhs evaluations, status).
-    """
+    fields (6x6), final state (13,), rhs evaluations, status)."""
     segments = starts.shape[0]
     z = np.zeros(NZ)
     mat = np.empty((6, 6))
-    bad = (segments < 1 or nodes.shape[0] != segments + 1 or fields0.shape[0] < N
-           or fields0.shape[1] < NFIELD or trace_s.shape[0] != trace_delta.shape[0])
-    if not bad:
-        bad = not (np.isfinite(hscale) and np.isfinite(hmax) and hmax > 0.0)
-    if not bad:
-        for c in range(NFIELD):
-            for i in range(N):
-                if not np.isfinite(fields0[i, c]):
-                    bad = True
-    if not bad:
-        for j in range(segments):
-            if not valid_input(starts[j], N, nodes[j], nodes[j + 1], st, alpha, rtol, atol,
-                               max_steps):
-                bad = True
-    if bad:
+    if _bad_sweep_input(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax, max_steps,
+                        trace_s, trace_delta):
         mat[:, :] = np.nan
         return 0, 0, mat, z[:N].copy(), 0, STATUS_BAD_INPUT
     for c in range(NFIELD):
         for i in range(N):
             z[N + N * c + i] = fields0[i, c]
-    K = np.empty((STAGES + 1, NZ))
-    ztmp = np.empty(NZ)
-    znew = np.empty(NZ)
-    err5 = np.empty(N)
-    err3 = np.empty(N)
-    scale = np.empty(N)
-    col = np.empty(6)
-    zsave = np.empty(NZ)
-    Kr = np.empty((STAGES + 1, NZ))
-    zr = np.empty(NZ)
-    mat2 = np.empty((6, 6))
-    nfev = 0
-    ntrace = 0
-    nconj = 0
+    K, Kr = np.empty((STAGES + 1, NZ)), np.empty((STAGES + 1, NZ))
+    ztmp, znew, zsave, zr = np.empty(NZ), np.empty(NZ), np.empty(NZ), np.empty(NZ)
+    err5, err3, scale = np.empty(N), np.empty(N), np.empty(N)
+    col, mat2 = np.empty(6), np.empty((6, 6))
+    nfev = ntrace = nconj = total = 0  # rhs evaluations, trace entries, sign changes, steps
+    prev = prev_s = hcur = 0.0  # the last Delta and its s; the step size
     have_prev = False
-    prev = 0.0
-    prev_s = 0.0
-    hcur = 0.0
-    total = 0
     for j in range(segments):
         s0 = nodes[j]
         s1 = nodes[j + 1]
-        for i in range(N):
-            z[i] = starts[j, i]
+        z[:N] = starts[j]
         aug_rhs(z, st, alpha, NFIELD, K[0])
         nfev += 1
         if have_prev:
-            # restart on the node state: re-evaluate Delta there (same fields). A sign flip
-            # from the tiny jump of the base state alone is noise at a zero sitting on the
-            # node: keep the old sign then, so the next step counts the net change once.
-            _reduced_matrix(z, s0, st, alpha, hscale, mat, col)
-            dn = _det6(mat)
-            if dn != 0.0 and (dn > 0.0) == (prev > 0.0):
-                prev = dn
+            prev = _restarted_delta(z, s0, st, alpha, hscale, mat, col, prev)
             prev_s = s0
-        for i in range(NZ):
-            if not np.isfinite(K[0, i]):
-                return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
+        if not _finite(K[0]):
+            return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
         if j == 0:
             hcur, fe = initial_step(z, K[0], s1 - s0, st, alpha, rtol, atol, ztmp)
             nfev += fe
@@ -301,23 +324,13 @@ def conjugate_sweep(starts, nodes, st, alpha, fields0, hscale, rtol, atol, hmax,
                 return nconj, ntrace, mat, z[:N].copy(), nfev, status
             s = snew
             total += 1
-            for i in range(NZ):
-                z[i] = znew[i]
-                K[0, i] = K[STAGES, i]
-            for i in range(NZ):
-                if not np.isfinite(z[i]):
-                    return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
-            _reduced_matrix(z, s, st, alpha, hscale, mat, col)
-            d = _det6(mat)
-            if not np.isfinite(d):
+            z[:] = znew
+            K[0, :] = K[STAGES, :]
+            if not _finite(z):
                 return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
-            if have_prev and d != 0.0 and prev != 0.0 and (d > 0.0) != (prev > 0.0):
-                if nconj < conj.shape[0]:
-                    conj[nconj] = _locate(zsave, prev_s, prev, s, d, st, alpha, hscale, Kr,
-                                          ztmp, zr, mat2, col)
-                nconj += 1
-            r = _orthonormalise(z)
-            if r == 0.0:
+            d, r, nconj = _delta_after_step(z, zsave, s, prev_s, prev, have_prev, st, alpha, hscale, mat,
+                                            col, conj, nconj, Kr, ztmp, zr, mat2)
+            if not np.isfinite(d) or r == 0.0:
                 return nconj, ntrace, mat, z[:N].copy(), nfev, STATUS_NOT_FINITE
             # K[0] holds f at the old fields: recompute it for the orthonormal ones
             aug_rhs(z, st, alpha, NFIELD, K[0])
