@@ -31,10 +31,9 @@ import numpy as np
 from valrod.kernels import compiled as kern
 from valrod.kernels.compiled import IntegrationError  # raised here, caught as sh.IntegrationError
 from valrod.rod.equations import N_STATE, clamp_state, frame_sensitivity, symmetry_generator
-from valrod.rod.problem import VAL, Params, Problem
+from valrod.rod.problem import N_END, VAL, Params, Problem  # N_END: end conditions at s = 1
 
 N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)
-N_END = 6  # end conditions at s = 1
 
 
 # Work counters: shooting evaluations and right-hand-side evaluations of the integrator

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from valrod.equilibrium import shooting as sh
-from valrod.equilibrium.loads import LoadError, energy_density, pull, pull_of, response
+from valrod.equilibrium.loads import LoadError, pull, pull_of, response
+from valrod.equilibrium.rows import pull_row, torque_fields, torque_row
 from valrod.equilibrium.solver import (
     PHI_MAX,
     Bordering,
@@ -125,11 +126,7 @@ def _land_on_torque(a: Equilibrium, b: Equilibrium, Q: float, options: SolverOpt
         u0, phi0 = (1 - r) * a.unknowns + r * b.unknowns, (1 - r) * a.phi + r * b.phi
     else:
         u0, phi0 = b.unknowns.copy(), b.phi
-    t_u = np.zeros(u0.size)
-    t_u[3] = 1.0
-    u_pred = u0.copy()
-    u_pred[3] = Q
-    return _land(u0, b.st, phi0, b, options, free="phi", t_u=t_u, t_lam=0.0, u_pred=u_pred, lam_pred=phi0)
+    return _land(u0, b.st, phi0, b, options, free="phi", lam_pred=phi0, **torque_fields(u0, Q))
 
 
 def _land(u0: np.ndarray, st0: float, phi0: float, near: Equilibrium, options: SolverOptions,
@@ -156,26 +153,6 @@ def _land(u0: np.ndarray, st0: float, phi0: float, near: Equilibrium, options: S
 
 
 # ---------------------------------------------------------------------------- pull control
-def _pull_row(P: float, alpha: float, segments: int, n: int) -> Any:
-    """The row P(u, st) - P = 0 of a bordered Newton with st free (``Bordering.row``)."""
-    first = 0 if segments == 1 else sh.N_CLAMP + sh.N_STATE * (segments - 2)
-
-    def row(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, float]:
-        y1 = ev.ends[-1]
-        value = float(y1[0]) + energy_density(y1, alpha) - P
-        S = ev.end_sensitivity
-        if S is None:
-            return value, None, 0.0
-        dP = np.zeros(sh.N_STATE)
-        dP[0] = 1.0
-        dP[3:6] = (alpha * y1[3], y1[4], y1[5])
-        d_u = np.zeros(n)
-        d_u[first:first + S.shape[1] - 1] = dP @ S[:, :-1]
-        return value, d_u, float(dP @ S[:, -1])
-
-    return row
-
-
 def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: SolverOptions | None = None,
                   st_max: float = 10.0, raise_on_failure: bool = False) -> Equilibrium:
     """The equilibrium at (P, phi), st free: the one of the twist-slackening path at phi
@@ -302,7 +279,7 @@ def _land_on_pull(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float
         u0, st0 = (1 - r) * a.unknowns + r * b.unknowns, (1 - r) * a.st + r * b.st
     else:
         u0, st0 = b.unknowns.copy(), b.st
-    eq = _land(u0, st0, b.phi, b, options, free="st", row=_pull_row(P, b.alpha, b.segments, u0.size))
+    eq = _land(u0, st0, b.phi, b, options, free="st", row=pull_row(P, b.alpha, b.segments, u0.size))
     lo, hi = sorted((a.st, b.st))
     if eq.success and lo - 1e-9 * hi <= eq.st <= hi * (1 + 1e-9):
         return eq
@@ -332,19 +309,6 @@ def _land_in_st(a: Equilibrium, b: Equilibrium, Pa: float, Pb: float, P: float,
 
 
 # ---------------------------------------------------------------------------- pull and torque
-def _torque_row(Q: float, n: int) -> Any:
-    """The row M1 - Q = 0 of a bordered Newton with phi free (``Bordering.more``). M1 is
-    constant along an isotropic rod, exactly so in the integration (M1' = 0 term by term),
-    so the end of the first segment carries the unknown u[3]."""
-    d_u = np.zeros(n)
-    d_u[3] = 1.0
-
-    def row(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, dict[str, float]]:
-        return float(ev.ends[0][3]) - Q, d_u, {}
-
-    return row
-
-
 # The family of equilibria at constant pull: its point budget per direction, its bounds
 # (a twist beyond which the family is not followed, rad), and the step control (arclength in
 # the norm sqrt(|du|^2/n + dphi^2 + dst^2); largest turn of the tangent per step, rad)
@@ -399,7 +363,7 @@ def _pull_family(start: Equilibrium, P: float, direction: int, options: SolverOp
     free with the pull row) in ``direction`` of phi on ``valrod.paths.engine``: (points,
     indices i after which Q crosses the target Q, why it stopped)."""
     n, alpha, segs = start.unknowns.size, start.alpha, start.segments
-    more = (("st", _more_row("st", _pull_row(P, alpha, segs, n))),)
+    more = (("st", _more_row("st", pull_row(P, alpha, segs, n))),)
     ev = sh.evaluate(start.unknowns, start.st, start.phi, alpha, segs, options.integration)
     if not ev.ok or ev.jac_u is None:
         return [], [], f"could not start: {ev.message}"
@@ -542,4 +506,4 @@ def _land_on_loads(a: _FamilyPoint, b: _FamilyPoint, P: float, Q: float, near: E
     n = u0.size
     near = replace(near, left_null=a.w)  # the family point's unfolding direction, not the entry's
     return _land(u0, (1 - r) * a.st + r * b.st, (1 - r) * a.phi + r * b.phi, near, options, free="st",
-                 row=_pull_row(P, near.alpha, near.segments, n), more=(("phi", _torque_row(Q, n)),))
+                 row=pull_row(P, near.alpha, near.segments, n), more=(("phi", torque_row(Q, n)),))
