@@ -18,9 +18,9 @@ Two problems are defined. ``VAL``: the variable-arc-length elastica of the paper
 and phi; lengths by the span L, forces by EI/L^2, moments by EI/L; rate st). ``FIXED_LENGTH``:
 the classical clamped rod of fixed length l whose end is pushed in by d and turned by phi
 (lengths by l, forces by EI/l^2, moments by EI/l; rate 1). The two are the same equilibria
-seen in two scalings (st = 1/(1 - d), T_l = T st^2, Q_l = Q st): a test of the solver's
-genericity, and of the rescaling by which ``studies.clamped_rod_path`` reports the
-fixed-length loads of a VAL path.
+seen in two scalings (st = 1/(1 - d), T_l = T st^2, Q_l = Q st): ``studies.clamped_rod_path``
+continues the fixed-length problem in d and shows each row as the VAL state too
+(``val_unknowns``), a test of the solver's genericity against the VAL path.
 
 Both have the rotational symmetry about the x axis (``model.symmetry_generator``), which
 makes every shooting Jacobian singular and is removed by the phase condition and the
@@ -275,3 +275,16 @@ def fixed_length_unknowns(u: np.ndarray, st: float) -> np.ndarray:
     rest[:, 3:6] *= st
     rest[:, 10:13] /= st
     return v
+
+
+def val_unknowns(v: np.ndarray, st: float) -> np.ndarray:
+    """The inverse of ``fixed_length_unknowns``: the unknowns of a fixed-length state as those of
+    the VAL state at st = 1/(1 - d) (F by 1/st^2, M by 1/st, r by st)."""
+    u = np.asarray(v, dtype=float).copy()
+    u[0:3] /= st * st
+    u[3:6] /= st
+    rest = u[6:].reshape(-1, N_STATE)
+    rest[:, 0:3] /= st * st
+    rest[:, 3:6] /= st
+    rest[:, 10:13] *= st
+    return u

@@ -7,11 +7,12 @@ pull (``controls``), the critical curves and stability chart (``chart``), parame
 """
 
 from valrod._lazy import lazy_submodules
+from valrod.studies.clamped import clamped_rod_path
 from valrod.studies.equilibria import first_on_twist_path, on_twist_path, solve_all
 from valrod.studies.loading import *  # noqa: F403 - the public study functions
 from valrod.studies.loading import __all__ as _loading_all
 
-__all__ = [*_loading_all, "first_on_twist_path", "on_twist_path", "solve_all"]
+__all__ = [*_loading_all, "clamped_rod_path", "first_on_twist_path", "on_twist_path", "solve_all"]
 
-__getattr__ = lazy_submodules(__name__, ('chart', 'controls', 'equilibria', 'loading', 'runner', 'sweeps',
-                                         'tasks'))
+__getattr__ = lazy_submodules(__name__, ('chart', 'clamped', 'controls', 'equilibria', 'loading', 'runner',
+                                         'sweeps', 'tasks'))

@@ -7,8 +7,6 @@
   from just above 1 to st_max or through a fold of st.
 - ``critical``: per st, the critical torque Q_cr (largest Q on the twist path), T_max,
   and the phi-folds (paper Table 2, DESIGN.md section 4).
-- ``clamped_rod_path``: the fixed-length clamped rod with end-shortening controlled
-  (Fig. 1's comparison), the same boundary-value problem in its own scaling.
 
 Every row of a branch is classified by the direct stability test, and the fold rule is
 applied from the start point's classification as a cross-check (DESIGN.md section 4).
@@ -42,7 +40,7 @@ from valrod.paths.kinds import Stop
 from valrod.rod.problem import VAL
 
 __all__ = ["Progress", "TWO_PI", "RETRACE_AWAY", "ReturnToPlanar", "assemble", "branch_from_point",
-           "clamped_rod_path", "critical", "critical_values", "has_inflection", "onset_chart",
+           "critical", "critical_values", "has_inflection", "onset_chart",
            "critical_task", "follow", "not_reached_row",
            "paper_direction", "slacken_path", "twist_path", "twist_path_options",
            "twist_safety_cap", "with_contact", "with_work"]
@@ -345,8 +343,9 @@ def with_work(study: Callable[..., Branch]) -> Callable[..., Branch]:
     return counted
 
 
-def _meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
-          stops: list[StopReason], seconds: float) -> dict[str, Any]:
+def study_meta(study: str, inputs: dict[str, Any], options: ContinuationOptions,
+               stops: list[StopReason], seconds: float) -> dict[str, Any]:
+    """The meta of a study's branch: the study, its problem, inputs, settings, stops, time."""
     return {
         "study": study,
         "problem": VAL.key,  # problem.PROBLEMS: the boundary-value problem its rows solve
@@ -529,7 +528,7 @@ def twist_path(st: float, alpha: float = 1.0, phi_min: float | None = None,
             beyond[1 if not halves else -1] = path  # the first half's rows follow the start's
         halves.append(pts)
         stops.append(stop)
-    meta = _meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
+    meta = study_meta("twist", {"st": st, "alpha": alpha, "phi_min": lo_user, "phi_max": hi_user,
                            "phi_limit": cap}, opts, stops, time.perf_counter() - t0)
     if control != "angle":
         meta["inputs"]["control"] = control
@@ -643,7 +642,7 @@ def slacken_path(phi: float, alpha: float = 1.0, st_start: float = 1.01, st_max:
     else:
         pts, stop = follow(eq, "st", 1, opts, progress)
     stops.append(stop)
-    meta = _meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
+    meta = study_meta("slacken", {"phi": phi, "alpha": alpha, "st_start": st_start, "st_max": st_max,
                              "st_min": st_min, "max_force": max_force}, opts, stops,
                  time.perf_counter() - t0)
     if feed != "length":
@@ -705,7 +704,7 @@ def branch_from_point(branch: Branch, index: int, direction: int = 1,
     opts = with_contact(replace(base, bounds=lo_hi, locate=locate), radius)
     t0 = time.perf_counter()
     pts, stop = follow(sw, branch.parameter, direction, opts, progress)
-    meta = _meta("branch_switch", {"from": branch.meta.get("inputs"), "row": index,
+    meta = study_meta("branch_switch", {"from": branch.meta.get("inputs"), "row": index,
                                    "direction": direction}, opts, [stop], time.perf_counter() - t0)
     if radius is not None:
         meta["inputs"]["radius"] = radius
@@ -886,31 +885,6 @@ def _loop_before_retrace(br: Branch) -> SpecialPoint | None:
         return None
     return next((sp for sp in sorted(br.special_points, key=lambda sp: sp.index)
                  if sp.kind == "planar" and sp.info.get("loop")), None)
-
-
-@with_work
-def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
-                     options: ContinuationOptions | None = None, radius: float | None = None,
-                     thickness: bool = False) -> Branch:
-    """Fixed-length clamped rod (length l) with its end-shortening controlled.
-
-    The same boundary-value problem as the VAL rod, rescaled by the rod's own length:
-    end-shortening d = 1 - 1/st (span = l (1 - d)), axial force T_l = T st^2 (scaled by
-    EI/l^2) and torque Q_l = Q st (scaled by EI/l). Columns ``end_shortening``,
-    ``T_fixed``, ``Q_fixed`` are added to the VAL branch in st. With both ends fixed and
-    the length imposed the two problems coincide, so so does the stability of each row.
-    """
-    if not st_max > 1.01:  # also nan
-        raise ValueError(f"st_max must be > 1.01 (the path starts at st = 1.01, nearly straight), "
-                         f"got {st_max:g}")
-    br = slacken_path(phi, alpha, st_start=1.01, st_max=st_max, options=options, radius=radius,
-                      thickness=thickness)
-    st = br["st"]
-    br.columns["end_shortening"] = 1.0 - 1.0 / st
-    br.columns["T_fixed"] = br["T"] * st**2
-    br.columns["Q_fixed"] = br["Q"] * st
-    br.meta["study"] = "clamped_rod"
-    return br
 
 
 def onset_chart(st_values: Any, radii: Any = (0.005, 0.01, 0.02, 0.05), alpha: float = 1.0,

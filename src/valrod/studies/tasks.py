@@ -167,7 +167,7 @@ def chart_task(alpha: float = 1.0, st_min: float = 1.2, st_max: float = 20.0) ->
 
 def clamped_task(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0) -> dict[str, Any]:
     """The fixed-length clamped rod (``valrod clamped``): sidecar keys and branch."""
-    from valrod.studies.loading import clamped_rod_path
+    from valrod.studies.clamped import clamped_rod_path
 
     return path_outputs(clamped_rod_path(float(st_max), float(phi), float(alpha)))
 

@@ -1,0 +1,56 @@
+"""The fixed-length clamped rod computed as its own problem (FIXED_LENGTH, continued in the end
+shortening d) against the VAL elastica's slackening path rescaled (st = 1/(1 - d),
+T_l = T st^2, Q_l = Q st): the same equilibria in two scalings, computed by two paths."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from valrod.paths.continuation import ContinuationOptions
+from valrod.studies import clamped_rod_path, slacken_path
+from valrod.studies.clamped import shortening
+
+MARKS = (1.5, 2.5, 4.0)  # st landed on by both paths
+
+
+@pytest.mark.parametrize("phi, alpha", [(0.0, 1.0), (1.5, 1.3), (4.0, 0.7)])
+def test_the_fixed_length_path_is_the_rescaled_val_path(phi: float, alpha: float) -> None:
+    opts = ContinuationOptions(milestones=MARKS)
+    fixed = clamped_rod_path(5.0, phi, alpha, options=opts)
+    val = slacken_path(phi, alpha, st_max=5.0, options=opts)
+    assert fixed.meta["problem"] == "val" and fixed.meta["computed_as"] == "fixed_length"
+    for st in MARKS:
+        i = int(np.flatnonzero(np.abs(fixed["end_shortening"] - shortening(st)) < 1e-13)[0])
+        j = int(np.flatnonzero(np.abs(val["st"] - st) < 1e-13)[0])
+        T, Q = val["T"][j], val["Q"][j]
+        assert abs(fixed["T_fixed"][i] - T * st**2) <= 1e-9 * (1 + abs(T * st**2))
+        assert abs(fixed["Q_fixed"][i] - Q * st) <= 1e-9 * (1 + abs(Q * st))
+        assert abs(fixed["T"][i] - T) <= 1e-9 * (1 + abs(T)) and abs(fixed["Q"][i] - Q) <= 1e-9 * (1 + abs(Q))
+        assert fixed["stable"][i] == val["stable"][j] or (math.isnan(fixed["stable"][i])
+                                                          and math.isnan(val["stable"][j]))
+    np.testing.assert_allclose(fixed["st"], 1.0 / (1.0 - fixed["end_shortening"]), rtol=1e-15)
+    assert fixed.meta["stop"][0]["message"].endswith("(st = 5)")
+
+
+def test_every_row_is_a_val_equilibrium_by_its_own_residual() -> None:
+    """The rows are re-integrated as VAL states (their unknowns, st, phi) when read back."""
+    br = clamped_rod_path(3.0, 2.0)
+    from valrod.equilibrium import shooting as sh
+    from valrod.rod.problem import VAL
+
+    for k in range(0, len(br), 5):
+        u = br.unknowns[k]
+        segments = (u.size - 6) // 13 + 1
+        system = sh.Shooting(VAL, 1.0, segments, sh.Integration())
+        ev = system.evaluate(u, {"st": float(br["st"][k]), "phi": float(br["phi"][k])}, None)
+        assert ev.ok and system.scaled_norm(ev.residual, u) < 1e-9
+
+
+def test_a_bad_st_max_is_refused() -> None:
+    with pytest.raises(ValueError, match="st_max must be > 1.01"):
+        clamped_rod_path(1.0)
+    with pytest.raises(ValueError, match="st_max must be > 1.01"):
+        clamped_rod_path(math.nan)
