@@ -108,14 +108,15 @@ def test_an_unknown_name_is_still_an_import_error() -> None:
 def test_re_exported_namespaces_are_their_modules_public_names() -> None:
     from valrod import paper, studies
     from valrod.paper import published
-    from valrod.studies import equilibria, loading
+    from valrod.studies import clamped, equilibria, loading
 
     reached = ("first_on_twist_path", "on_twist_path", "solve_all")  # equilibria on the twist path
-    assert set(studies.__all__) == set(loading.__all__) | set(reached)
+    assert set(studies.__all__) == set(loading.__all__) | set(reached) | {"clamped_rod_path"}
     for name in loading.__all__:
         assert getattr(studies, name) is getattr(loading, name)
     for name in reached:
         assert getattr(studies, name) is getattr(equilibria, name)
+    assert studies.clamped_rod_path is clamped.clamped_rod_path
     public = {n for n, v in vars(loading).items()
               if not n.startswith("_") and getattr(v, "__module__", None) == loading.__name__}
     assert public <= set(loading.__all__)  # nothing public of the module left out

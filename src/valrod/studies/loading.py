@@ -43,7 +43,7 @@ __all__ = ["Progress", "TWO_PI", "RETRACE_AWAY", "ReturnToPlanar", "assemble", "
            "critical", "critical_values", "has_inflection", "onset_chart",
            "critical_task", "follow", "not_reached_row",
            "paper_direction", "slacken_path", "twist_path", "twist_path_options",
-           "twist_safety_cap", "with_contact", "with_work"]
+           "study_meta", "twist_safety_cap", "with_contact", "with_work"]
 
 Progress = Callable[[PathPoint], None]
 
