@@ -8,18 +8,11 @@ import click
 from valrod.cli.branches import run_branch_study
 from valrod.cli.common import (
     ALPHA_HELP,
-    CONTACT_HELP,
-    FORCE_HELP,
-    JSON_HELP,
-    MAX_POINTS_HELP,
-    OUT_HELP,
-    RADIUS_HELP,
-    SHAPES_HELP,
-    STEP_HELP,
     branch_out,
     continuation_options,
 )
-from valrod.cli.params import ANGLE, REAL, Command, Count
+from valrod.cli.params import ANGLE, REAL, Command
+from valrod.cli.path_options import branch_outputs, contact_options
 
 
 @click.command(cls=Command)
@@ -33,19 +26,12 @@ from valrod.cli.params import ANGLE, REAL, Command, Count
               help="Stop when the path returns below this st (s_t/L) on the upper branch after a fold.")
 @click.option("--max-force", type=REAL, default=600.0,
               help="Stop when the force |F| exceeds this, in units of EI/L^2 (|F| L^2/EI; tight loops).")
-@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
-@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=MAX_POINTS_HELP)
-@click.option("--step", type=REAL, default=0.05, help=STEP_HELP)
+@branch_outputs
 @click.option("--feed", type=click.Choice(["length", "pull"]), default="length",
               help="How the sleeve's feed is imposed when the rows are classified: the length st, or "
                    "the pull P = F1(1) + W(1) (stability then changes at the extrema of P, not at the "
                    "folds of st; docs/controls.md).")
-@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " The first contact is the "
-              "special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--contact", is_flag=True, help=CONTACT_HELP)
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
-@click.option("--force", is_flag=True, help=FORCE_HELP)
+@contact_options("The")
 def slacken(phi: float, alpha: float, st_start: float, st_max: float, st_min: float, max_force: float,
             out: str | None, as_json: bool, max_points: int, step: float, feed: str,
             radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:

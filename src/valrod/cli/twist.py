@@ -7,19 +7,12 @@ import click
 from valrod.cli.branches import run_branch_study
 from valrod.cli.common import (
     ALPHA_HELP,
-    CONTACT_HELP,
-    FORCE_HELP,
-    JSON_HELP,
-    MAX_POINTS_HELP,
-    OUT_HELP,
-    RADIUS_HELP,
-    SHAPES_HELP,
     ST_HELP,
-    STEP_HELP,
     branch_out,
     continuation_options,
 )
-from valrod.cli.params import ANGLE, REAL, Command, Count
+from valrod.cli.params import ANGLE, REAL, Command
+from valrod.cli.path_options import branch_outputs, contact_options
 
 
 @click.command(cls=Command)
@@ -34,19 +27,12 @@ from valrod.cli.params import ANGLE, REAL, Command, Count
 @click.option("--phi-limit", type=ANGLE, default=None,
               help="Safety cap on |phi| in rad; reaching it is an incomplete path "
                    "[default: 8 pi + 16 st/(st - 1)].")
-@click.option("--out", type=str, default=None, metavar="PATH", help=OUT_HELP)
-@click.option("--json", "as_json", is_flag=True, help=JSON_HELP)
-@click.option("--max-points", type=Count(1, 10_000_000), default=20_000, help=MAX_POINTS_HELP)
-@click.option("--step", type=REAL, default=0.05, help=STEP_HELP)
+@branch_outputs
 @click.option("--control", type=click.Choice(["angle", "torque"]), default="angle",
               help="How the sleeve's rotation is imposed when the rows are classified: the angle phi "
                    "(the paper's), or a dead torque Q (stability then changes at the torque extrema, "
                    "not at the phi-folds; docs/controls.md).")
-@click.option("--radius", type=REAL, default=None, help=RADIUS_HELP + " Each direction's first "
-              "contact is the special point 'contact'; the rows beyond it are marked penetrating.")
-@click.option("--contact", is_flag=True, help=CONTACT_HELP)
-@click.option("--shapes", type=str, default=None, metavar="DIR", help=SHAPES_HELP)
-@click.option("--force", is_flag=True, help=FORCE_HELP)
+@contact_options("Each direction's")
 def twist(st: float, alpha: float, phi_min: float | None, phi_max: float | None, phi_limit: float | None,
           out: str | None, as_json: bool, max_points: int, step: float, control: str,
           radius: float | None, contact: bool, shapes: str | None, force: bool) -> int:
