@@ -10,6 +10,7 @@ by Newton with the load's row, and the one stable under that control is returned
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -68,15 +69,8 @@ def solve_at_torque(st: float, Q: float, alpha: float = 1.0, *, options: SolverO
                     options=ContinuationOptions(solver=options), classify=False, topology=False)
     Qs = br["Q"]
     rows = [i for i in range(len(br) - 1) if _crossed(Qs[i], Qs[i + 1], Q)]
-    landed: list[tuple[Equilibrium, ControlStability]] = []
-    for i in rows:
-        eq = _land_on_torque(br.equilibrium(i), br.equilibrium(i + 1), Q, options)
-        if not eq.success or any(_same_state(eq, o) for o, _ in landed):
-            continue
-        cs = stability_under(eq, "torque")
-        landed.append((eq, cs))
-        if cs.stable:
-            break
+    crossings = (_land_on_torque(br.equilibrium(i), br.equilibrium(i + 1), Q, options) for i in rows)
+    landed = _first_stable(crossings, _same_state, ("torque",))
     reached = {"reached_by": "twist path, torque row", "control": "torque", "Q_imposed": Q,
                "crossings": len(rows)}
     if landed:
@@ -112,6 +106,21 @@ def _crossed(a: float, b: float, x: float) -> bool:
     """True if the load goes from a to b (a != b) through x, ends included; compared, not
     multiplied, so a target near the largest double (1e300) does not overflow. NaN: False."""
     return a != b and (a <= x <= b or b <= x <= a)
+
+
+def _first_stable(states: Iterator[Equilibrium], same: Callable[[Equilibrium, Equilibrium], bool],
+                  controls: tuple[str, ...]) -> list[tuple[Equilibrium, ControlStability]]:
+    """The states landed on (drawn from ``states`` one by one: each costs a Newton), each new
+    one classified under ``controls`` (``stability_under``), until the first stable one."""
+    landed: list[tuple[Equilibrium, ControlStability]] = []
+    for eq in states:
+        if not eq.success or any(same(eq, o) for o, _ in landed):
+            continue
+        cs = stability_under(eq, *controls)
+        landed.append((eq, cs))
+        if cs.stable:
+            break
+    return landed
 
 
 def _same_state(a: Equilibrium, b: Equilibrium) -> bool:
@@ -177,16 +186,13 @@ def solve_at_pull(P: float, phi: float = 0.0, alpha: float = 1.0, *, options: So
     rows = [i for i in range(len(path) - 1)
             if np.isfinite(Ps[i] + Ps[i + 1]) and _crossed(Ps[i], Ps[i + 1], P)]
     landed: list[tuple[Equilibrium, ControlStability]] = []
-    for i in rows:
+    def land(i: int) -> Equilibrium:
         a, b = (br.equilibrium(x) if isinstance(x, int) else x for x in (path[i][1], path[i + 1][1]))
         at_extremum = not (isinstance(path[i][1], int) and isinstance(path[i + 1][1], int))
-        eq = _land_on_pull(a, b, Ps[i], Ps[i + 1], P, options, at_extremum)
-        if not eq.success or any(abs(eq.st - o.st) <= 1e-9 * o.st for o, _ in landed):
-            continue
-        cs = stability_under(eq, "angle", "pull")
-        landed.append((eq, cs))
-        if cs.stable:
-            break
+        return _land_on_pull(a, b, Ps[i], Ps[i + 1], P, options, at_extremum)
+
+    landed = _first_stable((land(i) for i in rows), lambda e, o: abs(e.st - o.st) <= 1e-9 * o.st,
+                           ("angle", "pull"))
     reached = {"reached_by": "slackening path, pull row", "feed": "pull", "P_imposed": P,
                "crossings": len(rows)}
     if landed:
