@@ -32,7 +32,7 @@ from valrod.equilibrium.solver import (
     solve_system,
 )
 from valrod.kernels import compiled as kern
-from valrod.rod.equations import N_STATE, rhs
+from valrod.rod.equations import N_STATE
 from valrod.rod.problem import VAL
 
 N_CONTACT = 3  # s1, s2, f
@@ -40,7 +40,6 @@ N_CONTACT = 3  # s1, s2, f
 # reached an end: the path stops there (the rod would touch the clamp or the sleeve)
 END_MARGIN = 1e-3
 _COMPLEX_STEP = 1e-30
-_AT_NODE = 1e-12  # an arc length this close above a node is sampled from the node's state
 
 
 @dataclass(frozen=True)
@@ -287,32 +286,9 @@ class ContactState:
     def shape(self, s: np.ndarray | int = 201) -> Shape:
         """The rod state at arc lengths s (or n equally spaced), each integrated from the
         node on its left; at s1 and s2 the state just after the force jump."""
-        s_arr = np.linspace(0.0, 1.0, s) if isinstance(s, int) else np.asarray(s, float)
-        if s_arr.ndim != 1 or np.any(np.diff(s_arr) < 0) or s_arr.min() < 0 or s_arr.max() > 1:
-            raise ValueError("s must be an increasing array of values in [0, 1]")
-        nodes = self.nodes
-        starts = self.node_states()
-        out = np.empty((s_arr.size, N_STATE))
-        seg = np.clip(np.searchsorted(nodes, s_arr, side="right") - 1, 0, self.segments - 1)
-        for j in np.unique(seg):
-            idx = np.nonzero(seg == j)[0]
-            # within rounding of the node: its state, one Euler step on (an integration over
-            # a few ulps underflows the step size)
-            ds = s_arr[idx] - nodes[j]
-            at_node = ds <= _AT_NODE
-            if np.any(at_node):
-                dy = rhs(starts[j], self.st, self.alpha)
-                out[idx[at_node]] = starts[j][None, :] + ds[at_node, None] * dy[None, :]
-            idx = idx[~at_node]
-            if idx.size == 0:
-                continue
-            pts = np.concatenate(([nodes[j]], s_arr[idx]))
-            states, status = kern.sample(starts[j], pts, self.st, self.alpha, self.options.rtol,
-                                         self.options.atol, self.options.max_steps)
-            if status != kern.STATUS_OK or not np.all(np.isfinite(states)):
-                raise sh.IntegrationError(f"cannot compute the shape of {self!r}: "
-                                          f"{kern.status_message(status)} on segment {j + 1}", status)
-            out[idx] = states[1:]
+        s_arr = sh.sample_points(s)
+        out = sh.sample_states(self.node_states(), self.nodes, s_arr, self.st, self.alpha,
+                               self.options.integration, f"cannot compute the shape of {self!r}")
         return Shape(s_arr, out)
 
     def to_dict(self) -> dict[str, Any]:

@@ -30,7 +30,7 @@ import numpy as np
 
 from valrod.kernels import compiled as kern
 from valrod.kernels.compiled import IntegrationError  # raised here, caught as sh.IntegrationError
-from valrod.rod.equations import N_STATE, clamp_state, frame_sensitivity, symmetry_generator
+from valrod.rod.equations import N_STATE, clamp_state, frame_sensitivity, rhs, symmetry_generator
 from valrod.rod.problem import N_END, VAL, Params, Problem  # N_END: end conditions at s = 1
 
 N_CLAMP = 6  # unknowns at s = 0: F(0), M(0)
@@ -136,6 +136,48 @@ def node_states(u: np.ndarray, segments: int) -> np.ndarray:
     if segments > 1:
         Y[1:] = u[N_CLAMP:].reshape(segments - 1, N_STATE)
     return Y
+
+
+
+AT_NODE = 1e-12  # an arc length this close above a node is sampled from the node's state
+
+
+def sample_points(s: np.ndarray | int) -> np.ndarray:
+    """The arc lengths of a shape: n equally spaced on [0, 1], or the increasing values given
+    in [0, 1] (ValueError otherwise)."""
+    s_arr = np.linspace(0.0, 1.0, s) if isinstance(s, int) else np.asarray(s, float)
+    if s_arr.ndim != 1 or np.any(np.diff(s_arr) < 0) or s_arr.min() < 0 or s_arr.max() > 1:
+        raise ValueError("s must be an increasing array of values in [0, 1]")
+    return s_arr
+
+
+def sample_states(starts: np.ndarray, nodes: np.ndarray, s: np.ndarray, rate: float, alpha: float,
+                  integration: Integration, what: str) -> np.ndarray:
+    """The rod's states (len(s), 13) at the arc lengths s, each integrated (DOP853, dense
+    output) from the node on its left, whose state is ``starts[j]`` at ``nodes[j]``; within
+    AT_NODE above a node the node's state one Euler step on (an integration over a few ulps
+    underflows the step size). IntegrationError naming ``what`` and the segment if one fails."""
+    segments = starts.shape[0]
+    out = np.empty((s.size, N_STATE))
+    seg = np.clip(np.searchsorted(nodes, s, side="right") - 1, 0, segments - 1)
+    for j in np.unique(seg):
+        idx = np.nonzero(seg == j)[0]
+        ds = s[idx] - nodes[j]
+        near = ds <= AT_NODE
+        if np.any(near):
+            out[idx[near]] = starts[j][None, :] + ds[near, None] * rhs(starts[j], rate, alpha)[None, :]
+        idx = idx[~near]
+        if idx.size == 0:
+            continue
+        states, status = kern.sample(starts[j], np.concatenate(([nodes[j]], s[idx])), rate, alpha,
+                                     integration.rtol, integration.atol, integration.max_steps)
+        if status == kern.STATUS_OK and not np.all(np.isfinite(states)):
+            status = kern.STATUS_NOT_FINITE
+        if status != kern.STATUS_OK:
+            raise IntegrationError(f"{what}: {kern.status_message(status)} on segment {j + 1} of {segments}",
+                                   status)
+        out[idx] = states[1:]
+    return out
 
 
 def pack(states: np.ndarray) -> np.ndarray:

@@ -27,7 +27,6 @@ from valrod import interrupts
 from valrod.equilibrium import shooting as sh
 from valrod.kernels.blas import single_threaded
 from valrod.rod.equations import N_STATE, invariants
-from valrod.rod.equations import rhs as rod_rhs
 from valrod.rod.problem import VAL, Problem
 
 # Residual and integrator tolerances above this do not give an equilibrium to plotting
@@ -44,7 +43,6 @@ MIN_RTOL = 100 * 2.220446049250313e-16
 # fixed atol of 1e-12 was the floor of tight tolerances: at rtol = 1e-13 (st 80, phi 60) the
 # small forces kept an integration error of 2e-10 (issue 32).
 ATOL_PER_RTOL = 1e-2
-_AT_NODE = 1e-12  # an arc length this close above a node is sampled from the node's state
 
 # Largest arc-length ratio: beyond it the forces (~1/st^2) and moments (~1/st) of the
 # buckled rod fall to the round-off of the end conditions (at st = 1e6 Newton stalls at a
@@ -1025,41 +1023,15 @@ class Equilibrium:
 
         if isinstance(s, (numbers.Integral, bool, np.bool_)):
             s = integer("shape(n): n", s, 2, 10**8)
-        s_arr = np.linspace(0.0, 1.0, s) if isinstance(s, int) else np.asarray(s, float)
-        if s_arr.ndim != 1 or np.any(np.diff(s_arr) < 0) or s_arr.min() < 0 or s_arr.max() > 1:
-            raise ValueError("s must be an increasing array of values in [0, 1]")
+        s_arr = sh.sample_points(s)
         if self.status is Status.STRAIGHT:
             return Shape(s_arr, _straight_states(s_arr, self.phi, self.Q, self.alpha))
         what = f"cannot compute the shape of {self!r}"
         if not (np.all(np.isfinite(self.unknowns)) and self.unknowns.size == sh.n_unknowns(self.segments)):
             raise sh.IntegrationError(f"{what}: its unknowns are not finite or do not fit its "
                                       f"{self.segments} segments", kern.STATUS_BAD_INPUT)
-        nodes = sh.uniform_nodes(self.segments)
-        starts = self.node_states()
-        out = np.empty((s_arr.size, N_STATE))
-        seg = np.clip(np.searchsorted(nodes, s_arr, side="right") - 1, 0, self.segments - 1)
-        for j in range(self.segments):
-            idx = np.nonzero(seg == j)[0]
-            # within rounding of the node (an integration over a few ulps underflows the step
-            # size): the node's state, one Euler step on
-            ds = s_arr[idx] - nodes[j]
-            near = ds <= _AT_NODE
-            if np.any(near):
-                slope = rod_rhs(starts[j], self.rate, self.alpha)
-                out[idx[near]] = starts[j][None, :] + ds[near, None] * slope[None, :]
-            idx = idx[~near]
-            if idx.size == 0:
-                continue
-            pts = np.concatenate(([nodes[j]], s_arr[idx]))
-            states, status = kern.sample(starts[j], pts, self.rate, self.alpha,
-                                         self.options.rtol, self.options.atol,
-                                         self.options.max_steps)
-            if status == kern.STATUS_OK and not np.all(np.isfinite(states)):
-                status = kern.STATUS_NOT_FINITE
-            if status != kern.STATUS_OK:
-                raise sh.IntegrationError(f"{what}: {kern.status_message(status)} on segment "
-                                          f"{j + 1} of {self.segments}", status)
-            out[idx] = states[1:]
+        out = sh.sample_states(self.node_states(), sh.uniform_nodes(self.segments), s_arr, self.rate,
+                               self.alpha, self.options.integration, what)
         return Shape(s_arr, out)
 
     def invariant_drift(self, n: int = 401) -> dict[str, float]:
