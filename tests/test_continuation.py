@@ -343,6 +343,41 @@ def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:
 
 
 
+def test_a_branch_point_only_bracketed_at_a_fold_is_that_fold(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The pitchfork B1 (st = 3, phi = 0) met along its spatial branch, which folds in st
+    there: a branch point of that step located only to a bracket is the step's fold,
+    relabelled; one located to tolerance keeps its own location."""
+    from dataclasses import replace
+
+    from valrod import continuation as ct
+    from valrod.equilibrium.solver import solve as newton
+
+    opts = ContinuationOptions(bounds=(1.001, 4.0))
+    b1 = next(p for p in trace(newton(1.5, 0.0), "st", 1, opts) if p.special == "branch_point")
+    top = list(trace(ct.switch_branch(ct.start_point(b1.eq, "st", 1)), "st", 1, opts))[-1]
+    back = replace(top, tangent_u=-top.tangent_u, tangent_lam=-top.tangent_lam, det_sign=-top.det_sign,
+                   special="")  # down again: det [J; t] changes sign with t
+
+    def specials() -> list[ct.PathPoint]:
+        return [p for p in trace(back, "st", -1, opts) if p.special in ("fold", "branch_point")]
+
+    fold, bp = specials()
+    assert fold.special == "fold" and bp.special == "branch_point" and bp.arclength != fold.arclength
+    locate = ct._regula_falsi
+
+    def bracketed(*args: Any, **kw: Any) -> ct.PathPoint | None:
+        p = locate(*args, **kw)
+        if p is not None and p.special == "branch_point":
+            p.special_status = "bracketed"
+        return p
+
+    monkeypatch.setattr(ct, "_regula_falsi", bracketed)
+    fold2, bp2 = specials()
+    assert (bp2.special, bp2.special_status, bp2.index) == ("branch_point", "bracketed", fold2.index + 1)
+    assert bp2.arclength == fold2.arclength == fold.arclength
+    assert np.array_equal(bp2.eq.unknowns, fold.eq.unknowns)
+
+
 def _compression(eq: Any) -> float:
     return -eq.T
 

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from valrod import interrupts
 from valrod.equilibrium import shooting as sh
 from valrod.equilibrium.solver import (
     Bordering,
@@ -41,6 +40,8 @@ from valrod.equilibrium.solver import (
     solve_system,
 )
 from valrod.kernels.blas import single_threaded
+from valrod.paths.engine import Event as EngineEvent
+from valrod.paths.engine import Failed, Hit, Retry, Run, Step, StepControl, drive, iteration_rules
 from valrod.paths.kinds import Special, Stop, StopReason
 from valrod.paths.locate import illinois
 from valrod.rod.problem import Problem
@@ -468,154 +469,322 @@ def trace(start: Equilibrium | PathPoint, parameter: str, direction: int = 1,
     after max_points, when the step size falls below min_step, or when ``until`` (called
     with every point after the start, located special points included) returns a reason;
     the reason is appended to ``stop`` if given. Points keep everything needed to re-solve
-    them or draw them.
+    them or draw them. The steps are ``engine.drive``'s, of a ``_PathSystem``.
     """
     opts = options or ContinuationOptions()
-    reason = stop if stop is not None else []
+    first = _first_point(start, parameter, direction, opts)
+    yield first
+    path = _PathSystem(first, parameter, opts, until)
+    run = Run(path, path.steps, path.events, opts.max_points, stops=stop if stop is not None else [])
+    # a step's special points come first, by arclength, then its own point
+    for index, p in enumerate(drive(run, first), start=1):
+        p.index = index
+        yield p
+
+
+def _first_point(start: Equilibrium | PathPoint, parameter: str, direction: int,
+                 opts: ContinuationOptions) -> PathPoint:
+    """The start of a path (index 0, arclength 0) with its events' quantities, marked as
+    the point of every event met there already (``_met_at``)."""
     if isinstance(start, PathPoint):
-        prev = replace(start, index=0, arclength=0.0)
+        first = replace(start, index=0, arclength=0.0)
     else:
-        prev = start_point(start, parameter, direction)
-    prev.index = 0
-    events = list(opts.events)
-    pending = list(events)  # the events not met yet along this path
-    _evaluate_events(prev, events)
-    for e in [e for e in pending if prev.values.get(e.name, math.nan) <= e.level]:
-        pending.remove(e)  # met already where the path starts: the start is that point
-        _mark_at_start(prev, e)
-    yield prev
-    w = prev.eq.left_null
-    if w is None:
-        ev = _shooting(prev.eq).evaluate(prev.eq.unknowns, prev.eq.params, None)
-        assert ev.jac_u is not None
-        w = _svd_left(ev.jac_u)
-    h = opts.step
-    control = prev.eq.problem.control(parameter)
-    lo, hi = max(opts.bounds[0], control.lower), min(opts.bounds[1], control.upper)
-    targets = sorted(set(opts.milestones) | set(opts.stop_at_planar)
-                     | {v for v in (lo, hi) if math.isfinite(v)})
-    count = 1
-    last_secant: np.ndarray | None = None  # of the step that reached prev, (lam, Q, T)
-    last_step: tuple[np.ndarray, float] | None = None  # the same as a unit (u, lam) tangent
-    on_secant = False  # prev's tangent was replaced by last_step (see below)
-    while count < opts.max_points:
-        interrupts.check()  # a stop signal ends the path here (see valrod.interrupts)
-        h = min(h, opts.max_step)
-        if abs(prev.tangent_lam) * h > opts.max_dlam:
-            h = opts.max_dlam / abs(prev.tangent_lam)
-        lam_next = prev.lam + h * prev.tangent_lam
-        crossed = _crossings(prev.lam, lam_next, targets, opts.milestone_spacing)
-        landing = None
-        if crossed:
-            landing = min(crossed, key=lambda t: abs(t - prev.lam))
-        c = None
-        if landing is not None:
-            c = _correct(prev, w, h, opts, lam_fixed=landing)
-            c = None if c is None else _oriented(prev, c, opts)
-            if c is None and h > 4 * opts.min_step:
-                h *= 0.5
-                continue
+        first = start_point(start, parameter, direction)
+    first.index = 0
+    _evaluate_events(first, list(opts.events))
+    for e in opts.events:
+        if _met_at(first, e):
+            _mark_at_start(first, e)
+    return first
+
+
+def _met_at(p: PathPoint, e: Event) -> bool:
+    """True if e's quantity is at or below its level at p: met there (at a path's start,
+    the rod overlaps itself before any twist), not to be met again."""
+    return p.values.get(e.name, math.nan) <= e.level
+
+
+class _PathSystem:
+    """A path of equilibria in one control as the ``engine.System`` that ``drive`` steps:
+    pseudo-arclength steps in the weighted norm (``steps``), landed on the milestones and
+    bounds of the control, corrected by ``_correct``; its special points and the options'
+    events are ``events``. It keeps what one step hands the next: the vector w of the
+    bordering, and the secant of the step that reached the last point."""
+
+    def __init__(self, first: PathPoint, parameter: str, opts: ContinuationOptions,
+                 until: Callable[[PathPoint], StopReason | None] | None) -> None:
+        self.parameter, self.opts, self.until = parameter, opts, until
+        self.w = first.eq.left_null if first.eq.left_null is not None else _left_null_of(first.eq)
+        control = first.eq.problem.control(parameter)
+        self.lo, self.hi = max(opts.bounds[0], control.lower), min(opts.bounds[1], control.upper)
+        self.targets = sorted(set(opts.milestones) | set(opts.stop_at_planar)
+                              | {v for v in (self.lo, self.hi) if math.isfinite(v)})
+        self.last_secant: np.ndarray | None = None  # of the step that reached prev, (lam, Q, T)
+        self.last_step: tuple[np.ndarray, float] | None = None  # the same as a unit (u, lam) tangent
+        self.on_secant = False  # prev's tangent was replaced by last_step (see advance)
+        self.landing: float | None = None  # the milestone or bound the last step landed on
+        self.steps = StepControl(opts.step, opts.min_step, opts.max_step,
+                                 iteration_rules(opts.target_iterations))
+        tests = _tests(first.eq.problem)
+        fold = _TestEvent(self, "fold", tests["fold"], ("fold", "fold"))
+        self.events: list[EngineEvent[PathPoint]] = [
+            fold, _TestEvent(self, "Q", tests["Q"], ("Q_max", "Q_min")),
+            _TestEvent(self, "T", tests["T"], ("T_max", "T_min")), _BranchPointEvent(self, fold),
+            *(_UserEvent(self, e, pending=not _met_at(first, e)) for e in opts.events)]
+
+    def limit(self, prev: PathPoint, h: float) -> float:
+        """h within max_step, and within max_dlam of the control."""
+        h = min(h, self.opts.max_step)
+        if abs(prev.tangent_lam) * h > self.opts.max_dlam:
+            h = self.opts.max_dlam / abs(prev.tangent_lam)
+        return h
+
+    def advance(self, prev: PathPoint, h: float) -> Step[PathPoint] | Retry[PathPoint] | Failed:
+        """The step of arclength h from prev, landed on the nearest milestone or bound that
+        the prediction crosses (by the free step where that fails, once h <= 4 min_step).
+        Refused if it goes past a bound, over a milestone the prediction did not cross, or
+        back along the step that reached prev (then tried again once, along that step)."""
+        landing = self._landing(prev, h)
+        c = None if landing is None else self._corrected(prev, h, landing)
+        if landing is not None and c is None and h > 4 * self.opts.min_step:
+            return Failed("no corrector converged on the milestone")
         if c is None:
-            c = _correct(prev, w, h, opts)
             landing = None
-            c = None if c is None else _oriented(prev, c, opts)
-            # never step beyond a bound without landing on it
-            if c is not None:
-                lam_new = c.res.params[parameter]
-                if not lo - 1e-12 <= lam_new <= hi + 1e-12:
-                    c = None
-                elif h > 4 * opts.min_step and _crossings(prev.lam, lam_new, targets, opts.milestone_spacing):
-                    # the corrector crossed a milestone the predictor did not: a step over
-                    # a fold (up past the fold, back down past phi = 3 pi at st = 2), which
-                    # would leave it out. Shorter, until the prediction crosses it
-                    c = None
-        step = None if c is None else _secant(prev, c.res.u, _lam_of(c, parameter))
-        if step is not None and _reverses(last_secant, step):
+            c = self._corrected(prev, h, None)
+            if c is not None and self._refused(prev, c, h):
+                c = None
+        if c is None:
+            return Failed("no corrector converged")
+        if _reverses(self.last_secant, _secant(prev, c.res.u, _lam_of(c, self.parameter))):
             # prev's tangent is mostly a soft direction (a tight loop's slide, st = 1.05 at
             # T = 4400): its arclength row measured the step along noise, and the corrector
             # went back along the path. Step along the secant that reached prev instead
-            c = None
-            if not on_secant and last_step is not None:
-                prev = replace(prev, tangent_u=last_step[0], tangent_lam=last_step[1])
-                on_secant = True
-                continue
-        if c is None:
-            h *= 0.5
-            if h < opts.min_step:
-                reason.append(StopReason(
-                    Stop.STEP_TOO_SMALL,
-                    f"continuation stopped at {parameter} = {prev.lam:.10g} (Q = {prev.eq.Q:.6g}, "
-                    f"T = {prev.eq.T:.6g}): no corrector converged down to step {opts.min_step:g}"))
-                return
-            continue
-        h_eff = _arclength_between(prev, c.res.u, c.res.params[parameter])
-        point = _point(c, prev, h_eff, opts)
+            if not self.on_secant and self.last_step is not None:
+                self.on_secant = True
+                return Retry(replace(prev, tangent_u=self.last_step[0], tangent_lam=self.last_step[1]))
+            return Failed("the corrector went back along the path")
+        h_eff = _arclength_between(prev, c.res.u, c.res.params[self.parameter])
+        point = _point(c, prev, h_eff, self.opts)
         if landing is not None:
             point.special = "milestone"
             point.special_status = "converged"
-        _evaluate_events(point, events)
-        specials = _locate_specials(prev, c, h_eff, w, opts)
-        for sp in specials:
-            _evaluate_events(sp, events)
-        for e in [e for e in pending if _crossed(e, prev, point)]:
-            pending.remove(e)
-            met = _locate_event(e, prev, c, point, h_eff, w, opts)
-            if met is not None:
-                _evaluate_events(met, events)
-                specials.append(met)
-        specials.sort(key=lambda p: p.arclength)
-        for sp in specials:
-            sp.index = count
-            count += 1
-            yield sp
-            # where the return to the planar state is itself degenerate (at st = 3 the
-            # path meets phi = 4 pi with a vertical tangent), it is found as a located
-            # extremum next to the milestone rather than on it
-            target = next((t for t in opts.stop_at_planar if abs(sp.lam - t) < 1e-6), None)
-            if target is not None and is_planar(sp.eq):
-                reason.append(StopReason(Stop.PLANAR, f"returned to a planar state at {parameter} = "
-                                                   f"{target:g}"))
-                return
-            why = until(sp) if until is not None else None
-            if why is not None:
-                reason.append(why)
-                return
-        point.index = count
-        w = c.w_next
-        point = _maybe_remesh(point, opts)
+        self.evaluate(point)
+        self.landing = landing
+        return Step(point, h_eff, c.res.iterations, data=c)
+
+    def _landing(self, prev: PathPoint, h: float) -> float | None:
+        """The milestone or bound nearest prev that the predicted step by h crosses."""
+        lam_next = prev.lam + h * prev.tangent_lam
+        crossed = _crossings(prev.lam, lam_next, self.targets, self.opts.milestone_spacing)
+        return min(crossed, key=lambda t: abs(t - prev.lam)) if crossed else None
+
+    def _corrected(self, prev: PathPoint, h: float, landing: float | None) -> _Corrected | None:
+        """The corrected point by h from prev (on the control ``landing``), its tangent
+        oriented (``_oriented``); None if either fails."""
+        c = _correct(prev, self.w, h, self.opts, lam_fixed=landing)
+        return None if c is None else _oriented(prev, c, self.opts)
+
+    def _refused(self, prev: PathPoint, c: _Corrected, h: float) -> bool:
+        """True for a free step to c that goes beyond a bound (never without landing on it),
+        or whose corrector crossed a milestone the predictor did not: a step over a fold (up
+        past the fold, back down past phi = 3 pi at st = 2), which would leave it out.
+        Shorter, until the prediction crosses it."""
+        lam_new = c.res.params[self.parameter]
+        if not self.lo - 1e-12 <= lam_new <= self.hi + 1e-12:
+            return True
+        return h > 4 * self.opts.min_step and bool(
+            _crossings(prev.lam, lam_new, self.targets, self.opts.milestone_spacing))
+
+    def stuck(self, prev: PathPoint, h: float, failure: Failed) -> StopReason:
+        eq = prev.eq
+        return StopReason(Stop.STEP_TOO_SMALL,
+                          f"continuation stopped at {self.parameter} = {prev.lam:.10g} (Q = {eq.Q:.6g}, "
+                          f"T = {eq.T:.6g}): no corrector converged down to step {self.opts.min_step:g}")
+
+    def keep(self, prev: PathPoint, step: Step[PathPoint]) -> PathPoint:
+        """The step's point on a finer mesh if its tension asks for one (``_maybe_remesh``),
+        and the step's secant for the next step's reversal test."""
+        c: _Corrected = step.data
+        self.w = c.w_next
+        point = _maybe_remesh(step.point, self.opts)
         if point.eq.segments != prev.eq.segments:
             assert point.eq.left_null is not None
-            w = point.eq.left_null
-        yield point
-        count += 1
-        last_secant = step  # in observables: the same across a remesh
-        last_step = (_normalise(point.eq.unknowns - prev.eq.unknowns, point.lam - prev.lam)
-                     if point.eq.unknowns.size == prev.eq.unknowns.size else None)
-        on_secant = False
-        iters = c.res.iterations
-        if iters <= 2:
-            h *= 1.6
-        elif iters <= opts.target_iterations - 1:
-            h *= 1.25
-        elif iters > opts.target_iterations + 1:
-            h *= 0.6
-        if landing is not None and landing in (lo, hi):
-            reason.append(StopReason(Stop.BOUND, f"reached the bound {parameter} = {landing:g}"))
-            return
-        if float(np.linalg.norm(point.eq.unknowns[0:3])) > opts.max_force:
-            reason.append(StopReason(Stop.MAX_FORCE, f"|F| exceeded max_force = {opts.max_force:g} at "
-                                     f"{parameter} = {point.lam:.10g} (T = {point.eq.T:.6g})"))
-            return
-        if landing is not None and landing in opts.stop_at_planar and is_planar(point.eq):
-            reason.append(StopReason(Stop.PLANAR, f"returned to a planar state at {parameter} = {landing:g}"))
-            return
-        why = until(point) if until is not None else None
-        if why is not None:
-            reason.append(why)
-            return
-        prev = point
-    points = f"{opts.max_points} point" + ("" if opts.max_points == 1 else "s")
-    reason.append(StopReason(Stop.MAX_POINTS, f"stopped after {points} (max_points)"))
+            self.w = point.eq.left_null
+        self.last_secant = _secant(prev, c.res.u, _lam_of(c, self.parameter))  # the same across a remesh
+        self.last_step = (_normalise(point.eq.unknowns - prev.eq.unknowns, point.lam - prev.lam)
+                          if point.eq.unknowns.size == prev.eq.unknowns.size else None)
+        self.on_secant = False
+        return point
+
+    def stop_at(self, p: PathPoint, located: bool) -> StopReason | None:
+        """A bound landed on, |F| beyond max_force, a return to a planar state at one of
+        stop_at_planar, or the caller's ``until``, after the point p (``located``: a special
+        point, for which only the last two count)."""
+        why = self._planar_special(p) if located else self._stop_after_step(p)
+        if why is None and self.until is not None:
+            why = self.until(p)
+        return why
+
+    def _planar_special(self, sp: PathPoint) -> StopReason | None:
+        """Where the return to the planar state is itself degenerate (at st = 3 the path
+        meets phi = 4 pi with a vertical tangent), it is found as a located extremum next to
+        the milestone rather than on it."""
+        target = next((t for t in self.opts.stop_at_planar if abs(sp.lam - t) < 1e-6), None)
+        if target is not None and is_planar(sp.eq):
+            return StopReason(Stop.PLANAR, f"returned to a planar state at {self.parameter} = {target:g}")
+        return None
+
+    def _stop_after_step(self, p: PathPoint) -> StopReason | None:
+        landing, opts, name = self.landing, self.opts, self.parameter
+        if landing is not None and landing in (self.lo, self.hi):
+            return StopReason(Stop.BOUND, f"reached the bound {name} = {landing:g}")
+        if float(np.linalg.norm(p.eq.unknowns[0:3])) > opts.max_force:
+            return StopReason(Stop.MAX_FORCE, f"|F| exceeded max_force = {opts.max_force:g} at "
+                              f"{name} = {p.lam:.10g} (T = {p.eq.T:.6g})")
+        if landing is not None and landing in opts.stop_at_planar and is_planar(p.eq):
+            return StopReason(Stop.PLANAR, f"returned to a planar state at {name} = {landing:g}")
+        return None
+
+    def budget(self, count: int) -> StopReason:
+        points = f"{self.opts.max_points} point" + ("" if self.opts.max_points == 1 else "s")
+        return StopReason(Stop.MAX_POINTS, f"stopped after {points} (max_points)")
+
+    def locate_failed(self, prev: PathPoint, step: Step[PathPoint], labels: str) -> str:
+        """(None of a path's events is required: one not located is passed by.)"""
+        return f"could not locate {labels} after {self.parameter} = {prev.lam:.10g}"
+
+    def located(self, prev: PathPoint, step: Step[PathPoint], fa: float, fb: float,
+                tau: Callable[[_Corrected], float], kind: str) -> PathPoint | None:
+        """The special point of this kind in the step from prev, where tau (fa at prev, fb
+        at the step's point) is zero (``_regula_falsi``); None if not located."""
+        return _regula_falsi(prev, self.w, step.h, fa, fb, tau, self.opts, kind, step.data)
+
+    def evaluate(self, p: PathPoint) -> None:
+        """The options' events' quantities at p, into p.values."""
+        _evaluate_events(p, list(self.opts.events))
+
+
+def _left_null_of(eq: Equilibrium) -> np.ndarray:
+    """The left null vector of eq's Jacobian J_u, by SVD (for a start that has none)."""
+    ev = _shooting(eq).evaluate(eq.unknowns, eq.params, None)
+    assert ev.jac_u is not None
+    return _svd_left(ev.jac_u)
+
+
+class _PathEvent:
+    """What the events of a path share: none ends it by itself (``_PathSystem.stop_at``
+    decides after each of its points)."""
+
+    label = ""
+    terminal = False
+
+    def __init__(self, path: _PathSystem) -> None:
+        self.path = path
+
+    def stop(self, hit: Hit[PathPoint]) -> StopReason:
+        return StopReason(Stop.STOPPED, f"stopped at {self.label}")
+
+
+class _TestEvent(_PathEvent):
+    """The special points where a test function of the tangent (t_u, t_lam) changes sign
+    along a step: the fold (t_lam), the extrema of Q (dQ/ds) or of T (dT/ds), of kind
+    ``kinds[0]`` where the test falls from positive, ``kinds[1]`` where it rises; located by
+    regula falsi on the arclength. Both tangents are taken without the loop-slide directions
+    (``_without``): their component there is integration noise, which flips the signs of the
+    test functions at random."""
+
+    def __init__(self, path: _PathSystem, label: str, test: Callable[[np.ndarray, float], float],
+                 kinds: tuple[str, str]) -> None:
+        super().__init__(path)
+        self.label, self.test, self.kinds = label, test, kinds
+        self.last: tuple[Step[PathPoint], PathPoint | None] | None = None  # the last step scanned
+
+    def hits(self, prev: PathPoint, step: Step[PathPoint]) -> list[Hit[PathPoint]]:
+        sp = self._located(prev, step)
+        self.last = (step, sp)
+        if sp is None:
+            return []
+        self.path.evaluate(sp)
+        return [Hit(sp, self, sp.arclength)]
+
+    def found(self, step: Step[PathPoint]) -> PathPoint | None:
+        """The point this event located in ``step`` (None: none, or not scanned yet)."""
+        return self.last[1] if self.last is not None and self.last[0] is step else None
+
+    def _located(self, prev: PathPoint, step: Step[PathPoint]) -> PathPoint | None:
+        c: _Corrected = step.data
+        n = c.res.u.size
+        soft = c.soft if c.soft is not None and prev.tangent_u.size == n else np.zeros((0, n + 1))
+        test = self.test
+        a = test(*_without(soft, prev.tangent_u, prev.tangent_lam))
+        b = test(*_without(soft, c.tangent_u, c.tangent_lam))
+        # test functions that vanish identically (dQ/ds on a planar branch) are noise
+        if abs(a) < _NOISE or abs(b) < _NOISE or (a > 0) == (b > 0):
+            return None
+        kind = self.kinds[0] if a > 0 else self.kinds[1]
+        if kind not in self.path.opts.locate:
+            return None
+
+        def tau(cc: _Corrected) -> float:
+            sc = cc.soft if cc.soft is not None else np.zeros((0, n + 1))
+            return test(*_without(sc, cc.tangent_u, cc.tangent_lam))
+
+        return self.path.located(prev, step, a, b, tau, kind)
+
+
+class _BranchPointEvent(_PathEvent):
+    """The branch points: the determinant of the extended Jacobian changes sign along a step
+    (its sign known at both ends, on the same mesh), located by regula falsi. A pitchfork
+    met along its bifurcating branch: that branch folds exactly at the branch point, and the
+    fold is located far better than the sign of a determinant whose corrector lands on the
+    other branch past the corner; so a branch point only bracketed in a step whose fold was
+    located (by ``fold``, scanned before this event) is that fold, relabelled."""
+
+    label = "branch_point"
+
+    def __init__(self, path: _PathSystem, fold: _TestEvent) -> None:
+        super().__init__(path)
+        self.fold = fold
+
+    def hits(self, prev: PathPoint, step: Step[PathPoint]) -> list[Hit[PathPoint]]:
+        c: _Corrected = step.data
+        if not ("branch_point" in self.path.opts.locate and prev.det_sign != 0.0 and c.det_sign != 0.0
+                and prev.eq.segments == c.res.segments and prev.det_sign != c.det_sign
+                and prev.tangent_u.size == c.res.u.size):
+            return []
+        ref = prev.det_log
+
+        def tau_det(cc: _Corrected) -> float:
+            return cc.det_sign * math.exp(max(-700.0, min(700.0, cc.det_log - ref)))
+
+        sp = self.path.located(prev, step, prev.det_sign, tau_det(c), tau_det, "branch_point")
+        if sp is None:
+            return []
+        fold = self.fold.found(step)
+        if fold is not None and sp.special_status != "converged":
+            sp = replace(fold, special="branch_point", special_status="bracketed")
+        self.path.evaluate(sp)
+        return [Hit(sp, self, sp.arclength)]
+
+
+class _UserEvent(_PathEvent):
+    """An ``Event`` of the options, met the first time its quantity falls through its level
+    along the path (``pending`` until then; never if met at the start), located by
+    ``_locate_event``."""
+
+    def __init__(self, path: _PathSystem, event: Event, pending: bool) -> None:
+        super().__init__(path)
+        self.event, self.label, self.pending = event, event.name, pending
+
+    def hits(self, prev: PathPoint, step: Step[PathPoint]) -> list[Hit[PathPoint]]:
+        if not self.pending or not _crossed(self.event, prev, step.point):
+            return []
+        self.pending = False
+        met = _locate_event(self.event, prev, step.data, step.point, step.h, self.path.w, self.path.opts)
+        if met is None:
+            return []
+        self.path.evaluate(met)
+        return [Hit(met, self, met.arclength)]
 
 
 def _evaluate_events(p: PathPoint, events: list[Event]) -> None:
@@ -698,67 +867,6 @@ def _tests(problem: Problem) -> dict[str, Callable[[np.ndarray, float], float]]:
     tangent (t_u, t_lam): the fold's t_lam, dQ/ds and dT/ds."""
     Q, T = problem.outputs["Q"], problem.outputs["T"]
     return {"fold": lambda tu, tl: tl, "Q": lambda tu, tl: Q.of(tu), "T": lambda tu, tl: T.of(tu)}
-
-
-def _locate_specials(prev: PathPoint, c: _Corrected, h: float, w: np.ndarray,
-                     opts: ContinuationOptions) -> list[PathPoint]:
-    """Special points between prev and the corrected point c, located and sorted by arclength.
-
-    A sign change of a test function along the step brackets a special point: the
-    tangent's lambda component (fold of the continued parameter), dQ/ds and dT/ds
-    (extrema of Q and T), the determinant of the extended Jacobian (branch point). Each
-    is located by regula falsi (Illinois) on the arclength from prev.
-    """
-    found: list[PathPoint] = []
-    n = c.res.u.size
-    # tangents with the loop-slide directions taken out (see _without): their component
-    # there is integration noise, which flips the signs of the test functions at random
-    soft = c.soft if c.soft is not None and prev.tangent_u.size == n else np.zeros((0, n + 1))
-    for name, f in _tests(prev.eq.problem).items():
-        a = f(*_without(soft, prev.tangent_u, prev.tangent_lam))
-        b = f(*_without(soft, c.tangent_u, c.tangent_lam))
-        # test functions that vanish identically (dQ/ds on a planar branch) are noise
-        if abs(a) < _NOISE or abs(b) < _NOISE or (a > 0) == (b > 0):
-            continue
-        if name == "fold":
-            kind = "fold"
-        elif name == "Q":
-            kind = "Q_max" if a > 0 else "Q_min"
-        else:
-            kind = "T_max" if a > 0 else "T_min"
-        if kind not in opts.locate:
-            continue
-
-        def tau(cc: _Corrected, f=f) -> float:
-            sc = cc.soft if cc.soft is not None else np.zeros((0, n + 1))
-            return f(*_without(sc, cc.tangent_u, cc.tangent_lam))
-
-        sp = _regula_falsi(prev, w, h, a, b, tau, opts, kind, c)
-        if sp is not None:
-            found.append(sp)
-    if ("branch_point" in opts.locate and prev.det_sign != 0.0 and c.det_sign != 0.0
-            and prev.eq.segments == c.res.segments and prev.det_sign != c.det_sign
-            and prev.tangent_u.size == n):
-        ref = prev.det_log
-
-        def tau_det(cc: _Corrected) -> float:
-            return cc.det_sign * math.exp(max(-700.0, min(700.0, cc.det_log - ref)))
-
-        a = prev.det_sign
-        b = tau_det(c)
-        sp = _regula_falsi(prev, w, h, a, b, tau_det, opts, "branch_point", c)
-        if sp is not None:
-            found.append(sp)
-    bp = next((p for p in found if p.special == "branch_point"), None)
-    fold = next((p for p in found if p.special == "fold"), None)
-    if bp is not None and fold is not None and bp.special_status != "converged":
-        # a pitchfork met along its bifurcating branch: that branch folds exactly at the
-        # branch point, and the fold is located far better than the sign of a determinant
-        # whose corrector lands on the other branch past the corner
-        found[found.index(bp)] = replace(fold, special="branch_point",
-                                         special_status="bracketed")
-    found.sort(key=lambda p: p.arclength)
-    return found
 
 
 def _regula_falsi(prev: PathPoint, w: np.ndarray, h: float, fa: float, fb: float,
