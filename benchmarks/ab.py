@@ -13,7 +13,11 @@ user runs it and their ratio (this tree / REF; run on a quiet machine), and exit
 differs.
 
 Cases (issue 28): the Table-2 study (``critical``), the default chart, the contact path
-``twist --st 2 --radius 0.02 --contact``, both loads imposed (``solve --P --Q``), one sweep.
+``twist --st 2 --radius 0.02 --contact``, both loads imposed (``solve --P --Q``), one sweep;
+for the continuation itself: the phi < 0 half at st = 1.1 through its tight loop back to
+phi = 0 (``twist-loop``: a step that went back along the path, retried along the secant),
+the path at st = 3 (``twist-st3``: milestones, folds, the degenerate return D) and the
+slackening path at phi = 2 pi through the fold and branch point B2 (``slacken-b2``).
 """
 
 from __future__ import annotations
@@ -48,6 +52,9 @@ CASES: dict[str, tuple[list[str], tuple[str, ...]]] = {
     "solve": (["solve", "--P", "0.5", "--Q", "1", "--json"], ()),
     "sweep": (["sweep", "solve", "--st", "1.5", "2", "3", "--phi", "0.5", "2", "--out", "sw"],
               ("sw/results.csv",)),
+    "twist-loop": (["twist", "--st", "1.1", "--phi-max", "0", "--json"], ()),
+    "twist-st3": (["twist", "--st", "3", "--json"], ()),
+    "slacken-b2": (["slacken", "--phi", "2pi", "--json"], ()),
 }
 
 
