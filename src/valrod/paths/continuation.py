@@ -673,7 +673,8 @@ def _left_null_of(eq: Equilibrium) -> np.ndarray:
 
 class _PathEvent:
     """What the events of a path share: none ends it by itself (``_PathSystem.stop_at``
-    decides after each of its points)."""
+    decides after each of its points); a hit carries its point's arclength along the path,
+    which orders the hits of a step."""
 
     label = ""
     terminal = False
