@@ -41,6 +41,8 @@ class Circle:
     r: float = 1.0
     lam_max: float = math.inf
     fail_below: float = -math.inf  # refuse steps from x below this (to test stuck)
+    lam_stop: float = math.inf  # a prediction beyond this lam ends the curve before the step
+    x_end: float = -math.inf  # a step to x below this ends the curve after its events, its point not kept
     calls: int = 0
     retries: int = 0
     stuck_calls: int = 0
@@ -67,11 +69,16 @@ class Circle:
     def advance(self, prev: Pt, h: float) -> Step[Pt] | Retry[Pt] | Failed:
         if prev.z[0] < self.fail_below:
             return Failed("refused")
+        if prev.z[1] + h * prev.t[1] > self.lam_stop:
+            return StopReason(Stop.BOUND, f"the prediction passes lam = {self.lam_stop:g}")
         if self.retries:
             self.retries -= 1
             return Retry(Pt(prev.z, prev.t, prev.s, prev.values))
         p = self.corrected(prev, h)
-        return Failed("no corrector") if p is None else Step(p, h, 2)
+        if p is None:
+            return Failed("no corrector")
+        beyond = StopReason(Stop.BOUND, "beyond x_end") if p.z[0] < self.x_end else None
+        return Step(p, h, 2, stop=beyond)
 
     def stuck(self, prev: Pt, h: float, failure: Failed) -> StopReason | tuple[Pt, float]:
         self.stuck_calls += 1
@@ -209,3 +216,20 @@ def test_an_interrupt_stops_between_steps(monkeypatch: pytest.MonkeyPatch) -> No
     with pytest.raises(interrupts.Interrupted):
         next(gen)
     assert first.s == pytest.approx(0.1) and not run.stops
+
+
+def test_a_system_ends_the_curve_before_a_step_or_after_its_events() -> None:
+    """advance may return a stop (the prediction leaves the range: no step is taken), or a
+    step with a stop: its events' points are kept, its own point is not."""
+    c = Circle(lam_stop=0.5)
+    run = Run(c, StepControl(0.1, 1e-6, 0.1, ()))
+    pts = run_all(run, start())
+    assert run.stop == StopReason(Stop.BOUND, "the prediction passes lam = 0.5")
+    assert pts[-1].z[1] <= 0.5 < pts[-1].z[1] + 0.1 * pts[-1].t[1]
+    c = Circle(x_end=0.3)
+    x_event = LevelEvent("x_level", lambda p: p.z[0], c.locator(lambda p: p.z[0] - 0.3), level=0.3,
+                         crossing=Crossing.FALLING)
+    run = Run(c, StepControl(0.1, 1e-6, 0.1, ()), [x_event])
+    pts = run_all(run, start())
+    assert run.stop == StopReason(Stop.BOUND, "beyond x_end")
+    assert pts[-1].z[0] == pytest.approx(0.3, abs=1e-12) and min(p.z[0] for p in pts) > 0.3 - 1e-12

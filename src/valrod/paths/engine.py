@@ -76,12 +76,14 @@ def iteration_rules(target: int) -> tuple[tuple[float, float], ...]:
 class Step(Generic[P]):
     """A step the system took and accepted: the new point, the arclength from the previous one,
     the corrector's iterations (for the step control) and what the system's events need of
-    the step (its corrector's factors, say)."""
+    the step (its corrector's factors, say). ``stop``: the curve ends after the step's events,
+    its point not kept (it lies beyond an end that no event landed on)."""
 
     point: P
     h: float
     iterations: int
     data: Any = None
+    stop: StopReason | None = None
 
 
 @dataclass
@@ -206,8 +208,9 @@ class System(Protocol[P]):
         """The step to try from prev, at most h (a cap on the change of a control, say)."""
         ...  # pragma: no cover
 
-    def advance(self, prev: P, h: float) -> Step[P] | Retry[P] | Failed:
-        """Predict by h from prev and correct."""
+    def advance(self, prev: P, h: float) -> Step[P] | Retry[P] | Failed | StopReason:
+        """Predict by h from prev and correct (a StopReason: the curve ends at prev, no step
+        taken: the prediction leaves the range, say)."""
         ...  # pragma: no cover
 
     def stuck(self, prev: P, h: float, failure: Failed) -> StopReason | tuple[P, float]:
@@ -259,6 +262,9 @@ def drive(run: Run[P], first: P) -> Iterator[P]:
         interrupts.check()
         h = system.limit(prev, h)
         trial = system.advance(prev, h)
+        if isinstance(trial, StopReason):
+            run.stops.append(trial)
+            return
         if isinstance(trial, Retry):
             prev = trial.prev
             continue
@@ -283,6 +289,9 @@ def drive(run: Run[P], first: P) -> Iterator[P]:
             if why is not None:
                 run.stops.append(why)
                 return
+        if trial.stop is not None:
+            run.stops.append(trial.stop)
+            return
         if run.resume and hits:
             prev = hits[0].point
             continue
