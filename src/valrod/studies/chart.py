@@ -33,6 +33,7 @@ computed at sample st (``seed_at``); a seed that lies on a curve already traced 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -54,6 +55,7 @@ from valrod.equilibrium.solver import (
     symmetry_left_null,
     validate_inputs,
 )
+from valrod.paths.engine import Failed, Hit, Run, Step, StepControl, drive
 from valrod.paths.kinds import Stop, StopReason
 from valrod.paths.locate import illinois
 
@@ -378,97 +380,150 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
     until it leaves [st_min, st_max] (landing on the end) or closes on itself. Returns the
     points after ``first`` (landed marks included, in order) and why it stopped: ``bound``
     (it left the range), ``retraced`` (it closed on itself), ``symmetric`` (it reached its
-    own mirror state), ``interrupted``, or ``step_too_small`` (the plane is singular there)."""
+    own mirror state), ``interrupted``, or ``step_too_small`` (the plane is singular there).
+    Steps (in the plane's units) start at ``step``, are halved after a failure down to
+    ``min_step`` and grow x1.6 after a success up to ``_step_cap``."""
     out: list[CurvePoint] = []
-    try:
-        return _follow(test, first, direction, marks, options, step, min_step, max_step, start_tangent, out)
+    try:  # the first tangent's equilibria may be interrupted too
+        tangent = (start_tangent if start_tangent is not None
+                   else direction * _first_tangent(test, first, options))
+        system = _CurveSystem(test, first, tangent, marks, options, step, max_step, out)
+        run = Run(system, StepControl(step, min_step, rules=((math.inf, 1.6),)), [_Landed()],
+                  max_points=sys.maxsize)
+        for p in drive(run, first):
+            out.append(p)
     except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
         return out, interrupted(test.kind, exc.signum, out[-1] if out else first)
+    return out, run.stop
 
 
-def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, options: SolverOptions,
-            step: float, min_step: float, max_step: float, start_tangent: np.ndarray | None,
-            out: list[CurvePoint]) -> tuple[list[CurvePoint], StopReason]:
-    """``follow``'s loop, appending to ``out`` as it goes (so that an interrupt keeps them)."""
-    prev2: CurvePoint | None = None
-    prev = first
-    t = start_tangent if start_tangent is not None else direction * _first_tangent(test, first, options)
-    t = t / np.linalg.norm(t)
-    h = step
-    origin = _coords(test, first.eq)
-    travelled = 0.0
-    switched_at: CurvePoint | None = None
-    while True:
-        interrupts.check()
+class _Landed:
+    """The marks a step of a fold curve landed on, as the step's events in their order (the
+    step lands them, ``_CurveSystem.advance``: one that cannot be landed on fails the step)."""
+
+    label = "landed"
+    terminal = False  # an end of the curve among them: ``_CurveSystem.stop_at``
+
+    def hits(self, prev: CurvePoint, step: Step[CurvePoint]) -> list[Hit[CurvePoint]]:
+        return [Hit(p, self, float(i)) for i, p in enumerate(step.data)]
+
+    def stop(self, hit: Hit[CurvePoint]) -> StopReason:
+        raise NotImplementedError("a landing is not terminal: _CurveSystem.stop_at ends the curve at one")
+
+
+class _CurveSystem:
+    """A fold curve in its plane on ``engine.drive`` (``follow``): a step of h predicts along
+    the tangent, corrects on the normal line (``_on_line``, at most h / 2 off the prediction)
+    and lands on the marks between its ends; where the corrector fails at the least step the
+    curve goes on in its other plane (once a point), from the first step again."""
+
+    def __init__(self, test: FoldTest, first: CurvePoint, tangent: np.ndarray, marks: Marks,
+                 options: SolverOptions, step: float, max_step: float, points: list[CurvePoint]) -> None:
+        self.test, self.first, self.marks, self.options = test, first, marks, options
+        self.step, self.max_step = step, max_step
+        self.points = points  # after first, as the driver yields them (``follow`` appends them)
+        self.t = tangent / np.linalg.norm(tangent)  # the unit tangent at the last point
+        self.prev2: CurvePoint | None = None  # the point before the last
+        self.origin = _coords(test, first.eq)  # in the current plane
+        self.travelled = 0.0  # the chords' length so far
+        self.switched_at: CurvePoint | None = None  # the point where the plane was switched
+        self.closed = False  # the last step came back to the start: the curve closes on itself
+
+    def limit(self, prev: CurvePoint, h: float) -> float:
+        return min(_step_cap(self.test, self.max_step, prev), h)
+
+    def advance(self, prev: CurvePoint, h: float) -> Step[CurvePoint] | Failed:
+        """The step of h from prev with its landed marks (``data``); Failed "corrector",
+        "turn" (the curve turns more than 0.2 rad within it) or "landing" (a mark between
+        prev and the new point could not be landed on), ``detail`` the FoldFailed."""
+        test, t = self.test, self.t
         p0 = _coords(test, prev.eq)
         pred = p0 + h * t
         normal = np.array([-t[1], t[0]])
         try:
-            eq, s, slope, r_eq = _on_line(test, pred, normal, _extrapolated(prev, prev2, test, pred), options,
-                                    max_move=0.5 * h, slope0=prev.slope)
+            eq, s, slope, r_eq = _on_line(test, pred, normal, _extrapolated(prev, self.prev2, test, pred),
+                                          self.options, max_move=0.5 * h, slope0=prev.slope)
         except FoldFailed as exc:
-            h *= 0.5
-            if h < min_step and test.alt and switched_at is not prev:
-                # singular in this plane: go on in the other one, from the same point
-                test = replace(test, y=test.alt, alt=test.y)
-                try:
-                    t = _reoriented(test, prev, prev2, t, options)
-                except FoldFailed as exc2:
-                    return out, _stuck(test, prev, f"{exc}; in the (st, {test.y}) plane: {exc2}",
-                                       [first, *out])
-                prev = replace(prev, slope=math.nan)
-                switched_at = prev
-                origin = _coords(test, first.eq)
-                h = step
-                continue
-            if h < min_step:
-                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)", [first, *out])
-            continue
+            return Failed("corrector", exc)
         new = _point(test, eq, s, slope, normal, resp=r_eq)
         chord = _coords(test, eq) - p0
         if float(np.dot(chord, t)) < TURN_COS * float(np.linalg.norm(chord)):
-            h *= 0.5  # the curve turns too much within the step: retry shorter
-            if h < min_step:
-                return out, StopReason(Stop.STEP_TOO_SMALL, f"the {test.kind} curve turns too sharply "
-                                       f"to follow at st = {prev.st:.10g}, phi = {prev.phi:.10g}")
-            continue
+            return Failed("turn")
         try:
-            landed = _landings(test, prev, new, marks, options)
-        except FoldFailed as exc:  # a requested value between them could not be landed on
-            h *= 0.5
-            if h < min_step:
-                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)", [first, *out])
-            continue
+            landed = _landings(test, prev, new, self.marks, self.options)
+        except FoldFailed as exc:
+            return Failed("landing", exc)
         # a step across the curve's own mirror state, where it could not be landed on (a
         # singular state: neither plane is regular there): beyond it the curve is its image,
         # so only the marks landed on this side of it are kept
-        crossing = not any(_symmetric(p) for p in landed) and _crosses_mirror(prev, new, prev2)
+        crossing = not any(_symmetric(p) for p in landed) and _crosses_mirror(prev, new, self.prev2)
         if crossing:
             landed = [p for p in landed if p.Q * prev.Q > 0.0]
-        out.extend(landed)
-        ends = [p for p in landed if (p.st in (marks.st_min, marks.st_max) and p.landed == "st")
-                or _symmetric(p)]
-        if ends:
-            del out[out.index(ends[0]) + 1:]
-            if _symmetric(ends[0]):
-                return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve reached its own mirror "
-                                       f"state at st = {ends[0].st:.10g}, phi = {ends[0].phi:.10g}")
-            return out, _left(test, ends[0])
+        return Step(new, h, 0, data=landed, stop=self._beyond(prev, new, crossing))
+
+    def _beyond(self, prev: CurvePoint, new: CurvePoint, crossing: bool) -> StopReason | None:
+        """The end of a step whose point is not kept: across the mirror state, or out of the
+        range without a landing on its end (the curve started on one: a seed at st_max)."""
         if crossing:
-            return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve crosses its mirror state at "
-                                   f"phi = {_centre(new):.10g} between st = {prev.st:.10g}, Q = "
-                                   f"{prev.Q:.3g} and st = {new.st:.10g}, Q = {new.Q:.3g}")
-        if not marks.st_min <= new.st <= marks.st_max:
-            # left the range without crossing an end: it started on one (a seed at st_max)
-            return out, _left(test, new)
-        out.append(new)
-        travelled += float(np.linalg.norm(chord))
-        if prev2 is not None and travelled > 4 * h and float(np.linalg.norm(_coords(test, eq) - origin)) < h:
-            return out, StopReason(Stop.RETRACED, f"the {test.kind} curve closes on itself")
-        before = None if prev2 is None or switched_at is prev else _coords(test, prev2.eq)
-        t = next_tangent(before, p0, _coords(test, eq), t)
-        prev2, prev = prev, new
-        h = min(_step_cap(test, max_step, new), h * 1.6)
+            return StopReason(Stop.SYMMETRIC, f"the {self.test.kind} curve crosses its mirror state at "
+                              f"phi = {_centre(new):.10g} between st = {prev.st:.10g}, Q = "
+                              f"{prev.Q:.3g} and st = {new.st:.10g}, Q = {new.Q:.3g}")
+        if not self.marks.st_min <= new.st <= self.marks.st_max:
+            return _left(self.test, new)
+        return None
+
+    def stuck(self, prev: CurvePoint, h: float, failure: Failed) -> StopReason | tuple[CurvePoint, float]:
+        if failure.why == "turn":
+            return StopReason(Stop.STEP_TOO_SMALL, f"the {self.test.kind} curve turns too sharply "
+                              f"to follow at st = {prev.st:.10g}, phi = {prev.phi:.10g}")
+        if failure.why == "corrector" and self.test.alt and self.switched_at is not prev:
+            return self._switch(prev, failure.detail)
+        return _stuck(self.test, prev, f"{failure.detail} (step {h:.1e} below the least)",
+                      [self.first, *self.points])
+
+    def _switch(self, prev: CurvePoint, exc: FoldFailed) -> StopReason | tuple[CurvePoint, float]:
+        """Singular in this plane: go on in the other one from the same point."""
+        self.test = replace(self.test, y=self.test.alt, alt=self.test.y)
+        try:
+            self.t = _reoriented(self.test, prev, self.prev2, self.t, self.options)
+        except FoldFailed as exc2:
+            return _stuck(self.test, prev, f"{exc}; in the (st, {self.test.y}) plane: {exc2}",
+                          [self.first, *self.points])
+        prev = replace(prev, slope=math.nan)
+        self.switched_at = prev
+        self.origin = _coords(self.test, self.first.eq)
+        return prev, self.step
+
+    def keep(self, prev: CurvePoint, step: Step[CurvePoint]) -> CurvePoint:
+        """The new point; the length travelled and the tangent carried on to it."""
+        new = step.point
+        p0, p1 = _coords(self.test, prev.eq), _coords(self.test, new.eq)
+        self.travelled += float(np.linalg.norm(p1 - p0))
+        self.closed = (self.prev2 is not None and self.travelled > 4 * step.h
+                       and float(np.linalg.norm(p1 - self.origin)) < step.h)
+        before = None if self.prev2 is None or self.switched_at is prev else _coords(self.test, self.prev2.eq)
+        self.t = next_tangent(before, p0, p1, self.t)
+        self.prev2 = prev
+        return new
+
+    def stop_at(self, p: CurvePoint, located: bool) -> StopReason | None:
+        """At a landed mark: the end of the range, or the curve's own mirror state; at a step's
+        point: back at the start."""
+        if not located:
+            closes = StopReason(Stop.RETRACED, f"the {self.test.kind} curve closes on itself")
+            return closes if self.closed else None
+        if _symmetric(p):
+            return StopReason(Stop.SYMMETRIC, f"the {self.test.kind} curve reached its own mirror "
+                              f"state at st = {p.st:.10g}, phi = {p.phi:.10g}")
+        if p.st in (self.marks.st_min, self.marks.st_max) and p.landed == "st":
+            return _left(self.test, p)
+        return None
+
+    def budget(self, count: int) -> StopReason:
+        return StopReason(Stop.MAX_POINTS, f"the {self.test.kind} curve took {count} points")
+
+    def locate_failed(self, prev: CurvePoint, step: Step[CurvePoint], labels: str) -> str:
+        return f"the {self.test.kind} curve's {labels} could not be located"
 
 
 def _step_cap(test: FoldTest, max_step: float, p: CurvePoint) -> float:
