@@ -55,7 +55,7 @@ from valrod.equilibrium.solver import (
     symmetry_left_null,
     validate_inputs,
 )
-from valrod.paths.engine import Failed, Hit, Run, Step, StepControl, drive
+from valrod.paths.engine import Failed, Hit, Retry, Run, Step, StepControl, drive
 from valrod.paths.kinds import Stop, StopReason
 from valrod.paths.locate import illinois
 
@@ -1150,67 +1150,23 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
     angle-controlled Jacobian) is solved for st by the secant method, from the previous
     alpha's st extrapolated. Where B1 leaves [``st_min``, ``st_max``] (as alpha falls, the
     planar branch stays stable ever longer) the curve ends: a note says between which alpha.
-    The ``alpha_at`` outside [alpha_min, alpha_max] are not on it."""
+    The ``alpha_at`` outside [alpha_min, alpha_max] are not on it. From alpha = 1 (or the
+    nearest end) each side steps to the grid ``step`` apart through the marks, on
+    ``engine.drive`` (``_B1System``)."""
     options = options or SolverOptions()
-    test = TESTS["phi_fold"]
     t0 = time.perf_counter()
     marks = sorted({float(a) for a in alpha_at if alpha_min <= a <= alpha_max} | {alpha_min, alpha_max})
-    inside = f"{st_min:g} <= st <= {st_max:g}"
-
-    def away(st: float) -> float:
-        return max(st_min - st, st - st_max, 0.0)
-
     start = min(max(1.0, alpha_min), alpha_max)
     grid = _grid(alpha_min, alpha_max, marks, step, start)
     points: list[CurvePoint] = []
     stops: list[StopReason] = []
     notes: list[str] = []
     for side in (grid[1], grid[0]):
-        prev: list[CurvePoint] = []  # the points computed on this side (they give the guesses)
-        kept: list[CurvePoint] = []  # those in [st_min, st_max]
-        todo = list(side)
-        while todo:
-            stopped = interrupts.pending()
-            if stopped is not None:  # keep the points so far (the flag stays set)
-                stops.append(interrupted("B1", stopped, at=f" at alpha = {todo[0]:g}"))
-                break
-            a = todo[0]
-            st_guess = (min(max(3.0, st_min), st_max) if not prev else prev[-1].st if len(prev) == 1 else
-                        prev[-1].st + (a - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
-                        / (prev[-1].alpha - prev[-2].alpha))
-            if kept and not st_min <= st_guess <= st_max:
-                notes.append(f"B1 leaves the range {inside} between alpha = {kept[-1].alpha:g} "
-                             f"(st = {kept[-1].st:.6g}) and alpha = {a:g}")
-                break
-            try:
-                pt = _b1_at(test, a, st_guess, solve(max(st_guess, 1.0 + 1e-6), 0.0, a, options=options),
-                            options)
-            except interrupts.Interrupted:
-                continue  # recorded above, at the loop's head
-            except FoldFailed as exc:
-                if interrupts.pending() is not None:  # the start's twist path was cut by it
-                    continue
-                if prev and abs(a - prev[-1].alpha) > 1e-3:  # a shorter step in alpha
-                    todo.insert(0, 0.5 * (a + prev[-1].alpha))
-                    continue
-                stops.append(StopReason(Stop.LOCATE_FAILED, f"B1 stopped at alpha = {a:g}: {exc}"))
-                break
-            todo.pop(0)
-            prev.append(pt)
-            if st_min <= pt.st <= st_max:
-                if not kept and len(prev) > 1:
-                    notes.append(f"B1 enters the range {inside} between alpha = {prev[-2].alpha:g} "
-                                 f"(st = {prev[-2].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})")
-                kept.append(pt)
-            elif kept:
-                notes.append(f"B1 leaves the range {inside} between alpha = {kept[-1].alpha:g} "
-                             f"(st = {kept[-1].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})")
-                break
-            elif len(prev) == 1:
-                notes.append(f"B1 is outside the range {inside} at alpha = {a:g} (st = {pt.st:.6g})")
-            elif away(pt.st) >= away(prev[-2].st):
-                break  # outside and moving away: B1 does not enter the range on this side
-        points.extend(kept if side is grid[1] else kept[::-1])
+        system = _B1System(TESTS["phi_fold"], options, st_min, st_max, side[1:], notes)
+        stop = _b1_side(system, side[0])
+        if stop is not None:
+            stops.append(stop)
+        points.extend(system.kept if side is grid[1] else system.kept[::-1])
         if interrupts.pending() is not None:
             break
     points.sort(key=lambda p: p.alpha)
@@ -1223,6 +1179,158 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
     return Curve("B1", math.nan, uniq, complete=not stops, stops=stops, seconds=time.perf_counter() - t0,
                  meta={"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": marks, "st_min": st_min,
                        "st_max": st_max, "notes": notes})
+
+
+B1_LEAST_STEP = 1e-3  # alpha: a failed step of the B1 curve this long or shorter ends it
+
+
+def _b1_side(system: _B1System, start: float) -> StopReason | None:
+    """One side of the B1 curve from its point at ``start``: the stop if it failed or was
+    interrupted (None: it reached the end of the grid or left the st range). Its points in
+    the range are ``system.kept``."""
+    first = system.first(start)
+    if isinstance(first, StopReason):
+        return first
+    end = system.stop_at(first, False)
+    if end is None:
+        # the step grows without bound after a success (``limit`` brings it to the next alpha
+        # ahead) and is halved after a failure (the midpoint); a failed step of
+        # B1_LEAST_STEP or less is cut below the least (h <= least / 2, as h < nextafter)
+        control = StepControl(math.inf, math.nextafter(0.5 * B1_LEAST_STEP, math.inf),
+                              rules=((math.inf, math.inf),))
+        run = Run(system, control, max_points=sys.maxsize)  # every success moves on by 1e-3 / 2 or more
+        try:
+            for _ in drive(run, first):
+                pass
+        except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
+            return interrupted("B1", exc.signum, at=f" at alpha = {system.upcoming:g}")
+        end = run.stop
+    return end if end.kind in (Stop.LOCATE_FAILED, Stop.INTERRUPTED) else None
+
+
+class _B1System:
+    """One side of the B1 curve on ``engine.drive``: the step h is in alpha, to the next alpha
+    ahead (the grid's, or one a failed step aimed at), or halved, to the midpoint between the
+    last point and it; each point solved at its alpha from the st extrapolated along the
+    side's last two points. The range's notes go to ``notes`` (both sides')."""
+
+    def __init__(self, test: FoldTest, options: SolverOptions, st_min: float, st_max: float,
+                 ahead: Sequence[float], notes: list[str]) -> None:
+        self.test, self.options, self.st_min, self.st_max = test, options, st_min, st_max
+        self.ahead = list(ahead)  # the alphas still to reach, nearest first
+        self.history: list[CurvePoint] = []  # the points computed on this side (they give the guesses)
+        self.kept: list[CurvePoint] = []  # those in [st_min, st_max]
+        self.notes = notes
+        self.upcoming = self.ahead[0] if self.ahead else math.nan  # the alpha the next step tries
+        self.inside = f"{st_min:g} <= st <= {st_max:g}"
+
+    def first(self, alpha: float) -> CurvePoint | StopReason:
+        """The side's first point (no step to halve: a failure ends the side)."""
+        while (stopped := interrupts.pending()) is None:
+            try:
+                pt = self._at(alpha, self._guess(alpha))
+            except interrupts.Interrupted:
+                continue
+            except FoldFailed as exc:
+                if interrupts.pending() is None:
+                    return StopReason(Stop.LOCATE_FAILED, f"B1 stopped at alpha = {alpha:g}: {exc}")
+                continue
+            self.history.append(pt)
+            return pt
+        return interrupted("B1", stopped, at=f" at alpha = {alpha:g}")
+
+    def _guess(self, alpha: float) -> float:
+        """The st B1's secant starts from at alpha: 3 (in the range) first, then the last
+        point's st, then the last two points' extrapolated linearly in alpha."""
+        prev = self.history
+        if not prev:
+            return min(max(3.0, self.st_min), self.st_max)
+        if len(prev) == 1:
+            return prev[-1].st
+        return (prev[-1].st + (alpha - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
+                / (prev[-1].alpha - prev[-2].alpha))
+
+    def _at(self, alpha: float, st_guess: float) -> CurvePoint:
+        """The point of B1 at alpha, its secant in st from st_guess."""
+        near = solve(max(st_guess, 1.0 + 1e-6), 0.0, alpha, options=self.options)
+        return _b1_at(self.test, alpha, st_guess, near, self.options)
+
+    def _alpha(self, prev: CurvePoint, h: float) -> float:
+        """The alpha a step h from prev goes to: the next one ahead if h reaches it, else (h
+        halved after a failure) the midpoint between prev and it."""
+        a = self.ahead[0]
+        return a if h >= abs(a - prev.alpha) else 0.5 * (a + prev.alpha)
+
+    def limit(self, prev: CurvePoint, h: float) -> float:
+        return abs(self._alpha(prev, h) - prev.alpha)
+
+    def advance(self, prev: CurvePoint,
+                h: float) -> Step[CurvePoint] | Retry[CurvePoint] | Failed | StopReason:
+        """The point at the step's alpha (Failed: ``detail`` that alpha); a stop if its guess
+        leaves the range the side is in; a retry where a stop signal cut it (the driver's
+        next safe point ends the side)."""
+        a = self._alpha(prev, h)
+        guess = self._guess(a)
+        if self.kept and not self.st_min <= guess <= self.st_max:
+            return self._leaves(a)
+        try:
+            pt = self._at(a, guess)
+        except interrupts.Interrupted:
+            return Retry(prev)
+        except FoldFailed as exc:
+            if interrupts.pending() is not None:  # the start's twist path was cut by it
+                return Retry(prev)
+            if a != self.ahead[0]:
+                self.ahead.insert(0, a)  # a failed midpoint: reached later, from nearer
+            self.upcoming = 0.5 * (self.ahead[0] + prev.alpha)
+            return Failed(str(exc), detail=a)
+        return Step(pt, h, 0)
+
+    def stuck(self, prev: CurvePoint, h: float, failure: Failed) -> StopReason:
+        return StopReason(Stop.LOCATE_FAILED, f"B1 stopped at alpha = {failure.detail:g}: {failure.why}")
+
+    def keep(self, prev: CurvePoint, step: Step[CurvePoint]) -> CurvePoint:
+        p = step.point
+        if p.alpha == self.ahead[0]:
+            self.ahead.pop(0)
+        self.history.append(p)
+        self.upcoming = self.ahead[0] if self.ahead else math.nan
+        return p
+
+    def stop_at(self, p: CurvePoint, located: bool) -> StopReason | None:
+        """The range's notes at p (the side's last point so far) and the side's ends: it
+        leaves the range, stays outside moving away from it, or reaches the grid's end."""
+        prev = self.history
+        if self.st_min <= p.st <= self.st_max:
+            if not self.kept and len(prev) > 1:
+                self.notes.append(f"B1 enters the range {self.inside} between alpha = {prev[-2].alpha:g} "
+                                  f"(st = {prev[-2].st:.6g}) and alpha = {p.alpha:g} (st = {p.st:.6g})")
+            self.kept.append(p)
+        elif self.kept:
+            return self._leaves(p.alpha, f" (st = {p.st:.6g})")
+        elif len(prev) == 1:
+            self.notes.append(f"B1 is outside the range {self.inside} at alpha = {p.alpha:g} "
+                              f"(st = {p.st:.6g})")
+        elif self._away(p.st) >= self._away(prev[-2].st):
+            return StopReason(Stop.BOUND, f"B1 moves away from the range {self.inside} at alpha = "
+                              f"{p.alpha:g}")
+        return None if self.ahead else StopReason(Stop.BOUND, f"B1 reached alpha = {p.alpha:g}")
+
+    def _away(self, st: float) -> float:
+        return max(self.st_min - st, st - self.st_max, 0.0)
+
+    def _leaves(self, alpha: float, at: str = "") -> StopReason:
+        last = self.kept[-1]
+        note = (f"B1 leaves the range {self.inside} between alpha = {last.alpha:g} (st = {last.st:.6g}) "
+                f"and alpha = {alpha:g}{at}")
+        self.notes.append(note)
+        return StopReason(Stop.BOUND, note)
+
+    def budget(self, count: int) -> StopReason:
+        return StopReason(Stop.MAX_POINTS, f"B1 took {count} points")
+
+    def locate_failed(self, prev: CurvePoint, step: Step[CurvePoint], labels: str) -> str:
+        return f"B1's {labels} could not be located"
 
 
 def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
