@@ -12,7 +12,8 @@ the change may touch). Prints one line per case, with the wall time of each proc
 user runs it and their ratio (this tree / REF; run on a quiet machine), and exits 1 if any
 differs.
 
-Cases (issue 28): the Table-2 study (``critical``), the default chart, the contact path
+Cases (issue 28): the Table-2 study (``critical``), the default chart, two small charts (a
+fold curve's plane switch and mirror state; B1's halved steps and its stop), the contact path
 ``twist --st 2 --radius 0.02 --contact``, both loads imposed (``solve --P --Q``), one sweep.
 """
 
@@ -43,6 +44,13 @@ IGNORED = {"seconds", "wall_seconds", "cpu_seconds", "valrod", "version", "creat
 CASES: dict[str, tuple[list[str], tuple[str, ...]]] = {
     "critical": (["critical", "--json"], ()),
     "chart": (["chart", "--json"], ()),
+    # a P_fold curve that switches its plane and stalls at its mirror state (B1), and B1 leaving
+    # the st range on both sides before its steps
+    "chart-p-fold": (["chart", "--st-min", "2.5", "--st-max", "3.5", "--at", "3", "--seed-at", "3.2",
+                      "--curves", "P_fold,B1", "--workers", "1", "--json"], ()),
+    # B1 towards alpha = 1/2 (st -> infinity): failed steps halved again and again, then its stop
+    "chart-b1": (["chart", "--curves", "B1", "--st-min", "1.01", "--st-max", "1000", "--alpha-min", "0.45",
+                  "--alpha-max", "0.7", "--alpha-at", "0.5", "--json"], ()),
     "twist-contact": (["twist", "--st", "2", "--radius", "0.02", "--contact", "--out", "b.csv"],
                       ("b.csv",)),
     "solve": (["solve", "--P", "0.5", "--Q", "1", "--json"], ()),
