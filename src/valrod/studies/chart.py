@@ -388,6 +388,7 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
         tangent = (start_tangent if start_tangent is not None
                    else direction * _first_tangent(test, first, options))
         system = _CurveSystem(test, first, tangent, marks, options, step, max_step, out)
+        # no point budget: a curve ends on its range, its mirror state, itself or a singular point
         run = Run(system, StepControl(step, min_step, rules=((math.inf, 1.6),)), [_Landed()],
                   max_points=sys.maxsize)
         for p in drive(run, first):
@@ -430,6 +431,8 @@ class _CurveSystem:
         self.closed = False  # the last step came back to the start: the curve closes on itself
 
     def limit(self, prev: CurvePoint, h: float) -> float:
+        """At most ``_step_cap`` from prev (the first step, and the first in a new plane, are
+        ``step``, below it)."""
         return min(_step_cap(self.test, self.max_step, prev), h)
 
     def advance(self, prev: CurvePoint, h: float) -> Step[CurvePoint] | Failed:
@@ -1194,11 +1197,12 @@ def _b1_side(system: _B1System, start: float) -> StopReason | None:
     end = system.stop_at(first, False)
     if end is None:
         # the step grows without bound after a success (``limit`` brings it to the next alpha
-        # ahead) and is halved after a failure (the midpoint); a failed step of
-        # B1_LEAST_STEP or less is cut below the least (h <= least / 2, as h < nextafter)
+        # ahead) and is halved after a failure (the midpoint); a failed step of B1_LEAST_STEP
+        # or less ends the side: halved, it is at most half of it, below the float just above
         control = StepControl(math.inf, math.nextafter(0.5 * B1_LEAST_STEP, math.inf),
                               rules=((math.inf, math.inf),))
-        run = Run(system, control, max_points=sys.maxsize)  # every success moves on by 1e-3 / 2 or more
+        # no point budget: the grid is finite, and so are the midpoints before a stop
+        run = Run(system, control, max_points=sys.maxsize)
         try:
             for _ in drive(run, first):
                 pass
