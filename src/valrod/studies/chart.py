@@ -33,6 +33,7 @@ computed at sample st (``seed_at``); a seed that lies on a curve already traced 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -54,6 +55,7 @@ from valrod.equilibrium.solver import (
     symmetry_left_null,
     validate_inputs,
 )
+from valrod.paths.engine import Failed, Hit, Retry, Run, Step, StepControl, drive
 from valrod.paths.kinds import Stop, StopReason
 from valrod.paths.locate import illinois
 
@@ -378,97 +380,153 @@ def follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, opti
     until it leaves [st_min, st_max] (landing on the end) or closes on itself. Returns the
     points after ``first`` (landed marks included, in order) and why it stopped: ``bound``
     (it left the range), ``retraced`` (it closed on itself), ``symmetric`` (it reached its
-    own mirror state), ``interrupted``, or ``step_too_small`` (the plane is singular there)."""
+    own mirror state), ``interrupted``, or ``step_too_small`` (the plane is singular there).
+    Steps (in the plane's units) start at ``step``, are halved after a failure down to
+    ``min_step`` and grow x1.6 after a success up to ``_step_cap``."""
     out: list[CurvePoint] = []
-    try:
-        return _follow(test, first, direction, marks, options, step, min_step, max_step, start_tangent, out)
+    try:  # the first tangent's equilibria may be interrupted too
+        tangent = (start_tangent if start_tangent is not None
+                   else direction * _first_tangent(test, first, options))
+        system = _CurveSystem(test, first, tangent, marks, options, step, max_step, out)
+        # no point budget: a curve ends on its range, its mirror state, itself or a singular point
+        run = Run(system, StepControl(step, min_step, rules=((math.inf, 1.6),)), [_Landed()],
+                  max_points=sys.maxsize)
+        for p in drive(run, first):
+            out.append(p)
     except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
         return out, interrupted(test.kind, exc.signum, out[-1] if out else first)
+    return out, run.stop
 
 
-def _follow(test: FoldTest, first: CurvePoint, direction: int, marks: Marks, options: SolverOptions,
-            step: float, min_step: float, max_step: float, start_tangent: np.ndarray | None,
-            out: list[CurvePoint]) -> tuple[list[CurvePoint], StopReason]:
-    """``follow``'s loop, appending to ``out`` as it goes (so that an interrupt keeps them)."""
-    prev2: CurvePoint | None = None
-    prev = first
-    t = start_tangent if start_tangent is not None else direction * _first_tangent(test, first, options)
-    t = t / np.linalg.norm(t)
-    h = step
-    origin = _coords(test, first.eq)
-    travelled = 0.0
-    switched_at: CurvePoint | None = None
-    while True:
-        interrupts.check()
+class _Landed:
+    """The marks a step of a fold curve landed on, as the step's events in their order (the
+    step lands them, ``_CurveSystem.advance``: one that cannot be landed on fails the step)."""
+
+    label = "landed"
+    terminal = False  # an end of the curve among them: ``_CurveSystem.stop_at``
+
+    def hits(self, prev: CurvePoint, step: Step[CurvePoint]) -> list[Hit[CurvePoint]]:
+        return [Hit(p, self, float(i)) for i, p in enumerate(step.data)]
+
+    def stop(self, hit: Hit[CurvePoint]) -> StopReason:
+        raise NotImplementedError("a landing is not terminal: _CurveSystem.stop_at ends the curve at one")
+
+
+class _CurveSystem:
+    """A fold curve in its plane on ``engine.drive`` (``follow``): a step of h predicts along
+    the tangent, corrects on the normal line (``_on_line``, at most h / 2 off the prediction)
+    and lands on the marks between its ends; where the corrector fails at the least step the
+    curve goes on in its other plane (once a point), from the first step again."""
+
+    def __init__(self, test: FoldTest, first: CurvePoint, tangent: np.ndarray, marks: Marks,
+                 options: SolverOptions, step: float, max_step: float, points: list[CurvePoint]) -> None:
+        self.test, self.first, self.marks, self.options = test, first, marks, options
+        self.step, self.max_step = step, max_step
+        self.points = points  # after first, as the driver yields them (``follow`` appends them)
+        self.t = tangent / np.linalg.norm(tangent)  # the unit tangent at the last point
+        self.prev2: CurvePoint | None = None  # the point before the last
+        self.origin = _coords(test, first.eq)  # in the current plane
+        self.travelled = 0.0  # the chords' length so far
+        self.switched_at: CurvePoint | None = None  # the point where the plane was switched
+        self.closed = False  # the last step came back to the start: the curve closes on itself
+
+    def limit(self, prev: CurvePoint, h: float) -> float:
+        """At most ``_step_cap`` from prev (the first step, and the first in a new plane, are
+        ``step``, below it)."""
+        return min(_step_cap(self.test, self.max_step, prev), h)
+
+    def advance(self, prev: CurvePoint, h: float) -> Step[CurvePoint] | Failed:
+        """The step of h from prev with its landed marks (``data``); Failed "corrector",
+        "turn" (the curve turns more than 0.2 rad within it) or "landing" (a mark between
+        prev and the new point could not be landed on), ``detail`` the FoldFailed."""
+        test, t = self.test, self.t
         p0 = _coords(test, prev.eq)
         pred = p0 + h * t
         normal = np.array([-t[1], t[0]])
         try:
-            eq, s, slope, r_eq = _on_line(test, pred, normal, _extrapolated(prev, prev2, test, pred), options,
-                                    max_move=0.5 * h, slope0=prev.slope)
+            eq, s, slope, r_eq = _on_line(test, pred, normal, _extrapolated(prev, self.prev2, test, pred),
+                                          self.options, max_move=0.5 * h, slope0=prev.slope)
         except FoldFailed as exc:
-            h *= 0.5
-            if h < min_step and test.alt and switched_at is not prev:
-                # singular in this plane: go on in the other one, from the same point
-                test = replace(test, y=test.alt, alt=test.y)
-                try:
-                    t = _reoriented(test, prev, prev2, t, options)
-                except FoldFailed as exc2:
-                    return out, _stuck(test, prev, f"{exc}; in the (st, {test.y}) plane: {exc2}",
-                                       [first, *out])
-                prev = replace(prev, slope=math.nan)
-                switched_at = prev
-                origin = _coords(test, first.eq)
-                h = step
-                continue
-            if h < min_step:
-                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)", [first, *out])
-            continue
+            return Failed("corrector", exc)
         new = _point(test, eq, s, slope, normal, resp=r_eq)
         chord = _coords(test, eq) - p0
         if float(np.dot(chord, t)) < TURN_COS * float(np.linalg.norm(chord)):
-            h *= 0.5  # the curve turns too much within the step: retry shorter
-            if h < min_step:
-                return out, StopReason(Stop.STEP_TOO_SMALL, f"the {test.kind} curve turns too sharply "
-                                       f"to follow at st = {prev.st:.10g}, phi = {prev.phi:.10g}")
-            continue
+            return Failed("turn")
         try:
-            landed = _landings(test, prev, new, marks, options)
-        except FoldFailed as exc:  # a requested value between them could not be landed on
-            h *= 0.5
-            if h < min_step:
-                return out, _stuck(test, prev, f"{exc} (step {h:.1e} below the least)", [first, *out])
-            continue
+            landed = _landings(test, prev, new, self.marks, self.options)
+        except FoldFailed as exc:
+            return Failed("landing", exc)
         # a step across the curve's own mirror state, where it could not be landed on (a
         # singular state: neither plane is regular there): beyond it the curve is its image,
         # so only the marks landed on this side of it are kept
-        crossing = not any(_symmetric(p) for p in landed) and _crosses_mirror(prev, new, prev2)
+        crossing = not any(_symmetric(p) for p in landed) and _crosses_mirror(prev, new, self.prev2)
         if crossing:
             landed = [p for p in landed if p.Q * prev.Q > 0.0]
-        out.extend(landed)
-        ends = [p for p in landed if (p.st in (marks.st_min, marks.st_max) and p.landed == "st")
-                or _symmetric(p)]
-        if ends:
-            del out[out.index(ends[0]) + 1:]
-            if _symmetric(ends[0]):
-                return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve reached its own mirror "
-                                       f"state at st = {ends[0].st:.10g}, phi = {ends[0].phi:.10g}")
-            return out, _left(test, ends[0])
+        return Step(new, h, 0, data=landed, stop=self._beyond(prev, new, crossing))
+
+    def _beyond(self, prev: CurvePoint, new: CurvePoint, crossing: bool) -> StopReason | None:
+        """The end of a step whose point is not kept: across the mirror state, or out of the
+        range without a landing on its end (the curve started on one: a seed at st_max)."""
         if crossing:
-            return out, StopReason(Stop.SYMMETRIC, f"the {test.kind} curve crosses its mirror state at "
-                                   f"phi = {_centre(new):.10g} between st = {prev.st:.10g}, Q = "
-                                   f"{prev.Q:.3g} and st = {new.st:.10g}, Q = {new.Q:.3g}")
-        if not marks.st_min <= new.st <= marks.st_max:
-            # left the range without crossing an end: it started on one (a seed at st_max)
-            return out, _left(test, new)
-        out.append(new)
-        travelled += float(np.linalg.norm(chord))
-        if prev2 is not None and travelled > 4 * h and float(np.linalg.norm(_coords(test, eq) - origin)) < h:
-            return out, StopReason(Stop.RETRACED, f"the {test.kind} curve closes on itself")
-        before = None if prev2 is None or switched_at is prev else _coords(test, prev2.eq)
-        t = next_tangent(before, p0, _coords(test, eq), t)
-        prev2, prev = prev, new
-        h = min(_step_cap(test, max_step, new), h * 1.6)
+            return StopReason(Stop.SYMMETRIC, f"the {self.test.kind} curve crosses its mirror state at "
+                              f"phi = {_centre(new):.10g} between st = {prev.st:.10g}, Q = "
+                              f"{prev.Q:.3g} and st = {new.st:.10g}, Q = {new.Q:.3g}")
+        if not self.marks.st_min <= new.st <= self.marks.st_max:
+            return _left(self.test, new)
+        return None
+
+    def stuck(self, prev: CurvePoint, h: float, failure: Failed) -> StopReason | tuple[CurvePoint, float]:
+        if failure.why == "turn":
+            return StopReason(Stop.STEP_TOO_SMALL, f"the {self.test.kind} curve turns too sharply "
+                              f"to follow at st = {prev.st:.10g}, phi = {prev.phi:.10g}")
+        if failure.why == "corrector" and self.test.alt and self.switched_at is not prev:
+            return self._switch(prev, failure.detail)
+        return _stuck(self.test, prev, f"{failure.detail} (step {h:.1e} below the least)",
+                      [self.first, *self.points])
+
+    def _switch(self, prev: CurvePoint, exc: FoldFailed) -> StopReason | tuple[CurvePoint, float]:
+        """Singular in this plane: go on in the other one from the same point."""
+        self.test = replace(self.test, y=self.test.alt, alt=self.test.y)
+        try:
+            self.t = _reoriented(self.test, prev, self.prev2, self.t, self.options)
+        except FoldFailed as exc2:
+            return _stuck(self.test, prev, f"{exc}; in the (st, {self.test.y}) plane: {exc2}",
+                          [self.first, *self.points])
+        prev = replace(prev, slope=math.nan)
+        self.switched_at = prev
+        self.origin = _coords(self.test, self.first.eq)
+        return prev, self.step
+
+    def keep(self, prev: CurvePoint, step: Step[CurvePoint]) -> CurvePoint:
+        """The new point; the length travelled and the tangent carried on to it."""
+        new = step.point
+        p0, p1 = _coords(self.test, prev.eq), _coords(self.test, new.eq)
+        self.travelled += float(np.linalg.norm(p1 - p0))
+        self.closed = (self.prev2 is not None and self.travelled > 4 * step.h
+                       and float(np.linalg.norm(p1 - self.origin)) < step.h)
+        before = None if self.prev2 is None or self.switched_at is prev else _coords(self.test, self.prev2.eq)
+        self.t = next_tangent(before, p0, p1, self.t)
+        self.prev2 = prev
+        return new
+
+    def stop_at(self, p: CurvePoint, located: bool) -> StopReason | None:
+        """At a landed mark: the end of the range, or the curve's own mirror state; at a step's
+        point: back at the start."""
+        if not located:
+            closes = StopReason(Stop.RETRACED, f"the {self.test.kind} curve closes on itself")
+            return closes if self.closed else None
+        if _symmetric(p):
+            return StopReason(Stop.SYMMETRIC, f"the {self.test.kind} curve reached its own mirror "
+                              f"state at st = {p.st:.10g}, phi = {p.phi:.10g}")
+        if p.st in (self.marks.st_min, self.marks.st_max) and p.landed == "st":
+            return _left(self.test, p)
+        return None
+
+    def budget(self, count: int) -> StopReason:
+        return StopReason(Stop.MAX_POINTS, f"the {self.test.kind} curve took {count} points")
+
+    def locate_failed(self, prev: CurvePoint, step: Step[CurvePoint], labels: str) -> str:
+        return f"the {self.test.kind} curve's {labels} could not be located"
 
 
 def _step_cap(test: FoldTest, max_step: float, p: CurvePoint) -> float:
@@ -1095,67 +1153,23 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
     angle-controlled Jacobian) is solved for st by the secant method, from the previous
     alpha's st extrapolated. Where B1 leaves [``st_min``, ``st_max``] (as alpha falls, the
     planar branch stays stable ever longer) the curve ends: a note says between which alpha.
-    The ``alpha_at`` outside [alpha_min, alpha_max] are not on it."""
+    The ``alpha_at`` outside [alpha_min, alpha_max] are not on it. From alpha = 1 (or the
+    nearest end) each side steps to the grid ``step`` apart through the marks, on
+    ``engine.drive`` (``_B1System``)."""
     options = options or SolverOptions()
-    test = TESTS["phi_fold"]
     t0 = time.perf_counter()
     marks = sorted({float(a) for a in alpha_at if alpha_min <= a <= alpha_max} | {alpha_min, alpha_max})
-    inside = f"{st_min:g} <= st <= {st_max:g}"
-
-    def away(st: float) -> float:
-        return max(st_min - st, st - st_max, 0.0)
-
     start = min(max(1.0, alpha_min), alpha_max)
     grid = _grid(alpha_min, alpha_max, marks, step, start)
     points: list[CurvePoint] = []
     stops: list[StopReason] = []
     notes: list[str] = []
     for side in (grid[1], grid[0]):
-        prev: list[CurvePoint] = []  # the points computed on this side (they give the guesses)
-        kept: list[CurvePoint] = []  # those in [st_min, st_max]
-        todo = list(side)
-        while todo:
-            stopped = interrupts.pending()
-            if stopped is not None:  # keep the points so far (the flag stays set)
-                stops.append(interrupted("B1", stopped, at=f" at alpha = {todo[0]:g}"))
-                break
-            a = todo[0]
-            st_guess = (min(max(3.0, st_min), st_max) if not prev else prev[-1].st if len(prev) == 1 else
-                        prev[-1].st + (a - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
-                        / (prev[-1].alpha - prev[-2].alpha))
-            if kept and not st_min <= st_guess <= st_max:
-                notes.append(f"B1 leaves the range {inside} between alpha = {kept[-1].alpha:g} "
-                             f"(st = {kept[-1].st:.6g}) and alpha = {a:g}")
-                break
-            try:
-                pt = _b1_at(test, a, st_guess, solve(max(st_guess, 1.0 + 1e-6), 0.0, a, options=options),
-                            options)
-            except interrupts.Interrupted:
-                continue  # recorded above, at the loop's head
-            except FoldFailed as exc:
-                if interrupts.pending() is not None:  # the start's twist path was cut by it
-                    continue
-                if prev and abs(a - prev[-1].alpha) > 1e-3:  # a shorter step in alpha
-                    todo.insert(0, 0.5 * (a + prev[-1].alpha))
-                    continue
-                stops.append(StopReason(Stop.LOCATE_FAILED, f"B1 stopped at alpha = {a:g}: {exc}"))
-                break
-            todo.pop(0)
-            prev.append(pt)
-            if st_min <= pt.st <= st_max:
-                if not kept and len(prev) > 1:
-                    notes.append(f"B1 enters the range {inside} between alpha = {prev[-2].alpha:g} "
-                                 f"(st = {prev[-2].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})")
-                kept.append(pt)
-            elif kept:
-                notes.append(f"B1 leaves the range {inside} between alpha = {kept[-1].alpha:g} "
-                             f"(st = {kept[-1].st:.6g}) and alpha = {a:g} (st = {pt.st:.6g})")
-                break
-            elif len(prev) == 1:
-                notes.append(f"B1 is outside the range {inside} at alpha = {a:g} (st = {pt.st:.6g})")
-            elif away(pt.st) >= away(prev[-2].st):
-                break  # outside and moving away: B1 does not enter the range on this side
-        points.extend(kept if side is grid[1] else kept[::-1])
+        system = _B1System(TESTS["phi_fold"], options, st_min, st_max, side[1:], notes)
+        stop = _b1_side(system, side[0])
+        if stop is not None:
+            stops.append(stop)
+        points.extend(system.kept if side is grid[1] else system.kept[::-1])
         if interrupts.pending() is not None:
             break
     points.sort(key=lambda p: p.alpha)
@@ -1168,6 +1182,159 @@ def b1_curve(alpha_min: float, alpha_max: float, alpha_at: Sequence[float] = (1.
     return Curve("B1", math.nan, uniq, complete=not stops, stops=stops, seconds=time.perf_counter() - t0,
                  meta={"alpha_min": alpha_min, "alpha_max": alpha_max, "alpha_at": marks, "st_min": st_min,
                        "st_max": st_max, "notes": notes})
+
+
+B1_LEAST_STEP = 1e-3  # alpha: a failed step of the B1 curve this long or shorter ends it
+
+
+def _b1_side(system: _B1System, start: float) -> StopReason | None:
+    """One side of the B1 curve from its point at ``start``: the stop if it failed or was
+    interrupted (None: it reached the end of the grid or left the st range). Its points in
+    the range are ``system.kept``."""
+    first = system.first(start)
+    if isinstance(first, StopReason):
+        return first
+    end = system.stop_at(first, False)
+    if end is None:
+        # the step grows without bound after a success (``limit`` brings it to the next alpha
+        # ahead) and is halved after a failure (the midpoint); a failed step of B1_LEAST_STEP
+        # or less ends the side: halved, it is at most half of it, below the float just above
+        control = StepControl(math.inf, math.nextafter(0.5 * B1_LEAST_STEP, math.inf),
+                              rules=((math.inf, math.inf),))
+        # no point budget: the grid is finite, and so are the midpoints before a stop
+        run = Run(system, control, max_points=sys.maxsize)
+        try:
+            for _ in drive(run, first):
+                pass
+        except interrupts.Interrupted as exc:  # keep the points so far (the flag stays set)
+            return interrupted("B1", exc.signum, at=f" at alpha = {system.upcoming:g}")
+        end = run.stop
+    return end if end.kind in (Stop.LOCATE_FAILED, Stop.INTERRUPTED) else None
+
+
+class _B1System:
+    """One side of the B1 curve on ``engine.drive``: the step h is in alpha, to the next alpha
+    ahead (the grid's, or one a failed step aimed at), or halved, to the midpoint between the
+    last point and it; each point solved at its alpha from the st extrapolated along the
+    side's last two points. The range's notes go to ``notes`` (both sides')."""
+
+    def __init__(self, test: FoldTest, options: SolverOptions, st_min: float, st_max: float,
+                 ahead: Sequence[float], notes: list[str]) -> None:
+        self.test, self.options, self.st_min, self.st_max = test, options, st_min, st_max
+        self.ahead = list(ahead)  # the alphas still to reach, nearest first
+        self.history: list[CurvePoint] = []  # the points computed on this side (they give the guesses)
+        self.kept: list[CurvePoint] = []  # those in [st_min, st_max]
+        self.notes = notes
+        self.upcoming = self.ahead[0] if self.ahead else math.nan  # the alpha the next step tries
+        self.inside = f"{st_min:g} <= st <= {st_max:g}"
+
+    def first(self, alpha: float) -> CurvePoint | StopReason:
+        """The side's first point (no step to halve: a failure ends the side)."""
+        while (stopped := interrupts.pending()) is None:
+            try:
+                pt = self._at(alpha, self._guess(alpha))
+            except interrupts.Interrupted:
+                continue
+            except FoldFailed as exc:
+                if interrupts.pending() is None:
+                    return StopReason(Stop.LOCATE_FAILED, f"B1 stopped at alpha = {alpha:g}: {exc}")
+                continue
+            self.history.append(pt)
+            return pt
+        return interrupted("B1", stopped, at=f" at alpha = {alpha:g}")
+
+    def _guess(self, alpha: float) -> float:
+        """The st B1's secant starts from at alpha: 3 (in the range) first, then the last
+        point's st, then the last two points' extrapolated linearly in alpha."""
+        prev = self.history
+        if not prev:
+            return min(max(3.0, self.st_min), self.st_max)
+        if len(prev) == 1:
+            return prev[-1].st
+        return (prev[-1].st + (alpha - prev[-1].alpha) * (prev[-1].st - prev[-2].st)
+                / (prev[-1].alpha - prev[-2].alpha))
+
+    def _at(self, alpha: float, st_guess: float) -> CurvePoint:
+        """The point of B1 at alpha, its secant in st from st_guess."""
+        near = solve(max(st_guess, 1.0 + 1e-6), 0.0, alpha, options=self.options)
+        return _b1_at(self.test, alpha, st_guess, near, self.options)
+
+    def _alpha(self, prev: CurvePoint, h: float) -> float:
+        """The alpha a step h from prev goes to: the next one ahead if h reaches it, else (h
+        halved after a failure) the midpoint between prev and it."""
+        a = self.ahead[0]
+        return a if h >= abs(a - prev.alpha) else 0.5 * (a + prev.alpha)
+
+    def limit(self, prev: CurvePoint, h: float) -> float:
+        return abs(self._alpha(prev, h) - prev.alpha)
+
+    def advance(self, prev: CurvePoint,
+                h: float) -> Step[CurvePoint] | Retry[CurvePoint] | Failed | StopReason:
+        """The point at the step's alpha (Failed: ``detail`` that alpha); a stop if its guess
+        leaves the range the side is in; a retry where a stop signal cut it (the driver's
+        next safe point ends the side)."""
+        a = self._alpha(prev, h)
+        guess = self._guess(a)
+        if self.kept and not self.st_min <= guess <= self.st_max:
+            return self._leaves(a)
+        try:
+            pt = self._at(a, guess)
+        except interrupts.Interrupted:
+            return Retry(prev)
+        except FoldFailed as exc:
+            if interrupts.pending() is not None:  # the start's twist path was cut by it
+                return Retry(prev)
+            if a != self.ahead[0]:
+                self.ahead.insert(0, a)  # a failed midpoint: reached later, from nearer
+            self.upcoming = 0.5 * (self.ahead[0] + prev.alpha)
+            return Failed(str(exc), detail=a)
+        return Step(pt, h, 0)
+
+    def stuck(self, prev: CurvePoint, h: float, failure: Failed) -> StopReason:
+        return StopReason(Stop.LOCATE_FAILED, f"B1 stopped at alpha = {failure.detail:g}: {failure.why}")
+
+    def keep(self, prev: CurvePoint, step: Step[CurvePoint]) -> CurvePoint:
+        p = step.point
+        if p.alpha == self.ahead[0]:
+            self.ahead.pop(0)
+        self.history.append(p)
+        self.upcoming = self.ahead[0] if self.ahead else math.nan
+        return p
+
+    def stop_at(self, p: CurvePoint, located: bool) -> StopReason | None:
+        """The range's notes at p (the side's last point so far) and the side's ends: it
+        leaves the range, stays outside moving away from it, or reaches the grid's end."""
+        prev = self.history
+        if self.st_min <= p.st <= self.st_max:
+            if not self.kept and len(prev) > 1:
+                self.notes.append(f"B1 enters the range {self.inside} between alpha = {prev[-2].alpha:g} "
+                                  f"(st = {prev[-2].st:.6g}) and alpha = {p.alpha:g} (st = {p.st:.6g})")
+            self.kept.append(p)
+        elif self.kept:
+            return self._leaves(p.alpha, f" (st = {p.st:.6g})")
+        elif len(prev) == 1:
+            self.notes.append(f"B1 is outside the range {self.inside} at alpha = {p.alpha:g} "
+                              f"(st = {p.st:.6g})")
+        elif self._away(p.st) >= self._away(prev[-2].st):
+            return StopReason(Stop.BOUND, f"B1 moves away from the range {self.inside} at alpha = "
+                              f"{p.alpha:g}")
+        return None if self.ahead else StopReason(Stop.BOUND, f"B1 reached alpha = {p.alpha:g}")
+
+    def _away(self, st: float) -> float:
+        return max(self.st_min - st, st - self.st_max, 0.0)
+
+    def _leaves(self, alpha: float, at: str = "") -> StopReason:
+        last = self.kept[-1]
+        note = (f"B1 leaves the range {self.inside} between alpha = {last.alpha:g} (st = {last.st:.6g}) "
+                f"and alpha = {alpha:g}{at}")
+        self.notes.append(note)
+        return StopReason(Stop.BOUND, note)
+
+    def budget(self, count: int) -> StopReason:
+        return StopReason(Stop.MAX_POINTS, f"B1 took {count} points")
+
+    def locate_failed(self, prev: CurvePoint, step: Step[CurvePoint], labels: str) -> str:
+        return f"B1's {labels} could not be located"
 
 
 def _grid(lo: float, hi: float, marks: Sequence[float], step: float,
