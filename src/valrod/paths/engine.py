@@ -152,10 +152,9 @@ class LevelEvent(Generic[P]):
 
     ``locate(prev, step, f_prev, f_new)`` returns the point where it is zero (None: not
     located; then the curve stops with ``locate_failed`` if ``required``, else the event is
-    passed by). The quantity is evaluated once
-    a point and kept in its ``values`` under ``label`` (NaN where it cannot be computed, which
-    brackets nothing); at a located point of a sign event it is NaN (zero there: the next
-    step's sign decides)."""
+    passed by). The quantity is evaluated once a point and kept in its ``values`` under
+    ``label`` (NaN where it cannot be computed, which brackets nothing); at a located point of
+    a sign event it is NaN (zero there: the next step's sign decides)."""
 
     label: str
     quantity: Callable[[P], float]
