@@ -35,6 +35,8 @@ from valrod.equilibrium.solver import (
     Status,
     equilibrium_from,
     integer,
+    left_null_from_lu,
+    left_null_vector,
     positive_real,
     set_field,
     solve_system,
@@ -237,14 +239,6 @@ def _without(soft: np.ndarray, tu: np.ndarray, tl: float) -> tuple[np.ndarray, f
     return x[:n], float(x[n])
 
 
-def _left_null_from_extended(lu: Factored, n: int) -> np.ndarray:
-    """psi with psi^T [J_u, J_lam] = 0, psi.w = 1, from the transposed extended system."""
-    rhs = np.zeros(lu.dr.size)
-    rhs[n] = 1.0
-    psi = lu.solve_transposed(rhs)[:n]
-    return psi / np.linalg.norm(psi)
-
-
 def initial_tangent(eq: Equilibrium, parameter: str, direction: int) -> tuple[np.ndarray, float]:
     """Unit tangent of the solution curve through eq: the null vector of the augmented
     Jacobian [J_u, w, J_lam; g, 0, 0] (not the unit vector in lambda, which fails at a
@@ -274,7 +268,7 @@ def _augmented_null_space(eq: Equilibrium, parameter: str, what: str) -> tuple[n
     n = u.size
     A = np.zeros((n + 1, n + 2))
     A[:n, :n] = ev.jac_u
-    A[:n, n] = eq.left_null if eq.left_null is not None else _svd_left(ev.jac_u)
+    A[:n, n] = eq.left_null if eq.left_null is not None else left_null_vector(ev.jac_u)
     A[:n, n + 1] = ev.column(parameter)
     A[n, :n] = sh.phase_direction(u, eq.problem.symmetry)
     D = np.ones(n + 2)
@@ -286,11 +280,6 @@ def _augmented_null_space(eq: Equilibrium, parameter: str, what: str) -> tuple[n
 def _shooting(eq: Equilibrium, segments: int | None = None) -> sh.Shooting:
     """The shooting system of eq's problem, at its alpha, on its segments (or ``segments``)."""
     return sh.Shooting(eq.problem, eq.alpha, segments or eq.segments, eq.options.integration)
-
-
-def _svd_left(J: np.ndarray) -> np.ndarray:
-    U, _, _ = np.linalg.svd(J)
-    return U[:, -1]
 
 
 @dataclass
@@ -352,7 +341,7 @@ def _correct(prev: PathPoint, w: np.ndarray, h: float, options: ContinuationOpti
     # the sign of a numerically singular determinant is noise: 0 means unknown (no branch
     # point is bracketed by it)
     sign, logabs = (0.0, 0.0) if lu.ill_conditioned() else lu.det()
-    return _Corrected(res, tu, tl, sign, logabs, _left_null_from_extended(lu, n), soft)
+    return _Corrected(res, tu, tl, sign, logabs, left_null_from_lu(lu, n), soft)
 
 
 def _point(c: _Corrected, prev: PathPoint, h: float, options: ContinuationOptions) -> PathPoint:
@@ -668,7 +657,7 @@ def _left_null_of(eq: Equilibrium) -> np.ndarray:
     """The left null vector of eq's Jacobian J_u, by SVD (for a start that has none)."""
     ev = _shooting(eq).evaluate(eq.unknowns, eq.params, None)
     assert ev.jac_u is not None
-    return _svd_left(ev.jac_u)
+    return left_null_vector(ev.jac_u)
 
 
 class _PathEvent:

@@ -45,6 +45,7 @@ import numpy as np
 from valrod import interrupts
 from valrod.equilibrium import shooting as sh
 from valrod.equilibrium.loads import LoadError, Response, pull, response
+from valrod.equilibrium.rows import tension_row, torque_fields
 from valrod.equilibrium.solver import (
     Bordering,
     Equilibrium,
@@ -203,15 +204,10 @@ def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
             raise FoldFailed(f"the Jacobian at st = {st:.10g} could not be computed: {ev.message}")
         w = symmetry_left_null(ev.jac_u, ev.column("phi"))
     if load == "Q":
-        t_u = np.zeros(n)
-        t_u[3] = 1.0
-        u_pred = u0.copy()
-        u_pred[3] = Q
-        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", t_u=t_u, t_lam=0.0,
-                         u_pred=u_pred, lam_pred=near.phi)
+        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", lam_pred=near.phi,
+                         **torque_fields(u0, Q))
     else:
-        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi",
-                         row=_tension_row(Q, seg, n))
+        bord = Bordering(u_ref=u0, g=sh.phase_direction(u0), w=w, free="phi", row=tension_row(Q, seg, n))
     opts = replace(options, segments=seg)
     res = newton(u0, st, near.phi, near.alpha, seg, bord, opts)
     eq = equilibrium_from(res, near.alpha, opts)
@@ -223,23 +219,6 @@ def _torque_row(near: Equilibrium, st: float, Q: float, options: SolverOptions,
         # otherwise ratchet it up to 64 segments: 'chart --st-min 1.1' took 232 s so, 136 s)
         return _torque_row(near, st, Q, options, segments=min(64, MESH_RETRY * need, 2 * seg), load=load)
     return eq
-
-
-def _tension_row(T: float, segments: int, n: int) -> Callable[[sh.Evaluation], tuple[float, Any, float]]:
-    """The row F1(1) - T = 0 of a bordered Newton with phi free (``Bordering.row``); the end
-    state does not depend on phi, only the end conditions do."""
-    first = 0 if segments == 1 else sh.N_CLAMP + sh.N_STATE * (segments - 2)
-
-    def row(ev: sh.Evaluation) -> tuple[float, np.ndarray | None, float]:
-        value = float(ev.ends[-1][0]) - T
-        S = ev.end_sensitivity
-        if S is None:
-            return value, None, 0.0
-        d_u = np.zeros(n)
-        d_u[first:first + S.shape[1] - 1] = S[0, :-1]
-        return value, d_u, 0.0
-
-    return row
 
 
 def _test_value(test: FoldTest, eq: Equilibrium) -> tuple[float, Response]:
