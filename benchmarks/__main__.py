@@ -61,7 +61,7 @@ def row(case: str, group: str, tool: str, wall: float, points: float = NAN, newt
 def timed(fn: Callable[[], Any], repeat: int) -> tuple[float, Any, dict[str, int]]:
     """Median wall time of `repeat` calls; result and work counters of the last call."""
     walls, res, cnt = [], None, {}
-    from valrod import shooting
+    from valrod.equilibrium import shooting
 
     for _ in range(max(1, repeat)):
         with shooting.counting() as work:
@@ -86,8 +86,8 @@ def rel(a: float, b: float) -> float:
 
 
 def tight_options():
-    from valrod.continuation import ContinuationOptions
-    from valrod.solver import SolverOptions
+    from valrod.equilibrium.solver import SolverOptions
+    from valrod.paths.continuation import ContinuationOptions
     return ContinuationOptions(solver=SolverOptions(rtol=1e-12, atol=1e-14, tol=1e-11),
                                locate_tol=1e-12)
 
@@ -106,7 +106,7 @@ def warm_up() -> float:
 # case (a): one solve
 # ---------------------------------------------------------------------------
 def case_a(args) -> list[dict]:
-    from valrod.solver import SolverOptions
+    from valrod.equilibrium.solver import SolverOptions
     from valrod.studies.equilibria import solve  # Newton, then the twist path
     tight = SolverOptions(rtol=1e-12, atol=1e-14, tol=1e-11)
     rows = []
@@ -429,7 +429,7 @@ def _poll_rows() -> list[dict]:
 
 
 def case_sweep(args) -> list[dict]:
-    from valrod import runner
+    from valrod.studies import runner
     grid = {"st": SWEEP_ST}
     print("sweep: load average before %.2f (a task's wall time above its CPU time is time it waited "
           "for a core: other processes on the machine)" % os.getloadavg()[0], flush=True)

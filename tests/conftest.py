@@ -14,8 +14,8 @@ if pin_blas_threads():
 import numpy as np  # noqa: E402
 import pytest
 
-from valrod.branch import Branch
-from valrod.solver import Equilibrium
+from valrod.equilibrium.solver import Equilibrium
+from valrod.paths.branch import Branch
 from valrod.studies import twist_path
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from valrod import shooting as sh
+from valrod.equilibrium import shooting as sh
 from valrod.kernels import aot as _aot
 from valrod.kernels import compiled as _compiled
 from valrod.kernels import integrate as jit
@@ -146,8 +146,8 @@ def test_conjugate_sweep_same_as_jit(native: Any, equilibria: list[Any],
 
 
 def test_writhe_sum_same_as_jit(native: Any, equilibria: list[Any]) -> None:
+    from valrod.geometry.topology import E_X, sampling
     from valrod.kernels import topology as jit_tk
-    from valrod.topology import E_X, sampling
 
     for eq in equilibria:
         P = np.ascontiguousarray(eq.shape(sampling(128)).position)

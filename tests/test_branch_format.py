@@ -21,7 +21,9 @@ from click.testing import CliRunner
 from hypothesis import given, seed, settings
 from hypothesis import strategies as st
 
-from valrod.branch import (
+from valrod.cli import main
+from valrod.io.files import branch_files, unknowns_of
+from valrod.paths.branch import (
     FORMAT_VERSION,
     INTEGER_COLUMNS,
     ROW_COLUMNS,
@@ -29,8 +31,6 @@ from valrod.branch import (
     SpecialPoint,
     reduce_phi,
 )
-from valrod.cli import main
-from valrod.files import branch_files, unknowns_of
 
 DATA = Path(__file__).parent / "data"
 TWIST_V1 = DATA / "twist_st2_30f868a.csv"  # format 1, written by main at 30f868a
@@ -114,8 +114,8 @@ def test_study_branches_have_the_topology_columns_and_old_files_do_not(tmp_path:
     """Tw, Wr, Lk, thickness (asked for) and P follow the standard columns of a study's file
     (Wr blank where the writhe is undefined) and read back bit for bit; files from before
     them load without them; without thickness=True or a radius there is no thickness."""
+    from valrod.geometry.topology import columns
     from valrod.studies import twist_path
-    from valrod.topology import columns
 
     br = twist_path(2.0, phi_min=-1.0, phi_max=1.0, classify=False, thickness=True)
     br.columns["Wr"][1] = br.columns["Lk"][1] = math.nan  # as at a crossing (Lk = Tw + Wr is blank too)
@@ -381,7 +381,7 @@ DOC = Path(__file__).parent.parent / "docs" / "file-format.md"
 
 
 def test_the_format_doc_names_every_column_and_sidecar_key(written: Path) -> None:
-    from valrod.output import SHAPE_COLUMNS
+    from valrod.io.output import SHAPE_COLUMNS
 
     doc = DOC.read_text()
     for c in (*ROW_COLUMNS, "end_shortening", "T_fixed", "Q_fixed", "Tw", "Wr", "Lk"):
@@ -463,8 +463,8 @@ def test_mutated_format_2_files_are_read_or_refused_in_one_line(data: st.DataObj
 
 def test_a_row_is_re_solved_with_the_settings_of_its_branch(tmp_path: Path) -> None:
     """Branch.equilibrium uses the solver settings the sidecar records, in any process."""
-    from valrod.continuation import ContinuationOptions
-    from valrod.solver import SolverOptions
+    from valrod.equilibrium.solver import SolverOptions
+    from valrod.paths.continuation import ContinuationOptions
     from valrod.studies import twist_path
 
     tight = SolverOptions(tol=1e-12, rtol=1e-12, atol=1e-14)

@@ -1,4 +1,4 @@
-"""Critical curves (valrod.chart, ``valrod chart``): each curve against the one-parameter
+"""Critical curves (valrod.studies.chart, ``valrod chart``): each curve against the one-parameter
 studies computed independently at the same st or phi (twist paths, slackening paths, the
 planar branch), the fold condition at every point, and the symmetries of the equilibria."""
 
@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valrod import chart, loads
-from valrod import shooting as sh
+from valrod.equilibrium import loads
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import SolverOptions, left_null_vector
 from valrod.paper import TABLE2_ST
-from valrod.solver import SolverOptions, left_null_vector
 from valrod.stability import stability_of
-from valrod.studies import critical, slacken_path, twist_path
+from valrod.studies import chart, critical, slacken_path, twist_path
 
 PI = math.pi
 
@@ -348,7 +348,7 @@ def _stable_at(st: float, phi: float) -> int:
 
 
 def _count_at(row: dict, phi: float) -> int:  # type: ignore[type-arg]
-    from valrod.chart import reduce_phi
+    from valrod.studies.chart import reduce_phi
 
     r = reduce_phi(phi)
     return next(iv["count"] for iv in row["intervals"] if iv["lo"] < r <= iv["hi"])
@@ -357,7 +357,7 @@ def _count_at(row: dict, phi: float) -> int:  # type: ignore[type-arg]
 def test_stable_counts_agree_with_every_equilibrium_solved_on_its_own() -> None:
     """The region counts of the stability chart against solve_all, which lands on every
     equilibrium of the twist path at (st, phi) and tests each one directly."""
-    from valrod.chart import stable_counts
+    from valrod.studies.chart import stable_counts
 
     (row,) = stable_counts([2.0])
     assert row["complete"] and len(row["folds"]) == 2
@@ -370,7 +370,7 @@ def test_stable_counts_agree_with_every_equilibrium_solved_on_its_own() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("st", [1.5, 4.0, 8.0])
 def test_stable_counts_agree_with_solve_all_over_st(st: float) -> None:
-    from valrod.chart import stable_counts
+    from valrod.studies.chart import stable_counts
 
     (row,) = stable_counts([st])
     for iv in row["intervals"]:
@@ -418,11 +418,11 @@ def test_q_cr_switch_is_located_where_the_twist_paths_torque_maximum_changes_bra
 def test_counts_from_a_figure_path_are_the_charts_counts() -> None:
     # reproduce counts the stable equilibria on the twist paths its figures compute (the
     # twist task, paper direction, with topology): the same rows as stable_counts' own paths
-    from valrod import reproduce
+    from valrod.paper import reproduce
     from valrod.studies import twist_path
 
     task, inputs = reproduce.dataset_recipes()["twist_st2.5"]
-    from valrod.runner import execute
+    from valrod.studies.runner import execute
 
     outcome = execute(task, inputs)
     assert outcome.ok, outcome.error
@@ -635,7 +635,7 @@ def test_the_unfolding_direction_at_a_phi_fold_is_the_symmetry_s_after_a_remesh(
     to a point that is not an equilibrium. A phi_fold curve continued from st = 1.2 stopped at
     st = 1.1619 that way, where the tension asked for one more shooting segment (a remesh,
     after which the direction is recomputed)."""
-    from valrod.solver import symmetry_left_null
+    from valrod.equilibrium.solver import symmetry_left_null
 
     br = twist_path(1.5, both=False, direction=1, classify=False, topology=False)
     folds = [sp for sp in br.special_points if sp.kind == "fold"]

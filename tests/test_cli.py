@@ -13,8 +13,8 @@ import click
 import numpy as np
 import pytest
 
-from valrod import closed_form as cf
-from valrod.output import read_shape_csv
+from valrod.io.output import read_shape_csv
+from valrod.rod import closed_form as cf
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -472,7 +472,7 @@ def test_out_writes_path_csv_and_path_json_as_help_says(tmp_path: Path, out: str
     assert written == sorted([csv_name, json_name, unknowns_name])
     assert (f"wrote {tmp_path / csv_name} (" in stdout and str(tmp_path / json_name) in stdout
             and str(tmp_path / unknowns_name) in stdout)
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
 
     assert Branch.read_csv(tmp_path / csv_name).meta["study"] == "slacken"
 
@@ -489,7 +489,7 @@ def test_out_json_or_empty_names_are_refused(tmp_path: Path, out: str) -> None:
 def test_old_files_without_suffix_are_still_read(tmp_path: Path) -> None:
     import shutil
 
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
 
     data = Path(__file__).parent / "data" / "slacken_phi0_v010"  # written by valrod 0.1.0
     shutil.copy(data.with_suffix(".csv"), tmp_path / "old")  # as 0.1.0 wrote --out old
@@ -507,7 +507,7 @@ def test_twist_lists_special_points_by_half_outward_with_a_legend(tmp_path: Path
     assert "\x1b" not in p.stdout  # plain text when stdout is not a terminal
     text = p.stdout
     pos, neg = text.index("phi > 0 half"), text.index("phi < 0 half")
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
 
     br = Branch.read_csv(tmp_path / "tw.csv")
     for start, end, sign in ((pos, neg, 1), (neg, len(text), -1)):
@@ -563,7 +563,7 @@ def test_switch_on_a_directory_with_a_branch_points_at_it(tmp_path: Path) -> Non
 def test_clamped_prints_fixed_length_scaling_with_headers(tmp_path: Path) -> None:
     code, out, err = cli("clamped", "--st-max", "1.5", "--phi", "0.5", "--out", str(tmp_path / "c"))
     assert code == 0, err
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
 
     br = Branch.read_csv(tmp_path / "c.csv")
     assert out.startswith("fixed-length clamped rod (phi = 0.5 rad, alpha = 1)")
@@ -591,7 +591,7 @@ def test_clamped_prints_fixed_length_scaling_with_headers(tmp_path: Path) -> Non
 
 def test_reproduce_lists_the_figures_that_reproduce_draws() -> None:
     from valrod import cli as valrod_cli
-    from valrod import reproduce as rep
+    from valrod.paper import reproduce as rep
 
     assert valrod_cli.FIGURES == tuple(rep.figures())
 
@@ -599,7 +599,7 @@ def test_reproduce_lists_the_figures_that_reproduce_draws() -> None:
 def test_reproduce_only_takes_several_names(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     from types import SimpleNamespace
 
-    import valrod.reproduce as rep
+    import valrod.paper.reproduce as rep
 
     seen: list[Any] = []
 

@@ -1,4 +1,4 @@
-"""Tests of valrod.closed_form against numbers computed independently of it.
+"""Tests of valrod.rod.closed_form against numbers computed independently of it.
 
 Independent means: printed reference values (DESIGN.md), numerical quadrature of the elliptic
 integrals, direct integration of the Kirchhoff rod equations with scipy's DOP853, series
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize
 
-from valrod import closed_form as cf
+from valrod.rod import closed_form as cf
 
 PI = math.pi
 

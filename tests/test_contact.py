@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 import valrod
-from valrod.contact import check_radius, contact_event, tangent_frames, thickness
-from valrod.continuation import ContinuationOptions
-from valrod.solver import SolverOptions
+from valrod.equilibrium.solver import SolverOptions
+from valrod.geometry.contact import check_radius, contact_event, tangent_frames, thickness
+from valrod.paths.continuation import ContinuationOptions
 from valrod.studies import critical_values, twist_path
 
 
@@ -179,7 +179,7 @@ def test_cli_solve_json_has_the_thickness() -> None:
 
 
 def test_cli_shapes_writes_each_special_point_and_the_contact_touches(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from valrod.output import read_shape_csv
+    from valrod.io.output import read_shape_csv
 
     res = run_cli("twist", "--st", "2", "--phi-min", "0", "--radius", "0.05", "--json",
                   "--shapes", str(tmp_path / "shapes"))
@@ -254,7 +254,7 @@ def test_onset_chart_puts_every_radius_thicker_than_the_start_at_the_start() -> 
 
 
 def test_a_branch_with_a_contact_reads_back(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
 
     res = run_cli("twist", "--st", "3", "--phi-min", "0", "--phi-max", "8", "--radius", "0.02",
                   "--out", str(tmp_path / "t.csv"))
@@ -266,7 +266,7 @@ def test_a_branch_with_a_contact_reads_back(tmp_path) -> None:  # type: ignore[n
 
 
 def test_cli_critical_shapes_writes_each_path_s_special_points(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from valrod.output import read_shape_csv
+    from valrod.io.output import read_shape_csv
 
     res = run_cli("critical", "--st", "2", "3", "--radius", "0.02", "--json", "--shapes", str(tmp_path / "s"))
     assert res.returncode == 0, res.stderr

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st_
 
-from valrod import closed_form as cf
-from valrod.branch import Branch
-from valrod.continuation import ContinuationOptions, run, trace
+from valrod.paths.branch import Branch
+from valrod.paths.continuation import ContinuationOptions, run, trace
+from valrod.rod import closed_form as cf
 from valrod.studies import branch_from_point, critical_values, slacken_path, twist_path
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
@@ -233,7 +233,7 @@ def test_torsional_stiffness_only_shifts_the_twist() -> None:
 def test_path_work_is_bounded() -> None:  # computes its own path: it counts the work
     """The st = 2 path O-A-B-C-D with its special points: a bound on the work, not on time
     (measured 114 points, 564 shooting evaluations, 3.1e5 rhs evaluations)."""
-    from valrod import shooting
+    from valrod.equilibrium import shooting
 
     with shooting.counting() as work:
         br = twist_path(2.0, both=False, classify=False)
@@ -285,7 +285,7 @@ def test_explicit_window_edge_is_a_complete_stop_and_the_safety_cap_is_not() -> 
 def test_milestones_are_generated_lazily() -> None:
     import itertools
 
-    from valrod.continuation import _lattice_crossing, milestones_between
+    from valrod.paths.continuation import _lattice_crossing, milestones_between
 
     gen = milestones_between(-1e8, 1e8, math.pi)
     assert not isinstance(gen, (list, tuple))
@@ -322,8 +322,8 @@ def test_a_tangent_is_oriented_by_the_step_that_reached_it() -> None:
     previous one is a reversal; along a regular path neither fires."""
     from dataclasses import replace
 
-    from valrod import continuation as ct
-    from valrod.problem import VAL
+    from valrod.paths import continuation as ct
+    from valrod.rod.problem import VAL
 
     pts = list(trace(solve(2.0, 0.0), "phi", 1, ContinuationOptions(max_points=4)))
     a, b = pts[1], pts[2]
@@ -349,8 +349,8 @@ def test_a_branch_point_only_bracketed_at_a_fold_is_that_fold(monkeypatch: pytes
     relabelled; one located to tolerance keeps its own location."""
     from dataclasses import replace
 
-    from valrod import continuation as ct
     from valrod.equilibrium.solver import solve as newton
+    from valrod.paths import continuation as ct
 
     opts = ContinuationOptions(bounds=(1.001, 4.0))
     b1 = next(p for p in trace(newton(1.5, 0.0), "st", 1, opts) if p.special == "branch_point")
@@ -385,7 +385,7 @@ def _compression(eq: Any) -> float:
 def test_an_event_is_located_where_its_quantity_falls_to_its_level() -> None:
     """The generic event (continuation.Event): the first state along the path where -T falls
     to 5, i.e. T = -5, located by regula falsi to the solver's accuracy, once per direction."""
-    from valrod.continuation import ContinuationOptions, Event
+    from valrod.paths.continuation import ContinuationOptions, Event
     from valrod.studies import twist_path
 
     ev = Event(kind="contact", quantity=_compression, level=5.0, name="compression")

@@ -13,9 +13,9 @@ import math
 
 import pytest
 
-from valrod import closed_form as cf
-from valrod.continuation import ContinuationOptions
-from valrod.solver import SolverOptions
+from valrod.equilibrium.solver import SolverOptions
+from valrod.paths.continuation import ContinuationOptions
+from valrod.rod import closed_form as cf
 from valrod.studies import critical_values, paper_direction, twist_path
 
 TIGHT = ContinuationOptions(solver=SolverOptions(tol=1e-12, rtol=1e-12), locate_tol=1e-12)

@@ -50,7 +50,8 @@ def test_dask_local_sweep_prints_no_traceback_and_no_error(tmp_path: Path) -> No
 HEARTBEATS = """
     import sys
     from pathlib import Path
-    from valrod import cli, sweeps
+    from valrod import cli
+    from valrod.studies import sweeps
 
     def frequent(dask_worker):
         from tornado.ioloop import PeriodicCallback

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from valrod import solver
-from valrod.solver import Factored
+from valrod.equilibrium import solver
+from valrod.equilibrium.solver import Factored
 
 
 def _matrix(n: int, seed: int = 0) -> np.ndarray:

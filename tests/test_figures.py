@@ -19,8 +19,8 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 
 from valrod import plots  # noqa: E402
-from valrod import reproduce as rep  # noqa: E402
-from valrod.continuation import ContinuationOptions  # noqa: E402
+from valrod.paper import reproduce as rep  # noqa: E402
+from valrod.paths.continuation import ContinuationOptions  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

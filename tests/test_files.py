@@ -24,11 +24,11 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from valrod import files
-from valrod.branch import Branch
 from valrod.cli import main
-from valrod.files import WriteError
-from valrod.output import read_shape_csv, write_shape_csv
+from valrod.io import files
+from valrod.io.files import WriteError
+from valrod.io.output import read_shape_csv, write_shape_csv
+from valrod.paths.branch import Branch
 
 DATA = Path(__file__).parent / "data"
 # written by valrod 0.1.0 before issue 9: slacken --phi 0 --st-max 3.5 (format 1)
@@ -223,7 +223,7 @@ def no_compute(monkeypatch: pytest.MonkeyPatch) -> None:
 
     for name in ("twist_path", "slacken_path", "clamped_rod_path", "branch_from_point"):
         monkeypatch.setattr(valrod.studies, name, boom)
-    monkeypatch.setattr("valrod.solver.solve", boom)
+    monkeypatch.setattr("valrod.equilibrium.solver.solve", boom)
 
 
 @pytest.mark.usefixtures("no_compute")
@@ -869,7 +869,7 @@ def test_shape_round_trip(shape: Path) -> None:
 
 
 def test_reproduce_writers_are_atomic_too(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from valrod import reproduce
+    from valrod.paper import reproduce
 
     path = tmp_path / "table2.csv"
     reproduce._write_table(path, [{"st": 2.0, "Q_cr": 1.5}], ("st", "Q_cr"))

@@ -16,7 +16,7 @@ import pytest
 import valrod
 
 HEAVY = ("matplotlib", "scipy.linalg", "scipy.special", "scipy.optimize", "scipy.integrate",
-         "scipy.sparse", "valrod.closed_form", "valrod.plots", "tqdm")
+         "scipy.sparse", "valrod.rod.closed_form", "valrod.plots", "tqdm")
 
 CODE = """
 import json, sys

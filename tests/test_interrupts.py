@@ -76,7 +76,7 @@ def _check_partial_file(csv: Path, sig: int) -> dict:
     assert "interrupted" in kinds, meta["stop"]
     name = signal.Signals(sig).name
     assert any(name in s["message"] for s in meta["stop"] if s["kind"] == "interrupted")
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
 
     br = Branch.read_csv(str(csv))
     assert len(br) >= 1
@@ -129,7 +129,7 @@ def _nap(x: float) -> float:
 
 
 def test_runner_interrupt_keeps_finished_and_leaves_no_worker() -> None:
-    from valrod import runner
+    from valrod.studies import runner
 
     kids: list[int] = []
 
@@ -149,7 +149,7 @@ def test_runner_interrupt_keeps_finished_and_leaves_no_worker() -> None:
 
 
 def test_runner_keeps_other_results_when_one_fails() -> None:
-    from valrod import runner
+    from valrod.studies import runner
 
     out = runner.run([(_nap, {"x": x}) for x in (0.01, "x", 0.02)], workers=2, warm=False)
     assert out[0].outputs == 0.01 and out[2].outputs == 0.02
@@ -278,7 +278,7 @@ def test_runner_drain_hands_the_stop_to_running_workers(drain: float) -> None:
     cancelled either way)."""
     import threading
 
-    from valrod import runner
+    from valrod.studies import runner
 
     timer = threading.Timer(1.5, interrupts.request, args=(signal.SIGINT,))
     timer.start()
@@ -306,7 +306,7 @@ def test_runner_here_keeps_what_a_drained_call_returns() -> None:
     """workers = 1 runs the calls here: with ``drain`` the call cut by the stop is kept too."""
     import threading
 
-    from valrod import runner
+    from valrod.studies import runner
 
     for drain, kept in ((0.0, []), (1.0, [0])):
         timer = threading.Timer(0.5, interrupts.request, args=(signal.SIGINT,))

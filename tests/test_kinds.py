@@ -7,10 +7,10 @@ import json
 
 import pytest
 
-from valrod.branch import SpecialPoint
-from valrod.continuation import SPECIAL_KINDS, StopReason
-from valrod.kinds import Special, Stop
-from valrod.output import to_json
+from valrod.io.output import to_json
+from valrod.paths.branch import SpecialPoint
+from valrod.paths.continuation import SPECIAL_KINDS, StopReason
+from valrod.paths.kinds import Special, Stop
 
 
 def test_kinds_are_their_file_strings() -> None:

@@ -1,5 +1,5 @@
-"""The package is laid out by concept; the modules' earlier flat names still import, each as
-the moved module itself (valrod._MOVED)."""
+"""The package is laid out by concept (one module a concept, in subpackages); the modules'
+earlier flat names (valrod.chart, valrod.shooting, ...) are gone with their alias table."""
 
 from __future__ import annotations
 
@@ -35,44 +35,35 @@ def test_top_level_holds_only_the_entry_points_and_subpackages() -> None:
         assert (PACKAGE / d / "__init__.py").is_file()
 
 
-def test_every_moved_module_exists_where_the_table_says() -> None:
-    for old, new in valrod._MOVED.items():
-        path = PACKAGE.joinpath(*new.split(".")[1:]).with_suffix(".py")
-        assert path.is_file(), (old, new)
-        assert not (PACKAGE / f"{old}.py").exists(), old
+# the modules' flat names before the package was laid out by concept
+FLAT_NAMES = ("branch", "chart", "closed_form", "contact", "contact_state", "continuation",
+              "controls", "equilibria", "files", "kinds", "loads", "locate", "model", "output",
+              "past_contact", "planar", "point_contact", "problem", "report", "reproduce", "runner",
+              "shooting", "solver", "sweeps", "tasks", "topology")
 
 
-@pytest.mark.parametrize("old", sorted(valrod._MOVED))
-def test_an_old_name_is_the_moved_module_itself(old: str) -> None:
-    new = importlib.import_module(valrod._MOVED[old])
-    assert importlib.import_module(f"valrod.{old}") is new
-    assert getattr(valrod, old) is new
-    # its own name and spec, so that pickles, reload and workers see one module
-    assert new.__name__ == valrod._MOVED[old]
-    assert new.__spec__ is not None and new.__spec__.name == new.__name__
-    assert sys.modules[f"valrod.{old}"] is new
+@pytest.mark.parametrize("old", FLAT_NAMES)
+def test_an_earlier_flat_name_no_longer_imports(old: str) -> None:
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(f"valrod.{old}")
+    with pytest.raises(AttributeError):
+        getattr(valrod, old)
+    assert not (PACKAGE / f"{old}.py").exists()
 
 
-def test_patching_an_old_name_patches_the_moved_module(monkeypatch: pytest.MonkeyPatch) -> None:
-    from valrod.studies import chart as new
-
-    monkeypatch.setattr("valrod.chart.MAX_SECANT", 3)
-    assert new.MAX_SECANT == 3
-
-
-def test_old_and_new_names_in_a_fresh_process() -> None:
-    """Imported first by an old name, then by the new one (and the reverse): one module."""
+def test_one_module_by_either_import_route_in_a_fresh_process() -> None:
+    """A module imported by ``from`` and by attribute, lazily: one module."""
     code = """
 import json, importlib, pickle
 import valrod
-from valrod.shooting import evaluate          # old name first
+from valrod.equilibrium.shooting import evaluate
 import valrod.equilibrium.shooting as new
-import valrod.paths.continuation as cont       # new name first
-from valrod import continuation
+import valrod.paths.continuation as cont
+from valrod.paths import continuation
 from valrod.studies import twist_path          # the loading processes, re-exported
 out = {
-    "same_first_old": evaluate is new.evaluate,
-    "same_first_new": continuation is cont,
+    "same_from": evaluate is new.evaluate,
+    "same_package": continuation is cont,
     "trace_lazy": valrod.paths.continuation.trace is cont.trace,
     "twist": twist_path.__module__,
     "table2": list(valrod.paper.TABLE2_ST)[:2],
@@ -83,7 +74,7 @@ print(json.dumps(out))
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=_env())
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout.strip().splitlines()[-1])
-    assert out == {"same_first_old": True, "same_first_new": True, "trace_lazy": True,
+    assert out == {"same_from": True, "same_package": True, "trace_lazy": True,
                    "twist": "valrod.studies.loading", "table2": [1.2, 2.0],
                    "pickled": "valrod.studies.tasks"}
 

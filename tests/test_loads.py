@@ -15,8 +15,8 @@ from hypothesis import strategies as st_
 from scipy.optimize import brentq
 from scipy.special import ellipe, ellipk
 
-from valrod import loads
-from valrod.solver import Equilibrium, Status
+from valrod.equilibrium import loads
+from valrod.equilibrium.solver import Equilibrium, Status
 from valrod.stability import stability_of, stability_under
 from valrod.studies import controls
 from valrod.studies.equilibria import solve  # Newton, then the twist path
@@ -325,7 +325,7 @@ def test_cli_pull_control_reaches_the_located_pull_maximum() -> None:
 
 # ---------------------------------------------------------------------------- studies
 def test_twist_path_under_torque_control_direct_test_and_fold_rule_agree(tmp_path) -> None:
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
     from valrod.studies import twist_path
 
     br = twist_path(2.0, both=False, control="torque", topology=False)

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from valrod.locate import illinois
+from valrod.paths.locate import illinois
 
 
 def _plain(f):

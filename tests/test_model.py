@@ -7,8 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st_
 from scipy.integrate import solve_ivp
 
-from valrod import model
 from valrod.kernels import integrate as kern
+from valrod.rod import equations as model
 
 finite = st_.floats(min_value=-5.0, max_value=5.0, allow_nan=False)
 

@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 
 import valrod
-from valrod.branch import Branch
-from valrod.continuation import ContinuationOptions
+from valrod.equilibrium.solver import Equilibrium, SolverOptions, Status, _failure_advice
 from valrod.kernels import integrate as kern
-from valrod.solver import Equilibrium, SolverOptions, Status, _failure_advice
+from valrod.paths.branch import Branch
+from valrod.paths.continuation import ContinuationOptions
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "1e150": 1e150}
@@ -39,9 +39,9 @@ CHILD = textwrap.dedent(r'''
     import numpy as np
     from dataclasses import replace
     from valrod.kernels import compiled as kern, integrate as jit
-    from valrod import shooting as sh
-    from valrod.branch import Branch
-    from valrod.solver import SolverOptions
+    from valrod.equilibrium import shooting as sh
+    from valrod.paths.branch import Branch
+    from valrod.equilibrium.solver import SolverOptions
     from valrod.studies.equilibria import solve  # Newton, then the twist path
     from valrod.stability import stability
     from valrod.studies.loading import _stability_of
@@ -454,10 +454,10 @@ def test_one_table_of_kernel_statuses():
     assert codes == set(kern.STATUS_MESSAGES)
     assert all(kern.status_message(c) for c in codes)
     assert "unknown" in kern.status_message(99)
-    import valrod.shooting
+    import valrod.equilibrium.shooting
     import valrod.stability
 
-    for mod in (valrod.shooting, valrod.stability):  # no private tables of their own
+    for mod in (valrod.equilibrium.shooting, valrod.stability):  # no private tables of their own
         src = Path(mod.__file__).read_text()
         assert "too many integration steps" not in src and "step size underflow" not in src
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import valrod
-from valrod.continuation import ContinuationOptions
-from valrod.solver import SolverOptions
+from valrod.equilibrium.solver import SolverOptions
+from valrod.paths.continuation import ContinuationOptions
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 

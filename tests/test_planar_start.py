@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy import special
 
-from valrod import closed_form as cf
-from valrod import shooting as sh
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import planar_guess
+from valrod.rod import closed_form as cf
 from valrod.rod import planar as _planar
-from valrod.solver import planar_guess
 
 
 @pytest.mark.parametrize("m", [0.0, 1e-12, 0.1, 0.5, 0.826, 0.9, 0.999])

@@ -14,8 +14,8 @@ import pytest  # noqa: E402
 from mpl_toolkits.mplot3d import Axes3D  # noqa: E402
 
 from valrod import plots  # noqa: E402
-from valrod.branch import Branch, SpecialPoint  # noqa: E402
-from valrod.solver import Equilibrium  # noqa: E402
+from valrod.equilibrium.solver import Equilibrium  # noqa: E402
+from valrod.paths.branch import Branch, SpecialPoint  # noqa: E402
 from valrod.studies.equilibria import solve  # noqa: E402
 
 NAN = math.nan

@@ -24,11 +24,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st_
 
-from valrod import point_contact as pc
-from valrod.branch import Branch
 from valrod.equilibrium import contact_state
-from valrod.model import rhs, rotation_matrix, twist_quaternion
-from valrod.solver import SolverOptions
+from valrod.equilibrium.solver import SolverOptions
+from valrod.geometry import point_contact as pc
+from valrod.paths.branch import Branch
+from valrod.rod.equations import rhs, rotation_matrix, twist_quaternion
 from valrod.stability import stability_of
 from valrod.studies import twist_path
 
@@ -174,7 +174,7 @@ def test_the_path_stops_where_the_contact_spreads(st3) -> None:  # type: ignore[
 
 
 def test_contact_rows_keep_the_link_of_the_free_path(st3) -> None:  # type: ignore[no-untyped-def]
-    from valrod import topology as topo
+    from valrod.geometry import topology as topo
 
     _, _, path = st3
     for p in path.points[::8]:
@@ -257,7 +257,7 @@ def test_a_finer_mesh_gives_the_same_contact_state(st3) -> None:  # type: ignore
     s = path.points[len(path.points) // 2].state
     fine = pc.Mesh(tuple(2 * k for k in s.mesh.pieces))  # type: ignore[arg-type]
     nodes = fine.nodes(s.s1, s.s2)[:-1]
-    from valrod import shooting as sh
+    from valrod.equilibrium import shooting as sh
 
     x0 = np.concatenate((sh.pack(s.shape(nodes).states), s.unknowns[-3:]))
     f2 = pc.solve_contact(x0, s.st, s.phi, s.alpha, RADIUS, fine)
@@ -374,6 +374,6 @@ def test_a_stop_where_the_bend_radius_reaches_r_names_that_cause() -> None:
     S1, S2 = np.meshgrid(s, s, indexing="ij")
     away = (S2 - S1 > 0.05) & ~((abs(S1 - end.state.s1) < 0.01) & (abs(S2 - end.state.s2) < 0.01))
     assert np.min(np.linalg.norm(x[:, None] - x[None], axis=2)[away]) > 2 * RADIUS
-    from valrod.kinds import Stop
+    from valrod.paths.kinds import Stop
 
     assert Stop(path.stop.kind).complete  # as far as the model goes, like second_contact

@@ -12,10 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st_
 
 import valrod
-from valrod import closed_form
-from valrod import shooting as sh
-from valrod.problem import FIXED_LENGTH, PROBLEMS, VAL, fixed_length_unknowns, problem_named
-from valrod.solver import SolverOptions, Status, planar_guess, solve_problem
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import SolverOptions, Status, planar_guess, solve_problem
+from valrod.rod import closed_form
+from valrod.rod.problem import FIXED_LENGTH, PROBLEMS, VAL, fixed_length_unknowns, problem_named
 
 TIGHT = SolverOptions(tol=1e-12, rtol=1e-13, atol=1e-14)
 
@@ -140,7 +140,7 @@ def test_a_control_in_both_the_rate_and_the_end_conditions_has_both_in_its_colum
     # sleeve; its c column must be d/dc of the residual through the flow and the end row
     import dataclasses
 
-    from valrod.problem import Control
+    from valrod.rod.problem import Control
 
     def end(y1, p):
         return np.array([y1[10] - p["c"], y1[11], y1[12], y1[8], y1[9],
@@ -171,7 +171,7 @@ def test_a_control_in_both_the_rate_and_the_end_conditions_has_both_in_its_colum
 # ---------------------------------------------------------------- continuation of any problem
 def _fixed_start(st: float, options: SolverOptions) -> valrod.Equilibrium:
     """The planar fixed-length state at d = 1 - 1/st, as an Equilibrium of that problem."""
-    from valrod.solver import equilibrium_from
+    from valrod.equilibrium.solver import equilibrium_from
 
     res = solve_problem(FIXED_LENGTH, {"d": 1.0 - 1.0 / st, "phi": 0.0}, 1.0, segments=4, options=options)
     assert res.status is Status.CONVERGED, res.message
@@ -182,7 +182,7 @@ def test_twist_path_of_the_fixed_length_rod_is_the_val_path_rescaled() -> None:
     """The same continuation code traces the fixed-length rod in phi at d = 1/2: its folds
     are at the VAL path's phi (phi is the same angle in both scalings), and on phi = k pi
     Q_l = Q st, T_l = T st^2 (st = 2)."""
-    from valrod.continuation import ContinuationOptions, run
+    from valrod.paths.continuation import ContinuationOptions, run
 
     opts = ContinuationOptions(bounds=(0.0, 14.0), milestone_spacing=math.pi, solver=TIGHT)
     val, stop_v = run(valrod.solve(2.0, 0.0, options=TIGHT), "phi", 1, opts)
@@ -211,12 +211,12 @@ def test_path_in_the_end_shortening_lands_where_the_val_path_in_st_does() -> Non
     """The fixed-length rod continued in its own control d (at phi = 1) meets the VAL
     path in st at st = 1/(1 - d): the same states, rescaled; and it stops at its own bound
     of d, read from the problem."""
-    from valrod.continuation import ContinuationOptions, run
+    from valrod.paths.continuation import ContinuationOptions, run
 
     ds = (0.4, 0.5, 0.6)
     sts = tuple(1.0 / (1.0 - d) for d in ds)
     start_v = valrod.solve(1.5, 1.0, options=TIGHT)
-    from valrod.solver import equilibrium_from
+    from valrod.equilibrium.solver import equilibrium_from
 
     u0 = fixed_length_unknowns(start_v.unknowns, 1.5)
     res = solve_problem(FIXED_LENGTH, {"d": 1.0 - 1.0 / 1.5, "phi": 1.0}, 1.0, u0, start_v.segments, TIGHT)

@@ -14,9 +14,9 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st_
 from scipy.integrate import solve_ivp
 
-from valrod import model
-from valrod.shooting import node_states, uniform_nodes
-from valrod.solver import Equilibrium, Status
+from valrod.equilibrium.shooting import node_states, uniform_nodes
+from valrod.equilibrium.solver import Equilibrium, Status
+from valrod.rod import equations as model
 from valrod.stability import MARGINAL, stability_of
 from valrod.studies import solve_all
 from valrod.studies.equilibria import solve  # Newton, then the twist path

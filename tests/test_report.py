@@ -11,9 +11,9 @@ from typing import Any
 
 import pytest
 
-from valrod import closed_form, paper
-from valrod import reproduce as rep
-from valrod.report import (
+from valrod import paper
+from valrod.paper import reproduce as rep
+from valrod.paper.report import (
     AGREES,
     DIFFERS,
     KNOWN_SLIP,
@@ -23,6 +23,7 @@ from valrod.report import (
     table,
     verdict,
 )
+from valrod.rod import closed_form
 from valrod.studies import critical_values, paper_direction
 
 _COPY = Path("shared") / "paper" / "val-elastica.md"
@@ -308,7 +309,7 @@ def test_slips_in_our_words_with_their_numbers(small_run: Path) -> None:
     sec = _sections(_md(small_run))["The"]
     assert "Fig. 10 caption writes phi(1) where it means st" in sec
     assert f"{closed_form.buckling_torque(0.0):.10g}" in sec  # computed, not typed
-    from valrod.branch import Branch
+    from valrod.paths.branch import Branch
 
     br = Branch.read_csv(small_run / "data" / "twist_st2.csv")
     slope = (br["Q"][1] - br["Q"][0]) / (br["phi"][1] - br["phi"][0])

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valrod import reproduce as rep
-from valrod.branch import Branch
+from valrod.paper import reproduce as rep
+from valrod.paths.branch import Branch
 
 
 def _nonempty(p: Path) -> bool:

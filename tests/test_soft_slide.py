@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from valrod import continuation as C
-from valrod import shooting as sh
-from valrod.solver import Equilibrium, Factored, SolverOptions, Status
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import Equilibrium, Factored, SolverOptions, Status
+from valrod.paths import continuation as C
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 DATA = Path(__file__).parent / "data" / "soft_slide_st1.15.json"
@@ -71,7 +71,7 @@ def test_without_the_weighted_step_the_corrector_stalls(point: C.PathPoint,
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     # the regression this guards: the equilibration's truncation alone cannot go on (nor
     # without the curved step, the other way out of a near-null direction, which is off here)
-    from valrod import solver
+    from valrod.equilibrium import solver
 
     monkeypatch.setattr(solver, "_CURVED_TRIES", 0)
     monkeypatch.setattr(Factored, "solve_truncated_weighted",
@@ -109,7 +109,7 @@ def test_a_torque_row_next_to_a_tight_loop_follows_the_curved_valley_of_its_slid
     scaled) raises it to 4e-4, every shorter one too, and the truncated step leaves the
     slide's 1e-10 as it is, so Newton stalled just above the tolerance. The full step, then
     truncated steps back down to the valley's floor (solver._curved_step), converge."""
-    from valrod import solver
+    from valrod.equilibrium import solver
     from valrod.studies import chart
 
     d = json.loads(SLIDE.read_text())

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson
 
-from valrod import closed_form as cf
-from valrod import shooting as sh
-from valrod.solver import Equilibrium, SolverOptions, Status
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import Equilibrium, SolverOptions, Status
+from valrod.rod import closed_form as cf
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 
@@ -271,7 +271,7 @@ def _scipy_residual(eq: Equilibrium) -> float:
     its tightest rtol (2.3e-14) on the numpy model, atol 1e-20."""
     from scipy.integrate import solve_ivp
 
-    from valrod import model
+    from valrod.rod import equations as model
 
     Y, nodes, worst = sh.node_states(eq.unknowns, eq.segments), sh.uniform_nodes(eq.segments), 0.0
     for j in range(eq.segments):
@@ -306,7 +306,7 @@ def test_atol_follows_rtol() -> None:
 def test_a_tight_tolerance_is_reached_by_an_independent_integrator(long_twisted) -> None:  # type: ignore[no-untyped-def]
     """At tol = rtol = 1e-12 the state solved (atol was fixed at 1e-12) had a residual of 1e-10
     re-integrated: the tolerance reported is now reached, to scipy's DOP853."""
-    from valrod.solver import integration_residual, reach_tolerance
+    from valrod.equilibrium.solver import integration_residual, reach_tolerance
 
     fixed = SolverOptions(tol=1e-12, rtol=1e-12, atol=1e-12)  # the old atol: the reported residual
     old = solve(long_twisted.st, long_twisted.phi, long_twisted.alpha, guess=long_twisted, options=fixed,
@@ -330,7 +330,7 @@ def test_a_tolerance_beyond_the_integrator_is_refused_in_one_line(long_twisted) 
     import subprocess
     import sys
 
-    from valrod.solver import reach_tolerance
+    from valrod.equilibrium.solver import reach_tolerance
 
     p = subprocess.run([sys.executable, "-m", "valrod", "solve", "--st", "80", "--phi", "60", "--alpha", "7",
                         "--tol", "1e-13", "--rtol", "1e-13"], capture_output=True, text=True)
@@ -348,8 +348,8 @@ def test_a_shape_at_a_node_of_a_state_solved_at_the_integrators_limit() -> None:
     # valrod solve --st 80 --phi 60 --alpha 7 --tol 1e-12 tightens rtol to 4.4e-14: sampling
     # the shape exactly at a node (the thickness does) was an integration over a few ulps,
     # which underflowed its step size: a traceback where the state itself was fine
+    from valrod.equilibrium.solver import reach_tolerance
     from valrod.geometry.contact import thickness
-    from valrod.solver import reach_tolerance
 
     eq = reach_tolerance(solve(80.0, 60.0, 7.0, options=SolverOptions(tol=1e-12)))
     assert eq.converged and eq.options.rtol < 1e-13, eq.message

@@ -19,12 +19,12 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from valrod import shooting as sh
 from valrod import stability as stab
-from valrod.closed_form import planar_axial_force, planar_clamp_moment
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import Equilibrium, SolverOptions, Status
 from valrod.kernels import integrate as kern
-from valrod.model import SYMMETRY_PAIRS, rotation_matrix, symmetry_generator
-from valrod.solver import Equilibrium, SolverOptions, Status
+from valrod.rod.closed_form import planar_axial_force, planar_clamp_moment
+from valrod.rod.equations import SYMMETRY_PAIRS, rotation_matrix, symmetry_generator
 from valrod.stability import MARGINAL, StabilityResult, stability
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
@@ -367,7 +367,7 @@ def test_work_is_bounded(st: float, phi: float) -> None:
 @pytest.mark.slow
 def test_index_changes_exactly_at_phi_folds_on_the_st_125_path() -> None:
     """Maddocks: under rotation control stability changes at phi-folds (paper Fig. 5)."""
-    from valrod.continuation import ContinuationOptions, run
+    from valrod.paths.continuation import ContinuationOptions, run
 
     pts, _ = run(planar(1.25), "phi", 1, ContinuationOptions(bounds=(-12.0, 24.0), max_dlam=0.2))
     res = [stability(p.eq) for p in pts]

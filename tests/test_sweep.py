@@ -16,8 +16,9 @@ from typing import Any
 import pytest
 
 import valrod
-from valrod import cli, interrupts, sweeps, tasks
-from valrod.tasks import Input, Task
+from valrod import cli, interrupts
+from valrod.studies import sweeps, tasks
+from valrod.studies.tasks import Input, Task
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 COUNTER = "VALROD_TEST_SWEEP_COUNTER"  # a file each execution of the test task appends to
@@ -337,7 +338,8 @@ def test_a_directory_of_another_task_or_other_files_is_refused(tmp_path: Path) -
 
 
 def test_work_is_counted_per_call_not_in_a_global() -> None:
-    from valrod import runner, shooting
+    from valrod.equilibrium import shooting
+    from valrod.studies import runner
 
     calls = [(tasks.solve_task, {"st": 2.0, "phi": phi}) for phi in (0.5, 1.0)]
     a, b = runner.run(calls, workers=1)
@@ -363,7 +365,7 @@ def _dask() -> Any:
 @pytest.mark.slow
 def test_dask_local_cluster_equals_serial_and_the_critical_command(tmp_path: Path) -> None:
     _dask()
-    from valrod import runner
+    from valrod.studies import runner
 
     grid = {"st": [2.0, 3.0]}
     client, cluster = runner.local_cluster(2)
@@ -389,7 +391,7 @@ def test_dask_local_cluster_equals_serial_and_the_critical_command(tmp_path: Pat
 @pytest.mark.slow
 def test_dask_worker_killed_mid_sweep_still_completes(tmp_path: Path) -> None:
     _dask()
-    from valrod import runner
+    from valrod.studies import runner
 
     grid = {"st": [3.0], "phi": [0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2]}  # about 1 s each
     client, cluster = runner.local_cluster(2)

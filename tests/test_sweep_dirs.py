@@ -15,8 +15,9 @@ from typing import Any
 
 import pytest
 
-from valrod import cli, sweeps
-from valrod.tasks import Input, Task
+from valrod import cli
+from valrod.studies import sweeps
+from valrod.studies.tasks import Input, Task
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from valrod import topology as tp
+from valrod.equilibrium.solver import Status
+from valrod.geometry import topology as tp
 from valrod.paper import TABLE2_ST
-from valrod.solver import Status
 from valrod.studies import paper_direction, twist_path
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
@@ -146,7 +146,7 @@ def _planar_self_crossing(st: float) -> bool:
     """Whether the closed-form planar buckled shape (DESIGN.md section 5), closed by the x
     axis beyond its ends, crosses itself: a brute-force test of every pair of chords of a
     fine sampling (strict sign changes of the 2D orientations)."""
-    from valrod import closed_form as cf
+    from valrod.rod import closed_form as cf
 
     xy = cf.planar_state(st, np.linspace(0.0, 1.0, 1201))[:, 10:12]
     far = 10.0 * st

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from valrod import shooting as sh
-from valrod.solver import SolverOptions, Status
+from valrod.equilibrium import shooting as sh
+from valrod.equilibrium.solver import SolverOptions, Status
 from valrod.studies.equilibria import solve  # Newton, then the twist path
 
 
