@@ -1503,6 +1503,74 @@ def as_st_fold(curve: Curve) -> Curve:
     return replace(curve, kind=ST_FOLD, stops=stops, meta={**curve.meta, "same_set_as": "phi_fold"})
 
 
+@dataclass
+class _Doing:
+    """What a chart was doing (for the message of an interrupt)."""
+
+    doing: str
+
+
+def _chart_range(st_min: float, st_max: float, alpha: float) -> tuple[float, float, float]:
+    """st_min, st_max and alpha of a chart, checked (ValueError naming the problem)."""
+    st_min, _, alpha = validate_inputs(st_min, 0.0, alpha)
+    st_max, _, _ = validate_inputs(st_max, 0.0, alpha)
+    if not 1.0 < st_min < st_max:
+        raise ValueError(f"need 1 < st_min < st_max, got st_min = {st_min:g}, st_max = {st_max:g}")
+    return st_min, st_max, alpha
+
+
+def _chart_kinds(kinds: Sequence[str]) -> list[str]:
+    """The test functions a chart traces for the curve kinds asked (st_fold: phi_fold's)."""
+    unknown = [k for k in kinds if k not in TESTS and k != ST_FOLD]
+    if unknown:
+        raise ValueError(f"unknown curve kind {unknown[0]!r}: choose from {', '.join(TESTS)}, {ST_FOLD}")
+    return [k for k in TESTS if k in kinds or (k == "phi_fold" and ST_FOLD in kinds)]
+
+
+def _chart_marks(st_min: float, st_max: float, alpha: float, at: Sequence[float],
+                 seed_at: Sequence[float]) -> tuple[list[float], list[float]]:
+    """The st every curve lands on (``at`` and the ends) and the st of the seeding twist paths
+    (``seed_at``, else ``at``, else the middle of the range), checked to lie in the range."""
+    marks_st = sorted({float(validate_inputs(s, 0.0, alpha)[0]) for s in at} | {st_min, st_max})
+    outside = [s for s in marks_st if not st_min <= s <= st_max]
+    if outside:
+        raise ValueError(f"--at values must lie in [st_min, st_max] = [{st_min:g}, {st_max:g}], got "
+                         f"{', '.join(f'{s:g}' for s in outside)}")
+    seeds = sorted({float(s) for s in seed_at} or set(at) or {0.5 * (st_min + st_max)})
+    bad = [s for s in seeds if not st_min <= s <= st_max]
+    if bad:
+        raise ValueError(f"seed st values must lie in [{st_min:g}, {st_max:g}], got "
+                         f"{', '.join(f'{s:g}' for s in bad)}")
+    return marks_st, seeds
+
+
+def _trace_seeds(kind: str, eqs: Sequence[Equilibrium], st: float, curves: list[Curve], failures: list[str],
+                 marks: Marks, options: SolverOptions, asked: list[str], where: _Doing) -> None:
+    """Each seed of ``kind`` found on the twist path at st that is on no curve traced yet:
+    refined, traced both ways, and appended to ``curves`` with its mirror image (a seed that
+    cannot be refined is a line of ``failures``)."""
+    test = TESTS[kind]
+    for eq in eqs:
+        if any(_on_curve(_unrefined(eq), c) for c in curves if c.kind == kind):
+            continue  # a fold of a curve traced already (or of its mirror image)
+        if not curves:
+            where.doing = (f"while refining a {kind} seed found on the twist path at st = {st:g}, "
+                           "before a curve was begun")
+        try:
+            seed = refine(test, eq, options, along="y")
+        except FoldFailed as exc:
+            failures.append(f"a {kind} seed at st = {st:g}, phi = {eq.phi:.6g} could not be refined: {exc}")
+            continue
+        if any(_on_curve(seed, c) for c in curves if c.kind == kind):
+            continue
+        where.doing = f"while tracing the {', '.join(asked)} curves"
+        curve = trace(test, seed, marks, options)
+        curves.append(curve)
+        if not _self_symmetric(curve):
+            curves.append(mirror_image(curve, len(curves) - 1))
+        interrupts.check()
+
+
 def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: Sequence[float] = (),
           seed_at: Sequence[float] = (), kinds: Sequence[str] = ("Q_fold", "phi_fold"),
           options: SolverOptions | None = None, phi_step: float = PI,
@@ -1514,25 +1582,9 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
     Every curve lands on each st of ``at``, on both ends, and on phi = k ``phi_step``. The
     ``Q_cr`` envelope is added when ``Q_fold`` is among the kinds; ``st_fold`` gives the
     phi_fold curves read the other way (``as_st_fold``)."""
-    st_min, _, alpha = validate_inputs(st_min, 0.0, alpha)
-    st_max, _, _ = validate_inputs(st_max, 0.0, alpha)
-    if not 1.0 < st_min < st_max:
-        raise ValueError(f"need 1 < st_min < st_max, got st_min = {st_min:g}, st_max = {st_max:g}")
-    unknown = [k for k in kinds if k not in TESTS and k != ST_FOLD]
-    if unknown:
-        raise ValueError(f"unknown curve kind {unknown[0]!r}: choose from {', '.join(TESTS)}, {ST_FOLD}")
-    asked = list(kinds)
-    kinds = [k for k in TESTS if k in kinds or (k == "phi_fold" and ST_FOLD in kinds)]
-    marks_st = sorted({float(validate_inputs(s, 0.0, alpha)[0]) for s in at} | {st_min, st_max})
-    outside = [s for s in marks_st if not st_min <= s <= st_max]
-    if outside:
-        raise ValueError(f"--at values must lie in [st_min, st_max] = [{st_min:g}, {st_max:g}], got "
-                         f"{', '.join(f'{s:g}' for s in outside)}")
-    seeds = sorted({float(s) for s in seed_at} or set(at) or {0.5 * (st_min + st_max)})
-    bad = [s for s in seeds if not st_min <= s <= st_max]
-    if bad:
-        raise ValueError(f"seed st values must lie in [{st_min:g}, {st_max:g}], got "
-                         f"{', '.join(f'{s:g}' for s in bad)}")
+    st_min, st_max, alpha = _chart_range(st_min, st_max, alpha)
+    asked, kinds = list(kinds), _chart_kinds(kinds)
+    marks_st, seeds = _chart_marks(st_min, st_max, alpha, at, seed_at)
     marks = Marks(tuple(sorted(set(marks_st) | set(seeds))), st_min, st_max, phi_step)
     options = options or SolverOptions()
     t0 = time.perf_counter()
@@ -1546,12 +1598,13 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
     def named(ch: Chart) -> Chart:  # the phi_fold curves again as st_fold, as phi_fold only if asked
         return ch.only([*asked, *(["Q_cr"] if "Q_fold" in asked else [])]) if ST_FOLD in asked else ch
 
-    doing = f"before the twist path at st = {seeds[0]:g} that seeds the curves was begun"
+    where = _Doing(f"before the twist path at st = {seeds[0]:g} that seeds the curves was begun")
     try:
         for st in seeds:
             interrupts.check()
-            doing = (f"while tracing the twist path at st = {st:g} that seeds the curves, before a "
-                     "curve was begun" if not curves else doing)
+            if not curves:
+                where.doing = (f"while tracing the twist path at st = {st:g} that seeds the curves, "
+                               "before a curve was begun")
             br = twist_path(st, alpha, both=False, direction=paper_direction(st),
                             options=ContinuationOptions(solver=options), classify=False, topology=False)
             interrupts.check()  # an interrupted seed path is not a whole one: its seeds would be missing
@@ -1560,29 +1613,8 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
                 failures.append(f"the twist path at st = {st:g} that seeds the curves did not return to "
                                 f"the planar state ({why}): the folds beyond its end give no seeds")
             for kind, eqs in seeds_from_path(br, options, kinds).items():
-                if kind not in kinds:
-                    continue
-                test = TESTS[kind]
-                for eq in eqs:
-                    if any(_on_curve(_unrefined(eq), c) for c in curves if c.kind == kind):
-                        continue  # a fold of a curve traced already (or of its mirror image)
-                    if not curves:
-                        doing = (f"while refining a {kind} seed found on the twist path at st = {st:g}, "
-                                 "before a curve was begun")
-                    try:
-                        seed = refine(test, eq, options, along="y")
-                    except FoldFailed as exc:
-                        failures.append(f"a {kind} seed at st = {st:g}, phi = {eq.phi:.6g} could not be "
-                                        f"refined: {exc}")
-                        continue
-                    if any(_on_curve(seed, c) for c in curves if c.kind == kind):
-                        continue
-                    doing = f"while tracing the {', '.join(asked)} curves"
-                    curve = trace(test, seed, marks, options)
-                    curves.append(curve)
-                    if not _self_symmetric(curve):
-                        curves.append(mirror_image(curve, len(curves) - 1))
-                    interrupts.check()
+                if kind in kinds:
+                    _trace_seeds(kind, eqs, st, curves, failures, marks, options, asked, where)
             if done is not None:
                 done(st)
     except interrupts.Interrupted as exc:
@@ -1590,7 +1622,7 @@ def chart(st_min: float = 1.2, st_max: float = 20.0, alpha: float = 1.0, *, at: 
         # unfinished set of Q_fold curves is not the torque maximum
         raise interrupts.Interrupted(exc.signum, partial=named(Chart(
             alpha, curves, seeds, time.perf_counter() - t0,
-            meta={**meta, "interrupted": f"{exc} {doing}"}))) from None
+            meta={**meta, "interrupted": f"{exc} {where.doing}"}))) from None
     if "Q_fold" in kinds:  # Q_cr first: the images point one further
         try:
             q_cr = with_switches(envelope(curves, marks_st), curves, options)
