@@ -42,7 +42,8 @@ RTOL = 1e-10
 IGNORED = {"seconds", "wall_seconds", "cpu_seconds", "valrod", "version", "created", "message",
            "worker", "platform", "python", "numpy", "host", "started", "finished", "elapsed",
            "command", "out", "file", "path", "dataset_seconds", "advice", "work_seconds",
-           "work_cpu_seconds", "work_worker", "valrod_version"}
+           "work_cpu_seconds", "work_worker", "valrod_version",
+           "format_version"}  # the branch file format (3 from issue 28: the same numbers, the problem named)
 
 # name -> (arguments after ``valrod``, the files it writes in its directory, or () for stdout JSON)
 CASES: dict[str, tuple[list[str], tuple[str, ...]]] = {

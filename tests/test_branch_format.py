@@ -1,6 +1,6 @@
 """Branch files, format 2 (issue 10, docs/file-format.md): the CSV keeps the columns an engineer
 reads, whole numbers as whole numbers, phi also reduced to (-2 pi, 2 pi]; the solver unknowns
-live in PATH.unknowns.csv, matched row by row; the sidecar says format_version 2. Any branch
+live in PATH.unknowns.csv, matched row by row; the sidecar says format_version 3. Any branch
 round-trips bit for bit; old files load; every broken file is one line naming file and line."""
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def test_the_csv_has_the_columns_an_engineer_reads_and_whole_numbers_as_such(wri
     assert [r[0] for r in rows[1:4]] == ["-7", "-6", "-5"]  # the phi < 0 half has negative steps
     assert {r[12] for r in rows[1:]} == {"3"}  # segments
     side = json.loads(written.with_suffix(".json").read_text())
-    assert side["format_version"] == FORMAT_VERSION == 2 and list(side)[0] == "format_version"
+    assert side["format_version"] == FORMAT_VERSION == 3 and list(side)[0] == "format_version"
 
 
 def test_the_unknowns_file_matches_the_csv_row_by_row(written: Path) -> None:
@@ -272,6 +272,13 @@ def _side(path: Path, **kw: Any) -> None:
     side.write_text(json.dumps(d))
 
 
+def _side_without(path: Path, key: str) -> None:
+    side = path.with_suffix(".json")
+    d = json.loads(side.read_text())
+    del d[key]
+    side.write_text(json.dumps(d))
+
+
 def _drop_col(rows: list[list[str]], col: str) -> list[list[str]]:
     j = rows[0].index(col)
     return [r[:j] + r[j + 1:] for r in rows]
@@ -313,7 +320,7 @@ BROKEN: dict[str, tuple[Any, str, str]] = {
     "unnamed column": (lambda p: _edit_csv(p, lambda r: [[*r[0], ""], *[[*x, "1"] for x in r[1:]]]), "b.csv",
                        "line 1: column 15 has no name"),
     "format 1 csv, format 2 sidecar": (lambda p: shutil.copy(TWIST_V1, p), "b.csv",
-                                       "column 'u0': in branch file format 2 the unknowns are in "
+                                       "column 'u0': in branch file format 3 the unknowns are in "
                                        "b.unknowns.csv"),
     "format 2 csv, format 1 sidecar": (lambda p: _side(p, format_version=1), "b.csv",
                                        "line 1: not a valrod branch file (header must start with"),
@@ -325,8 +332,14 @@ BROKEN: dict[str, tuple[Any, str, str]] = {
                  "line 3: stable = '2' must be 1, 0 or empty"),
     "csv row lost": (lambda p: _edit_csv(p, lambda r: r[:-1]), "b.csv",
                      "line 21: the file ends after 19 rows, b.json says points = 20"),
-    "format_version 3": (lambda p: _side(p, format_version=3), "b.json",
-                         "written in branch file format 3; this valrod"),
+    "format_version 4": (lambda p: _side(p, format_version=4), "b.json",
+                         "written in branch file format 4; this valrod"),
+    "format 3, no problem": (lambda p: _side_without(p, "problem"), "b.json",
+                             "has no 'problem' (a sidecar of format 3 names the problem its rows solve"),
+    "problem unknown": (lambda p: _side(p, problem="cantilever"), "b.json",
+                        "problem 'cantilever' is not one this valrod knows (val, fixed_length)"),
+    "problem fixed_length": (lambda p: _side(p, problem="fixed_length"), "b.json",
+                             "its rows are states of the fixed-length clamped rod; branch files hold"),
     "format_version text": (lambda p: _side(p, format_version="2"), "b.json",
                             "format_version must be a whole number >= 1, not '2'"),
     "format_version true": (lambda p: _side(p, format_version=True), "b.json", "format_version must be"),
@@ -355,7 +368,7 @@ def test_the_unknowns_file_is_not_a_branch_csv(written: Path) -> None:
 
 
 @pytest.mark.parametrize("ok", ["columns reordered", "no stability_status", "extra column",
-                                "no format_version"])
+                                "no format_version", "format 2 without problem"])
 def test_still_valid_format_2_files_load(written: Path, ok: str) -> None:
     before = Branch.read_csv(written)
     if ok == "columns reordered":  # read by name
@@ -364,12 +377,15 @@ def test_still_valid_format_2_files_load(written: Path, ok: str) -> None:
         _edit_csv(written, lambda r: _drop_col(r, "stability_status"))
     elif ok == "extra column":
         _edit_csv(written, lambda r: [[*r[0], "load_case"], *[[*x, "2"] for x in r[1:]]])
+    elif ok == "format 2 without problem":  # a sidecar of format 2 may leave the problem out: VAL
+        _side_without(written, "problem")
+        _side(written, format_version=2)
     else:  # a format 1 sidecar (no version) beside format 1 rows: rewrite from the old file
         shutil.copy(TWIST_V1, written)
         side = json.loads(TWIST_V1.with_suffix(".json").read_text())
         written.with_suffix(".json").write_text(json.dumps(side))
     br = Branch.read_csv(written)
-    assert len(br) == len(before)
+    assert len(br) == len(before) and br.meta["problem"] == "val"
     for c in ("step", "phi", "Q", "T", "stable", "segments"):
         np.testing.assert_array_equal(br[c], before[c])
     for u, v in zip(br.unknowns, before.unknowns, strict=True):
@@ -403,7 +419,7 @@ def test_the_format_doc_examples_run_as_written(capsys: pytest.CaptureFixture[st
     for code in blocks:  # one session: the second block reads what the first wrote
         exec(compile(code, str(DOC), "exec"), scope)
     out = capsys.readouterr().out.splitlines()
-    assert re.fullmatch(r"2 clamped_rod \d+ rows", out[0]) and out[1].startswith("0 1.01 "), out
+    assert re.fullmatch(r"3 clamped_rod \d+ rows", out[0]) and out[1].startswith("0 1.01 "), out
     assert out[-1].endswith(" True"), out
     shutil.rmtree(scope["out"].parent)
 

@@ -74,7 +74,7 @@ def test_old_branch_files_still_load_and_rewrite_the_same_data(tmp_path: Path, o
     out = tmp_path / "again.csv"
     br.to_csv(out)
     # the same sidecar, now saying which file format it describes
-    assert json.loads(out.with_suffix(".json").read_text()) == {"format_version": 2, **side}
+    assert json.loads(out.with_suffix(".json").read_text()) == {"format_version": 3, "problem": "val", **side}
     # the same numbers in every column, each written as the old file wrote it or as a whole
     # number where the column is one (3, not 3.0); the unknowns in their own file
     old_rows, new_rows = _fields(old.with_suffix(".csv")), _fields(out)

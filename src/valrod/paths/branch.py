@@ -4,7 +4,7 @@ One row per computed point (special points are rows too, located on the path); c
 are numpy arrays. The shooting unknowns of every row are kept, so any point can be
 re-solved and its shape drawn (``Branch.equilibrium(i)``).
 
-Files (format 2, docs/file-format.md): ``PATH.csv`` (one row per point, the columns an
+Files (format 3, docs/file-format.md): ``PATH.csv`` (one row per point, the columns an
 engineer reads), ``PATH.unknowns.csv`` (the solver's unknowns of every row) and the
 ``PATH.json`` sidecar (format_version, inputs, settings, special points, stop reason).
 Format 1 files (valrod 0.1.0: the unknowns as ``u0..uN`` columns of PATH.csv) still load.
@@ -37,8 +37,9 @@ from valrod.io.files import (
 )
 from valrod.io.output import to_json
 from valrod.paths.kinds import Special, Stop
+from valrod.rod.problem import PROBLEMS, VAL, Problem
 
-FORMAT_VERSION = 2  # of the branch files; a sidecar without format_version is format 1
+FORMAT_VERSION = 3  # of the branch files; a sidecar without format_version is format 1
 
 # The columns every branch has (Branch.columns), in the order format 1 wrote them.
 COLUMNS = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size", "stable",
@@ -49,7 +50,7 @@ COLUMNS = ("step", "arclength", "phi", "st", "Q", "T", "iterations", "step_size"
 OPTIONAL_COLUMNS = ("stability_status",)
 TEXT_COLUMNS = ("special", "stability_status")
 
-# Format 2: the CSV columns in the order written (any further columns of a study follow).
+# Formats 2 and 3: the CSV columns in the order written (any further columns of a study follow).
 # phi_reduced is derived from phi (reduce_phi) when written, checked and dropped when read.
 ROW_COLUMNS = ("step", "phi", "phi_reduced", "st", "Q", "T", "stable", "stability_status", "special",
                "arclength", "step_size", "iterations", "segments", "stable_fold_rule")
@@ -123,6 +124,16 @@ class Branch:
     unknowns: list[np.ndarray]
     special_points: list[SpecialPoint]
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # a branch says which problem its rows solve (the sidecar's "problem"): the VAL
+        # elastica's unless its study says otherwise
+        self.meta.setdefault("problem", VAL.key)
+
+    @property
+    def problem(self) -> Problem:
+        """The boundary-value problem whose states the rows are (``rod.problem.PROBLEMS``)."""
+        return PROBLEMS[self.meta["problem"]]
 
     def __len__(self) -> int:
         return int(self.columns["phi"].size)
@@ -230,7 +241,7 @@ class Branch:
 
     # ------------------------------------------------------------------ files
     def to_csv(self, path: str | Path) -> tuple[Path, Path]:
-        """Write PATH.csv, PATH.unknowns.csv and the PATH.json sidecar (format 2);
+        """Write PATH.csv, PATH.unknowns.csv and the PATH.json sidecar (format 3);
         returns the CSV and sidecar paths (the unknowns file is files.unknowns_of(PATH)).
 
         All three are staged complete and fsync'ed before any replaces an earlier file,
@@ -261,7 +272,7 @@ class Branch:
 
     @classmethod
     def read_csv(cls, path: str | Path) -> Branch:
-        """Read a branch written by to_csv (format 2, or format 1 of valrod 0.1.0).
+        """Read a branch written by to_csv (format 3, or formats 1 and 2 of valrod 0.1.0).
 
         The files are checked as a whole (see _read_sidecar, _read_rows, _read_unknowns,
         _check_pair), and so is what they say (_check_content: the identities between
@@ -313,7 +324,7 @@ def cell(name: str, v: Any) -> str:
 
 # ------------------------------------------------------------------ writing
 def _write_rows(fh: IO[str], br: Branch, names: Sequence[str]) -> None:
-    """PATH.csv of format 2: the header, then one row per point."""
+    """PATH.csv of formats 2 and 3: the header, then one row per point."""
     cols = {c: br.columns[c] for c in names if c in br.columns}
     cols["phi_reduced"] = br.phi_reduced  # always from phi, never a stored copy
     w = csv.writer(fh)
@@ -409,6 +420,7 @@ def _read_sidecar(side: Path) -> dict[str, Any]:
         if key in meta and not isinstance(meta[key], typ):
             raise ValueError(f"{side}: {key} must be a {typ.__name__}, not {show(meta[key])}")
     _check_format_version(side, meta.get("format_version", 1))
+    _check_problem(side, meta)
     if "valrod_version" in meta:
         try:
             theirs = _major(meta["valrod_version"])
@@ -448,6 +460,24 @@ def _check_stops(side: Path, meta: dict[str, Any]) -> None:
                              f"{', '.join(_STOPS)})")
         if meta.get("complete") is True and meta.get("study") != "custom" and not Stop(stop["kind"]).complete:
             raise ValueError(f"{side}: complete is true, but stop {k} is {stop['kind']}, a path cut short")
+
+
+def _check_problem(side: Path, meta: dict[str, Any]) -> None:
+    """The problem whose states the rows are: named by a sidecar of format 3 (one of
+    ``rod.problem.PROBLEMS``), the VAL elastica's in formats 1 and 2 (set in ``meta``). The
+    rows of a branch file are states of the VAL elastica (``clamped_rod`` keeps its
+    fixed-length columns beside them), so another problem is refused in one line."""
+    if meta.get("format_version", 1) < 3:
+        meta.setdefault("problem", VAL.key)
+    elif "problem" not in meta:
+        raise ValueError(f"{side}: has no 'problem' (a sidecar of format 3 names the problem its rows "
+                         f"solve: {', '.join(PROBLEMS)})")
+    key = meta["problem"]
+    if key not in PROBLEMS:
+        raise ValueError(f"{side}: problem {show(key)} is not one this valrod knows ({', '.join(PROBLEMS)})")
+    if key != VAL.key:
+        raise ValueError(f"{side}: its rows are states of the {PROBLEMS[key].name}; branch files hold "
+                         f"states of the {VAL.name} (problem {VAL.key!r})")
 
 
 def _check_format_version(side: Path, v: Any) -> None:
@@ -555,7 +585,7 @@ def _too_few(path: Path, line: int, rows: int, points: int, side: Path) -> Value
 
 
 def _read_rows(path: Path, side: Path, points: int) -> dict[str, np.ndarray]:
-    """Format 2: the columns of PATH.csv, streamed row by row, each row checked (and
+    """Formats 2 and 3: the columns of PATH.csv, streamed row by row, each row checked (and
     phi_reduced against phi, then dropped: Branch.phi_reduced recomputes it)."""
     with contextlib.closing(_csv_rows(path, "branch file")) as rows:
         return _rows_v2(path, side, points, rows)
@@ -592,7 +622,7 @@ def _data_rows(path: Path, side: Path, points: int, rows: Iterator[tuple[int, li
 
 
 def _check_header(path: Path, header: list[str]) -> list[str]:
-    """Format 2: the header names each column once; ROW_COLUMNS (less OPTIONAL_COLUMNS)
+    """Formats 2 and 3: the header names each column once; ROW_COLUMNS (less OPTIONAL_COLUMNS)
     are all there, found by name; no u0.. columns (the unknowns have their own file)."""
     _check_names(path, header)
     for c in header:
@@ -615,7 +645,7 @@ def _check_names(path: Path, names: list[str]) -> None:
 
 
 def _read_unknowns(upath: Path, path: Path, cols: dict[str, np.ndarray]) -> list[np.ndarray]:
-    """Format 2: the unknowns of every row from PATH.unknowns.csv, which must have the
+    """Formats 2 and 3: the unknowns of every row from PATH.unknowns.csv, which must have the
     rows of PATH.csv (the same step and segments, line by line) and no more."""
     if not upath.is_file():
         what = "a directory" if upath.is_dir() else "missing"
