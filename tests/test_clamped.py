@@ -54,3 +54,24 @@ def test_a_bad_st_max_is_refused() -> None:
         clamped_rod_path(1.0)
     with pytest.raises(ValueError, match="st_max must be > 1.01"):
         clamped_rod_path(math.nan)
+
+
+def test_a_state_carries_its_problem_its_controls_and_its_outputs() -> None:
+    """An equilibrium of either problem says which problem it solves, its controls (a mapping)
+    and its outputs (a mapping) in that problem's scaling; as_val turns one into the other."""
+    import valrod
+    from valrod.equilibrium.solver import SolverOptions, equilibrium_from, solve_problem
+    from valrod.rod.problem import FIXED_LENGTH
+    from valrod.studies.clamped import as_val
+
+    eq = valrod.solve(2.0, 0.0)
+    assert eq.problem.key == "val" and eq.params == {"st": 2.0, "phi": 0.0}
+    assert eq.outputs == {"Q": eq.Q, "T": eq.T}
+    res = solve_problem(FIXED_LENGTH, {"d": 0.5, "phi": 0.0}, 1.0, options=SolverOptions())
+    fixed = equilibrium_from(res, 1.0, SolverOptions(), FIXED_LENGTH)
+    assert fixed.converged and fixed.problem is FIXED_LENGTH and fixed.params == {"d": 0.5, "phi": 0.0}
+    assert math.isnan(fixed.st)  # the VAL control is not one of its controls
+    val = as_val(fixed)
+    assert val.converged and val.problem.key == "val" and val.st == 2.0
+    assert fixed.outputs["T"] == pytest.approx(4.0 * val.T, rel=1e-14)  # T_l = T st^2
+    assert val.T == pytest.approx(eq.T, rel=1e-9) and abs(val.Q) < 1e-9

@@ -971,6 +971,11 @@ class Equilibrium:
         return {"st": self.st, "phi": self.phi}
 
     @property
+    def outputs(self) -> dict[str, float]:
+        """The problem's outputs at this state, by name (for VAL: Q and T), in its scaling."""
+        return self.problem.output_values(self.unknowns)
+
+    @property
     def rate(self) -> float:
         """The factor of d/ds in the rod equations (the VAL elastica's st)."""
         return float(self.problem.rate(self.params))

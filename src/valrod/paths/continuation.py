@@ -181,6 +181,16 @@ class PathPoint:
         return float(self.eq.params[self.parameter])
 
     @property
+    def params(self) -> dict[str, float]:
+        """The values of the problem's controls at this point (``Equilibrium.params``)."""
+        return self.eq.params
+
+    @property
+    def outputs(self) -> dict[str, float]:
+        """The problem's outputs at this point, by name (``Equilibrium.outputs``)."""
+        return self.eq.outputs
+
+    @property
     def dQ(self) -> float:
         """dQ/ds along the path (Q = M1(0), an unknown)."""
         return self.eq.problem.outputs["Q"].of(self.tangent_u)

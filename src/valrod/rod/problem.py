@@ -114,6 +114,10 @@ class Problem:
         """Output ``name`` at the unknowns u."""
         return self.outputs[name].of(u)
 
+    def output_values(self, u: np.ndarray) -> dict[str, float]:
+        """Every output at the unknowns u, by name (in the problem's own scaling)."""
+        return {name: out.of(u) for name, out in self.outputs.items()}
+
     def __repr__(self) -> str:
         return f"Problem({self.name}: controls {', '.join(self.control_names)})"
 
