@@ -50,10 +50,24 @@ def test_every_row_is_a_val_equilibrium_by_its_own_residual() -> None:
 
 
 def test_a_bad_st_max_is_refused() -> None:
-    with pytest.raises(ValueError, match="st_max must be > 1.01"):
-        clamped_rod_path(1.0)
-    with pytest.raises(ValueError, match="st_max must be > 1.01"):
-        clamped_rod_path(math.nan)
+    for bad in (1.0, 1.0000001, math.nan, math.inf, -3.0):
+        with pytest.raises(ValueError, match=f"st_max must be a finite number > 1.01 .* got {bad!r}"):
+            clamped_rod_path(bad)
+
+
+def test_every_row_up_to_st_20_is_classified_and_reads_back(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Towards st = 20 the rescaled state's VAL residual exceeds tol by the integration's
+    rounding (2e-10 at st = 17, found by the trial of issue 28): polished, it is an equilibrium
+    by its own residual, and the rows keep their stability; the file reads back."""
+    br = clamped_rod_path(20.0)
+    assert set(br["stability_status"]) <= {"stable", "unstable", "marginal"}, set(br["stability_status"])
+    assert br["st"][-1] == pytest.approx(20.0, rel=1e-12)
+    np.testing.assert_allclose(br["T_fixed"], br["T"] * br["st"] ** 2, rtol=1e-9)
+    from valrod.paths.branch import Branch
+
+    br.to_csv(tmp_path / "c.csv")
+    back = Branch.read_csv(tmp_path / "c.csv")
+    np.testing.assert_array_equal(back["T_fixed"], br["T_fixed"])
 
 
 def test_a_state_carries_its_problem_its_controls_and_its_outputs() -> None:

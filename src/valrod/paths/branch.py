@@ -471,7 +471,7 @@ def _check_problem(side: Path, meta: dict[str, Any]) -> None:
         meta.setdefault("problem", VAL.key)
     elif "problem" not in meta:
         raise ValueError(f"{side}: has no 'problem' (a sidecar of format 3 names the problem its rows "
-                         f"solve: {', '.join(PROBLEMS)})")
+                         f"solve, {VAL.key!r} for the {VAL.name})")
     key = meta["problem"]
     if key not in PROBLEMS:
         raise ValueError(f"{side}: problem {show(key)} is not one this valrod knows ({', '.join(PROBLEMS)})")

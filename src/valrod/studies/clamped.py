@@ -21,6 +21,7 @@ import numpy as np
 from valrod import interrupts
 from valrod.equilibrium import shooting as sh
 from valrod.equilibrium.solver import Equilibrium, Status, equilibrium_from, solve_problem
+from valrod.equilibrium.solver import solve as newton_solve
 from valrod.paths.branch import Branch
 from valrod.paths.continuation import ContinuationOptions, Event, PathPoint
 from valrod.paths.kinds import Stop, StopReason
@@ -38,16 +39,26 @@ def shortening(st: float) -> float:
 
 def as_val(eq: Equilibrium) -> Equilibrium:
     """The state of the fixed-length problem as an equilibrium of the VAL elastica (st =
-    1/(1 - d); F by 1/st^2, M by 1/st, r by st), its residual that of the VAL system itself."""
+    1/(1 - d); F by 1/st^2, M by 1/st, r by st), converged by the VAL system's own residual: the
+    rescaled unknowns as they are if they meet the tolerance there, else polished by Newton on
+    the same mesh (the integration in the span's scaling differs by its rounding: 2e-10 at
+    st = 17). A state that does not converge so says why."""
     st = 1.0 / (1.0 - eq.params["d"])
     u = val_unknowns(eq.unknowns, st)
     system = sh.Shooting(VAL, eq.alpha, eq.segments, eq.options.integration)
     ev = system.evaluate(u, {"st": st, "phi": eq.phi}, None)
     residual = system.scaled_norm(ev.residual, u) if ev.ok else math.inf
-    ok = eq.converged and residual <= eq.options.tol
-    return replace(eq, st=st, Q=eq.Q / st, T=eq.T / st**2, unknowns=u, residual=residual, left_null=None,
-                   problem=VAL, controls=None, status=eq.status if ok else Status.NOT_EQUILIBRIUM,
-                   message=eq.message if ok else f"as a VAL state its residual is {residual:.1e}")
+    view = replace(eq, st=st, Q=eq.Q / st, T=eq.T / st**2, unknowns=u, residual=residual, left_null=None,
+                   problem=VAL, controls=None)
+    if not eq.converged or residual <= eq.options.tol:
+        return view
+    same_mesh = replace(eq.options, segments=eq.segments)
+    polished = newton_solve(st, eq.phi, eq.alpha, guess=view, options=same_mesh)
+    if polished.converged:
+        return polished
+    return replace(view, status=Status.NOT_EQUILIBRIUM,
+                   message=f"as a VAL state its residual is {residual:.1e} and Newton did not bring it "
+                           f"within tol = {eq.options.tol:g}: {polished.message}")
 
 
 @dataclass(frozen=True)
@@ -103,9 +114,9 @@ def clamped_rod_path(st_max: float = 10.0, phi: float = 0.0, alpha: float = 1.0,
     both scalings: the VAL columns (st = 1/(1 - d), T = T_l / st^2, Q = Q_l / st, the stability,
     topology and contact of the same equilibria) and ``end_shortening``, ``T_fixed``, ``Q_fixed``.
     Its special points are the fixed-length problem's (folds of d, extrema of T_l and Q_l)."""
-    if not st_max > ST_START:  # also nan
-        raise ValueError(f"st_max must be > {ST_START:g} (the path starts at st = {ST_START:g}, nearly "
-                         f"straight), got {st_max:g}")
+    if not (math.isfinite(st_max) and st_max > ST_START):  # also nan
+        raise ValueError(f"st_max must be a finite number > {ST_START:g} (the path starts at st = "
+                         f"{ST_START:g}, nearly straight), got {st_max!r}")
     _, phi, alpha = validate_inputs(ST_START, phi, alpha)
     base = options or ContinuationOptions()
     t0 = time.perf_counter()
