@@ -38,6 +38,14 @@ def shortening(st: float) -> float:
 
 
 def as_val(eq: Equilibrium) -> Equilibrium:
+    """``_as_val`` of eq, computed once a state (kept in ``eq.memo``: the events of a path ask
+    for it at every point, and its rows again)."""
+    if "as_val" not in eq.memo:
+        eq.memo["as_val"] = _as_val(eq)
+    return eq.memo["as_val"]
+
+
+def _as_val(eq: Equilibrium) -> Equilibrium:
     """The state of the fixed-length problem as an equilibrium of the VAL elastica (st =
     1/(1 - d); F by 1/st^2, M by 1/st, r by st), converged by the VAL system's own residual: the
     rescaled unknowns as they are if they meet the tolerance there, else polished by Newton on
