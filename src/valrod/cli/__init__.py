@@ -5,9 +5,10 @@ that ``valrod --help`` stays fast. Errors are one line on stderr: exit code 2 fo
 input, 1 for a computation that did not converge.
 
 One module a command (``solve``, ``twist``, ``slacken``, ``switch``, ``clamped``, ``critical``,
-``chart``, ``reproduce``, ``sweep``), each registered on the group ``main`` here; below them the
+``chart``, ``reproduce``, ``sweep``, ``path``), each registered on the group ``main`` here; below them the
 pieces they share: ``params`` (parameter types, the command class), ``common`` (exit codes, the
-error line, help texts, output checks, the progress bar), ``tables``, ``branches`` (the path
+error line, help texts, output checks, the progress bar), ``tables``, ``problems``
+(problem files: read, solve, show), ``branches`` (the path
 commands' run and report), ``workers`` (where tasks run), ``group`` (the group's one-line errors).
 Command modules import those, never each other.
 """
@@ -19,7 +20,7 @@ from typing import Any
 import click
 
 from valrod._lazy import lazy_submodules
-from valrod.cli import chart, clamped, critical, reproduce, slacken, solve, sweep, switch, twist
+from valrod.cli import chart, clamped, critical, path, reproduce, slacken, solve, sweep, switch, twist
 from valrod.cli.chart import CHART_CURVES, chart_tables
 from valrod.cli.common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, plural
 from valrod.cli.critical import critical_tables
@@ -70,6 +71,7 @@ main.add_command(critical.critical)
 main.add_command(chart.chart)
 main.add_command(reproduce.reproduce)
 main.add_command(sweep.sweep)
+main.add_command(path.path)
 
 
 # names that tests and earlier code import from valrod.cli

@@ -25,6 +25,7 @@ from valrod.cli.common import (
     write_error,
 )
 from valrod.cli.params import ANGLE, REAL, Command, Count
+from valrod.cli.problems import SET_HELP, run_solve
 
 
 def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int = 40) -> Any:
@@ -78,10 +79,15 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
               help="List every equilibrium at (st, phi) on the whole twist path (one 4 pi period of "
                    "configurations), each with its stability and where the path meets it.")
 @click.option("--radius", type=REAL, default=None, help=RADIUS_HELP)
+@click.option("--problem", "problem_path", default=None, metavar="FILE",
+              help="Solve the rod problem of this file (TOML: any rod, any ends; examples/) instead of "
+                   "the VAL elastica at (st, phi); with --set, --json and --segments only.")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help=SET_HELP + " With --problem.")
 def solve(st: float | None, phi: float | None, pull: float | None, torque: float | None, alpha: float,
           as_json: bool,
           shape_path: str | None, points: int, force: bool, segments: int | None, tol: float, rtol: float,
-          max_iter: int, along_path: bool, list_all: bool, radius: float | None) -> int:
+          max_iter: int, along_path: bool, list_all: bool, radius: float | None, problem_path: str | None,
+          settings: tuple[str, ...]) -> int:
     """One equilibrium at (st, phi), or at (st, Q) with --Q: prints the torque Q, the axial
     force T, the pull P, the strain energy U and its stability.
 
@@ -91,6 +97,9 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
     from valrod.io import output
     from valrod.stability import summary
 
+    if problem_path is not None or settings:
+        _problem_only(problem_path, st, phi, pull, torque, shape_path, along_path, list_all, radius)
+        return run_solve(str(problem_path), settings, as_json, segments or 8)
     shape_path = check_out_path("solve", shape_path, "shape.csv", sidecar=False)
     if shape_path is not None:
         refuse_foreign("solve", "--shape", [Path(shape_path)], force)
@@ -143,6 +152,20 @@ def solve(st: float | None, phi: float | None, pull: float | None, torque: float
         click.echo(f"valrod solve: {eq.message}", err=True)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _problem_only(problem_path: str | None, st: float | None, phi: float | None, pull: float | None,
+                  torque: float | None, shape_path: str | None, along_path: bool, list_all: bool,
+                  radius: float | None) -> None:
+    """--problem takes the problem's own numbers: refuse the VAL controls with it."""
+    if problem_path is None:
+        fail_usage("solve", "--set needs --problem FILE")
+    given = [name for name, v in (("--st", st), ("--phi", phi), ("--P", pull), ("--Q", torque),
+                                  ("--shape", shape_path), ("--radius", radius)) if v is not None]
+    given += [name for name, v in (("--path", along_path), ("--all", list_all)) if v]
+    if given:
+        fail_usage("solve", f"{', '.join(given)} cannot go with --problem (set the file's numbers with "
+                            "--set KEY=VALUE)")
 
 
 def _check_controls(st: float | None, phi: float | None, pull: float | None, torque: float | None,

@@ -1,0 +1,1 @@
+"""Analysis of a state of any rod problem: its stability (``rod_stability``)."""

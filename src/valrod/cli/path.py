@@ -1,0 +1,59 @@
+"""``valrod path``: the path of equilibria of a problem file's rod in one of its numbers."""
+
+from __future__ import annotations
+
+import math
+
+import click
+
+from valrod.cli.common import EXIT_FAILED, EXIT_OK, fail_usage, write_error
+from valrod.cli.params import ANGLE, Command, Count
+from valrod.cli.problems import SET_HELP, describe_path, load_problem, path_dict, write_path
+
+
+@click.command(cls=Command)
+@click.option("--problem", "problem_path", required=True, metavar="FILE",
+              help="The problem file (TOML: [rod], [start], [end]; see examples/).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help=SET_HELP)
+@click.option("--control", required=True, metavar="KEY",
+              help="The number continued, by its dotted key (rod.weight, end.force[2], start.twist).")
+@click.option("--to", "target", type=ANGLE, required=True,
+              help="The value of the control where the path ends (a number; angles may be written 4pi).")
+@click.option("--switch", is_flag=True,
+              help="At the first branch point, go on along the other branch (the buckled one).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
+@click.option("--out", "out_path", default=None, metavar="FILE",
+              help="Write the path's rows to FILE: JSON if it ends in .json, else CSV (written whole or "
+                   "not at all) [default: not written].")
+@click.option("--max-points", type=Count(2, 1_000_000), default=2000, help="Points at most (a count).")
+@click.option("--step", type=float, default=0.1,
+              help="Largest continuation step (scaled arclength, dimensionless).")
+@click.option("--segments", type=Count(1, 256), default=8, help="Shooting segments (a count).")
+def path(problem_path: str, settings: tuple[str, ...], control: str, target: float, switch: bool,
+         as_json: bool, out_path: str | None, max_points: int, step: float, segments: int) -> int:
+    """The path of equilibria of a problem file's rod in one of its numbers, from the state at
+    the file's values to --to: every row with its stability, folds and branch points located."""
+    from valrod.io import output
+    from valrod.studies.rod_study import follow
+
+    problem = load_problem("path", problem_path, settings)
+    if control not in problem.values():
+        fail_usage("path", f"--control {control}: no such number in {problem_path}; its keys are "
+                           f"{', '.join(problem.values())}")
+    if not (math.isfinite(step) and step > 0):
+        fail_usage("path", f"--step must be a positive number, got {step}")
+    result = follow(problem, control, target, segments=segments, switch=switch, max_points=max_points,
+                    step=step)
+    doc = path_dict(result, problem_path, target)
+    if out_path is not None:
+        try:
+            write_path(out_path, doc)
+        except OSError as exc:
+            click.echo(f"valrod path: error: {write_error(exc, out_path)}", err=True)
+            return EXIT_FAILED
+    click.echo(output.to_json(doc) if as_json else describe_path(doc))
+    if result.stop.kind.value == "interrupted":
+        return 128 + int(result.signal or 2)
+    return EXIT_OK if result.rows and result.stop.kind.complete else EXIT_FAILED
+
+

@@ -1,0 +1,130 @@
+"""What ``valrod solve --problem FILE`` and ``valrod path`` share: any rod problem written in a
+problem file (``valrod.rod.problem_file``; examples/*.toml), read, solved, shown.
+
+Results are in the file's units. ``--json`` prints the state's parameters and outputs by key
+(vectors as lists), its stability, and for a path its rows and special points.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from valrod.cli.common import EXIT_FAILED, EXIT_OK, fail_usage
+
+SET_HELP = ("Set a number of the problem file, KEY=VALUE with KEY its dotted name (rod.weight, "
+            "end.force[1], start.twist); repeat for several.")
+
+
+def load_problem(command: str, path: str, settings: tuple[str, ...]) -> Any:
+    """The problem of the file with the settings applied (a usage error: one line, exit 2)."""
+    from valrod.rod.problem_file import ProblemFileError, assign, read_problem
+
+    try:
+        return assign(read_problem(path), settings)
+    except ProblemFileError as exc:
+        fail_usage(command, str(exc))
+    except ValueError as exc:
+        fail_usage(command, f"{path}: {exc}")
+    return None
+
+
+def state_dict(state: Any, stab: Any) -> dict[str, Any]:
+    """A state as JSON: converged, residual, parameters and outputs by key, stability."""
+    return {"converged": bool(state.converged), "residual": state.residual,
+            "parameters": state.parameters, "outputs": state.outputs() if state.converged else {},
+            "stable": stab.stable, "stability": stab.reason, "unstable_directions": stab.index}
+
+
+def run_solve(path: str, settings: tuple[str, ...], as_json: bool, segments: int) -> int:
+    """``valrod solve --problem FILE``."""
+    from valrod.io import output
+    from valrod.studies.rod_study import solve
+
+    problem = load_problem("solve", path, settings)
+    try:
+        state, stab = solve(problem, segments=segments)
+    except (RuntimeError, ValueError) as exc:
+        click.echo(f"valrod solve: {exc}", err=True)
+        return EXIT_FAILED
+    doc = {"problem": path, **state_dict(state, stab)}
+    if as_json:
+        click.echo(output.to_json(doc))
+    else:
+        click.echo(_describe(doc))
+    if not state.converged:
+        click.echo(f"valrod solve: no equilibrium found: {state.message}", err=True)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _vec(v: Any) -> str:
+    return "(" + ", ".join(f"{x:.10g}" for x in v) + ")" if isinstance(v, list) else f"{v:.10g}"
+
+
+def _describe(doc: dict[str, Any]) -> str:
+    lines = [f"problem {doc['problem']}: " + ("converged" if doc["converged"] else "NOT converged")
+             + f", residual {doc['residual']:.2g}"]
+    for key, value in doc["outputs"].items():
+        lines.append(f"  {key:16s} {_vec(value)}")
+    word = {True: "stable", False: "unstable", None: "not assessed"}[doc["stable"]]
+    lines.append(f"  {'stability':16s} {word} ({doc['stability']})")
+    return "\n".join(lines)
+
+
+def path_dict(result: Any, problem_path: str, target: float) -> dict[str, Any]:
+    rows = [{"kind": r.kind or "", **state_dict(r.state, r.stability)} for r in result.rows]
+    special = [{**row, "kind": row["kind"]} for row in rows if row["kind"] in ("fold", "branch")]
+    for row in rows:
+        if row["kind"] == "target":
+            row["kind"] = "endpoint"
+    return {"problem": problem_path, "control": result.control, "to": target,
+            "stop": {"kind": result.stop.kind.value, "message": result.stop.message},
+            "complete": bool(result.stop.kind.complete), "rows": rows, "special_points": special}
+
+
+def describe_path(doc: dict[str, Any]) -> str:
+    key = doc["control"]
+    lines = [f"path of {doc['problem']} in {key} to {doc['to']:.10g}: {len(doc['rows'])} rows; "
+             f"stopped: {doc['stop']['message']}"]
+    for sp in doc["special_points"]:
+        word = {True: "stable", False: "unstable", None: "stability not assessed"}[sp["stable"]]
+        lines.append(f"  {sp['kind']:8s} {key} = {sp['parameters'][key]:.12g} ({word})")
+    return "\n".join(lines)
+
+
+def write_path(out_path: str, doc: dict[str, Any]) -> None:
+    from valrod.io import output
+    from valrod.io.files import write_text
+
+    if out_path.endswith(".json"):
+        write_text(out_path, output.to_json(doc) + "\n")
+        return
+    write_text(out_path, path_csv(doc))
+
+
+def path_csv(doc: dict[str, Any]) -> str:
+    """The rows as CSV: kind, stable, the control, then every output by key and component."""
+    rows = doc["rows"]
+    out_keys: list[str] = []
+    for row in rows:
+        for k, v in row["outputs"].items():
+            names = [f"{k}[{i}]" for i in range(len(v))] if isinstance(v, list) else [k]
+            out_keys += [n for n in names if n not in out_keys]
+    head = ["kind", "stable", doc["control"], *out_keys]
+    lines = [",".join(head)]
+    for row in rows:
+        flat: dict[str, Any] = {}
+        for k, v in row["outputs"].items():
+            if isinstance(v, list):
+                flat.update({f"{k}[{i}]": x for i, x in enumerate(v)})
+            else:
+                flat[k] = v
+        stable = {True: "stable", False: "unstable", None: ""}[row["stable"]]
+        cells = [row["kind"], stable, repr(row["parameters"][doc["control"]])]
+        cells += [repr(float(flat[k])) if k in flat else "" for k in out_keys]
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
+
+
