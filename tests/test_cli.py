@@ -304,7 +304,8 @@ UNITS = {"--st": "s_t/L", "--phi": "rad", "--phi-min": "rad", "--phi-max": "rad"
          "--max-points": "count", "--jobs": "count", "--row": "row", "--Q": "L/EI", "--P": "L^2/EI"}
 
 
-@pytest.mark.parametrize("name", ["solve", "twist", "slacken", "switch", "critical", "clamped", "reproduce"])
+@pytest.mark.parametrize("name", ["solve", "twist", "slacken", "switch", "critical", "clamped", "reproduce",
+                                  "path"])
 def test_every_option_has_help_with_its_unit_and_default(name: str) -> None:
     code, out, err = cli(name, "--help")
     assert code == 0 and not err, err

@@ -38,8 +38,20 @@ _LAZY = {
     "Shape": "valrod.equilibrium.solver",
     "stability_of": "valrod.stability",
     "sweep": "valrod.studies.sweeps",  # the callable sweeps.sweep_entry: valrod.sweep(...), .load(DIR)
+    # any rod (docs/problems.md): the rod, its ends, the problem
+    "Rod": "valrod.rod.model",
+    "Section": "valrod.rod.model",
+    "Clamp": "valrod.rod.model",
+    "Sleeve": "valrod.rod.model",
+    "Pin": "valrod.rod.model",
+    "Free": "valrod.rod.model",
+    "Problem": "valrod.rod.model",
+    "read_problem": "valrod.rod.problem_file",
+    "solve_problem": "valrod.studies.rod_study",  # rod_study.solve: (state, stability)
+    "follow": "valrod.studies.rod_study",
 }
-_ATTRIBUTE = {"sweep": "sweep_entry"}  # a lazy name bound to another attribute of its module
+# a lazy name bound to another attribute of its module
+_ATTRIBUTE = {"sweep": "sweep_entry", "Problem": "RodProblem", "solve_problem": "solve"}
 
 # the public submodules and subpackages, imported on first attribute access
 # (valrod.studies.twist_path(...))

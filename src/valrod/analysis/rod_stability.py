@@ -54,13 +54,23 @@ def stability(state: RodState) -> RodStability:
         return RodStability(None, None, (), "the direct test needs a clamp or sleeve at one end")
     if isinstance(natural, Free) and any(natural.moment):
         return RodStability(None, None, (), "a dead moment at a free end is not conservative")
-    if state.shooting.symmetry:
-        return RodStability(None, None, (), "a problem with a continuous symmetry (not yet assessed)")
-    signs, where = _sweep(state, which)
+    sh, double, orbit = state.shooting, 1, False
+    if sh.symmetry:
+        if len(sh.phase_rows(state.x, state.v)):
+            orbit = True  # the orbit's Jacobi field meets both ends' conditions: det D = 0 at the clamp
+        elif sh.splittable(state.x, state.v):
+            sh, double = sh.split_planes(), 2  # every mode double: count those of one plane
+        else:
+            return RodStability(None, None, (), "a straight twisted state of a problem symmetric about "
+                                "its axis (not yet assessed)")
+    signs, where = _sweep(state, which, sh)
+    if orbit:  # the last sample, at the clamp, is the orbit's zero, not a conjugate point
+        signs, where = signs[:-1], where[:-1]
     changes = [where[i] for i in range(1, len(signs)) if signs[i] != signs[i - 1] and signs[i] != 0]
-    n = len(changes)
+    n = len(changes) * double
     text = "no conjugate point" if n == 0 else f"{n} conjugate point{'s' if n > 1 else ''} at s = " + \
-        ", ".join(f"{s:.6g}" for s in changes)
+        ", ".join(f"{s:.6g}" for s in changes) + (" (each double: the rod and its loads are symmetric about "
+                                                  "its axis)" if double == 2 else "")
     return RodStability(n == 0, n, tuple(changes), text)
 
 
@@ -84,11 +94,10 @@ def natural_fields(state: RodState, which: str, y: np.ndarray) -> np.ndarray:
     return out
 
 
-def _sweep(state: RodState, which: str) -> tuple[list[int], list[float]]:
+def _sweep(state: RodState, which: str, sh: Shooting) -> tuple[list[int], list[float]]:
     """The sign of det D at every sample, from the natural end to the clamped one."""
-    sh: Shooting = state.shooting
     nodes = state.node_states()
-    params = sh.layout.section_params(state.v)
+    params = sh.params(state.v)
     K = len(sh.nodes) - 1
     order = range(K - 1, -1, -1) if which == "end" else range(K)
     y0 = nodes[K] if which == "end" else nodes[0]

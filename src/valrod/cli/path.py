@@ -13,8 +13,9 @@ from valrod.cli.problems import SET_HELP, describe_path, load_problem, path_dict
 
 @click.command(cls=Command)
 @click.option("--problem", "problem_path", required=True, metavar="FILE",
-              help="The problem file (TOML: [rod], [start], [end]; see examples/).")
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help=SET_HELP)
+              help="The problem file (TOML: [rod], [start], [end]; docs/problems.md, examples/).")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+              help=SET_HELP + " [default: the file's values].")
 @click.option("--control", required=True, metavar="KEY",
               help="The number continued, by its dotted key (rod.weight, end.force[2], start.twist).")
 @click.option("--to", "target", type=ANGLE, required=True,

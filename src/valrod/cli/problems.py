@@ -59,8 +59,16 @@ def run_solve(path: str, settings: tuple[str, ...], as_json: bool, segments: int
     return EXIT_OK
 
 
+def _num(x: float, size: float) -> str:
+    """x to 10 digits, round-off below 1e-12 of the vector's size shown as 0."""
+    return "0" if abs(x) <= 1e-12 * max(1.0, size) else f"{x:.10g}"
+
+
 def _vec(v: Any) -> str:
-    return "(" + ", ".join(f"{x:.10g}" for x in v) + ")" if isinstance(v, list) else f"{v:.10g}"
+    if isinstance(v, list):
+        size = max(abs(x) for x in v)
+        return "(" + ", ".join(_num(x, size) for x in v) + ")"
+    return _num(v, abs(v))
 
 
 def _describe(doc: dict[str, Any]) -> str:
@@ -88,10 +96,17 @@ def describe_path(doc: dict[str, Any]) -> str:
     key = doc["control"]
     lines = [f"path of {doc['problem']} in {key} to {doc['to']:.10g}: {len(doc['rows'])} rows; "
              f"stopped: {doc['stop']['message']}"]
-    for sp in doc["special_points"]:
-        word = {True: "stable", False: "unstable", None: "stability not assessed"}[sp["stable"]]
-        lines.append(f"  {sp['kind']:8s} {key} = {sp['parameters'][key]:.12g} ({word})")
+    rows = doc["rows"]
+    for i, row in enumerate(rows):
+        if row["kind"] not in ("fold", "branch"):
+            continue
+        words = [_STABILITY[r["stable"]] for r in (rows[max(i - 1, 0)], rows[min(i + 1, len(rows) - 1)])]
+        change = words[0] if words[0] == words[1] else f"{words[0]} before, {words[1]} after"
+        lines.append(f"  {row['kind']:8s} {key} = {row['parameters'][key]:.12g} ({change})")
     return "\n".join(lines)
+
+
+_STABILITY = {True: "stable", False: "unstable", None: "stability not assessed"}
 
 
 def write_path(out_path: str, doc: dict[str, Any]) -> None:

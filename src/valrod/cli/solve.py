@@ -80,9 +80,11 @@ def _solver_options(segments: int | None, tol: float, rtol: float, max_iter: int
                    "configurations), each with its stability and where the path meets it.")
 @click.option("--radius", type=REAL, default=None, help=RADIUS_HELP)
 @click.option("--problem", "problem_path", default=None, metavar="FILE",
-              help="Solve the rod problem of this file (TOML: any rod, any ends; examples/) instead of "
-                   "the VAL elastica at (st, phi); with --set, --json and --segments only.")
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help=SET_HELP + " With --problem.")
+              help="Solve the rod problem of this file (TOML: any rod, any ends; docs/problems.md, "
+                   "examples/) instead of the VAL elastica; with --set, --json and --segments only "
+                   "[default: the VAL elastica at --st, --phi].")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+              help=SET_HELP + " With --problem [default: the file's values].")
 def solve(st: float | None, phi: float | None, pull: float | None, torque: float | None, alpha: float,
           as_json: bool,
           shape_path: str | None, points: int, force: bool, segments: int | None, tol: float, rtol: float,

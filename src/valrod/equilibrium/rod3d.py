@@ -15,7 +15,7 @@ at most the tolerance.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,6 +27,8 @@ from valrod.rod.symmetry import Symmetry, symmetries
 STEP = 1e-30  # the complex step
 _EYE = np.eye(N_STATE)
 TOL = 1e-10  # Newton's tolerance on the scaled residual (max norm)
+FIXED = 1e-9  # a state whose symmetry generator is below this (relative) is left in place by it
+SPLIT = 1e3  # how much stiffer B3 is made where the planes are split (Shooting.split_planes)
 
 
 class ShootingError(RuntimeError):
@@ -44,6 +46,7 @@ class Shooting:
     atol: float = 1e-12
     max_steps: int = 20_000
     symmetry: tuple[Symmetry, ...] = ()
+    split: float = 1.0
 
     @classmethod
     def of(cls, problem: RodProblem, scales: Scales | None = None, segments: int = 8,
@@ -51,6 +54,33 @@ class Shooting:
         layout = Layout.of(problem, scales)
         nodes, owner = layout.segments(segments)
         return cls(layout, nodes, owner, rtol=rtol, atol=rtol, symmetry=tuple(symmetries(problem)))
+
+    def params(self, v: np.ndarray) -> list[np.ndarray]:
+        """The kernel parameters of every section (B3 times ``split``: see ``split_planes``)."""
+        out = self.layout.section_params(v)
+        if self.split != 1.0:
+            for p in out:
+                p[3] = p[3] * self.split
+        return out
+
+    def split_planes(self) -> Shooting:
+        """The same shooting with B3 made SPLIT times stiffer. At a straight, untwisted state
+        of an isotropic rod (a state its symmetry leaves in place), the two planes of bending
+        decouple and are alike, so every buckling mode is double; the state is an equilibrium
+        of the split rod too, whose d3-plane modes are moved far off: there the modes of the d2
+        plane, which are those of either plane, are simple (tests that count sign changes see
+        them)."""
+        return replace(self, split=SPLIT)
+
+    def splittable(self, x: np.ndarray, v: np.ndarray) -> bool:
+        """True at a state of an isotropic, untwisted rod that its symmetry leaves in place
+        (no phase row) with no twisting moment: where ``split_planes`` applies."""
+        if not self.symmetry or len(self.phase_rows(x, v)) > 0:
+            return False
+        if any(p.curvature[0] != 0.0 for p in self.layout.problem.rod.pieces()):
+            return False
+        m = self.states(x, v)[:, 3:6]
+        return bool(np.max(np.abs(m)) <= 1e-9 * max(1.0, float(np.max(np.abs(self.states(x, v)[:, 0:3])))))
 
     @property
     def size(self) -> int:
@@ -86,12 +116,12 @@ class Shooting:
         F = np.zeros(n)
         J = np.zeros((n, n)) if jacobian else None
         Fc = np.zeros(n) if control is not None else None
-        params = self.layout.section_params(v)
+        params = self.params(v)
         vc = None
         if control is not None:
             vc = v.astype(complex)
             vc[control] += 1j * STEP
-            params_c = self.layout.section_params(vc)
+            params_c = self.params(vc)
         for k in range(K):
             y = self.node_state(x, v, k)
             cols = _input_columns(self, x, v, k) if jacobian else []
@@ -114,7 +144,7 @@ class Shooting:
     def states(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The state at every node (K + 1, 13) (the last from the flow)."""
         out = [self.node_state(x, v, 0)]
-        params = self.layout.section_params(v)
+        params = self.params(v)
         for k in range(len(self.nodes) - 1):
             y = self.node_state(x, v, k)
             Z1 = self.flow(y[None, :], params[self.owner[k]][None, :], k)
@@ -126,7 +156,8 @@ class Shooting:
         return np.concatenate((start_unknowns(self.layout, states[0]), *states[1:-1]))
 
     def phase_rows(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """One row per symmetry: the generator's direction in the unknowns at x (unit)."""
+        """One row per symmetry that moves the state x: the generator's direction in the unknowns
+        at x (unit). None at a state the symmetry leaves in place (a straight rod on the axis)."""
         if not self.symmetry:
             return np.zeros((0, self.size))
         states = [self.node_state(x, v, k) for k in range(len(self.nodes) - 1)]
@@ -138,8 +169,9 @@ class Shooting:
             head = (start_unknowns(self.layout, y0p) - start_unknowns(self.layout, y0m)) / (2 * h)
             row = np.concatenate((head, g.of(np.array(states[1:])).reshape(-1)))
             nrm = np.linalg.norm(row)
-            rows.append(row / nrm if nrm > 0 else row)
-        return np.array(rows)
+            if nrm > FIXED * max(1.0, float(np.linalg.norm(x))):
+                rows.append(row / nrm)
+        return np.array(rows).reshape(len(rows), self.size)
 
 
 def _input_columns(sh: Shooting, x: np.ndarray, v: np.ndarray, k: int) -> list[tuple[np.ndarray, int]]:

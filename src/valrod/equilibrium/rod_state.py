@@ -62,7 +62,7 @@ class RodState:
         (non-dimensional states, ``kernels.rod3d``)."""
         sh = self.shooting
         nodes = self.node_states()
-        params = sh.layout.section_params(self.v)
+        params = sh.params(self.v)
         s_all, y_all = [0.0], [nodes[0]]
         for k in range(len(sh.nodes) - 1):
             y = nodes[k]
@@ -89,7 +89,7 @@ def _quadrature(st: RodState) -> tuple[float, float]:
     """(U, load potential) non-dimensional, by 16-point Gauss-Legendre on every segment."""
     sh = st.shooting
     nodes = st.node_states()
-    params = sh.layout.section_params(st.v)
+    params = sh.params(st.v)
     U = V = 0.0
     xg, wg = _GAUSS
     for k in range(len(sh.nodes) - 1):

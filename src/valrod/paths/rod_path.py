@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -156,10 +156,16 @@ class PathSystem:
 
     # test functions and their location
     def branch_test(self, p: ArcPoint) -> float:
+        """The signed geometric mean of the bordered determinant (module docstring); at a state
+        its symmetry leaves in place with double modes, that of the split rod
+        (``Shooting.split_planes``), whose modes are simple."""
         if p.A is None or p.Xi is None:
             _, p.A = self.linear(p.x, p.lam)
             p.Xi = self.phase(p.x, p.lam)
         A, Xi = p.A, p.Xi
+        if self.shooting.symmetry and len(Xi) == 0 and self.shooting.splittable(p.x, self.values_at(p.lam)):
+            split = replace(self, shooting=self.shooting.split_planes())
+            _, A = split.linear(p.x, p.lam)
         d = len(Xi)
         top = A if d == 0 or p.W is None else np.hstack((A, p.W))
         rows = [top, np.concatenate((p.tangent, np.zeros(d)))[None, :]]

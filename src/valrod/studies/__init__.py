@@ -3,7 +3,8 @@ the critical values over st; re-exported here, so ``valrod.studies.twist_path``)
 equilibria at a point reached along the twist path (``equilibria``: ``valrod.solve``,
 ``on_twist_path``, ``solve_all``, also re-exported), the equilibria at an imposed torque or
 pull (``controls``), the critical curves and stability chart (``chart``), parameter sweeps
-(``sweeps``, on tasks ``tasks`` run by ``runner``, in processes or on a Dask cluster).
+(``sweeps``, on tasks ``tasks`` run by ``runner``, in processes or on a Dask cluster); and any
+rod problem's solve and paths (``rod_study``).
 """
 
 from valrod._lazy import lazy_submodules
@@ -14,5 +15,5 @@ from valrod.studies.loading import __all__ as _loading_all
 
 __all__ = [*_loading_all, "clamped_rod_path", "first_on_twist_path", "on_twist_path", "solve_all"]
 
-__getattr__ = lazy_submodules(__name__, ('chart', 'clamped', 'controls', 'equilibria', 'loading', 'runner',
-                                         'sweeps', 'tasks'))
+__getattr__ = lazy_submodules(__name__, ('chart', 'clamped', 'controls', 'equilibria', 'loading', 'rod_study',
+                                         'runner', 'sweeps', 'tasks'))
