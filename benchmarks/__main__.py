@@ -6,6 +6,8 @@
 Cases: (a) one solve at st = 2 and st = 1.2 (phi = 1 from the planar guess, and phi = 0);
 (b) the twist path at st = 2, phi 0 -> 4 pi, with Q_cr and the phi-folds located;
 (c) ``critical`` for the ten st of Table 2; (d) ``valrod reproduce`` (wall time, peak memory);
+(rods, issue 29) any rod problem: the heavy column's post-buckling path in process against its
+1 s target, one solve and its stability test, and the ``valrod path --problem`` process;
 plus the import time of ``import valrod`` and ``valrod --help``, and (solve-cmd) the whole-process
 wall time of ``valrod solve --st 2 --phi 1`` against its 0.4 s target; (sweep, issue 13) a sweep of 20
 critical cases on 1 and 2 local workers and on a 2-worker Dask LocalCluster, with the per-task
@@ -794,8 +796,8 @@ def clean(o: Any) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="a,b,c,d,import,solve-cmd,sweep,chart",
-                    help="comma-separated subset of a,b,c,d,import,solve-cmd,sweep,chart (default: all)")
+    ap.add_argument("--cases", default="a,b,c,d,import,solve-cmd,sweep,chart,rods",
+                    help="comma-separated subset of a,b,c,d,import,solve-cmd,sweep,chart,rods (default: all)")
     ap.add_argument("--no-auto", dest="auto", action="store_false", help="skip AUTO-07p")
     ap.add_argument("--no-baseline", dest="baseline", action="store_false",
                     help="skip the scipy shooting baseline")
@@ -810,7 +812,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also print cProfile top 10 (tottime) of one run of b and c (jobs=1)")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
-    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import", "solve-cmd", "sweep", "chart")]
+    bad = [c for c in cases if c not in ("a", "b", "c", "d", "import", "solve-cmd", "sweep", "chart", "rods")]
     if bad:
         ap.error("unknown case %r" % bad[0])
 
@@ -846,6 +848,10 @@ def main(argv: list[str] | None = None) -> int:
             rows += case_sweep(args)
         elif c == "chart":
             rows += case_chart(args)
+        elif c == "rods":
+            from benchmarks import rods
+
+            rows += rods.rows(row)
         print("case %s done in %.1f s" % (c, time.perf_counter() - t_case), flush=True)
     print("\nall cases in %.1f s\n" % (time.perf_counter() - t0))
     print_table(rows)

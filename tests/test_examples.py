@@ -93,6 +93,7 @@ BAD_FILES = {
     "short vector": ('[rod]\nlength = 1\n[start]\ntype = "clamp"\nposition = [0,0]\ntangent = [1,0,0]\n'
                      '[end]\ntype = "free"\n', "3 numbers"),
     "not toml": ("[rod\nlength = 1\n", "not valid TOML"),
+    "free at both ends": ('[rod]\nlength = 1\n[start]\ntype = "free"\n[end]\ntype = "free"\n', "held nowhere"),
     "zero tangent": ('[rod]\nlength = 1\n[start]\ntype = "clamp"\nposition = [0,0,0]\ntangent = [0,0,0]\n'
                      '[end]\ntype = "free"\n', "zero vector"),
 }
@@ -122,6 +123,7 @@ HEAVY = "examples/heavy_column.toml"
     (("solve", "--set", "rod.weight=2"), "needs --problem"),
     (("solve", "--problem", "no/such.toml"), "cannot read"),
     (("path", "--problem", HEAVY, "--control", "rod.wait", "--to", "2"), "no such number"),
+    (("path", "--problem", HEAVY, "--control", "rod.weight", "--to", "nan"), "finite"),
     (("path", "--problem", HEAVY, "--control", "rod.weight", "--to", "2", "--step", "-1"), "positive"),
 ])
 def test_bad_settings_are_one_error_line(args: tuple[str, ...], words: str):

@@ -244,3 +244,18 @@ def test_sections_and_their_keys():
     assert z == pytest.approx(-(1 - math.cos(a)) / 2 - 0.5 * math.sin(a), abs=1e-10)
     assert "rod.sections[1].bending[0]" in problem.values()
     assert problem.with_value("rod.sections[0].curvature[1]", 1.0).rod.sections[0].curvature[1] == 1.0
+
+
+def test_an_isotropic_heavy_column_and_euler_column_have_their_double_modes_found():
+    qc = greenhill()
+    column = RodProblem(Rod(weight=7.0), Clamp(tangent=(0, 0, 1)), Free())
+    assert Shooting.of(column).symmetry  # symmetric about its axis: every straight mode is double
+    path = follow(column, "rod.weight", 8.5)
+    (bp,) = path.special
+    assert bp.kind == "branch" and bp.state.parameters["rod.weight"] == pytest.approx(qc, abs=1e-6)
+    for q, stable, index in ((7.5, True, 0), (8.5, False, 2)):
+        _, stab = solve(column.with_value("rod.weight", q))
+        assert stab.stable is stable and stab.index == index
+    euler = follow(RodProblem(Rod(), Clamp(), Free()), "end.force[0]", -3.0)
+    assert [r.state.parameters["end.force[0]"] for r in euler.special] == pytest.approx([-math.pi**2 / 4],
+                                                                                         abs=1e-10)

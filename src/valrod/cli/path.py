@@ -41,6 +41,8 @@ def path(problem_path: str, settings: tuple[str, ...], control: str, target: flo
     if control not in problem.values():
         fail_usage("path", f"--control {control}: no such number in {problem_path}; its keys are "
                            f"{', '.join(problem.values())}")
+    if not math.isfinite(target):
+        fail_usage("path", f"--to must be a finite number, got {target}")
     if not (math.isfinite(step) and step > 0):
         fail_usage("path", f"--step must be a positive number, got {step}")
     result = follow(problem, control, target, segments=segments, switch=switch, max_points=max_points,

@@ -203,6 +203,14 @@ class RodProblem:
     start: End = field(default_factory=Clamp)
     end: End = field(default_factory=Free)
 
+    def __post_init__(self) -> None:
+        if isinstance(self.start, Free) and isinstance(self.end, Free):
+            raise ValueError("a rod free at both ends is held nowhere: make one end a clamp, sleeve or pin")
+        for which in ("start", "end"):
+            if not isinstance(getattr(self, which), Clamp | Pin | Free):
+                raise ValueError(f"{which} must be a Clamp, Sleeve, Pin or Free end, "
+                                 f"got {type(getattr(self, which)).__name__}")
+
     def scales(self) -> Scales:
         return Scales(self.rod.length, self.rod.pieces()[0].bending[0])
 
