@@ -93,7 +93,8 @@ BAD_FILES = {
     "short vector": ('[rod]\nlength = 1\n[start]\ntype = "clamp"\nposition = [0,0]\ntangent = [1,0,0]\n'
                      '[end]\ntype = "free"\n', "3 numbers"),
     "not toml": ("[rod\nlength = 1\n", "not valid TOML"),
-    "free at both ends": ('[rod]\nlength = 1\n[start]\ntype = "free"\n[end]\ntype = "free"\n', "held nowhere"),
+    "free at both ends": ('[rod]\nlength = 1\n[start]\ntype = "free"\n[end]\ntype = "free"\n',
+                          "held nowhere"),
     "zero tangent": ('[rod]\nlength = 1\n[start]\ntype = "clamp"\nposition = [0,0,0]\ntangent = [0,0,0]\n'
                      '[end]\ntype = "free"\n', "zero vector"),
 }
