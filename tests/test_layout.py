@@ -17,7 +17,8 @@ import valrod
 
 PACKAGE = Path(valrod.__file__).resolve().parent
 TOP_MODULES = {"__init__", "__main__", "_entry", "_lazy", "interrupts", "plots", "stability"}
-SUBPACKAGES = ("cli", "equilibrium", "geometry", "io", "kernels", "paper", "paths", "rod", "studies")
+SUBPACKAGES = ("analysis", "cli", "equilibrium", "geometry", "io", "kernels", "paper", "paths", "rod",
+               "studies")
 
 
 def _env() -> dict[str, str]:

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
@@ -67,6 +67,7 @@ def heavy_column_straight_stability(q: float) -> bool | None:
     return stab.stable
 
 
+@pytest.mark.slow
 def test_the_paper_rod_as_a_problem_is_the_val_elastica():
     import valrod
     from valrod.equilibrium.loads import strain_energy
@@ -86,6 +87,7 @@ def test_the_paper_rod_as_a_problem_is_the_val_elastica():
         assert out["end.force"][0] == pytest.approx(ref.T, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_clamped_clamped_strip_buckles_about_its_weak_axis_at_four_pi_squared():
     problem = RodProblem(Rod(bending=(1.0, 2.0)), Clamp(normal=(0, 1, 0)),
                          Sleeve(position=(1, 0, 0), normal=(0, 1, 0)))
@@ -259,3 +261,40 @@ def test_an_isotropic_heavy_column_and_euler_column_have_their_double_modes_foun
     euler = follow(RodProblem(Rod(), Clamp(), Free()), "end.force[0]", -3.0)
     assert [r.state.parameters["end.force[0]"] for r in euler.special] == pytest.approx([-math.pi**2 / 4],
                                                                                          abs=1e-10)
+
+
+def _natural_end(rod: Rod) -> tuple[np.ndarray, np.ndarray]:
+    """Where the rod's natural shape (no load) from the clamp at the origin along x ends: r, R."""
+    y0 = np.zeros(13)
+    y0[6] = 1.0
+    unloaded = Rod(length=rod.length, bending=rod.bending, torsion=rod.torsion, curvature=rod.curvature)
+    y1 = solve_ivp(_model(unloaded), (0.0, 1.0), y0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+    return y1[10:13], _rot(y1[6:10])
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
+          phases=(Phase.explicit, Phase.generate))
+@given(rod=ROD, kind=st.sampled_from(["clamp", "pin"]), slack=st.floats(0.03, 0.15),
+       shift=st.tuples(*[st.floats(-0.03, 0.03)] * 3), turn=st.floats(-0.2, 0.2))
+def test_any_held_rod_is_an_equilibrium_by_scipys_dop853(rod: Rod, kind: str, slack: float, shift: tuple,
+                                                         turn: float):
+    """The end held near where the natural shape ends, the span shortened (an inextensible rod
+    under a load needs slack between two held ends)."""
+    r1, R1 = _natural_end(rod)
+    target = r1 * (1 - slack) + np.array(shift)
+    c, s = math.cos(turn), math.sin(turn)
+    frame = R1 @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    end = Clamp(position=tuple(target), tangent=tuple(frame[:, 0]), normal=tuple(frame[:, 1])) \
+        if kind == "clamp" else Pin(position=tuple(target))
+    problem = RodProblem(rod, Clamp(), end)
+    state, _ = solve(problem)
+    assert state.converged
+    sc = problem.scales()
+    y0 = state.node_states()[0] * np.repeat([sc.force, sc.moment, 1.0, sc.length], [3, 3, 4, 3])
+    y1 = solve_ivp(_model(rod), (0.0, 1.0), y0, method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+    size = max(1.0, float(np.max(np.abs(y1[0:6]))))
+    assert np.max(np.abs(y1[10:13] - target)) < 1e-9 * size
+    if kind == "clamp":
+        assert np.max(np.abs(_rot(y1[6:10]) - frame)) < 1e-9 * size
+    else:
+        assert np.max(np.abs(y1[3:6])) < 1e-9 * size

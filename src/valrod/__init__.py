@@ -55,8 +55,8 @@ _ATTRIBUTE = {"sweep": "sweep_entry", "Problem": "RodProblem", "solve_problem": 
 
 # the public submodules and subpackages, imported on first attribute access
 # (valrod.studies.twist_path(...))
-_SUBMODULES = ("cli", "equilibrium", "geometry", "interrupts", "io", "paper", "paths", "plots", "rod",
-               "stability", "studies")
+_SUBMODULES = ("analysis", "cli", "equilibrium", "geometry", "interrupts", "io", "paper", "paths", "plots",
+               "rod", "stability", "studies")
 
 __all__ = ["__version__", *_LAZY]  # the submodules stay out: ``import *`` loads nothing heavy
 

@@ -8,4 +8,5 @@ of a state (``loads``: energy, pull, load response), the load rows of a bordered
 
 from valrod._lazy import lazy_submodules
 
-__getattr__ = lazy_submodules(__name__, ('contact_state', 'loads', 'rows', 'shooting', 'solver'))
+__getattr__ = lazy_submodules(__name__, ('contact_state', 'loads', 'rod3d', 'rod_state', 'rows', 'shooting',
+                                         'solver'))

@@ -6,4 +6,4 @@ the kinds of special points and of stops (``kinds``), the root finder that locat
 
 from valrod._lazy import lazy_submodules
 
-__getattr__ = lazy_submodules(__name__, ('branch', 'continuation', 'engine', 'kinds', 'locate'))
+__getattr__ = lazy_submodules(__name__, ('branch', 'continuation', 'engine', 'kinds', 'locate', 'rod_path'))
