@@ -298,3 +298,28 @@ def test_any_held_rod_is_an_equilibrium_by_scipys_dop853(rod: Rod, kind: str, sl
         assert np.max(np.abs(_rot(y1[6:10]) - frame)) < 1e-9 * size
     else:
         assert np.max(np.abs(y1[3:6])) < 1e-9 * size
+
+
+def _changes_only_at_special_points(path) -> None:
+    """The fold rule's cross-check: along a path, the stability verdict changes only across a
+    fold or a branch point (a row of that kind beside the change)."""
+    rows = path.rows
+    for i in range(1, len(rows)):
+        a, b = rows[i - 1].stability.stable, rows[i].stability.stable
+        if a is None or b is None or a == b:
+            continue
+        near = {r.kind for r in rows[max(0, i - 2): i + 2]}
+        assert near & {"fold", "branch"}, (i, rows[i].state.parameters[path.control])
+
+
+def test_stability_changes_only_at_folds_and_branch_points():
+    for path in (follow(heavy_column(7.0), "rod.weight", 12.5),
+                 follow(RodProblem(Rod(bending=(1.0, 1.3)), Clamp(), Free()), "end.force[0]", -3.5)):
+        assert path.stop.kind.complete
+        _changes_only_at_special_points(path)
+    # a strongly pre-curved tube under a tip load snaps as its base turns: a fold pair a turn
+    snapping = follow(RodProblem(Rod(torsion=0.7, curvature=(0.0, 6.0, 0.0)), Clamp(normal=(0, 1, 0)),
+                                 Free(force=(0.0, 0.0, -8.0))), "start.twist", 2 * math.pi, max_points=150)
+    assert sum(r.kind == "fold" for r in snapping.rows) >= 3
+    assert {r.stability.stable for r in snapping.rows} == {True, False}
+    _changes_only_at_special_points(snapping)

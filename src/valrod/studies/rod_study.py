@@ -54,11 +54,19 @@ class RodPath:
 def solve(problem: RodProblem, segments: int = DEFAULT_SEGMENTS) -> tuple[RodState, RodStability]:
     """The equilibrium of the problem at its values, and its stability: Newton from the natural
     shape; else reached from zero loads (``_by_homotopy``); else from bent shapes
-    (``rod3d.bent_guesses``), keeping the converged state of least potential energy."""
+    (``rod3d.bent_guesses``), keeping the converged state of least potential energy. Where
+    Newton's state is unstable and loading from zero reaches a stable one, that one."""
     state = solve_problem(problem, segments=segments)
     if not state.converged:
         state = _by_homotopy(problem, segments) or _from_bent_shapes(problem, state) or state
-    return state, stability(state)
+    stab = stability(state)
+    if stab.stable is False:  # Newton found an unstable state: the one loading reaches may be stable
+        loaded = _by_homotopy(problem, segments)
+        if loaded is not None:
+            loaded_stab = stability(loaded)
+            if loaded_stab.stable:
+                return loaded, loaded_stab
+    return state, stab
 
 
 def _from_bent_shapes(problem: RodProblem, failed: RodState) -> RodState | None:
