@@ -118,7 +118,9 @@ def follow(problem: RodProblem, key: str, to: float, *, segments: int = DEFAULT_
            switch: bool = False, max_points: int = 2000, step: float = 0.1,
            start: RodState | None = None) -> RodPath:
     """The path from the problem's state at its values to ``key = to`` (special points located,
-    every row classified). ``switch``: at the first branch point, go on along the other branch."""
+    every row classified). ``switch``: at the first branch point, go on along the other branch
+    (also done where the path cannot move its control at all until a branch point: a straight
+    rod between two held ends as their distance or its length is changed)."""
     first = start or solve(problem, segments)[0]
     out = RodPath(problem, key)
     if not first.converged:
@@ -143,10 +145,12 @@ def _drive(out: RodPath, problem: RodProblem, sh: Shooting, system: rp.PathSyste
     control = engine.StepControl(initial=step / 4, least=1e-9, most=step,
                                  rules=engine.iteration_rules(4))
     run = engine.Run(system, control, rp.events(system, to, p0.lam), max_points=max_points)
+    held = abs(p0.tangent[-1]) <= 1e-8  # the control cannot move: only a branch point lets it
     try:
         for p in engine.drive(run, p0):
             out.rows.append(_row(problem, sh, system, p))
-            if switch and p.kind == "branch":
+            if p.kind == "branch" and (switch or held and abs(p.lam - p0.lam) <= 1e-12 * (1 + abs(p0.lam))):
+                switch = True
                 run.stops.append(StopReason(Stop.STOPPED, "switched"))
                 break
     except interrupts.Interrupted as exc:
