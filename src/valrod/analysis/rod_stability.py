@@ -27,7 +27,7 @@ from valrod.equilibrium.rod_state import RodState
 from valrod.rod.layout import N_STATE, quat_mul
 from valrod.rod.model import Clamp, Free, Pin
 
-SAMPLES = 24  # sign checks of det D per shooting segment
+SAMPLES = 12  # sign checks of det D per shooting segment
 
 
 @dataclass(frozen=True)

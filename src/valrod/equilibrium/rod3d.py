@@ -177,6 +177,8 @@ class Shooting:
 def _input_columns(sh: Shooting, x: np.ndarray, v: np.ndarray, k: int) -> list[tuple[np.ndarray, int]]:
     """(direction of the segment's start state, unknown index) for each unknown it depends on."""
     if k == 0:
+        if isinstance(sh.layout.problem.start, Clamp):  # the unknowns are n(0), m(0) themselves
+            return [(_EYE[j], j) for j in range(N_START)]
         out = []
         for j in range(N_START):
             xc = x[:N_START].astype(complex)
