@@ -323,3 +323,14 @@ def test_stability_changes_only_at_folds_and_branch_points():
     assert sum(r.kind == "fold" for r in snapping.rows) >= 3
     assert {r.stability.stable for r in snapping.rows} == {True, False}
     _changes_only_at_special_points(snapping)
+
+
+def test_an_isotropic_pinned_pinned_column_buckles_at_eulers_load_and_goes_on_buckled():
+    # two generators (the rod turned whole, its sections spun) coincide on the straight state
+    problem = RodProblem(Rod(length=2.0, bending=(3.0, 3.0), torsion=2.0), Pin(), Pin(position=(2, 0, 0)))
+    path = follow(problem, "end.position[0]", 1.95)
+    assert path.stop.kind.complete
+    (bp,) = path.special
+    assert bp.kind == "branch"
+    assert bp.state.outputs()["end.force"][0] == pytest.approx(-math.pi**2 * 3.0 / 4.0, abs=1e-8)
+    assert path.rows[-1].state.parameters["end.position[0]"] == pytest.approx(1.95, abs=1e-12)

@@ -70,12 +70,12 @@ class Shooting:
         of the split rod too, whose d3-plane modes are moved far off: there the modes of the d2
         plane, which are those of either plane, are simple (tests that count sign changes see
         them)."""
-        return replace(self, split=SPLIT)
+        return replace(self, split=SPLIT, symmetry=tuple(g for g in self.symmetry if g.kind == "rigid"))
 
     def splittable(self, x: np.ndarray, v: np.ndarray) -> bool:
-        """True at a state of an isotropic, untwisted rod that its symmetry leaves in place
-        (no phase row) with no twisting moment: where ``split_planes`` applies."""
-        if not self.symmetry or len(self.phase_rows(x, v)) > 0:
+        """True at a straight state of a rod symmetric about its axis, isotropic and untwisted,
+        with no moment: where ``split_planes`` applies."""
+        if not self.symmetry or not any(g.kind in ("conjugate", "spin") for g in self.symmetry):
             return False
         if any(p.curvature[0] != 0.0 for p in self.layout.problem.rod.pieces()):
             return False
@@ -171,7 +171,12 @@ class Shooting:
             nrm = np.linalg.norm(row)
             if nrm > FIXED * max(1.0, float(np.linalg.norm(x))):
                 rows.append(row / nrm)
-        return np.array(rows).reshape(len(rows), self.size)
+        if len(rows) < 2:
+            return np.array(rows).reshape(len(rows), self.size)
+        # generators that move the state alike (the whole rod turned, or its sections spun, when
+        # it is straight) fix one orbit: an orthonormal basis of the rows they span
+        _, sv, Vt = np.linalg.svd(np.array(rows), full_matrices=False)
+        return Vt[sv > 1e-6 * sv[0]]
 
 
 def _input_columns(sh: Shooting, x: np.ndarray, v: np.ndarray, k: int) -> list[tuple[np.ndarray, int]]:

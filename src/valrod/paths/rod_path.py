@@ -163,11 +163,16 @@ class PathSystem:
             _, p.A = self.linear(p.x, p.lam)
             p.Xi = self.phase(p.x, p.lam)
         A, Xi = p.A, p.Xi
-        if self.shooting.symmetry and len(Xi) == 0 and self.shooting.splittable(p.x, self.values_at(p.lam)):
+        W = p.W
+        if self.shooting.symmetry and self.shooting.splittable(p.x, self.values_at(p.lam)):
             split = replace(self, shooting=self.shooting.split_planes())
             _, A = split.linear(p.x, p.lam)
+            Xi = split.phase(p.x, p.lam)
+            W = _left_null(A, len(Xi), None)
+            if W is not None:  # oriented by a rule (no previous point here): largest entry > 0
+                W = W * np.sign(W[np.argmax(np.abs(W), axis=0), np.arange(W.shape[1])])
         d = len(Xi)
-        top = A if d == 0 or p.W is None else np.hstack((A, p.W))
+        top = A if d == 0 or W is None else np.hstack((A, W))
         rows = [top, np.concatenate((p.tangent, np.zeros(d)))[None, :]]
         if d:
             rows.append(np.hstack((Xi, np.zeros((d, d)))))
@@ -259,7 +264,7 @@ def _left_null(A: np.ndarray, d: int, W_prev: np.ndarray | None) -> np.ndarray |
         return None
     U, _, _ = np.linalg.svd(A)
     W = U[:, -d:]
-    if W_prev is not None:
+    if W_prev is not None and W_prev.shape == W.shape:
         for j in range(d):
             if W[:, j] @ W_prev[:, j] < 0:
                 W[:, j] = -W[:, j]
