@@ -83,7 +83,7 @@ def _describe(doc: dict[str, Any]) -> str:
 
 def path_dict(result: Any, problem_path: str, target: float) -> dict[str, Any]:
     rows = [{"kind": r.kind or "", **state_dict(r.state, r.stability)} for r in result.rows]
-    special = [{**row, "kind": row["kind"]} for row in rows if row["kind"] in ("fold", "branch")]
+    special = [row for row in rows if row["kind"] in ("fold", "branch")]
     for row in rows:
         if row["kind"] == "target":
             row["kind"] = "endpoint"

@@ -79,8 +79,8 @@ class Shooting:
             return False
         if any(p.curvature[0] != 0.0 for p in self.layout.problem.rod.pieces()):
             return False
-        m = self.states(x, v)[:, 3:6]
-        return bool(np.max(np.abs(m)) <= 1e-9 * max(1.0, float(np.max(np.abs(self.states(x, v)[:, 0:3])))))
+        states = self.states(x, v)
+        return bool(np.max(np.abs(states[:, 3:6])) <= 1e-9 * max(1.0, float(np.max(np.abs(states[:, 0:3])))))
 
     @property
     def size(self) -> int:

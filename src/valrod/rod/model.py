@@ -71,11 +71,16 @@ class Section:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "share", _finite(self.share, "a section's share", positive=True))
-        object.__setattr__(self, "bending", _vec(self.bending, 2, "a section's bending"))
-        if min(self.bending) <= 0.0:
-            raise ValueError(f"bending stiffnesses must be positive, got {list(self.bending)}")
-        object.__setattr__(self, "torsion", _finite(self.torsion, "a section's torsion", positive=True))
-        object.__setattr__(self, "curvature", _vec(self.curvature, 3, "a section's curvature"))
+        _check_section(self, "a section's ")
+
+
+def _check_section(obj: Any, prefix: str) -> None:
+    """Validate (and make tuples of) the bending, torsion and curvature of a rod or a section."""
+    object.__setattr__(obj, "bending", _vec(obj.bending, 2, f"{prefix}bending"))
+    if min(obj.bending) <= 0.0:
+        raise ValueError(f"{prefix}bending must be positive, got {list(obj.bending)}")
+    object.__setattr__(obj, "torsion", _finite(obj.torsion, f"{prefix}torsion", positive=True))
+    object.__setattr__(obj, "curvature", _vec(obj.curvature, 3, f"{prefix}curvature"))
 
 
 @dataclass(frozen=True)
@@ -92,11 +97,7 @@ class Rod:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "length", _finite(self.length, "rod.length", positive=True))
-        object.__setattr__(self, "bending", _vec(self.bending, 2, "rod.bending"))
-        if min(self.bending) <= 0.0:
-            raise ValueError(f"rod.bending must be positive, got {list(self.bending)}")
-        object.__setattr__(self, "torsion", _finite(self.torsion, "rod.torsion", positive=True))
-        object.__setattr__(self, "curvature", _vec(self.curvature, 3, "rod.curvature"))
+        _check_section(self, "rod.")
         object.__setattr__(self, "weight", _finite(self.weight, "rod.weight"))
         d = _unit(_vec(self.weight_direction, 3, "rod.weight_direction"), "rod.weight_direction")
         object.__setattr__(self, "weight_direction", d)
