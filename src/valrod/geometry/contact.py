@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -44,6 +44,55 @@ CROSSING = 1e-10
 EXCLUDED = 1e-6
 # Distance rows per block of the pairwise search (its memory: BLOCK x samples doubles, 40 MB)
 BLOCK = 256
+
+
+class Centreline(Protocol):
+    """What the thickness needs of a state: its centreline and curvature along s in [0, 1].
+
+    ``length``: dr/ds = length d1 (positions and curvatures in one unit of length);
+    ``states(s)``: (n, 13) states at increasing s, quaternion at 6:10, position at 10:13;
+    ``bending(s, states)``: (n, 2) curvatures (k2, k3) of the centreline about d2, d3;
+    ``bending_rates(s, y)``: (d k^2/ds, d^2 k^2/ds^2) at one state, k^2 = k2^2 + k3^2;
+    ``samples()``: how many samples resolve its loops; ``straight``: known to be straight.
+    """
+
+    length: float
+    straight: bool
+
+    def states(self, s: np.ndarray) -> np.ndarray: ...  # pragma: no cover
+
+    def bending(self, s: np.ndarray, states: np.ndarray) -> np.ndarray: ...  # pragma: no cover
+
+    def bending_rates(self, s: float, y: np.ndarray) -> tuple[float, float]: ...  # pragma: no cover
+
+    def samples(self) -> int: ...  # pragma: no cover
+
+
+class ValCurve:
+    """The centreline of a state of the VAL elastica (an equilibrium or a contact state: st,
+    alpha, unknowns, shape): length st, curvatures (M2, M3) in units of 1/L."""
+
+    def __init__(self, eq: Any) -> None:
+        self.eq = eq
+        self.length = float(eq.st)
+        self.straight = eq.st == 1.0
+
+    def states(self, s: np.ndarray) -> np.ndarray:
+        return np.asarray(self.eq.shape(s).states)
+
+    def bending(self, s: np.ndarray, states: np.ndarray) -> np.ndarray:
+        return states[:, 4:6]
+
+    def bending_rates(self, s: float, y: np.ndarray) -> tuple[float, float]:
+        return _bending_rates(y, self.eq.st, self.eq.alpha)
+
+    def samples(self) -> int:
+        return samples_for(self.eq)
+
+
+def centreline(eq: Any) -> Centreline:
+    """eq as a Centreline: itself if it is one (a rod problem's state), else a VAL state."""
+    return eq if hasattr(eq, "bending_rates") else ValCurve(eq)
 
 
 @dataclass(frozen=True)
@@ -81,9 +130,10 @@ def samples_for(eq: Any) -> int:
     return int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(n))))
 
 
-def tangent_frames(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tangent_frames(states: np.ndarray, bend: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Unit tangents d1 (n, 3) and their derivatives per unit of rod length, d1' = R (w x e1)
-    (n, 3), from states (n, 13); w = (alpha M1, M2, M3) but w x e1 = (0, M3, -M2)."""
+    (n, 3), from states (n, 13) and the curvatures (k2, k3) about d2, d3 (n, 2; default the
+    VAL state's (M2, M3)): w x e1 = (0, k3, -k2)."""
     q = states[:, 6:10] / np.linalg.norm(states[:, 6:10], axis=1)[:, None]
     q0, q1, q2, q3 = q.T
     col = np.array([
@@ -92,8 +142,8 @@ def tangent_frames(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         [2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3],
     ])  # col[k] = R e_k, each (3, n)
     d1 = col[0].T
-    M2, M3 = states[:, 4], states[:, 5]
-    dd1 = (col[1] * M3 - col[2] * M2).T
+    k = states[:, 4:6] if bend is None else bend
+    dd1 = (col[1] * k[:, 1] - col[2] * k[:, 0]).T
     return d1, dd1
 
 
@@ -112,24 +162,27 @@ def _bending_rates(y: np.ndarray, st: float, alpha: float) -> tuple[float, float
     return float(g), float(h)
 
 
-def _curvature_radius(eq: Any, s: np.ndarray, states: np.ndarray) -> tuple[float, float]:
+def _curvature_radius(c: Centreline, s: np.ndarray, states: np.ndarray) -> tuple[float, float]:
     """(smallest local radius of curvature, where): the largest sampled curvature refined by
     Newton on d k^2/ds = 0 within its two neighbouring samples."""
-    k2 = states[:, 4] ** 2 + states[:, 5] ** 2
+    bend = c.bending(s, states)
+    k2 = bend[:, 0] ** 2 + bend[:, 1] ** 2
     i = int(np.argmax(k2))
     if k2[i] == 0.0:
         return math.inf, float(s[i])
     lo, hi = float(s[max(i - 1, 0)]), float(s[min(i + 1, s.size - 1)])
     x, best, y = float(s[i]), float(k2[i]), states[i]
     for _ in range(20):
-        g, h = _bending_rates(y, eq.st, eq.alpha)
+        g, h = c.bending_rates(x, y)
         if not h < 0.0:  # not a maximum's neighbourhood: keep the sample
             break
         xn = min(max(x - g / h, lo), hi)
         if xn == x:
             break
-        yn = eq.shape(np.array([xn])).states[0]
-        kn = float(yn[4] ** 2 + yn[5] ** 2)
+        at = np.array([xn])
+        yn = c.states(at)[0]
+        bn = c.bending(at, yn[None, :])[0]
+        kn = float(bn[0] ** 2 + bn[1] ** 2)
         if kn < best * (1.0 - 1e-15):  # Newton overshot: the sample's neighbourhood is flat
             break
         step, x, y, best = abs(xn - x), xn, yn, max(best, kn)
@@ -169,19 +222,20 @@ def _pair_candidates(P: np.ndarray, gap: int) -> list[tuple[int, int]]:
     return [(int(i), int(j)) for i, j in zip(first[keep], second[keep])]
 
 
-def _refine_pair(eq: Any, s1: float, s2: float, max_iter: int = 30
+def _refine_pair(c: Centreline, s1: float, s2: float, max_iter: int = 30
                  ) -> tuple[float, float, np.ndarray, np.ndarray] | None:
     """Newton on (s1, s2) for the double critical point of f = |r(s1) - r(s2)|^2 / 2:
     (r1 - r2) . d1(s1) = 0 and (r1 - r2) . d1(s2) = 0 (the chord normal to both tangents).
     None if it leaves the rod or the pair collapses onto the diagonal."""
-    L = eq.st  # d r / ds = st d1 and d d1 / ds = st d1'
+    L = c.length  # d r / ds = L d1 and d d1 / ds = L d1'
     for _ in range(max_iter):
-        y = eq.shape(np.array([s1, s2])).states
-        d, dd = tangent_frames(y)
-        c = y[0, 10:13] - y[1, 10:13]
-        g = np.array([L * (c @ d[0]), -L * (c @ d[1])])
-        H = np.array([[L * L * (d[0] @ d[0]) + L * L * (c @ dd[0]), -L * L * (d[0] @ d[1])],
-                      [-L * L * (d[0] @ d[1]), L * L * (d[1] @ d[1]) - L * L * (c @ dd[1])]])
+        at = np.array([s1, s2])
+        y = c.states(at)
+        d, dd = tangent_frames(y, c.bending(at, y))
+        ch = y[0, 10:13] - y[1, 10:13]
+        g = np.array([L * (ch @ d[0]), -L * (ch @ d[1])])
+        H = np.array([[L * L * (d[0] @ d[0]) + L * L * (ch @ dd[0]), -L * L * (d[0] @ d[1])],
+                      [-L * L * (d[0] @ d[1]), L * L * (d[1] @ d[1]) - L * L * (ch @ dd[1])]])
         try:
             step = np.linalg.solve(H, -g)
         except np.linalg.LinAlgError:
@@ -192,15 +246,16 @@ def _refine_pair(eq: Any, s1: float, s2: float, max_iter: int = 30
         s1, s2 = s1n, s2n
         if float(np.max(np.abs(step))) < 1e-13:
             break
-    y = eq.shape(np.array([s1, s2])).states
-    d, _ = tangent_frames(y)
-    c = y[0, 10:13] - y[1, 10:13]
-    dist = float(np.linalg.norm(c))
+    at = np.array([s1, s2])
+    y = c.states(at)
+    d, _ = tangent_frames(y, c.bending(at, y))
+    ch = y[0, 10:13] - y[1, 10:13]
+    dist = float(np.linalg.norm(ch))
     if dist < CROSSING:  # the centreline passes through itself here: thickness 0
         return s1, s2, y[0, 10:13], y[1, 10:13]
     # a double critical point has its chord normal to both tangents; one beside the
     # diagonal (chord ~ arc) is the curvature's limit, not a pair
-    if max(abs(c @ d[0]), abs(c @ d[1])) > 1e-8 * dist or dist > 0.999 * eq.st * (s2 - s1):
+    if max(abs(ch @ d[0]), abs(ch @ d[1])) > 1e-8 * dist or dist > 0.999 * L * (s2 - s1):
         return None
     return s1, s2, y[0, 10:13], y[1, 10:13]
 
@@ -208,19 +263,21 @@ def _refine_pair(eq: Any, s1: float, s2: float, max_iter: int = 30
 def thickness(eq: Any, samples: int | None = None, exclude: tuple[float, float] | None = None) -> Thickness:
     """Thickness of the centreline of eq (Gonzalez and Maddocks), to rounding; infinite for
     the straight rod (st = 1: no curvature, no pair). ``exclude``: a pair (s1, s2) left out
-    (a contact already made: the thickness elsewhere)."""
-    if eq.st == 1.0:
+    (a contact already made: the thickness elsewhere). eq: a VAL state or a ``Centreline``
+    (a state of any rod problem); lengths in the units of its positions."""
+    c = centreline(eq)
+    if c.straight:
         far = (math.nan, math.nan, math.nan)
         return Thickness(math.inf, "curvature", math.nan, math.nan, far, far, math.inf, math.nan, math.inf)
-    n = samples or samples_for(eq)
+    n = samples or c.samples()
     s = np.linspace(0.0, 1.0, n)
-    states = eq.shape(s).states
-    rho, s_rho = _curvature_radius(eq, s, states)
+    states = c.states(s)
+    rho, s_rho = _curvature_radius(c, s, states)
     P = states[:, 10:13]
     # pairs closer along the rod than a few samples are the curvature's (see _refine_pair)
     best: tuple[float, float, float, np.ndarray, np.ndarray] | None = None
     for i, j in _pair_candidates(P, gap=2):
-        found = _refine_pair(eq, float(s[i]), float(s[j]))
+        found = _refine_pair(c, float(s[i]), float(s[j]))
         if found is None:
             continue
         s1, s2, p1, p2 = found
@@ -230,7 +287,7 @@ def thickness(eq: Any, samples: int | None = None, exclude: tuple[float, float] 
         if best is None or dist < best[0]:
             best = (dist, s1, s2, p1, p2)
     pair = best[0] if best is not None else math.inf
-    at = eq.shape(np.array([s_rho])).states[0, 10:13]
+    at = c.states(np.array([s_rho]))[0, 10:13]
     if best is not None and 0.5 * pair < rho:
         _, s1, s2, p1, p2 = best
         return Thickness(0.5 * pair, "pair", s1, s2, _point(p1), _point(p2), rho, s_rho, pair)
