@@ -33,7 +33,9 @@ from valrod.cli.problems import SET_HELP, describe_path, load_problem, path_dict
 def path(problem_path: str, settings: tuple[str, ...], control: str, target: float, switch: bool,
          as_json: bool, out_path: str | None, max_points: int, step: float, segments: int) -> int:
     """The path of equilibria of a problem file's rod in one of its numbers, from the state at
-    the file's values to --to: every row with its stability, folds and branch points located."""
+    the file's values to --to: every row with its stability, folds and branch points located,
+    and for a rod with a radius (rod.radius) its first self-contact. With --json or --out every
+    row has its twist, writhe, link and thickness too."""
     from valrod.io import output
     from valrod.studies.rod_study import follow
 
@@ -41,13 +43,16 @@ def path(problem_path: str, settings: tuple[str, ...], control: str, target: flo
     if control not in problem.values():
         fail_usage("path", f"--control {control}: no such number in {problem_path}; its keys are "
                            f"{', '.join(problem.values())}")
+    if control == "rod.radius":
+        fail_usage("path", "--control rod.radius: the radius does not change the equilibrium (it says only "
+                           "where the rod touches itself); continue another number")
     if not math.isfinite(target):
         fail_usage("path", f"--to must be a finite number, got {target}")
     if not (math.isfinite(step) and step > 0):
         fail_usage("path", f"--step must be a positive number, got {step}")
     result = follow(problem, control, target, segments=segments, switch=switch, max_points=max_points,
                     step=step)
-    doc = path_dict(result, problem_path, target)
+    doc = path_dict(result, problem_path, target, shape=as_json or out_path is not None)
     if out_path is not None:
         try:
             write_path(out_path, doc)

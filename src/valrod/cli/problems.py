@@ -2,7 +2,8 @@
 problem file (``valrod.rod.problem_file``; examples/*.toml), read, solved, shown.
 
 Results are in the file's units. ``--json`` prints the state's parameters and outputs by key
-(vectors as lists), its stability, and for a path its rows and special points.
+(vectors as lists), its stability, its ``shape`` (Tw, Wr, Lk, thickness; with a rod radius,
+whether it overlaps itself), and for a path its rows and special points.
 """
 
 from __future__ import annotations
@@ -30,11 +31,17 @@ def load_problem(command: str, path: str, settings: tuple[str, ...]) -> Any:
     return None
 
 
-def state_dict(state: Any, stab: Any) -> dict[str, Any]:
-    """A state as JSON: converged, residual, parameters and outputs by key, stability."""
-    return {"converged": bool(state.converged), "residual": state.residual,
-            "parameters": state.parameters, "outputs": state.outputs() if state.converged else {},
-            "stable": stab.stable, "stability": stab.reason, "unstable_directions": stab.index}
+def state_dict(state: Any, stab: Any, shape: bool = True) -> dict[str, Any]:
+    """A state as JSON: converged, residual, parameters and outputs by key, stability, and
+    (``shape``) its twist, writhe, link and thickness (``rod_study.shape_facts``)."""
+    from valrod.studies.rod_study import shape_facts
+
+    doc = {"converged": bool(state.converged), "residual": state.residual,
+           "parameters": state.parameters, "outputs": state.outputs() if state.converged else {},
+           "stable": stab.stable, "stability": stab.reason, "unstable_directions": stab.index}
+    if shape:
+        doc["shape"] = shape_facts(state) if state.converged else {}
+    return doc
 
 
 def run_solve(path: str, settings: tuple[str, ...], as_json: bool, segments: int) -> int:
@@ -76,14 +83,43 @@ def _describe(doc: dict[str, Any]) -> str:
              + f", residual {doc['residual']:.2g}"]
     for key, value in doc["outputs"].items():
         lines.append(f"  {key:16s} {_vec(value)}")
+    lines += _shape_lines(doc.get("shape") or {})
     word = {True: "stable", False: "unstable", None: "not assessed"}[doc["stable"]]
     lines.append(f"  {'stability':16s} {word} ({doc['stability']})")
     return "\n".join(lines)
 
 
-def path_dict(result: Any, problem_path: str, target: float) -> dict[str, Any]:
-    rows = [{"kind": r.kind or "", **state_dict(r.state, r.stability)} for r in result.rows]
-    special = [row for row in rows if row["kind"] in ("fold", "branch")]
+def _shape_lines(shape: dict[str, Any]) -> list[str]:
+    if not shape:
+        return []
+    def num(x: Any) -> str:
+        return "undefined" if x is None else f"{x:.10g}"
+
+    axis = ", ".join(f"{x:.6g}" for x in shape["closure"])
+    lines = [f"  {'Tw, Wr, Lk':16s} {num(shape['Tw'])}, {num(shape['Wr'])}, {num(shape['Lk'])} (turns; "
+             f"the centreline closed by rays along ({axis}))"]
+    if shape["thickness"] is None:
+        lines.append(f"  {'thickness':16s} unbounded (a straight rod)")
+    else:
+        at = ", ".join(f"{s:.6g}" for s in shape["thickness_at"])
+        where = ("local radius of curvature" if shape["thickness_kind"] == "curvature"
+                 else "half the closest approach")
+        lines.append(f"  {'thickness':16s} {shape['thickness']:.10g} ({where}, at s = {at})")
+    if "penetrating" in shape:
+        lines.append(f"  {'self-contact':16s} " + ("the rod overlaps itself (thickness < radius)"
+                                                   if shape["penetrating"] else "none (thickness >= radius)"))
+    return lines
+
+
+SPECIAL = ("fold", "branch", "contact")
+
+
+def path_dict(result: Any, problem_path: str, target: float, shape: bool = True) -> dict[str, Any]:
+    """A path as JSON: its rows (``state_dict``, with their shape if ``shape``), special points
+    (``SPECIAL``: folds, branch points, first contact), how it stopped."""
+    rows = [{"kind": r.kind or "", **state_dict(r.state, r.stability, shape or r.kind == "contact")}
+            for r in result.rows]
+    special = [row for row in rows if row["kind"] in SPECIAL]
     for row in rows:
         if row["kind"] == "target":
             row["kind"] = "endpoint"
@@ -98,11 +134,15 @@ def describe_path(doc: dict[str, Any]) -> str:
              f"stopped: {doc['stop']['message']}"]
     rows = doc["rows"]
     for i, row in enumerate(rows):
-        if row["kind"] not in ("fold", "branch"):
+        if row["kind"] not in SPECIAL:
             continue
         words = [_STABILITY[r["stable"]] for r in (rows[max(i - 1, 0)], rows[min(i + 1, len(rows) - 1)])]
         change = words[0] if words[0] == words[1] else f"{words[0]} before, {words[1]} after"
-        lines.append(f"  {row['kind']:8s} {key} = {row['parameters'][key]:.12g} ({change})")
+        where = ""
+        if row["kind"] == "contact":
+            at = ", ".join(f"{s:.6g}" for s in row["shape"]["thickness_at"])
+            where = f", thickness {row['shape']['thickness']:.10g} at s = {at}"
+        lines.append(f"  {row['kind']:8s} {key} = {row['parameters'][key]:.12g} ({change}{where})")
     return "\n".join(lines)
 
 
@@ -121,7 +161,7 @@ def write_path(out_path: str, doc: dict[str, Any]) -> None:
 
 def path_csv(doc: dict[str, Any]) -> str:
     """The rows as CSV: kind, stable, the control, then every output by key and component."""
-    rows = doc["rows"]
+    rows = [{**r, "outputs": {**r["outputs"], **_shape_numbers(r.get("shape") or {})}} for r in doc["rows"]]
     out_keys: list[str] = []
     for row in rows:
         for k, v in row["outputs"].items():
@@ -138,8 +178,18 @@ def path_csv(doc: dict[str, Any]) -> str:
                 flat[k] = v
         stable = {True: "stable", False: "unstable", None: ""}[row["stable"]]
         cells = [row["kind"], stable, repr(row["parameters"][doc["control"]])]
-        cells += [repr(float(flat[k])) if k in flat else "" for k in out_keys]
+        cells += [repr(float(flat[k])) if k in flat and flat[k] is not None else "" for k in out_keys]
         lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
+
+
+def _shape_numbers(shape: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of a row's shape for the CSV (penetrating as 0 or 1)."""
+    out: dict[str, Any] = {k: shape[k] for k in ("Tw", "Wr", "Lk", "thickness", "thickness_at") if k in shape}
+    if out.get("thickness_at") is None:
+        out.pop("thickness_at", None)
+    if "penetrating" in shape:
+        out["penetrating"] = float(shape["penetrating"])
+    return out
 
 

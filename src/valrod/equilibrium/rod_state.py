@@ -73,10 +73,57 @@ class RodState:
                 y_all.append(y)
         return np.array(s_all), np.array(y_all)
 
+    @property
+    def length(self) -> float:
+        """The rod's length in units of the problem's length scale (dr/ds = length d1)."""
+        return float(self.shooting.params(self.v)[0][0])
+
+    def at(self, s: np.ndarray) -> np.ndarray:
+        """The (non-dimensional) states at the arc lengths s in [0, 1] (any order), each flowed
+        from the node before it and the point before it in its segment."""
+        s = np.asarray(s, dtype=float)
+        sh = self.shooting
+        nodes = self.node_states()
+        params = sh.params(self.v)
+        seg = np.clip(np.searchsorted(sh.nodes, s, side="right") - 1, 0, len(sh.nodes) - 2)
+        out = np.empty((s.size, nodes.shape[1]))
+        for k in np.unique(seg):
+            y, a = nodes[k], float(sh.nodes[k])
+            for i in np.flatnonzero(seg == k)[np.argsort(s[seg == k], kind="stable")]:
+                if s[i] > a:
+                    y, a = _flow_between(sh, y, params[sh.owner[k]], a, float(s[i])), float(s[i])
+                out[i] = y
+        return out
+
+    def section_of(self, s: np.ndarray) -> np.ndarray:
+        """The section index at each arc length s (the first section's at a break)."""
+        b = self.shooting.layout.breaks()
+        return np.clip(np.searchsorted(b, np.asarray(s, dtype=float), side="right") - 1, 0, len(b) - 2)
+
+    def curvatures(self, s: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """u = u0 + K^-1 m (n, 3) at arc lengths s with their states: the twist rate and the
+        curvatures about d2, d3, per unit of the length scale."""
+        P = np.array(self.shooting.params(self.v))[self.section_of(s)]
+        return P[:, 4:7] + states[:, 3:6] / P[:, 1:4]
+
+    def twist_turns(self) -> float:
+        """Tw = int u1 ds / (2 pi): the turns of the section about the tangent (d2' . d3 = u1)."""
+        if "twist" not in self.memo:
+            self.memo["twist"] = _quadrature(self)[2] / (2.0 * math.pi)
+        return float(self.memo["twist"])
+
+
+SHORT = 1e-9  # a flow shorter than this (in s) is one Euler step: error ~1e-18, no step-size underflow
+
 
 def _flow_between(sh: Shooting, y: np.ndarray, p: np.ndarray, a: float, b: float) -> np.ndarray:
     from valrod.kernels.defs import STATUS_OK, status_message
-    from valrod.kernels.rod3d import flow
+    from valrod.kernels.rod3d import flow, rhs_row
+
+    if abs(b - a) < SHORT:
+        dy = np.zeros(y.size, dtype=complex)
+        rhs_row(y.astype(complex), p.astype(complex), dy)
+        return y + (b - a) * dy.real
 
     Z1, _, _, status = flow(y.astype(complex)[None, :], p.astype(complex)[None, :], float(a), float(b),
                             -1.0, sh.rtol, sh.atol, sh.max_steps)
@@ -85,12 +132,15 @@ def _flow_between(sh: Shooting, y: np.ndarray, p: np.ndarray, a: float, b: float
     return Z1[0].real
 
 
-def _quadrature(st: RodState) -> tuple[float, float]:
-    """(U, load potential) non-dimensional, by 16-point Gauss-Legendre on every segment."""
+def _quadrature(st: RodState) -> tuple[float, float, float]:
+    """(U, load potential, int u1 ds) non-dimensional, by 16-point Gauss-Legendre on every
+    segment."""
+    if "quadrature" in st.memo:
+        return st.memo["quadrature"]
     sh = st.shooting
     nodes = st.node_states()
     params = sh.params(st.v)
-    U = V = 0.0
+    U = V = turn = 0.0
     xg, wg = _GAUSS
     for k in range(len(sh.nodes) - 1):
         a, b = sh.nodes[k], sh.nodes[k + 1]
@@ -102,7 +152,9 @@ def _quadrature(st: RodState) -> tuple[float, float]:
             ell, K = p[0], p[1:4]
             U += wi * (b - a) / 2 * ell * 0.5 * float(np.sum(y[3:6] ** 2 / K))
             V -= wi * (b - a) / 2 * ell * float(p[7:10] @ y[10:13])
-    return U, V
+            turn += wi * (b - a) / 2 * ell * float(p[4] + y[3] / p[1])
+    st.memo["quadrature"] = U, V, turn
+    return U, V, turn
 
 
 def _outputs(st: RodState) -> dict[str, Any]:
@@ -110,7 +162,7 @@ def _outputs(st: RodState) -> dict[str, Any]:
     nodes = st.node_states()
     y0, y1 = nodes[0], nodes[-1]
     R0, R1 = rotation(y0[6:10]), rotation(y1[6:10])
-    U, V = _quadrature(st)
+    U, V, _ = _quadrature(st)
     if isinstance(st.problem.end, Free):  # a dead force's potential -F . r
         V -= float(y1[0:3] @ y1[10:13])
     if isinstance(st.problem.start, Free):  # F = -n(0) on the rod

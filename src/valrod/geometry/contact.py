@@ -90,9 +90,55 @@ class ValCurve:
         return samples_for(self.eq)
 
 
+class RodCurve:
+    """The centreline of a state of any rod problem (``RodState``): positions, lengths and
+    curvatures in the problem's length scale; curvatures u0 + m / B about d2, d3."""
+
+    def __init__(self, state: Any) -> None:
+        self.state = state
+        self.length = state.length
+        self.straight = False
+
+    def states(self, s: np.ndarray) -> np.ndarray:
+        return np.asarray(self.state.at(s))
+
+    def bending(self, s: np.ndarray, states: np.ndarray) -> np.ndarray:
+        return np.asarray(self.state.curvatures(s, states))[:, 1:3]
+
+    def bending_rates(self, s: float, y: np.ndarray) -> tuple[float, float]:
+        sec = int(self.state.section_of(np.array([s]))[0])
+        return rod_bending_rates(y, self.state.shooting.params(self.state.v)[sec])
+
+    def samples(self) -> int:
+        force = float(np.max(np.linalg.norm(self.state.node_states()[:, 0:3], axis=1)))
+        n = SAMPLES_PER_LENGTH * self.length * (1.0 + math.sqrt(force))
+        return int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(n))))
+
+
+def rod_bending_rates(y: np.ndarray, p: np.ndarray) -> tuple[float, float]:
+    """(d k^2/ds, d^2 k^2/ds^2) of any rod at the state y under the kernel parameters p
+    (``kernels.rod3d``: [ell, C, B2, B3, u0, f]), k^2 = u2^2 + u3^2, u = u0 + K^-1 m: from
+    m' = ell (m x u + w x e1) and w' = -ell (u x w + R^T f), w = R^T n the body force."""
+    from valrod.rod.layout import rotation
+
+    ell, K, u0, f = p[0], p[1:4], p[4:7], p[7:10]
+    m = y[3:6]
+    u = u0 + m / K
+    Rt = rotation(y[6:10] / np.linalg.norm(y[6:10])).T
+    w = Rt @ y[0:3]
+    e1 = np.array([1.0, 0.0, 0.0])
+    dm = ell * (np.cross(m, u) + np.cross(w, e1))
+    du = dm / K
+    dw = -ell * (np.cross(u, w) + Rt @ f)
+    ddm = ell * (np.cross(dm, u) + np.cross(m, du) + np.cross(dw, e1))
+    g = 2.0 * (u[1] * du[1] + u[2] * du[2])
+    h = 2.0 * (du[1] ** 2 + du[2] ** 2 + u[1] * ddm[1] / K[1] + u[2] * ddm[2] / K[2])
+    return float(g), float(h)
+
+
 def centreline(eq: Any) -> Centreline:
-    """eq as a Centreline: itself if it is one (a rod problem's state), else a VAL state."""
-    return eq if hasattr(eq, "bending_rates") else ValCurve(eq)
+    """eq as a Centreline: a rod problem's state (``RodState``) or a VAL state."""
+    return RodCurve(eq) if hasattr(eq, "twist_turns") else ValCurve(eq)
 
 
 @dataclass(frozen=True)

@@ -132,6 +132,10 @@ _CLOSURES = {"closed": 0, "rays": 1, "open": 2}  # the kernel's closure codes
 
 
 def _check_state(eq: Any) -> None:
+    if hasattr(eq, "twist_turns"):  # a rod problem's state
+        if not eq.converged:
+            raise ValueError(f"not an equilibrium ({eq.message or 'not converged'}): it has no topology")
+        return
     if not getattr(eq, "success", False):
         raise ValueError(f"not an equilibrium ({eq.status.value}): it has no topology")
 
@@ -149,9 +153,10 @@ class WritheResult:
 
 
 def curve_writhe(position: Callable[[np.ndarray], np.ndarray], tol: float = WRITHE_TOL,
-                 max_segments: int = MAX_SEGMENTS) -> WritheResult:
+                 max_segments: int = MAX_SEGMENTS, axis: np.ndarray = E_X) -> WritheResult:
     """Writhe of the curve s -> position(s), s in [0, 1] (position takes an increasing array
-    of s and returns the points, (n, 3)), closed by the rays along x beyond its ends.
+    of s and returns the points, (n, 3)), closed by the rays along ``axis`` (a unit vector,
+    default x) beyond its ends.
 
     Polygons of 32, 64, 128, ... segments at ``sampling(n)``, extrapolated by Romberg's
     scheme, until the error estimate (``_error_estimate``) is below ``tol`` after at least
@@ -174,7 +179,7 @@ def curve_writhe(position: Callable[[np.ndarray], np.ndarray], tol: float = WRIT
     changes: list[float] = []
     crossed = 0
     while True:
-        w, big = kern.writhe_sum(np.ascontiguousarray(P), E_X, 1)
+        w, big = kern.writhe_sum(np.ascontiguousarray(P), axis, 1)
         row = [float(w)]
         for m in range(1, min(len(table), ROMBERG_COLUMNS) + 1):
             row.append(row[m - 1] + (row[m - 1] - table[-1][m - 1]) / (4.0 ** m - 1.0))
@@ -212,8 +217,38 @@ def topology(eq: Any, tol: float = WRITHE_TOL, max_segments: int = MAX_SEGMENTS)
     an equilibrium.
     """
     _check_state(eq)
+    if hasattr(eq, "twist_turns"):
+        return rod_topology(eq, tol, max_segments)
     tw = twist(eq)
     r = curve_writhe(lambda s: eq.shape(s).position, tol, max_segments)
+    return Topology(tw, r.value, tw + r.value, r.error, r.segments, r.crossing, r.converged)
+
+
+def closure_axis(state: Any) -> np.ndarray:
+    """The direction of the rays that close the centreline of a rod problem's state: the start's
+    tangent at a clamp or sleeve, else the end's, else the span from the start's position to
+    the end's (the problem's, or the state's where an end is free)."""
+    from valrod.rod.model import Clamp
+
+    lay = state.shooting.layout
+    problem = state.problem
+    for which in ("start", "end"):
+        if isinstance(getattr(problem, which), Clamp):
+            t = np.asarray(lay.get(state.v, f"{which}.tangent", 3), dtype=float)
+            return t / np.linalg.norm(t)
+    ends = state.at(np.array([0.0, 1.0]))[:, 10:13]
+    span = ends[1] - ends[0]
+    size = float(np.linalg.norm(span))
+    return span / size if size > 0.0 else E_X
+
+
+def rod_topology(state: Any, tol: float = WRITHE_TOL, max_segments: int = MAX_SEGMENTS) -> Topology:
+    """Tw, Wr and Lk of a state of any rod problem (``RodState``): Tw = int u1 ds / (2 pi) (the
+    turns of d2 about the tangent, by Gauss quadrature), Wr of the centreline closed by two rays
+    along ``closure_axis`` (from infinity to r(0), from r(L) to infinity), Lk = Tw + Wr. For the
+    paper's rod (clamp at the origin, sleeve on the x axis) these are ``topology``'s."""
+    tw = state.twist_turns()
+    r = curve_writhe(lambda s: state.at(s)[:, 10:13], tol, max_segments, closure_axis(state))
     return Topology(tw, r.value, tw + r.value, r.error, r.segments, r.crossing, r.converged)
 
 

@@ -15,8 +15,9 @@ corrected onto the path. ``branch_off`` starts the other branch of a branch poin
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -46,6 +47,7 @@ class ArcPoint:
     A: np.ndarray | None = field(default=None, repr=False)  # [dF/dx, dF/dlam] (scaled) at the point
     Xi: np.ndarray | None = field(default=None, repr=False)  # its phase rows
     iterations: int = 0
+    facts: dict[str, Any] = field(default_factory=dict, repr=False)  # what events computed of it
 
 
 @dataclass
@@ -271,8 +273,10 @@ def _left_null(A: np.ndarray, d: int, W_prev: np.ndarray | None) -> np.ndarray |
     return W
 
 
-def events(system: PathSystem, target: float | None, start: float) -> list[engine.LevelEvent[ArcPoint]]:
-    """The fold, branch and target events of a path from ``start`` toward ``target``."""
+def events(system: PathSystem, target: float | None, start: float,
+           extra: Sequence[engine.LevelEvent[ArcPoint]] = ()) -> list[engine.LevelEvent[ArcPoint]]:
+    """The fold, branch and target events of a path from ``start`` toward ``target``, and
+    ``extra`` ones (``falling_event``)."""
     def turning(p: ArcPoint) -> float:
         t = float(p.tangent[-1])
         return 0.0 if abs(t) < 1e-10 else t  # a path along which the control stays: no fold
@@ -285,7 +289,15 @@ def events(system: PathSystem, target: float | None, start: float) -> list[engin
         out.append(engine.LevelEvent(
             "target", lambda p: p.lam, system.locate(lambda p: p.lam - target, "target"), level=target,
             terminal=True, ends=lambda p: StopReason(Stop.BOUND, f"reached {target:.10g}")))
-    return out
+    return out + list(extra)
+
+
+def falling_event(system: PathSystem, label: str, quantity: Callable[[ArcPoint], float],
+                  level: float) -> engine.LevelEvent[ArcPoint]:
+    """The event where ``quantity`` falls to ``level`` for the first time along the path (the
+    thickness to the rod's radius: first contact), located as the others; not terminal."""
+    return engine.LevelEvent(label, quantity, system.locate(lambda p: quantity(p) - level, label),
+                             level=level, crossing=engine.Crossing.FALLING)
 
 
 def first_tangent(system: PathSystem, x: np.ndarray, lam: float, direction: float) -> ArcPoint:

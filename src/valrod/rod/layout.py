@@ -255,5 +255,5 @@ def key_unit(key: str, scales: Scales) -> float:
     L, B = scales.length, scales.bending
     leaf = key.split(".")[-1].split("[")[0]
     units = {"force": B / L**2, "moment": B / L, "position": L, "length": L, "weight": B / L**3,
-             "bending": B, "torsion": B, "curvature": 1.0 / L}
+             "radius": L, "bending": B, "torsion": B, "curvature": 1.0 / L}
     return units.get(leaf, 1.0)

@@ -12,7 +12,8 @@ Those keys are what continuation may free and what the command line's ``--set`` 
 The rod (``Rod``): bending stiffnesses B2, B3 about the section axes d2, d3, torsional
 stiffness C, natural twist and curvatures u0 = (u1, u2, u3) in the body frame (per length),
 a dead load ``weight`` per length along ``weight_direction`` in space (weight minus buoyancy),
-and optionally ``sections``: pieces of the rod (a share of its length each) with their own
+the ``radius`` of its cross-section (where the rod touches itself; 0: a centreline), and
+optionally ``sections``: pieces of the rod (a share of its length each) with their own
 stiffnesses and natural curvature.
 
 The ends: ``Clamp`` (position, tangent, section axis d2 = ``normal`` turned by ``twist`` about
@@ -93,6 +94,7 @@ class Rod:
     curvature: Vector = (0.0, 0.0, 0.0)
     weight: float = 0.0
     weight_direction: Vector = (0.0, 0.0, -1.0)
+    radius: float = 0.0  # of its cross-section, for self-contact (0: a centreline, none checked)
     sections: tuple[Section, ...] = ()
 
     def __post_init__(self) -> None:
@@ -101,6 +103,10 @@ class Rod:
         object.__setattr__(self, "weight", _finite(self.weight, "rod.weight"))
         d = _unit(_vec(self.weight_direction, 3, "rod.weight_direction"), "rod.weight_direction")
         object.__setattr__(self, "weight_direction", d)
+        radius = _finite(self.radius, "rod.radius")
+        if radius < 0.0:
+            raise ValueError(f"rod.radius must be >= 0 (0: no self-contact checked), got {radius:g}")
+        object.__setattr__(self, "radius", radius)
         object.__setattr__(self, "sections", tuple(self.sections))
 
     def pieces(self) -> tuple[Section, ...]:

@@ -20,7 +20,7 @@ from valrod.rod.model import END_TYPES, Clamp, Free, Pin, Rod, RodProblem, Secti
 
 MAX_BYTES = 1 << 20
 
-_ROD_KEYS = {"length", "bending", "torsion", "curvature", "weight", "weight_direction", "sections"}
+_ROD_KEYS = {"length", "bending", "torsion", "curvature", "weight", "weight_direction", "radius", "sections"}
 _SECTION_KEYS = {"share", "bending", "torsion", "curvature"}
 _END_KEYS = {
     "clamp": ({"position", "tangent"}, {"normal", "twist"}),
@@ -95,7 +95,7 @@ def _rod(t: Mapping[str, Any]) -> Rod:
     for key, n in (("bending", 2), ("curvature", 3), ("weight_direction", 3)):
         if key in t:
             kw[key] = _vector(t[key], n, f"rod.{key}")
-    for key in ("torsion", "weight"):
+    for key in ("torsion", "weight", "radius"):
         if key in t:
             kw[key] = _number(t[key], f"rod.{key}")
     if "sections" in t:

@@ -4,13 +4,16 @@ with its special points, every state classified by the direct test.
 ``solve`` tries Newton from the rod's natural shape; if that fails it follows the problem from
 its unloaded natural state (every load and end displacement scaled by t from 0 to 1,
 ``homotopy``) and lands on t = 1. ``follow`` continues a state in the number at a key to a
-target value, optionally switching at the first branch point onto the other branch.
+target value, optionally switching at the first branch point onto the other branch; for a rod
+with a radius it locates the first self-contact (``contact``: the thickness of the centreline
+falls to the radius). ``shape_facts``: a state's twist, writhe, link and thickness.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -18,6 +21,8 @@ from valrod import interrupts
 from valrod.analysis.rod_stability import RodStability, stability
 from valrod.equilibrium.rod3d import Shooting
 from valrod.equilibrium.rod_state import RodState, solve_problem
+from valrod.geometry.contact import thickness
+from valrod.geometry.topology import closure_axis, topology
 from valrod.paths import engine
 from valrod.paths import rod_path as rp
 from valrod.paths.kinds import Stop, StopReason
@@ -25,6 +30,7 @@ from valrod.rod.layout import key_unit
 from valrod.rod.model import RodProblem
 
 DEFAULT_SEGMENTS = 8
+STRAIGHT = 1e9  # a thickness above this many rod lengths is unbounded (None): a straight rod
 
 
 @dataclass
@@ -144,7 +150,8 @@ def _drive(out: RodPath, problem: RodProblem, sh: Shooting, system: rp.PathSyste
     """Run the engine from p0, rows appended as they come; a switch restarts at the branch."""
     control = engine.StepControl(initial=step / 4, least=1e-9, most=step,
                                  rules=engine.iteration_rules(4))
-    run = engine.Run(system, control, rp.events(system, to, p0.lam), max_points=max_points)
+    run = engine.Run(system, control, rp.events(system, to, p0.lam, _contact(problem, system)),
+                     max_points=max_points)
     held = abs(p0.tangent[-1]) <= 1e-8  # the control cannot move: only a branch point lets it
     try:
         for p in engine.drive(run, p0):
@@ -169,4 +176,46 @@ def _row(problem: RodProblem, sh: Shooting, system: rp.PathSystem, p: rp.ArcPoin
     pr = problem.with_value(sh.layout.keys[system.control], p.lam)
     st = RodState(pr, sh, v, p.x, p.residual, bool(p.residual <= 1e-10))
     st.memo["arc"] = p
+    if "thickness" in p.facts:
+        st.memo["thickness"] = p.facts["thickness"]
     return Row(st, stability(st), p.kind)
+
+
+def _contact(problem: RodProblem, system: rp.PathSystem) -> list[engine.LevelEvent[rp.ArcPoint]]:
+    """The first-contact event of a rod with a radius (none for a centreline)."""
+    radius = problem.rod.radius
+    if radius <= 0.0:
+        return []
+    sh = system.shooting
+
+    def gap(p: rp.ArcPoint) -> float:
+        if "thickness" not in p.facts:
+            st = RodState(problem, sh, system.values_at(p.lam), p.x, p.residual, True)
+            p.facts["thickness"] = thickness(st)
+        return float(p.facts["thickness"].value)
+
+    return [rp.falling_event(system, "contact", gap, radius / sh.layout.scales.length)]
+
+
+def shape_facts(state: RodState) -> dict[str, Any]:
+    """Twist, writhe and link (``geometry.topology``; Wr, Lk None where the centreline passes
+    through itself or the writhe is not resolved), the thickness of the centreline (Gonzalez
+    and Maddocks; None if unbounded) and the two arc lengths where it is attained, in the
+    problem's length unit; for a rod with a radius, whether it overlaps itself there."""
+    L = state.shooting.layout.scales.length
+    topo = topology(state)
+    out: dict[str, Any] = {"Tw": topo.Tw, "Wr": None, "Lk": None,
+                           "closure": [float(x) for x in closure_axis(state)]}
+    if topo.converged:
+        out.update(Wr=topo.Wr, Lk=topo.Lk)
+    if "thickness" not in state.memo:
+        state.memo["thickness"] = thickness(state)
+    th = state.memo["thickness"]
+    finite = th.value < STRAIGHT * state.length  # a bending curvature at round-off: straight
+    length = state.length * L
+    out["thickness"] = th.value * L if finite else None
+    out["thickness_kind"] = th.kind if finite else None
+    out["thickness_at"] = [th.s1 * length, th.s2 * length] if finite else None
+    if state.problem.rod.radius > 0.0:
+        out["penetrating"] = bool(finite and th.value * L < state.problem.rod.radius)
+    return out
