@@ -10,10 +10,12 @@ import click
 
 from valrod.cli.common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, fail_usage, plural
 from valrod.cli.params import Command, is_sweep_value
+from valrod.cli.problems import SET_HELP, load_problem
 from valrod.cli.tables import inputs_text
 from valrod.cli.workers import where, where_options
 
 SWEEP_TASKS = ("critical", "twist", "slacken", "solve", "chart")  # studies.tasks.CLI_TASKS, not imported
+PROBLEM = "problem"  # studies.tasks.PROBLEM: the numbers of a problem file (its own options)
 
 
 class _SweepGroup(click.Group):
@@ -23,13 +25,13 @@ class _SweepGroup(click.Group):
     command_class = Command
 
     def list_commands(self, ctx: click.Context) -> list[str]:
-        return list(SWEEP_TASKS)
+        return [*SWEEP_TASKS, PROBLEM]
 
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
-        if cmd_name not in SWEEP_TASKS:
+        if cmd_name not in (*SWEEP_TASKS, PROBLEM):
             return None
         if cmd_name not in self.commands:
-            self.add_command(_sweep_command(cmd_name))
+            self.add_command(_problem_command() if cmd_name == PROBLEM else _sweep_command(cmd_name))
         return self.commands[cmd_name]
 
 
@@ -43,6 +45,9 @@ def sweep() -> None:
     DIR/results.csv at the end; running the same command again runs only the cases without
     a result (--retry-failed also those that failed). Read the results in Python with
     valrod.sweep.load(DIR) (a pandas DataFrame).
+
+    'valrod sweep problem --problem FILE --vary rod.weight=0:5:1 --out DIR' sweeps any numbers
+    of a problem file (docs/sweeps.md).
     """
 
 
@@ -59,16 +64,7 @@ def _sweep_command(name: str) -> click.Command:
         params.append(click.Option([opts[inp.name]], multiple=True, type=str, metavar="VALUE...",
                                    help=f"{inp.help} One or more {kind[inp.kind]} or ranges "
                                         f"START:STOP:STEP [{default}]."))
-    params += [
-        click.Option(["--out"], type=str, required=True, metavar="DIR",
-                     help="Directory of the sweep: DIR/cases (one file per case), DIR/results.csv; "
-                          "created if missing; a directory of an earlier run of this task resumes it."),
-        click.Option(["--json", "as_json"], is_flag=True,
-                     help="Print one JSON object (cases, done_before, ran, failed, out, ...) and no "
-                          "progress bar."),
-        click.Option(["--retry-failed"], is_flag=True,
-                     help="Run again the cases whose earlier run failed (they are kept otherwise)."),
-    ]
+    params += _run_options()
 
     def run(out: str, as_json: bool, retry_failed: bool, workers: int | None, jobs: int | None,
             scheduler: str | None, dask_local: int | None, connect_timeout: float, **axes: Any) -> int:
@@ -81,10 +77,96 @@ def _sweep_command(name: str) -> click.Command:
     return cmd
 
 
+def _problem_command() -> click.Command:
+    """``valrod sweep problem``: the problem file solved at every point of a grid of its numbers."""
+    params: list[click.Parameter] = [
+        click.Option(["--problem", "problem_path"], type=str, required=True, metavar="FILE",
+                     help="The problem file (TOML: [rod], [start], [end]; docs/problems.md, examples/)."),
+        click.Option(["--vary"], multiple=True, required=True, metavar="KEY=VALUES",
+                     help="A number of the file by its dotted key and its values: one or more numbers "
+                          "(comma- or space-separated; angles may be written 4pi, pi/2) or ranges "
+                          "START:STOP:STEP, e.g. rod.weight=0:5:1 or end.force[1]=-1,-2; repeat for "
+                          "several keys (the cases are their product)."),
+        click.Option(["--set", "settings"], multiple=True, metavar="KEY=VALUE",
+                     help=SET_HELP + " [default: the file's values]."),
+        *_run_options(),
+    ]
+
+    def run(problem_path: str, vary: tuple[str, ...], settings: tuple[str, ...], out: str, as_json: bool,
+            retry_failed: bool, workers: int | None, jobs: int | None, scheduler: str | None,
+            dask_local: int | None, connect_timeout: float) -> int:
+        from valrod.studies import sweeps
+        from valrod.studies.tasks import problem_task
+
+        command = f"sweep {PROBLEM}"
+        problem = load_problem(command, problem_path, settings)
+        grid = _vary_grid(command, problem_path, problem.values(), vary)
+        try:
+            task = problem_task(problem, list(grid), source=problem_path)
+            plan = sweeps.plan(task, grid, out, retry_failed)
+        except ValueError as exc:
+            fail_usage(command, str(exc))
+            return EXIT_USAGE
+        return _execute(command, plan, as_json, workers, jobs, scheduler, dask_local, connect_timeout)
+
+    cmd = Command(PROBLEM, params=params, callback=run, short_help="any numbers of a problem file",
+                  help="Sweep the numbers of a problem file: solve its rod (valrod solve --problem) at "
+                       "every point of the product of the --vary values, each case's state (converged, "
+                       "residual, stable, stability and every output by key) one row of DIR/results.csv.",
+                  many=("--vary",), is_value=is_sweep_value)
+    where_options(cmd)
+    return cmd
+
+
+def _vary_grid(command: str, path: str, keys: Any, vary: tuple[str, ...]) -> dict[str, list[Any]]:
+    """The grid of the --vary options: KEY=VALUES, and values given after it (``--vary rod.weight=1
+    2 3``) belong to it; a usage error (one line naming the problem) for a bad key or value."""
+    import re
+
+    from valrod.studies import sweeps
+
+    grid: dict[str, list[Any]] = {}
+    key: str | None = None
+    for item in vary:
+        name, sep, text = item.partition("=")
+        if sep:
+            key = name.strip()
+            if key not in keys:
+                fail_usage(command, f"{path}: --vary {key}: no such number in {path}; its keys are "
+                                    f"{', '.join(keys)}")
+            grid.setdefault(key, [])
+        elif key is None:
+            fail_usage(command, f"{path}: --vary {item}: write KEY=VALUES, e.g. rod.weight=0:5:1")
+        else:
+            text = item
+        parts = [t for t in re.split(r"[,\s]+", text) if t]
+        if not parts:
+            fail_usage(command, f"{path}: --vary {item}: no values (write e.g. {key}=1,2 or {key}=0:5:1)")
+        for part in parts:
+            try:
+                grid[str(key)] += sweeps.parse_values(part, "angle")
+            except ValueError as exc:
+                fail_usage(command, f"{path}: --vary {key}: {exc}")
+    return grid
+
+
+def _run_options() -> list[click.Parameter]:
+    """--out, --json and --retry-failed, which every sweep takes."""
+    return [
+        click.Option(["--out"], type=str, required=True, metavar="DIR",
+                     help="Directory of the sweep: DIR/cases (one file per case), DIR/results.csv; "
+                          "created if missing; a directory of an earlier run of this task resumes it."),
+        click.Option(["--json", "as_json"], is_flag=True,
+                     help="Print one JSON object (cases, done_before, ran, failed, out, ...) and no "
+                          "progress bar."),
+        click.Option(["--retry-failed"], is_flag=True,
+                     help="Run again the cases whose earlier run failed (they are kept otherwise)."),
+    ]
+
+
 def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_failed: bool,
                workers: int | None, jobs: int | None, scheduler: str | None, dask_local: int | None,
                connect_timeout: float, axes: dict[str, tuple[str, ...]]) -> int:
-    from valrod.io import output
     from valrod.studies import sweeps
     from valrod.studies.tasks import TASKS
 
@@ -110,6 +192,15 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
     except ValueError as exc:
         fail_usage(command, str(exc))
         return EXIT_USAGE
+    return _execute(command, plan, as_json, workers, jobs, scheduler, dask_local, connect_timeout)
+
+
+def _execute(command: str, plan: Any, as_json: bool, workers: int | None, jobs: int | None,
+             scheduler: str | None, dask_local: int | None, connect_timeout: float) -> int:
+    """Claim the plan's directory, run its cases where asked, report: the exit code."""
+    from valrod.io import output
+    from valrod.studies import sweeps
+
     with where(command, workers, jobs, scheduler, dask_local, connect_timeout) as (executor, n):
         if executor is None and n is None:
             n = os.cpu_count() or 1
@@ -145,7 +236,7 @@ def _run_sweep(name: str, opts: dict[str, str], out: str, as_json: bool, retry_f
                    f"tracebacks in {res.out / sweeps.CASES}; --retry-failed runs them again)", err=True)
         return EXIT_FAILED
     if res.incomplete:  # as critical and the path commands: values cut short are not results
-        click.echo(f"valrod {command}: {res.incomplete} of {plural(res.cases, 'case')} did not complete "
-                   "(complete = False in results.csv; the reason or stop column says why)", err=True)
+        click.echo(f"valrod {command}: {res.incomplete} of {plural(res.cases, 'case')} "
+                   f"{plan.task.incomplete}", err=True)
         return EXIT_FAILED
     return EXIT_OK

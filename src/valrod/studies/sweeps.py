@@ -155,9 +155,12 @@ def _scalar(part: str, kind: str, text: str) -> float | int:
 
 
 def case_key(task: Task, inputs: Mapping[str, Any]) -> str:
-    """The hash that names a case's files: task name, inputs (sorted) and valrod version."""
-    text = json.dumps({"task": task.name, "inputs": dict(sorted(inputs.items())), "valrod": __version__},
-                      sort_keys=True, separators=(",", ":"))
+    """The hash that names a case's files: task name, inputs (sorted) and valrod version, and
+    the task's identity if it has one (a problem sweep's problem)."""
+    what: dict[str, Any] = {"task": task.name, "inputs": dict(sorted(inputs.items())), "valrod": __version__}
+    if task.identity:
+        what["identity"] = task.identity
+    text = json.dumps(what, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -201,10 +204,21 @@ def check_dir(out: str | Path, task: str | Task) -> Path:
     elif man["task"] != t.name:
         raise ValueError(f"{out} holds a sweep of task {man['task']!r}, not {t.name!r}; choose another "
                          "directory")
+    else:
+        _check_identity(out, man, t)
     for d in (out, out / CASES):  # a probe file in each, before any case runs
         if d.is_dir():
             check_directory(d / MANIFEST)
     return out
+
+
+def _check_identity(out: Path, man: Mapping[str, Any], t: Task) -> None:
+    """ValueError (one line) if the directory holds a sweep of the same task about other data
+    (a problem sweep of another file, other --set values or other keys)."""
+    if man.get("identity", "") != t.identity:
+        about = man.get("about") or "other data"
+        raise ValueError(f"{out} holds a sweep of {about}, not of {t.summary} (another problem file, "
+                         "other --set values or other --vary keys); choose another directory")
 
 
 def _transient(p: Path) -> bool:
@@ -220,17 +234,20 @@ def claim(p: Plan) -> None:
     """Create the plan's directory (and DIR/cases) and claim it for its task, atomically:
     the manifest is staged complete, then linked to DIR/sweep.json, which fails if that
     exists. Of two sweeps started at once on a new directory, one claims it; the other (of
-    another task) gets ValueError, one line, before it runs anything. Claiming again for
-    the same task changes nothing."""
+    another task, or of another problem) gets ValueError, one line, before it runs anything.
+    Claiming again for the same task changes nothing."""
     from valrod.io.output import to_json
 
     out, task = p.out, p.task
     try:
         out.mkdir(exist_ok=True)
         if not (out / MANIFEST).exists():
-            _link_new(out / MANIFEST, to_json({
-                "format": SWEEP_FORMAT, "format_version": FORMAT_VERSION, "task": task.name,
-                "inputs": [i.name for i in task.inputs], "valrod_version": __version__}))
+            new: dict[str, Any] = {"format": SWEEP_FORMAT, "format_version": FORMAT_VERSION,
+                                   "task": task.name, "inputs": [i.name for i in task.inputs],
+                                   "valrod_version": __version__}
+            if task.identity:
+                new.update(identity=task.identity, about=task.summary)
+            _link_new(out / MANIFEST, to_json(new))
         (out / CASES).mkdir(exist_ok=True)
     except OSError as exc:
         raise ValueError(f"cannot write in directory {out}: {exc.strerror or exc}") from None
@@ -239,6 +256,7 @@ def claim(p: Plan) -> None:
         owner = man["task"] if man else None
         raise ValueError(f"{out} holds a sweep of task {owner!r}, not {task.name!r} (it was claimed "
                          "meanwhile); choose another directory")
+    _check_identity(out, man, task)
 
 
 def _link_new(path: Path, text: str) -> None:
@@ -555,7 +573,7 @@ def run(p: Plan, *, executor: Any = None, workers: int | None = None, progress: 
     write_results(p.out)
     recs = [read_case(path) for path in (case_path(p.out, t, k) for k in p.keys) if path.exists()]
     failed_now = sum(1 for r in recs if r["status"] == "failed")
-    incomplete = sum(1 for r in recs if r["status"] == "done" and r["outputs"].get("complete") is False)
+    incomplete = sum(1 for r in recs if r["status"] == "done" and r["outputs"].get(t.complete) is False)
     return SweepResult(t.name, p.out, len(p.cases), len(p.done) + len(p.failed),
                        counts["done"] + counts["failed"], failed_now, time.perf_counter() - t0, errors,
                        stopped, incomplete)
@@ -563,11 +581,14 @@ def run(p: Plan, *, executor: Any = None, workers: int | None = None, progress: 
 
 def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, executor: Any = None,
           workers: int | None = None, out: str | Path = "sweep", progress: bool = True,
-          retry_failed: bool = False) -> SweepResult:
+          retry_failed: bool = False, problem: Any = None, settings: Sequence[str] = ()) -> SweepResult:
     """Run ``task`` for every case of ``grid``, one result file per case in ``out``.
 
     task: a name of ``valrod.studies.tasks.TASKS`` ("critical", "twist", "slacken", "solve", "chart",
-    "clamped") or a :class:`~valrod.studies.tasks.Task`. grid: input -> value or list of values
+    "clamped") or a :class:`~valrod.studies.tasks.Task`; or "problem" with ``problem`` a problem
+    file (its path, its TOML text or a RodProblem; ``settings`` KEY=VALUE applied first) and
+    the grid's inputs its dotted keys (``{"rod.weight": [1, 2, 3]}``; see
+    ``valrod.studies.tasks.problem_task``). grid: input -> value or list of values
     (their product), or a list of cases. executor: a ``concurrent.futures.Executor`` or a
     ``dask.distributed.Client``; without one, a pool of ``workers`` local processes (default:
     the number of cores; 1 runs the cases in this process). Cases with a file from an
@@ -580,7 +601,23 @@ def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]
 
     if executor is None and workers is None:
         workers = os.cpu_count() or 1
+    if problem is not None or task == "problem":
+        task = _problem_task(task, grid, problem, settings)
     return run(plan(task, grid, out, retry_failed), executor=executor, workers=workers, progress=progress)
+
+
+def _problem_task(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]], problem: Any,
+                  settings: Sequence[str]) -> Task:
+    """The task of ``sweep("problem", grid, problem=FILE)``: its inputs are the grid's keys."""
+    from valrod.studies.tasks import PROBLEM, problem_task
+
+    if task != PROBLEM:
+        raise ValueError(f"problem= is for the task 'problem', not {getattr(task, 'name', task)!r}")
+    if problem is None:
+        raise ValueError("the task 'problem' needs problem=FILE (a problem file, its text or a RodProblem)")
+    cases = [grid] if isinstance(grid, Mapping) else list(grid)
+    keys = list(dict.fromkeys(k for c in cases for k in c))
+    return problem_task(problem, keys, settings=settings)
 
 
 class _Sweep:

@@ -45,7 +45,10 @@ class Task:
 
     ``check(inputs)`` raises ValueError (one line, naming the input) for a case that
     cannot run; ``outputs`` lists the output keys in the order of the results table
-    (other keys the function returns follow them).
+    (other keys the function returns follow them). ``identity`` (if not empty) enters every
+    case key and the directory's claim: a task built around data (``problem_task``) has
+    other cases, and another directory, when the data change. A finished case whose output
+    ``complete`` is False is counted incomplete; ``incomplete`` says so after the count.
     """
 
     name: str
@@ -55,6 +58,9 @@ class Task:
     outputs: tuple[str, ...] = ()
     check: Callable[[Mapping[str, Any]], None] | None = None
     extra: tuple[str, ...] = field(default=())  # keyword-only arguments not swept (library use)
+    identity: str = ""  # a hash of what the function holds beyond its inputs (a problem sweep's problem)
+    complete: str = "complete"  # the output that is False for a result cut short (SweepResult.incomplete)
+    incomplete: str = "did not complete (complete = False in results.csv; the reason or stop column says why)"
 
     def normalize(self, case: Mapping[str, Any]) -> dict[str, Any]:
         """The case with every input present (defaults filled), as float or int, checked."""
@@ -296,7 +302,132 @@ CLI_TASKS = ("critical", "twist", "slacken", "solve", "chart")
 
 def get(name: str) -> Task:
     """The registered task of that name; ValueError naming the known ones."""
+    if name == PROBLEM:
+        raise ValueError("task 'problem' sweeps the numbers of a problem file: give the file, as in "
+                         "valrod.sweep('problem', grid, problem=FILE), or a Task of problem_task(FILE, keys)")
     try:
         return TASKS[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown task {name!r}; choose from {', '.join(TASKS)}") from None
+
+
+# ---------------------------------------------------------------------------- problem files
+PROBLEM = "problem"  # the task that sweeps any numbers of a problem file (``problem_task``)
+PROBLEM_OUTPUTS = ("converged", "residual", "stable", "stability")  # then the state's outputs, flattened
+
+
+def problem_task(problem: Any, keys: Sequence[str], *, settings: Sequence[str] = (),
+                 source: str | None = None) -> Task:
+    """The task that solves a rod problem at each case's values of ``keys`` (dotted keys of
+    ``RodProblem.values``: "rod.weight", "end.force[1]").
+
+    problem: a :class:`~valrod.rod.model.RodProblem`, a problem file's path, or its TOML text
+    (several lines); ``settings`` (``KEY=VALUE``, as ``--set``) are applied first. Each case
+    gives ``converged``, ``residual``, ``stable`` (True, False, None: not assessed),
+    ``stability`` (the reason) and, when converged, every output of the state flattened
+    (``end.position[0]``, ..., ``energy``). The task's ``identity`` hashes the problem (its
+    end types and every value) and the keys: a changed file has new case keys. ValueError
+    (one line naming the problem) for a file that does not parse, an unknown key, a bad
+    setting; each case is checked before any runs (``Task.normalize``).
+    """
+    import hashlib
+    import json
+    from functools import partial
+
+    from valrod.rod.problem_file import assign
+
+    base, label = _problem_of(problem, source)
+    try:
+        base = assign(base, tuple(settings))
+    except ValueError as exc:
+        raise ValueError(f"{label}: {exc}") from None
+    values = base.values()
+    names = list(dict.fromkeys(keys))
+    if not names:
+        raise ValueError(f"{label}: no key to vary; its keys are {', '.join(values)}")
+    for key in names:
+        if key not in values:
+            raise ValueError(f"{label}: no number {key!r} in the problem; its keys are {', '.join(values)}")
+    what = {"start": base.start.kind, "end": base.end.kind, "values": values, "vary": sorted(names)}
+    digest = hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:20]
+    inputs = tuple(Input(k, "angle", help=f"The number {k} of the problem.") for k in names)
+    return Task(PROBLEM, partial(problem_case, base), inputs, f"the problem {label} ({digest[:8]})",
+                PROBLEM_OUTPUTS, partial(_check_problem, base, label), identity=digest, complete="converged",
+                incomplete="did not converge (converged = False in results.csv)")
+
+
+def _problem_of(problem: Any, source: str | None) -> tuple[Any, str]:
+    """(the RodProblem, the label that names it in messages) of a problem, path or TOML text."""
+    from pathlib import Path
+
+    from valrod.rod.model import RodProblem
+    from valrod.rod.problem_file import ProblemFileError, problem_of, read_problem
+
+    if isinstance(problem, RodProblem):
+        return problem, source or "the problem"
+    if isinstance(problem, str) and "\n" in problem:
+        import tomllib
+
+        label = source or "the problem text"
+        try:
+            return problem_of(tomllib.loads(problem)), label
+        except (tomllib.TOMLDecodeError, ValueError, TypeError) as exc:
+            raise ValueError(f"{label}: {exc}") from None
+    if not isinstance(problem, str | Path):
+        raise ValueError(f"a problem sweep needs a problem file, its text or a RodProblem, got {problem!r}")
+    try:
+        return read_problem(problem), source or str(problem)
+    except ProblemFileError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def _check_problem(problem: Any, label: str, case: Mapping[str, Any]) -> None:
+    from valrod.rod.model import with_values
+
+    try:
+        with_values(problem, case)
+    except (ValueError, KeyError) as exc:
+        at = ", ".join(f"{k} = {v:g}" for k, v in case.items())
+        raise ValueError(f"{label}: at {at}: {exc}") from None
+
+
+def problem_case(problem: Any, **values: float) -> dict[str, Any]:
+    """One case of a problem sweep: the problem solved at the values (``rod_study.solve``), its
+    stability, and its outputs flattened (``problem_task``)."""
+    from valrod.rod.model import with_values
+    from valrod.studies.rod_study import solve
+
+    state, stab = solve(with_values(problem, values))
+    out: dict[str, Any] = {"converged": bool(state.converged), "residual": float(state.residual),
+                           "stable": stab.stable, "stability": stab.reason}
+    if state.converged:
+        out.update(flat_outputs(state.outputs()))
+    return out
+
+
+def flat_outputs(outputs: Mapping[str, Any]) -> dict[str, Any]:
+    """Outputs by key, each vector component its own key (``end.position[0]``), a mapping's
+    entries ``key.name``; numbers as float (whole numbers as int), booleans as bool."""
+    out: dict[str, Any] = {}
+    for key, value in outputs.items():
+        _flatten(str(key), value, out)
+    return out
+
+
+def _flatten(name: str, value: Any, out: dict[str, Any]) -> None:
+    import numbers
+
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            _flatten(f"{name}.{k}", v, out)
+    elif isinstance(value, list | tuple) or getattr(value, "ndim", 0) >= 1:
+        for i, v in enumerate(value):
+            _flatten(f"{name}[{i}]", v, out)
+    elif isinstance(value, bool) or type(value).__name__ == "bool_":
+        out[name] = bool(value)
+    elif isinstance(value, numbers.Integral):
+        out[name] = int(value)
+    elif isinstance(value, numbers.Real):
+        out[name] = float(value)
+    else:
+        out[name] = value
