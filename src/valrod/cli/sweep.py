@@ -144,7 +144,7 @@ def _vary_grid(command: str, path: str, keys: Any, vary: tuple[str, ...]) -> dic
             fail_usage(command, f"{path}: --vary {item}: no values (write e.g. {key}=1,2 or {key}=0:5:1)")
         for part in parts:
             try:
-                grid[str(key)] += sweeps.parse_values(part, "angle")
+                grid[str(key)] += sweeps.parse_values(part, "number")
             except ValueError as exc:
                 fail_usage(command, f"{path}: --vary {key}: {exc}")
     return grid

@@ -109,8 +109,9 @@ def _is_array(v: Any) -> bool:
 
 
 def parse_values(text: str, kind: str) -> list[float | int]:
-    """One command-line value of a sweep axis: a number (an angle may be written 4pi, pi/2)
-    or a range START:STOP:STEP, STOP included when the steps reach it to round-off.
+    """One command-line value of a sweep axis of that kind ("real", "angle", "count", or
+    "number": a real that may also be written as an angle): a number (an angle may be written
+    4pi, pi/2) or a range START:STOP:STEP, STOP included when the steps reach it to round-off.
     ValueError (one line) for NaN, infinities, a step <= 0, an empty range."""
     parts = text.split(":")
     if len(parts) not in (1, 3):
@@ -141,10 +142,10 @@ def _scalar(part: str, kind: str, text: str) -> float | int:
             if not p.lstrip("+-").isdigit() or not p.isascii():
                 raise ValueError
             return int(p)
-        v = parse_angle(p) if kind == "angle" else parse_real(p)
+        v = parse_angle(p) if kind in ("angle", "number") else parse_real(p)
     except Exception:  # noqa: BLE001 - click's failure or a ValueError: one message
-        what = "a whole number" if kind == "count" else "an angle (e.g. 2, 4pi, pi/2)" if kind == "angle" \
-            else "a number"
+        what = {"count": "a whole number", "angle": "an angle (e.g. 2, 4pi, pi/2)",
+                "number": "a number (e.g. 2, 1e-3, or an angle 4pi, pi/2)"}.get(kind, "a number")
         where = f" in {text!r}" if part != text else ""
         raise ValueError(f"{part!r}{where} is not {what}") from None
     if math.isnan(v):

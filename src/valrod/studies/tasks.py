@@ -27,7 +27,8 @@ REQUIRED: Any = object()  # default of an input that every case must give
 @dataclass(frozen=True)
 class Input:
     """One input of a task: its keyword (also the JSON key and CSV column), its kind
-    ("real", "angle" in rad, "count" a whole number), default and help text."""
+    ("real", "angle" in rad, "count" a whole number, "number" a real that the command line
+    also takes as an angle, 4pi), default and help text."""
 
     name: str
     kind: str
@@ -350,7 +351,7 @@ def problem_task(problem: Any, keys: Sequence[str], *, settings: Sequence[str] =
             raise ValueError(f"{label}: no number {key!r} in the problem; its keys are {', '.join(values)}")
     what = {"start": base.start.kind, "end": base.end.kind, "values": values, "vary": sorted(names)}
     digest = hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:20]
-    inputs = tuple(Input(k, "angle", help=f"The number {k} of the problem.") for k in names)
+    inputs = tuple(Input(k, "number", help=f"The number {k} of the problem.") for k in names)
     return Task(PROBLEM, partial(problem_case, base), inputs, f"the problem {label} ({digest[:8]})",
                 PROBLEM_OUTPUTS, partial(_check_problem, base, label), identity=digest, complete="converged",
                 incomplete="did not converge (converged = False in results.csv)")
