@@ -4,6 +4,7 @@ resumable; the subcommands are built from valrod.studies.tasks when asked for.""
 from __future__ import annotations
 
 import os
+from collections.abc import Collection
 from typing import Any
 
 import click
@@ -118,7 +119,7 @@ def _problem_command() -> click.Command:
     return cmd
 
 
-def _vary_grid(command: str, path: str, keys: Any, vary: tuple[str, ...]) -> dict[str, list[Any]]:
+def _vary_grid(command: str, path: str, keys: Collection[str], vary: tuple[str, ...]) -> dict[str, list[Any]]:
     """The grid of the --vary options: KEY=VALUES, and values given after it (``--vary rod.weight=1
     2 3``) belong to it; a usage error (one line naming the problem) for a bad key or value."""
     import re

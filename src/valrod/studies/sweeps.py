@@ -16,8 +16,10 @@ The directory::
     DIR/results.csv (results.parquet)   every case of DIR/cases, one row each
 
 KEY is a hash of the task's name, the case's inputs (all of them, defaults filled) and the
-valrod version, so the same case always has the same file, and a case computed elsewhere
-(another machine's DIR/cases) merges by copying its file in. Every file is written
+valrod version (and of the task's ``identity`` if it has one: a problem sweep's problem,
+``tasks.problem_task``, which also claims the directory), so the same case always has the
+same file, and a case computed elsewhere (another machine's DIR/cases) merges by copying its
+file in. Every file is written
 atomically (``valrod.io.files``): a case file exists only complete, so a sweep killed at any
 moment resumes where it stopped: run it again and only the cases without a file run.
 A case whose task raised has a file too, with the error and its traceback; it is not run
