@@ -94,10 +94,11 @@ def test_a_two_key_grid_is_their_product_with_every_output_a_column(tmp_path: Pa
     assert (res.cases, res.ran, res.failed, res.incomplete) == (6, 6, 0, 0)
     df = valrod.sweep.load(tmp_path / "two")
     from valrod.rod.problem_file import read_problem
-    from valrod.studies.rod_study import solve
+    from valrod.studies.rod_study import shape_facts, solve
 
-    flat = list(flat_outputs(solve(read_problem(COLUMN))[0].outputs()))
-    assert "end.position[2]" in flat and "energy" in flat
+    state = solve(read_problem(COLUMN))[0]
+    flat = list(flat_outputs(state.outputs())) + list(flat_outputs(shape_facts(state)))
+    assert "end.position[2]" in flat and "energy" in flat and "Lk" in flat and "thickness" in flat
     assert list(df.columns) == ["case", "rod.weight", "rod.length", "case_status", "converged", "residual",
                                 "stable", "stability", *flat, "error", *(f"work_{s}" for s in sweeps.STATS),
                                 "valrod_version"]

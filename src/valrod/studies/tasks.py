@@ -326,7 +326,8 @@ def problem_task(problem: Any, keys: Sequence[str], *, settings: Sequence[str] =
     (several lines); ``settings`` (``KEY=VALUE``, as ``--set``) are applied first. Each case
     gives ``converged``, ``residual``, ``stable`` (True, False, None: not assessed),
     ``stability`` (the reason) and, when converged, every output of the state flattened
-    (``end.position[0]``, ..., ``energy``). The task's ``identity`` hashes the problem (its
+    (``end.position[0]``, ..., ``energy``) and its shape (Tw, Wr, Lk, thickness, ...:
+    ``rod_study.shape_facts``). The task's ``identity`` hashes the problem (its
     end types and every value) and the keys: a changed file has new case keys. ValueError
     (one line naming the problem) for a file that does not parse, an unknown key, a bad
     setting; each case is checked before any runs (``Task.normalize``).
@@ -396,13 +397,14 @@ def problem_case(problem: Any, **values: float) -> dict[str, Any]:
     """One case of a problem sweep: the problem solved at the values (``rod_study.solve``), its
     stability, and its outputs flattened (``problem_task``)."""
     from valrod.rod.model import with_values
-    from valrod.studies.rod_study import solve
+    from valrod.studies.rod_study import shape_facts, solve
 
     state, stab = solve(with_values(problem, values))
     out: dict[str, Any] = {"converged": bool(state.converged), "residual": float(state.residual),
                            "stable": stab.stable, "stability": stab.reason}
     if state.converged:
         out.update(flat_outputs(state.outputs()))
+        out.update(flat_outputs(shape_facts(state)))
     return out
 
 
