@@ -17,6 +17,7 @@ from hypothesis import strategies as hs
 from scipy.optimize import brentq
 
 import valrod
+from valrod.analysis.rod_stability import stability
 from valrod.cli import main
 from valrod.equilibrium.rod_state import solve_problem
 from valrod.geometry.contact import RodCurve, thickness
@@ -238,3 +239,47 @@ def test_follow_marks_contact_on_the_path_rows() -> None:
     assert kinds.count("contact") == 1
     row = path.rows[kinds.index("contact")]
     assert row.state.parameters["rod.curvature[2]"] == pytest.approx(4.0, abs=1e-8)
+
+
+# ---------------------------------------------------------------- stability with no clamp
+def _pin_free_index(P: float, bends: tuple[float, float]) -> int:
+    """A straight rod pinned at its base, its free top under a dead axial compression P (length 1):
+    in each plane of stiffness B the modes y = sin(k x) + a rigid turn give 1 + floor(k / pi)
+    unstable directions, k = sqrt(P / B) (the turn about the pin is always one: an inverted
+    pendulum); none under tension."""
+    if P <= 0:
+        return 0
+    return sum(1 + int(math.floor(math.sqrt(P / B) / math.pi)) for B in bends)
+
+
+@settings(max_examples=14, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(P=hs.floats(-30.0, 60.0), b3=hs.floats(1.0, 3.0))
+def test_a_pinned_rod_under_a_dead_end_load_counts_its_modes_in_closed_form(P: float, b3: float) -> None:
+    for B in (1.0, b3):  # away from the critical loads k = n pi, where the count changes
+        k = math.sqrt(abs(P) / B) / math.pi
+        assume(abs(k - round(k)) > 0.02 or P < 0)
+    assume(abs(P) > 0.05)
+    rod = valrod.Rod(length=1.0, bending=(1.0, b3))
+    st = solve_problem(valrod.Problem(rod, valrod.Pin(), valrod.Free(force=(-P, 0.0, 0.0))))
+    assert st.converged
+    stab = stability(st)
+    assert stab.index == _pin_free_index(P, (1.0, b3)), stab.reason
+    assert stab.stable is (P < 0)
+
+
+@pytest.mark.parametrize("weight, stable", [(3.0, True), (-0.5, False)])
+def test_a_heavy_rod_hangs_stably_from_a_pin_and_falls_standing_on_it(weight: float, stable: bool) -> None:
+    """Weight along +x, the rod from the pin along +x: hanging (weight > 0) or standing (< 0)."""
+    rod = valrod.Rod(length=1.0, bending=(1.0, 1.5), weight=weight, weight_direction=(1.0, 0, 0))
+    pr = valrod.Problem(rod, valrod.Pin(), valrod.Free())
+    st = solve_problem(pr)
+    stab = stability(st)
+    assert stab.stable is stable and stab.index == (0 if stable else 2), stab.reason
+
+
+def test_a_pinned_pinned_arch_in_its_first_mode_is_stable_and_a_taut_rod_is_not_assessed() -> None:
+    rod = valrod.Rod(length=1.0, bending=(1.0, 2.0))
+    st, stab = solve(valrod.Problem(rod, valrod.Pin(), valrod.Pin(position=(0.8, 0.0, 0.0))))
+    assert st.converged and stab.stable is True and stab.index == 0, stab.reason
+    taut_rod = solve_problem(valrod.Problem(rod, valrod.Pin(), valrod.Pin(position=(1.0, 0.0, 0.0))))
+    assert stability(taut_rod).stable is None and "axial force" in stability(taut_rod).reason

@@ -11,23 +11,36 @@ adds one unstable direction. So the equilibrium is stable if det D changes sign 
 the two ends (and critical where det D vanishes at the clamp itself). The fields come by the
 complex step through the compiled flow, on the state's own nodes.
 
-Where it does not apply, ``stable`` is None with the reason: no clamp or sleeve at either end,
-a dead end moment (not conservative in space), a continuous symmetry (its orbit makes every
-conjugate point double: not yet done).
+**Neither end clamped** (pins, or a pin and a free end): the start is held at its place and
+orientation in the equilibrium (a clamp there, ``held_at_start``: the same state, an
+equilibrium of that problem too) and the direct test counts the unstable directions of the
+held rod. Releasing the start adds the dofs w it had (its rotation at a pin; its position and
+rotation at a free end): by the inertia additivity of the second variation (Haynsworth), the
+count is the held rod's plus the negative eigenvalues of the Hessian S of the energy reduced to
+w (every other variation relaxed), S = -d(m0, n0)/d(theta, r0): the change of the held start's
+reactions as it is turned by theta (body frame) and moved by r0, by central differences of
+re-solved states. Eigenvalues within ``NEUTRAL`` of zero are the rotations a symmetry makes
+free (a straight rod turned about its axis between pins) and are not counted.
+
+Where it does not apply, ``stable`` is None with the reason: a dead end moment (not
+conservative in space), a straight twisted state of a rod symmetric about its axis.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from valrod.equilibrium.rod3d import STEP, Shooting
-from valrod.equilibrium.rod_state import RodState
-from valrod.rod.layout import N_STATE, quat_mul
-from valrod.rod.model import Clamp, Free, Pin
+from valrod.equilibrium.rod_state import RodState, solve_problem
+from valrod.rod.layout import N_STATE, Layout, exp_quat, quat_mul, rotation
+from valrod.rod.model import Clamp, Free, Pin, RodProblem
+from valrod.rod.symmetry import symmetries
 
 SAMPLES = 12  # sign checks of det D per shooting segment
+TURN = 1e-5  # the central differences' step of the held start (rad; lengths of the scale)
+NEUTRAL = 1e-5  # |eigenvalue| of S below this times its largest: a symmetry's free rotation
 
 
 @dataclass(frozen=True)
@@ -46,12 +59,15 @@ def stability(state: RodState) -> RodStability:
     p = state.problem
     if not state.converged:
         return RodStability(None, None, (), "not an equilibrium by its own residual")
+    if taut(state):
+        return RodStability(None, None, (), "straight between its held ends at its own length: its axial "
+                            "force is not fixed by its shape (not assessed)")
     if isinstance(p.start, Clamp):
         natural, which = p.end, "end"
     elif isinstance(p.end, Clamp):
         natural, which = p.start, "start"
     else:
-        return RodStability(None, None, (), "the direct test needs a clamp or sleeve at one end")
+        return released(state)
     if isinstance(natural, Free) and any(natural.moment):
         return RodStability(None, None, (), "a dead moment at a free end is not conservative")
     sh, double, orbit = state.shooting, 1, False
@@ -72,6 +88,86 @@ def stability(state: RodState) -> RodStability:
         ", ".join(f"{s:.6g}" for s in changes) + (" (each double: the rod and its loads are symmetric about "
                                                   "its axis)" if double == 2 else "")
     return RodStability(n == 0, n, tuple(changes), text)
+
+
+TAUT = 1e-9  # an end-to-end distance within this (relative) of the length: a taut rod
+
+
+def taut(state: RodState) -> bool:
+    """Whether both ends hold their positions (clamps, sleeves, pins) at a distance equal to the
+    rod's length: the rod is straight and its axial force a free multiplier (every Jacobi field
+    of a change of it vanishes, so det D does too)."""
+    p = state.problem
+    if not all(isinstance(e, Clamp | Pin) for e in (p.start, p.end)):
+        return False
+    ends = state.node_states()[[0, -1], 10:13]
+    return bool(np.linalg.norm(ends[1] - ends[0]) >= state.length * (1.0 - TAUT))
+
+
+def released(state: RodState) -> RodStability:
+    """The test of a rod clamped at neither end (module docstring): the held rod's count plus
+    the negative eigenvalues of the released start's reduced Hessian."""
+    p = state.problem
+    if any(isinstance(e, Free) and any(e.moment) for e in (p.start, p.end)):
+        return RodStability(None, None, (), "a dead moment at a free end is not conservative")
+    held = held_at_start(state)
+    if not held.converged:
+        return RodStability(None, None, (), "the rod held at its start is not an equilibrium by its residual")
+    base = stability(held)
+    if base.stable is None or base.index is None:
+        return base
+    S = reduced_hessian(held, 6 if isinstance(p.start, Free) else 3)
+    if S is None:
+        return RodStability(None, None, (), "the rod held at its start could not be turned by re-solving it")
+    eig = np.linalg.eigvalsh(0.5 * (S + S.T))
+    neg = int(np.sum(eig < -NEUTRAL * max(1.0, float(np.max(np.abs(eig))))))
+    n = base.index + neg
+    what = "its position and rotation" if isinstance(p.start, Free) else "its rotation"
+    text = (f"held at its start: {base.reason}; releasing {what}: "
+            + ("no unstable direction" if neg == 0 else f"{neg} unstable direction{'s' if neg > 1 else ''}"))
+    return RodStability(n == 0, n, base.conjugate, text)
+
+
+def held_at_start(state: RodState) -> RodState:
+    """The same state as an equilibrium of the problem with its start clamped where and as it
+    is (the same nodes and scales)."""
+    p, sh = state.problem, state.shooting
+    y0 = state.node_states()[0]
+    R = rotation(y0[6:10] / np.linalg.norm(y0[6:10]))
+    L = sh.layout.scales.length
+    clamp = Clamp(position=tuple(y0[10:13] * L), tangent=tuple(R[:, 0]), normal=tuple(R[:, 1]))
+    problem = RodProblem(p.rod, clamp, p.end)
+    lay = Layout.of(problem, sh.layout.scales)
+    held = replace(sh, layout=lay, symmetry=tuple(symmetries(problem)))
+    v = lay.vector(problem)
+    x = held.unknowns(state.node_states(), v)
+    return solve_problem(problem, x0=x, shooting=held, tol=1e-12, max_iter=5)
+
+
+def reduced_hessian(held: RodState, dofs: int) -> np.ndarray | None:
+    """S (dofs x dofs) = -d(m0 body, n0 space)/d(theta body, r0): the held start turned (and, for
+    6 dofs, moved) by +-TURN, re-solved from the state, its reactions differenced (None if a
+    re-solve fails)."""
+    y0 = held.node_states()[0]
+    q0 = y0[6:10] / np.linalg.norm(y0[6:10])
+    L = held.shooting.layout.scales.length
+    S = np.zeros((dofs, dofs))
+    for j in range(dofs):
+        react = []
+        for sign in (1.0, -1.0):
+            dw = np.zeros(6)
+            dw[j] = sign * TURN
+            R = rotation(quat_mul(q0, exp_quat(dw[0:3])))
+            clamp = Clamp(position=tuple((y0[10:13] + dw[3:6]) * L), tangent=tuple(R[:, 0]),
+                          normal=tuple(R[:, 1]))
+            moved = solve_problem(replace(held.problem, start=clamp), x0=held.x, shooting=held.shooting,
+                                  tol=1e-12, max_iter=6)
+            if not moved.converged:
+                return None
+            y = moved.node_states()[0]
+            react.append(-np.concatenate((y[3:6], y[0:3]))[:dofs])
+        S[:, j] = (react[0] - react[1]) / (2.0 * TURN)
+    return S
 
 
 def natural_fields(state: RodState, which: str, y: np.ndarray) -> np.ndarray:
