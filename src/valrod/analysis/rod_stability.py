@@ -39,6 +39,9 @@ from valrod.rod.model import Clamp, Free, Pin, RodProblem
 from valrod.rod.symmetry import symmetries
 
 SAMPLES = 12  # sign checks of det D per shooting segment
+# tolerance of the Jacobi fields' flow: a sign of det D needs far fewer digits than the states
+# (each segment starts again from the state's own node)
+FIELD_TOL = 1e-9
 TURN = 1e-5  # the central differences' step of the held start (rad; lengths of the scale)
 NEUTRAL = 1e-5  # |eigenvalue| of S below this times its largest: a symmetry's free rotation
 
@@ -191,14 +194,17 @@ def natural_fields(state: RodState, which: str, y: np.ndarray) -> np.ndarray:
 
 
 def _sweep(state: RodState, which: str, sh: Shooting) -> tuple[list[int], list[float]]:
-    """The sign of det D at every sample, from the natural end to the clamped one."""
+    """The sign of det D at every sample, from the natural end to the clamped one; between two
+    samples where |det D| dips without a change of sign (two conjugate points close together,
+    as in a nearly isotropic rod's two planes), FINE samples more."""
     nodes = state.node_states()
     params = sh.params(state.v)
     K = len(sh.nodes) - 1
     order = range(K - 1, -1, -1) if which == "end" else range(K)
     y0 = nodes[K] if which == "end" else nodes[0]
     Z = np.vstack((y0, y0 + 1j * STEP * natural_fields(state, which, y0))).astype(complex)
-    signs: list[int] = []
+    starts: list[tuple[np.ndarray, np.ndarray, float]] = []
+    batches_all: list[np.ndarray] = []
     where: list[float] = []
     for k in order:
         a, b = sh.nodes[k], sh.nodes[k + 1]
@@ -211,28 +217,54 @@ def _sweep(state: RodState, which: str, sh: Shooting) -> tuple[list[int], list[f
             Z[:, :] = np.real(nodes[k]) + 1j * np.imag(Z)
         P = np.repeat(p[None, :], Z.shape[0], axis=0)
         batches = _samples(sh, Z, P, float(b - a))
+        h = float(b - a) / SAMPLES
+        starts += [(Z.copy() if j == 0 else batches[j - 1], P, h) for j in range(SAMPLES)]
         steps = np.arange(1, SAMPLES + 1) * (b - a) / SAMPLES
-        signs.extend(int(x) for x in _det_signs(batches))
+        batches_all.append(batches)
         where.extend(float(x) for x in (b - steps if which == "end" else a + steps))
-        Z = batches[-1]
-    return signs, where
+        Z = batches[-1].copy()
+    signs, logs = _det_signs(np.concatenate(batches_all))
+    return _refined(sh, starts, list(signs), list(logs), where, -1.0 if which == "end" else 1.0)
 
 
-def _samples(sh: Shooting, Z: np.ndarray, P: np.ndarray, length: float) -> np.ndarray:
-    """The batch at SAMPLES even steps over ``length`` of arc (the sign of P[0] the direction)."""
+FINE = 32  # samples within each of the two intervals beside a dip of |det D|
+
+
+def _refined(sh: Shooting, starts: list[tuple[np.ndarray, np.ndarray, float]], signs: list[int],
+             logs: list[float], where: list[float], direction: float) -> tuple[list[int], list[float]]:
+    """signs and where with FINE samples put in the two intervals beside each sample i where
+    log |det D| has a local minimum and the sign does not change (starts[i]: the batch at the
+    start of the interval that ends at sample i, its parameters and its length)."""
+    out_signs, out_where = [signs[0]], [where[0]]
+    dips = {i for i in range(1, len(signs) - 1) if signs[i - 1] == signs[i] == signs[i + 1]
+            and logs[i] < logs[i - 1] and logs[i] < logs[i + 1]}
+    fine = {j for i in dips for j in (i, i + 1)}
+    for i in range(1, len(signs)):
+        if i in fine:
+            Z, P, h = starts[i]
+            sub = _samples(sh, Z, P, h, FINE)
+            out_signs += [int(x) for x in _det_signs(sub)[0][:-1]]
+            out_where += [where[i] - direction * h * (1.0 - (j + 1) / FINE) for j in range(FINE - 1)]
+        out_signs.append(signs[i])
+        out_where.append(where[i])
+    return out_signs, out_where
+
+
+def _samples(sh: Shooting, Z: np.ndarray, P: np.ndarray, length: float, count: int = SAMPLES) -> np.ndarray:
+    """The batch at ``count`` even steps over ``length`` of arc (the sign of P[0] the direction)."""
     from valrod.kernels.defs import STATUS_OK, status_message
     from valrod.kernels.rod3d import flow_samples
 
-    out, status = flow_samples(np.ascontiguousarray(Z), np.ascontiguousarray(P), 0.0, length, SAMPLES,
-                               sh.rtol, sh.atol, sh.max_steps)
+    out, status = flow_samples(np.ascontiguousarray(Z), np.ascontiguousarray(P), 0.0, length, count,
+                               max(sh.rtol, FIELD_TOL), max(sh.atol, FIELD_TOL), sh.max_steps)
     if status != STATUS_OK:
         raise RuntimeError(status_message(status))
     return out
 
 
-def _det_signs(batches: np.ndarray) -> np.ndarray:
-    """sign det D at every sample (S,) of batches (S, 7, 13): D's columns are the fields of rows
-    1..6, their body rotation dtheta = 2 A(q) dq / |q|^2 and their position dr."""
+def _det_signs(batches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(sign det D, log |det D|) at every sample (S,) of batches (S, 7, 13): D's columns are the
+    fields of rows 1..6, their body rotation dtheta = 2 A(q) dq / |q|^2 and their position dr."""
     y = np.real(batches[:, 0, :])
     q0, q1, q2, q3 = y[:, 6], y[:, 7], y[:, 8], y[:, 9]
     A = np.stack([np.stack([-q1, q0, q3, -q2], -1), np.stack([-q2, -q3, q0, q1], -1),
@@ -242,4 +274,5 @@ def _det_signs(batches: np.ndarray) -> np.ndarray:
     D = np.empty((len(y), 6, 6))
     D[:, 0:3, :] = 2.0 * np.einsum("sij,sfj->sif", A, d[:, :, 6:10]) / n2[:, None, None]
     D[:, 3:6, :] = np.transpose(d[:, :, 10:13], (0, 2, 1))
-    return np.linalg.slogdet(D)[0].astype(int)
+    sign, logdet = np.linalg.slogdet(D)
+    return sign.astype(int), logdet

@@ -161,6 +161,36 @@ class PathSystem:
         """The signed geometric mean of the bordered determinant (module docstring); at a state
         its symmetry leaves in place with double modes, that of the split rod
         (``Shooting.split_planes``), whose modes are simple."""
+        sign, logdet, size = self.branch_det(p)
+        return float(sign * math.exp(logdet / size))  # continuous: the signed geometric mean
+
+    def branch_det(self, p: ArcPoint) -> tuple[float, float, int]:
+        """(sign, log |det|, size) of the bordered matrix of ``branch_test`` (memo in p.facts)."""
+        if "branch_det" not in p.facts:
+            p.facts["branch_det"] = self._bordered_det(p)
+        return p.facts["branch_det"]
+
+    def locate_branch(self) -> Locator:
+        """The branch event's locator: the zero of the determinant itself, scaled by its size at
+        the step's ends (the geometric mean that brackets it is all but a step function near its
+        zero, where the secant would not help)."""
+        def find(prev: ArcPoint, step: engine.Step[ArcPoint], fa: float,
+                 fb: float) -> tuple[ArcPoint, float] | None:
+            ref = max(self.branch_det(prev)[1], self.branch_det(step.point)[1])
+
+            def scaled(p: ArcPoint) -> float:
+                sign, logdet, _ = self.branch_det(p)
+                return sign * math.exp(logdet - ref)
+
+            found = root_along(lambda sigma: self.along(prev, sigma), scaled, step.h, scaled(prev),
+                               scaled(step.point))
+            if found is not None:
+                found[0].kind = "branch"
+            return found
+
+        return find
+
+    def _bordered_det(self, p: ArcPoint) -> tuple[float, float, int]:
         if p.A is None or p.Xi is None:
             _, p.A = self.linear(p.x, p.lam)
             p.Xi = self.phase(p.x, p.lam)
@@ -180,7 +210,7 @@ class PathSystem:
             rows.append(np.hstack((Xi, np.zeros((d, d)))))
         M = np.vstack(rows)
         sign, logdet = np.linalg.slogdet(M)
-        return float(sign * math.exp(logdet / len(M)))  # continuous: the signed geometric mean
+        return float(sign), float(logdet), len(M)
 
     def along(self, prev: ArcPoint, sigma: float) -> ArcPoint | None:
         """The corrected point at arclength sigma from prev along its tangent."""
@@ -283,7 +313,7 @@ def events(system: PathSystem, target: float | None, start: float,
 
     out: list[engine.LevelEvent[ArcPoint]] = [
         engine.LevelEvent("fold", turning, system.locate(turning, "fold")),
-        engine.LevelEvent("branch", system.branch_test, system.locate(system.branch_test, "branch")),
+        engine.LevelEvent("branch", system.branch_test, system.locate_branch()),
     ]
     if target is not None:
         out.append(engine.LevelEvent(

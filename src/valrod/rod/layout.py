@@ -33,9 +33,12 @@ def norm(v: np.ndarray) -> np.ndarray:
 
 def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """p (x) q, scalar first (any dtype; leading axes broadcast)."""
-    p0, pv, q0, qv = p[..., :1], p[..., 1:], q[..., :1], q[..., 1:]
-    scalar = p0 * q0 - np.sum(pv * qv, axis=-1, keepdims=True)
-    return np.concatenate((scalar, p0 * qv + q0 * pv + np.cross(pv, qv)), axis=-1)
+    a0, a1, a2, a3 = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    b0, b1, b2, b3 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack((a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+                     a0 * b1 + b0 * a1 + a2 * b3 - a3 * b2,
+                     a0 * b2 + b0 * a2 + a3 * b1 - a1 * b3,
+                     a0 * b3 + b0 * a3 + a1 * b2 - a2 * b1), axis=-1)
 
 
 def conj(q: np.ndarray) -> np.ndarray:
@@ -95,15 +98,19 @@ class Layout:
     scales: Scales
     keys: tuple[str, ...]
     memo: dict[tuple[str, bytes], np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+    memo_index: dict[str, list[int]] = field(default_factory=dict, compare=False, repr=False)
+    positions: dict[str, int] = field(default_factory=dict, compare=False, repr=False)  # key -> index
 
     @classmethod
     def of(cls, problem: RodProblem, scales: Scales | None = None) -> Layout:
         return cls(problem, scales or problem.scales(), tuple(problem.values()))
 
     def index(self, key: str) -> int:
+        if not self.positions:
+            self.positions.update({k: i for i, k in enumerate(self.keys)})
         try:
-            return self.keys.index(key)
-        except ValueError:
+            return self.positions[key]
+        except KeyError:
             raise KeyError(f"no number {key!r} in the problem; its keys are {', '.join(self.keys)}") from None
 
     def vector(self, problem: RodProblem | None = None) -> np.ndarray:
@@ -142,8 +149,8 @@ class Layout:
     def end_quaternion(self, v: np.ndarray, which: str) -> np.ndarray:
         """The quaternion of the rotation a clamp or sleeve imposes: that of its untwisted frame
         times the twist's (cos phi/2, sin phi/2, 0, 0), so that it runs on continuously with phi
-        (a 4 pi period, as the sleeve's). Memoised by the values; complex-stepped too."""
-        key = (which, v.tobytes())
+        (a 4 pi period, as the sleeve's). Memoised by the end's own values; complex-stepped too."""
+        key = (which, np.asarray(v)[self.frame_index(which)].tobytes())
         if key not in self.memo:
             if len(self.memo) > 64:
                 self.memo.clear()
@@ -154,6 +161,16 @@ class Layout:
             twist = np.array([np.cos(phi / 2), np.sin(phi / 2), 0.0 * phi, 0.0 * phi])
             self.memo[key] = quat_mul(q0, twist)
         return self.memo[key]
+
+    def frame_index(self, which: str) -> list[int]:
+        """Where a clamp's or sleeve's orientation sits in v: tangent, twist, normal (if given)."""
+        if which not in self.memo_index:
+            end = getattr(self.problem, which)
+            names = [f"tangent[{i}]" for i in range(3)] + ["twist"]
+            if end.normal is not None:
+                names += [f"normal[{i}]" for i in range(3)]
+            self.memo_index[which] = [self.index(f"{which}.{name}") for name in names]
+        return self.memo_index[which]
 
     def reference_frame(self, which: str) -> np.ndarray:
         """The frame a pin or free end's rotation vector is measured from: the other end's
