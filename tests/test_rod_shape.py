@@ -283,3 +283,13 @@ def test_a_pinned_pinned_arch_in_its_first_mode_is_stable_and_a_taut_rod_is_not_
     assert st.converged and stab.stable is True and stab.index == 0, stab.reason
     taut_rod = solve_problem(valrod.Problem(rod, valrod.Pin(), valrod.Pin(position=(1.0, 0.0, 0.0))))
     assert stability(taut_rod).stable is None and "axial force" in stability(taut_rod).reason
+
+
+def test_a_path_from_a_taut_rod_in_another_number_is_refused_in_one_line() -> None:
+    """The paper's rod at st = 1: straight and taut, its axial force free; twisting it from there
+    is refused (exit 2, one line)."""
+    args = ["path", "--problem", "examples/val_elastica.toml", "--set", "rod.length=1",
+            "--control", "end.twist", "--to", "10"]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1
+    assert "taut" in res.output and "Traceback" not in res.output

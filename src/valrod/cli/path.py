@@ -50,8 +50,11 @@ def path(problem_path: str, settings: tuple[str, ...], control: str, target: flo
         fail_usage("path", f"--to must be a finite number, got {target}")
     if not (math.isfinite(step) and step > 0):
         fail_usage("path", f"--step must be a positive number, got {step}")
-    result = follow(problem, control, target, segments=segments, switch=switch, max_points=max_points,
-                    step=step)
+    try:
+        result = follow(problem, control, target, segments=segments, switch=switch, max_points=max_points,
+                        step=step)
+    except ValueError as exc:
+        fail_usage("path", f"{problem_path}: {exc}")
     doc = path_dict(result, problem_path, target, shape=as_json or out_path is not None)
     if out_path is not None:
         try:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from valrod import interrupts
-from valrod.analysis.rod_stability import RodStability, stability
+from valrod.analysis.rod_stability import RodStability, stability, taut
 from valrod.equilibrium.rod3d import Shooting
 from valrod.equilibrium.rod_state import RodState, solve_problem
 from valrod.geometry.contact import thickness
@@ -126,12 +126,18 @@ def follow(problem: RodProblem, key: str, to: float, *, segments: int = DEFAULT_
     """The path from the problem's state at its values to ``key = to`` (special points located,
     every row classified). ``switch``: at the first branch point, go on along the other branch
     (also done where the path cannot move its control at all until a branch point: a straight
-    rod between two held ends as their distance or its length is changed)."""
+    rod between two held ends as their distance or its length is changed). ValueError from a
+    taut straight rod (``rod_stability.taut``) for any other key: its axial force is free."""
     first = start or solve(problem, segments)[0]
     out = RodPath(problem, key)
     if not first.converged:
         out.stop = StopReason(Stop.STEP_TOO_SMALL, f"no equilibrium at the start: {first.message}")
         return out
+    if taut(first) and not _stretches(key):
+        raise ValueError(f"the rod starts straight and taut between its held ends (its length is their "
+                         f"distance), so its axial force is not fixed and {key} cannot be followed from "
+                         "there; make rod.length differ from the ends' distance, or continue the length or "
+                         "an end's position")
     sh = first.shooting
     system = rp.PathSystem(sh, first.v.copy(), sh.layout.index(key), key_unit(key, sh.layout.scales),
                            1.0 / math.sqrt(sh.size))
@@ -143,6 +149,11 @@ def follow(problem: RodProblem, key: str, to: float, *, segments: int = DEFAULT_
         return out
     _drive(out, problem, sh, system, p0, to, switch, max_points, step)
     return out
+
+
+def _stretches(key: str) -> bool:
+    """Whether the number at key changes the rod's length or its ends' distance."""
+    return key == "rod.length" or key.startswith(("start.position[", "end.position["))
 
 
 def _drive(out: RodPath, problem: RodProblem, sh: Shooting, system: rp.PathSystem, p0: rp.ArcPoint,
