@@ -69,6 +69,9 @@ def test_straight_twisted_rod_closed_forms() -> None:
     assert facts["Tw"] == pytest.approx((tau + M / C) * L / (2 * math.pi), abs=1e-12)
     assert abs(facts["Wr"]) < 1e-12 and facts["thickness"] is None
     assert facts["closure"] == pytest.approx([0.0, 0.0, 1.0])
+    # no polygon: a straight rod lies along its rays (its polygons' writhe is round-off, which
+    # no refinement resolves: it went on to 8192 segments, 3 s a state)
+    assert topology(st).segments == 0
 
 
 def test_arc_thickness_is_its_radius_of_curvature() -> None:

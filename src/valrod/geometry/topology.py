@@ -248,8 +248,21 @@ def rod_topology(state: Any, tol: float = WRITHE_TOL, max_segments: int = MAX_SE
     along ``closure_axis`` (from infinity to r(0), from r(L) to infinity), Lk = Tw + Wr. For the
     paper's rod (clamp at the origin, sleeve on the x axis) these are ``topology``'s."""
     tw = state.twist_turns()
+    if straight(state):  # a straight rod lies along its rays: no writhe (its polygons: round-off)
+        return Topology(tw, 0.0, tw, 0.0, 0, False, True)
     r = curve_writhe(lambda s: state.at(s)[:, 10:13], tol, max_segments, closure_axis(state))
     return Topology(tw, r.value, tw + r.value, r.error, r.segments, r.crossing, r.converged)
+
+
+STRAIGHT_BEND = 1e-10  # a bending curvature below this (per unit of the length scale): straight
+
+
+def straight(state: Any) -> bool:
+    """Whether a rod problem's state is straight: its bending curvature, at 65 points, below
+    STRAIGHT_BEND (the rays that close it then lie along it: ``closure_axis``)."""
+    s = np.linspace(0.0, 1.0, 65)
+    u = state.curvatures(s, state.at(s))
+    return bool(np.max(np.hypot(u[:, 1], u[:, 2])) * state.length <= STRAIGHT_BEND)
 
 
 def _error_estimate(changes: list[float]) -> float:
