@@ -47,6 +47,7 @@ class ArcPoint:
     A: np.ndarray | None = field(default=None, repr=False)  # [dF/dx, dF/dlam] (scaled) at the point
     Xi: np.ndarray | None = field(default=None, repr=False)  # its phase rows
     iterations: int = 0
+    bend: np.ndarray | None = field(default=None, repr=False)  # d tangent / d arclength, last step
     facts: dict[str, Any] = field(default_factory=dict, repr=False)  # what events computed of it
 
 
@@ -132,12 +133,17 @@ class PathSystem:
         return h
 
     def advance(self, prev: ArcPoint, h: float) -> engine.Step[ArcPoint] | engine.Failed:
+        """Predict along the tangent and the path's bend (the change of tangent per arclength
+        over the last step: a second-order predictor) and correct."""
         z_pred = self.scaled(prev.x, prev.lam) + h * prev.tangent
+        if prev.bend is not None:
+            z_pred = z_pred + 0.5 * h * h * prev.bend
         p = self.correct(z_pred, prev.tangent, prev, arclength=prev.arclength + h)
         if p is None:
             return engine.Failed("no convergence")
         if math.acos(max(-1.0, min(1.0, float(p.tangent @ prev.tangent)))) > MAX_TURN:
             return engine.Failed("the tangent turned too far")
+        p.bend = (p.tangent - prev.tangent) / h
         return engine.Step(p, h, p.iterations)
 
     def stuck(self, prev: ArcPoint, h: float, failure: engine.Failed) -> StopReason:
