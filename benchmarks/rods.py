@@ -1,8 +1,8 @@
 """Benchmark case ``rods`` (issue 29): any rod problem, in process and as a user runs it.
 
-- the heavy column's post-buckling path (B3 = 1.5 B2) of about 100 points in rod.weight, from
-  q = 7 through the branch point and along the buckled branch (target: under 1 s in process),
-  with the branch point's error against Greenhill's (9/4) j^2;
+- the heavy column's post-buckling path (B3 = 1.5 B2) of 100 points in rod.weight, from q = 7
+  through the branch point (11 straight points) and along the buckled branch (target: under
+  1 s in process), with the branch point's error against Greenhill's (9/4) j^2;
 - one solve and its stability test, in process (the straight column at q = 7);
 - the whole ``valrod path --problem examples/heavy_column.toml ... --switch`` process.
 """
@@ -42,7 +42,7 @@ def path_case(repeat: int = 3) -> dict[str, Any]:
     walls, points, err = [], 0, float("nan")
     for _ in range(repeat):
         t0 = time.perf_counter()
-        path = follow(_column(7.0), "rod.weight", 11.0, switch=True, max_points=100)
+        path = follow(_column(7.0), "rod.weight", 40.0, switch=True, max_points=100)
         walls.append(time.perf_counter() - t0)
         points = len(path.rows)
         bp = [r.state.parameters["rod.weight"] for r in path.special if r.kind == "branch"]
