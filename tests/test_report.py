@@ -375,3 +375,12 @@ def test_table2_against_the_printed_digits(tmp_path: Path) -> None:
                 assert f"the closed form {ref:.10g} agrees with ours" in row[4]
     assert differs <= TABLE2_DIFFERS, differs - TABLE2_DIFFERS
     assert ("T_max", 1.2) in differs  # 400.109 against the loop's 400.000: the paper's, not ours
+
+
+def test_report_html_keeps_valrods_own_underscores_and_shows_the_papers_tex_plain() -> None:
+    from valrod.paper.report import _html
+
+    page = _html("Q_cr of data/slacken_phi0.csv\n> the paper: $\\bar{Q}_{c r}$ at $\\bar{s}_{t}$\n"
+                 "| a | b |\n| --- | --- |\n| T_max | $\\phi(1)$ |")
+    assert "Q_cr of data/slacken_phi0.csv" in page and "<td>T_max</td>" in page
+    assert "$" not in page and "\\bar" not in page and "Q\u0304cr" in page and "φ(1)" in page

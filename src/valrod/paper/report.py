@@ -594,11 +594,19 @@ def write_report(res: Result, figs: dict[str, Figure], manifest: dict[str, Any] 
     write_text(res.out / "report.html", _html(md))
 
 
+def _tex(text: str) -> str:
+    """The text with its TeX spans ($...$: the paper's captions) shown as plain text; the rest,
+    valrod's own words (Q_cr, data/slacken_phi0.csv), as written."""
+    import re
+
+    return re.sub(r"\$[^$]*\$", lambda m: paper.plain(m.group(0)), text)
+
+
 def _html_table(rows: list[list[str]]) -> str:
     import html
 
     head = "<tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in rows[0]) + "</tr>"
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(paper.plain(c))}</td>" for c in r) + "</tr>"
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(_tex(c))}</td>" for c in r) + "</tr>"
                    for r in rows[1:])
     return f"<table>{head}{body}</table>"
 
@@ -633,18 +641,18 @@ def _html(md: str) -> str:
             out.append(_html_table(rows))
             rows = []
         if line.startswith("- "):
-            items.append(f"<li>{html.escape(paper.plain(line[2:]))}</li>")
+            items.append(f"<li>{html.escape(_tex(line[2:]))}</li>")
             continue
         if items:
             out.append("<ul>" + "".join(items) + "</ul>")
             items = []
-        text = html.escape(paper.plain(line))
+        text = html.escape(_tex(line))
         if line.startswith("## "):
             out.append(f"<h2>{html.escape(line[3:])}</h2>")
         elif line.startswith("# "):
             out.append(f"<h1>{html.escape(line[2:])}</h1>")
         elif line.startswith("> "):
-            out.append(f"<blockquote>{html.escape(paper.plain(line[2:]))}</blockquote>")
+            out.append(f"<blockquote>{html.escape(_tex(line[2:]))}</blockquote>")
         elif line.startswith("!["):
             src = line[line.index("(") + 1 : line.rindex(")")]
             out.append(f"<p><img src='{html.escape(src)}' alt='{html.escape(src)}'></p>")
