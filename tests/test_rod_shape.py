@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -256,8 +257,10 @@ def _pin_free_index(P: float, bends: tuple[float, float]) -> int:
 
 
 @settings(max_examples=14, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(P=hs.floats(-30.0, 60.0), b3=hs.floats(1.0, 3.0))
+@given(P=hs.floats(-30.0, 60.0), b3=hs.sampled_from([1.0]) | hs.floats(1.05, 3.0))
 def test_a_pinned_rod_under_a_dead_end_load_counts_its_modes_in_closed_form(P: float, b3: float) -> None:
+    # b3 isotropic or 5 % apart at least: closer, the planes' conjugate points can fall closer
+    # together than the test's finest samples (a limit of the sampled sign of det D)
     for B in (1.0, b3):  # away from the critical loads k = n pi, where the count changes
         k = math.sqrt(abs(P) / B) / math.pi
         assume(abs(k - round(k)) > 0.02 or P < 0)
@@ -296,3 +299,63 @@ def test_a_path_from_a_taut_rod_in_another_number_is_refused_in_one_line() -> No
     res = CliRunner().invoke(main, args)
     assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1
     assert "taut" in res.output and "Traceback" not in res.output
+
+
+# ------------------------------------------------- what a new user's trial found (issue 29)
+PINNED = """
+[rod]
+length = 2.5
+bending = [3.0, 4.0]
+[start]
+type = "pin"
+position = [0.0, 0.0, 0.0]
+[end]
+type = "pin"
+position = [0.0, 0.0, 2.4]
+"""
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--control", "rod.bending[0]", "--to", "0"], "must stay positive"),
+    (["--control", "rod.length", "--to", "-1"], "must stay positive"),
+    (["--control", "end.position[2]", "--to", "2.6"], "2.6 apart but the rod is only 2.5 long"),
+    (["--control", "end.position[2]", "--to", "2.4"], "nothing to follow"),
+    (["--control", "rod.weight", "--to", "1", "--set", "rod.length=3", "--set", "rod.length=2.6"],
+     "given twice"),
+    (["--control", "rod.weight", "--to", "1", "--out", "/dev/null"], "device or special file"),
+    (["--control", "rod.weight", "--to", "1", "--out", ""], "empty"),
+    (["--control", "rod.weight", "--to", "1", "--out", "no/such/dir/x.csv"], "does not exist"),
+])
+def test_bad_paths_are_refused_in_one_line_before_computing(tmp_path, args: list[str], words: str) -> None:
+    f = tmp_path / "pp.toml"
+    f.write_text(PINNED)
+    res = CliRunner().invoke(main, ["path", "--problem", str(f), *args])
+    assert res.exit_code == 2, res.output
+    assert words in res.output and len(res.output.strip().splitlines()) == 1
+    assert Path("/dev/null").is_char_device()
+
+
+def test_path_out_keeps_a_file_valrod_did_not_write_and_rewrites_its_own(tmp_path) -> None:
+    f = tmp_path / "pp.toml"
+    f.write_text(PINNED)
+    mine = tmp_path / "notes.csv"
+    mine.write_text("hello\n")
+    args = ["path", "--problem", str(f), "--control", "end.position[2]", "--to", "2.3", "--out"]
+    res = CliRunner().invoke(main, [*args, str(mine)])
+    assert res.exit_code == 2 and "give --force" in res.output and mine.read_text() == "hello\n"
+    out = str(tmp_path / "rows") + "/"
+    assert CliRunner().invoke(main, [*args, out]).exit_code == 0
+    assert (tmp_path / "rows" / "path.csv").read_text().startswith("kind,stable,")
+    assert CliRunner().invoke(main, [*args, out]).exit_code == 0  # its own file: replaced
+    assert CliRunner().invoke(main, [*args, str(mine), "--force"]).exit_code == 0
+
+
+def test_a_path_that_pulls_a_rod_taut_stops_there(tmp_path) -> None:
+    f = tmp_path / "pp.toml"
+    f.write_text(PINNED)
+    args = ["path", "--problem", str(f), "--control", "end.position[2]", "--to", "2.5", "--json"]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert "taut" in doc["stop"]["message"] and doc["complete"]
+    assert doc["rows"][-1]["parameters"]["end.position[2]"] == pytest.approx(2.5, abs=1e-6)

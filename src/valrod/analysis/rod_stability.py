@@ -96,7 +96,7 @@ def stability(state: RodState) -> RodStability:
 TAUT = 1e-9  # an end-to-end distance within this (relative) of the length: a taut rod
 
 
-def taut(state: RodState) -> bool:
+def taut(state: RodState, tol: float = TAUT) -> bool:
     """Whether both ends hold their positions (clamps, sleeves, pins) at a distance equal to the
     rod's length: the rod is straight and its axial force a free multiplier (every Jacobi field
     of a change of it vanishes, so det D does too)."""
@@ -104,7 +104,7 @@ def taut(state: RodState) -> bool:
     if not all(isinstance(e, Clamp | Pin) for e in (p.start, p.end)):
         return False
     ends = state.node_states()[[0, -1], 10:13]
-    return bool(np.linalg.norm(ends[1] - ends[0]) >= state.length * (1.0 - TAUT))
+    return bool(np.linalg.norm(ends[1] - ends[0]) >= state.length * (1.0 - tol))
 
 
 def released(state: RodState) -> RodStability:

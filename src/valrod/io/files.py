@@ -230,6 +230,21 @@ def check_output(path: str, default_name: str, sidecar: bool) -> Path:
     return p
 
 
+def check_file_output(path: str, default_name: str) -> Path:
+    """Resolve an --out of one file written as named (a path's CSV or JSON) by valrod's rules,
+    or raise ValueError: not empty; a path ending in "/" or naming a directory gets
+    ``default_name`` there (created if missing); not a device or special file, not in /dev;
+    its directory exists (or ends in "/") and can be written."""
+    if not path.strip():
+        raise ValueError("the output path is empty")
+    p = Path(path)
+    if path.endswith(("/", os.sep)) or p.is_dir():
+        p = p / default_name
+    check_target(p)
+    check_directory(p, created=path.endswith(("/", os.sep)))
+    return p
+
+
 def check_folder(path: str) -> Path:
     """Check a --shapes DIR before computing, or raise ValueError (bad input): not empty,
     a directory if it exists, else one that can be made (its nearest existing ancestor a
@@ -277,7 +292,8 @@ def valrod_file(path: Path) -> bool:
         except ValueError:
             return False
         return isinstance(value, dict) and ({"study", "special_points"} <= value.keys()
-                                            or {"curves", "codim2"} <= value.keys())
+                                            or {"curves", "codim2"} <= value.keys()
+                                            or {"problem", "control", "rows"} <= value.keys())
     try:
         fields = head.decode("utf-8").rstrip("\r\n").split(",")
     except UnicodeDecodeError:
@@ -287,11 +303,12 @@ def valrod_file(path: Path) -> bool:
 
 def _valrod_header(fields: list[str]) -> bool:
     """The first line of a CSV valrod writes: a branch (format 1 or 2), its unknowns, a
-    shape, or a chart's curve."""
+    shape, a chart's curve, or the rows of a problem's path (``valrod path``)."""
     branch = fields[0] == "step" and {"phi", "st", "Q", "T", "special"} <= set(fields)
     unknowns = fields[:2] == ["step", "segments"]
     curve = fields[:3] == ["st", "phi", "Q"] and "converged" in fields
-    return branch or unknowns or curve or tuple(fields) == SHAPE_COLUMNS
+    problem_path = fields[:2] == ["kind", "stable"] and len(fields) > 2
+    return branch or unknowns or curve or problem_path or tuple(fields) == SHAPE_COLUMNS
 
 
 def check_target(t: Path) -> None:

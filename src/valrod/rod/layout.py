@@ -265,6 +265,14 @@ def clamp_frame(tangent: np.ndarray, normal: np.ndarray | None, twist: Any) -> n
     return np.column_stack((d1, c * d2 + s * d3, -s * d2 + c * d3))
 
 
+POSITIVE = ("length", "bending", "torsion", "share")  # numbers that must stay > 0
+
+
+def positive(key: str) -> bool:
+    """Whether the number at key must be > 0 (a length, a stiffness, a section's share)."""
+    return key.split(".")[-1].split("[")[0] in POSITIVE
+
+
 def key_unit(key: str, scales: Scales) -> float:
     """The scale of the number at a key, in the user's units (for continuation's arclength):
     forces, moments, lengths, the load per length, stiffnesses, curvatures; 1 for angles and

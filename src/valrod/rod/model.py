@@ -217,6 +217,11 @@ class RodProblem:
             if not isinstance(getattr(self, which), Clamp | Pin | Free):
                 raise ValueError(f"{which} must be a Clamp, Sleeve, Pin or Free end, "
                                  f"got {type(getattr(self, which)).__name__}")
+        if isinstance(self.start, Clamp | Pin) and isinstance(self.end, Clamp | Pin):
+            gap = float(np.linalg.norm(np.subtract(self.end.position, self.start.position)))
+            if gap > self.rod.length * (1.0 + 1e-12):
+                raise ValueError(f"the ends are {gap:.10g} apart but the rod is only {self.rod.length:.10g} "
+                                 "long (rod.length is the rod's length, or a sleeve's feed)")
 
     def scales(self) -> Scales:
         return Scales(self.rod.length, self.rod.pieces()[0].bending[0])

@@ -156,6 +156,8 @@ def assign(problem: RodProblem, settings: Sequence[str]) -> RodProblem:
             raise ValueError(f"--set {item!r}: write KEY=VALUE, e.g. rod.weight=2.5")
         if key not in keys:
             raise ValueError(f"--set {key}: no such number in the problem; its keys are {', '.join(keys)}")
+        if key in changes:
+            raise ValueError(f"--set {key} is given twice: give each number once")
         try:
             changes[key] = parse_angle(text.strip())
         except ValueError:

@@ -30,6 +30,7 @@ from valrod.rod.layout import key_unit
 from valrod.rod.model import RodProblem
 
 DEFAULT_SEGMENTS = 8
+TAUT_STOP = 1e-7  # a path stops where its ends are this close (relative) to the rod's length
 STRAIGHT = 1e9  # a thickness above this many rod lengths is unbounded (None): a straight rod
 
 
@@ -151,6 +152,12 @@ def follow(problem: RodProblem, key: str, to: float, *, segments: int = DEFAULT_
     return out
 
 
+def _became_taut(out: RodPath) -> bool:
+    """Whether the path's last row is taut (to TAUT_STOP) and its first was not: its tension grows
+    without bound as an inextensible rod is pulled straight, and the path could only creep on."""
+    return taut(out.rows[-1].state, TAUT_STOP) and not taut(out.rows[0].state, TAUT_STOP)
+
+
 def _stretches(key: str) -> bool:
     """Whether the number at key changes the rod's length or its ends' distance."""
     return key == "rod.length" or key.startswith(("start.position[", "end.position["))
@@ -167,6 +174,10 @@ def _drive(out: RodPath, problem: RodProblem, sh: Shooting, system: rp.PathSyste
     try:
         for p in engine.drive(run, p0):
             out.rows.append(_row(problem, sh, system, p))
+            if _became_taut(out):
+                run.stops.append(StopReason(Stop.BOUND, f"the rod became taut between its held ends at "
+                                            f"{out.control} = {p.lam:.10g}: it goes no further"))
+                break
             if p.kind == "branch" and (switch or held and abs(p.lam - p0.lam) <= 1e-12 * (1 + abs(p0.lam))):
                 switch = True
                 run.stops.append(StopReason(Stop.STOPPED, "switched"))
@@ -175,6 +186,10 @@ def _drive(out: RodPath, problem: RodProblem, sh: Shooting, system: rp.PathSyste
         where = out.rows[-1].state.v[system.control]
         out.stop = StopReason(Stop.INTERRUPTED, f"{exc} at {out.control} = {where:.10g}")
         out.signal = exc.signum
+        return
+    except (ValueError, ZeroDivisionError, FloatingPointError) as exc:  # the control left its domain
+        where = out.rows[-1].state.v[system.control]
+        out.stop = StopReason(Stop.STEP_TOO_SMALL, f"cannot go on beyond {out.control} = {where:.10g}: {exc}")
         return
     out.stop = run.stop
     if switch and out.rows[-1].kind == "branch":
