@@ -8,7 +8,7 @@ import click
 
 from valrod.cli.common import EXIT_FAILED, EXIT_OK, fail_usage, write_error
 from valrod.cli.params import ANGLE, Command, Count
-from valrod.cli.problems import SET_HELP, describe_path, load_problem, path_dict, write_path
+from valrod.cli.problems import SET_HELP, describe_path, load_problem, write_path
 
 
 @click.command(cls=Command)
@@ -37,6 +37,7 @@ def path(problem_path: str, settings: tuple[str, ...], control: str, target: flo
     and for a rod with a radius (rod.radius) its first self-contact. With --json or --out every
     row has its twist, writhe, link and thickness too."""
     from valrod.io import output
+    from valrod.studies.rod_rows import path_dict
     from valrod.studies.rod_study import follow
 
     problem = load_problem("path", problem_path, settings)
