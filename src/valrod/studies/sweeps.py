@@ -12,7 +12,8 @@ The directory::
     DIR/sweep.json                      the task (a directory holds one task's cases; the
                                         first sweep to write it claims the directory)
     DIR/cases/TASK-KEY.json             one file per case, written as soon as it finishes
-    DIR/branches/TASK-KEY.csv (.unknowns.csv, .json)   the path of a path task's case
+    DIR/branches/TASK-KEY.csv (.unknowns.csv, .json)   the path of a path task's case (of a
+                                        problem path sweep: the CSV alone, as valrod path --out)
     DIR/results.csv (results.parquet)   every case of DIR/cases, one row each
 
 KEY is a hash of the task's name, the case's inputs (all of them, defaults filled) and the
@@ -221,7 +222,8 @@ def _check_identity(out: Path, man: Mapping[str, Any], t: Task) -> None:
     if man.get("identity", "") != t.identity:
         about = man.get("about") or "other data"
         raise ValueError(f"{out} holds a sweep of {about}, not of {t.summary} (another problem file, "
-                         "other --set values or other --vary keys); choose another directory")
+                         "other --set values, other --vary keys or another path: --control, --to, --switch, "
+                         "--max-points, --step); choose another directory")
 
 
 def _transient(p: Path) -> bool:
@@ -331,6 +333,7 @@ def _write_case(out: Path, task: Task, key: str, inputs: dict[str, Any], oc: Any
     from valrod.io.files import write_text
     from valrod.io.output import to_json
     from valrod.paths.branch import Branch
+    from valrod.studies.rod_rows import PathRows
 
     record: dict[str, Any] = {"format": CASE_FORMAT, "format_version": FORMAT_VERSION, "task": task.name,
                               "key": key, "valrod_version": __version__, "inputs": inputs,
@@ -338,7 +341,7 @@ def _write_case(out: Path, task: Task, key: str, inputs: dict[str, Any], oc: Any
     if oc.ok:
         outputs = dict(oc.outputs) if isinstance(oc.outputs, Mapping) else {"value": oc.outputs}
         for name, v in list(outputs.items()):
-            if isinstance(v, Branch):
+            if isinstance(v, Branch | PathRows):  # a rod path's rows: one CSV, as valrod path --out
                 (out / BRANCHES).mkdir(exist_ok=True)
                 suffix = "" if name == "branch" else f"-{name}"
                 rel = f"{BRANCHES}/{task.name}-{key}{suffix}.csv"
@@ -584,14 +587,18 @@ def run(p: Plan, *, executor: Any = None, workers: int | None = None, progress: 
 
 def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]], *, executor: Any = None,
           workers: int | None = None, out: str | Path = "sweep", progress: bool = True,
-          retry_failed: bool = False, problem: Any = None, settings: Sequence[str] = ()) -> SweepResult:
+          retry_failed: bool = False, problem: Any = None, settings: Sequence[str] = (),
+          control: str | None = None, to: float | None = None, switch: bool = False,
+          max_points: int | None = None, step: float | None = None) -> SweepResult:
     """Run ``task`` for every case of ``grid``, one result file per case in ``out``.
 
     task: a name of ``valrod.studies.tasks.TASKS`` ("critical", "twist", "slacken", "solve", "chart",
     "clamped") or a :class:`~valrod.studies.tasks.Task`; or "problem" with ``problem`` a problem
     file (its path, its TOML text or a RodProblem; ``settings`` KEY=VALUE applied first) and
     the grid's inputs its dotted keys (``{"rod.weight": [1, 2, 3]}``; see
-    ``valrod.studies.tasks.problem_task``). grid: input -> value or list of values
+    ``valrod.studies.tasks.problem_task``); with ``control=KEY, to=VALUE`` (and optionally
+    ``switch``, ``max_points``, ``step``, as ``valrod path``) each case follows the path from its
+    state to KEY = VALUE instead (its rows in DIR/branches/). grid: input -> value or list of values
     (their product), or a list of cases. executor: a ``concurrent.futures.Executor`` or a
     ``dask.distributed.Client``; without one, a pool of ``workers`` local processes (default:
     the number of cores; 1 runs the cases in this process). Cases with a file from an
@@ -604,23 +611,27 @@ def sweep(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]
 
     if executor is None and workers is None:
         workers = os.cpu_count() or 1
-    if problem is not None or task == "problem":
-        task = _problem_task(task, grid, problem, settings)
+    given = {"control": control, "to": to, "switch": switch or None, "max_points": max_points, "step": step}
+    path = {k: v for k, v in given.items() if v is not None}
+    if problem is not None or task == "problem" or path:
+        task = _problem_task(task, grid, problem, settings, path)
     return run(plan(task, grid, out, retry_failed), executor=executor, workers=workers, progress=progress)
 
 
 def _problem_task(task: str | Task, grid: Mapping[str, Any] | Sequence[Mapping[str, Any]], problem: Any,
-                  settings: Sequence[str]) -> Task:
-    """The task of ``sweep("problem", grid, problem=FILE)``: its inputs are the grid's keys."""
+                  settings: Sequence[str], path: Mapping[str, Any]) -> Task:
+    """The task of ``sweep("problem", grid, problem=FILE)``: its inputs are the grid's keys; with
+    ``path`` (control=, to=, switch=, max_points=, step=), a path per case."""
     from valrod.studies.tasks import PROBLEM, problem_task
 
     if task != PROBLEM:
-        raise ValueError(f"problem= is for the task 'problem', not {getattr(task, 'name', task)!r}")
+        raise ValueError(f"problem= (and control=, to=) are for the task 'problem', not "
+                         f"{getattr(task, 'name', task)!r}")
     if problem is None:
         raise ValueError("the task 'problem' needs problem=FILE (a problem file, its text or a RodProblem)")
     cases = [grid] if isinstance(grid, Mapping) else list(grid)
     keys = list(dict.fromkeys(k for c in cases for k in c))
-    return problem_task(problem, keys, settings=settings)
+    return problem_task(problem, keys, settings=settings, **path)
 
 
 class _Sweep:

@@ -315,10 +315,14 @@ def get(name: str) -> Task:
 # ---------------------------------------------------------------------------- problem files
 PROBLEM = "problem"  # the task that sweeps any numbers of a problem file (``problem_task``)
 PROBLEM_OUTPUTS = ("converged", "residual", "stable", "stability")  # then the state's outputs, flattened
+PROBLEM_PATH_OUTPUTS = ("complete", "stop", "points", "first_branch", "first_fold", "first_contact",
+                        "special_points", "stable_at_start", "branch")  # a path sweep's (control=)
+PATH_MAX_POINTS, PATH_STEP = 2000, 0.1  # as valrod path: points at most, largest step (scaled arclength)
 
 
 def problem_task(problem: Any, keys: Sequence[str], *, settings: Sequence[str] = (),
-                 source: str | None = None) -> Task:
+                 source: str | None = None, control: str | None = None, to: float | None = None,
+                 switch: bool = False, max_points: int = PATH_MAX_POINTS, step: float = PATH_STEP) -> Task:
     """The task that solves a rod problem at each case's values of ``keys`` (dotted keys of
     ``RodProblem.values``: "rod.weight", "end.force[1]").
 
@@ -331,6 +335,11 @@ def problem_task(problem: Any, keys: Sequence[str], *, settings: Sequence[str] =
     end types and every value) and the keys: a changed file has new case keys. ValueError
     (one line naming the problem) for a file that does not parse, an unknown key, a bad
     setting; each case is checked before any runs (``Task.normalize``).
+
+    control (with ``to``): each case follows the path from its state to ``control = to``
+    instead (``rod_study.follow`` with ``switch``, ``max_points`` and ``step``, as ``valrod
+    path``; ``problem_path_case``): the control is a key of the problem, not one of ``keys``
+    and not rod.radius (ValueError otherwise), and the path's settings enter the identity.
     """
     import hashlib
     import json
@@ -350,12 +359,48 @@ def problem_task(problem: Any, keys: Sequence[str], *, settings: Sequence[str] =
     for key in names:
         if key not in values:
             raise ValueError(f"{label}: no number {key!r} in the problem; its keys are {', '.join(values)}")
-    what = {"start": base.start.kind, "end": base.end.kind, "values": values, "vary": sorted(names)}
+    what: dict[str, Any] = {"start": base.start.kind, "end": base.end.kind, "values": values,
+                            "vary": sorted(names)}
+    path = None if control is None and to is None else _path_settings(label, values, names, control, to,
+                                                                       switch, max_points, step)
+    if path is not None:
+        what["path"] = path
     digest = hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:20]
     inputs = tuple(Input(k, "number", help=f"The number {k} of the problem.") for k in names)
-    return Task(PROBLEM, partial(problem_case, base), inputs, f"the problem {label} ({digest[:8]})",
-                PROBLEM_OUTPUTS, partial(_check_problem, base, label), identity=digest, complete="converged",
-                incomplete="did not converge (converged = False in results.csv)")
+    check = partial(_check_problem, base, label)
+    if path is None:
+        return Task(PROBLEM, partial(problem_case, base), inputs, f"the problem {label} ({digest[:8]})",
+                    PROBLEM_OUTPUTS, check, identity=digest, complete="converged",
+                    incomplete="did not converge (converged = False in results.csv)")
+    about = f"the path of the problem {label} in {path['control']} to {path['to']:.10g} ({digest[:8]})"
+    return Task(PROBLEM, partial(problem_path_case, base, **path), inputs, about, PROBLEM_PATH_OUTPUTS,
+                check, identity=digest)
+
+
+def _path_settings(label: str, values: Mapping[str, float], names: Sequence[str], control: str | None,
+                   to: float | None, switch: bool, max_points: int, step: float) -> dict[str, Any]:
+    """The path options of a problem sweep, checked (ValueError, one line naming the problem)."""
+    if control is None or to is None:
+        raise ValueError(f"{label}: a path sweep needs both control (the key continued) and to (its "
+                         "final value)")
+    if control not in values:
+        raise ValueError(f"{label}: control {control}: no such number in the problem; its keys are "
+                         f"{', '.join(values)}")
+    if control in names:
+        raise ValueError(f"{label}: control {control} is also a varied key: each case's path starts at "
+                         "the file's value of its control; vary other keys")
+    if control == "rod.radius":
+        raise ValueError(f"{label}: control rod.radius: the radius does not change the equilibrium (it "
+                         "says only where the rod touches itself); continue another number")
+    target, stride = float(to), float(step)
+    if not math.isfinite(target):
+        raise ValueError(f"{label}: to must be a finite number, got {to!r}")
+    if not (math.isfinite(stride) and stride > 0):
+        raise ValueError(f"{label}: step must be a positive number, got {step!r}")
+    if isinstance(max_points, bool) or int(max_points) != max_points or max_points < 2:
+        raise ValueError(f"{label}: max_points must be a whole number >= 2, got {max_points!r}")
+    return {"control": control, "to": target, "switch": bool(switch), "max_points": int(max_points),
+            "step": stride}
 
 
 def _problem_of(problem: Any, source: str | None) -> tuple[Any, str]:
@@ -406,6 +451,34 @@ def problem_case(problem: Any, **values: float) -> dict[str, Any]:
         out.update(flat_outputs(state.outputs()))
         out.update(flat_outputs(shape_facts(state)))
     return out
+
+
+def problem_path_case(problem: Any, *, control: str, to: float, switch: bool, max_points: int, step: float,
+                      **values: float) -> dict[str, Any]:
+    """One case of a path sweep: the path from the problem's state at the values to ``control =
+    to`` (``rod_study.follow``), summed up (``path_summary``), its rows as ``valrod path --out``
+    writes them under "branch" (``rod_rows.PathRows``). ValueError from a taut straight rod."""
+    from valrod.rod.model import with_values
+    from valrod.studies.rod_rows import PathRows, path_csv, path_dict
+    from valrod.studies.rod_study import follow
+
+    result = follow(with_values(problem, values), control, to, switch=switch, max_points=max_points,
+                    step=step)
+    doc = path_dict(result, "", to)
+    return {**path_summary(doc), "branch": PathRows(path_csv(doc))}
+
+
+def path_summary(doc: Mapping[str, Any]) -> dict[str, Any]:
+    """A path (``rod_rows.path_dict``) in a row: complete, stop (its message), points, the
+    control's value at the first branch point, fold and contact (None if none), the special
+    points in path order as "kind=value" separated by spaces, and whether its first row is stable."""
+    key, rows = doc["control"], doc["rows"]
+    special = [(r["kind"], float(r["parameters"][key])) for r in doc["special_points"]]
+    first = {kind: next((v for k, v in special if k == kind), None) for kind in ("branch", "fold", "contact")}
+    return {"complete": bool(doc["complete"] and rows), "stop": doc["stop"]["message"], "points": len(rows),
+            "first_branch": first["branch"], "first_fold": first["fold"], "first_contact": first["contact"],
+            "special_points": " ".join(f"{k}={v!r}" for k, v in special),
+            "stable_at_start": rows[0]["stable"] if rows else None}
 
 
 def flat_outputs(outputs: Mapping[str, Any]) -> dict[str, Any]:
