@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from valrod.cli.common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, fail_usage, plural
-from valrod.cli.params import Command, is_sweep_value
+from valrod.cli.params import ANGLE, Command, Count, is_sweep_value
 from valrod.cli.problems import SET_HELP, load_problem
 from valrod.cli.tables import inputs_text
 from valrod.cli.workers import where, where_options
@@ -90,20 +90,22 @@ def _problem_command() -> click.Command:
                           "several keys (the cases are their product)."),
         click.Option(["--set", "settings"], multiple=True, metavar="KEY=VALUE",
                      help=SET_HELP + " [default: the file's values]."),
+        *_path_options(),
         *_run_options(),
     ]
 
     def run(problem_path: str, vary: tuple[str, ...], settings: tuple[str, ...], out: str, as_json: bool,
             retry_failed: bool, workers: int | None, jobs: int | None, scheduler: str | None,
-            dask_local: int | None, connect_timeout: float) -> int:
+            dask_local: int | None, connect_timeout: float, **path: Any) -> int:
         from valrod.studies import sweeps
         from valrod.studies.tasks import problem_task
 
         command = f"sweep {PROBLEM}"
         problem = load_problem(command, problem_path, settings)
         grid = _vary_grid(command, problem_path, problem.values(), vary)
+        given = _path_given(command, path)
         try:
-            task = problem_task(problem, list(grid), source=problem_path)
+            task = problem_task(problem, list(grid), source=problem_path, **given)
             plan = sweeps.plan(task, grid, out, retry_failed)
         except ValueError as exc:
             fail_usage(command, str(exc))
@@ -113,10 +115,46 @@ def _problem_command() -> click.Command:
     cmd = Command(PROBLEM, params=params, callback=run, short_help="any numbers of a problem file",
                   help="Sweep the numbers of a problem file: solve its rod (valrod solve --problem) at "
                        "every point of the product of the --vary values, each case's state (converged, "
-                       "residual, stable, stability and every output by key) one row of DIR/results.csv.",
+                       "residual, stable, stability and every output by key) one row of DIR/results.csv. "
+                       "With --control KEY --to VALUE each case follows the path from its state to KEY = "
+                       "VALUE instead (valrod path): its row has complete, stop, points, first_branch, "
+                       "first_fold, first_contact (KEY's value there), special_points and stable_at_start, "
+                       "its rows are in DIR/branches/ (the CSV of valrod path --out).",
                   many=("--vary",), is_value=is_sweep_value)
     where_options(cmd)
     return cmd
+
+
+def _path_options() -> list[click.Parameter]:
+    """--control, --to, --switch, --max-points and --step: a path per case, as ``valrod path``."""
+    return [
+        click.Option(["--control"], default=None, metavar="KEY",
+                     help="Follow a path per case in this number of the file (rod.weight, end.force[2]; "
+                          "not a --vary key, not rod.radius) [default: none, each case solved]."),
+        click.Option(["--to", "target"], type=ANGLE, default=None, metavar="VALUE",
+                     help="The value of the control where each path ends (with --control)."),
+        click.Option(["--switch"], is_flag=True,
+                     help="At the first branch point, go on along the other branch (with --control)."),
+        click.Option(["--max-points"], type=Count(2, 1_000_000), default=None,
+                     help="Points of each path at most (with --control) [default: 2000]."),
+        click.Option(["--step"], type=float, default=None,
+                     help="Largest continuation step of each path (scaled arclength; with --control) "
+                          "[default: 0.1]."),
+    ]
+
+
+def _path_given(command: str, path: dict[str, Any]) -> dict[str, Any]:
+    """The path options given, as problem_task's keywords (a usage error for one without
+    --control, or --control without --to)."""
+    given = {"control": path["control"], "to": path["target"], "switch": path["switch"] or None,
+             "max_points": path["max_points"], "step": path["step"]}
+    given = {k: v for k, v in given.items() if v is not None}
+    if given and "control" not in given:
+        names = ", ".join("--" + k.replace("_", "-") for k in given)
+        fail_usage(command, f"{names}: only with --control KEY (a path per case)")
+    if "control" in given and "to" not in given:
+        fail_usage(command, f"--control {given['control']}: give --to VALUE, where each path ends")
+    return given
 
 
 def _vary_grid(command: str, path: str, keys: Collection[str], vary: tuple[str, ...]) -> dict[str, list[Any]]:

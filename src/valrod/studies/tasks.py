@@ -387,8 +387,8 @@ def _path_settings(label: str, values: Mapping[str, float], names: Sequence[str]
         raise ValueError(f"{label}: control {control}: no such number in the problem; its keys are "
                          f"{', '.join(values)}")
     if control in names:
-        raise ValueError(f"{label}: control {control} is also a varied key: each case's path starts at "
-                         "the file's value of its control; vary other keys")
+        raise ValueError(f"{label}: control {control} is also a varied key: a case's path moves its control "
+                         "from the file's value (or --set's); continue a number that is not varied")
     if control == "rod.radius":
         raise ValueError(f"{label}: control rod.radius: the radius does not change the equilibrium (it "
                          "says only where the rod touches itself); continue another number")
