@@ -1,7 +1,8 @@
 """Sweeps over any numbers of a problem file (issue 29, item 5): ``valrod sweep problem
 --problem FILE --vary KEY=VALUES`` and ``valrod.sweep("problem", grid, problem=FILE)``, checked
 against straight heavy columns, the exact cantilever elastica (computed here with scipy), resumes,
-changed files and bad input."""
+changed files and bad input; with ``--control KEY --to V`` a path per case, checked against
+Greenhill's critical load of a heavy column."""
 
 from __future__ import annotations
 
@@ -190,3 +191,107 @@ def test_another_task_s_directory_is_refused(tmp_path: Path, capsys: pytest.Capt
         valrod.sweep("problem", {"rod.weight": 1.0}, out=tmp_path / "py")
     with pytest.raises(ValueError, match="problem="):
         sweeps.plan("problem", {"rod.weight": 1.0}, tmp_path / "py")
+
+
+# ---------------------------------------------------------------------------- a path per case
+def _greenhill() -> float:
+    """q L^3 / B at which a heavy column clamped at its base buckles: (9/4) j^2, j the first zero
+    of the Bessel function J_{-1/3} (Greenhill 1881), computed with scipy."""
+    from scipy.optimize import brentq
+    from scipy.special import jv
+
+    return 2.25 * brentq(lambda x: jv(-1.0 / 3.0, x), 1.0, 2.5) ** 2
+
+
+PATH_ARGS = ("--control", "rod.weight", "--step", "0.5", "--max-points", "200")
+
+
+def test_a_path_per_case_gives_greenhill_s_critical_curve(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """The column (B3 = 1.5) swept over B2 along its weight to 12: the first branch point is at
+    q = 7.837 min(B2, B3) / L^3, about d2 while B2 < B3 and about d3 for B2 = 2 > B3; each case's
+    rows are those of valrod path --out; a resume runs nothing; another --to is another sweep."""
+    out = tmp_path / "curve"
+    args = ("--problem", str(COLUMN), "--vary", "rod.bending[0]=0.5,1,2", *PATH_ARGS, "--to", "12",
+            "--out", str(out))
+    code, doc, _ = _sweep(capsys, *args)
+    assert code == 0 and doc is not None and (doc["cases"], doc["ran"], doc["failed"]) == (3, 3, 0)
+    df = valrod.sweep.load(out).set_index("rod.bending[0]")
+    assert list(df.columns)[:10] == ["case", "case_status", "complete", "stop", "points", "first_branch",
+                                     "first_fold", "first_contact", "special_points", "stable_at_start"]
+    length, weak = 1.0, np.minimum(df.index, 1.5)
+    assert np.allclose(df.first_branch, _greenhill() * weak / length**3, rtol=0, atol=1e-8)
+    assert df.complete.all() and (df.stop == "reached 12").all() and (df.stable_at_start == True).all()  # noqa: E712
+    assert df.first_fold.isna().all() and df.first_contact.isna().all()
+    branches = [[float(p.removeprefix("branch=")) for p in df.special_points[b].split()] for b in df.index]
+    assert np.allclose(branches[1], [df.first_branch[1.0], df.first_branch[2.0]], rtol=0, atol=1e-8)  # d2, d3
+    for b2, row in df.iterrows():
+        rows = (out / row["branch"]).read_text().splitlines()
+        assert len(rows) == row["points"] + 1 and rows[0].startswith("kind,stable,rod.weight,"), b2
+    # the case at B2 = 2 is the path valrod path writes, byte for byte
+    mine = tmp_path / "path.csv"
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["path", "--problem", str(COLUMN), "--set", "rod.bending[0]=2", *PATH_ARGS, "--to", "12",
+                  "--out", str(mine)])
+    assert ex.value.code == 0
+    capsys.readouterr()
+    assert (out / df.branch[2.0]).read_text() == mine.read_text()
+    code, again, _ = _sweep(capsys, *args)
+    assert code == 0 and again is not None and (again["done_before"], again["ran"]) == (3, 0)
+    code, doc, err = _sweep(capsys, *args[:-3], "13", "--out", str(out))  # another --to: not this directory
+    assert code == 2 and doc is None and len(err) == 1 and "to 12" in err[0] and "to 13" in err[0], err
+    task = problem_task(COLUMN, ["rod.bending[0]"], control="rod.weight", to=13.0, step=0.5, max_points=200)
+    plan = sweeps.plan(task, {"rod.bending[0]": [0.5, 1.0, 2.0]}, tmp_path / "new")
+    sweeps.claim(plan)
+    for f in (out / sweeps.CASES).glob("*.json"):  # the old cases, copied in, count for nothing
+        shutil.copy(f, tmp_path / "new" / sweeps.CASES / f.name)
+    plan = sweeps.plan(task, {"rod.bending[0]": [0.5, 1.0, 2.0]}, tmp_path / "new")
+    assert plan.done == [] and len(plan.todo) == 3
+
+
+def test_a_path_sweep_in_python_below_the_critical_and_cut_short(tmp_path: Path) -> None:
+    """valrod.sweep("problem", ..., control=, to=): no branch point below Greenhill's load; a path
+    out of points is incomplete (complete False, its stop says why)."""
+    res = valrod.sweep("problem", {"rod.length": [1.0]}, problem=COLUMN, control="rod.weight", to=7.0,
+                       step=0.5, workers=1, out=tmp_path / "below", progress=False)
+    assert (res.cases, res.ran, res.failed, res.incomplete) == (1, 1, 0, 0)
+    row = valrod.sweep.load(tmp_path / "below").iloc[0]
+    assert row.complete and row.first_branch is None and row.special_points == "" and row.points > 2
+    res = valrod.sweep("problem", {"rod.length": [1.0]}, problem=COLUMN, control="rod.weight", to=12.0,
+                       max_points=3, workers=1, out=tmp_path / "short", progress=False)
+    assert (res.ran, res.incomplete) == (1, 1)
+    row = valrod.sweep.load(tmp_path / "short").iloc[0]
+    assert not row.complete and row.points == 3 and "budget" in row.stop
+    with pytest.raises(ValueError, match="control= and to=|needs both"):
+        valrod.sweep("problem", {"rod.length": [1.0]}, problem=COLUMN, control="rod.weight",
+                     out=tmp_path / "no_to")
+
+
+def test_a_taut_rod_s_path_is_a_failed_case(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The paper's rod at st = 1 is straight and taut: its twist cannot be followed (as valrod path
+    refuses it): a failed case with the reason, exit 1."""
+    code, doc, err = _sweep(capsys, "--problem", str(ROOT / "examples" / "val_elastica.toml"), "--vary",
+                            "rod.length=1", "--control", "end.twist", "--to", "1", "--out",
+                            str(tmp_path / "t"))
+    assert code == 1 and doc is not None and doc["failed"] == 1
+    assert "taut" in err[-1] and "Traceback" not in err[-1]
+    assert "taut" in valrod.sweep.load(tmp_path / "t").error[0]
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--control", "rod.wait", "--to", "3"), ("heavy_column.toml", "rod.wait", "rod.weight,")),
+    (("--control", "rod.length", "--to", "3"), ("heavy_column.toml", "rod.length", "varied")),
+    (("--control", "rod.radius", "--to", "3"), ("heavy_column.toml", "rod.radius", "another number")),
+    (("--control", "rod.weight"), ("--to",)),
+    (("--to", "3", "--switch"), ("--to, --switch", "--control")),
+    (("--max-points", "10"), ("--max-points", "--control")),
+    (("--control", "rod.weight", "--to", "3", "--step", "0"), ("step", "positive")),
+])
+def test_bad_path_options_are_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                              args: tuple[str, ...], words: tuple[str, ...]) -> None:
+    out = tmp_path / "sw"
+    code, doc, err = _sweep(capsys, "--problem", str(COLUMN), "--vary", "rod.length=1,2", *args, "--out",
+                            str(out))
+    assert code == 2 and doc is None and len(err) == 1, err
+    assert all(w in err[0] for w in words), err[0]
+    assert not out.exists()
