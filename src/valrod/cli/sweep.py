@@ -48,7 +48,8 @@ def sweep() -> None:
     valrod.sweep.load(DIR) (a pandas DataFrame).
 
     'valrod sweep problem --problem FILE --vary rod.weight=0:5:1 --out DIR' sweeps any numbers
-    of a problem file (docs/sweeps.md).
+    of a problem file (docs/sweeps.md); with --control KEY --to VALUE it follows a path from
+    every case (a critical curve: the first branch point, fold or contact per case).
     """
 
 
