@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -246,6 +247,17 @@ def test_follow_marks_contact_on_the_path_rows() -> None:
 
 
 # ---------------------------------------------------------------- stability with no clamp
+def _along_x(problem: valrod.Problem, n0: tuple[float, float, float]) -> Any:
+    """The straight state of a pinned rod along +x with the force n0 at its pin (solve itself
+    would turn a compressed one round to hang along its load)."""
+    from valrod.equilibrium.rod3d import Shooting, guess_from_start
+
+    sh = Shooting.of(problem)
+    v = sh.layout.vector(problem)
+    x0 = guess_from_start(sh, v, np.concatenate((n0, np.zeros(3))))
+    return solve_problem(problem, x0=x0, shooting=sh)
+
+
 def _pin_free_index(P: float, bends: tuple[float, float]) -> int:
     """A straight rod pinned at its base, its free top under a dead axial compression P (length 1):
     in each plane of stiffness B the modes y = sin(k x) + a rigid turn give 1 + floor(k / pi)
@@ -266,7 +278,7 @@ def test_a_pinned_rod_under_a_dead_end_load_counts_its_modes_in_closed_form(P: f
         assume(abs(k - round(k)) > 0.02 or P < 0)
     assume(abs(P) > 0.05)
     rod = valrod.Rod(length=1.0, bending=(1.0, b3))
-    st = solve_problem(valrod.Problem(rod, valrod.Pin(), valrod.Free(force=(-P, 0.0, 0.0))))
+    st = _along_x(valrod.Problem(rod, valrod.Pin(), valrod.Free(force=(-P, 0.0, 0.0))), (-P, 0.0, 0.0))
     assert st.converged
     stab = stability(st)
     assert stab.index == _pin_free_index(P, (1.0, b3)), stab.reason
@@ -278,7 +290,7 @@ def test_a_heavy_rod_hangs_stably_from_a_pin_and_falls_standing_on_it(weight: fl
     """Weight along +x, the rod from the pin along +x: hanging (weight > 0) or standing (< 0)."""
     rod = valrod.Rod(length=1.0, bending=(1.0, 1.5), weight=weight, weight_direction=(1.0, 0, 0))
     pr = valrod.Problem(rod, valrod.Pin(), valrod.Free())
-    st = solve_problem(pr)
+    st = _along_x(pr, (weight, 0.0, 0.0))
     stab = stability(st)
     assert stab.stable is stable and stab.index == (0 if stable else 2), stab.reason
 
@@ -359,3 +371,14 @@ def test_a_path_that_pulls_a_rod_taut_stops_there(tmp_path) -> None:
     doc = json.loads(res.output)
     assert "taut" in doc["stop"]["message"] and doc["complete"]
     assert doc["rows"][-1]["parameters"]["end.position[2]"] == pytest.approx(2.5, abs=1e-6)
+
+
+@pytest.mark.parametrize("force", [(0.0, 0.0, 0.5), (0.0, 0.0, 1e-3), (-2.0, 0.0, 0.0), (0.0, 3.0, -1.0)])
+def test_a_pinned_rod_under_an_end_load_hangs_along_it(force: tuple[float, float, float]) -> None:
+    """A rod pinned at one end, a dead force on the other: the stable state is the straight rod
+    along the force (a pendulum hanging), which solve finds (it found the rod upside down)."""
+    rod = valrod.Rod(length=2.0, bending=(3.0, 3.0))
+    st, stab = solve(valrod.Problem(rod, valrod.Pin(), valrod.Free(force=force)))
+    F = np.array(force)
+    assert st.converged and stab.stable is True, stab.reason
+    assert st.outputs()["end.position"] == pytest.approx(list(2.0 * F / np.linalg.norm(F)), abs=1e-9)

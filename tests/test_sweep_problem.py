@@ -137,20 +137,18 @@ def test_resume_runs_nothing_and_a_changed_file_reuses_no_case(tmp_path: Path,
     assert plan.done == [] and len(plan.todo) == 3
 
 
-def test_a_case_without_equilibrium_is_a_row_and_exit_1(tmp_path: Path,
-                                                        capsys: pytest.CaptureFixture[str]) -> None:
-    """A rod of length 1 pinned at 1.5 from its clamp: no equilibrium, a row converged False."""
+def test_a_case_the_problem_refuses_stops_the_sweep_before_it_runs(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A rod of length 1 pinned at 1.5 from its clamp is no problem at all: one line, exit 2,
+    and no case runs (every case is checked first)."""
     pinned = tmp_path / "pinned.toml"
     pinned.write_text('[rod]\nlength = 1.0\n[start]\ntype = "clamp"\nposition = [0.0, 0.0, 0.0]\n'
                       'tangent = [1.0, 0.0, 0.0]\n[end]\ntype = "pin"\nposition = [0.5, 0.0, 0.0]\n')
     code, doc, err = _sweep(capsys, "--problem", str(pinned), "--vary", "end.position[0]=0.9,1.5",
-                            "--out", str(tmp_path / "sw"))
-    assert code == 1 and doc is not None and (doc["failed"], doc["incomplete"]) == (0, 1)
-    assert err[-1].endswith("1 of 2 cases did not converge (converged = False in results.csv)")
-    df = valrod.sweep.load(tmp_path / "sw").set_index("end.position[0]")
-    assert list(df.case_status) == ["done", "done"] and list(df.converged) == [True, False]
-    assert df.stable[0.9] == True and df.stable.isna()[1.5]  # noqa: E712
-    assert math.isnan(df["end.position[1]"][1.5])  # no outputs of a state that is not one
+                            "--out", str(tmp_path / "far"))
+    assert code == 2 and doc is None and "1.5 apart but the rod is only 1 long" in err[-1]
+    cases = tmp_path / "far" / sweeps.CASES
+    assert not cases.exists() or not list(cases.iterdir())
 
 
 @pytest.mark.parametrize("args, words", [

@@ -80,6 +80,8 @@ def path(problem_path: str, settings: tuple[str, ...], control: str, target: flo
             return EXIT_FAILED
     click.echo(output.to_json(doc) if as_json else describe_path(doc))
     if result.stop.kind.value == "interrupted":
+        kept = f"; its {len(result.rows)} rows are in {out_path}" if out_path else ""
+        click.echo(f"valrod path: {result.stop.message}: the path is not complete{kept}", err=True)
         return 128 + int(result.signal or 2)
     return EXIT_OK if result.rows and result.stop.kind.complete else EXIT_FAILED
 

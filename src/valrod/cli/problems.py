@@ -116,6 +116,8 @@ def describe_path(doc: dict[str, Any]) -> str:
         if row["kind"] == "contact":
             at = ", ".join(f"{s:.6g}" for s in row["shape"]["thickness_at"])
             where = f", thickness {row['shape']['thickness']:.10g} at s = {at}"
+        if key.split(".")[-1].split("[")[0] in ("position", "length") and row["outputs"]:
+            where += f"; end.force {_vec(row['outputs']['end.force'])}"  # the load held there: critical
         lines.append(f"  {row['kind']:8s} {key} = {row['parameters'][key]:.12g} ({change}{where})")
     return "\n".join(lines)
 

@@ -341,6 +341,8 @@ def natural_guess(sh: Shooting, v: np.ndarray) -> np.ndarray:
         ell = lay.get(v, "rod.length") / lay.scales.length
         f = lay.section_params(v)[0][7:10]
         x0[0:3] = lay.get(v, "end.force", 3) / Fs + ell * f
+        if isinstance(p.start, Pin):  # free to turn: hang along the load (in tension), not across it
+            x0[3:6] = _turn_to(lay.reference_frame("start"), x0[0:3])
     if isinstance(p.start, Free) and isinstance(p.end, Clamp | Pin):
         x0[0:3] = _free_start_position(lay, v)
     return guess_from_start(sh, v, x0)
@@ -377,6 +379,20 @@ def bent_guesses(sh: Shooting, v: np.ndarray) -> list[np.ndarray]:
                     x0[3 + 3 - axis] = 0.5 * m  # a pin: lean its frame instead
                 out.append(x0)
     return out
+
+
+def _turn_to(frame: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The body-frame rotation vector that turns the frame's d1 onto ``direction`` (none for a
+    zero direction; about the frame's d2 when they are opposite)."""
+    size = float(np.linalg.norm(direction))
+    if size == 0.0:
+        return np.zeros(3)
+    d1, d = frame[:, 0], direction / size
+    axis = np.cross(d1, d)
+    s, c = float(np.linalg.norm(axis)), float(d1 @ d)
+    if s < 1e-12:
+        return np.zeros(3) if c > 0 else math.pi * np.array([0.0, 1.0, 0.0])
+    return frame.T @ (axis / s * math.atan2(s, c))
 
 
 def _free_start_position(lay: Layout, v: np.ndarray) -> np.ndarray:

@@ -15,5 +15,5 @@ from valrod.studies.loading import __all__ as _loading_all
 
 __all__ = [*_loading_all, "clamped_rod_path", "first_on_twist_path", "on_twist_path", "solve_all"]
 
-__getattr__ = lazy_submodules(__name__, ('chart', 'clamped', 'controls', 'equilibria', 'loading', 'rod_study',
-                                         'runner', 'sweeps', 'tasks'))
+__getattr__ = lazy_submodules(__name__, ('chart', 'clamped', 'controls', 'equilibria', 'loading', 'rod_rows',
+                                         'rod_study', 'runner', 'sweeps', 'tasks'))
