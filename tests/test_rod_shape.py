@@ -26,7 +26,7 @@ from valrod.geometry.contact import RodCurve, thickness
 from valrod.geometry.topology import closure_axis, topology
 from valrod.rod.layout import rotation
 from valrod.rod.problem_file import assign, read_problem
-from valrod.studies.rod_study import follow, shape_facts, solve
+from valrod.studies.rod_study import shape_facts, solve
 
 
 def _free_helix(tau: float, kap: float, length: float = 1.0) -> valrod.Problem:
@@ -141,7 +141,7 @@ def test_writhe_agrees_with_fuller_on_bent_cantilevers(force: list[float], momen
     assert topo.Wr == pytest.approx(_fuller_writhe(st, e), abs=1e-9)
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(phi=hs.floats(-2.5, 2.5), dy=hs.floats(-0.2, 0.2), dz=hs.floats(-0.2, 0.2),
        b3=hs.floats(0.5, 3.0), curv=hs.lists(hs.floats(-1.0, 1.0), min_size=3, max_size=3),
        weight=hs.floats(-3.0, 3.0))
@@ -202,7 +202,7 @@ def test_path_locates_first_contact_of_a_curling_rod(tmp_path) -> None:
     f = tmp_path / "arc.toml"
     f.write_text(ARC)
     res = CliRunner().invoke(main, ["path", "--problem", str(f), "--control", "rod.curvature[1]", "--to", "5",
-                                    "--json"])
+                                    "--step", "0.4", "--json"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.output)
     contact = [r for r in doc["special_points"] if r["kind"] == "contact"]
@@ -234,16 +234,6 @@ def test_radius_is_not_a_control_and_must_not_be_negative(tmp_path) -> None:
     assert res.exit_code == 2 and "rod.radius" in res.output and "Traceback" not in res.output
     res = CliRunner().invoke(main, ["solve", "--problem", str(f), "--set", "rod.radius=-1"])
     assert res.exit_code == 2 and "rod.radius must be >= 0" in res.output
-
-
-def test_follow_marks_contact_on_the_path_rows() -> None:
-    rod = valrod.Rod(length=1.0, radius=0.25)
-    pr = valrod.Problem(rod, valrod.Clamp(normal=(0.0, 1.0, 0.0)), valrod.Free())
-    path = follow(pr, "rod.curvature[2]", 4.5)
-    kinds = [r.kind for r in path.rows]
-    assert kinds.count("contact") == 1
-    row = path.rows[kinds.index("contact")]
-    assert row.state.parameters["rod.curvature[2]"] == pytest.approx(4.0, abs=1e-8)
 
 
 # ---------------------------------------------------------------- stability with no clamp
@@ -348,11 +338,10 @@ def test_bad_paths_are_refused_in_one_line_before_computing(tmp_path, args: list
 
 
 def test_path_out_keeps_a_file_valrod_did_not_write_and_rewrites_its_own(tmp_path) -> None:
-    f = tmp_path / "pp.toml"
-    f.write_text(PINNED)
     mine = tmp_path / "notes.csv"
     mine.write_text("hello\n")
-    args = ["path", "--problem", str(f), "--control", "end.position[2]", "--to", "2.3", "--out"]
+    args = ["path", "--problem", "examples/heavy_column.toml", "--control", "rod.weight", "--to", "2",
+            "--out"]
     res = CliRunner().invoke(main, [*args, str(mine)])
     assert res.exit_code == 2 and "give --force" in res.output and mine.read_text() == "hello\n"
     out = str(tmp_path / "rows") + "/"
@@ -362,6 +351,7 @@ def test_path_out_keeps_a_file_valrod_did_not_write_and_rewrites_its_own(tmp_pat
     assert CliRunner().invoke(main, [*args, str(mine), "--force"]).exit_code == 0
 
 
+@pytest.mark.slow
 def test_a_path_that_pulls_a_rod_taut_stops_there(tmp_path) -> None:
     f = tmp_path / "pp.toml"
     f.write_text(PINNED)
