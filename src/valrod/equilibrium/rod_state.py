@@ -108,9 +108,7 @@ class RodState:
 
     def twist_turns(self) -> float:
         """Tw = int u1 ds / (2 pi): the turns of the section about the tangent (d2' . d3 = u1)."""
-        if "twist" not in self.memo:
-            self.memo["twist"] = _quadrature(self)[2] / (2.0 * math.pi)
-        return float(self.memo["twist"])
+        return float(_quadrature(self)[2] / (2.0 * math.pi))  # memoised with the energies
 
 
 SHORT = 1e-9  # a flow shorter than this (in s) is one Euler step: error ~1e-18, no step-size underflow

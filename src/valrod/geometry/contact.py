@@ -111,8 +111,7 @@ class RodCurve:
 
     def samples(self) -> int:
         force = float(np.max(np.linalg.norm(self.state.node_states()[:, 0:3], axis=1)))
-        n = SAMPLES_PER_LENGTH * self.length * (1.0 + math.sqrt(force))
-        return int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(n))))
+        return sample_count(self.length, force)
 
 
 def rod_bending_rates(y: np.ndarray, p: np.ndarray) -> tuple[float, float]:
@@ -171,8 +170,13 @@ class Thickness:
 
 def samples_for(eq: Any) -> int:
     """Number of centreline samples that resolves the loops of eq."""
-    force = float(np.linalg.norm(eq.unknowns[0:3]))
-    n = SAMPLES_PER_LENGTH * eq.st * (1.0 + math.sqrt(force))
+    return sample_count(eq.st, float(np.linalg.norm(eq.unknowns[0:3])))
+
+
+def sample_count(length: float, force: float) -> int:
+    """Samples that resolve the loops of a rod this long under this force (both scaled): a loop
+    is about 2 pi / sqrt(force) long, so SAMPLES_PER_LENGTH (1 + sqrt(force)) a unit length."""
+    n = SAMPLES_PER_LENGTH * length * (1.0 + math.sqrt(force))
     return int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(n))))
 
 

@@ -22,7 +22,7 @@ from valrod.analysis.rod_stability import RodStability, stability, taut
 from valrod.equilibrium.rod3d import Shooting
 from valrod.equilibrium.rod_state import RodState, solve_problem
 from valrod.geometry.contact import thickness
-from valrod.geometry.topology import closure_axis, topology
+from valrod.geometry.topology import closure_axis, straight, topology
 from valrod.paths import engine
 from valrod.paths import rod_path as rp
 from valrod.paths.kinds import Stop, StopReason
@@ -31,7 +31,6 @@ from valrod.rod.model import RodProblem
 
 DEFAULT_SEGMENTS = 8
 TAUT_STOP = 1e-7  # a path stops where its ends are this close (relative) to the rod's length
-STRAIGHT = 1e9  # a thickness above this many rod lengths is unbounded (None): a straight rod
 
 
 @dataclass
@@ -237,7 +236,7 @@ def shape_facts(state: RodState) -> dict[str, Any]:
     if "thickness" not in state.memo:
         state.memo["thickness"] = thickness(state)
     th = state.memo["thickness"]
-    finite = th.value < STRAIGHT * state.length  # a bending curvature at round-off: straight
+    finite = math.isfinite(th.value) and not straight(state)  # round-off curvature: unbounded
     length = state.length * L
     out["thickness"] = th.value * L if finite else None
     out["thickness_kind"] = th.kind if finite else None
